@@ -1,0 +1,37 @@
+"""Domain errors of lpv_core: one-line, user-facing messages."""
+
+from __future__ import annotations
+
+__all__ = ["LPVError", "ScenarioError", "GraphError", "InfeasibleError", "CertificateError"]
+
+
+class LPVError(ValueError):
+    """Base class of every error the ``lpv`` CLI reports as a single line."""
+
+
+class ScenarioError(LPVError):
+    """A scenario file is malformed: names the file and the key."""
+
+    def __init__(self, source: str, key: str, message: str) -> None:
+        self.source = source
+        self.key = key
+        super().__init__(f"{source}: {key}: {message}")
+
+
+class GraphError(LPVError):
+    """A graph violates the paper's standing assumptions (self-loop, Assumption 1)."""
+
+
+class InfeasibleError(LPVError):
+    """The LMIs of Theorem 1 are infeasible at a design point."""
+
+    def __init__(self, message: str, rho: float | None = None, node: int | None = None,
+                 beta_feasible: float | None = None) -> None:
+        self.rho = rho
+        self.node = node
+        self.beta_feasible = beta_feasible
+        super().__init__(message)
+
+
+class CertificateError(LPVError):
+    """A returned solver point failed independent verification."""

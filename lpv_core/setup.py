@@ -1,0 +1,28 @@
+"""lpv_core: pure-Python numerical core (ament_python package, also pip-installable)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "lpv_core"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["scenarios/*.yaml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/scenarios", glob("lpv_core/scenarios/*.yaml")),
+    ],
+    install_requires=["setuptools", "numpy", "scipy", "cvxpy", "clarabel", "PyYAML",
+                      "matplotlib"],
+    zip_safe=False,
+    maintainer="LPV tracking maintainers",
+    maintainer_email="maintainers@lpv-tracking.invalid",
+    description="Gain-scheduled leader-follower tracking for interconnected LPV systems: core",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": ["lpv = lpv_core.cli:main"]},
+)

@@ -23,6 +23,5 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Gain-scheduled leader-follower tracking for interconnected LPV systems: core",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ["lpv = lpv_core.cli:main"]},
 )

@@ -15,7 +15,6 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +33,7 @@ __all__ = [
     "expand_msd",
 ]
 
+_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 _TOP_KEYS = {
     "name", "description", "followers", "model", "msd", "coupling", "communication",
     "gamma", "rho", "uncertainty", "cost", "initial_states", "design", "simulation",
@@ -556,8 +556,7 @@ def _simulation(obj: Any, v: _V) -> dict:
 
 def builtin_scenarios() -> list[str]:
     """Names of the scenarios shipped with lpv_core (usable by name)."""
-    files = resources.files("lpv_core").joinpath("scenarios")
-    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml"))
+    return sorted(p.stem for p in _SCENARIO_DIR.glob("*.yaml"))
 
 
 def load_scenario(spec: str | Path) -> Scenario:
@@ -571,7 +570,7 @@ def load_scenario(spec: str | Path) -> Scenario:
     spec = str(spec)
     path = Path(spec)
     if not path.is_file() and not spec.endswith((".yaml", ".yml")) and "/" not in spec:
-        res = resources.files("lpv_core").joinpath("scenarios", f"{spec}.yaml")
+        res = _SCENARIO_DIR / f"{spec}.yaml"
         if res.is_file():
             text, source = res.read_text(), spec
         else:

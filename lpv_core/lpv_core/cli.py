@@ -1,0 +1,253 @@
+"""The ``lpv`` command line: the ROS-free verbs (synth, simulate, montecarlo, sampling, scenarios).
+
+Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
+``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .errors import LPVError
+
+__all__ = ["main"]
+
+
+def _progress(quiet: bool):
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+    return say
+
+
+def _design(args, say):
+    from .design import synthesize
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if getattr(args, "objective", None):
+        sc.design["objective"] = args.objective
+    if getattr(args, "corner_fraction", None) is not None:
+        if not 0 < args.corner_fraction < 1:
+            raise LPVError("--corner-fraction must lie in (0, 1)")
+        sc.design["corner_fraction"] = args.corner_fraction
+    say(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
+        f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
+        f"pinned {sc.pinned}")
+    return synthesize(sc, backend=getattr(args, "backend", "clarabel"), progress=say)
+
+
+def cmd_synth(args) -> int:
+    from .gains import schedule_dict
+    from .report import report_markdown, synthesis_report, write_json
+
+    say = _progress(args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = _design(args, say)
+    rep = synthesis_report(d, args.backend, d.timings["design_seconds"])
+    say("writing gain tables")
+    write_json(out / "schedule.json", schedule_dict(d))
+    write_json(out / "report.json", rep)
+    (out / "report.md").write_text(report_markdown(rep))
+    try:
+        from .plots import schedule_figure
+
+        grid, vals, _ = d.tables("interpolated")
+        sgrid, svals, _ = d.tables("switching")
+        schedule_figure(grid, vals, d.points, [c for p in d.corners for c in p],
+                        out / "gain_schedule.png", switching=(sgrid, svals))
+    except ImportError:
+        pass
+    cert = d.certificate
+    g = "guaranteed" if cert["guaranteed"] else f"NO guarantee ({cert['reason']})"
+    print(f"{d.scenario.name}: {len(d.points)} design points solved and verified "
+          f"(max eig Pi = {max(s.max_eig_pi for s in d.solutions):.3e}); eta = {cert['eta']:.4g}, "
+          f"varrho = {cert['varrho']:.4g} (paper formula {cert['varrho_paper_formula']:.4g}), "
+          f"q = {cert['q']:.4g}, bound = "
+          f"{'n/a' if cert['bound'] is None else format(cert['bound'], '.4f')} "
+          f"[{g}]; design {d.timings['design_seconds']:.2f} s -> {out}/schedule.json, report.json")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .plots import paper_figures
+    from .report import write_json
+    from .simulate import open_loop, simulate_continuous, simulate_sampled, summary, tables_of
+
+    say = _progress(args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = _design(args, say)
+    sc = d.scenario
+    t0 = time.perf_counter()
+    say(f"continuous closed loop, interpolated gains, [0, {sc.simulation['horizon']:g}] s")
+    a = simulate_continuous(d, "interpolated")
+    say("continuous closed loop, switching gains")
+    b = simulate_continuous(d, "switching")
+    say("open loop (accelerations without control)")
+    o = open_loop(sc)
+    say(f"sampled closed loop, zero-order hold at h = {1e3 * sc.simulation['period']:g} ms")
+    tabs, nb, pn = tables_of(d, "interpolated")
+    s = simulate_sampled(sc, tabs, nb, pn)
+    sa, sb, ss = summary(a), summary(b), summary(s)
+    bound = d.certificate.get("bound")
+    res = {
+        "scenario": sc.name, "scenario_hash": sc.content_hash(),
+        "horizon": sc.simulation["horizon"], "uncertainty": sc.uncertainty,
+        "J_interpolated": sa["J"], "J_switching": sb["J"], "J_sampled": ss["J"],
+        "period": sc.simulation["period"], "bound": bound,
+        "bound_paper_formula": d.certificate.get("bound_paper_formula"),
+        "below_bound": bool(bound is not None and sa["J"] <= bound),
+        "rel_distance_min": sa["rel_distance_min"], "rel_distance_max": sa["rel_distance_max"],
+        "max_abs_u_interpolated": sa["max_abs_u"], "max_abs_u_switching": sb["max_abs_u"],
+        "final_error_norm": sa["final_error_norm"],
+        "sim_seconds": time.perf_counter() - t0,
+    }
+    write_json(out / "simulation.json", res)
+    say("drawing the paper's figures")
+    figs = paper_figures(a, b, o, out, title_prefix=f"{sc.name}: ")
+    res["figures"] = figs
+    write_json(out / "simulation.json", res)
+    print(f"{sc.name}: J_interpolated = {sa['J']:.4f}, J_switching = {sb['J']:.4f}, "
+          f"J_sampled(h={1e3 * sc.simulation['period']:g} ms) = {ss['J']:.4f}, bound = "
+          f"{'n/a' if bound is None else f'{bound:.4f}'}; relative distance in "
+          f"[{sa['rel_distance_min']:.4f}, {sa['rel_distance_max']:.4f}] m "
+          f"-> {out}/simulation.json")
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    from .analysis import monte_carlo
+    from .report import write_json
+
+    say = _progress(args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = _design(args, say)
+    say(f"Monte Carlo: {args.draws} random piecewise-constant Delta(t) draws")
+    res = monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass, per=args.per,
+                      hold=args.hold, progress=say)
+    write_json(out / "montecarlo.json", res)
+    try:
+        from .plots import monte_carlo_figure
+
+        monte_carlo_figure(res["J"], res["bound"], out / "montecarlo.png")
+    except ImportError:
+        pass
+    b = res["bound"]
+    print(f"{d.scenario.name}: J in [{res['J_min']:.4f}, {res['J_max']:.4f}] over {args.draws} "
+          f"draws; bound {'n/a' if b is None else f'{b:.4f}'} "
+          f"({'all below' if res['all_below_bound'] else 'NOT all below / no bound'}); "
+          f"relative distance in [{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m")
+    return 0
+
+
+def cmd_sampling(args) -> int:
+    from .analysis import sampling_check
+    from .report import write_json
+
+    say = _progress(args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = _design(args, say)
+    say("sampled-data check: largest control period h")
+    res = sampling_check(d, tol=args.tol, progress=say)
+    write_json(out / "sampling.json", res)
+
+    def ms(h):
+        return "none" if h is None else f"{1e3 * h:.2f} ms"
+
+    print(f"{d.scenario.name}: sampled loop stable up to h = {ms(res['h_max_stable'])}, within "
+          f"{100 * args.tol:g}% of continuous J up to h = {ms(res['h_max_within_tol'])}; "
+          f"at h = {ms(res['period'])}: gap {100 * res['gap_at_period']:.3f}%")
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    from .scenario import builtin_scenarios, load_scenario
+
+    for name in builtin_scenarios():
+        sc = load_scenario(name)
+        print(f"{name}: {sc.description or sc.name} (N = {sc.N})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="lpv", description="Gain-scheduled leader-follower tracking for interconnected "
+        "LPV systems (Cheng & Ugrinovskii): offline synthesis, reference simulation, analysis.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    def common(sp, out_default):
+        sp.add_argument("scenario",
+                        help="scenario YAML file or built-in name (e.g. paper_example)")
+        sp.add_argument("--out", default=out_default,
+                        help=f"output folder (default {out_default})")
+        sp.add_argument("--backend", choices=["clarabel", "cvxpy"], default="clarabel",
+                        help="SDP path: direct Clarabel conic data (default) or cvxpy")
+        sp.add_argument("--objective", choices=["bound", "feasibility"],
+                        help="override the scenario's LMI objective")
+        sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
+                        help="override design.corner_fraction (interpolation window width)")
+        sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+
+    s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",
+                       description="Solve Theorem 1 at every design point, interpolate (Lemma 1), "
+                       "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
+                       "DIR/report.md and DIR/gain_schedule.png.")
+    common(s, "out")
+    s.set_defaults(func=cmd_synth)
+    s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
+                       description="Continuous closed loops (interpolated and switching), open "
+                       "loop and the sampled loop; write DIR/simulation.json and the figures.")
+    common(s, "out")
+    s.set_defaults(func=cmd_simulate)
+    s = sub.add_parser("montecarlo", help="J over random Delta(t) draws against the bound",
+                       description="Monte Carlo over random piecewise-constant Delta(t).")
+    common(s, "out")
+    s.add_argument("--draws", type=int, default=10, help="number of draws (default 10)")
+    s.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    s.add_argument("--class", dest="uclass", choices=["unit_interval", "unit_ball"],
+                   help="Delta range [0, 1] or [-1, 1] (default: the scenario's)")
+    s.add_argument("--per", choices=["spring", "edge"], help="one Delta per spring or per edge")
+    s.add_argument("--hold", type=float, help="hold time of each draw [s]")
+    s.set_defaults(func=cmd_montecarlo)
+    s = sub.add_parser("sampling", help="largest control period h for the sampled loop",
+                       description="Largest ZOH period h keeping the loop stable and J within "
+                       "tol of the continuous J.")
+    common(s, "out")
+    s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
+    s.set_defaults(func=cmd_sampling)
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=cmd_scenarios)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``lpv``."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except LPVError as exc:
+        if args.debug:
+            raise
+        print(f"lpv: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lpv: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug or a numerical failure: one line unless --debug
+        if args.debug:
+            raise
+        print(f"lpv: error: unexpected {type(exc).__name__}: {exc} (re-run with --debug for "
+              "the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,220 @@
+"""The plant: N+1 coupled LPV agents with uncertain Delta_ij(t), the protocol, one integrator.
+
+The plant node (plant_sim) and the reference simulator both use :class:`CoupledPlant`
+and :meth:`CoupledPlant.step`, so a lockstep live run and the sampled reference agree to
+rounding.  The agent node uses :func:`consensus_control`, the protocol of eq. (controller).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import Scenario
+
+__all__ = ["DeltaSchedule", "CoupledPlant", "consensus_control", "consensus_error"]
+
+
+class DeltaSchedule:
+    """Delta_ij(t) for every coupling edge, satisfying Delta' Delta <= I (eq. nb).
+
+    Models (``uncertainty.model``): ``nominal`` (Delta = I, the coupling exactly as
+    modelled: in Section 4 the springs k = 0.1 as simulated), ``constant`` (Delta =
+    value * I), ``random`` (piecewise constant, a new draw every ``hold`` seconds from
+    ``seed``).  Class ``unit_interval`` draws scalars in [0, 1] (physical springs,
+    errata 11), ``unit_ball`` in [-1, 1]; a non-scalar Delta (m x q) is a draw of that
+    scalar times a random matrix of unit spectral norm.  ``per: spring`` gives the edges
+    of one group (both directions of a spring) the same Delta, ``per: edge`` draws each
+    edge independently.
+    """
+
+    def __init__(self, sc: Scenario, model: str | None = None, seed: int | None = None,
+                 value: float | None = None) -> None:
+        u = dict(sc.uncertainty)
+        if model is not None:
+            u["model"] = model
+        if seed is not None:
+            u["seed"] = seed
+        if value is not None:
+            u["value"] = value
+        self.u = u
+        self.m = sc.m
+        self.qmax = max((e.C.shape[0] for e in sc.coupling), default=1)
+        self.E = len(sc.coupling)
+        self.q = np.array([e.C.shape[0] for e in sc.coupling], dtype=int)
+        keys = [e.group if u["per"] == "spring" else f"{e.src}->{e.dst}" for e in sc.coupling]
+        uniq = sorted(set(keys))
+        self.key_index = np.array([uniq.index(k) for k in keys], dtype=int)
+        self.n_keys = len(uniq)
+        self.hold = float(u["hold"])
+        self._cache: dict[int, np.ndarray] = {}
+
+    def _eye(self) -> np.ndarray:
+        D = np.zeros((self.E, self.m, self.qmax))
+        for e in range(self.E):
+            k = min(self.m, self.q[e])
+            D[e, np.arange(k), np.arange(k)] = 1.0
+        return D
+
+    def _draw(self, k: int) -> np.ndarray:
+        if k in self._cache:
+            return self._cache[k]
+        rng = np.random.default_rng([self.u["seed"], k])
+        lo = 0.0 if self.u["class"] == "unit_interval" else -1.0
+        scal = rng.uniform(lo, 1.0, size=self.n_keys)
+        D = np.zeros((self.E, self.m, self.qmax))
+        mats = {}
+        for e in range(self.E):
+            key = self.key_index[e]
+            q = self.q[e]
+            if self.m == 1 and q == 1:
+                D[e, 0, 0] = scal[key]
+                continue
+            if key not in mats:
+                G = rng.standard_normal((self.m, q))
+                if self.u["class"] == "unit_interval":
+                    G = np.abs(G)
+                mats[key] = G / np.linalg.norm(G, 2)
+            D[e, :, :q] = scal[key] * mats[key]
+        if len(self._cache) > 4096:
+            self._cache.clear()
+        self._cache[k] = D
+        return D
+
+    def key(self, t: float) -> int:
+        """Index of the piece of Delta(t) in force at t (0 for time-invariant models)."""
+        if self.u["model"] != "random":
+            return 0
+        return int(np.floor(t / self.hold + 1e-12))
+
+    def at(self, t: float) -> np.ndarray:
+        """Delta_e(t) for every edge e, shape (E, m, qmax) (zero-padded columns)."""
+        model = self.u["model"]
+        if model == "random":
+            return self._draw(self.key(t))
+        if 0 not in self._cache:
+            scale = 1.0 if model == "nominal" else self.u["value"]
+            self._cache[0] = scale * self._eye()
+        return self._cache[0]
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        """Times in (t0, t1) where Delta(t) jumps."""
+        if self.u["model"] != "random":
+            return []
+        k0 = int(np.floor(t0 / self.hold + 1e-12)) + 1
+        out = []
+        k = k0
+        while k * self.hold < t1 - 1e-12:
+            if k * self.hold > t0 + 1e-12:
+                out.append(k * self.hold)
+            k += 1
+        return out
+
+
+def consensus_error(x_i: np.ndarray, neighbours: list[np.ndarray], pinned: bool,
+                    x_leader: np.ndarray | None) -> np.ndarray:
+    """sum_{j in S^c_i} (x_j - x_i) + g_i (x_0 - x_i), the bracket of eq. (controller)."""
+    z = np.zeros_like(x_i, dtype=float)
+    for xj in neighbours:
+        z = z + (xj - x_i)
+    if pinned:
+        z = z + (x_leader - x_i)
+    return z
+
+
+def consensus_control(K_i: np.ndarray, x_i: np.ndarray, neighbours: list[np.ndarray],
+                      pinned: bool, x_leader: np.ndarray | None) -> np.ndarray:
+    """u_i = -K_i(rho) {sum_{j in S^c_i}(x_j - x_i) + g_i (x_0 - x_i)}  (eq. controller)."""
+    return -K_i @ consensus_error(x_i, neighbours, pinned, x_leader)
+
+
+class CoupledPlant:
+    """x_i' = A(rho(t)) x_i + B1 u_i + B2 sum_{j in N^phi_i} Delta_ij(t) C_ij (x_j - x_i).
+
+    eq. (all agents dymamic) for i = 0..N with u_0 = 0 (the leader is uncontrolled,
+    eq. leader dymamic).  States are arrays of shape (N+1, n), inputs (N+1, p).
+    """
+
+    def __init__(self, sc: Scenario, delta: DeltaSchedule | None = None) -> None:
+        self.sc = sc
+        self.delta = delta or DeltaSchedule(sc)
+        self.src = np.array([e.src for e in sc.coupling], dtype=int)
+        self.dst = np.array([e.dst for e in sc.coupling], dtype=int)
+        qmax = self.delta.qmax
+        self.C = np.zeros((len(sc.coupling), qmax, sc.n))
+        for k, e in enumerate(sc.coupling):
+            self.C[k, : e.C.shape[0]] = e.C
+        self.Qe = sc.Q
+        self._G: np.ndarray | None = None
+        self._G_key: int | None = None
+
+    def coupling_matrix(self, t: float) -> np.ndarray:
+        """The linear map X -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
+
+        Built once per piece of Delta(t) (cached), so a step costs a few small mat-vecs.
+        """
+        key = self.delta.key(t)
+        if self._G_key == key and self._G is not None:
+            return self._G
+        sc = self.sc
+        N1, n = sc.N + 1, sc.n
+        G = np.zeros((N1 * n, N1 * n))
+        if self.src.size:
+            D = self.delta.at(t)
+            blocks = sc.B2 @ np.einsum("emq,eqn->emn", D, self.C)  # B2 Delta_ij C_ij, (E, n, n)
+            for e, (j, i) in enumerate(zip(self.src, self.dst)):
+                G[i * n:(i + 1) * n, j * n:(j + 1) * n] += blocks[e]
+                G[i * n:(i + 1) * n, i * n:(i + 1) * n] -= blocks[e]
+        self._G, self._G_key = G, key
+        return G
+
+    def coupling_force(self, t: float, X: np.ndarray) -> np.ndarray:
+        """sum_j Delta_ij C_ij (x_j - x_i) per agent, shape (N+1, m) (for inspection)."""
+        out = np.zeros((X.shape[0], self.sc.m))
+        if self.src.size == 0:
+            return out
+        D = self.delta.at(t)
+        rel = X[self.src] - X[self.dst]                       # x_j - x_i per edge
+        f = np.einsum("emq,eqn,en->em", D, self.C, rel)       # Delta_ij C_ij (x_j - x_i)
+        np.add.at(out, self.dst, f)
+        return out
+
+    def rhs(self, t: float, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """State derivative at time t with inputs U (row 0, the leader's, is ignored)."""
+        sc = self.sc
+        A = sc.A(float(sc.rho.value(t)))
+        BU = U @ sc.B1.T
+        BU[0] = 0.0  # u_0 = 0: the leader is not controlled
+        G = self.coupling_matrix(t)
+        return X @ A.T + BU + (G @ X.ravel()).reshape(X.shape)
+
+    def running_cost(self, X: np.ndarray, U: np.ndarray) -> float:
+        """sum_i (e_i' Q e_i + u_i' R u_i), the integrand of eq. (cost function)."""
+        E = X[0][None, :] - X[1:]
+        return float(np.einsum("in,nm,im->", E, self.Qe, E)
+                     + np.einsum("ip,pq,iq->", U[1:], self.sc.R, U[1:]))
+
+    def step(self, t: float, X: np.ndarray, U: np.ndarray, h: float) -> tuple[np.ndarray, float]:
+        """Integrate [t, t+h] with U held (zero-order hold): classical RK4, split at Delta jumps.
+
+        Returns the state at t+h and the cost accumulated over the step (the e'Qe part
+        integrated with the state, the u'Ru part exact for the held input).
+        """
+        cuts = [t, *self.delta.breakpoints(t, t + h), t + h]
+        uRu = float(np.einsum("ip,pq,iq->", U[1:], self.sc.R, U[1:]))
+        dJ = 0.0
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            dt = b - a
+            X, dq = self._rk4(a, X, U, dt)
+            dJ += dq + uRu * dt
+        return X, dJ
+
+    def _rk4(self, t: float, X: np.ndarray, U: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
+        def f(tt, XX):
+            E = XX[0][None, :] - XX[1:]
+            return self.rhs(tt, XX, U), float(np.einsum("in,nm,im->", E, self.Qe, E))
+
+        k1, c1 = f(t, X)
+        k2, c2 = f(t + dt / 2, X + dt / 2 * k1)
+        k3, c3 = f(t + dt / 2, X + dt / 2 * k2)
+        k4, c4 = f(t + dt, X + dt * k3)
+        return X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4)

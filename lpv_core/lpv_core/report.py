@@ -1,0 +1,166 @@
+"""Synthesis and simulation reports: ``report.json``, ``report.md``, ``simulation.json``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["clean", "synthesis_report", "write_json", "report_markdown"]
+
+DECISIONS = [
+    ("errata 1", "Case 2 signs", "every case uses Case 1's minus signs; verified: Schur "
+     "complement of Pi_i equals the ARI for all four cases (tests/test_lmi.py)"),
+    ("errata 2", "variables", "Y and the reciprocals 1/nu_ij, 1/mu_ij, 1/pi_i, 1/nu_i0, 1/mu_0i; "
+     "leader terms sum_k 1/mu_0k in every Z_i; factor N kept in -1/(N mu_0i)"),
+    ("errata 3", "strictness", "Pi_i <= -margin I, Y >= margin I; every point re-verified in "
+     "float64 (max eig of Pi_i and of the ARI)"),
+    ("errata 4", "objective", "minimise lambda_hat/sigma^2 sum_i e_i(0)' Y^-1 e_i(0) via a Schur "
+     "epigraph (default), or plain feasibility"),
+    ("errata 5", "varrho", "reported with and without dgamma/drho = -1/(bar rho_s - underline "
+     "rho_{s+1}); only the corrected one backs a guarantee"),
+    ("errata 6", "Y in the bound", "Y_{rho(0)} (eq. cost function TH2)"),
+    ("errata 7", "corners", "centred fraction corner_fraction (default 0.9) of the overlap of "
+     "U_s and U_{s+1} between rho_s and rho_{s+1}"),
+    ("errata 8", "beta_s",
+     "max ||A(rho) - A(rho_s)|| over the full spacing [rho_{s-1}, rho_{s+1}]"),
+    ("errata 9", "switching", "nearest design point, switch at midpoints, upper gain at the "
+     "midpoint"),
+    ("errata 10", "example graph", "communication chain 1 -> 2 -> ... -> 20, pinned 1, 8, 12, 15"),
+    ("errata 11", "uncertainty", "classes unit_interval ([0,1], default) and unit_ball ([-1,1])"),
+    ("errata 12", "horizon", "J over [0, horizon] (12 s in the example)"),
+]
+
+
+def clean(obj: Any) -> Any:
+    """JSON-safe copy: numpy to Python, NaN/inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return clean(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    """Write ``data`` as indented, strict JSON."""
+    Path(path).write_text(json.dumps(clean(data), indent=2, allow_nan=False) + "\n")
+
+
+def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
+    """The report.json mapping (keys named by issue 'Synthesis core' are a contract)."""
+    sc, gd, cert = design.scenario, design.graphs, design.certificate
+    grid, _, err = design.tables("interpolated")
+    sgrid, _, _ = design.tables("switching")
+    return {
+        "scenario": sc.name, "scenario_hash": sc.content_hash(), "source": sc.source,
+        "N": sc.N, "n": sc.n, "p": sc.p,
+        "sigma": gd.sigma, "lambda_hat": gd.lambda_hat, "zeta": gd.zeta,
+        "theta": gd.vartheta[1:].tolist(),
+        "cases": {str(i): gd.case(i) for i in range(1, sc.N + 1)},
+        "gamma": list(sc.gamma),
+        "design_points": design.points,
+        "beta": design.beta,
+        "U": [list(u) for u in design.U],
+        "corners": [list(c) for c in design.corners],
+        "corner_fraction": sc.design["corner_fraction"],
+        "switch_points": sorted(set(sgrid[1:-1].tolist())),
+        "objective": sc.design["objective"], "margin": sc.design["margin"], "backend": backend,
+        "lmi": [s.to_report() for s in design.solutions],
+        "eta": cert["eta"], "varrho": cert["varrho"],
+        "varrho_paper_formula": cert["varrho_paper_formula"],
+        "varrho_windows": cert["windows"],
+        "sup_rho_dot": cert["sup_rho_dot"], "rho_dot_limit": cert["rho_dot_limit"],
+        "q": cert["q"], "q_paper_formula": cert["q_paper_formula"],
+        "rho_dot_max": cert["rho_dot_max"],
+        "rho_dot_max_paper_formula": cert["rho_dot_max_paper_formula"],
+        "guaranteed": cert["guaranteed"], "guarantee_refused_because": cert["reason"] or None,
+        "bound": cert["bound"], "bound_paper_formula": cert["bound_paper_formula"],
+        "rho0": cert["rho0"], "bound_thm1_at_rho0": cert["bound_thm1_at_rho0"],
+        "upsilon_max_eig": cert["upsilon_max_eig"], "upsilon_worst": cert["upsilon_worst"],
+        "upsilon_points": cert["upsilon_points"],
+        "table_points": int(grid.size), "table_rel_error": err,
+        "solve_seconds": solve_seconds,
+        "timings": design.timings,
+        "decisions": [{"ref": r, "topic": t, "decision": d} for r, t, d in DECISIONS],
+    }
+
+
+def _f(v: Any, fmt: str = ".6g") -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else "n/a"
+    return format(v, fmt)
+
+
+def report_markdown(rep: dict) -> str:
+    """A readable summary of report.json."""
+    lines = [
+        f"# Synthesis report: {rep['scenario']}",
+        "",
+        f"Scenario hash `{rep['scenario_hash'][:16]}...`, N = {rep['N']} followers, "
+        f"n = {rep['n']}, p = {rep['p']}, Gamma = {rep['gamma']}.",
+        "",
+        "## Topology (eq. sigma.lambdahat)",
+        f"- sigma = {_f(rep['sigma'])}, lambda_hat = {_f(rep['lambda_hat'])}",
+        f"- vartheta = {', '.join(_f(t, '.4g') for t in rep['theta'])}",
+        "",
+        "## Theorem 1 at the design points",
+        "",
+        "| rho_s | beta_s | U_s | status | max eig Pi | max eig ARI | Thm 1 bound | solve [s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p, b, u in zip(rep["lmi"], rep["beta"], rep["U"]):
+        lines.append(f"| {p['rho']:+.4f} | {b:.4f} | [{u[0]:+.4f}, {u[1]:+.4f}] | {p['status']} "
+                     f"| {p['max_eig_pi']:.3e} | {p['max_eig_ari']:.3e} | "
+                     f"{_f(p['bound_thm1'], '.4f')}"
+                     f" | {p['timings']['solve']:.3f} |")
+    lines += [
+        "",
+        "## Interpolation (Lemma 1) and the switching baseline",
+        f"- corners (underline rho_(s+1), bar rho_s): "
+        f"{', '.join(f'[{a:+.4f}, {b:+.4f}]' for a, b in rep['corners'])}",
+        "- switching points (nearest design point): "
+        + ", ".join(f"{r:+.4f}" for r in rep["switch_points"]),
+        f"- reduced LMIs Upsilon_i on {rep['upsilon_points']} rho points with the interpolated "
+        f"variables: max eig = {rep['upsilon_max_eig']:.3e} (must be < 0)",
+        f"- gain table: {rep['table_points']} points, max relative interpolation error "
+        f"{rep['table_rel_error']:.2e}",
+        "",
+        "## Theorem 2",
+        "",
+        "| quantity | corrected (d gamma / d rho included) | paper's formula (errata 5) |",
+        "|---|---|---|",
+        f"| eta | {_f(rep['eta'], '.5g')} | {_f(rep['eta'], '.5g')} |",
+        f"| varrho | {_f(rep['varrho'], '.5g')} | {_f(rep['varrho_paper_formula'], '.5g')} |",
+        f"| q | {_f(rep['q'], '.5g')} | {_f(rep['q_paper_formula'], '.5g')} |",
+        f"| admissible sup abs(rho_dot) | {_f(rep['rho_dot_max'], '.5g')} | "
+        f"{_f(rep['rho_dot_max_paper_formula'], '.5g')} |",
+        f"| bound (Y at rho(0) = {rep['rho0']:+.4g}) | {_f(rep['bound'], '.6g')} | "
+        f"{_f(rep['bound_paper_formula'], '.6g')} |",
+        "",
+        f"sup abs(rho_dot) of the scenario: {_f(rep['sup_rho_dot'], '.5g')}. " + (
+            "Guarantee holds." if rep["guaranteed"] else
+            f"**No guarantee claimed**: {rep['guarantee_refused_because']}."),
+        "",
+        f"Design wall time (build, compile, solve, verify every point): "
+        f"{rep['solve_seconds']:.3f} s; Clarabel's own solve time "
+        f"{rep['timings']['solve']:.3f} s.",
+        "",
+        "## Decisions where the paper is silent or wrong",
+        "",
+    ]
+    lines += [f"- **{d['ref']}** ({d['topic']}): {d['decision']}" for d in rep["decisions"]]
+    return "\n".join(lines) + "\n"

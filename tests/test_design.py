@@ -1,0 +1,166 @@
+"""Design grid, Lemma 1 interpolation, Theorem 2 certificate and gain tables (paper example)."""
+
+import numpy as np
+import pytest
+
+from lpv_core.design import synthesize
+from lpv_core.gains import GainTable
+from lpv_core.model import DeltaSchedule
+from lpv_core.scenario import load_scenario
+from lpv_core.schedule import table_eval
+from lpv_core.simulate import simulate_continuous, simulate_sampled, summary, tables_of
+
+
+@pytest.fixture(scope="module")
+def design():
+    return synthesize(load_scenario("paper_example"))
+
+
+def test_beta_covers_full_spacing(design):
+    # eq. (designpoints) with beta_s over [rho_{s-1}, rho_{s+1}] (errata 8)
+    sc = design.scenario
+    for s, (r, b) in enumerate(zip(design.points, design.beta)):
+        nb = [design.points[k] for k in (s - 1, s + 1) if 0 <= k < len(design.points)]
+        for r2 in nb:
+            dA = sc.A(r2) - sc.A(r)
+            assert np.linalg.eigvalsh(dA.T @ dA).max() <= b ** 2 * (1 + 1e-9)
+        lo, hi = design.U[s]
+        assert lo <= min(nb + [r]) + 1e-9 and hi >= max(nb + [r]) - 1e-9
+
+
+def test_corner_ordering(design):
+    # rho_s < underline rho_{s+1} < bar rho_s < rho_{s+1}
+    for s, (under, bar) in enumerate(design.corners):
+        assert design.points[s] < under < bar < design.points[s + 1]
+
+
+def test_every_point_verified(design):
+    for sol in design.solutions:
+        assert sol.status == "optimal"
+        assert sol.max_eig_pi < 0 and sol.max_eig_ari < 0
+        assert sol.schur_mismatch < 1e-8
+
+
+def test_interpolated_schedule_satisfies_reduced_lmis(design):
+    # Lemma 1: Upsilon_i(rho, x_rho) < 0 at A(rho) for all rho in Gamma
+    assert design.certificate["upsilon_max_eig"] < 0
+
+
+def test_K_continuous_across_corners_switching_not(design):
+    eps = 1e-7
+    for under, bar in design.corners:
+        for c in (under, bar):
+            for i in (1, 20):
+                jump = np.abs(design.K(i, c + eps) - design.K(i, c - eps)).max()
+                assert jump < 1e-4 * np.abs(design.K(i, c)).max()
+    sw = sorted(set(design.tables("switching")[0][1:-1]))
+    for r in sw:
+        jump = np.abs(design.K(1, r + eps, "switching") - design.K(1, r - eps, "switching")).max()
+        assert jump > 1e-3 * np.abs(design.K(1, r, "switching")).max()
+
+
+def test_gain_formula(design):
+    # eq. (final gain): K_i = -(vartheta_i sigma)^-1 R^-1 B1' Y_rho^-1
+    sc, gd = design.scenario, design.graphs
+    for rho in (-1.0, -0.5, 0.0, 0.61, 1.0):
+        Y = design.Y(rho)
+        for i in (1, 7, 20):
+            K = -np.linalg.inv(sc.R) @ sc.B1.T @ np.linalg.inv(Y) / (gd.vartheta[i] * gd.sigma)
+            assert np.allclose(design.K(i, rho), K, rtol=1e-12)
+
+
+def test_varrho_matches_finite_differences(design):
+    # corrected varrho includes d gamma / d rho (errata 5): compare with numerical d Y^-1/d rho
+    cert = design.certificate
+    best = 0.0
+    for under, bar in design.corners:
+        for r in np.linspace(under + 1e-4, bar - 1e-4, 301):
+            h = 1e-6
+            D = (np.linalg.inv(design.Y(r + h)) - np.linalg.inv(design.Y(r - h))) / (2 * h)
+            best = max(best, np.linalg.norm(D, 2))
+    assert best == pytest.approx(cert["varrho"], rel=1e-3)
+    assert cert["varrho"] > cert["varrho_paper_formula"]
+
+
+def test_eta_is_a_minimum(design):
+    sc, data = design.scenario, design.lmi
+    BRB = sc.B1 @ data.Rinv @ sc.B1.T
+    vals = []
+    for r in np.linspace(*sc.gamma, 801):
+        Yi = np.linalg.inv(design.Y(r))
+        vals.append(np.linalg.eigvalsh(Yi @ BRB @ Yi + data.Qbar).min())
+    assert design.certificate["eta"] <= min(vals) + 1e-12
+    assert design.certificate["eta"] >= min(vals) * (1 - 1e-3)
+
+
+def test_guarantee_refused_when_q_not_below_one(design):
+    from lpv_core.design import theorem2_certificate
+
+    sc = design.scenario
+    saved = sc.rho
+    try:
+        from lpv_core.scenario import RhoSignal
+        fast = design.certificate["rho_dot_limit"] * 1.5
+        sc.rho = RhoSignal("cos", {"amplitude": 1.0, "omega": fast, "phase": 0.0, "offset": 0.0})
+        cert = theorem2_certificate(design)
+        assert not cert["guaranteed"] and cert["bound"] is None
+        assert cert["q"] >= 1 and "q" in cert["reason"]
+    finally:
+        sc.rho = saved
+
+
+def test_gain_table_error_and_breakpoints(design):
+    grid, values, err = design.tables("interpolated")
+    assert err <= 1e-4
+    for r in design.points + [c for pair in design.corners for c in pair]:
+        assert np.min(np.abs(grid - r)) < 1e-14
+    # independent check at random points
+    rng = np.random.default_rng(0)
+    for r in rng.uniform(-1, 1, 200):
+        exact = design.K_base(r).ravel()
+        assert np.abs(table_eval(grid, values, r) - exact).max() <= 1e-4 * np.abs(exact).max()
+
+
+def test_switching_table_encodes_jumps_exactly(design):
+    grid, values, _ = design.tables("switching")
+    tab = GainTable(grid, values, 1, 2)
+    for r in np.linspace(-1, 1, 101):
+        assert np.allclose(tab.K(r), design.K_base(r, "switching"), rtol=1e-13)
+
+
+def test_sampled_reference_converges_to_continuous(design):
+    tabs, nb, pn = tables_of(design)
+    cont = simulate_continuous(design, horizon=3.0)
+    samp = simulate_sampled(design.scenario, tabs, nb, pn, period=0.002, horizon=3.0)
+    assert abs(samp.J - cont.J) / cont.J < 5e-3
+
+
+def test_random_draw_below_bound(design):
+    bound = design.certificate["bound"]
+    assert design.certificate["guaranteed"] and bound is not None
+    for seed in (3, 11):
+        res = simulate_continuous(design, delta=DeltaSchedule(design.scenario, "random", seed))
+        s = summary(res)
+        assert 0 < s["J"] <= bound
+        assert s["final_error_norm"] < 0.05 * np.linalg.norm(design.scenario.initial_errors())
+
+
+def test_delta_draws_respect_norm_bound(design):
+    for uclass in ("unit_interval", "unit_ball"):
+        sc = design.scenario
+        saved = sc.uncertainty["class"]
+        sc.uncertainty["class"] = uclass
+        try:
+            d = DeltaSchedule(sc, "random", 5)
+            for t in np.linspace(0, 12, 40):
+                D = d.at(t)
+                assert np.all(np.linalg.norm(D, 2, axis=(1, 2)) <= 1 + 1e-12)
+                if uclass == "unit_interval":
+                    assert D.min() >= 0
+            # symmetric per spring: both directions share one Delta
+            groups = {}
+            for e, edge in enumerate(sc.coupling):
+                groups.setdefault(edge.group, []).append(d.at(1.0)[e])
+            assert all(np.allclose(v[0], v[-1]) for v in groups.values())
+        finally:
+            sc.uncertainty["class"] = saved

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# One-time (idempotent) set-up: a project venv at .venv with the pinned core dependencies
+# and lpv_core installed in editable mode. A second run only checks a stamp and returns.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+py="${PYTHON:-python3}"
+
+if [ ! -x "$venv/bin/python" ]; then
+  echo "[setup] creating venv $venv"
+  "$py" -m venv "$venv"
+fi
+stamp="$venv/.lpv-core-stamp"
+want="$(cat "$root/requirements/core.txt" "$root/lpv_core/setup.py" | sha256sum | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "[setup] installing pinned core dependencies (requirements/core.txt)"
+  "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements/core.txt"
+  echo "[setup] installing lpv_core (editable)"
+  "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$root/lpv_core"
+  echo "$want" > "$stamp"
+else
+  echo "[setup] core venv up to date"
+fi

@@ -7,8 +7,11 @@ holding everything the gain server, the simulator and the reports need.
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +31,7 @@ from .schedule import (
     switch_points,
     table_eval,
 )
-from .solver import PointSolution, initial_error_gram, solve_point
+from .solver import PointSolution, _template, initial_error_gram, solve_point
 
 __all__ = ["Design", "synthesize", "theorem2_certificate"]
 
@@ -117,7 +120,7 @@ def _progress_noop(msg: str) -> None:
 
 def synthesize(sc: Scenario, backend: str = "clarabel",
                progress: Callable[[str], None] = _progress_noop,
-               certify: bool = True) -> Design:
+               certify: bool = True, workers: int | None = None) -> Design:
     """Run the offline design of Section 3 for a scenario.
 
     Steps: graphs and Assumption 1; design points and beta_s (eq. designpoints); U_s;
@@ -156,26 +159,43 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
     W = initial_error_gram(sc.initial_errors()) if des["objective"] == "bound" else None
     if W is not None and not np.any(W):
         W = None
+    if backend == "clarabel":
+        progress(f"compiling the SDP of Theorem 1 once for all {len(points)} design points "
+                 f"(N = {sc.N}, {data.layout.size} multipliers)")
+        tpl = _template(data, W, des["margin"], [sc.A(r) for r in points])
+        t_template = tpl.__dict__.pop("build_seconds", 0.0)  # counted once, here
+    else:
+        t_template = 0.0
+    # the design points are independent SDPs: solve them two at a time, in forked worker
+    # processes for large problems (Clarabel's set-up holds the GIL), threads otherwise
+    workers = max(1, min(len(points), os.cpu_count() or 1, 2 if workers is None else workers))
     sols = []
-    for s, (r, b) in enumerate(zip(points, beta)):
-        progress(f"[{s + 1}/{len(points)}] LMIs of Theorem 1 at rho = {r:+.4f} "
-                 f"(beta = {b:.4f}, N = {sc.N})")
-        try:
-            sol = solve_point(data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
-                              margin=des["margin"], backend=backend)
-        except InfeasibleError as exc:
-            raise InfeasibleError(f"{sc.source}: {exc}", exc.rho, exc.node,
-                                  exc.beta_feasible) from None
-        progress(f"      {sol.status}: max eig Pi = {sol.max_eig_pi:.3e}, "
-                 f"Thm 1 bound = {sol.bound_thm1:.4f}, solve {sol.timings['solve']:.3f} s")
-        sols.append(sol)
+    big = data.layout.size > 2000 and workers > 1 and "fork" in mp.get_all_start_methods()
+    pool_cls = ProcessPoolExecutor if big else ThreadPoolExecutor
+    kwargs = {"mp_context": mp.get_context("fork")} if big else {}
+    with pool_cls(max_workers=workers, **kwargs) as pool:
+        futures = [pool.submit(solve_point, data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
+                               margin=des["margin"], backend=backend)
+                   for r, b in zip(points, beta)]
+        for s, (fut, r, b) in enumerate(zip(futures, points, beta)):
+            try:
+                sol = fut.result()
+            except InfeasibleError as exc:
+                for f in futures:
+                    f.cancel()
+                raise InfeasibleError(f"{sc.source}: {exc}", exc.rho, exc.node,
+                                      exc.beta_feasible) from None
+            progress(f"[{s + 1}/{len(points)}] rho = {r:+.4f} (beta = {b:.4f}): {sol.status}, "
+                     f"max eig Pi = {sol.max_eig_pi:.3e}, Thm 1 bound = {sol.bound_thm1:.4f}, "
+                     f"solve {sol.timings['solve']:.3f} s")
+            sols.append(sol)
     interp = Interpolation(points, corners, [s_.x for s_ in sols])
     t_design = time.perf_counter() - t0
     d = Design(scenario=sc, graphs=gd, lmi=data, points=list(points), beta=beta, U=U,
                corners=corners, solutions=sols, interp=interp)
     d.timings = {
         "design_seconds": t_design,
-        "build": sum(s_.timings["build"] for s_ in sols),
+        "build": t_template + sum(s_.timings["build"] for s_ in sols),
         "compile": sum(s_.timings["compile"] for s_ in sols),
         "solve": sum(s_.timings["solve"] for s_ in sols),
         "verify": sum(s_.timings["verify"] for s_ in sols),

@@ -134,7 +134,13 @@ def topology_constants(L: np.ndarray) -> tuple[np.ndarray, float, float, float]:
     Zm = T @ L @ L.T @ T
     zeta = float(np.linalg.eigvalsh(0.5 * (Zm + Zm.T)).min())
     if sigma <= 0:
-        raise GraphError(f"sigma = {sigma:.3g} is not positive; Assumption 1 must be violated")
+        # The paper (citing Zhang 2012) claims Theta^-1 L + L' Theta^-1 > 0 under
+        # Assumption 1; it fails for e.g. the star 1 -> k, k = 2..N, N >= 9, pinned at 1.
+        # Theorem 1 needs sigma > 0, so such a graph is refused, naming the real reason.
+        raise GraphError(
+            f"sigma = {sigma:.3g} is not positive: Theta^-1 (L0c + G) + (L0c + G)' Theta^-1 "
+            "is not positive definite for this communication graph, so Theorem 1 does not "
+            "apply (pin more nodes or add communication edges)")
     return vartheta, sigma, lambda_hat, zeta
 
 

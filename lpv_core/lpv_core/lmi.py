@@ -135,6 +135,35 @@ class LMIData:
         return LMIData(gd=gd, layout=VarLayout.build(gd, B1.shape[0]), B1=B1, B2=B2,
                        Rinv=np.linalg.inv(R), Qbar_half=sym_sqrt(Qbar), Qbar=Qbar)
 
+    def node(self, i: int) -> dict:
+        """Static pieces of Pi_i (cached): Chat_i, Cbar_i and the row counts of their blocks."""
+        cache = self.__dict__.setdefault("_nodes", {})
+        if i not in cache:
+            gd = self.gd
+            n = self.layout.n
+            S, O = gd.S_phi[i], gd.out_phi[i]
+            cache[i] = {
+                "Chat": np.vstack([gd.C[(i, j)] for j in S]) if S else np.zeros((0, n)),
+                "qhat": [gd.C[(i, j)].shape[0] for j in S],
+                "Cbar": np.vstack([gd.C[(r, i)] for r in O]) if O else np.zeros((0, n)),
+                "qbar": [gd.C[(r, i)].shape[0] for r in O],
+            }
+        return cache[i]
+
+    @property
+    def B2B2(self) -> np.ndarray:
+        """B2 B2' (cached)."""
+        if "_B2B2" not in self.__dict__:
+            self.__dict__["_B2B2"] = self.B2 @ self.B2.T
+        return self.__dict__["_B2B2"]
+
+    @property
+    def BRB(self) -> np.ndarray:
+        """B1 R^-1 B1' (cached)."""
+        if "_BRB" not in self.__dict__:
+            self.__dict__["_BRB"] = self.B1 @ self.Rinv @ self.B1.T
+        return self.__dict__["_BRB"]
+
     def block_sizes(self, i: int, reduced: bool = False) -> list[int]:
         """Sizes of the diagonal blocks of Pi_i (or Upsilon_i when ``reduced``)."""
         gd, n = self.gd, self.layout.n
@@ -177,27 +206,25 @@ def pi_matrix(data: LMIData, i: int, x: np.ndarray, A: np.ndarray, beta: float,
     gd, L = data.gd, data.layout
     n = L.n
     Y = L.Y(x)
-    B2B2 = data.B2 @ data.B2.T
+    nd = data.node(i)
     # Z_i, eq. (Z_i.d_i=1) / (Z_i.d_i=0): the d_i term 1/nu_i0 only when d_i = 1
     mult = sum(x[L.a[(i, j)]] + x[L.b[(i, j)]] for j in gd.S_phi[i])
     if gd.d[i]:
         mult += x[L.a0[i]]
     mult += sum(x[k] for k in L.b0.values())  # sum_{k: dbar_k = 1} 1/mu_0k couples all i
-    Z = A @ Y + Y @ A.T - data.B1 @ data.Rinv @ data.B1.T + mult * B2B2
+    Z = A @ Y + Y @ A.T - data.BRB + mult * data.B2B2
     if not reduced:
         Z = Z + x[L.c[i]] * beta ** 2 * np.eye(n)
     cols = [Y @ data.Qbar_half]                          # Y Qbar^{1/2}
     diags = [-np.eye(n)]                                 # -I
     if gd.S_phi[i]:
-        Chat = np.vstack([gd.C[(i, j)] for j in gd.S_phi[i]])
-        cols.append(Y @ Chat.T)                          # Y Chat_i'
-        diags.append(-np.diag(np.concatenate(            # -Phi_i, Phi_i = diag(1/nu_ij I)
-            [np.full(gd.C[(i, j)].shape[0], x[L.a[(i, j)]]) for j in gd.S_phi[i]])))
+        cols.append(Y @ nd["Chat"].T)                    # Y Chat_i'
+        diags.append(-np.diag(np.repeat(                 # -Phi_i, Phi_i = diag(1/nu_ij I)
+            [x[L.a[(i, j)]] for j in gd.S_phi[i]], nd["qhat"])))
     if gd.out_phi[i]:
-        Cbar = np.vstack([gd.C[(r, i)] for r in gd.out_phi[i]])
-        cols.append(Y @ Cbar.T)                          # Y Cbar_i'
-        diags.append(-np.diag(np.concatenate(            # -Omega_i, Omega_i = diag(1/mu_ri I)
-            [np.full(gd.C[(r, i)].shape[0], x[L.b[(r, i)]]) for r in gd.out_phi[i]])))
+        cols.append(Y @ nd["Cbar"].T)                    # Y Cbar_i'
+        diags.append(-np.diag(np.repeat(                 # -Omega_i, Omega_i = diag(1/mu_ri I)
+            [x[L.b[(r, i)]] for r in gd.out_phi[i]], nd["qbar"])))
     if not reduced:
         cols.append(Y.copy())                            # Y
         diags.append(-x[L.c[i]] * np.eye(n))             # -Lambda_i = -(1/pi_i) I

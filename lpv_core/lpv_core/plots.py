@@ -52,7 +52,7 @@ WIDTH = 9.0               # inches
 PANEL_HEIGHT = 2.7        # inches per stacked panel
 LEGEND_MAX_AGENTS = 5     # up to this many followers get legend entries, else a colorbar
 _CMAP = "viridis"
-_CMAP_RANGE = (0.0, 0.9)  # avoid the pale yellow end of viridis
+_CMAP_RANGE = (0.0, 0.88)  # avoid the pale yellow end of viridis
 LEADER_STYLE = {"color": "black", "lw": 2.6, "zorder": 5}
 FOLLOWER_LW = 1.1
 
@@ -103,7 +103,7 @@ def _agent_key(fig: Figure, axes: Sequence[Axes], N: int, leader: bool,
                extra: Sequence[Line2D] = ()) -> None:
     """Identify the curves: a legend for few followers, a discrete colorbar for many.
 
-    The legend (leader, followers if few, ``extra`` handles) goes above the axes; with more
+    The legend (leader, followers if few, ``extra`` handles) goes below the axes; with more
     than :data:`LEGEND_MAX_AGENTS` followers a colorbar "follower i" is added on the right.
     """
     handles: list[Line2D] = []
@@ -125,9 +125,17 @@ def _agent_key(fig: Figure, axes: Sequence[Axes], N: int, leader: bool,
                           aspect=40)
         cb.set_label("follower i")
     handles += list(extra)
-    if handles:
-        fig.legend(handles=handles, loc="outside upper center",
-                   ncols=min(len(handles), 6), frameon=False, fontsize="small")
+    _bottom_legend(fig, handles)
+
+
+def _bottom_legend(fig: Figure, handles: Sequence[Line2D]) -> None:
+    """A frameless legend below the axes (the suptitle keeps the top)."""
+    if not handles:
+        return
+    longest = max(len(h.get_label()) for h in handles)
+    ncols = min(len(handles), max(1, int(105 // (longest + 6))), 6)
+    fig.legend(handles=list(handles), loc="outside lower center", ncols=ncols,
+               frameon=False, fontsize="small")
 
 
 def _plot_followers(ax: Axes, t: np.ndarray, Y: np.ndarray, steps: bool = False,
@@ -184,12 +192,16 @@ def _run_label(res: SimResult) -> str:
     """Short description of a run, e.g. 'interpolated gains, continuous time'."""
     if res.kind == "open_loop" or res.mode == "none":
         return "without control (open loop)"
-    gains = {"interpolated": "interpolated (continuous) gains",
+    gains = {"interpolated": "continuous (interpolated) gains",
              "switching": "switching gains"}.get(res.mode, f"{res.mode} gains")
     if res.kind == "sampled":
         h = f", sampled h = {res.period:g} s" if res.period else ", sampled"
         return gains + h
     return gains
+
+
+def _cap(s: str) -> str:
+    return s[:1].upper() + s[1:]
 
 
 def _j_text(J: float) -> str:
@@ -198,27 +210,111 @@ def _j_text(J: float) -> str:
     return "J = inf (diverged)" if math.isinf(J) else f"J = {J:.4g}"
 
 
-def _plot_controls(ax: Axes, res: SimResult, title: str) -> None:
+def _draw_controls(ax: Axes, res: SimResult) -> None:
     """Follower controls u_i (all input channels, distinguished by line style)."""
     p = res.U.shape[2]
     styles = ["-", "--", ":", "-."]
     for ch in range(p):
         _plot_followers(ax, res.t, res.U[:, 1:, ch], steps=res.kind == "sampled",
                         ls=styles[ch % len(styles)])
+
+
+def _control_series(res: SimResult) -> np.ndarray:
+    return res.U[:, 1:, :].reshape(len(res.t), -1)
+
+
+def _plot_controls(ax: Axes, res: SimResult, title: str) -> None:
+    _draw_controls(ax, res)
     j = _j_text(res.J)
-    ax.set_title(f"{title}{': ' + j if j else ''}", fontsize="medium")
-    ax.set_ylabel(_control_label(res.X.shape[2], p))
+    ax.set_title(f"{title}{', ' + j if j else ''}", fontsize="medium")
+    ax.set_ylabel(_control_label(res.X.shape[2], res.U.shape[2]))
     _finish_axes(ax, res.t, zero_line=True)
+
+
+def _draw_accelerations(ax: Axes, res: SimResult) -> None:
+    c = _accel_comp(res.X.shape[2])
+    _plot_followers(ax, res.t, res.dX[:, 1:, c])
+    ax.plot(res.t, res.dX[:, 0, c], **LEADER_STYLE)
+
+
+def _accel_series(res: SimResult) -> np.ndarray:
+    return res.dX[:, :, _accel_comp(res.X.shape[2])]
 
 
 def _plot_accelerations(ax: Axes, res: SimResult, title: str) -> None:
     """Accelerations (derivative of the velocity component) of the leader and followers."""
-    c = _accel_comp(res.X.shape[2])
-    _plot_followers(ax, res.t, res.dX[:, 1:, c])
-    ax.plot(res.t, res.dX[:, 0, c], **LEADER_STYLE)
+    _draw_accelerations(ax, res)
     ax.set_title(title, fontsize="medium")
     ax.set_ylabel(_accel_label(res.X.shape[2]))
     _finish_axes(ax, res.t, zero_line=True)
+
+
+# inset candidates (axes fraction: x0, y0, width, height); upper right first
+_INSET_BOXES = ((0.42, 0.43, 0.56, 0.44), (0.42, 0.07, 0.56, 0.44),
+                (0.42, 0.56, 0.56, 0.32), (0.42, 0.07, 0.56, 0.32))
+_INSET_MARGIN = (0.07, 0.09)  # room for the inset's tick labels (left, bottom)
+
+
+def _settle_time(t: np.ndarray, Y: np.ndarray, frac: float) -> float | None:
+    """First time after which every |Y| stays below ``frac`` of the overall peak."""
+    a = np.abs(np.where(np.isfinite(Y), Y, 0.0)).max(axis=1)
+    peak = float(a.max()) if a.size else 0.0
+    if peak <= 0.0:
+        return None
+    later_max = np.maximum.accumulate(a[::-1])[::-1]
+    ok = np.nonzero(later_max <= frac * peak)[0]
+    return float(t[ok[0]]) if ok.size else None
+
+
+def _add_zoom_insets(axes: Sequence[Axes], runs: Sequence[SimResult], draw, series,
+                     frac: float = 0.15) -> None:
+    """Zoom insets on the tails when an initial transient dominates the y-range.
+
+    For every axes/run pair, the tail after the (latest) settle time is redrawn in an inset
+    with common y-limits, placed in the upper or lower right where it hides no data; no
+    inset is added when the transient takes more than half the horizon or no place is free.
+    """
+    starts = []
+    for res in runs:
+        ts = _settle_time(res.t, series(res), frac)
+        span = float(res.t[-1] - res.t[0]) if len(res.t) > 1 else 0.0
+        if ts is None or span <= 0.0 or ts - res.t[0] > 0.5 * span or ts <= res.t[0]:
+            return
+        starts.append(ts)
+    t0 = max(starts)
+    tails = [series(r)[r.t >= t0] for r in runs]
+    lo = min(float(np.nanmin(y)) for y in tails)
+    hi = max(float(np.nanmax(y)) for y in tails)
+    pad = 0.1 * (hi - lo) if hi > lo else max(abs(hi), 1e-12) * 0.1
+    ylim = (lo - pad, hi + pad)
+    for ax, res in zip(axes, runs):
+        box = _free_box(ax, res.t, series(res))
+        if box is None:
+            continue
+        ins = ax.inset_axes(box)
+        draw(ins, res)
+        ins.set_xlim(t0, float(res.t[-1]))
+        ins.set_ylim(*ylim)
+        ins.axhline(0.0, color="0.5", lw=0.8, zorder=0)
+        ins.grid(True, alpha=0.3)
+        ins.tick_params(labelsize=7)
+        ins.set_title(f"zoom: t \u2265 {t0:.2g} s", fontsize="x-small", pad=2)
+        ins.patch.set_alpha(0.92)
+
+
+def _free_box(ax: Axes, t: np.ndarray, Y: np.ndarray) -> tuple[float, ...] | None:
+    """The first inset box (axes fraction) that covers no plotted point, or None."""
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    mx, my = _INSET_MARGIN
+    for bx, by, bw, bh in _INSET_BOXES:
+        xa, xb = x0 + (bx - mx) * (x1 - x0), x0 + (bx + bw) * (x1 - x0)
+        ya, yb = y0 + (by - my) * (y1 - y0), y0 + (by + bh + 0.06) * (y1 - y0)
+        sel = (t >= xa) & (t <= xb)
+        inside = (Y[sel] >= ya) & (Y[sel] <= yb)
+        if not inside.any():
+            return (bx, by, bw, bh)
+    return None
 
 
 def _channel_handles(p: int) -> list[Line2D]:
@@ -244,8 +340,8 @@ def _fig_tracking_errors(res: SimResult, path: Path, prefix: str) -> str:
         _finish_axes(ax, res.t, zero_line=True)
     axes[-1, 0].set_xlabel("time t [s]")
     _agent_key(fig, axes[:, 0], N, leader=False)
-    fig.suptitle(_title(prefix, r"Tracking errors $e_i = x_0 - x_i$ of the followers ("
-                        + _run_label(res) + ")"))
+    fig.suptitle(_title(prefix, r"Tracking errors $e_i = x_0 - x_i$ of the followers, "
+                        + _run_label(res)))
     return _save(fig, path)
 
 
@@ -261,7 +357,7 @@ def _fig_trajectories(res: SimResult, path: Path, prefix: str) -> str:
         _finish_axes(ax, res.t)
     axes[-1, 0].set_xlabel("time t [s]")
     _agent_key(fig, axes[:, 0], N, leader=True)
-    fig.suptitle(_title(prefix, f"Trajectories of the leader and followers ({_run_label(res)})"))
+    fig.suptitle(_title(prefix, f"Trajectories of the leader and followers, {_run_label(res)}"))
     return _save(fig, path)
 
 
@@ -295,18 +391,19 @@ def _fig_relative_distances(res: SimResult, path: Path, prefix: str) -> str:
     ax.set_xlabel("time t [s]")
     _finish_axes(ax, res.t)
     _agent_key(fig, [ax], N, leader=False, extra=extra)
-    fig.suptitle(_title(prefix, f"Distances between consecutive agents ({_run_label(res)})"))
+    fig.suptitle(_title(prefix, f"Distances between consecutive agents, {_run_label(res)}"))
     return _save(fig, path)
 
 
 def _fig_control_signals(interp: SimResult, switching: SimResult | None, path: Path,
                          prefix: str) -> str:
-    runs = [(interp, "Continuous control: " + _run_label(interp))]
+    runs = [(interp, _cap(_run_label(interp)))]
     if switching is not None:
-        runs.append((switching, "Switching control: " + _run_label(switching)))
+        runs.append((switching, _cap(_run_label(switching))))
     fig, axes = _new_figure(len(runs), sharey=True)
     for row, (res, title) in enumerate(runs):
         _plot_controls(axes[row, 0], res, title)
+    _add_zoom_insets(axes[:, 0], [r for r, _ in runs], _draw_controls, _control_series)
     axes[-1, 0].set_xlabel("time t [s]")
     N, p = interp.U.shape[1] - 1, interp.U.shape[2]
     _agent_key(fig, axes[:, 0], N, leader=False, extra=_channel_handles(p))
@@ -319,12 +416,13 @@ def _fig_accelerations(open_loop: SimResult | None, interp: SimResult,
     runs = []
     if open_loop is not None:
         runs.append((open_loop, "Without control forces"))
-    runs.append((interp, "With continuous control (" + _run_label(interp) + ")"))
+    runs.append((interp, "With control: " + _run_label(interp)))
     if switching is not None:
-        runs.append((switching, "With switching control (" + _run_label(switching) + ")"))
+        runs.append((switching, "With control: " + _run_label(switching)))
     fig, axes = _new_figure(len(runs))
     for row, (res, title) in enumerate(runs):
         _plot_accelerations(axes[row, 0], res, title)
+        _add_zoom_insets([axes[row, 0]], [res], _draw_accelerations, _accel_series)
     axes[-1, 0].set_xlabel("time t [s]")
     _agent_key(fig, axes[:, 0], interp.X.shape[1] - 1, leader=True)
     fig.suptitle(_title(prefix, "Accelerations of the agents"))
@@ -398,6 +496,8 @@ def comparison_figure(a: SimResult, b: SimResult, out_path: str | Path,
         if col:
             axes[0, col].set_ylabel("")
             axes[1, col].set_ylabel("")
+    _add_zoom_insets(axes[0], [a, b], _draw_controls, _control_series)
+    _add_zoom_insets(axes[1], [a, b], _draw_accelerations, _accel_series)
     N, p = a.U.shape[1] - 1, a.U.shape[2]
     _agent_key(fig, axes.ravel(), N, leader=True, extra=_channel_handles(p))
     fig.suptitle(f"Comparison: {labels[0]} vs {labels[1]}")
@@ -512,7 +612,7 @@ def schedule_figure(rho_grid: Sequence[float] | np.ndarray, K_values: np.ndarray
         ax.plot(rho, K[:, j], color=colors[j], lw=1.8, label=None if per_axis else name(j))
         if dp.size:
             ax.plot(dp, np.interp(dp, rho, K[:, j]), "o", color=colors[j], ms=6, mec="black",
-                    mew=0.8, zorder=5)
+                    mew=0.8, zorder=5, clip_on=False)
         if sw is not None:
             ax.plot(sw[0], sw[1][:, j], color="tab:orange" if per_axis else colors[j],
                     ls="--", lw=1.5, zorder=4)
@@ -543,7 +643,6 @@ def schedule_figure(rho_grid: Sequence[float] | np.ndarray, K_values: np.ndarray
                               lw=1.5, label="switching gains"))
     if not per_axis:
         axes[0, 0].legend(loc="best", fontsize="small", ncols=2)
-    fig.legend(handles=handles, loc="outside upper center", ncols=len(handles),
-               frameon=False, fontsize="small")
+    _bottom_legend(fig, handles)
     fig.suptitle(r"Gain schedule $K(\rho)$")
     return _save(fig, Path(out_path))

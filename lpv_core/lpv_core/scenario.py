@@ -170,11 +170,17 @@ class Scenario:
         """Interaction dimension: columns of B2 (rows of Delta_ij)."""
         return self.B2.shape[1]
 
-    def A(self, rho: float) -> np.ndarray:
-        """A(rho) = sum_k rho^k A_k (the polynomial LPV matrix of eq. all agents dymamic)."""
-        out = np.zeros_like(self.A_coeffs[0])
-        for k, Ak in enumerate(self.A_coeffs):
-            out = out + (rho ** k) * Ak
+    def A(self, rho: float | np.ndarray) -> np.ndarray:
+        """A(rho) = sum_k rho^k A_k (the polynomial LPV matrix of eq. all agents dymamic).
+
+        A 1-D array of rho gives the stack of matrices, shape (len(rho), n, n).
+        """
+        if np.ndim(rho) == 1:
+            powers = np.asarray(rho, dtype=float)[:, None] ** np.arange(len(self.A_coeffs))
+            return np.einsum("rk,kij->rij", powers, np.asarray(self.A_coeffs))
+        out = self.A_coeffs[0].copy()
+        for k in range(1, len(self.A_coeffs)):
+            out = out + (rho ** k) * self.A_coeffs[k]
         return out
 
     def content_hash(self) -> str:
@@ -355,9 +361,8 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     if not isinstance(A_list, list) or not A_list:
         raise v.fail("model.A", "expected a non-empty list of coefficient matrices "
                                 "(A(rho) = sum_k rho^k A[k])")
-    if np.array(A_list, dtype=object).ndim == 2 or (
-            isinstance(A_list[0], list) and A_list[0] and not isinstance(A_list[0][0], list)):
-        A_list = [A_list]  # a single constant matrix
+    if isinstance(A_list[0], list) and A_list[0] and not isinstance(A_list[0][0], list):
+        A_list = [A_list]  # a single constant matrix (rows of numbers), not a list of them
     A_coeffs = [v.matrix(Ak, f"model.A[{k}]", (n, n)) for k, Ak in enumerate(A_list)]
 
     # ---- coupling graph G^phi

@@ -43,7 +43,7 @@ __all__ = [
 
 def _anorm(A_fn, rho: np.ndarray, A_s: np.ndarray) -> np.ndarray:
     """||A(rho) - A(rho_s)||_2 for every rho (batched spectral norms)."""
-    stack = np.array([A_fn(r) for r in np.atleast_1d(rho)]) - A_s
+    stack = A_fn(np.atleast_1d(np.asarray(rho, dtype=float))) - A_s
     return np.linalg.norm(stack, ord=2, axis=(1, 2))
 
 

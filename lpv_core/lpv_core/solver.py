@@ -24,13 +24,14 @@ Every returned point is verified independently in float64 (:func:`verify_point`)
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import CertificateError, InfeasibleError
+from .errors import InfeasibleError
 from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
 
 __all__ = ["PointSolution", "solve_point", "verify_point", "initial_error_gram"]
@@ -69,6 +70,18 @@ class PointSolution:
 def initial_error_gram(e0: np.ndarray) -> np.ndarray:
     """W = sum_i e_i(0) e_i(0)', so that sum_i e_i(0)' Y^{-1} e_i(0) = trace(Y^{-1} W)."""
     return e0.T @ e0
+
+
+def _gram_factor(W: np.ndarray) -> np.ndarray:
+    """L (n x r, full column rank) with L L' = W.
+
+    Rank-revealing, so that the epigraph [[S, L'], [L, Y]] >= 0 has no degenerate
+    direction: with all initial velocities zero (a common case) W has rank 1, and a full
+    n x n S would be pushed to a singular boundary, costing the solver its accuracy.
+    """
+    w, V = np.linalg.eigh(0.5 * (W + W.T))
+    keep = w > 1e-12 * max(w.max(), 1e-300)
+    return V[:, keep] * np.sqrt(w[keep])
 
 
 def _svec_index(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -137,64 +150,198 @@ def _problem_terms(data: LMIData, A_rho: np.ndarray, beta: float, margin: float,
     return terms
 
 
-def _solve_clarabel(data: LMIData, terms: list, W: np.ndarray | None, margin: float,
-                    t_slack: bool = False) -> tuple[str, np.ndarray, dict, int]:
-    import clarabel
+def _gap_tolerance(n_cones: int) -> float:
+    """Clarabel duality-gap tolerance: 1e-8, or 5e-9 per PSD cone when larger.
 
-    L = data.layout
-    n = L.n
-    basis = _sym_basis(n)
-    nS = len(basis) if W is not None else 0
-    nvar = L.size + nS + (1 if t_slack else 0)
-    t0 = time.perf_counter()
-    cb = _ConeBuilder(nvar)
-    yidx = list(range(L.nY))
-    for const, idx, coeffs in terms:
-        if t_slack:  # -Pi_i - margin I + t I >= 0  (diagnosis: minimise t)
-            idx = list(idx) + [nvar - 1]
-            coeffs = list(coeffs) + [np.eye(const.shape[0])]
-        cb.add_psd(const, idx, coeffs)
-    cb.add_psd(-margin * np.eye(n), yidx, basis)  # Y >= margin I
-    q = np.zeros(nvar)
-    if W is not None:
-        w, V = np.linalg.eigh(W)
-        Lw = V * np.sqrt(np.clip(w, 0, None))
-        G0 = np.zeros((2 * n, 2 * n))
-        G0[n:, :n] = Lw
-        G0[:n, n:] = Lw.T
-        coeffs, idx = [], []
-        for k, E in enumerate(basis):  # S block (top-left)
-            F = np.zeros((2 * n, 2 * n))
-            F[:n, :n] = E
-            coeffs.append(F)
-            idx.append(L.size + k)
-        for k, E in enumerate(basis):  # Y block (bottom-right)
-            F = np.zeros((2 * n, 2 * n))
-            F[n:, n:] = E
-            coeffs.append(F)
-            idx.append(k)
-        cb.add_psd(G0, idx, coeffs)
-        for k, (a, b) in enumerate(zip(*np.triu_indices(n))):
-            if a == b:
-                q[L.size + k] = 1.0  # trace(S)
-    if t_slack:
-        q[:] = 0.0
-        q[nvar - 1] = 1.0
-    Amat, bvec = cb.matrices()
-    cones = [clarabel.PSDTriangleConeT(s) for s in cb.sizes]
-    if t_slack:  # keep the diagnosis bounded: t >= -1
-        Amat = sp.vstack([Amat, sp.csc_matrix(([-1.0], ([0], [nvar - 1])), shape=(1, nvar))])
-        bvec = np.concatenate([bvec, [1.0]])
-        cones.append(clarabel.NonnegativeConeT(1))
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    P = sp.csc_matrix((nvar, nvar))
-    solver = clarabel.DefaultSolver(P, q, Amat.tocsc(), bvec, cones, settings)
-    t1 = time.perf_counter()
-    sol = solver.solve()
-    t2 = time.perf_counter()
-    timings = {"compile": t1 - t0, "solve": float(sol.solve_time), "solve_wall": t2 - t1}
-    return str(sol.status), np.asarray(sol.x), timings, int(sol.iterations)
+    The complementarity s'z sums one rounding error per cone: at N = 1000 followers the
+    gap stalls near 1e-6 in double precision whatever the settings (bench/RESULTS.md), and
+    Clarabel would report AlmostSolved with feasibility residuals of 1e-12.  Tying the gap
+    tolerance to the cone count keeps 1e-8 for the paper's example (22 cones) and asks
+    5e-6 at N = 1000; feasibility tolerances stay at 1e-8, and the certificate never rests
+    on the solver: every point is re-verified in float64 (:func:`verify_point`).
+    """
+    return max(1e-8, 5e-9 * n_cones)
+
+
+class ConicTemplate:
+    """The SDP of Theorem 1 in Clarabel's form (A x + s = b, s in K), compiled once.
+
+    Only Z_i depends on the design point: through A(rho) (the coefficients of the Y
+    entries, A E_k + E_k A') and through beta^2 (the coefficient of 1/pi_i).  So the
+    constraint matrix is A_0 + sum_ab A(rho)_ab G_ab + beta^2 G_beta with every piece
+    assembled once per scenario; a design point costs a few sparse additions.
+
+    Shared variables (the entries of Y and the leader multipliers 1/mu_0k, which enter
+    every Pi_i) are *lifted*: each cone uses its own copy, tied to the shared variable by
+    an equality.  The KKT system then has no dense columns (3x faster at N = 1000).
+    """
+
+    def __init__(self, data: LMIData, W: np.ndarray | None, margin: float,
+                 A_ref: np.ndarray, free: set, t_slack: bool = False, lift: bool = True) -> None:
+        t0 = time.perf_counter()
+        L = data.layout
+        n = L.n
+        self.A_ref = np.array(A_ref, dtype=float)
+        self.free = set(free)
+        self.layout = L
+        basis = _sym_basis(n)
+        Lw = _gram_factor(W) if W is not None else None
+        r = Lw.shape[1] if Lw is not None else 0
+        basis_S = _sym_basis(r) if r else []
+        self.nS = len(basis_S)
+        self.t_index = L.size + self.nS if t_slack else None
+        base = L.size + self.nS + (1 if t_slack else 0)
+        N = data.gd.N
+        shared = list(range(L.nY)) + sorted(L.b0.values())
+        lift = lift and N > 1
+        nvar = base + (len(shared) * N if lift else 0)
+        self.nvar = nvar
+        cb = _ConeBuilder(nvar)
+        dcb = {ab: _ConeBuilder(nvar) for ab in sorted(self.free)}
+        bcb = _ConeBuilder(nvar)
+        eq_rows, eq_cols, eq_vals = [], [], []
+        for k, i in enumerate(range(1, N + 1)):
+            M0, idx, coeffs = affine_coefficients(data, i, self.A_ref, 0.0)
+            size = M0.shape[0]
+            const = -M0 - margin * np.eye(size)
+            coeffs = [-F for F in coeffs]
+            loc = {}
+            if lift:
+                off = base + k * len(shared)
+                loc = {g: off + m for m, g in enumerate(shared)}
+                for m, g in enumerate(shared):
+                    row = len(eq_rows) // 2
+                    eq_rows += [row, row]
+                    eq_cols += [off + m, g]
+                    eq_vals += [1.0, -1.0]
+            cols = [loc.get(j, j) for j in idx]
+            if t_slack:  # -Pi_i - margin I + t I >= 0  (diagnosis: minimise t)
+                cols = cols + [self.t_index]
+                coeffs = coeffs + [np.eye(size)]
+            cb.add_psd(const, cols, coeffs)
+            # d/dA_ab of -Z_i's Y terms: -(e_a e_b' E_k + E_k e_b e_a') for Y entry k
+            for (a, b), builder in dcb.items():
+                Eab = np.zeros((n, n))
+                Eab[a, b] = 1.0
+                dcoeffs = []
+                for E in basis:
+                    F = np.zeros((size, size))
+                    F[:n, :n] = -(Eab @ E + E @ Eab.T)
+                    dcoeffs.append(F)
+                builder.add_psd(np.zeros((size, size)),
+                                [loc.get(j, j) for j in range(L.nY)], dcoeffs)
+            # d/d(beta^2) of -Z_i: -(1/pi_i) I
+            F = np.zeros((size, size))
+            F[:n, :n] = -np.eye(n)
+            bcb.add_psd(np.zeros((size, size)), [L.c[i]], [F])
+        if Lw is None or not lift:
+            cb.add_psd(-margin * np.eye(n), list(range(L.nY)), basis)  # Y >= margin I
+        q = np.zeros(nvar)
+        if Lw is not None:
+            # epigraph [[S, L'], [L, Y]] >= 0: trace(S) >= trace(Y^-1 W)
+            G0 = np.zeros((r + n, r + n))
+            G0[r:, :r] = Lw
+            G0[:r, r:] = Lw.T
+            ecoeffs, eidx = [], []
+            for k, E in enumerate(basis_S):
+                F = np.zeros((r + n, r + n))
+                F[:r, :r] = E
+                ecoeffs.append(F)
+                eidx.append(L.size + k)
+            for k, E in enumerate(basis):
+                F = np.zeros((r + n, r + n))
+                F[r:, r:] = E
+                ecoeffs.append(F)
+                eidx.append(k)
+            cb.add_psd(G0, eidx, ecoeffs)
+            for k, (a, b) in enumerate(zip(*np.triu_indices(r))):
+                if a == b:
+                    q[L.size + k] = 1.0
+        # minimise the bound itself, lambda_hat/sigma^2 trace(S) (eq. cost function TH1):
+        # with trace(S) alone the primal objective is ~1e3 times smaller than the dual's
+        # constants and Clarabel needs ~25% more iterations (bench/RESULTS.md)
+        q *= data.gd.lambda_hat / data.gd.sigma ** 2
+        if t_slack:
+            q[:] = 0.0
+            q[self.t_index] = 1.0
+        A0, bvec = cb.matrices()
+        m = A0.shape[0]
+
+        def pad(builder: _ConeBuilder) -> sp.csc_matrix:
+            M, _ = builder.matrices()
+            return sp.vstack([M, sp.csc_matrix((m - M.shape[0], nvar))]).tocsc()
+
+        self.G = {ab: pad(bd) for ab, bd in dcb.items()}
+        self.Gbeta = pad(bcb)
+        self.sizes = list(cb.sizes)
+        extra_rows, extra_b = [], []
+        if t_slack:  # keep the diagnosis bounded: t >= -1
+            extra_rows.append(sp.csc_matrix(([-1.0], ([0], [self.t_index])), shape=(1, nvar)))
+            extra_b.append(np.array([1.0]))
+        self.neq = len(eq_rows) // 2
+        Aeq = sp.csc_matrix((eq_vals, (eq_rows, eq_cols)), shape=(self.neq, nvar))
+        self.A0 = A0
+        self.b = np.concatenate([np.zeros(self.neq), bvec, *extra_b])
+        self.Aeq = Aeq
+        self.extra = extra_rows
+        self.q = q
+        self.build_seconds = time.perf_counter() - t0
+
+    def supports(self, A_rho: np.ndarray) -> bool:
+        """True if A(rho) differs from the reference only in the template's free entries."""
+        diff = np.argwhere(np.asarray(A_rho) != self.A_ref)
+        return all((int(a), int(b)) in self.free for a, b in diff)
+
+    def matrices(self, A_rho: np.ndarray, beta: float) -> sp.csc_matrix:
+        """The constraint matrix at a design point (rows: equalities, PSD cones, extras)."""
+        M = self.A0 + beta ** 2 * self.Gbeta
+        for (a, b), G in self.G.items():
+            d = A_rho[a, b] - self.A_ref[a, b]
+            if d != 0.0:
+                M = M + d * G
+        return sp.vstack([self.Aeq, M, *self.extra]).tocsc()
+
+    def solve(self, A_rho: np.ndarray, beta: float) -> tuple[str, np.ndarray, dict, int]:
+        import clarabel
+
+        t0 = time.perf_counter()
+        Amat = self.matrices(A_rho, beta)
+        cones = ([clarabel.ZeroConeT(self.neq)] if self.neq else []) + [
+            clarabel.PSDTriangleConeT(s_) for s_ in self.sizes]
+        if self.extra:
+            cones.append(clarabel.NonnegativeConeT(1))
+        settings = clarabel.DefaultSettings()
+        settings.verbose = os.environ.get("LPV_SOLVER_VERBOSE", "") not in ("", "0")
+        tol = _gap_tolerance(len(self.sizes))
+        settings.tol_gap_abs = settings.tol_gap_rel = tol
+        P = sp.csc_matrix((self.nvar, self.nvar))
+        solver = clarabel.DefaultSolver(P, self.q, Amat, self.b, cones, settings)
+        t1 = time.perf_counter()
+        sol = solver.solve()
+        t2 = time.perf_counter()
+        timings = {"compile": t1 - t0, "solve": float(sol.solve_time), "solve_wall": t2 - t1,
+                   "gap_tol": tol}
+        return str(sol.status), np.asarray(sol.x), timings, int(sol.iterations)
+
+
+def _template(data: LMIData, W: np.ndarray | None, margin: float, A_points: list,
+              t_slack: bool = False) -> ConicTemplate:
+    """The (cached) compiled SDP of a scenario: one per objective, margin and mode.
+
+    ``A_points`` are the A(rho_s) the template must serve; entries of A that are equal at
+    all of them are baked into the constant part (for the mass-spring-damper only
+    -kbar(rho)/m varies).  A cached template is rebuilt if asked for an A it cannot serve.
+    """
+    key = ("t" if t_slack else "p", margin, None if W is None else W.tobytes())
+    cache = data.__dict__.setdefault("_templates", {})
+    tpl = cache.get(key)
+    if tpl is None or not all(tpl.supports(A) for A in A_points):
+        A_ref = tpl.A_ref if tpl is not None else np.asarray(A_points[0], dtype=float)
+        free = set(tpl.free) if tpl is not None else set()
+        for A in A_points:
+            free |= {(int(a), int(b)) for a, b in np.argwhere(np.asarray(A) != A_ref)}
+        cache[key] = tpl = ConicTemplate(data, W, margin, A_ref, free, t_slack=t_slack)
+    return tpl
 
 
 def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float
@@ -213,9 +360,8 @@ def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float
         cons.append((expr + expr.T) / 2 >> 0)
     cons.append(Y >> margin * np.eye(n))
     if W is not None:
-        w, V = np.linalg.eigh(W)
-        Lw = V * np.sqrt(np.clip(w, 0, None))
-        S = cp.Variable((n, n), symmetric=True)
+        Lw = _gram_factor(W)
+        S = cp.Variable((Lw.shape[1], Lw.shape[1]), symmetric=True)
         cons.append(cp.bmat([[S, Lw.T], [Lw, Y]]) >> 0)
         objective = cp.Minimize(cp.trace(S))
     else:
@@ -294,15 +440,25 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     InfeasibleError
         Naming the design point, the node whose LMI is most violated and, where cheap,
         the largest beta for which the LMIs are feasible there.
-    CertificateError
-        If the solver claims success but the point fails independent verification.
     """
     t0 = time.perf_counter()
-    terms = _problem_terms(data, A_rho, beta, margin)
-    t_build = time.perf_counter() - t0
-    solve = _solve_clarabel if backend == "clarabel" else _solve_cvxpy
-    status, x, timings, iters = solve(data, terms, W, margin)
-    timings["build"] = t_build
+    if backend == "clarabel":
+        tpl = _template(data, W, margin, [A_rho])
+        status, x, timings, iters = tpl.solve(A_rho, beta)
+        # the template is built once per scenario: count its build at its first use only
+        timings["build"] = tpl.__dict__.pop("build_seconds", 0.0)
+    elif backend == "cvxpy":
+        terms = _problem_terms(data, A_rho, beta, margin)
+        t_build = time.perf_counter() - t0
+        try:
+            status, x, timings, iters = _solve_cvxpy(data, terms, W, margin)
+        except Exception as exc:  # cvxpy raises SolverError where Clarabel gives up
+            if type(exc).__name__ != "SolverError":
+                raise
+            status, x, timings, iters = "SolverError", np.full(data.layout.size, np.nan), {}, 0
+        timings["build"] = t_build
+    else:
+        raise ValueError(f"unknown backend {backend!r} (expected 'clarabel' or 'cvxpy')")
     if status not in ("Solved", "AlmostSolved"):
         raise _infeasible(data, A_rho, beta, rho, margin, status, diagnose)
     t1 = time.perf_counter()
@@ -311,12 +467,11 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     Y = data.layout.Y(x)
     timings["verify"] = time.perf_counter() - t1
     if not (worst < 0 and worst_ari < 0 and np.linalg.eigvalsh(Y).min() > 0):
-        if status == "AlmostSolved":
-            raise InfeasibleError(f"design point rho = {rho:.6g}: solver returned an inaccurate "
-                                  f"point that fails verification (max eig Pi_{node} = "
-                                  f"{worst:.3e})", rho=rho, node=node)
-        raise CertificateError(f"design point rho = {rho:.6g}: solver reported success but "
-                               f"max eig Pi_{node} = {worst:.3e} (ARI {worst_ari:.3e})")
+        # near the feasibility edge the solver may stop on a point that fails the float64
+        # check: no certificate, so this design point counts as infeasible
+        raise _infeasible(data, A_rho, beta, rho, margin,
+                          f"{status}, but its point fails verification: max eig Pi_{node} = "
+                          f"{worst:.3e}", diagnose)
     if W is not None:
         bound = lambda_hat / sigma ** 2 * float(np.trace(np.linalg.solve(Y, W)))
     else:
@@ -330,11 +485,11 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float
                    ) -> tuple[float, np.ndarray]:
     """min t s.t. Pi_i <= (t - margin) I: t < 0 iff the LMIs are feasible."""
-    terms = _problem_terms(data, A_rho, beta, margin)
-    status, x, _, _ = _solve_clarabel(data, terms, None, margin, t_slack=True)
+    tpl = _template(data, None, margin, [A_rho], t_slack=True)
+    status, x, _, _ = tpl.solve(A_rho, beta)
     if status not in ("Solved", "AlmostSolved"):
         return float("inf"), x
-    return float(x[-1]), x[: data.layout.size]
+    return float(x[tpl.t_index]), x[: data.layout.size]
 
 
 def _infeasible(data: LMIData, A_rho: np.ndarray, beta: float, rho: float, margin: float,

@@ -82,7 +82,7 @@ def sampling_check(design, tol: float = 0.01, h_max: float = 0.1, mode: str = "i
         return cache[h]
 
     def largest(pred) -> float | None:
-        grid = [h_max * 0.5 ** k for k in range(10, -1, -1)]  # ~0.1 ms .. h_max
+        grid = [h for h in (0.001 * 2 ** k for k in range(12)) if h <= h_max]  # 1 ms doubling
         good = None
         for h in grid:
             if pred(run(h)):

@@ -58,8 +58,8 @@ def cmd_synth(args) -> int:
 
         grid, vals, _ = d.tables("interpolated")
         sgrid, svals, _ = d.tables("switching")
-        schedule_figure(grid, vals, d.points, [c for p in d.corners for c in p],
-                        out / "gain_schedule.png", switching=(sgrid, svals))
+        schedule_figure(grid, vals, d.points, d.corners, out / "gain_schedule.png",
+                        switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
     except ImportError:
         pass
     cert = d.certificate

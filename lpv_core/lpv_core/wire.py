@@ -1,0 +1,176 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The gain schedule on the wire: plain-Python fields of lpv_msgs/GainSchedule and back.
+
+The gain server turns a ``schedule.json`` mapping into the fields of one GainSchedule
+message with :func:`schedule_to_wire`; every agent turns its own AgentGains entry back
+into its neighbours, pinning and :class:`~lpv_core.gains.GainTable` with
+:func:`agent_from_wire`.  Nothing here imports rclpy or the message package, so the
+conversion is tested without ROS and both ends share one validation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import LPVError
+from .gains import GainTable, schedule_from_dict
+
+__all__ = ["MODES", "schedule_to_wire", "agent_from_wire"]
+
+#: The two gain-scheduling modes a schedule carries tables for.
+MODES = ("interpolated", "switching")
+
+
+def _nan_if_none(value: float | None) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
+    """Fields of a GainSchedule message for one mode of a schedule mapping.
+
+    Parameters
+    ----------
+    schedule_raw : dict
+        A schedule mapping as written by :func:`lpv_core.gains.schedule_dict` (the content
+        of ``schedule.json``); it is validated with
+        :func:`lpv_core.gains.schedule_from_dict` first.
+    mode : {'interpolated', 'switching'}
+        Which of the two tables of every follower goes on the wire.
+
+    Returns
+    -------
+    dict
+        The GainSchedule fields except ``stamp``: ``scenario``, ``scenario_hash``, ``n``,
+        ``p``, ``num_followers``, ``rho_min``, ``rho_max``, ``design_points``,
+        ``corner_points``, ``mode``, ``rho_dot_max`` and ``performance_bound`` (NaN when
+        the schedule has none), ``table_rel_error`` and ``agents``: one dict per follower
+        in ascending id order with ``id``, ``neighbors``, ``pinned``, ``vartheta``,
+        ``rho_grid`` and ``gains`` (row-major p*n per grid point, flat), all plain
+        Python numbers and lists.
+
+    Raises
+    ------
+    LPVError
+        If ``mode`` is unknown or the mapping is not a valid schedule.
+
+    Notes
+    -----
+    A switching table is piecewise constant with its jumps encoded by repeated grid
+    points, so linear interpolation reproduces it exactly: its ``table_rel_error`` is 0.
+    The interpolated table carries the error the synthesis measured.
+    """
+    if mode not in MODES:
+        raise LPVError(f"mode {mode!r} is not one of {', '.join(MODES)}")
+    sched = schedule_from_dict(schedule_raw)  # validates every table
+    raw = sched.raw
+    agents = []
+    for i in sorted(sched.agents):
+        a = sched.agents[i]
+        table = a.tables[mode]
+        agents.append({
+            "id": int(a.id),
+            "neighbors": [int(j) for j in a.neighbors],
+            "pinned": bool(a.pinned),
+            "vartheta": float(a.vartheta),
+            "rho_grid": [float(r) for r in table.grid],
+            "gains": [float(v) for v in table.values.ravel()],
+        })
+    if mode == "switching":
+        table_error = 0.0
+    else:
+        table_error = _nan_if_none(raw.get("table_rel_error"))
+    return {
+        "scenario": sched.scenario,
+        "scenario_hash": sched.scenario_hash,
+        "n": sched.n,
+        "p": sched.p,
+        "num_followers": sched.N,
+        "rho_min": float(sched.gamma[0]),
+        "rho_max": float(sched.gamma[1]),
+        "design_points": [float(r) for r in sched.design_points],
+        "corner_points": [float(r) for r in sched.corner_points],
+        "mode": mode,
+        "rho_dot_max": _nan_if_none(raw.get("rho_dot_max")),
+        "performance_bound": _nan_if_none(raw.get("performance_bound")),
+        "table_rel_error": table_error,
+        "agents": agents,
+    }
+
+
+def agent_from_wire(agent_id: int, neighbors: Sequence[int], pinned: bool,
+                    rho_grid: Sequence[float], gains: Sequence[float], n: int, p: int,
+                    num_followers: int | None = None) -> tuple[list[int], bool, GainTable]:
+    """Validate one AgentGains entry and build the follower's gain table.
+
+    Parameters
+    ----------
+    agent_id : int
+        The follower's id i (1..N), used in the messages and to reject a self-loop.
+    neighbors : sequence of int
+        Communication in-neighbours S^c_i, in the order the controller sums them.
+    pinned : bool
+        g_i: whether agent i reads the leader's state.
+    rho_grid : sequence of float
+        Non-decreasing grid of rho values (a repeated value encodes a jump).
+    gains : sequence of float
+        K_i on the grid, row-major p*n per grid point, ``len(rho_grid) * p * n`` values.
+    n, p : int
+        State and input dimensions.
+    num_followers : int, optional
+        N; when given, every neighbour id must lie in 1..N.
+
+    Returns
+    -------
+    neighbors : list of int
+        S^c_i as plain ints, order kept.
+    pinned : bool
+    table : GainTable
+        K_i(rho) by linear interpolation on the grid (a single grid point gives a
+        constant gain).
+
+    Raises
+    ------
+    LPVError
+        With a one-line message naming the agent and what is wrong: bad dimensions, an
+        empty, non-finite or decreasing grid, the wrong number of gains, non-finite gains,
+        or a neighbour that is the agent itself, repeated or out of range.
+    """
+    who = f"agent {agent_id}"
+    n, p = int(n), int(p)
+    if n < 1 or p < 1:
+        raise LPVError(f"{who}: dimensions n = {n}, p = {p} must be at least 1")
+    nbrs = [int(j) for j in neighbors]
+    if len(set(nbrs)) != len(nbrs):
+        raise LPVError(f"{who}: repeated neighbour in {nbrs}")
+    for j in nbrs:
+        if j == agent_id:
+            raise LPVError(f"{who}: lists itself as a neighbour")
+        if j < 1 or (num_followers is not None and j > num_followers):
+            top = "N" if num_followers is None else str(num_followers)
+            raise LPVError(f"{who}: neighbour {j} is not a follower id in 1..{top}")
+    grid = np.asarray(rho_grid, dtype=float).ravel()
+    vals = np.asarray(gains, dtype=float).ravel()
+    if grid.size == 0:
+        raise LPVError(f"{who}: empty rho grid")
+    if not np.all(np.isfinite(grid)):
+        raise LPVError(f"{who}: rho grid has non-finite values")
+    if grid.size > 1:
+        drops = np.nonzero(np.diff(grid) < 0)[0]
+        if drops.size:
+            k = int(drops[0])
+            raise LPVError(f"{who}: rho grid is not non-decreasing "
+                           f"(rho_grid[{k + 1}] = {grid[k + 1]:.6g} < "
+                           f"rho_grid[{k}] = {grid[k]:.6g})")
+    if vals.size != grid.size * p * n:
+        raise LPVError(f"{who}: {vals.size} gains for {grid.size} grid points "
+                       f"(expected {grid.size} * p*n = {grid.size * p * n})")
+    if not np.all(np.isfinite(vals)):
+        raise LPVError(f"{who}: gains have non-finite values")
+    values = vals.reshape(grid.size, p * n)
+    if grid.size == 1:  # a constant gain: the table needs two points to interpolate
+        grid = np.repeat(grid, 2)
+        values = np.repeat(values, 2, axis=0)
+    return nbrs, bool(pinned), GainTable(grid, values, p, n)

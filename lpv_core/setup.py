@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """lpv_core: pure-Python numerical core (ament_python package, also pip-installable)."""
 
 from glob import glob

@@ -1,8 +1,16 @@
 #!/usr/bin/env bash
-# Set up, then run the whole test suite (unit, certificate and CLI tests) and the linter.
+# Set up (venv, ROS 2 wheels, workspace), then run the linter and the whole test suite:
+# core unit and certificate tests, CLI tests, in-process node tests, multi-process tests.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/tools/setup.sh"
 cd "$root"
-.venv/bin/ruff check .
-.venv/bin/python -m pytest -q tests "$@"
+# shellcheck disable=SC1091
+source tools/ros_env.sh
+ruff check .
+# tests/ plus the ament-style linter tests in every package's test/ folder
+pkg_tests=()
+for pkg in lpv_core gain_server agent_node plant_sim lpv_bringup; do
+  [ -d "$pkg/test" ] && pkg_tests+=("$pkg/test")
+done
+python -m pytest -q tests "${pkg_tests[@]}" "$@"

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Beyond the paper: Monte Carlo over Delta(t), and the sampled-data (control period) check."""
 
 from __future__ import annotations

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """The ``lpv`` command line: the ROS-free verbs (synth, simulate, montecarlo, sampling, scenarios).
 
 Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
@@ -167,6 +169,18 @@ def cmd_sampling(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    try:
+        from lpv_bringup.runner import RunError, run_from_args
+    except ImportError:
+        raise LPVError("`lpv run` needs the ROS 2 workspace: run `bash tools/setup.sh`, then "
+                       "`source tools/ros_env.sh`") from None
+    try:
+        return run_from_args(args)
+    except RunError as exc:
+        raise LPVError(str(exc)) from None
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios, load_scenario
 
@@ -223,6 +237,17 @@ def build_parser() -> argparse.ArgumentParser:
     common(s, "out")
     s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
     s.set_defaults(func=cmd_sampling)
+    s = sub.add_parser("run", help="the live ROS 2 network: gain server, plant, N agents",
+                       description="Run a scenario as a live ROS 2 node network (lpv_bringup) "
+                       "and write DIR/run.json.")
+    try:
+        from lpv_bringup.runner import build_parser as run_parser
+
+        run_parser(s)
+    except ImportError:  # without the workspace: parse enough to say what is missing
+        s.add_argument("scenario")
+        s.add_argument("rest", nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_run)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
     return p

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """The full offline design: LMIs at every design point, interpolation, Theorem 2 certificate.
 
 :func:`synthesize` runs Section 3 end to end for a scenario and returns a :class:`Design`
@@ -211,7 +213,7 @@ def _window_gamma_grid(k: int = 201) -> np.ndarray:
 
 
 def _refine_max(f: Callable[[float], float], grid: np.ndarray) -> float:
-    """max of f on [0, 1]: dense grid, then a bounded local refinement around the best."""
+    """Max of f on [0, 1]: dense grid, then a bounded local refinement around the best."""
     vals = np.array([f(g) for g in grid])
     k = int(np.argmax(vals))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
@@ -303,7 +305,7 @@ def theorem2_certificate(d: Design) -> dict:
 
 
 def interpolation_check(d: Design, max_evals: int = 40000) -> dict:
-    """max over a rho grid and all i of lambda_max(Upsilon_i(rho, x_rho)) with A(rho).
+    """Max over a rho grid and all i of lambda_max(Upsilon_i(rho, x_rho)) with A(rho).
 
     The interpolated schedule must satisfy the reduced LMIs (LMI Dircted uncertain) at
     every rho in Gamma (Lemma 1 with eq. designpoints); this checks it independently of

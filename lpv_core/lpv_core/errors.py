@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Domain errors of lpv_core: one-line, user-facing messages."""
 
 from __future__ import annotations

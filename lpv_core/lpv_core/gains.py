@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Gain tables and the schedule file (``schedule.json``) shared by the gain server and agents.
 
 A table samples K_i(rho) (eq. final gain) on a rho grid that contains every design and
@@ -67,6 +69,7 @@ class Schedule:
     raw: dict
 
     def agent(self, i: int) -> AgentSchedule:
+        """The schedule of follower i; a one-line error if i is not a follower."""
         if i not in self.agents:
             raise LPVError(f"agent_id {i} is not a follower of scenario {self.scenario!r} "
                            f"(followers are 1..{self.N})")

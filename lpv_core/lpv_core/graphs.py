@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Coupling and communication graphs: partitions, Laplacian, Assumption 1, sigma, lambda_hat.
 
 Section 2.1 of the paper: the coupling graph G^phi and the communication graph G^c on

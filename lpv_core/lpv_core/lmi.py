@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Theorem 1: the coupled LMIs Pi_i < 0 (all four cases), the reduced LMIs Upsilon_i, and the ARI.
 
 Decision variables (errata 2).  Pi_i is linear in Y and in the *reciprocals* of the
@@ -72,6 +74,7 @@ class VarLayout:
 
     @staticmethod
     def build(gd: GraphData, n: int) -> VarLayout:
+        """Lay out x for the graph: Y first, then per follower its multipliers."""
         k = n * (n + 1) // 2
         a, b, c, a0, b0 = {}, {}, {}, {}, {}
         for i in range(1, gd.N + 1):
@@ -130,6 +133,7 @@ class LMIData:
     @staticmethod
     def build(gd: GraphData, B1: np.ndarray, B2: np.ndarray, Q: np.ndarray,
               R: np.ndarray) -> LMIData:
+        """Constant data; Qbar = (sigma^2 / lambda_hat) Q (Section 3.1)."""
         # Qbar = (sigma^2 / lambda_hat) Q  (Section 3.1, before Case 1)
         Qbar = (gd.sigma ** 2 / gd.lambda_hat) * Q
         return LMIData(gd=gd, layout=VarLayout.build(gd, B1.shape[0]), B1=B1, B2=B2,
@@ -141,12 +145,12 @@ class LMIData:
         if i not in cache:
             gd = self.gd
             n = self.layout.n
-            S, O = gd.S_phi[i], gd.out_phi[i]
+            S, outs = gd.S_phi[i], gd.out_phi[i]
             cache[i] = {
                 "Chat": np.vstack([gd.C[(i, j)] for j in S]) if S else np.zeros((0, n)),
                 "qhat": [gd.C[(i, j)].shape[0] for j in S],
-                "Cbar": np.vstack([gd.C[(r, i)] for r in O]) if O else np.zeros((0, n)),
-                "qbar": [gd.C[(r, i)].shape[0] for r in O],
+                "Cbar": np.vstack([gd.C[(r, i)] for r in outs]) if outs else np.zeros((0, n)),
+                "qbar": [gd.C[(r, i)].shape[0] for r in outs],
             }
         return cache[i]
 

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """The plant: N+1 coupled LPV agents with uncertain Delta_ij(t), the protocol, one integrator.
 
 The plant node (plant_sim) and the reference simulator both use :class:`CoupledPlant`

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """The paper's figures as PNG files, drawn from :class:`~lpv_core.simulate.SimResult` runs.
 
 * :func:`paper_figures`: Figs. trackingerror, trajectory, distance, control_signals and

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Synthesis and simulation reports: ``report.json``, ``report.md``, ``simulation.json``."""
 
 from __future__ import annotations

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Scenario files: the documented YAML schema, validation with one-line errors, and loading.
 
 A scenario describes one instance of the paper's problem: N+1 identical LPV agents
@@ -77,7 +79,7 @@ class RhoSignal:
         return np.interp(t, p["t"], p["rho"])
 
     def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
-        """d rho / dt (right derivative for a table)."""
+        """D rho / dt (right derivative for a table)."""
         p = self.params
         if self.kind == "cos":
             return -p["amplitude"] * p["omega"] * np.sin(p["omega"] * np.asarray(t) + p["phase"])

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Design grid, beta_s, neighbourhoods U_s, corner points, Lemma 1 interpolation, gain tables.
 
 Section 3.2 of the paper.  Decisions where the paper is silent (errata 7-9):
@@ -142,6 +144,7 @@ class Interpolation:
         return M - 2, 0.0
 
     def x(self, rho: float) -> np.ndarray:
+        """The interpolated decision vector x_rho."""
         s, g = self.weights(rho)
         if g == 1.0:
             return self.xs[s]

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Reference simulator: continuous-time and sampled (zero-order hold) closed loops.
 
 * :func:`simulate_continuous`: u_i(t) = -K_i(rho(t)){...} (eq. controller) evaluated
@@ -114,7 +116,7 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
         return dz
 
     if mode == "switching":
-        levels = list(np.unique([r for r in design.tables("switching")[0][1:-1]]))
+        levels = list(np.unique(design.tables("switching")[0][1:-1]))
     else:
         levels = [c for pair in design.corners for c in pair]
     t_out = np.arange(0.0, horizon + 1e-12, out_dt)

@@ -1,3 +1,5 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
 """Solving the LMIs of Theorem 1 at one design point: Clarabel directly, or through cvxpy.
 
 The SDP at a design point rho_s is
@@ -484,7 +486,7 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
 
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float
                    ) -> tuple[float, np.ndarray]:
-    """min t s.t. Pi_i <= (t - margin) I: t < 0 iff the LMIs are feasible."""
+    """Min t s.t. Pi_i <= (t - margin) I: t < 0 iff the LMIs are feasible."""
     tpl = _template(data, None, margin, [A_rho], t_slack=True)
     status, x, _, _ = tpl.solve(A_rho, beta)
     if status not in ("Solved", "AlmostSolved"):

@@ -60,7 +60,10 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
     -----
     A switching table is piecewise constant with its jumps encoded by repeated grid
     points, so linear interpolation reproduces it exactly: its ``table_rel_error`` is 0.
-    The interpolated table carries the error the synthesis measured.
+    The interpolated table carries the error the synthesis measured.  The certified rate
+    and performance bound of Theorem 2 hold for the interpolated schedule (Lemma 1); the
+    switching schedule's gains jump, which the theorem does not cover, so in that mode
+    both are NaN ("no guarantee").
     """
     if mode not in MODES:
         raise LPVError(f"mode {mode!r} is not one of {', '.join(MODES)}")
@@ -78,10 +81,8 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
             "rho_grid": [float(r) for r in table.grid],
             "gains": [float(v) for v in table.values.ravel()],
         })
-    if mode == "switching":
-        table_error = 0.0
-    else:
-        table_error = _nan_if_none(raw.get("table_rel_error"))
+    interpolated = mode == "interpolated"
+    table_error = _nan_if_none(raw.get("table_rel_error")) if interpolated else 0.0
     return {
         "scenario": sched.scenario,
         "scenario_hash": sched.scenario_hash,
@@ -93,8 +94,9 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         "design_points": [float(r) for r in sched.design_points],
         "corner_points": [float(r) for r in sched.corner_points],
         "mode": mode,
-        "rho_dot_max": _nan_if_none(raw.get("rho_dot_max")),
-        "performance_bound": _nan_if_none(raw.get("performance_bound")),
+        "rho_dot_max": _nan_if_none(raw.get("rho_dot_max") if interpolated else None),
+        "performance_bound": _nan_if_none(raw.get("performance_bound") if interpolated
+                                          else None),
         "table_rel_error": table_error,
         "agents": agents,
     }

@@ -1,0 +1,28 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""lpv_bringup: the network runner, parameter and launch files."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "lpv_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="LPV tracking maintainers",
+    maintainer_email="maintainers@lpv-tracking.invalid",
+    description="Bring-up of the live LPV tracking network",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["run = lpv_bringup.runner:main"]},
+)

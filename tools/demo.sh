@@ -1,10 +1,16 @@
 #!/usr/bin/env bash
-# The main job: set up, then reproduce the paper's example (Section 4) with lpv_core:
-# synthesis report + gain schedule, reference simulation + the paper's figures.
+# The main job: set up (venv, ROS 2 Jazzy wheels, colcon workspace), then reproduce the
+# paper's example (Section 4): synthesis report and gain schedule, the reference
+# simulation with the paper's figures, and the live ROS 2 network (gain server, plant,
+# 20 agent processes) whose J is printed beside the sampled reference and the bound.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/tools/setup.sh"
 out="${1:-$root/out/paper_example}"
-"$root/.venv/bin/lpv" synth paper_example --out "$out"
-"$root/.venv/bin/lpv" simulate paper_example --out "$out"
-echo "[demo] report: $out/report.md, figures: $out/*.png"
+# shellcheck disable=SC1091
+source "$root/tools/ros_env.sh"
+lpv synth paper_example --out "$out"
+lpv simulate paper_example --out "$out"
+lpv run paper_example --out "$out"
+echo "[demo] synthesis report: $out/report.md; simulation: $out/simulation.json and figures;"
+echo "[demo] live run: $out/run.json (logs in $out/logs)"

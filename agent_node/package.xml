@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>agent_node</name>
+  <version>0.1.0</version>
+  <description>Follower agent node: takes its gains and neighbours from the latched gain schedule, reads its own, its neighbours' (and, if pinned, the leader's) states and rho, and publishes its control input u_i.</description>
+  <maintainer email="maintainers@lpv-tracking.invalid">LPV tracking maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lpv_msgs</exec_depend>
+  <exec_depend>lpv_core</exec_depend>
+
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>ament_xmllint</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,210 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The gain server node: one GainSchedule, published latched on ``gain_schedule``."""
+
+from __future__ import annotations
+
+import array
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lpv_core.errors import LPVError
+from lpv_core.gains import load_schedule
+from lpv_core.scenario import load_scenario
+from lpv_core.wire import MODES, schedule_to_wire
+from lpv_msgs.msg import AgentGains, GainSchedule
+
+__all__ = ["GainServer", "SCHEDULE_QOS", "schedule_message", "main"]
+
+#: QoS of ``gain_schedule`` on both ends: late joiners get the one schedule (latched).
+SCHEDULE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def _float_array(values) -> array.array:
+    return array.array("d", [float(v) for v in values])
+
+
+def schedule_message(fields: dict) -> GainSchedule:
+    """Build a GainSchedule from the fields of :func:`lpv_core.wire.schedule_to_wire`.
+
+    Parameters
+    ----------
+    fields : dict
+        Every GainSchedule field except ``stamp``.
+
+    Returns
+    -------
+    GainSchedule
+        The message, stamp left at zero.
+    """
+    msg = GainSchedule()
+    msg.scenario = fields["scenario"]
+    msg.scenario_hash = fields["scenario_hash"]
+    msg.n = int(fields["n"])
+    msg.p = int(fields["p"])
+    msg.num_followers = int(fields["num_followers"])
+    msg.rho_min = float(fields["rho_min"])
+    msg.rho_max = float(fields["rho_max"])
+    msg.design_points = _float_array(fields["design_points"])
+    msg.corner_points = _float_array(fields["corner_points"])
+    msg.mode = fields["mode"]
+    msg.rho_dot_max = float(fields["rho_dot_max"])
+    msg.performance_bound = float(fields["performance_bound"])
+    msg.table_rel_error = float(fields["table_rel_error"])
+    agents = []
+    for a in fields["agents"]:
+        entry = AgentGains()
+        entry.id = int(a["id"])
+        entry.neighbors = array.array("I", [int(j) for j in a["neighbors"]])
+        entry.pinned = bool(a["pinned"])
+        entry.vartheta = float(a["vartheta"])
+        entry.rho_grid = _float_array(a["rho_grid"])
+        entry.gains = _float_array(a["gains"])
+        agents.append(entry)
+    msg.agents = agents
+    return msg
+
+
+class GainServer(Node):
+    """Load or synthesize a scenario's gain schedule and publish it once, latched.
+
+    ROS parameters (read-only after start):
+
+    ``schedule_file`` (str, '')
+        ``schedule.json`` written by ``lpv synth``; empty: synthesize ``scenario``.
+    ``scenario`` (str, '')
+        Scenario name or YAML path.  With a schedule file, its content hash must equal
+        the schedule's ``scenario_hash``.
+    ``mode`` (str, 'interpolated')
+        ``interpolated`` (Lemma 1) or ``switching``: which tables go on the wire.
+    ``expected_hash`` (str, '')
+        If set, the schedule's scenario hash must equal it.
+
+    Parameters
+    ----------
+    node_name : str
+        Name of the node.
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Notes
+    -----
+    Any failed check is logged as one error line naming what differs; the node then
+    publishes nothing and :attr:`error` holds the message.
+    """
+
+    def __init__(self, node_name: str = "gain_server", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+
+        def declare(name: str, default: str, text: str) -> str:
+            descriptor = ParameterDescriptor(description=text, read_only=True)
+            return self.declare_parameter(name, default, descriptor).value
+
+        self.schedule_file = declare(
+            "schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`")
+        self.scenario = declare(
+            "scenario", "", "scenario name or YAML path (checked against the schedule's hash)")
+        self.mode = declare("mode", "interpolated", "gain tables to publish: "
+                            "'interpolated' or 'switching'")
+        self.expected_hash = declare(
+            "expected_hash", "", "if set, the scenario hash the schedule must carry")
+
+        #: The one-line reason nothing was published, or None.
+        self.error: str | None = None
+        #: The published message (None until published).
+        self.schedule_msg: GainSchedule | None = None
+        self.publisher = self.create_publisher(GainSchedule, "gain_schedule", SCHEDULE_QOS)
+        try:
+            fields = self._prepare()
+        except (LPVError, OSError) as exc:
+            self.error = str(exc)
+            self.get_logger().error(f"not publishing a gain schedule: {self.error}")
+            return
+        self._publish(fields)
+
+    def _prepare(self) -> dict:
+        """Load or synthesize the schedule, run every check, return the wire fields."""
+        if self.mode not in MODES:
+            raise LPVError(f"parameter mode = {self.mode!r} is not one of {', '.join(MODES)}")
+        if not self.schedule_file and not self.scenario:
+            raise LPVError("set parameter schedule_file (a schedule.json) or scenario "
+                           "(a scenario to synthesize)")
+        log = self.get_logger()
+        scenario_hash = None
+        if self.scenario:
+            sc = load_scenario(self.scenario)
+            scenario_hash = sc.content_hash()
+        if self.schedule_file:
+            schedule = load_schedule(self.schedule_file)
+            log.info(f"loaded {self.schedule_file} (scenario '{schedule.scenario}')")
+            if scenario_hash is not None and scenario_hash != schedule.scenario_hash:
+                raise LPVError(
+                    f"schedule file {self.schedule_file} was computed for scenario hash "
+                    f"{schedule.scenario_hash}, but scenario '{self.scenario}' has hash "
+                    f"{scenario_hash}")
+            raw = schedule.raw
+        else:
+            # Imported here: the design stack (scipy, the conic solver) is only needed when
+            # the server synthesizes.
+            from lpv_core.design import synthesize
+            from lpv_core.gains import schedule_dict
+
+            log.info(f"synthesizing the gain schedule of scenario '{sc.name}' "
+                     f"(N = {sc.N}, hash {scenario_hash[:12]})")
+            t0 = time.perf_counter()
+            design = synthesize(sc, progress=lambda text: log.info(f"synthesis: {text}"))
+            raw = schedule_dict(design)
+            log.info(f"synthesis done in {time.perf_counter() - t0:.2f} s")
+        if self.expected_hash and self.expected_hash != raw["scenario_hash"]:
+            raise LPVError(f"the schedule's scenario hash {raw['scenario_hash']} does not "
+                           f"match expected_hash {self.expected_hash}")
+        return schedule_to_wire(raw, self.mode)
+
+    def _publish(self, fields: dict) -> None:
+        msg = schedule_message(fields)
+        msg.stamp = self.get_clock().now().to_msg()
+        self.publisher.publish(msg)
+        self.schedule_msg = msg
+        self.get_logger().info(
+            f"published the gain schedule of scenario '{msg.scenario}' "
+            f"(hash {msg.scenario_hash[:12]}, {len(msg.agents)} agents, mode {msg.mode}, "
+            f"table error {msg.table_rel_error:.2e}) on {self.publisher.topic_name}, latched")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the gain server until shut down; exit status 1 if it could not publish."""
+    rclpy.init(args=args)
+    executor = node = None
+    try:
+        # The executor first: a Ctrl-C right after the node's first log line must not
+        # land in the middle of constructing it.
+        executor = SingleThreadedExecutor()
+        node = GainServer()
+        if node.error is not None:
+            return 1
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""The live network through separate processes (`lpv run`), checked from outside by rclpy."""
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+lpv_msgs = pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _have(pkg: str, exe: str) -> bool:
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix and Path(prefix, "lib", pkg, exe).is_file():
+            return True
+    return False
+
+
+pytestmark = pytest.mark.skipif(
+    not all(_have(p, p) for p in ("gain_server", "agent_node", "plant_sim")),
+    reason="node executables not built: bash tools/setup.sh && source tools/ros_env.sh")
+
+
+class Observer:
+    """An outside rclpy client on the run's domain: latched schedule, one control topic."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node("observer", context=self.ctx)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.schedules, self.controls, self.node_names = [], [], set()
+        self.node.create_subscription(lpv_msgs.GainSchedule, "gain_schedule",
+                                      self.schedules.append, latched)
+        self.node.create_subscription(lpv_msgs.ControlInput, "agent_3/control",
+                                      self.controls.append, 10)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+            self.node_names.update(self.node.get_node_names())
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("live")
+    domain = random.randint(110, 160)
+    obs = Observer(domain)
+    try:
+        cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
+               "--horizon", "0.25", "--domain-id", str(domain), "-q"]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+        deadline = time.monotonic() + 10
+        while not obs.schedules and time.monotonic() < deadline:
+            time.sleep(0.05)  # the latched schedule reaches a late observer too
+        yield r, out, obs
+    finally:
+        obs.close()
+
+
+def test_run_completes_and_matches_reference(live_run):
+    r, out, _ = live_run
+    assert r.returncode == 0, r.stderr[-2000:]
+    run = json.loads((out / "run.json").read_text())
+    for key in ("mode", "period", "steps", "J_live", "J_reference", "rel_distance_min",
+                "rel_distance_max", "missed_steps", "latency_ms_p50", "latency_ms_p99",
+                "wall_seconds"):
+        assert key in run
+    assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 50
+    assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
+    assert run["missed_steps"] == 0
+    # every process was stopped cleanly by the runner
+    assert all(p["returncode"] is not None for p in run["processes"].values())
+    assert "J_live" in r.stdout and "J_reference" in r.stdout and "bound" in r.stdout
+
+
+def test_messages_crossed_processes(live_run):
+    _, _, obs = live_run
+    assert obs.schedules, "the latched gain schedule did not reach an outside subscriber"
+    sched = obs.schedules[-1]
+    assert sched.scenario == "paper_example" and len(sched.agents) == 20
+    assert len(obs.controls) >= 10, "agent_3's controls were not seen from outside"
+    assert all(c.id == 3 for c in obs.controls)
+    seen = {n for n in obs.node_names}
+    assert {"gain_server", "plant_sim", "agent_3", "agent_20"} <= seen
+
+
+def test_ros2_run_agent_by_hand():
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        pytest.skip("no ros2 on PATH (source tools/ros_env.sh)")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(161, 200)))
+    p = subprocess.Popen([ros2, "run", "agent_node", "agent_node", "--ros-args", "-p",
+                          "agent_id:=3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, env=env)
+    try:
+        first = p.stdout.readline()  # the node logs as soon as it is up
+        assert "agent" in first.lower() or "gain_schedule" in first, first
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=20)
+    assert p.returncode == 0, out
+    assert "Traceback" not in out

@@ -1,0 +1,406 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The ROS nodes in one process: gain server, 20 agents and the plant of the paper example.
+
+Every network gets a private rclpy Context on a random domain id (discovery limited to
+this host), its nodes built with that context and a SingleThreadedExecutor spun in a
+background thread until a stop flag; teardown joins the thread before destroying
+anything.  Needs the built workspace: ``tools/setup_ros.sh .venv`` then
+``source tools/ros_env.sh`` (the module is skipped otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpv_core.design import synthesize
+from lpv_core.gains import load_schedule, schedule_dict
+from lpv_core.scenario import load_scenario
+from lpv_core.simulate import simulate_sampled
+
+rclpy = pytest.importorskip(
+    "rclpy", reason="rclpy is not importable (install the ROS 2 wheels: tools/setup_ros.sh)")
+_NOT_BUILT = ("lpv_msgs is not importable: build the workspace (tools/setup_ros.sh .venv) "
+              "and `source tools/ros_env.sh` before pytest")
+# Without the built workspace, the source folder lpv_msgs/msg can still be found as an
+# empty namespace package: require a generated message class.
+if not hasattr(pytest.importorskip("lpv_msgs.msg", reason=_NOT_BUILT), "AgentState"):
+    pytest.skip(_NOT_BUILT, allow_module_level=True)
+
+_ROOT = Path(__file__).resolve().parents[1]
+for _pkg in ("gain_server", "agent_node", "plant_sim"):  # the source trees, not install/
+    if str(_ROOT / _pkg) not in sys.path:
+        sys.path.insert(0, str(_ROOT / _pkg))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+# After the skips: these need rclpy and the built messages.
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from agent_node.agent_node import AgentNode  # noqa: E402
+from gain_server.gain_server_node import SCHEDULE_QOS, GainServer  # noqa: E402
+from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter  # noqa: E402
+from plant_sim.plant_sim_node import PlantSim  # noqa: E402
+
+PERIOD = 0.005
+HORIZON = 0.1  # 20 steps at h = 5 ms
+N = 20
+# Wall-clock bounds: generous, only reached if something hangs.
+RUN_TIMEOUT = 30.0
+GRAPH_TIMEOUT = 10.0
+
+
+def params(**values) -> list[Parameter]:
+    """Build parameter overrides from keyword arguments."""
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def wait_until(predicate, timeout: float, poll: float = 0.01) -> bool:
+    """Return True as soon as ``predicate()`` holds, False after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    gate = threading.Event()
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        gate.wait(poll)
+    return True
+
+
+class Network:
+    """Nodes of one private context, spun by one executor in a background thread.
+
+    The nodes go in a namespace of their own (``kw`` holds it with the context): topics
+    and node names never clash with another network of the same process or domain.
+    """
+
+    def __init__(self) -> None:
+        self.ctx = rclpy.Context()
+        self.ns = f"/net_{uuid.uuid4().hex[:8]}"
+        self.kw = {"context": self.ctx, "namespace": self.ns}
+        self.domain_id = random.SystemRandom().randint(1, 200)
+        rclpy.init(context=self.ctx, domain_id=self.domain_id)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.nodes: list[Node] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def add(self, node: Node) -> Node:
+        """Spin ``node`` from now on (also while the executor runs)."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def close(self) -> None:
+        """Stop the thread, then shut down the executor, the nodes and the context."""
+        self._stop.set()
+        self._thread.join(timeout=10.0)
+        assert not self._thread.is_alive(), "executor thread did not stop"
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def net():
+    """Yield a fresh network and tear it down cleanly after the test."""
+    network = Network()
+    yield network
+    network.close()
+
+
+@pytest.fixture(scope="module")
+def paper():
+    """Synthesize the paper example once: (scenario, schedule mapping)."""
+    sc = load_scenario("paper_example")
+    return sc, schedule_dict(synthesize(sc))
+
+
+@pytest.fixture(scope="module")
+def schedule_path(paper, tmp_path_factory) -> Path:
+    """Write schedule.json of the paper example to a temporary folder."""
+    path = tmp_path_factory.mktemp("schedule") / "schedule.json"
+    path.write_text(json.dumps(paper[1]))
+    return path
+
+
+def add_server(net: Network, schedule_path: Path, **extra) -> GainServer:
+    """Add a gain server for the paper example's schedule file."""
+    overrides = params(schedule_file=str(schedule_path), scenario="paper_example", **extra)
+    return net.add(GainServer(parameter_overrides=overrides, **net.kw))
+
+
+def add_agent(net: Network, i: int, name: str | None = None) -> AgentNode:
+    """Add follower i, named agent_<i> unless told otherwise."""
+    return net.add(AgentNode(name or f"agent_{i}", parameter_overrides=params(agent_id=i),
+                             **net.kw))
+
+
+def topics(pairs) -> set[str]:
+    """Return the topic names of a names-and-types list."""
+    return {name for name, _types in pairs}
+
+
+# ----------------------------------------------------------------------------- (a), (b)
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(schedule_path, tmp_path_factory):
+    """Run a gain server, 20 agents and a lockstep plant (20 steps) to completion."""
+    network = Network()
+    try:
+        result_file = tmp_path_factory.mktemp("run") / "result.json"
+        add_server(network, schedule_path)
+        agents = [add_agent(network, i) for i in range(1, N + 1)]
+        plant = network.add(PlantSim(parameter_overrides=params(
+            scenario="paper_example", timing="lockstep", period=PERIOD, horizon=HORIZON,
+            result_file=str(result_file), timeout=10.0), **network.kw))
+        finished = plant.done_event.wait(RUN_TIMEOUT)
+        yield network, plant, agents, result_file, finished
+    finally:
+        network.close()
+
+
+def test_lockstep_network_reproduces_sampled_reference(lockstep_run, paper, schedule_path):
+    """J of the live lockstep run equals the sampled reference's J to rounding."""
+    _net, plant, agents, result_file, finished = lockstep_run
+    assert finished, f"plant did not finish; still missing: {plant.network_gaps()}"
+    res = json.loads(result_file.read_text())
+    assert res["status"] == "done", res["reason"]
+    assert res["steps"] == 20
+    assert res["missed_steps"] == 0
+    assert res["controls_received"] == 20 * N
+    assert all(a.controls_published >= 20 and a.bad_steps == 0 for a in agents)
+
+    sc = paper[0]
+    sched = load_schedule(schedule_path)
+    tables = {i: a.tables["interpolated"] for i, a in sched.agents.items()}
+    neighbors = {i: a.neighbors for i, a in sched.agents.items()}
+    pinned = {i: a.pinned for i, a in sched.agents.items()}
+    ref = simulate_sampled(sc, tables, neighbors, pinned, period=PERIOD, horizon=HORIZON)
+    assert abs(res["J"] - ref.J) <= 1e-6 * ref.J, (res["J"], ref.J)
+    np.testing.assert_allclose(np.array(res["final_state"]), ref.X[-1], rtol=1e-9,
+                               atol=1e-12)
+    assert res["t_final"] == pytest.approx(HORIZON)
+    rd = ref.rel_distance
+    assert res["rel_distance_min"] == pytest.approx(rd.min(), rel=1e-9)
+    assert res["rel_distance_max"] == pytest.approx(rd.max(), rel=1e-9)
+
+
+def test_agents_subscribe_to_exactly_their_neighbours(lockstep_run, schedule_path):
+    """Each agent reads its own, its neighbours' (and if pinned the leader's) states only."""
+    net, _plant, agents, _result, _finished = lockstep_run
+    sched = load_schedule(schedule_path)
+    ns = net.ns
+    for agent in agents:
+        i = agent.agent_id
+        entry = sched.agents[i]
+        want_subs = {f"{ns}/gain_schedule", f"{ns}/rho", f"{ns}/agent_{i}/state",
+                     *(f"{ns}/agent_{j}/state" for j in entry.neighbors)}
+        if entry.pinned:
+            want_subs.add(f"{ns}/agent_0/state")
+        want_pubs = {f"{ns}/agent_{i}/control", "/rosout", "/parameter_events"}
+
+        def graph(agent=agent):
+            name, ns = agent.get_name(), agent.get_namespace()
+            return (topics(agent.get_subscriber_names_and_types_by_node(name, ns)),
+                    topics(agent.get_publisher_names_and_types_by_node(name, ns)))
+
+        want = (want_subs, want_pubs)
+        assert wait_until(lambda graph=graph, want=want: graph() == want, GRAPH_TIMEOUT), (
+            f"agent {i}: subscriptions/publications {graph()} != {want}")
+
+
+# ----------------------------------------------------------------------------- (c)
+
+
+def test_late_joining_agent_gets_the_latched_schedule(net, schedule_path):
+    """An agent created after the schedule went out still receives it (transient_local)."""
+    server = add_server(net, schedule_path)
+    assert server.error is None and server.schedule_msg is not None
+    agent = add_agent(net, 8, name="late_agent_8")
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    entry = load_schedule(schedule_path).agents[8]
+    assert agent.neighbors == entry.neighbors and agent.pinned == entry.pinned
+    for rho in (-1.0, -0.35, 0.0, 0.31, 1.0):
+        np.testing.assert_array_equal(agent.table.K(rho), entry.tables["interpolated"].K(rho))
+
+
+# ----------------------------------------------------------------------------- (d)
+
+
+def test_unknown_agent_id_publishes_nothing(net, schedule_path, capfd):
+    """agent_id 99 logs one clear error and advertises nothing but the node defaults."""
+    add_server(net, schedule_path)
+    agent = add_agent(net, 99)
+    assert wait_until(lambda: agent.error is not None, GRAPH_TIMEOUT)
+    expected = "agent_id 99 not in schedule for scenario paper_example (followers 1..20)"
+    assert agent.error == expected
+    assert not agent.configured and agent.controls_published == 0
+    name, ns = agent.get_name(), agent.get_namespace()
+    assert topics(agent.get_publisher_names_and_types_by_node(name, ns)) <= {
+        "/rosout", "/parameter_events"}
+    assert topics(agent.get_subscriber_names_and_types_by_node(name, ns)) <= {
+        f"{net.ns}/gain_schedule"}
+    logged = capfd.readouterr().err
+    assert "[ERROR]" in logged and expected in logged, logged
+
+
+def _assert_nothing_published(net: Network, server: GainServer) -> None:
+    received: list[GainSchedule] = []
+    probe = net.add(Node("probe", **net.kw))
+    sub = probe.create_subscription(GainSchedule, "gain_schedule", received.append,
+                                    SCHEDULE_QOS)
+    assert wait_until(lambda: sub.get_publisher_count() >= 1, GRAPH_TIMEOUT)
+    # Matched and latched: a published schedule would now be delivered at once.
+    assert not wait_until(lambda: bool(received), 0.5)
+    assert server.schedule_msg is None
+
+
+def test_gain_server_with_wrong_expected_hash_publishes_nothing(net, paper, schedule_path):
+    """expected_hash mismatch: one error naming both hashes, no schedule on the wire."""
+    server = add_server(net, schedule_path, expected_hash="0" * 64)
+    true_hash = paper[1]["scenario_hash"]
+    assert server.error is not None and true_hash in server.error and "0" * 64 in server.error
+    _assert_nothing_published(net, server)
+
+
+def test_gain_server_with_other_scenario_publishes_nothing(net, paper, schedule_path,
+                                                           paper_yaml, tmp_path):
+    """A scenario whose content differs from the schedule's: both hashes named."""
+    text = paper_yaml.read_text()
+    assert "horizon: 12.0" in text
+    other = tmp_path / "other.yaml"
+    other.write_text(text.replace("horizon: 12.0", "horizon: 11.0"))
+    other_hash = load_scenario(str(other)).content_hash()
+    server = net.add(GainServer(parameter_overrides=params(
+        schedule_file=str(schedule_path), scenario=str(other)), **net.kw))
+    assert server.error is not None
+    assert paper[1]["scenario_hash"] in server.error and other_hash in server.error
+    _assert_nothing_published(net, server)
+
+
+class SilentAgent(Node):
+    """Stands in for follower i: reads what agent i reads, never sends a valid u_i.
+
+    On its own state it answers with a malformed control (p + 1 values), which the plant
+    must reject.
+    """
+
+    def __init__(self, i: int, neighbors: list[int], pinned: bool, p: int, **kwargs) -> None:
+        super().__init__(f"agent_{i}", **kwargs)
+        self.i, self.p = i, p
+        self.subs = [self.create_subscription(AgentState, f"agent_{j}/state",
+                                              self.state_callback, 10)
+                     for j in [i, *neighbors, *([0] if pinned else [])]]
+        self.rho_sub = self.create_subscription(SchedulingParameter, "rho",
+                                                lambda _msg: None, 10)
+        self.control_pub = self.create_publisher(ControlInput, f"agent_{i}/control", 10)
+
+    def state_callback(self, msg: AgentState) -> None:
+        """Answer the own state with a control of the wrong length."""
+        if msg.id == self.i:
+            self.control_pub.publish(ControlInput(id=self.i, u=[0.0] * (self.p + 1),
+                                                  step=msg.step))
+
+
+def test_plant_times_out_naming_the_silent_agent(net, schedule_path, tmp_path):
+    """A follower that never answers ends the run with 'timeout' after `timeout` s."""
+    sched = load_schedule(schedule_path)
+    add_server(net, schedule_path)
+    for i in range(1, N + 1):
+        if i == 7:
+            a = sched.agents[7]
+            net.add(SilentAgent(7, a.neighbors, a.pinned, sched.p, **net.kw))
+        else:
+            add_agent(net, i)
+    result_file = tmp_path / "timeout.json"
+    plant = net.add(PlantSim(parameter_overrides=params(
+        horizon=HORIZON, timeout=1.0, result_file=str(result_file)), **net.kw))
+    assert plant.done_event.wait(RUN_TIMEOUT), f"no end; missing: {plant.network_gaps()}"
+    assert plant.status == "timeout"
+    assert plant.reason == "step 0: no control from agent_7 after 1.0 s"
+    res = json.loads(result_file.read_text())
+    assert res["status"] == "timeout" and res["steps"] == 0
+    assert res["missed_per_agent"]["7"] == 1 and res["missed_steps"] == 1
+    assert res["missed_by_step"] == {"0": [7]}
+    assert res["controls_rejected"] >= 1  # the malformed control of the stand-in
+
+
+class FakePlant(Node):
+    """Publishes hand-made rho and states for one follower and records its controls."""
+
+    def __init__(self, i: int, reads: list[int], **kwargs) -> None:
+        super().__init__("fake_plant", **kwargs)
+        self.i = i
+        self.state_pubs = {j: self.create_publisher(AgentState, f"agent_{j}/state", 10)
+                           for j in reads}
+        self.rho_pub = self.create_publisher(SchedulingParameter, "rho", 10)
+        self.controls: list[ControlInput] = []
+        self.sub = self.create_subscription(ControlInput, f"agent_{i}/control",
+                                            self.controls.append, 10)
+
+    def matched(self) -> bool:
+        """Whether the agent reads every topic and the control writer is matched."""
+        return (all(p.get_subscription_count() >= 1 for p in self.state_pubs.values())
+                and self.rho_pub.get_subscription_count() >= 1
+                and self.sub.get_publisher_count() >= 1)
+
+    def send(self, step: int, rho: float = 0.5, bad: dict | None = None) -> None:
+        """Publish one step; ``bad`` maps an agent id to the x to send instead."""
+        for j, pub in self.state_pubs.items():
+            x = (bad or {}).get(j, [0.1 * j, 0.0])
+            pub.publish(AgentState(id=j, x=[float(v) for v in x], step=step))
+        self.rho_pub.publish(SchedulingParameter(rho=rho, step=step))
+
+
+def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
+    """NaN or wrong-length states and rho outside Gamma: logged, no control that step."""
+    add_server(net, schedule_path)
+    entry = load_schedule(schedule_path).agents[8]  # neighbour 7, pinned
+    agent = add_agent(net, 8)
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    fake = net.add(FakePlant(8, [8, *entry.neighbors, 0], **net.kw))
+    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    fake.send(0)
+    fake.send(1, bad={7: [float("nan"), 0.0]})
+    fake.send(2, rho=1.5)
+    fake.send(3, bad={0: [0.0, 0.0, 0.0]})
+    fake.send(4)
+    assert wait_until(lambda: len(fake.controls) >= 2 and agent.bad_steps >= 3, GRAPH_TIMEOUT)
+    assert [c.step for c in fake.controls] == [0, 4]
+    assert agent.bad_steps == 3
+    K = entry.tables["interpolated"].K(0.5)
+    x8, x7, x0 = np.array([0.8, 0.0]), np.array([0.7, 0.0]), np.array([0.0, 0.0])
+    np.testing.assert_allclose(np.asarray(fake.controls[-1].u), -K @ ((x7 - x8) + (x0 - x8)),
+                               rtol=1e-12)
+    logged = capfd.readouterr().err
+    assert "step 1: no control: state of agent 7 is not finite" in logged, logged
+
+
+def test_plant_gives_up_waiting_for_an_absent_network(net, tmp_path):
+    """With start_timeout, a plant nobody listens to ends with 'timeout', naming the gaps."""
+    result_file = tmp_path / "absent.json"
+    plant = net.add(PlantSim(parameter_overrides=params(
+        horizon=HORIZON, start_timeout=0.3, result_file=str(result_file)), **net.kw))
+    assert plant.done_event.wait(RUN_TIMEOUT)
+    assert plant.status == "timeout" and not plant.started
+    assert plant.reason.startswith("network not ready after 0.3 s: agent_0/state 0/4 readers")
+    res = json.loads(result_file.read_text())
+    assert res["status"] == "timeout" and res["steps"] == 0

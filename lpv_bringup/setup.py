@@ -24,5 +24,8 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Bring-up of the live LPV tracking network",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["run = lpv_bringup.runner:main"]},
+    entry_points={"console_scripts": [
+        "run = lpv_bringup.runner:main",
+        "record = lpv_bringup.recorder:main",  # the bag recorder (lpv_bringup/recorder.py)
+    ]},
 )

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -124,8 +125,15 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 period: float | None = None, horizon: float | None = None,
                 mode: str = "interpolated", domain_id: int | None = None,
                 timeout: float = 5.0, start_timeout: float = 120.0,
-                run_timeout: float | None = None, quiet: bool = False) -> dict:
-    """Run the live network once and return (and write) the run.json mapping."""
+                run_timeout: float | None = None, quiet: bool = False,
+                analyze_bag: bool = True,
+                record: bool = True) -> dict:
+    """Run the live network once and return (and write) the run.json mapping.
+
+    With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
+    captures every topic of the network into ``<out>/bag`` (rosbag2, MCAP); it is stopped
+    last, with SIGINT, after the plant finished and the other nodes were stopped.
+    """
     def say(msg: str) -> None:
         if not quiet:
             print(msg, file=sys.stderr, flush=True)
@@ -137,6 +145,19 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     T = horizon or sc.simulation["horizon"]
     steps = int(round(T / h))
     exes = {pkg: find_executable(pkg, pkg) for pkg in ("gain_server", "agent_node", "plant_sim")}
+    # --- recorder: executable, bag folder, ready file ---
+    bag_dir = out / "bag"
+    ready = out / "logs" / "recorder.ready"
+    if record:
+        exes["lpv_bringup"] = find_executable("lpv_bringup", "record")
+        if bag_dir.exists():  # the previous run's bag (like run.json, it is replaced)
+            if not bag_dir.is_dir() or any(f.is_dir() or f.suffix not in (
+                    ".yaml", ".mcap", ".db3", ".truncated") for f in bag_dir.iterdir()):
+                raise RunError(f"{bag_dir} exists and is not a bag: move it away")
+            shutil.rmtree(bag_dir)
+        ready.unlink(missing_ok=True)
+    rec = None
+    # --- end recorder ---
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -163,14 +184,32 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     t0 = time.perf_counter()
     status = "error"
     try:
+        if record:  # --- recorder: first, so it is subscribed before anything is published ---
+            rec = start("recorder", "lpv_bringup", {
+                "output": str(bag_dir.resolve()), "num_followers": sc.N,
+                "ready_file": str(ready.resolve())})
         start("gain_server", "gain_server", {"schedule_file": str(sched_path.resolve()),
                                              "scenario": scenario, "mode": mode})
         for i in range(1, sc.N + 1):
             start(f"agent_{i}", "agent_node", {"agent_id": i, "mode": mode})
+        if rec is not None:  # --- recorder: wait until it has subscribed to every topic ---
+            ready_by = time.perf_counter() + start_timeout
+            while not ready.is_file():
+                if rec.popen.poll() is not None:
+                    raise RunError(f"the recorder exited with code {rec.popen.returncode} "
+                                   f"(see {rec.log})")
+                if time.perf_counter() > ready_by:
+                    raise RunError(f"the recorder did not subscribe within {start_timeout:.0f} s "
+                                   f"(see {rec.log})")
+                time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
         plant = start("plant_sim", "plant_sim", {
             "scenario": scenario, "timing": timing, "period": float(h), "horizon": float(T),
             "timeout": float(timeout), "result_file": str(result_file.resolve()),
-            "exit_on_done": True, "start_timeout": float(start_timeout)})
+            "exit_on_done": True, "start_timeout": float(start_timeout),
+            # --- recorder: its subscriptions are extra readers of every state topic and of
+            # rho; a plant that declares `extra_readers` waits for them too (and does not
+            # mistake the recorder for a missing agent); an undeclared override is ignored.
+            **({"extra_readers": 1} if rec is not None else {})})
         limit = run_timeout or (start_timeout + 60.0 + (T * 50 if timing == "lockstep"
                                                        else 3 * T))
         last = 0.0
@@ -193,7 +232,11 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     finally:
         for p in procs:
             p.sample()
-        _stop_all(procs)
+        _stop_all([p for p in procs if p is not rec])
+        if rec is not None:  # --- recorder: stopped last (SIGINT: drain, finalize the bag) ---
+            _stop_all([rec], grace=15.0)
+            if not (bag_dir / "metadata.yaml").is_file():
+                say(f"[run] the bag was not finalized: `lpv analyze --repair {bag_dir}`")
     wall = time.perf_counter() - t0
     if not result_file.is_file():
         raise RunError(f"plant_sim wrote no result (exit code {plant.returncode}); see "
@@ -229,9 +272,23 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                                "returncode": p.popen.returncode} for p in procs},
         "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
         "logs": str(out / "logs"),
+        # --- recorder: the bag of this run (None with --no-record) ---
+        "bag": str(bag_dir) if rec is not None else None,
     }
     from lpv_core.report import write_json
 
+    if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
+        # the paper's figures from the recorded bag, beside run.json (lpv analyze)
+        say("[run] analysing the bag: J from the recording and the paper's figures")
+        try:
+            from lpv_core.analyze import analyze
+
+            ana = analyze([bag_dir], out, scenario=scenario, say=None if quiet else say)
+            run["J_bag"] = ana.get("J")
+            run["figures"] = ana.get("figures")
+        except Exception as exc:  # the run itself is done: report, do not lose run.json
+            say(f"[run] bag analysis failed: {exc}")
+            run["J_bag"] = None
     write_json(out / "run.json", run)
     return run
 
@@ -270,6 +327,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    p.add_argument("--no-record", dest="no_record", action="store_true",
+                   help="do not record the run's topics into DIR/bag")  # --- recorder ---
     return p
 
 
@@ -277,7 +336,8 @@ def run_from_args(args) -> int:
     """Run with parsed arguments; print J_live beside J_reference and the bound."""
     run = run_network(args.scenario, args.out, timing=args.timing, period=args.period,
                       horizon=args.horizon, mode=args.gains, domain_id=args.domain_id,
-                      timeout=args.timeout, quiet=args.quiet)
+                      timeout=args.timeout, quiet=args.quiet,
+                      record=not getattr(args, "no_record", False))
     b = run["bound"]
     lat = run["latency_ms_p99"]
     print(f"{run['scenario']} live ({run['mode']}, h = {1e3 * run['period']:g} ms, "

@@ -181,6 +181,29 @@ def cmd_run(args) -> int:
         raise LPVError(str(exc)) from None
 
 
+# --- analyze (recorded runs) ------------------------------------------------------------
+def cmd_analyze(args) -> int:
+    """``lpv analyze BAG [BAG2]``: J, distances, inputs and figures of recorded runs."""
+    from .analyze import analyze
+
+    say = _progress(args.quiet)
+    res = analyze(args.bags, args.out, scenario=args.scenario, namespace=args.namespace,
+                  uncertainty=args.uncertainty, seed=args.seed, period=args.period,
+                  figures=not args.no_figures, open_loop=not args.no_open_loop,
+                  repair=args.repair, say=say)
+    sw = (f", J_switching = {res['J_switching']:.6f}" if "J_switching" in res
+          and res["J_switching"] != res["J"] else "")
+    live = (f" (live {res['J_live']:.6f}, rel. diff {res['J_live_rel_diff']:.1e})"
+            if "J_live" in res else "")
+    print(f"{res['scenario']} ({res['mode']}, {res['steps']} steps, h = "
+          f"{1e3 * res['period']:g} ms{'' if res['complete'] else ', INCOMPLETE'}): "
+          f"J = {res['J']:.6f}{live}{sw}; relative distance in "
+          f"[{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m, max |u| = "
+          f"{res['max_abs_u']:.4g} -> {Path(args.out) / 'analysis.json'}")
+    return 0
+# --- end analyze -----------------------------------------------------------------------
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios, load_scenario
 
@@ -248,6 +271,29 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("scenario")
         s.add_argument("rest", nargs=argparse.REMAINDER)
     s.set_defaults(func=cmd_run)
+    # --- analyze ---
+    s = sub.add_parser("analyze", help="analyse recorded run bags: J, distances, figures",
+                       description="Read one or two rosbag2 bags of live runs (an interpolated "
+                       "and a switching run), recompute J with the plant's integrator from the "
+                       "recorded states and inputs, write DIR/analysis.json and the paper's "
+                       "figures. A bag cut by a killed recorder is rebuilt with --repair.")
+    s.add_argument("bags", nargs="+", metavar="BAG", help="bag directory (one or two)")
+    s.add_argument("--out", default="out/analysis", help="output folder (default out/analysis)")
+    s.add_argument("--scenario", help="scenario name or YAML (default: the gain schedule's)")
+    s.add_argument("--namespace", help="namespace of the network's topics, if several")
+    s.add_argument("--uncertainty", choices=["nominal", "constant", "random"],
+                   help="Delta(t) model the plant overrode the scenario's with")
+    s.add_argument("--seed", type=int, help="seed of the random Delta(t) (with --uncertainty)")
+    s.add_argument("--period", type=float, help="control period h [s] (default: from stamps)")
+    s.add_argument("--repair", action="store_true",
+                   help="first rebuild bags that were not finalized (recorder killed)")
+    s.add_argument("--no-figures", dest="no_figures", action="store_true",
+                   help="numbers only")
+    s.add_argument("--no-open-loop", dest="no_open_loop", action="store_true",
+                   help="skip the 'without control' panel (a u = 0 reference simulation)")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    s.set_defaults(func=cmd_analyze)
+    # --- end analyze ---
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
     return p

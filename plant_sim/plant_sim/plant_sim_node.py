@@ -17,6 +17,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -426,6 +427,14 @@ class PlantSim(Node):
                 self.get_logger().error(f"could not write result_file {self.result_file}: "
                                         f"{exc}")
         self.get_logger().info(line)
+        if self.exit_on_done:
+            # the last step's messages must reach every reader (agents, a recorder) before
+            # the process goes: reliable writers report when all readers acknowledged
+            for p in [*self._state_pubs, self._rho_pub]:
+                try:
+                    p.wait_for_all_acked(Duration(seconds=2.0))
+                except Exception:  # noqa: BLE001 - best effort at shutdown
+                    break
         self.done_event.set()
         if self.exit_on_done:
             self.exit_requested = True

@@ -1,0 +1,167 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""`lpv analyze`: the numbers and the paper's figures of one or two recorded runs.
+
+One bag gives ``analysis.json`` and the figures of :func:`lpv_core.plots.paper_figures`;
+with two bags (an interpolated and a switching run of the same scenario) the control
+signals and accelerations of both are drawn together and side by side
+(:func:`lpv_core.plots.comparison_figure`, like the paper's Figs. 8 and 9).  Pure Python:
+the bags are read with rosbags (:mod:`lpv_core.bag`), nothing imports rclpy.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .bag import read_bag, reconstruct, repair_bag, run_summary
+from .errors import LPVError
+
+__all__ = ["analyze", "COMPARISON_FILE"]
+
+#: File name of the side-by-side figure of two runs.
+COMPARISON_FILE = "comparison.png"
+
+
+def _assign(runs: list) -> tuple[int, int | None]:
+    """Indices of the interpolated and the switching run among one or two."""
+    if len(runs) == 1:
+        return 0, None
+    modes = [r[1].mode for r in runs]
+    if modes == ["switching", "interpolated"]:
+        return 1, 0
+    return 0, 1
+
+
+def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | None = None,
+            uncertainty: str | None = None, seed: int | None = None,
+            period: float | None = None, figures: bool = True, open_loop: bool = True,
+            repair: bool = False, say=None) -> dict:
+    """Analyse one or two run bags; write ``analysis.json`` and the figures to ``out_dir``.
+
+    Parameters
+    ----------
+    bags : list of str or Path
+        One bag, or an interpolated and a switching run (in either order when their gain
+        schedules name the mode; else first = interpolated).
+    out_dir : str or Path
+        Output folder (created).
+    scenario : str or Path, optional
+        Scenario name or YAML file; default: the gain schedule's scenario.
+    namespace : str, optional
+        Namespace of the network's topics when a bag holds several.
+    uncertainty, seed : optional
+        The plant's Delta(t) override, if the run used one (see :func:`reconstruct`).
+    period : float, optional
+        Control period [s]; default: from the state stamps.
+    figures : bool, optional
+        Draw the figures (default True).
+    open_loop : bool, optional
+        Add the "without control" accelerations panel (reference simulation with u = 0).
+    repair : bool, optional
+        Repair unfinalized bags first (:func:`lpv_core.bag.repair_bag`).
+    say : callable, optional
+        Progress sink (one line per call).
+
+    Returns
+    -------
+    dict
+        The content of ``analysis.json``: ``J``, ``J_switching`` (two bags, or one bag of
+        a switching run), ``rel_distance_min``/``max``, ``max_abs_u``, ``control_jumps``,
+        ``messages``, ``duration`` of the (first) interpolated run, ``runs`` with every
+        run's full summary, ``repairs`` and ``figures``.
+
+    Raises
+    ------
+    LPVError
+        On any bad input (one line).
+    """
+    from .report import write_json
+
+    say = say or (lambda _m: None)
+    if not 1 <= len(bags) <= 2:
+        raise LPVError("give one bag, or two (an interpolated and a switching run)")
+    out = Path(out_dir)
+    repairs = []
+    if repair:
+        for b in bags:
+            r = repair_bag(b)
+            repairs.append(r)
+            if r["repaired"]:
+                say(f"repaired {b}: {r['messages']} messages from {r['chunks']} complete "
+                    f"chunks ({r['dropped_bytes']} bytes of a cut chunk dropped)")
+            else:
+                say(f"{b}: finalized, nothing to repair")
+    sc = None
+    if scenario is not None:
+        from .scenario import load_scenario
+
+        sc = load_scenario(scenario)
+    runs = []
+    for b in bags:
+        say(f"reading {b}")
+        run = read_bag(b, namespace=namespace)
+        res, info = reconstruct(run, scenario=sc, uncertainty=uncertainty, seed=seed,
+                                period=period)
+        runs.append((run, res, info))
+    if len(runs) == 2:
+        h0, h1 = runs[0][2]["scenario_hash"], runs[1][2]["scenario_hash"]
+        if h0 != h1:
+            raise LPVError(f"{bags[0]} and {bags[1]} are runs of different scenarios "
+                           f"({runs[0][2]['scenario']}, {runs[1][2]['scenario']})")
+    ia, ib = _assign(runs)
+    summaries = [run_summary(*r) for r in runs]
+    a = summaries[ia]
+    result = {
+        "bags": [str(b) for b in bags],
+        "scenario": a["scenario"], "scenario_hash": a["scenario_hash"], "mode": a["mode"],
+        "J": a["J"],
+        "rel_distance_min": a["rel_distance_min"], "rel_distance_max": a["rel_distance_max"],
+        "max_abs_u": a["max_abs_u"], "control_jumps": a["control_jumps"],
+        "messages": a["messages"], "duration": a["duration"], "period": a["period"],
+        "steps": a["steps"], "complete": a["complete"],
+        "state_residual_max": a["state_residual_max"],
+    }
+    if ib is not None:
+        result["J_switching"] = summaries[ib]["J"]
+        result["max_abs_u_switching"] = summaries[ib]["max_abs_u"]
+        result["control_jumps_switching"] = summaries[ib]["control_jumps"]
+    elif a["mode"] == "switching":
+        result["J_switching"] = a["J"]
+    if "J_live" in a:
+        result["J_live"], result["J_live_rel_diff"] = a["J_live"], a["J_live_rel_diff"]
+    labels = ["interpolated", "switching"] if ib is not None else [a["mode"]]
+    result["runs"] = {lab: summaries[j] for lab, j in zip(labels, (ia, ib))}
+    result["repairs"] = repairs
+    out.mkdir(parents=True, exist_ok=True)
+    if figures:
+        say("drawing the figures")
+        result["figures"] = _figures(runs, ia, ib, out, open_loop, sc, uncertainty, seed)
+    write_json(out / "analysis.json", result)
+    return result
+
+
+def _figures(runs, ia, ib, out: Path, open_loop: bool, sc, uncertainty, seed) -> dict:
+    from .plots import comparison_figure, paper_figures
+
+    ra = runs[ia][1]
+    rb = runs[ib][1] if ib is not None else None
+    ol = None
+    if open_loop:
+        from .model import DeltaSchedule
+        from .scenario import load_scenario
+        from .simulate import open_loop as simulate_open_loop
+
+        if sc is None:  # reconstruct() loaded it by the schedule's name already
+            sc = load_scenario(runs[ia][0].schedule["scenario"])
+        delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
+                 else DeltaSchedule(sc))
+        horizon = float(ra.t[-1])
+        if horizon > 0:
+            ol = simulate_open_loop(sc, delta, horizon=horizon,
+                                    out_dt=max(float(ra.period or 0.01), horizon / 2000))
+    prefix = f"{runs[ia][2]['scenario']} (recorded): "
+    figs = paper_figures(ra, rb, ol, out, title_prefix=prefix)
+    if rb is not None:
+        comparison_figure(ra, rb, out / COMPARISON_FILE)
+        figs["comparison"] = COMPARISON_FILE
+    return figs

@@ -164,3 +164,24 @@ def test_delta_draws_respect_norm_bound(design):
             assert all(np.allclose(v[0], v[-1]) for v in groups.values())
         finally:
             sc.uncertainty["class"] = saved
+
+
+def test_corollary1_single_design_point():
+    # Corollary 1: one design point covering Gamma, no interpolation, no rate condition
+    from pathlib import Path
+
+    import yaml
+
+    from lpv_core.scenario import scenario_from_dict
+
+    d = yaml.safe_load((Path(__file__).resolve().parents[1]
+                        / "lpv_core/lpv_core/scenarios/paper_example.yaml").read_text())
+    d["gamma"] = [0.8, 1.0]
+    d["rho"] = {"type": "cos", "amplitude": 0.1, "offset": 0.9}
+    d["design"] = {"points": [0.9]}
+    des = synthesize(scenario_from_dict(d, "corollary1"))
+    cert = des.certificate
+    assert des.corners == [] and cert["varrho"] == 0.0 and cert["guaranteed"]
+    assert cert["bound"] == pytest.approx(cert["bound_thm1_at_rho0"], rel=1e-12)
+    assert cert["upsilon_max_eig"] < 0
+    assert np.allclose(des.K(1, 0.8), des.K(1, 1.0))

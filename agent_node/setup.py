@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "agent_node = agent_node.agent_node:main",
+            "agent_group = agent_node.agent_group:main",
         ],
     },
 )

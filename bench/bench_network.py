@@ -22,7 +22,7 @@ from lpv_bringup.runner import run_network
 
 def show(run: dict) -> None:
     procs = run["processes"]
-    agents = [v for k, v in procs.items() if k.startswith("agent_")]
+    agents = [v for k, v in procs.items() if k.startswith("agent")]
     print(f"  status {run['status']}, steps {run['steps']}, wall {run['wall_seconds']:.1f} s "
           f"(plant loop {run['plant_wall_seconds']:.2f} s), "
           f"steps/s {run['steps_per_second']:.1f}")

@@ -127,7 +127,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
                 analyze_bag: bool = True,
-                record: bool = True) -> dict:
+                record: bool = True, agents_per_process: int = 1) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -167,8 +167,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         result_file.unlink()
     procs: list[Proc] = []
 
-    def start(name: str, pkg: str, params: dict) -> Proc:
-        cmd = [str(exes[pkg]), *_ros_args(params, name)]
+    def start(name: str, pkg: str, params: dict, cmd: list | None = None) -> Proc:
+        cmd = cmd or [str(exes[pkg]), *_ros_args(params, name)]
         log = out / "logs" / f"{name}.log"
         fh = open(log, "w")  # noqa: SIM115 - closed with the process below
         p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
@@ -190,8 +190,15 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 "ready_file": str(ready.resolve())})
         start("gain_server", "gain_server", {"schedule_file": str(sched_path.resolve()),
                                              "scenario": scenario, "mode": mode})
-        for i in range(1, sc.N + 1):
-            start(f"agent_{i}", "agent_node", {"agent_id": i, "mode": mode})
+        if agents_per_process <= 1:  # the default: one process per follower
+            for i in range(1, sc.N + 1):
+                start(f"agent_{i}", "agent_node", {"agent_id": i, "mode": mode})
+        else:  # followers grouped, k per process (agent_group: same nodes, one executor)
+            group = find_executable("agent_node", "agent_group")
+            for lo in range(1, sc.N + 1, agents_per_process):
+                hi = min(sc.N, lo + agents_per_process - 1)
+                start(f"agents_{lo}-{hi}", "agent_node", {},
+                      cmd=[str(group), "--ids", f"{lo}-{hi}", "--mode", mode])
         if rec is not None:  # --- recorder: wait until it has subscribed to every topic ---
             ready_by = time.perf_counter() + start_timeout
             while not ready.is_file():
@@ -252,7 +259,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                            record_every=10 ** 9)
     J_live = res.get("J")
     rel = abs(J_live - ref.J) / abs(ref.J) if J_live is not None else None
-    agents = [p for p in procs if p.name.startswith("agent_")]
+    agents = [p for p in procs if p.name.startswith("agent")]
     run = {
         "scenario": sc.name, "scenario_hash": sc.content_hash(), "status": res.get("status",
                                                                                    status),
@@ -324,6 +331,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="gain schedule mode (default interpolated)")
     p.add_argument("--domain-id", type=int, dest="domain_id",
                    help="ROS_DOMAIN_ID (default: random)")
+    p.add_argument("--agents-per-process", type=int, default=1, dest="agents_per_process",
+                   help="followers per agent process (default 1: one process each)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -337,7 +346,8 @@ def run_from_args(args) -> int:
     run = run_network(args.scenario, args.out, timing=args.timing, period=args.period,
                       horizon=args.horizon, mode=args.gains, domain_id=args.domain_id,
                       timeout=args.timeout, quiet=args.quiet,
-                      record=not getattr(args, "no_record", False))
+                      record=not getattr(args, "no_record", False),
+                      agents_per_process=args.agents_per_process)
     b = run["bound"]
     lat = run["latency_ms_p99"]
     print(f"{run['scenario']} live ({run['mode']}, h = {1e3 * run['period']:g} ms, "

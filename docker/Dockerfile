@@ -2,7 +2,7 @@
 # `colcon build` against /opt/ros/jazzy (no PyPI ROS wheels), with ros2cli, launch and
 # rosbag2 available (`ros2 launch lpv_bringup network.launch.py`, `ros2 bag record`).
 #   docker build -f docker/Dockerfile -t lpv-tracking .
-#   docker run --rm lpv-tracking lpv run paper_example --out /tmp/run
+#   docker run --rm lpv-tracking lpv run paper_example --out /data/run
 FROM ros:jazzy-ros-base
 
 RUN apt-get update \
@@ -27,4 +27,4 @@ RUN . /opt/ros/jazzy/setup.sh && colcon build && rm -rf build log \
 ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
-CMD ["lpv", "run", "paper_example", "--out", "/tmp/run"]
+CMD ["lpv", "run", "paper_example", "--out", "/data/run"]

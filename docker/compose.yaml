@@ -12,7 +12,7 @@ services:
     command: ["ros2", "run", "gain_server", "gain_server", "--ros-args", "-p", "scenario:=paper_example"]
   plant_sim:
     <<: *node
-    command: ["ros2", "run", "plant_sim", "plant_sim", "--ros-args", "-p", "scenario:=paper_example", "-p", "result_file:=/tmp/plant_result.json"]
+    command: ["ros2", "run", "plant_sim", "plant_sim", "--ros-args", "-p", "scenario:=paper_example", "-p", "result_file:=/data/plant_result.json"]
   agent_1:
     <<: *node
     command: ["ros2", "run", "agent_node", "agent_node", "--ros-args", "-p", "agent_id:=1"]

@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-__all__ = ["LPVError", "ScenarioError", "GraphError", "InfeasibleError", "CertificateError"]
+__all__ = ["LPVError", "ScenarioError", "GraphError", "InfeasibleError"]
 
 
 class LPVError(ValueError):
@@ -33,7 +33,3 @@ class InfeasibleError(LPVError):
         self.node = node
         self.beta_feasible = beta_feasible
         super().__init__(message)
-
-
-class CertificateError(LPVError):
-    """A returned solver point failed independent verification."""

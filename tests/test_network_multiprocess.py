@@ -119,9 +119,18 @@ def test_ros2_run_agent_by_hand():
     p = subprocess.Popen([ros2, "run", "agent_node", "agent_node", "--ros-args", "-p",
                           "agent_id:=3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True, env=env)
+    lines: list[str] = []
     try:
-        first = p.stdout.readline()  # the node logs as soon as it is up
-        assert "agent" in first.lower() or "gain_schedule" in first, first
+        # the node logs as soon as it is up; Fast DDS may print transport warnings first
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "gain schedule" in line.lower() or "gain_schedule" in line:
+                break
+        assert any("gain schedule" in ln.lower() or "gain_schedule" in ln for ln in lines), lines
     finally:
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=20)

@@ -89,14 +89,6 @@ def _ros_args(params: dict, node_name: str) -> list:
     return out
 
 
-def _percentile(vals: list, q: float) -> float | None:
-    if not vals:
-        return None
-    s = sorted(vals)
-    k = min(len(s) - 1, max(0, int(round(q / 100 * (len(s) - 1)))))
-    return s[k]
-
-
 def _ensure_schedule(scenario: str, out: Path, say) -> tuple:
     from lpv_core.gains import load_schedule, schedule_dict
     from lpv_core.report import write_json

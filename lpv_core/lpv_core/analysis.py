@@ -28,23 +28,17 @@ def monte_carlo(design, draws: int = 10, seed: int = 0, uclass: str | None = Non
     the closed loop is the continuous-time one (the setting of Theorem 2).
     """
     sc = design.scenario
-    saved = dict(sc.uncertainty)
+    saved = sc.uncertainty
+    overrides = {"class": uclass, "per": per, "hold": hold}
     Js, rd_min, rd_max, t0 = [], [], [], time.perf_counter()
-    try:
-        for key, val in (("class", uclass), ("per", per), ("hold", hold)):
-            if val is not None:
-                sc.uncertainty[key] = val
-        for k in range(draws):
-            delta = DeltaSchedule(sc, model="random", seed=seed + k)
-            res = simulate_continuous(design, mode, delta=delta)
-            s = summary(res)
-            Js.append(s["J"])
-            rd_min.append(s["rel_distance_min"])
-            rd_max.append(s["rel_distance_max"])
-            progress(f"  draw {k + 1}/{draws} (seed {seed + k}): J = {s['J']:.4f}")
-    finally:
-        sc.uncertainty.clear()
-        sc.uncertainty.update(saved)
+    for k in range(draws):
+        delta = DeltaSchedule(sc, model="random", seed=seed + k, overrides=overrides)
+        res = simulate_continuous(design, mode, delta=delta)
+        s = summary(res)
+        Js.append(s["J"])
+        rd_min.append(s["rel_distance_min"])
+        rd_max.append(s["rel_distance_max"])
+        progress(f"  draw {k + 1}/{draws} (seed {seed + k}): J = {s['J']:.4f}")
     bound = design.certificate.get("bound") if design.certificate else None
     return {
         "draws": draws, "seed": seed, "mode": mode,

@@ -42,14 +42,19 @@ def _design(args, say):
     return synthesize(sc, backend=getattr(args, "backend", "clarabel"), progress=say)
 
 
+def _start(args):
+    """Progress printer, the (created) output folder and the design of a scenario verb."""
+    say = _progress(args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return say, out, _design(args, say)
+
+
 def cmd_synth(args) -> int:
     from .gains import schedule_dict
     from .report import report_markdown, synthesis_report, write_json
 
-    say = _progress(args.quiet)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    d = _design(args, say)
+    say, out, d = _start(args)
     rep = synthesis_report(d, args.backend, d.timings["design_seconds"])
     say("writing gain tables")
     write_json(out / "schedule.json", schedule_dict(d))
@@ -80,10 +85,7 @@ def cmd_simulate(args) -> int:
     from .report import write_json
     from .simulate import open_loop, simulate_continuous, simulate_sampled, summary, tables_of
 
-    say = _progress(args.quiet)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    d = _design(args, say)
+    say, out, d = _start(args)
     sc = d.scenario
     t0 = time.perf_counter()
     say(f"continuous closed loop, interpolated gains, [0, {sc.simulation['horizon']:g}] s")
@@ -126,10 +128,7 @@ def cmd_montecarlo(args) -> int:
     from .analysis import monte_carlo
     from .report import write_json
 
-    say = _progress(args.quiet)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    d = _design(args, say)
+    say, out, d = _start(args)
     say(f"Monte Carlo: {args.draws} random piecewise-constant Delta(t) draws")
     res = monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass, per=args.per,
                       hold=args.hold, progress=say)
@@ -152,10 +151,7 @@ def cmd_sampling(args) -> int:
     from .analysis import sampling_check
     from .report import write_json
 
-    say = _progress(args.quiet)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    d = _design(args, say)
+    say, out, d = _start(args)
     say("sampled-data check: largest control period h")
     res = sampling_check(d, tol=args.tol, progress=say)
     write_json(out / "sampling.json", res)

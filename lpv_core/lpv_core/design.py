@@ -208,10 +208,6 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
     return d
 
 
-def _window_gamma_grid(k: int = 201) -> np.ndarray:
-    return np.linspace(0.0, 1.0, k)
-
-
 def _refine_max(f: Callable[[float], float], grid: np.ndarray) -> float:
     """Max of f on [0, 1]: dense grid, then a bounded local refinement around the best."""
     vals = np.array([f(g) for g in grid])
@@ -246,7 +242,7 @@ def theorem2_certificate(d: Design) -> dict:
         return float(np.linalg.eigvalsh(Yi @ BRB @ Yi + data.Qbar).min())
 
     etas = [lam_min(s.Y) for s in d.solutions]
-    g = _window_gamma_grid()
+    g = np.linspace(0.0, 1.0, 201)  # gamma grid of each window, refined by _refine_max
     varrho_paper, varrho, per_window = 0.0, 0.0, []
     for s in range(len(d.points) - 1):
         Ys, Yn = d.solutions[s].Y, d.solutions[s + 1].Y

@@ -30,8 +30,9 @@ class DeltaSchedule:
     """
 
     def __init__(self, sc: Scenario, model: str | None = None, seed: int | None = None,
-                 value: float | None = None) -> None:
+                 value: float | None = None, overrides: dict | None = None) -> None:
         u = dict(sc.uncertainty)
+        u.update({k: v for k, v in (overrides or {}).items() if v is not None})
         if model is not None:
             u["model"] = model
         if seed is not None:

@@ -11,6 +11,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
   <exec_depend>lpv_core</exec_depend>
+  <exec_depend>lpv_ros</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>lpv_core</exec_depend>
+  <exec_depend>lpv_ros</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
   <exec_depend>gain_server</exec_depend>
   <exec_depend>agent_node</exec_depend>

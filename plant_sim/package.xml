@@ -13,6 +13,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
   <exec_depend>lpv_core</exec_depend>
+  <exec_depend>lpv_ros</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

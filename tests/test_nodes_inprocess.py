@@ -49,8 +49,10 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from agent_node.agent_node import AgentNode  # noqa: E402
-from gain_server.gain_server_node import SCHEDULE_QOS, GainServer  # noqa: E402
+from gain_server.gain_server_node import GainServer  # noqa: E402
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter  # noqa: E402
+from lpv_ros.qos import profile  # noqa: E402
+from lpv_ros.topics import SCHEDULE_QOS  # noqa: E402
 from plant_sim.plant_sim_node import PlantSim  # noqa: E402
 
 PERIOD = 0.005
@@ -266,7 +268,7 @@ def _assert_nothing_published(net: Network, server: GainServer) -> None:
     received: list[GainSchedule] = []
     probe = net.add(Node("probe", **net.kw))
     sub = probe.create_subscription(GainSchedule, "gain_schedule", received.append,
-                                    SCHEDULE_QOS)
+                                    profile(SCHEDULE_QOS))
     assert wait_until(lambda: sub.get_publisher_count() >= 1, GRAPH_TIMEOUT)
     # Matched and latched: a published schedule would now be delivered at once.
     assert not wait_until(lambda: bool(received), 0.5)

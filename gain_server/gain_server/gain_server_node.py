@@ -12,24 +12,16 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
 from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
+from lpv_ros.qos import profile
+from lpv_ros.topics import GAIN_SCHEDULE, SCHEDULE_QOS
 
-__all__ = ["GainServer", "SCHEDULE_QOS", "schedule_message", "main"]
-
-#: QoS of ``gain_schedule`` on both ends: late joiners get the one schedule (latched).
-SCHEDULE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
+__all__ = ["GainServer", "schedule_message", "main"]
 
 def _float_array(values) -> array.array:
     return array.array("d", [float(v) for v in values])
@@ -124,7 +116,8 @@ class GainServer(Node):
         self.error: str | None = None
         #: The published message (None until published).
         self.schedule_msg: GainSchedule | None = None
-        self.publisher = self.create_publisher(GainSchedule, "gain_schedule", SCHEDULE_QOS)
+        self.publisher = self.create_publisher(GainSchedule, GAIN_SCHEDULE,
+                                               profile(SCHEDULE_QOS))
         try:
             fields = self._prepare()
         except (LPVError, OSError) as exc:

@@ -1,0 +1,95 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""Topic names, node names and QoS of the live network, as plain data (no rclpy).
+
+Every node, the bag recorder, the bag reader and the process runner take their names
+and QoS from here, so a topic is spelled once.  Names are relative: a node may run in a
+namespace.  :mod:`lpv_ros.qos` turns a :class:`QosSpec` into an rclpy profile.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+__all__ = [
+    "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "RECORD_QOS", "CLOCK_QOS",
+    "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
+    "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
+]
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data: keep-last ``depth``, reliability and durability."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+
+#: ``gain_schedule`` on both ends: latched (reliable, transient_local, depth 1), so an
+#: agent that joins late (or restarts) still gets the one schedule.
+SCHEDULE_QOS = QosSpec(depth=1, reliable=True, transient_local=True)
+#: The per-step topics (rho, states, controls) between plant and agents: reliable,
+#: volatile; 10 steps of history cover a reader that is a few periods behind.
+DATA_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
+#: The recorder's subscriptions to the per-step topics: the same, but deep enough for
+#: the recorder's own latency (it writes to disk) at 1 kHz for a second.
+RECORD_QOS = QosSpec(depth=1000, reliable=True, transient_local=False)
+#: ``clock``: rclpy's default (reliable, volatile, depth 10).
+CLOCK_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
+
+GAIN_SCHEDULE = "gain_schedule"
+RHO = "rho"
+CLOCK = "clock"
+
+#: Node names the runner gives the processes (and the nodes take by default).
+PLANT_NODE = "plant_sim"
+GAIN_SERVER_NODE = "gain_server"
+RECORDER_NODE = "recorder"
+
+_AGENT_TOPIC = re.compile(r"(?P<ns>.*?)/?agent_(?P<id>\d+)/(?P<kind>state|control)")
+_PLAIN_TOPIC = re.compile(r"(?P<ns>.*?)/?(?P<kind>rho|gain_schedule|clock)")
+
+
+def state_topic(i: int) -> str:
+    """``agent_<i>/state``: x_i of every step, plant -> agent i and its out-neighbours."""
+    return f"agent_{int(i)}/state"
+
+
+def control_topic(i: int) -> str:
+    """``agent_<i>/control``: u_i of every step, agent i -> plant."""
+    return f"agent_{int(i)}/control"
+
+
+def agent_node_name(i: int) -> str:
+    """``agent_<i>``: the node name of follower i."""
+    return f"agent_{int(i)}"
+
+
+def parse_topic(name: str) -> tuple[str, int | None, str] | None:
+    """Split a (possibly namespaced, absolute) topic name of the network.
+
+    Returns
+    -------
+    tuple or None
+        ``(namespace, agent_id, kind)`` with kind one of 'state', 'control', 'rho',
+        'gain_schedule', 'clock' (``agent_id`` None for the last three); None for a topic
+        that is not one of the network's.
+    """
+    m = _AGENT_TOPIC.fullmatch(name)
+    if m:
+        return m["ns"], int(m["id"]), m["kind"]
+    m = _PLAIN_TOPIC.fullmatch(name)
+    if m:
+        return m["ns"], None, m["kind"]
+    return None
+
+
+def network_topics(num_followers: int) -> list[str]:
+    """Every topic of a network of N followers (the recorder records these)."""
+    out = [GAIN_SCHEDULE, RHO, CLOCK]
+    out += [state_topic(i) for i in range(num_followers + 1)]
+    out += [control_topic(i) for i in range(1, num_followers + 1)]
+    return out

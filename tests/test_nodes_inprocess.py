@@ -403,6 +403,7 @@ def test_plant_gives_up_waiting_for_an_absent_network(net, tmp_path):
         horizon=HORIZON, start_timeout=0.3, result_file=str(result_file)), **net.kw))
     assert plant.done_event.wait(RUN_TIMEOUT)
     assert plant.status == "timeout" and not plant.started
-    assert plant.reason.startswith("network not ready after 0.3 s: agent_0/state 0/4 readers")
+    assert plant.reason.startswith("network not ready after 0.3 s: agent_0/state lacks "
+                                   "agent_1, agent_12, agent_15, agent_8")
     res = json.loads(result_file.read_text())
     assert res["status"] == "timeout" and res["steps"] == 0

@@ -14,10 +14,10 @@ import argparse
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from agent_node.agent_node import AgentNode
+from agent_node.agent_node import AgentNode, run_agents
+from lpv_ros import spin
 
 __all__ = ["parse_ids", "main"]
 
@@ -37,37 +37,40 @@ def parse_ids(text: str) -> list[int]:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the followers given by ``--ids`` until shut down."""
+    """Run the followers given by ``--ids`` until SIGINT/SIGTERM."""
     argv = sys.argv if args is None else args
     own = rclpy.utilities.remove_ros_args(argv)[1:]
     ap = argparse.ArgumentParser(prog="agent_group", description=__doc__.split("\n")[0])
     ap.add_argument("--ids", required=True, help="follower ids, e.g. 1-10 or 1,3,5")
     ap.add_argument("--mode", default="interpolated", help="gain schedule mode")
+    ap.add_argument("--expected-hash", default="", help="scenario hash to accept only")
+    ap.add_argument("--expected-digest", default="", help="schedule digest to accept only")
+    ap.add_argument("--key-file", default="", help="shared key: signed schedules only")
+    ap.add_argument("--report-dir", default="",
+                    help="write agent_<i>.json reports (counts, integrity events) here")
+    ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
+                    help="executor of the process (default events)")
     opts = ap.parse_args(own)
     try:
         ids = parse_ids(opts.ids)
     except ValueError as exc:
         print(f"agent_group: error: {exc}", file=sys.stderr)
         return 2
-    rclpy.init(args=args)
-    executor = SingleThreadedExecutor()
+    stopper = spin.init(args)
     nodes: list[AgentNode] = []
-    try:
-        for i in ids:
-            node = AgentNode(f"agent_{i}", parameter_overrides=[
-                Parameter("agent_id", value=i), Parameter("mode", value=opts.mode)])
-            if node.error is not None:
-                return 1
-            nodes.append(node)
-            executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    for i in ids:
+        report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
+        node = AgentNode(f"agent_{i}", parameter_overrides=[
+            Parameter("agent_id", value=i), Parameter("mode", value=opts.mode),
+            Parameter("expected_hash", value=opts.expected_hash),
+            Parameter("expected_digest", value=opts.expected_digest),
+            Parameter("key_file", value=opts.key_file),
+            Parameter("report_file", value=report)])
+        nodes.append(node)
+        if node.error is not None:
+            spin.shutdown(None, nodes)
+            return 1
+    run_agents(nodes, stopper, opts.executor)
     return 0
 
 

@@ -4,64 +4,47 @@
 
 from __future__ import annotations
 
-import array
+import json
+import math
 import re
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Only the light part of the core: no scipy or solver in an agent process.
 from lpv_core.errors import LPVError
 from lpv_core.gains import GainTable
+from lpv_core.integrity import load_key, verify_wire
 from lpv_core.model import consensus_control
-from lpv_core.wire import MODES, agent_from_wire
+from lpv_core.wire import MODES, agent_from_wire, fields_from_message
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter
-
-__all__ = ["AgentNode", "SCHEDULE_QOS", "DATA_QOS", "main"]
-
-#: QoS of ``gain_schedule`` (matches the gain server's): latched, one message.
-SCHEDULE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+from lpv_ros import spin
+from lpv_ros.cdr import CdrError, ControlEncoder, decode_rho, decode_state
+from lpv_ros.qos import profile
+from lpv_ros.topics import (
+    DATA_QOS,
+    GAIN_SCHEDULE,
+    RHO,
+    SCHEDULE_QOS,
+    control_topic,
+    state_topic,
 )
-#: QoS of the per-step topics (states, rho, control).
-DATA_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-#: Steps kept waiting for missing inputs before the oldest is dropped.
-MAX_PENDING_STEPS = 64
+
+__all__ = ["AgentNode", "main"]
+
+#: Steps buffered while their inputs arrive (a ring: step k lives in slot k % RING).
+RING = 64
 #: Seconds between two error lines about bad inputs.
 ERROR_THROTTLE_SECONDS = 2.0
+#: Seconds between two looks at the ROS graph for extra publishers.
+GRAPH_CHECK_SECONDS = 1.0
 
-
-class _Pending:
-    """Inputs of one control step collected so far."""
-
-    __slots__ = ("rho", "states", "stamp", "bad")
-
-    def __init__(self) -> None:
-        self.rho: float | None = None
-        self.states: dict[int, np.ndarray] = {}
-        self.stamp = None
-        self.bad: str | None = None
-
-
-def _vector(values) -> np.ndarray:
-    """View a message's float64[] (an array.array('d')) as a numpy vector."""
-    if isinstance(values, array.array):
-        return np.frombuffer(values, dtype=np.float64)
-    return np.asarray(values, dtype=np.float64)
+_NO_EVENTS = {"event_callbacks": SubscriptionEventCallbacks(use_default_callbacks=False)}
 
 
 class AgentNode(Node):
@@ -74,6 +57,10 @@ class AgentNode(Node):
     For every step k it waits until rho_k and every one of these states of step k have
     arrived, then publishes u_i(t_k) with the step number and its own state's stamp.
 
+    The per-step topics are read as CDR bytes (``raw=True``) and decoded in place
+    (:mod:`lpv_ros.cdr`) into a ring of preallocated arrays; u_i goes out as bytes of a
+    preallocated buffer: no message object, dict or list per step.
+
     ROS parameters (read-only after start):
 
     ``agent_id`` (int, 0)
@@ -81,7 +68,15 @@ class AgentNode(Node):
     ``mode`` (str, 'interpolated')
         The schedule mode the agent accepts: 'interpolated', 'switching', or '' (any).
     ``expected_hash`` (str, '')
-        If set, the schedule's scenario hash must equal it.
+        If set, a schedule's scenario hash must equal it.
+    ``expected_digest`` (str, '')
+        If set, a schedule's digest must equal it (this exact schedule only).
+    ``key_file`` (str, '')
+        If set, the shared key: only schedules signed with it are accepted.
+    ``report_file`` (str, '')
+        If set, a JSON summary (counts and integrity events) written at shutdown.
+    ``executor`` (str, 'events')
+        'events' (rclpy's C++ EventsExecutor) or 'single' (SingleThreadedExecutor).
 
     Parameters
     ----------
@@ -92,11 +87,16 @@ class AgentNode(Node):
 
     Notes
     -----
-    A schedule that does not fit (unknown agent id, hash or mode mismatch, a malformed
-    table) is logged as one error line and the node publishes nothing; :attr:`error`
-    holds the reason.  Bad inputs of a step (a state of the wrong length or with NaN/inf,
-    rho outside [rho_min, rho_max] of the schedule) are logged, throttled, and that step
-    gets no control.
+    Every received schedule is checked: its digest against its content, its scenario hash
+    (and digest) against the expected ones, its signature against the key, its mode, and
+    this agent's entry.  Before the first accepted schedule a refusal is logged as one
+    error line and :attr:`error` holds it; afterwards a refused schedule is logged once
+    (per digest) and the agent keeps its table.  The same schedule again (a restarted gain
+    server) is accepted silently.  Bad inputs of a step (a state of the wrong length or
+    with NaN/inf, rho outside the schedule's Gamma) are logged, throttled, and that step
+    gets no control.  A second, different value for a step already received is refused
+    and counted (:attr:`conflicts`); more than one publisher on an input topic is logged
+    once and listed in :attr:`events`.
     """
 
     def __init__(self, node_name: str = "agent_node", **kwargs) -> None:
@@ -111,6 +111,13 @@ class AgentNode(Node):
                             "'interpolated', 'switching' or '' (any)")
         self.expected_hash = declare("expected_hash", "", "if set, the scenario hash the "
                                      "schedule must carry")
+        self.expected_digest = declare("expected_digest", "", "if set, the digest the "
+                                       "schedule must have")
+        self.key_file = declare("key_file", "", "if set, the shared key the schedule must "
+                                "be signed with")
+        self.report_file = declare("report_file", "", "JSON summary written at shutdown")
+        self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
+                                     "'events' (C++ EventsExecutor) or 'single'")
 
         #: One-line reason the agent is not (or no longer) controlling, or None.
         self.error: str | None = None
@@ -120,16 +127,22 @@ class AgentNode(Node):
         self.pinned = False
         self.table: GainTable | None = None
         self.scenario_hash = ""
+        self.digest = ""
         self.rho_range = (-np.inf, np.inf)
         self.n = 0
         self.p = 0
-        #: Controls published and steps skipped because of bad inputs.
+        #: Controls published, steps skipped for bad inputs, second values refused.
         self.controls_published = 0
         self.bad_steps = 0
+        self.conflicts = 0
+        self.stale = 0
+        self.schedules_refused = 0
         self.last_step = -1
-        self._required: frozenset[int] = frozenset()
-        self._pending: dict[int, _Pending] = {}
+        #: Integrity events (dicts with ``kind``, ``topic``, ``detail``), each logged once.
+        self.events: list[dict] = []
+        self._said: set = set()
         self._control_pub = None
+        self._key = None
 
         if self.agent_id < 1:
             self._fail(f"parameter agent_id = {self.agent_id} is unset or invalid: "
@@ -139,170 +152,274 @@ class AgentNode(Node):
             self._fail(f"parameter mode = {self.mode!r} is not one of "
                        f"{', '.join(MODES)} or '' (any)")
             return
+        if self.executor_kind not in spin.EXECUTORS:
+            self._fail(f"parameter executor = {self.executor_kind!r} is not one of "
+                       f"{', '.join(spin.EXECUTORS)}")
+            return
+        if self.key_file:
+            try:
+                self._key = load_key(self.key_file)
+            except LPVError as exc:
+                self._fail(str(exc))
+                return
         self._schedule_sub = self.create_subscription(
-            GainSchedule, "gain_schedule", self.schedule_callback, SCHEDULE_QOS)
+            GainSchedule, GAIN_SCHEDULE, self.schedule_callback, profile(SCHEDULE_QOS))
+        self._watch = [self._schedule_sub]
+        self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
         self.get_logger().info(f"agent {self.agent_id}: waiting for the gain schedule on "
-                               f"{self._schedule_sub.topic_name}")
+                               f"{self._schedule_sub.topic_name}"
+                               f"{' (signed schedules only)' if self._key else ''}")
 
-    # ------------------------------------------------------------------ schedule
+    # ------------------------------------------------------------------ events
     def _fail(self, reason: str) -> None:
         self.get_logger().error(reason)
         self.error = reason  # after the log line: watchers may read the log once it is set
 
+    def _event(self, kind: str, topic: str, detail: str, key=None) -> bool:
+        """Record and log an integrity event once per ``key``; True if it was new."""
+        key = key if key is not None else (kind, topic)
+        if key in self._said:
+            return False
+        self._said.add(key)
+        self.events.append({"kind": kind, "topic": topic, "detail": detail,
+                            "wall_time": time.time()})
+        self.get_logger().warning(f"{kind} on {topic}: {detail}")
+        return True
+
+    def _graph_callback(self) -> None:
+        """Report (once per topic) an input topic with more than one publisher."""
+        for sub in self._watch:
+            if sub.get_publisher_count() > 1:
+                infos = self.get_publishers_info_by_topic(sub.topic_name)
+                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+                self._event("multiple_publishers", sub.topic_name,
+                            f"{len(infos)} publishers ({', '.join(names)}): a second value "
+                            "for a step is refused")
+
+    # ------------------------------------------------------------------ schedule
     def schedule_callback(self, msg: GainSchedule) -> None:
-        """Take this agent's entry of a gain schedule and set up the data topics."""
+        """Check a gain schedule; take this agent's entry and set up the data topics."""
         try:
-            neighbors, pinned, table = self._accept(msg)
+            digest, neighbors, pinned, table = self._accept(msg)
         except LPVError as exc:
+            self.schedules_refused += 1
             if self.configured:
-                self.get_logger().error(f"new gain schedule ignored, keeping the previous "
-                                        f"one: {exc}")
-            else:
+                self._event("schedule_refused", GAIN_SCHEDULE,
+                            f"{exc}; keeping the current table (digest {self.digest[:12]})",
+                            key=("schedule_refused", str(msg.digest), str(exc)))
+            elif ("refused", str(exc)) not in self._said:
+                self._said.add(("refused", str(exc)))
                 self._fail(str(exc))
             return
         if self.configured:
+            if digest == self.digest:
+                return  # the same schedule again (a restarted gain server): nothing to do
             if (neighbors, pinned, int(msg.n), int(msg.p)) != (self.neighbors, self.pinned,
                                                                self.n, self.p):
-                self.get_logger().error(
-                    "new gain schedule ignored: it changes this agent's neighbours, pinning "
-                    "or dimensions (restart the agent to follow it)")
+                self._event("schedule_refused", GAIN_SCHEDULE,
+                            "it changes this agent's neighbours, pinning or dimensions "
+                            "(restart the agent to follow it)", key=("shape", digest))
                 return
-            self.table, self.scenario_hash = table, msg.scenario_hash
+            self.table, self.scenario_hash, self.digest = table, msg.scenario_hash, digest
             self.rho_range = (msg.rho_min, msg.rho_max)
             self.get_logger().info(f"gain table updated (scenario {msg.scenario}, hash "
-                                   f"{msg.scenario_hash[:12]})")
+                                   f"{msg.scenario_hash[:12]}, digest {digest[:12]})")
             return
         i = self.agent_id
         self.neighbors, self.pinned, self.table = neighbors, pinned, table
         self.n, self.p = int(msg.n), int(msg.p)
-        self.scenario_hash = msg.scenario_hash
+        self.scenario_hash, self.digest = msg.scenario_hash, digest
         self.rho_range = (msg.rho_min, msg.rho_max)
-        self._required = frozenset([i, *neighbors, *([0] if pinned else [])])
         self.error = None
         self._connect()
         self.configured = True
         self.get_logger().info(
-            f"agent {i}: scenario {msg.scenario} (hash {msg.scenario_hash[:12]}), mode "
-            f"{msg.mode}, neighbours {neighbors}, pinned {pinned}, "
-            f"{table.grid.size} grid points")
+            f"agent {i}: scenario {msg.scenario} (hash {msg.scenario_hash[:12]}, digest "
+            f"{digest[:12]}{', signed' if self._key else ''}), mode {msg.mode}, neighbours "
+            f"{neighbors}, pinned {pinned}, {table.grid.size} grid points")
 
-    def _accept(self, msg: GainSchedule) -> tuple[list[int], bool, GainTable]:
-        """Check a schedule against this agent's parameters and decode its entry.
+    def _accept(self, msg: GainSchedule) -> tuple[str, list[int], bool, GainTable]:
+        """Check a schedule against its digest and this agent's parameters; decode it.
 
         Raises
         ------
         LPVError
-            Unknown agent id, hash or mode mismatch, or a malformed entry.
+            Bad digest or signature, hash, digest or mode mismatch, unknown agent id, or a
+            malformed entry.
         """
         i = self.agent_id
+        digest = verify_wire(fields_from_message(msg), msg.digest, msg.signature,
+                             key=self._key, expected_hash=self.expected_hash,
+                             expected_digest=self.expected_digest)
+        if self.mode and msg.mode != self.mode:
+            raise LPVError(f"schedule mode is {msg.mode!r}, this agent is set to mode "
+                           f"{self.mode!r}")
         entry = next((a for a in msg.agents if a.id == i), None)
         if entry is None:
             raise LPVError(f"agent_id {i} not in schedule for scenario {msg.scenario} "
                            f"(followers 1..{msg.num_followers})")
-        if self.expected_hash and msg.scenario_hash != self.expected_hash:
-            raise LPVError(f"schedule for scenario {msg.scenario} has hash "
-                           f"{msg.scenario_hash}, expected_hash is {self.expected_hash}")
-        if self.mode and msg.mode != self.mode:
-            raise LPVError(f"schedule mode is {msg.mode!r}, this agent is set to mode "
-                           f"{self.mode!r}")
         if not msg.rho_min <= msg.rho_max:
             raise LPVError(f"schedule has an empty rho range [{msg.rho_min}, {msg.rho_max}]")
         try:
-            return agent_from_wire(i, entry.neighbors, entry.pinned, entry.rho_grid,
-                                   entry.gains, msg.n, msg.p, msg.num_followers)
+            nb, pinned, table = agent_from_wire(i, entry.neighbors, entry.pinned,
+                                                entry.rho_grid, entry.gains, msg.n, msg.p,
+                                                msg.num_followers)
         except LPVError as exc:
             raise LPVError(f"schedule for scenario {msg.scenario}: {exc}") from None
+        return digest, nb, pinned, table
 
     def _connect(self) -> None:
         """Subscribe to exactly the states this agent needs and to rho; advertise u_i."""
-        i = self.agent_id
-        self._state_subs = []
+        i, n = self.agent_id, self.n
+        required = sorted({i, *self.neighbors, *([0] if self.pinned else [])})
+        #: column of agent j's state in the per-step buffer
+        self._col = {j: c for c, j in enumerate(required)}
+        m = len(required)
+        self._rho_bit = 1 << m
+        self._full = (1 << (m + 1)) - 1
+        self._X = np.zeros((RING, m, n))
+        self._rho = [math.nan] * RING
+        self._slot_step = [-1] * RING
+        self._got = [0] * RING
+        self._bad: list[str | None] = [None] * RING
+        self._stamp = [(0, 0)] * RING
+        self._own = self._col[i]
+        self._nb_cols = [self._col[j] for j in self.neighbors]
+        self._leader_col = self._col.get(0)
         # The per-step topics go without rclpy's default QoS-event handlers (incompatible
-        # QoS / type warnings): each is an extra waitable in every executor wait, and in a
-        # one-process network they cost ~40% of the step rate.  The QoS here is fixed.
-        for j in sorted(self._required):
-            self._state_subs.append(self.create_subscription(
-                AgentState, f"agent_{j}/state",
-                lambda msg, j=j: self.state_callback(j, msg), DATA_QOS,
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
-        self._rho_sub = self.create_subscription(
-            SchedulingParameter, "rho", self.rho_callback, DATA_QOS,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        # QoS / type warnings): each is an extra waitable in every executor wait.
+        qos = profile(DATA_QOS)
+        self._state_subs = [
+            self.create_subscription(AgentState, state_topic(j),
+                                     lambda data, j=j: self.state_callback(j, data), qos,
+                                     raw=True, **_NO_EVENTS)
+            for j in required]
+        self._rho_sub = self.create_subscription(SchedulingParameter, RHO, self.rho_callback,
+                                                 qos, raw=True, **_NO_EVENTS)
+        self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
         self._control_pub = self.create_publisher(
-            ControlInput, f"agent_{i}/control", DATA_QOS,
+            ControlInput, control_topic(i), qos,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self._control_msg = ControlInput(id=i)
+        self._encoder = ControlEncoder(i, self.p)
 
     # ------------------------------------------------------------------ per step
-    def _entry(self, step: int) -> _Pending | None:
-        if step == self.last_step:
-            return None  # a step already served (or skipped): repeated data
-        if step < self.last_step:
-            # Every writer's messages arrive in order and a step is served only once all
-            # its inputs are in, so an older step number means the plant started a new
-            # run (its steps count from 0 again): follow it.
-            self.get_logger().info(f"step {step} after step {self.last_step}: a new run")
-            self.last_step = -1
-            self._pending.clear()
-        entry = self._pending.get(step)
-        if entry is None:
-            if len(self._pending) >= MAX_PENDING_STEPS:
-                del self._pending[min(self._pending)]
-            entry = self._pending[step] = _Pending()
-        return entry
+    def _slot(self, step: int, topic: str) -> int | None:
+        """Return the buffer slot of a step (reset for a new step), or None for a stale step."""
+        if step <= self.last_step:
+            if step == 0 and self.last_step > 0:
+                # the plant started a new run (its steps count from 0 again): follow it
+                self.get_logger().info(f"step 0 after step {self.last_step}: a new run")
+                self.last_step = -1
+                self._slot_step = [-1] * RING
+            elif self._slot_step[step % RING] != step:
+                self.stale += 1
+                return None
+        slot = step % RING
+        if self._slot_step[slot] != step:
+            self._slot_step[slot] = step
+            self._got[slot] = 0
+            self._bad[slot] = None
+        return slot
 
-    def state_callback(self, j: int, msg: AgentState) -> None:
-        """Store x_j of one step; serve the step when it is complete."""
-        entry = self._entry(msg.step)
-        if entry is None:
-            return
-        x = _vector(msg.x)
-        if msg.id != j:
-            entry.bad = f"agent_{j}/state carries id {msg.id}"
-        elif x.size != self.n:
-            entry.bad = f"state of agent {j} has length {x.size}, expected n = {self.n}"
-        elif not np.isfinite(x).all():
-            entry.bad = f"state of agent {j} is not finite: {x.tolist()}"
-        entry.states[j] = x
-        if j == self.agent_id:
-            entry.stamp = msg.stamp
-        self._serve(msg.step, entry)
+    def _conflict(self, step: int, topic: str) -> None:
+        self.conflicts += 1
+        self._event("conflicting_value", topic, f"a second, different value for step {step} "
+                    "was refused (and every later one is counted, not logged)")
 
-    def rho_callback(self, msg: SchedulingParameter) -> None:
-        """Store rho of one step; serve the step when it is complete."""
-        entry = self._entry(msg.step)
-        if entry is None:
-            return
-        rho = float(msg.rho)
-        lo, hi = self.rho_range
-        if not lo <= rho <= hi:  # also catches NaN
-            entry.bad = f"rho = {rho!r} is outside the schedule's range [{lo:g}, {hi:g}]"
-        entry.rho = rho
-        self._serve(msg.step, entry)
-
-    def _serve(self, step: int, entry: _Pending) -> None:
-        if entry.rho is None or len(entry.states) < len(self._required):
-            return
-        # Step k is complete: it and everything older leaves the buffer.
-        self.last_step = step
-        for k in [k for k in self._pending if k <= step]:
-            del self._pending[k]
-        if entry.bad is not None:
+    def state_callback(self, j: int, data: bytes) -> None:
+        """Store x_j of one step (CDR bytes); serve the step when it is complete."""
+        try:
+            step, ident, sec, nsec, x = decode_state(data, self.n)
+        except CdrError as exc:
             self.bad_steps += 1
-            self.get_logger().error(f"step {step}: no control: {entry.bad}",
+            self.get_logger().error(f"{state_topic(j)}: {exc}",
                                     throttle_duration_sec=ERROR_THROTTLE_SECONDS)
             return
-        states = entry.states
-        u = consensus_control(self.table.K(entry.rho), states[self.agent_id],
-                              [states[j] for j in self.neighbors], self.pinned,
-                              states.get(0))
-        out = self._control_msg  # reused: publish() serializes it at once
-        out.stamp = self.get_clock().now().to_msg()
-        out.u = array.array("d", np.ascontiguousarray(u, dtype=np.float64).tobytes())
-        out.step = step
-        out.state_stamp = entry.stamp  # set: the agent's own state is always required
-        self._control_pub.publish(out)
+        slot = self._slot(step, state_topic(j))
+        if slot is None:
+            return
+        c = self._col[j]
+        bit = 1 << c
+        if self._got[slot] & bit:
+            if not np.array_equal(self._X[slot, c], x):
+                self._conflict(step, state_topic(j))
+            return
+        self._X[slot, c] = x
+        self._got[slot] |= bit
+        if ident != j:
+            self._bad[slot] = f"agent_{j}/state carries id {ident}"
+        elif not np.isfinite(x).all():
+            self._bad[slot] = f"state of agent {j} is not finite: {x.tolist()}"
+        if c == self._own:
+            self._stamp[slot] = (sec, nsec)
+        if self._got[slot] == self._full:
+            self._serve(step, slot)
+
+    def rho_callback(self, data: bytes) -> None:
+        """Store rho of one step (CDR bytes); serve the step when it is complete."""
+        try:
+            step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
+        except CdrError as exc:
+            self.bad_steps += 1
+            self.get_logger().error(f"{RHO}: {exc}", throttle_duration_sec=ERROR_THROTTLE_SECONDS)
+            return
+        slot = self._slot(step, RHO)
+        if slot is None:
+            return
+        if self._got[slot] & self._rho_bit:
+            old = self._rho[slot]
+            if old != rho and not (math.isnan(old) and math.isnan(rho)):
+                self._conflict(step, RHO)
+            return
+        self._rho[slot] = rho
+        self._got[slot] |= self._rho_bit
+        lo, hi = self.rho_range
+        if not lo <= rho <= hi:  # also catches NaN
+            self._bad[slot] = f"rho = {rho!r} is outside the schedule's range [{lo:g}, {hi:g}]"
+        if self._got[slot] == self._full:
+            self._serve(step, slot)
+
+    def _serve(self, step: int, slot: int) -> None:
+        if step <= self.last_step:
+            return  # completed again by a duplicate after a new-run reset: served already
+        self.last_step = step
+        bad = self._bad[slot]
+        if bad is not None:
+            self.bad_steps += 1
+            self.get_logger().error(f"step {step}: no control: {bad}",
+                                    throttle_duration_sec=ERROR_THROTTLE_SECONDS)
+            return
+        X = self._X[slot]
+        u = consensus_control(self.table.K(self._rho[slot]), X[self._own],
+                              [X[c] for c in self._nb_cols], self.pinned,
+                              X[self._leader_col] if self.pinned else None)
+        now = time.time_ns()
+        ssec, snsec = self._stamp[slot]
+        self._control_pub.publish(self._encoder.encode(step, now // 1_000_000_000,
+                                                       now % 1_000_000_000, u, ssec, snsec))
         self.controls_published += 1
+
+    # ------------------------------------------------------------------ the end
+    def summary(self) -> dict:
+        """Return the counts and integrity events of this agent (the ``report_file`` content)."""
+        return {
+            "agent_id": self.agent_id, "error": self.error, "configured": self.configured,
+            "scenario_hash": self.scenario_hash, "digest": self.digest,
+            "controls_published": self.controls_published, "last_step": self.last_step,
+            "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
+            "schedules_refused": self.schedules_refused, "events": self.events,
+        }
+
+    def write_report(self) -> None:
+        """Write :meth:`summary` to ``report_file`` (if set); errors are logged, not raised."""
+        if not self.report_file:
+            return
+        try:
+            path = Path(self.report_file)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(self.summary(), indent=1) + "\n")
+        except OSError as exc:
+            self.get_logger().error(f"could not write report_file {self.report_file}: {exc}")
 
 
 _AGENT_ID_ARG = re.compile(r"agent_id:=(\d+)")
@@ -322,28 +439,28 @@ def default_node_name(argv: list[str]) -> str:
     return "agent_node"
 
 
-def main(args: list[str] | None = None) -> int:
-    """Run one follower until shut down; exit status 1 if agent_id/mode are invalid."""
-    argv = sys.argv if args is None else args
-    rclpy.init(args=args)
-    executor = node = None
+def run_agents(nodes: list[AgentNode], stopper: spin.Stopper, kind: str) -> None:
+    """Spin the agents with one executor until a signal; write their reports."""
+    executor = spin.make_executor(kind)
     try:
-        # The executor first: a Ctrl-C right after the node's first log line must not
-        # land in the middle of constructing it.
-        executor = SingleThreadedExecutor()
-        node = AgentNode(default_node_name(argv))
-        if node.error is not None:
-            return 1
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        for node in nodes:
+            executor.add_node(node)
+        spin.spin_until(executor, stopper)
     finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        for node in nodes:
+            node.write_report()
+        spin.shutdown(executor, nodes)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run one follower until SIGINT/SIGTERM; exit status 1 if its parameters are invalid."""
+    argv = sys.argv if args is None else args
+    stopper = spin.init(args)
+    node = AgentNode(default_node_name(argv))
+    if node.error is not None:
+        spin.shutdown(None, [node])
+        return 1
+    run_agents([node], stopper, node.executor_kind)
     return 0
 
 

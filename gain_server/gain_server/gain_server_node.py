@@ -8,16 +8,16 @@ import array
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
+from lpv_core.integrity import load_key
 from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
+from lpv_ros import spin
 from lpv_ros.qos import profile
 from lpv_ros.topics import GAIN_SCHEDULE, SCHEDULE_QOS
 
@@ -54,6 +54,8 @@ def schedule_message(fields: dict) -> GainSchedule:
     msg.rho_dot_max = float(fields["rho_dot_max"])
     msg.performance_bound = float(fields["performance_bound"])
     msg.table_rel_error = float(fields["table_rel_error"])
+    msg.digest = fields["digest"]
+    msg.signature = fields["signature"]
     agents = []
     for a in fields["agents"]:
         entry = AgentGains()
@@ -82,6 +84,8 @@ class GainServer(Node):
         ``interpolated`` (Lemma 1) or ``switching``: which tables go on the wire.
     ``expected_hash`` (str, '')
         If set, the schedule's scenario hash must equal it.
+    ``key_file`` (str, '')
+        If set, the shared key (``lpv synth --key``): the schedule must be signed with it.
 
     Parameters
     ----------
@@ -111,6 +115,10 @@ class GainServer(Node):
                             "'interpolated' or 'switching'")
         self.expected_hash = declare(
             "expected_hash", "", "if set, the scenario hash the schedule must carry")
+        self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
+                                     "'events' (C++ EventsExecutor) or 'single'")
+        self.key_file = declare(
+            "key_file", "", "if set, the shared key: the schedule file must be signed with it")
 
         #: The one-line reason nothing was published, or None.
         self.error: str | None = None
@@ -138,8 +146,11 @@ class GainServer(Node):
         if self.scenario:
             sc = load_scenario(self.scenario)
             scenario_hash = sc.content_hash()
+        key = load_key(self.key_file) if self.key_file else None
         if self.schedule_file:
-            schedule = load_schedule(self.schedule_file)
+            # refuses a file whose content does not match its digests (or, with a key, its
+            # signatures): an edited gain, a NaN, a changed neighbour or a missing agent
+            schedule = load_schedule(self.schedule_file, key=key)
             log.info(f"loaded {self.schedule_file} (scenario '{schedule.scenario}')")
             if scenario_hash is not None and scenario_hash != schedule.scenario_hash:
                 raise LPVError(
@@ -157,7 +168,7 @@ class GainServer(Node):
                      f"(N = {sc.N}, hash {scenario_hash[:12]})")
             t0 = time.perf_counter()
             design = synthesize(sc, progress=lambda text: log.info(f"synthesis: {text}"))
-            raw = schedule_dict(design)
+            raw = schedule_dict(design, key=key)
             log.info(f"synthesis done in {time.perf_counter() - t0:.2f} s")
         if self.expected_hash and self.expected_hash != raw["scenario_hash"]:
             raise LPVError(f"the schedule's scenario hash {raw['scenario_hash']} does not "
@@ -171,31 +182,24 @@ class GainServer(Node):
         self.schedule_msg = msg
         self.get_logger().info(
             f"published the gain schedule of scenario '{msg.scenario}' "
-            f"(hash {msg.scenario_hash[:12]}, {len(msg.agents)} agents, mode {msg.mode}, "
+            f"(hash {msg.scenario_hash[:12]}, digest {msg.digest[:12]}"
+            f"{', signed' if msg.signature else ''}, {len(msg.agents)} agents, mode {msg.mode}, "
             f"table error {msg.table_rel_error:.2e}) on {self.publisher.topic_name}, latched")
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the gain server until shut down; exit status 1 if it could not publish."""
-    rclpy.init(args=args)
-    executor = node = None
+    """Run the gain server until SIGINT/SIGTERM; exit status 1 if it could not publish."""
+    stopper = spin.init(args)
+    node = GainServer()
+    if node.error is not None:
+        spin.shutdown(None, [node])
+        return 1
+    executor = spin.make_executor(node.executor_kind)
     try:
-        # The executor first: a Ctrl-C right after the node's first log line must not
-        # land in the middle of constructing it.
-        executor = SingleThreadedExecutor()
-        node = GainServer()
-        if node.error is not None:
-            return 1
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin.spin_until(executor, stopper)
     finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        spin.shutdown(executor, [node])
     return 0
 
 

@@ -4,10 +4,15 @@
 
 Starts the gain server, the plant and one agent process per follower with the commands
 `ros2 run` would run (``<prefix>/lib/<pkg>/<exe>`` found through the ament index), on a
-private ROS_DOMAIN_ID with localhost discovery; the plant waits until every subscription
-it needs is matched (no sleeps), runs the horizon and exits; the runner then stops every
-process cleanly (SIGINT, then SIGTERM/SIGKILL after a grace period), computes the sampled
-reference at the same period and writes ``run.json``.
+private ROS_DOMAIN_ID with localhost discovery; the plant waits until every reader it
+needs is subscribed, by node name (no sleeps), runs the horizon and exits; the runner
+then stops every process cleanly (SIGINT, then SIGTERM/SIGKILL after a grace period),
+computes the sampled reference at the same period (and, for a realtime run, with the
+measured median actuation delay) and writes ``run.json``.
+
+The run's status is ``done`` (exit 0) only for a clean run: a run that diverged, missed
+its period, lost recorded messages or saw a foreign publisher says so in ``status``,
+``reason``, its last line and a non-zero exit code.
 
 No rclpy here: the runner only manages processes, so it works wherever the workspace is
 built (PyPI wheels or a real ROS 2 install).
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import shutil
@@ -27,7 +33,22 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["find_executable", "run_network", "main"]
+from lpv_ros.topics import (
+    CLOCK,
+    PLANT_NODE,
+    RECORDER_NODE,
+    RHO,
+    control_topic,
+    parse_topic,
+    state_topic,
+)
+
+__all__ = ["find_executable", "run_network", "main", "RunError", "EXIT_STATUS"]
+
+#: Exit code of `lpv run` per run status (anything else: 1).
+EXIT_STATUS = {"done": 0}
+#: Seconds between two progress lines of a realtime run.
+PROGRESS_SECONDS = 2.0
 
 
 class RunError(RuntimeError):
@@ -58,12 +79,12 @@ class Proc:
     """One node process and what we measure of it."""
 
     name: str
+    kind: str
     cmd: list
     popen: subprocess.Popen
     log: Path
     peak_rss_mb: float = 0.0
     cpu_seconds: float = 0.0
-    returncode: int | None = None
     extra: dict = field(default_factory=dict)
 
     def sample(self) -> None:
@@ -83,34 +104,200 @@ class Proc:
 def _ros_args(params: dict, node_name: str) -> list:
     out = ["--ros-args", "-r", f"__node:={node_name}"]
     for k, v in params.items():
+        if v == "" or (isinstance(v, list) and not any(v)):
+            continue  # the node's default ('' / []): rcl cannot parse an empty override
         if isinstance(v, bool):
             v = "true" if v else "false"
+        elif isinstance(v, list):
+            v = "[" + ",".join(f"'{x}'" for x in v) + "]"
         out += ["-p", f"{k}:={v}"]
     return out
 
 
-def _ensure_schedule(scenario: str, out: Path, say) -> tuple:
+def _key(key_file: str | None, say) -> bytes | None:
+    """The shared key of ``--key FILE`` (a new random one if FILE does not exist)."""
+    if not key_file:
+        return None
+    from lpv_core.integrity import load_or_make_key
+
+    key, created = load_or_make_key(key_file)
+    if created:
+        say(f"[run] {key_file} did not exist: wrote a new random key (mode 0600)")
+    return key
+
+
+def ensure_schedule(scenario: str, out: Path, say, key: bytes | None = None) -> tuple:
+    """The scenario and a schedule of exactly the design this run would make.
+
+    ``OUT/schedule.json`` is reused only if it passes its own digests (and, with a key,
+    its signatures) and its scenario hash equals the effective configuration's; otherwise
+    the runner says which check failed and synthesizes again.
+    """
+    from lpv_core.errors import LPVError
     from lpv_core.gains import load_schedule, schedule_dict
     from lpv_core.report import write_json
     from lpv_core.scenario import load_scenario
 
     sc = load_scenario(scenario)
+    want = sc.content_hash()
     path = out / "schedule.json"
     if path.is_file():
         try:
-            sched = load_schedule(path)
-            if sched.scenario_hash == sc.content_hash():
-                say(f"[run] using {path} (scenario hash matches)")
+            sched = load_schedule(path, key=key)
+        except LPVError as exc:
+            say(f"[run] not reusing {path}: {exc}: re-synthesizing")
+        else:
+            if sched.scenario_hash == want:
+                say(f"[run] using {path} (scenario hash {want[:12]} and digests match)")
                 return sc, sched, path
-            say(f"[run] {path} is for another scenario (hash mismatch): re-synthesizing")
-        except Exception as exc:  # a stale or broken file is replaced, never trusted
-            say(f"[run] {path} unusable ({exc}): re-synthesizing")
+            say(f"[run] not reusing {path}: its scenario hash {sched.scenario_hash[:12]} "
+                f"is not this design's {want[:12]} (another scenario or other design "
+                "options): re-synthesizing")
     from lpv_core.design import synthesize
 
     say(f"[run] synthesizing the gain schedule of {sc.name}")
     d = synthesize(sc, progress=say)
-    write_json(path, schedule_dict(d))
-    return sc, load_schedule(path), path
+    write_json(path, schedule_dict(d, key=key))
+    return sc, load_schedule(path, key=key), path
+
+
+class _Network:
+    """The processes of one run: start, supervise, stop."""
+
+    def __init__(self, out: Path, env: dict, exes: dict) -> None:
+        self.out, self.env, self.exes = out, env, exes
+        self.procs: list[Proc] = []
+
+    def start(self, name: str, kind: str, pkg: str, params: dict,
+              cmd: list | None = None) -> Proc:
+        cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
+        log = self.out / "logs" / f"{name}.log"
+        fh = open(log, "w")  # noqa: SIM115 - closed with the process below
+        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        fh.close()
+        pr = Proc(name, kind, cmd, p, log)
+        self.procs.append(pr)
+        return pr
+
+    def sample(self) -> None:
+        for p in self.procs:
+            p.sample()
+
+
+def _wait_ready_file(rec: Proc, ready: Path, timeout: float) -> None:
+    ready_by = time.perf_counter() + timeout
+    while not ready.is_file():
+        if rec.popen.poll() is not None:
+            raise RunError(f"the recorder exited with code {rec.popen.returncode} "
+                           f"(see {rec.log})")
+        if time.perf_counter() > ready_by:
+            raise RunError(f"the recorder did not subscribe within {timeout:.0f} s "
+                           f"(see {rec.log})")
+        time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
+
+
+class _Progress:
+    """Echo the plant's progress lines (realtime) from its log while the run goes."""
+
+    def __init__(self, log: Path, say) -> None:
+        self.log, self.say, self.pos, self.last = log, say, 0, 0.0
+
+    def poll(self) -> None:
+        now = time.perf_counter()
+        if now - self.last < PROGRESS_SECONDS:
+            return
+        self.last = now
+        try:
+            with open(self.log) as fh:
+                fh.seek(self.pos)
+                text = fh.read()
+                self.pos = fh.tell()
+        except OSError:
+            return
+        lines = [ln for ln in text.splitlines() if "progress:" in ln]
+        if lines:
+            self.say("[run] " + lines[-1].split("progress:", 1)[1].strip())
+
+
+def _bag_check(counts_file: Path, bag_dir: Path, res: dict, reports: dict, N: int) -> dict:
+    """Compare what the recorder received with what the plant and agents published."""
+    expected = {}
+    k = res.get("published_steps") or 0
+    for topic in [RHO, CLOCK, *(state_topic(i) for i in range(N + 1))]:
+        expected[topic] = k
+    for i in range(1, N + 1):
+        rep = reports.get(i)
+        if rep is not None:
+            expected[control_topic(i)] = rep.get("controls_published", 0)
+    received = None
+    if counts_file.is_file():
+        try:
+            received = json.loads(counts_file.read_text()).get("received")
+        except (OSError, ValueError):
+            received = None
+    if received is None and (bag_dir / "metadata.yaml").is_file():
+        import yaml
+
+        meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())
+        info = meta.get("rosbag2_bagfile_information", {})
+        received = {}
+        for t in info.get("topics_with_message_count", []):
+            parsed = parse_topic(t["topic_metadata"]["name"])
+            if parsed is not None:
+                _ns, i, kind = parsed
+                name = {"state": state_topic, "control": control_topic}.get(
+                    kind, lambda _i, kind=kind: kind)(i)
+                received[name] = int(t["message_count"])
+    if received is None:
+        return {"bag_messages": None, "bag_missing": None, "bag_complete": False}
+    missing = {t: n - int(received.get(t, 0)) for t, n in expected.items()
+               if n - int(received.get(t, 0)) > 0}
+    return {"bag_messages": int(sum(int(v) for v in received.values())),
+            "bag_expected": int(sum(expected.values())),
+            "bag_missing": missing, "bag_complete": not missing}
+
+
+def _reference(sc, sched, mode: str, h: float, T: float, delay: float = 0.0) -> float:
+    from lpv_core.simulate import simulate_sampled
+
+    tabs = {i: a.tables[mode] for i, a in sched.agents.items()}
+    nb = {i: a.neighbors for i, a in sched.agents.items()}
+    pn = {i: a.pinned for i, a in sched.agents.items()}
+    return simulate_sampled(sc, tabs, nb, pn, period=h, horizon=T, mode=mode,
+                            record_every=10 ** 9, delay=delay).J
+
+
+def _cpu_per_step(procs: list[Proc], steps: int) -> dict:
+    kinds: dict[str, list[float]] = {}
+    for p in procs:
+        kinds.setdefault(p.kind, []).append(p.cpu_seconds)
+    steps = max(1, steps or 0)
+    return {k: {"processes": len(v), "cpu_seconds": round(sum(v), 3),
+                "cpu_seconds_per_step": sum(v) / steps,
+                "cpu_seconds_per_step_per_process": sum(v) / steps / len(v)}
+            for k, v in kinds.items()}
+
+
+def _judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]:
+    """The run's status and reason (see the module notes)."""
+    status, reason = res.get("status") or "failed", res.get("reason")
+    if status == "done" and plant_rc not in (0, None):
+        return "failed", f"plant_sim exited with code {plant_rc}"
+    J = run.get("J_live")
+    if status == "done" and (J is None or not math.isfinite(J)):
+        return "diverged", "J_live is not finite"
+    if status != "done":
+        return status, reason
+    if run.get("bag") is not None and run.get("bag_complete") is False:
+        missing = run.get("bag_missing") or {}
+        lost = sum(missing.values()) if missing else "?"
+        return "degraded", f"the bag lost {lost} messages ({', '.join(list(missing)[:4])})"
+    if run.get("integrity_events"):
+        ev = run["integrity_events"][0]
+        return "degraded", (f"{len(run['integrity_events'])} integrity events, first: "
+                            f"{ev['node']}: {ev['kind']} on {ev['topic']}")
+    return "done", None
 
 
 def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
@@ -118,13 +305,15 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 mode: str = "interpolated", domain_id: int | None = None,
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
-                analyze_bag: bool = True,
-                record: bool = True, agents_per_process: int = 1) -> dict:
+                analyze_bag: bool = True, record: bool = True, agents_per_process: int = 1,
+                executor: str = "events", key_file: str | None = None) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
-    captures every topic of the network into ``<out>/bag`` (rosbag2, MCAP); it is stopped
-    last, with SIGINT, after the plant finished and the other nodes were stopped.
+    captures every topic of the network into ``<out>/bag`` (rosbag2, MCAP); the plant waits
+    for it by name on every topic; it is stopped last, with SIGINT, after the plant
+    finished and the other nodes were stopped, and its per-topic counts are compared with
+    what was published (``bag_messages``, ``bag_missing``).
     """
     def say(msg: str) -> None:
         if not quiet:
@@ -132,14 +321,19 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
 
     out = Path(out_dir)
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    sc, sched, sched_path = _ensure_schedule(scenario, out, say)
+    key = _key(key_file, say)
+    sc, sched, sched_path = ensure_schedule(scenario, out, say, key=key)
+    digest = sched.raw["digests"][mode]
     h = period or sc.simulation["period"]
     T = horizon or sc.simulation["horizon"]
     steps = int(round(T / h))
     exes = {pkg: find_executable(pkg, pkg) for pkg in ("gain_server", "agent_node", "plant_sim")}
-    # --- recorder: executable, bag folder, ready file ---
     bag_dir = out / "bag"
     ready = out / "logs" / "recorder.ready"
+    counts_file = out / "logs" / "recorder_counts.json"
+    reports_dir = out / "logs" / "agents"
+    if reports_dir.exists():
+        shutil.rmtree(reports_dir)
     if record:
         exes["lpv_bringup"] = find_executable("lpv_bringup", "record")
         if bag_dir.exists():  # the previous run's bag (like run.json, it is replaced)
@@ -148,136 +342,74 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 raise RunError(f"{bag_dir} exists and is not a bag: move it away")
             shutil.rmtree(bag_dir)
         ready.unlink(missing_ok=True)
-    rec = None
-    # --- end recorder ---
+        counts_file.unlink(missing_ok=True)
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
     result_file = out / "plant_result.json"
-    if result_file.exists():
-        result_file.unlink()
-    procs: list[Proc] = []
-
-    def start(name: str, pkg: str, params: dict, cmd: list | None = None) -> Proc:
-        cmd = cmd or [str(exes[pkg]), *_ros_args(params, name)]
-        log = out / "logs" / f"{name}.log"
-        fh = open(log, "w")  # noqa: SIM115 - closed with the process below
-        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-        fh.close()
-        pr = Proc(name, cmd, p, log)
-        procs.append(pr)
-        return pr
+    result_file.unlink(missing_ok=True)
+    net = _Network(out, env, exes)
+    integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
+                 "key_file": str(Path(key_file).resolve()) if key_file else ""}
 
     say(f"[run] {sc.name}: starting gain_server, plant_sim and {sc.N} agents "
         f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, {timing}, h = {1e3 * h:g} ms, "
-        f"{steps} steps)")
+        f"{steps} steps, executor {executor}, schedule digest {digest[:12]})")
     t0 = time.perf_counter()
-    status = "error"
+    rec = plant = None
     try:
-        if record:  # --- recorder: first, so it is subscribed before anything is published ---
-            rec = start("recorder", "lpv_bringup", {
+        if record:  # first, so it is subscribed before anything is published
+            rec = net.start(RECORDER_NODE, "recorder", "lpv_bringup", {
                 "output": str(bag_dir.resolve()), "num_followers": sc.N,
-                "ready_file": str(ready.resolve())})
-        start("gain_server", "gain_server", {"schedule_file": str(sched_path.resolve()),
-                                             "scenario": scenario, "mode": mode})
+                "ready_file": str(ready.resolve()), "counts_file": str(counts_file.resolve())})
+        net.start("gain_server", "gain_server", "gain_server", {
+            "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
+            "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
+            "executor": executor})
         if agents_per_process <= 1:  # the default: one process per follower
             for i in range(1, sc.N + 1):
-                start(f"agent_{i}", "agent_node", {"agent_id": i, "mode": mode})
+                net.start(f"agent_{i}", "agent", "agent_node", {
+                    "agent_id": i, "mode": mode, "executor": executor,
+                    "report_file": str((reports_dir / f"agent_{i}.json").resolve()),
+                    **integrity})
         else:  # followers grouped, k per process (agent_group: same nodes, one executor)
             group = find_executable("agent_node", "agent_group")
             for lo in range(1, sc.N + 1, agents_per_process):
                 hi = min(sc.N, lo + agents_per_process - 1)
-                start(f"agents_{lo}-{hi}", "agent_node", {},
-                      cmd=[str(group), "--ids", f"{lo}-{hi}", "--mode", mode])
-        if rec is not None:  # --- recorder: wait until it has subscribed to every topic ---
-            ready_by = time.perf_counter() + start_timeout
-            while not ready.is_file():
-                if rec.popen.poll() is not None:
-                    raise RunError(f"the recorder exited with code {rec.popen.returncode} "
-                                   f"(see {rec.log})")
-                if time.perf_counter() > ready_by:
-                    raise RunError(f"the recorder did not subscribe within {start_timeout:.0f} s "
-                                   f"(see {rec.log})")
-                time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
-        plant = start("plant_sim", "plant_sim", {
+                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, cmd=[
+                    str(group), "--ids", f"{lo}-{hi}", "--mode", mode, "--executor", executor,
+                    "--expected-hash", integrity["expected_hash"],
+                    "--expected-digest", integrity["expected_digest"],
+                    *(["--key-file", integrity["key_file"]] if key_file else []),
+                    "--report-dir", str(reports_dir.resolve())])
+        if rec is not None:
+            _wait_ready_file(rec, ready, start_timeout)
+        plant = net.start(PLANT_NODE, "plant", "plant_sim", {
             "scenario": scenario, "timing": timing, "period": float(h), "horizon": float(T),
             "timeout": float(timeout), "result_file": str(result_file.resolve()),
             "exit_on_done": True, "start_timeout": float(start_timeout),
-            # --- recorder: its subscriptions are extra readers of every state topic and of
-            # rho; a plant that declares `extra_readers` waits for them too (and does not
-            # mistake the recorder for a missing agent); an undeclared override is ignored.
-            **({"extra_readers": 1} if rec is not None else {})})
-        limit = run_timeout or (start_timeout + 60.0 + (T * 50 if timing == "lockstep"
-                                                       else 3 * T))
-        last = 0.0
-        while plant.popen.poll() is None:
-            now = time.perf_counter()
-            if now - t0 > limit:
-                raise RunError(f"the run did not finish within {limit:.0f} s "
-                               f"(see {out / 'logs'})")
-            dead = [p for p in procs if p is not plant and p.popen.poll() is not None]
-            if dead:
-                raise RunError(f"{dead[0].name} exited early with code "
-                               f"{dead[0].popen.returncode} (see {dead[0].log})")
-            if now - last > 0.5:
-                for p in procs:
-                    p.sample()
-                last = now
-            time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
-        plant.returncode = plant.popen.returncode
-        status = "done" if plant.returncode == 0 else "failed"
+            "executor": executor,
+            # the recorder must be subscribed (by name) before step 0: nothing is lost
+            "expected_readers": [RECORDER_NODE] if rec is not None else []})
+        _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
+            T * 50 if timing == "lockstep" else 3 * T)), out, say if timing == "realtime"
+            else None)
     finally:
-        for p in procs:
-            p.sample()
-        _stop_all([p for p in procs if p is not rec])
-        if rec is not None:  # --- recorder: stopped last (SIGINT: drain, finalize the bag) ---
+        net.sample()
+        _stop_all([p for p in net.procs if p is not rec])
+        if rec is not None:  # stopped last (SIGINT: drain, finalize the bag)
             _stop_all([rec], grace=15.0)
             if not (bag_dir / "metadata.yaml").is_file():
                 say(f"[run] the bag was not finalized: `lpv analyze --repair {bag_dir}`")
     wall = time.perf_counter() - t0
     if not result_file.is_file():
-        raise RunError(f"plant_sim wrote no result (exit code {plant.returncode}); see "
-                       f"{out / 'logs' / 'plant_sim.log'}")
+        raise RunError(f"plant_sim wrote no result (exit code {plant.popen.returncode}); "
+                       f"see {out / 'logs' / 'plant_sim.log'}")
     res = json.loads(result_file.read_text())
-    say("[run] computing the sampled reference at the same period")
-    from lpv_core.simulate import simulate_sampled
-
-    tabs = {i: a.tables[mode] for i, a in sched.agents.items()}
-    nb = {i: a.neighbors for i, a in sched.agents.items()}
-    pn = {i: a.pinned for i, a in sched.agents.items()}
-    ref = simulate_sampled(sc, tabs, nb, pn, period=h, horizon=T, mode=mode,
-                           record_every=10 ** 9)
-    J_live = res.get("J")
-    rel = abs(J_live - ref.J) / abs(ref.J) if J_live is not None else None
-    agents = [p for p in procs if p.name.startswith("agent")]
-    run = {
-        "scenario": sc.name, "scenario_hash": sc.content_hash(), "status": res.get("status",
-                                                                                   status),
-        "mode": timing, "gains": mode, "period": h, "horizon": T,
-        "steps": res.get("steps"), "J_live": J_live, "J_reference": ref.J,
-        "J_rel_diff": rel, "bound": sched.raw.get("performance_bound"),
-        "rel_distance_min": res.get("rel_distance_min"),
-        "rel_distance_max": res.get("rel_distance_max"),
-        "missed_steps": res.get("missed_steps"),
-        "missed_per_agent": res.get("missed_per_agent"),
-        "latency_ms_p50": res.get("latency_ms_p50"), "latency_ms_p99": res.get("latency_ms_p99"),
-        "steps_per_second": res.get("steps_per_second"),
-        "wall_seconds": wall, "plant_wall_seconds": res.get("wall_seconds"),
-        "domain_id": int(env["ROS_DOMAIN_ID"]),
-        "processes": {p.name: {"peak_rss_mb": round(p.peak_rss_mb, 1),
-                               "cpu_seconds": round(p.cpu_seconds, 2),
-                               "returncode": p.popen.returncode} for p in procs},
-        "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
-        "logs": str(out / "logs"),
-        # --- recorder: the bag of this run (None with --no-record) ---
-        "bag": str(bag_dir) if rec is not None else None,
-    }
-    from lpv_core.report import write_json
-
+    run = _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
+                   counts_file, reports_dir, rec, say)
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
-        # the paper's figures from the recorded bag, beside run.json (lpv analyze)
         say("[run] analysing the bag: J from the recording and the paper's figures")
         try:
             from lpv_core.analyze import analyze
@@ -285,10 +417,97 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             ana = analyze([bag_dir], out, scenario=scenario, say=None if quiet else say)
             run["J_bag"] = ana.get("J")
             run["figures"] = ana.get("figures")
-        except Exception as exc:  # the run itself is done: report, do not lose run.json
+        except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
             say(f"[run] bag analysis failed: {exc}")
             run["J_bag"] = None
+    run["status"], run["reason"] = _judge(run, res, plant.popen.returncode)
+    from lpv_core.report import write_json
+
     write_json(out / "run.json", run)
+    return run
+
+
+def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say) -> None:
+    """Wait for the plant to exit; fail fast if another node dies or time runs out."""
+    progress = _Progress(plant.log, say) if say is not None else None
+    last = 0.0
+    while plant.popen.poll() is None:
+        now = time.perf_counter()
+        if now - t0 > limit:
+            raise RunError(f"the run did not finish within {limit:.0f} s "
+                           f"(see {out / 'logs'})")
+        dead = [p for p in net.procs if p is not plant and p.popen.poll() is not None]
+        if dead:
+            raise RunError(f"{dead[0].name} exited early with code "
+                           f"{dead[0].popen.returncode} (see {dead[0].log})")
+        if now - last > 0.5:
+            net.sample()
+            last = now
+        if progress is not None:
+            progress.poll()
+        time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
+
+
+def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
+             counts_file, reports_dir, rec, say) -> dict:
+    """The run.json mapping (status judged afterwards)."""
+    say("[run] computing the sampled reference at the same period")
+    J_ref = _reference(sc, sched, mode, h, T)
+    J_live = res.get("J")
+    rel = abs(J_live - J_ref) / abs(J_ref) if J_live is not None else None
+    delayed = None
+    if timing == "realtime" and res.get("latency_ms_p50") is not None:
+        d = res["latency_ms_p50"] * 1e-3
+        say(f"[run] and with the median actuation delay {1e3 * d:.3f} ms")
+        delayed = _reference(sc, sched, mode, h, T, delay=d)
+    reports = {}
+    for f in sorted(reports_dir.glob("agent_*.json")) if reports_dir.is_dir() else []:
+        try:
+            rep = json.loads(f.read_text())
+            reports[int(rep["agent_id"])] = rep
+        except (OSError, ValueError, KeyError):
+            pass
+    events = [{"node": PLANT_NODE, **e} for e in res.get("events", [])]
+    for i, rep in sorted(reports.items()):
+        events += [{"node": f"agent_{i}", **e} for e in rep.get("events", [])]
+    agents = [p for p in net.procs if p.kind == "agent"]
+    run = {
+        "scenario": sc.name, "scenario_hash": sched.scenario_hash,
+        "schedule_digest": sched.raw["digests"][mode],
+        "signed": bool(sched.raw.get("signatures")),
+        "status": res.get("status"), "reason": res.get("reason"),
+        "mode": timing, "gains": mode, "period": h, "horizon": T,
+        "steps": res.get("steps"), "J_live": J_live, "J_reference": J_ref,
+        "J_rel_diff": rel, "J_reference_delayed": delayed,
+        "J_rel_diff_delayed": (abs(J_live - delayed) / abs(delayed)
+                               if delayed and J_live is not None else None),
+        "bound": sched.raw.get("performance_bound"),
+        "rel_distance_min": res.get("rel_distance_min"),
+        "rel_distance_max": res.get("rel_distance_max"),
+        "late_controls": res.get("late_controls"), "late_fraction": res.get("late_fraction"),
+        "missed_steps": res.get("missed_steps"),
+        "missed_per_agent": res.get("missed_per_agent"),
+        "overruns": res.get("overruns"),
+        "latency_ms_p50": res.get("latency_ms_p50"), "latency_ms_p99": res.get("latency_ms_p99"),
+        "latency_ms_max": res.get("latency_ms_max"),
+        "steps_per_second": res.get("steps_per_second"),
+        "wall_seconds": wall, "plant_wall_seconds": res.get("wall_seconds"),
+        "domain_id": int(env["ROS_DOMAIN_ID"]),
+        "executor": executor,
+        "processes": {p.name: {"peak_rss_mb": round(p.peak_rss_mb, 1),
+                               "cpu_seconds": round(p.cpu_seconds, 2),
+                               "returncode": p.popen.returncode} for p in net.procs},
+        "cpu_seconds_per_step": _cpu_per_step(net.procs, res.get("steps")),
+        "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
+        "controls_conflicting": res.get("conflicts", 0) + sum(
+            r.get("conflicts", 0) for r in reports.values()),
+        "schedules_refused": sum(r.get("schedules_refused", 0) for r in reports.values()),
+        "integrity_events": events,
+        "logs": str(out / "logs"),
+        "bag": str(bag_dir) if rec is not None else None,
+    }
+    if rec is not None:
+        run.update(_bag_check(counts_file, bag_dir, res, reports, sc.N))
     return run
 
 
@@ -325,30 +544,56 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--agents-per-process", type=int, default=1, dest="agents_per_process",
                    help="followers per agent process (default 1: one process each)")
+    p.add_argument("--executor", choices=["events", "single"], default="events",
+                   help="executor of every node: rclpy's C++ EventsExecutor (default) or "
+                        "the SingleThreadedExecutor (for comparison)")
+    p.add_argument("--key", dest="key_file",
+                   help="shared key file: the schedule is signed with it and agents accept "
+                        "only signed schedules (a new random key is written if FILE is "
+                        "missing)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.add_argument("--no-record", dest="no_record", action="store_true",
-                   help="do not record the run's topics into DIR/bag")  # --- recorder ---
+                   help="do not record the run's topics into DIR/bag")
     return p
 
 
+def final_line(run: dict, out: str | Path) -> str:
+    """The one-line summary `lpv run` prints last (status first)."""
+    b, lat = run["bound"], run["latency_ms_p99"]
+    line = (f"{run['scenario']} live ({run['mode']}, h = {1e3 * run['period']:g} ms, "
+            f"{run['steps']} steps): {run['status'].upper()}"
+            f"{': ' + run['reason'] if run.get('reason') else ''}; "
+            f"J_live = {run['J_live']:.6g}, J_reference = {run['J_reference']:.6f}"
+            if run["J_live"] is not None else
+            f"{run['scenario']} live ({run['mode']}): {run['status'].upper()}: "
+            f"{run.get('reason')}; J_live = n/a")
+    if run["J_rel_diff"] is not None:
+        line += f" (rel. diff {run['J_rel_diff']:.2e})"
+    if run.get("J_reference_delayed") is not None:
+        line += f", J_reference_delayed = {run['J_reference_delayed']:.6f}"
+    line += (f", bound = {'n/a' if b is None else f'{b:.4f}'}; late controls "
+             f"{run['late_controls']}, latency p99 "
+             f"{'n/a' if lat is None else f'{lat:.3f} ms'}")
+    if run.get("bag") is not None:
+        miss = run.get("bag_missing")
+        line += (f"; bag {run.get('bag_messages')} messages, "
+                 f"{'complete' if not miss else f'{sum(miss.values())} missing'}")
+    return line + f"; {run['wall_seconds']:.1f} s -> {Path(out) / 'run.json'}"
+
+
 def run_from_args(args) -> int:
-    """Run with parsed arguments; print J_live beside J_reference and the bound."""
+    """Run with parsed arguments; print the final line; exit 0 only for status done."""
     run = run_network(args.scenario, args.out, timing=args.timing, period=args.period,
                       horizon=args.horizon, mode=args.gains, domain_id=args.domain_id,
                       timeout=args.timeout, quiet=args.quiet,
                       record=not getattr(args, "no_record", False),
-                      agents_per_process=args.agents_per_process)
-    b = run["bound"]
-    lat = run["latency_ms_p99"]
-    print(f"{run['scenario']} live ({run['mode']}, h = {1e3 * run['period']:g} ms, "
-          f"{run['steps']} steps, {run['status']}): J_live = {run['J_live']:.6f}, "
-          f"J_reference = {run['J_reference']:.6f} (rel. diff {run['J_rel_diff']:.2e}), "
-          f"bound = {'n/a' if b is None else f'{b:.4f}'}; missed steps {run['missed_steps']}, "
-          f"latency p99 {'n/a' if lat is None else f'{lat:.3f} ms'}; "
-          f"{run['wall_seconds']:.1f} s -> {Path(args.out) / 'run.json'}")
-    return 0 if run["status"] == "done" else 1
+                      agents_per_process=args.agents_per_process,
+                      executor=getattr(args, "executor", "events"),
+                      key_file=getattr(args, "key_file", None))
+    print(final_line(run, args.out))
+    return EXIT_STATUS.get(run["status"], 1)
 
 
 def main(argv: list | None = None) -> int:

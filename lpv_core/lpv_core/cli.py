@@ -39,7 +39,9 @@ def _design(args, say):
     say(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
         f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
         f"pinned {sc.pinned}")
-    return synthesize(sc, backend=getattr(args, "backend", "clarabel"), progress=say)
+    if getattr(args, "backend", None):
+        sc.design["backend"] = args.backend
+    return synthesize(sc, progress=say)
 
 
 def _start(args):
@@ -55,9 +57,16 @@ def cmd_synth(args) -> int:
     from .report import report_markdown, synthesis_report, write_json
 
     say, out, d = _start(args)
-    rep = synthesis_report(d, args.backend, d.timings["design_seconds"])
+    rep = synthesis_report(d, d.scenario.design["backend"], d.timings["design_seconds"])
     say("writing gain tables")
-    write_json(out / "schedule.json", schedule_dict(d))
+    key = None
+    if getattr(args, "key_file", None):
+        from .integrity import load_or_make_key
+
+        key, created = load_or_make_key(args.key_file)
+        if created:
+            say(f"{args.key_file} did not exist: wrote a new random key (mode 0600)")
+    write_json(out / "schedule.json", schedule_dict(d, key=key))
     write_json(out / "report.json", rep)
     (out / "report.md").write_text(report_markdown(rep))
     try:
@@ -221,8 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="scenario YAML file or built-in name (e.g. paper_example)")
         sp.add_argument("--out", default=out_default,
                         help=f"output folder (default {out_default})")
-        sp.add_argument("--backend", choices=["clarabel", "cvxpy"], default="clarabel",
-                        help="SDP path: direct Clarabel conic data (default) or cvxpy")
+        sp.add_argument("--backend", choices=["clarabel", "cvxpy"],
+                        help="override design.backend: direct Clarabel conic data (the "
+                             "default) or cvxpy")
         sp.add_argument("--objective", choices=["bound", "feasibility"],
                         help="override the scenario's LMI objective")
         sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
@@ -234,6 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
                        "DIR/report.md and DIR/gain_schedule.png.")
     common(s, "out")
+    s.add_argument("--key", dest="key_file",
+                   help="sign the schedule with this shared key file (HMAC-SHA256; a new "
+                        "random key is written if FILE is missing): agents started with "
+                        "the key accept only schedules signed with it")
     s.set_defaults(func=cmd_synth)
     s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
                        description="Continuous closed loops (interpolated and switching), open "

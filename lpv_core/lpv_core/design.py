@@ -120,7 +120,7 @@ def _progress_noop(msg: str) -> None:
     pass
 
 
-def synthesize(sc: Scenario, backend: str = "clarabel",
+def synthesize(sc: Scenario, backend: str | None = None,
                progress: Callable[[str], None] = _progress_noop,
                certify: bool = True, workers: int | None = None) -> Design:
     """Run the offline design of Section 3 for a scenario.
@@ -129,12 +129,18 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
     corners; the LMIs of Theorem 1 at every design point (verified); the Lemma 1
     interpolation; the Theorem 2 certificate.
 
+    ``backend`` (None: the scenario's ``design.backend``) is written into
+    ``sc.design`` so that the scenario hash of the schedule covers the solver that made it.
+
     Raises
     ------
     GraphError, InfeasibleError, LPVError
         With one-line messages naming the node or design point.
     """
     t0 = time.perf_counter()
+    if backend is not None:
+        sc.design["backend"] = backend
+    backend = sc.design.get("backend", "clarabel")
     gd = analyse_graphs(sc)
     data = LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R)
     des = sc.design

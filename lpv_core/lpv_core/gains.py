@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import LPVError
+from .integrity import seal_schedule, verify_schedule_file
+from .report import clean
 from .schedule import table_eval
 
 __all__ = ["GainTable", "AgentSchedule", "Schedule", "schedule_dict", "load_schedule"]
@@ -76,8 +78,12 @@ class Schedule:
         return self.agents[i]
 
 
-def schedule_dict(design) -> dict:
-    """Everything the gain server needs, as a JSON-ready mapping (with the scenario hash)."""
+def schedule_dict(design, key: bytes | None = None) -> dict:
+    """Everything the gain server needs, as a JSON-ready mapping, sealed.
+
+    The mapping carries the scenario hash of the effective configuration, the digests of
+    its content and, with ``key``, their signatures (:func:`lpv_core.integrity.seal_schedule`).
+    """
     sc, gd, cert = design.scenario, design.graphs, design.certificate
     tables = {mode: design.tables(mode) for mode in ("interpolated", "switching")}
     agents = []
@@ -92,7 +98,7 @@ def schedule_dict(design) -> dict:
     def num(v):
         return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
 
-    return {
+    return seal_schedule(clean({
         "schema": SCHEMA_VERSION,
         "scenario": sc.name, "scenario_hash": sc.content_hash(),
         "n": sc.n, "p": sc.p, "N": sc.N, "gamma": list(sc.gamma),
@@ -104,7 +110,7 @@ def schedule_dict(design) -> dict:
         "table_rel_error": tables["interpolated"][2],
         "sigma": gd.sigma, "lambda_hat": gd.lambda_hat,
         "agents": agents,
-    }
+    }), key)
 
 
 def _parse(raw: dict, source: str) -> Schedule:
@@ -140,8 +146,12 @@ def _parse(raw: dict, source: str) -> Schedule:
                        f"({type(exc).__name__}: {exc})") from None
 
 
-def load_schedule(path: str | Path) -> Schedule:
-    """Read and validate ``schedule.json`` written by ``lpv synth``."""
+def load_schedule(path: str | Path, key: bytes | None = None, verify: bool = True) -> Schedule:
+    """Read and validate ``schedule.json`` written by ``lpv synth``.
+
+    With ``verify`` (the default) the file must match its own digests and, with ``key``,
+    carry valid signatures (:func:`lpv_core.integrity.verify_schedule_file`).
+    """
     path = Path(path)
     if not path.is_file():
         raise LPVError(f"{path}: schedule file not found (run `lpv synth SCENARIO --out DIR`)")
@@ -149,7 +159,15 @@ def load_schedule(path: str | Path) -> Schedule:
         raw = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise LPVError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
-    return _parse(raw, str(path))
+    except UnicodeDecodeError:
+        raise LPVError(f"{path}: not a schedule file (not UTF-8 text)") from None
+    if not isinstance(raw, dict):
+        raise LPVError(f"{path}: not a schedule file (JSON {type(raw).__name__}, "
+                       "expected an object)")
+    sched = _parse(raw, str(path))
+    if verify:
+        verify_schedule_file(raw, str(path), key)
+    return sched
 
 
 def schedule_from_dict(raw: dict, source: str = "<schedule>") -> Schedule:

@@ -185,14 +185,55 @@ class Scenario:
             out = out + (rho ** k) * self.A_coeffs[k]
         return out
 
+    def effective_config(self) -> dict:
+        """The configuration the design and the plant actually use, as plain JSON data.
+
+        Every validated field with its defaults filled in and every override applied since
+        loading (``lpv synth --corner-fraction``, ``--objective``, ``--backend`` write into
+        :attr:`design`): the matrices, both graphs, Gamma, rho(t), the uncertainty model,
+        Q, R, x0, the ``design`` and ``simulation`` sections.  The name is included; the
+        prose ``description`` and the file the scenario came from are not.
+        """
+        def arr(a):
+            return np.asarray(a, dtype=float).tolist()
+
+        return {
+            "name": self.name, "N": self.N,
+            "A": [arr(a) for a in self.A_coeffs], "B1": arr(self.B1), "B2": arr(self.B2),
+            "coupling": [[e.src, e.dst, arr(e.C), e.group] for e in self.coupling],
+            "communication": [[int(j), int(i)] for j, i in self.comm_edges],
+            "pinned": sorted(int(i) for i in self.pinned),
+            "gamma": [float(g) for g in self.gamma],
+            "rho": {"type": self.rho.kind, **self.rho.params},
+            "uncertainty": self.uncertainty, "Q": arr(self.Q), "R": arr(self.R),
+            "x0": arr(self.x0), "design": self.design, "simulation": self.simulation,
+        }
+
     def content_hash(self) -> str:
-        """sha256 of the canonical JSON of the scenario content (source path excluded)."""
-        text = json.dumps(self.raw, sort_keys=True, separators=(",", ":"), default=float)
+        """sha256 of the canonical JSON of :meth:`effective_config` (the ``scenario_hash``).
+
+        Two designs that differ in anything that was solved (a CLI override, a default, the
+        solver backend) have different hashes; the same configuration reached from another
+        file path, with comments or with defaults spelled out, has the same hash.
+        """
+        text = json.dumps(self.effective_config(), sort_keys=True, separators=(",", ":"),
+                          default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()
 
     def initial_errors(self) -> np.ndarray:
         """e_i(0) = x_0(0) - x_i(0), i = 1..N, as an N x n array."""
         return self.x0[0][None, :] - self.x0[1:]
+
+
+def _json_default(obj: Any) -> Any:
+    """Convert numpy scalars and arrays for the canonical JSON of :meth:`Scenario.content_hash`."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    raise TypeError(f"not JSON data: {type(obj).__name__}")
 
 
 # ----------------------------------------------------------------------------- validation
@@ -510,7 +551,7 @@ def _rho_signal(obj: Any, v: _V) -> RhoSignal:
 
 def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
     v.mapping(obj, "design", {"points", "count", "beta", "corner_fraction", "objective",
-                              "margin", "q", "switching", "table_tol"}, set())
+                              "margin", "q", "switching", "table_tol", "backend"}, set())
     points = obj.get("points")
     if points is not None:
         pts = v.vector(points, "design.points")
@@ -539,6 +580,10 @@ def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
     switching = obj.get("switching", "nearest")
     if switching not in ("nearest",):
         raise v.fail("design.switching", "expected 'nearest'")
+    backend = obj.get("backend", "clarabel")
+    if backend not in ("clarabel", "cvxpy"):
+        raise v.fail("design.backend", "expected 'clarabel' (conic data built directly) or "
+                                       "'cvxpy' (the reference path)")
     q = obj.get("q")
     if q is not None:
         q = v.number(q, "design.q")
@@ -546,18 +591,30 @@ def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
             raise v.fail("design.q", "must lie in [0, 1)")
     return {
         "points": points, "count": count, "beta": beta, "corner_fraction": cf,
-        "objective": objective, "switching": switching, "q": q,
+        "objective": objective, "switching": switching, "q": q, "backend": backend,
         "margin": v.number(obj.get("margin", 1e-6), "design.margin", positive=True),
         "table_tol": v.number(obj.get("table_tol", 1e-5), "design.table_tol", positive=True),
     }
 
 
 def _simulation(obj: Any, v: _V) -> dict:
-    v.mapping(obj, "simulation", {"horizon", "period", "headway"}, set())
+    v.mapping(obj, "simulation", {"horizon", "period", "headway", "max_tracking_error",
+                                  "max_control", "max_late_fraction"}, set())
+    late = v.number(obj.get("max_late_fraction", 0.001), "simulation.max_late_fraction",
+                    nonneg=True)
+    if late > 1:
+        raise v.fail("simulation.max_late_fraction", "must lie in [0, 1]")
     return {
         "horizon": v.number(obj.get("horizon", 12.0), "simulation.horizon", positive=True),
         "period": v.number(obj.get("period", 0.005), "simulation.period", positive=True),
         "headway": v.number(obj.get("headway", 1.0), "simulation.headway"),
+        # safety limits of a live run: beyond them the plant stops with status 'diverged'
+        "max_tracking_error": v.number(obj.get("max_tracking_error", 100.0),
+                                       "simulation.max_tracking_error", positive=True),
+        "max_control": v.number(obj.get("max_control", 1.0e4), "simulation.max_control",
+                                positive=True),
+        # realtime: more late controls than this fraction make the run 'degraded'
+        "max_late_fraction": late,
     }
 
 

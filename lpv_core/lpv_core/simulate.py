@@ -145,7 +145,7 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
 def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
                      period: float | None = None, delta: DeltaSchedule | None = None,
                      horizon: float | None = None, mode: str = "interpolated",
-                     record_every: int = 1) -> SimResult:
+                     record_every: int = 1, delay: float = 0.0) -> SimResult:
     """Sampled closed loop: u_i(t_k) from the tables (as the agents compute it), held for h.
 
     Parameters
@@ -154,7 +154,15 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
         follower id -> :class:`GainTable` of K_i.
     neighbors, pinned : dict
         follower id -> S^c_i and g_i (as carried by the gain schedule).
+    delay : float
+        Actuation delay d >= 0 [s]: u(t_k), computed from the states sampled at t_k, acts
+        from t_k + d until t_{k+1} + d (the previous input, zero before the first, holds
+        until then).  0 (the default) is the plain zero-order hold the lockstep network
+        reproduces; the realtime network is compared with the median delay it measured
+        (``J_reference_delayed``).  The interval is split at t_k + (d mod h).
     """
+    if not delay >= 0:
+        raise ValueError(f"delay = {delay} must be >= 0")
     plant = CoupledPlant(sc, delta)
     h = period or sc.simulation["period"]
     horizon = horizon or sc.simulation["horizon"]
@@ -162,6 +170,11 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
     X = sc.x0.copy()
     J = 0.0
     ts, Xs, Us = [], [], []
+    lag, rest = divmod(delay, h) if delay > 0 else (0.0, 0.0)
+    lag = int(round(lag))
+    if rest > h * (1 - 1e-9):  # rounding of divmod: a whole number of periods
+        lag, rest = lag + 1, 0.0
+    history = [np.zeros((sc.N + 1, sc.p))] * (lag + 1)  # U_{k-lag-1} .. U_{k-1}
     for k in range(steps):
         t = k * h
         rho = float(sc.rho.value(t))
@@ -173,7 +186,17 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
             ts.append(t)
             Xs.append(X)
             Us.append(U)
-        X, dJ = plant.step(t, X, U, h)
+        if delay > 0:
+            history.append(U)
+            U_old, U_new = history[-lag - 2], history[-lag - 1]
+            history.pop(0)
+            dJ = 0.0
+            if rest > 0:
+                X, dJ = plant.step(t, X, U_old, rest)
+            X, dJ2 = plant.step(t + rest, X, U_new, h - rest)
+            dJ += dJ2
+        else:
+            X, dJ = plant.step(t, X, U, h)
         J += dJ
         if not np.all(np.isfinite(X)) or np.abs(X).max() > 1e6:
             J = float("inf")

@@ -18,7 +18,7 @@ import numpy as np
 from .errors import LPVError
 from .gains import GainTable, schedule_from_dict
 
-__all__ = ["MODES", "schedule_to_wire", "agent_from_wire"]
+__all__ = ["MODES", "schedule_to_wire", "agent_from_wire", "fields_from_message"]
 
 #: The two gain-scheduling modes a schedule carries tables for.
 MODES = ("interpolated", "switching")
@@ -46,10 +46,11 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         The GainSchedule fields except ``stamp``: ``scenario``, ``scenario_hash``, ``n``,
         ``p``, ``num_followers``, ``rho_min``, ``rho_max``, ``design_points``,
         ``corner_points``, ``mode``, ``rho_dot_max`` and ``performance_bound`` (NaN when
-        the schedule has none), ``table_rel_error`` and ``agents``: one dict per follower
+        the schedule has none), ``table_rel_error``, ``agents`` (one dict per follower
         in ascending id order with ``id``, ``neighbors``, ``pinned``, ``vartheta``,
-        ``rho_grid`` and ``gains`` (row-major p*n per grid point, flat), all plain
-        Python numbers and lists.
+        ``rho_grid`` and ``gains``, row-major p*n per grid point, flat), ``digest`` and
+        ``signature`` (the stored digest and signature of this mode, '' if none: see
+        :mod:`lpv_core.integrity`), all plain Python numbers, strings and lists.
 
     Raises
     ------
@@ -99,6 +100,8 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
                                           else None),
         "table_rel_error": table_error,
         "agents": agents,
+        "digest": str((raw.get("digests") or {}).get(mode, "")),
+        "signature": str((raw.get("signatures") or {}).get(mode, "")),
     }
 
 
@@ -176,3 +179,21 @@ def agent_from_wire(agent_id: int, neighbors: Sequence[int], pinned: bool,
         grid = np.repeat(grid, 2)
         values = np.repeat(values, 2, axis=0)
     return nbrs, bool(pinned), GainTable(grid, values, p, n)
+
+
+def fields_from_message(msg) -> dict:
+    """The :func:`schedule_to_wire` fields of a received GainSchedule (duck-typed).
+
+    The inverse of building the message from the fields: attribute access only, so the
+    same function serves rclpy messages and test doubles; arrays become lists.
+    """
+    fields = {k: getattr(msg, k) for k in (
+        "scenario", "scenario_hash", "n", "p", "num_followers", "rho_min", "rho_max",
+        "mode", "rho_dot_max", "performance_bound", "table_rel_error", "digest",
+        "signature")}
+    fields["design_points"] = list(msg.design_points)
+    fields["corner_points"] = list(msg.corner_points)
+    fields["agents"] = [{"id": a.id, "neighbors": list(a.neighbors), "pinned": a.pinned,
+                         "vartheta": a.vartheta, "rho_grid": a.rho_grid, "gains": a.gains}
+                        for a in msg.agents]
+    return fields

@@ -51,3 +51,13 @@ float64 table_rel_error
 
 # One entry per follower, in ascending id order.
 AgentGains[] agents
+
+# sha256 (lowercase hex) of this message's content (every field above except stamp, and
+# every entry of `agents`), computed by lpv_core.integrity.wire_digest; agents recompute
+# it and refuse a schedule whose digest does not match.
+string digest
+
+# HMAC-SHA256 (lowercase hex) of `digest` under the shared key of `lpv synth --key`;
+# empty if the schedule is not signed. Agents holding the key accept only signed
+# schedules whose signature matches.
+string signature

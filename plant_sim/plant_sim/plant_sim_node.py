@@ -4,58 +4,51 @@
 
 from __future__ import annotations
 
-import array
 import json
 import math
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from lpv_core.errors import LPVError
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
-
-__all__ = ["PlantSim", "DATA_QOS", "TIMINGS", "main"]
-
-#: QoS of the per-step topics (rho, states, controls).
-DATA_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+from lpv_ros import spin
+from lpv_ros.cdr import CdrError, RhoEncoder, StateEncoder, decode_control
+from lpv_ros.qos import profile
+from lpv_ros.topics import (
+    CLOCK,
+    CLOCK_QOS,
+    DATA_QOS,
+    RHO,
+    agent_node_name,
+    control_topic,
+    state_topic,
 )
+
+__all__ = ["PlantSim", "TIMINGS", "main"]
+
 #: The two ways the plant advances time.
 TIMINGS = ("lockstep", "realtime")
 _UNCERTAINTY_MODELS = ("nominal", "constant", "random")
-#: Seconds between two progress lines while waiting for the network.
+#: Seconds between two progress lines while waiting for the network (and while running).
 WAIT_LOG_SECONDS = 2.0
+PROGRESS_SECONDS = 1.0
 WAIT_POLL_SECONDS = 0.05
+#: Seconds between two looks at the ROS graph for extra publishers of a control topic.
+GRAPH_CHECK_SECONDS = 1.0
 
-
-def _vector(values) -> np.ndarray:
-    """View a message's float64[] (an array.array('d')) as a numpy vector."""
-    if isinstance(values, array.array):
-        return np.frombuffer(values, dtype=np.float64)
-    return np.asarray(values, dtype=np.float64)
-
-
-def _sim_time(t_ns: int) -> Time:
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+_NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+_NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 
 
 def _json_number(v: float) -> float | None:
@@ -73,28 +66,33 @@ class PlantSim(Node):
 
     Publishes ``rho`` (SchedulingParameter), ``agent_<i>/state`` for i = 0..N
     (AgentState) and ``clock`` (sim time t_k = k h); reads ``agent_<i>/control`` for
-    i = 1..N.  Before step 0 it waits until every state topic has as many readers as the
-    communication graph implies (agent i reads its own state, the followers with j in
-    S^c_i read x_j, the pinned followers read x_0, all N read rho) and every control topic
-    has a writer.
+    i = 1..N.  Before step 0 it waits until every reader the graph implies is subscribed,
+    *by node name*: agent_i on its own state, on x_j for j in S^c_i, on x_0 if pinned and
+    on rho, and every node of ``expected_readers`` (e.g. the recorder) on every state
+    topic and rho; and until each control topic has agent_i as a writer.  Another reader
+    (a hand-started recorder) never stands in for a missing agent.
 
     * **lockstep**: publish rho and all states of step k, wait for every follower's u of
       step k, integrate [t_k, t_k + h] with u held (:meth:`CoupledPlant.step`, the
       integrator of the sampled reference), publish step k+1.  A control missing after
       ``timeout`` seconds ends the run with status ``timeout``, naming the agents.
-    * **realtime**: a wall-clock timer at 1/h integrates with the latest u of every agent
-      (held, zero before the first); a control of step k that has not arrived when step
-      k+1 is published is a missed step of that agent.
+    * **realtime**: the plant steps on absolute monotonic deadlines t_wall(0) + k h (no
+      drift; a late tick is caught up at once and counted as an overrun).  A control of
+      step k counts as *late* if it has not arrived by the deadline of step k+1.  The
+      inputs act as a real actuator's would: u_i of step k takes effect when it arrives,
+      modelled with one split of [t_k, t_k + h] at the step's median arrival delay (the
+      previous u before it); a late u_i is held from the previous step and applied from
+      the split of the step in which it arrives.
 
     ROS parameters (read-only after start): ``scenario`` (str, 'paper_example'),
     ``timing`` ('lockstep' | 'realtime'), ``period`` (float, 0: the scenario's),
     ``horizon`` (float, 0: the scenario's), ``uncertainty`` ('': the scenario's model, or
     'nominal' | 'constant' | 'random'), ``seed`` (int, the random model's seed; used
     when ``uncertainty`` is set), ``timeout`` (float, 5.0 s), ``start_when_matched``
-    (bool, True), ``extra_readers`` (int, 0: readers besides the agents, e.g. a recorder,
-    expected on every state topic and rho), ``start_timeout`` (float, 0: wait for the
-    network without limit), ``result_file`` (str, '': none), ``exit_on_done`` (bool,
-    False).
+    (bool, True), ``expected_readers`` (str[], ['']: node names that must read every
+    state topic and rho besides the agents, e.g. 'recorder'), ``start_timeout`` (float,
+    0: wait for the network without limit), ``result_file`` (str, '': none),
+    ``exit_on_done`` (bool, False), ``executor`` ('events' | 'single').
 
     Parameters
     ----------
@@ -105,12 +103,15 @@ class PlantSim(Node):
 
     Notes
     -----
-    The run ends with :attr:`status` one of 'done', 'timeout', 'nan' (a non-finite state
-    or control: the plant refuses to step) or 'interrupted' (:meth:`stop`); then
-    :attr:`result` holds the summary written to ``result_file`` and :attr:`done_event` is
-    set.  Per step, :attr:`arrived` (steps x N, bool) says which controls arrived in time
-    and :attr:`latency_ms` (steps x N) holds their sensing-to-actuation latency (wall time
-    of arrival minus wall time the states of that step were published; NaN if none).
+    The run ends with :attr:`status` one of 'done', 'degraded' (realtime: more late
+    controls than the scenario's ``simulation.max_late_fraction``), 'diverged' (a
+    non-finite state, control or cost, or a state or control beyond the scenario's
+    ``max_tracking_error`` / ``max_control``: the plant stops stepping), 'timeout' or
+    'interrupted' (:meth:`stop`); then :attr:`result` holds the summary written to
+    ``result_file`` and :attr:`done` is True.  Per step, :attr:`arrived` (steps x N,
+    bool) says which controls arrived in time and :attr:`latency_ms` (steps x N) holds
+    their sensing-to-actuation latency (wall time of arrival minus wall time the states
+    of that step were published; NaN if none).
     """
 
     def __init__(self, node_name: str = "plant_sim", **kwargs) -> None:
@@ -131,24 +132,30 @@ class PlantSim(Node):
                                "of a step before ending the run with status 'timeout'")
         self.start_when_matched = declare("start_when_matched", True, "wait until every "
                                           "topic of the graph is matched before step 0")
-        self.extra_readers = declare("extra_readers", 0, "readers besides the agents on "
-                                     "every state topic and rho (e.g. a recorder)")
+        self.expected_readers = [r for r in declare(
+            "expected_readers", [""], "node names that must read every state topic and "
+            "rho besides the agents (e.g. recorder)") if r]
         self.start_timeout = declare("start_timeout", 0.0, "seconds to wait for the network "
                                      "before ending with status 'timeout'; 0: no limit")
         self.result_file = declare("result_file", "", "JSON summary written at the end")
         self.exit_on_done = declare("exit_on_done", False, "end the process after the run")
+        self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
+                                     "'events' (C++ EventsExecutor) or 'single'")
 
         #: One-line configuration error (the node then does nothing), or None.
         self.error: str | None = None
-        #: None while running or waiting; then 'done', 'timeout', 'nan' or 'interrupted'.
+        #: None while running or waiting; then 'done', 'degraded', 'diverged', 'timeout'
+        #: or 'interrupted'.
         self.status: str | None = None
         self.reason: str | None = None
         self.result: dict | None = None
+        #: True (and :attr:`done_event` set) once the run has ended and the result is written.
+        self.done = False
         self.done_event = threading.Event()
-        #: Set at the end of the run when ``exit_on_done``: main() returns.
-        self.exit_requested = False
         self.running = False
         self.started = False
+        self.events: list[dict] = []
+        self._said: set = set()
         try:
             self._configure(period, horizon, uncertainty, seed)
         except LPVError as exc:
@@ -157,6 +164,7 @@ class PlantSim(Node):
             return
         self._create_endpoints()
         self._wait_timer = self.create_timer(WAIT_POLL_SECONDS, self._wait_callback)
+        self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
         self._timer = None
         self._last_wait_log = -math.inf
         self._wait_since = time.monotonic()
@@ -166,6 +174,9 @@ class PlantSim(Node):
         if self.timing not in TIMINGS:
             raise LPVError(f"parameter timing = {self.timing!r} is not one of "
                            f"{', '.join(TIMINGS)}")
+        if self.executor_kind not in spin.EXECUTORS:
+            raise LPVError(f"parameter executor = {self.executor_kind!r} is not one of "
+                           f"{', '.join(spin.EXECUTORS)}")
         if uncertainty and uncertainty not in _UNCERTAINTY_MODELS:
             raise LPVError(f"parameter uncertainty = {uncertainty!r} is not one of "
                            f"{', '.join(_UNCERTAINTY_MODELS)} or '' (the scenario's)")
@@ -176,9 +187,8 @@ class PlantSim(Node):
             raise LPVError(f"parameter timeout = {self.timeout} must be > 0")
         if seed < 0:
             raise LPVError(f"parameter seed = {seed} must be >= 0")
-        if self.extra_readers < 0 or not self.start_timeout >= 0:
-            raise LPVError(f"parameters extra_readers = {self.extra_readers} and "
-                           f"start_timeout = {self.start_timeout} must be >= 0")
+        if not self.start_timeout >= 0:
+            raise LPVError(f"parameter start_timeout = {self.start_timeout} must be >= 0")
         sc = load_scenario(self.scenario_name)
         self.sc = sc
         self.N, self.n, self.p = sc.N, sc.n, sc.p
@@ -187,22 +197,29 @@ class PlantSim(Node):
         self.steps = int(round(self.horizon / self.h))
         if self.steps < 1:
             raise LPVError(f"horizon {self.horizon} s is shorter than one period {self.h} s")
-        self.headway = float(sc.simulation["headway"])
+        sim = sc.simulation
+        self.headway = float(sim["headway"])
+        self.max_error = float(sim["max_tracking_error"])
+        self.max_control = float(sim["max_control"])
+        self.max_late_fraction = float(sim["max_late_fraction"])
         self.delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
                       else DeltaSchedule(sc))
         self.plant = CoupledPlant(sc, self.delta)
-        # Readers each state topic must have: agent i reads x_i, follower i reads x_j for
-        # j in S^c_i, the pinned followers read x_0.
-        readers = [len(sc.pinned)] + [1] * sc.N
-        for j, _i in sc.comm_edges:
-            readers[j] += 1
-        self.readers_needed = [r + self.extra_readers for r in readers]
-        self.rho_readers_needed = sc.N + self.extra_readers
+        # Readers (node names) each state topic must have: agent i reads x_i, follower i
+        # reads x_j for j in S^c_i, the pinned followers read x_0; everyone reads rho.
+        readers: list[set[str]] = [{agent_node_name(i) for i in sc.pinned}]
+        readers += [{agent_node_name(i)} for i in range(1, sc.N + 1)]
+        for j, i in sc.comm_edges:
+            readers[j].add(agent_node_name(i))
+        extra = set(self.expected_readers)
+        self.readers_needed = [r | extra for r in readers]
+        self.rho_readers_needed = {agent_node_name(i) for i in range(1, sc.N + 1)} | extra
         # Run state.
         N, steps = sc.N, self.steps
         self.k = 0
         self.X = np.array(sc.x0, dtype=float)
-        self.U = np.zeros((N + 1, sc.p))
+        self.U = np.zeros((N + 1, sc.p))          # latest u of every agent
+        self.U_applied = np.zeros((N + 1, sc.p))  # u in effect at the start of the step
         self.J = 0.0
         self._got = np.zeros(N + 1, dtype=bool)
         self._n_got = 0
@@ -212,52 +229,63 @@ class PlantSim(Node):
         self.missed = np.zeros((steps, N), dtype=bool)
         self._pub_wall = np.full(steps + 1, np.nan)
         self.rejected = 0
+        self.conflicts = 0
+        self.overruns = 0
+        self.published_steps = 0
         self._rd_min, self._rd_max = math.inf, -math.inf
         self._wall0 = math.nan
         self._wall_end = math.nan
+        self._next_progress = math.inf
 
     def _create_endpoints(self) -> None:
         N = self.N
-
+        qos = profile(DATA_QOS)
         # The per-step topics go without rclpy's default QoS-event handlers (incompatible
-        # QoS / type warnings): each is an extra waitable in every executor wait, and in a
-        # one-process network they cost ~40% of the step rate.  The QoS here is fixed.
-        def pub(msg_type, topic):
-            return self.create_publisher(
-                msg_type, topic, DATA_QOS,
-                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-
-        self._rho_pub = pub(SchedulingParameter, "rho")
-        self._clock_pub = self.create_publisher(Clock, "clock", 10)
-        self._state_pubs = [pub(AgentState, f"agent_{i}/state") for i in range(N + 1)]
+        # QoS / type warnings): each is an extra waitable in every executor wait.
+        self._rho_pub = self.create_publisher(SchedulingParameter, RHO, qos,
+                                              event_callbacks=_NO_PUB_EVENTS)
+        self._clock_pub = self.create_publisher(Clock, CLOCK, profile(CLOCK_QOS))
+        self._state_pubs = [self.create_publisher(AgentState, state_topic(i), qos,
+                                                  event_callbacks=_NO_PUB_EVENTS)
+                            for i in range(N + 1)]
         self._control_subs = [None] + [
             self.create_subscription(
-                ControlInput, f"agent_{i}/control",
-                lambda msg, i=i: self.control_callback(i, msg), DATA_QOS,
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+                ControlInput, control_topic(i),
+                lambda data, i=i: self.control_callback(i, data), qos, raw=True,
+                event_callbacks=_NO_SUB_EVENTS)
             for i in range(1, N + 1)]
-        # Messages are reused: publish() serializes them at once.
-        self._state_msgs = [AgentState(id=i) for i in range(N + 1)]
-        self._rho_msg = SchedulingParameter()
+        # Messages are built in place (lpv_ros.cdr) and sent as bytes.
+        self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
+        self._rho_enc = RhoEncoder()
         self._clock_msg = Clock()
         self.get_logger().info(
             f"scenario {self.sc.name} (hash {self.sc.content_hash()[:12]}): N = {N}, "
             f"{self.timing}, h = {self.h * 1e3:g} ms, {self.steps} steps "
-            f"({self.horizon:g} s), Delta model {self.delta.u['model']}")
+            f"({self.horizon:g} s), Delta model {self.delta.u['model']}, executor "
+            f"{self.executor_kind}")
 
     # ------------------------------------------------------------------ waiting
+    def _readers(self, pub) -> set[str]:
+        ns = self.get_namespace()
+        return {i.node_name for i in self.get_subscriptions_info_by_topic(pub.topic_name)
+                if i.node_namespace == ns}
+
     def network_gaps(self) -> list[str]:
         """List what the network still lacks before step 0 (empty when ready)."""
         gaps = []
         for i, (pub, need) in enumerate(zip(self._state_pubs, self.readers_needed)):
-            have = pub.get_subscription_count()
-            if have < need:
-                gaps.append(f"agent_{i}/state {have}/{need} readers")
-        have = self._rho_pub.get_subscription_count()
-        if have < self.rho_readers_needed:
-            gaps.append(f"rho {have}/{self.rho_readers_needed} readers")
+            missing = need - self._readers(pub)
+            if missing:
+                gaps.append(f"agent_{i}/state lacks {', '.join(sorted(missing))}")
+        missing = self.rho_readers_needed - self._readers(self._rho_pub)
+        if missing:
+            gaps.append(f"rho lacks {len(missing)} readers ({', '.join(sorted(missing)[:4])}"
+                        f"{', ...' if len(missing) > 4 else ''})")
+        ns = self.get_namespace()
         silent = [i for i in range(1, self.N + 1)
-                  if self._control_subs[i].get_publisher_count() < 1]
+                  if agent_node_name(i) not in {
+                      w.node_name for w in self.get_publishers_info_by_topic(
+                          self._control_subs[i].topic_name) if w.node_namespace == ns}]
         if silent:
             gaps.append(f"no control writer from {_names(silent)}")
         return gaps
@@ -279,63 +307,86 @@ class PlantSim(Node):
             self._last_wait_log = now
             self.get_logger().info(f"waiting for the network: {shown}")
 
+    def _graph_callback(self) -> None:
+        """Report (once per topic) a control topic with more than one publisher."""
+        for sub in self._control_subs[1:]:
+            if sub.get_publisher_count() > 1 and sub.topic_name not in self._said:
+                self._said.add(sub.topic_name)
+                infos = self.get_publishers_info_by_topic(sub.topic_name)
+                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+                detail = (f"{len(infos)} publishers ({', '.join(names)}): a second value for "
+                          "a step is refused")
+                self.events.append({"kind": "multiple_publishers", "topic": sub.topic_name,
+                                    "detail": detail, "wall_time": time.time()})
+                self.get_logger().warning(f"multiple_publishers on {sub.topic_name}: {detail}")
+
     def _start(self) -> None:
         self.destroy_timer(self._wait_timer)
         self._wait_timer = None
         self.started = self.running = True
         self.get_logger().info(f"network ready: starting the {self.timing} run")
         self._wall0 = time.perf_counter()
+        self._mono0 = time.monotonic()
+        self._next_progress = self._mono0 + PROGRESS_SECONDS
         self._record_distances(self.X)
         self._publish_step(0)
         if self.timing == "lockstep":
             self._timer = self.create_timer(min(0.1, self.timeout / 4), self._watchdog_callback)
-        else:
-            self._timer = self.create_timer(self.h, self._tick_callback)
 
     # ------------------------------------------------------------------ per step
     def _publish_step(self, k: int) -> None:
         """Publish the clock, rho and every state of step k (t_k = k h)."""
         t = k * self.h
-        stamp = _sim_time(round(t * 1e9))
+        t_ns = round(t * 1e9)
+        sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         if k < self._pub_wall.size:
             self._pub_wall[k] = time.perf_counter()
-        self._clock_msg.clock = stamp
+        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
         self._clock_pub.publish(self._clock_msg)
-        rho = self._rho_msg
-        rho.stamp = stamp
-        rho.rho = float(self.sc.rho.value(t))
-        rho.rho_dot = float(self.sc.rho.derivative(t))
-        rho.step = k
-        self._rho_pub.publish(rho)
+        self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, float(self.sc.rho.value(t)),
+                                                   float(self.sc.rho.derivative(t))))
         X = self.X
-        for i, (pub, msg) in enumerate(zip(self._state_pubs, self._state_msgs)):
-            msg.stamp = stamp
-            msg.x = array.array("d", X[i].tobytes())
-            msg.step = k
-            pub.publish(msg)
+        for i, (pub, enc) in enumerate(zip(self._state_pubs, self._state_enc)):
+            pub.publish(enc.encode(k, sec, nsec, X[i]))
+        self.published_steps += 1
 
-    def control_callback(self, i: int, msg: ControlInput) -> None:
+    def control_callback(self, i: int, data: bytes) -> None:
         """Take u_i of a step (lockstep: the current one; realtime: the newest)."""
         if not self.running:
             return
-        if msg.id != i or len(msg.u) != self.p:
+        try:
+            step, ident, u, _ssec, _snsec = decode_control(data, self.p)
+        except CdrError as exc:
+            ident, step, u = -1, -1, None
+            why = str(exc)
+        else:
+            why = None if ident == i else f"id {ident}"
+        if why is not None:
             self.rejected += 1
             self.get_logger().warning(
-                f"ignored a control on agent_{i}/control with id {msg.id} and "
-                f"{len(msg.u)} values (expected id {i}, p = {self.p})",
-                throttle_duration_sec=WAIT_LOG_SECONDS)
+                f"ignored a control on agent_{i}/control: {why} (expected id {i}, "
+                f"p = {self.p})", throttle_duration_sec=WAIT_LOG_SECONDS)
             return
         arrival = time.perf_counter()
-        step, k = int(msg.step), self.k
+        k = self.k
         if self.timing == "lockstep":
-            if step != k or self._got[i]:
-                return  # stale or repeated
-        elif step > k or step <= self._latest_step[i]:
+            if step != k:
+                return  # stale (or not yet published)
+            if self._got[i]:
+                if not np.array_equal(self.U[i], u):
+                    self._conflict(i, step)
+                return
+        elif step > k or step < self._latest_step[i]:
             return  # not a step published yet, or older than what the agent sent before
-        u = _vector(msg.u)
-        if not np.isfinite(u).all():
-            self._finish("nan", f"step {step}: control of agent_{i} is not finite "
-                                f"({u.tolist()}): refusing to step")
+        elif step == self._latest_step[i]:
+            if not np.array_equal(self.U[i], u):
+                self._conflict(i, step)
+            return
+        if not np.isfinite(u).all() or np.abs(u).max() > self.max_control:
+            self._finish("diverged", f"step {step}: control of agent_{i} is "
+                                     f"{'not finite' if not np.isfinite(u).all() else 'beyond'}"
+                                     f" max_control = {self.max_control:g} ({u.tolist()}): "
+                                     "refusing to step")
             return
         self.U[i] = u
         self.latency_ms[step, i - 1] = (arrival - self._pub_wall[step]) * 1e3
@@ -351,6 +402,16 @@ class PlantSim(Node):
             self._n_got = 0
             self._advance()
 
+    def _conflict(self, i: int, step: int) -> None:
+        self.conflicts += 1
+        topic = control_topic(i)
+        if ("conflict", topic) not in self._said:
+            self._said.add(("conflict", topic))
+            detail = f"a second, different control for step {step} was refused"
+            self.events.append({"kind": "conflicting_value", "topic": topic,
+                                "detail": detail, "wall_time": time.time()})
+            self.get_logger().warning(f"conflicting_value on {topic}: {detail}")
+
     def _watchdog_callback(self) -> None:
         if not self.running:
             return
@@ -362,26 +423,74 @@ class PlantSim(Node):
             self._finish("timeout", f"step {k}: no control from {_names(missing)} after "
                                     f"{self.timeout:.1f} s")
 
-    def _tick_callback(self) -> None:
+    def deadline(self) -> float:
+        """Monotonic time of the next realtime tick (inf when not stepping in realtime)."""
+        if not (self.running and self.timing == "realtime"):
+            return math.inf
+        return self._mono0 + (self.k + 1) * self.h
+
+    def tick(self) -> None:
+        """Realtime: close step k at its deadline with the controls that have arrived."""
         if not self.running:
             return
         k = self.k
         self.missed[k] = ~self.arrived[k]
+        if time.monotonic() > self.deadline() + self.h:
+            self.overruns += 1
         self._advance()
+        if self.running and time.monotonic() >= self._next_progress:
+            self._next_progress += PROGRESS_SECONDS
+            self.get_logger().info(self._progress_line())
+
+    def _progress_line(self) -> str:
+        k = max(self.k, 1)
+        late = int(self.missed[:k].sum())
+        lat = self.latency_ms[:k][np.isfinite(self.latency_ms[:k])]
+        p99 = f"{np.percentile(lat, 99):.2f} ms" if lat.size else "n/a"
+        return (f"progress: step {self.k}/{self.steps}, late {late} "
+                f"({100 * late / (k * self.N):.2f} %), latency p99 {p99}")
 
     def _advance(self) -> None:
-        """Integrate [t_k, t_k + h] with U held, then publish step k+1 (or finish)."""
+        """Integrate [t_k, t_k + h], then publish step k+1 (or finish)."""
         k = self.k
-        X, dJ = self.plant.step(k * self.h, self.X, self.U, self.h)
+        t = k * self.h
+        if self.timing == "realtime":
+            # u of step k acts from its arrival: split at the step's median delay
+            lat = self.latency_ms[k][self.arrived[k]]
+            d = min(max(float(np.median(lat)) * 1e-3, 0.0), self.h) if lat.size else 0.0
+            dJ = 0.0
+            X = self.X
+            if d > 0:
+                X, dJ = self.plant.step(t, X, self.U_applied, d)
+            if d < self.h:
+                X, dJ2 = self.plant.step(t + d, X, self.U, self.h - d)
+                dJ += dJ2
+            self.U_applied[:] = self.U
+        else:
+            X, dJ = self.plant.step(t, self.X, self.U, self.h)
         if not (np.isfinite(X).all() and math.isfinite(dJ)):
-            self._finish("nan", f"step {k}: the state is not finite after integrating "
-                                f"[t_k, t_k + h]: refusing to go on")
+            self._finish("diverged", f"step {k}: the state is not finite after integrating "
+                                     "[t_k, t_k + h]: refusing to go on")
+            return
+        err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
+        if err > self.max_error:
+            self.X, self.J, self.k = X, self.J + dJ, k + 1
+            self._finish("diverged", f"step {k + 1}: tracking error max_i |x_i - x_0| = "
+                                     f"{err:.4g} beyond max_tracking_error = "
+                                     f"{self.max_error:g}: the plant stops")
             return
         self.X, self.J, self.k = X, self.J + dJ, k + 1
         self._record_distances(X)
         self._publish_step(self.k)  # the final state too, for observers
         if self.k >= self.steps:
-            self._finish("done")
+            late = int(self.missed.sum())
+            frac = late / max(1, self.steps * self.N)
+            if self.timing == "realtime" and frac > self.max_late_fraction:
+                self._finish("degraded", f"{late} of {self.steps * self.N} controls late "
+                                         f"({100 * frac:.3f} % > max_late_fraction "
+                                         f"{100 * self.max_late_fraction:g} %)")
+            else:
+                self._finish("done")
 
     def _record_distances(self, X: np.ndarray) -> None:
         pos = X[:, 0]
@@ -412,7 +521,7 @@ class PlantSim(Node):
         self.result = self._summary()
         r = self.result
         line = (f"run {status}: {r['steps']}/{self.steps} steps, t = {r['t_final']:g} s, "
-                f"J = {self.J:.6g}, missed {r['missed_steps']}, "
+                f"J = {self.J:.6g}, late {r['late_controls']}, "
                 f"{r['steps_per_second'] or 0:.0f} steps/s")
         if r["latency_ms_p50"] is not None:
             line += (f", latency p50 {r['latency_ms_p50']:.3f} ms, "
@@ -427,24 +536,26 @@ class PlantSim(Node):
                 self.get_logger().error(f"could not write result_file {self.result_file}: "
                                         f"{exc}")
         self.get_logger().info(line)
-        if self.exit_on_done:
+        if self.exit_on_done and status != "interrupted":
             # the last step's messages must reach every reader (agents, a recorder) before
             # the process goes: reliable writers report when all readers acknowledged
-            for p in [*self._state_pubs, self._rho_pub]:
+            for pub in [*self._state_pubs, self._rho_pub]:
                 try:
-                    p.wait_for_all_acked(Duration(seconds=2.0))
+                    if not pub.wait_for_all_acked(Duration(seconds=2.0)):
+                        break
                 except Exception:  # noqa: BLE001 - best effort at shutdown
                     break
+        self.done = True
         self.done_event.set()
-        if self.exit_on_done:
-            self.exit_requested = True
 
     def _summary(self) -> dict:
         steps_done = self.k
         wall = self._wall_end - self._wall0 if self.started else 0.0
         lat = self.latency_ms[np.isfinite(self.latency_ms)]
-        p50, p99 = (np.percentile(lat, [50, 99]) if lat.size else (math.nan, math.nan))
+        p50, p99, pmax = (np.percentile(lat, [50, 99, 100]) if lat.size
+                          else (math.nan, math.nan, math.nan))
         per_agent = self.missed.sum(axis=0)
+        late = int(per_agent.sum())
         missed_by_step = {str(k): [int(i) + 1 for i in np.nonzero(row)[0]]
                           for k, row in enumerate(self.missed) if row.any()}
         return {
@@ -463,59 +574,60 @@ class PlantSim(Node):
             "t_final": steps_done * self.h,
             "rel_distance_min": _json_number(self._rd_min),
             "rel_distance_max": _json_number(self._rd_max),
-            "missed_steps": int(per_agent.sum()),
+            "late_controls": late,
+            "late_fraction": late / max(1, steps_done * self.N),
+            "missed_steps": late,
             "missed_per_agent": {str(i + 1): int(c) for i, c in enumerate(per_agent)},
             "missed_by_step": missed_by_step,
+            "overruns": self.overruns,
             "controls_received": int(lat.size),
             "controls_rejected": self.rejected,
+            "conflicts": self.conflicts,
+            "events": self.events,
+            "published_steps": self.published_steps,
             "latency_ms_p50": _json_number(p50),
             "latency_ms_p99": _json_number(p99),
+            "latency_ms_max": _json_number(pmax),
             "wall_seconds": wall,
             "steps_per_second": _json_number(steps_done / wall) if wall > 0 else None,
             # simulated seconds per wall second (1 when realtime keeps up)
             "realtime_factor": _json_number(steps_done * self.h / wall) if wall > 0 else None,
-            "final_state": self.X.tolist(),
+            "final_state": [[_json_number(v) for v in row] for row in self.X],
         }
 
 
-def _interrupt(_signum, _frame) -> None:
-    raise KeyboardInterrupt
+def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:
+    """Drive the plant: realtime ticks on absolute deadlines, events in between."""
+    ctx = executor.context
+    while ctx.ok() and not stopper.stopped and not (node.exit_on_done and node.done):
+        now = time.monotonic()
+        due = node.deadline()
+        if now >= due:
+            node.tick()
+            continue
+        executor.spin_once(timeout_sec=min(spin.SPIN_TIMEOUT, due - now))
+    if stopper.stopped:
+        node.stop("interrupted")
 
 
 def main(args: list[str] | None = None) -> int:
     """Run the plant; with ``exit_on_done`` return 0 if the run is 'done', else 1.
 
     SIGINT and SIGTERM end the run with status 'interrupted' and still write the result;
-    the context is shut down only afterwards (rclpy's own handlers would invalidate it
-    first, so the last log lines could not reach /rosout).
+    the context is shut down only afterwards, so the last log lines reach /rosout.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    executor = None
-    try:
-        # The executor first: a Ctrl-C right after the node's first log line must not
-        # land in the middle of constructing it.
-        executor = SingleThreadedExecutor()
-        node = PlantSim()
-        if node.error is not None:
-            return 1
-        executor.add_node(node)
-        while rclpy.ok() and not node.exit_requested:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None:
-            node.stop("interrupted")
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if node is None:
+    stopper = spin.init(args)
+    node = PlantSim()
+    if node.error is not None:
+        spin.shutdown(None, [node])
         return 1
-    if node.exit_on_done or node.status in ("timeout", "nan"):
+    executor = spin.make_executor(node.executor_kind)
+    try:
+        executor.add_node(node)
+        run(node, executor, stopper)
+    finally:
+        spin.shutdown(executor, [node])
+    if node.exit_on_done or node.status in ("timeout", "diverged", "degraded"):
         return 0 if node.status == "done" else 1
     return 0
 

@@ -1,0 +1,160 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""Zero-copy codec of the fixed-layout per-step messages (no rclpy, no message objects).
+
+AgentState, SchedulingParameter and ControlInput have a fixed layout once n and p are
+known, so the nodes read and write their CDR bytes (what a ``raw=True`` subscription
+delivers and ``Publisher.publish(bytes)`` sends) directly: a 4-byte encapsulation header
+(``00 01`` little endian, ``00 00`` big endian, then two option bytes) and the fields,
+aligned relative to the end of the header (XCDR1, what Fast DDS writes for ROS 2):
+
+======================  ========================================================
+AgentState              sec i4 @0, nanosec u4 @4, id u4 @8, len u4 @12,
+                        x f8[len] @16, step u8 @16+8len
+SchedulingParameter     sec i4 @0, nanosec u4 @4, rho f8 @8, rho_dot f8 @16,
+                        step u8 @24
+ControlInput            sec i4 @0, nanosec u4 @4, id u4 @8, len u4 @12,
+                        u f8[len] @16, step u8 @16+8len,
+                        state sec i4 @24+8len, state nanosec u4 @28+8len
+======================  ========================================================
+
+Decoders validate the header, the total size and the array length and raise
+:class:`CdrError` (a ValueError) otherwise; they return numpy *views* of the payload.
+``tests/test_cdr.py`` checks them against rclpy's own (de)serialization on random
+messages.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+__all__ = ["CdrError", "decode_state", "decode_rho", "decode_control", "StateEncoder",
+           "RhoEncoder", "ControlEncoder", "state_size", "control_size", "RHO_SIZE"]
+
+_LE = b"\x00\x01"
+_BE = b"\x00\x00"
+_HDR = 4
+#: Size in bytes of a serialized SchedulingParameter.
+RHO_SIZE = _HDR + 32
+
+
+class CdrError(ValueError):
+    """Bytes that are not the expected fixed-layout message."""
+
+
+def state_size(n: int) -> int:
+    """Bytes of a serialized AgentState with an n-vector."""
+    return _HDR + 24 + 8 * n
+
+
+def control_size(p: int) -> int:
+    """Bytes of a serialized ControlInput with a p-vector."""
+    return _HDR + 32 + 8 * p
+
+
+def _order(data: bytes) -> str:
+    head = bytes(data[:2])
+    if head == _LE:
+        return "<"
+    if head == _BE:
+        return ">"
+    raise CdrError(f"not a CDR encapsulation header: {bytes(data[:4]).hex() or 'empty'}")
+
+
+def decode_state(data: bytes, n: int) -> tuple[int, int, int, int, np.ndarray]:
+    """Decode an AgentState with an n-vector: ``(step, id, sec, nanosec, x)``.
+
+    Raises
+    ------
+    CdrError
+        Wrong header, size or vector length.
+    """
+    if len(data) != _HDR + 24 + 8 * n:
+        raise CdrError(f"AgentState of {len(data)} bytes, expected {state_size(n)} (n = {n})")
+    o = _order(data)
+    sec, nsec, ident, length = struct.unpack_from(o + "iIII", data, _HDR)
+    if length != n:
+        raise CdrError(f"AgentState with {length} values, expected n = {n}")
+    x = np.frombuffer(data, dtype=o + "f8", count=n, offset=_HDR + 16)
+    (step,) = struct.unpack_from(o + "Q", data, _HDR + 16 + 8 * n)
+    return step, ident, sec, nsec, x
+
+
+def decode_rho(data: bytes) -> tuple[int, float, float, int, int]:
+    """Decode a SchedulingParameter: ``(step, rho, rho_dot, sec, nanosec)``."""
+    if len(data) != RHO_SIZE:
+        raise CdrError(f"SchedulingParameter of {len(data)} bytes, expected {RHO_SIZE}")
+    sec, nsec, rho, rho_dot, step = struct.unpack_from(_order(data) + "iIddQ", data, _HDR)
+    return step, rho, rho_dot, sec, nsec
+
+
+def decode_control(data: bytes, p: int) -> tuple[int, int, np.ndarray, int, int]:
+    """Decode a ControlInput with a p-vector: ``(step, id, u, state_sec, state_nanosec)``."""
+    if len(data) != _HDR + 32 + 8 * p:
+        raise CdrError(f"ControlInput of {len(data)} bytes, expected {control_size(p)} "
+                       f"(p = {p})")
+    o = _order(data)
+    _sec, _nsec, ident, length = struct.unpack_from(o + "iIII", data, _HDR)
+    if length != p:
+        raise CdrError(f"ControlInput with {length} values, expected p = {p}")
+    u = np.frombuffer(data, dtype=o + "f8", count=p, offset=_HDR + 16)
+    step, ssec, snsec = struct.unpack_from(o + "QiI", data, _HDR + 16 + 8 * p)
+    return step, ident, u, ssec, snsec
+
+
+class _Encoder:
+    """A preallocated little-endian message buffer, filled in place and sent as bytes."""
+
+    def __init__(self, size: int) -> None:
+        self.buf = bytearray(size)
+        self.buf[:4] = b"\x00\x01\x00\x00"
+
+
+class StateEncoder(_Encoder):
+    """AgentState of agent ``ident`` with an n-vector."""
+
+    def __init__(self, ident: int, n: int) -> None:
+        super().__init__(state_size(n))
+        self.n = n
+        struct.pack_into("<II", self.buf, _HDR + 8, ident, n)
+        self.x = np.frombuffer(self.buf, dtype="<f8", count=n, offset=_HDR + 16)
+        self._step_at = _HDR + 16 + 8 * n
+
+    def encode(self, step: int, sec: int, nsec: int, x: np.ndarray) -> bytes:
+        """Return the serialized message for step ``step`` at stamp (sec, nsec) with state x."""
+        struct.pack_into("<iI", self.buf, _HDR, sec, nsec)
+        self.x[:] = x
+        struct.pack_into("<Q", self.buf, self._step_at, step)
+        return bytes(self.buf)
+
+
+class RhoEncoder(_Encoder):
+    """SchedulingParameter."""
+
+    def __init__(self) -> None:
+        super().__init__(RHO_SIZE)
+
+    def encode(self, step: int, sec: int, nsec: int, rho: float, rho_dot: float) -> bytes:
+        """Return the serialized message of rho(t_k), d rho/dt (t_k) at step k."""
+        struct.pack_into("<iIddQ", self.buf, _HDR, sec, nsec, rho, rho_dot, step)
+        return bytes(self.buf)
+
+
+class ControlEncoder(_Encoder):
+    """ControlInput of follower ``ident`` with a p-vector."""
+
+    def __init__(self, ident: int, p: int) -> None:
+        super().__init__(control_size(p))
+        struct.pack_into("<II", self.buf, _HDR + 8, ident, p)
+        self.u = np.frombuffer(self.buf, dtype="<f8", count=p, offset=_HDR + 16)
+        self._tail = _HDR + 16 + 8 * p
+
+    def encode(self, step: int, sec: int, nsec: int, u: np.ndarray, state_sec: int,
+               state_nsec: int) -> bytes:
+        """Return the serialized u_i of step k, made at (sec, nsec) from that stamped state."""
+        struct.pack_into("<iI", self.buf, _HDR, sec, nsec)
+        self.u[:] = u
+        struct.pack_into("<QiI", self.buf, self._tail, step, state_sec, state_nsec)
+        return bytes(self.buf)

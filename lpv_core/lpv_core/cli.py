@@ -35,7 +35,23 @@ def _design(args, say):
     if getattr(args, "corner_fraction", None) is not None:
         if not 0 < args.corner_fraction < 1:
             raise LPVError("--corner-fraction must lie in (0, 1)")
-        sc.design["corner_fraction"] = args.corner_fraction
+        sc.design["corner_fraction"] = sc.design["corners"] = args.corner_fraction
+    if getattr(args, "corners", None) is not None:  # 'auto' or a fixed fraction
+        if args.corners != "auto":
+            try:
+                frac = float(args.corners)
+            except ValueError:
+                raise LPVError("--corners expects 'auto' or a fraction in (0, 1)") from None
+            if not 0 < frac < 1:
+                raise LPVError("--corners must be 'auto' or lie in (0, 1)")
+            sc.design["corner_fraction"] = frac
+        sc.design["corners"] = args.corners if args.corners == "auto" else frac
+    if getattr(args, "rate_condition", None):
+        sc.design["rate_condition"] = args.rate_condition
+    if getattr(args, "points", None) == "auto":
+        sc.design["points"] = "auto"
+    if getattr(args, "max_points", None) is not None:
+        sc.design["max_points"] = args.max_points
     say(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
         f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
         f"pinned {sc.pinned}")
@@ -77,7 +93,17 @@ def cmd_synth(args) -> int:
           f"q = {cert['q']:.4g}, bound = "
           f"{'n/a' if cert['bound'] is None else format(cert['bound'], '.4f')} "
           f"[{g}]; design {d.timings['design_seconds']:.2f} s -> {out}/schedule.json, report.json")
+    ff = cert.get("fixed_fraction")
+    if ff:
+        print(f"corners {d.corner_choice['mode']} ({cert['rate_condition']} rate condition): "
+              f"bound {_num(cert['bound'])} (uniform eq. TH3: {_num(cert['bound_uniform'])}); "
+              f"fixed fraction {ff['fraction']:g} would give {_num(ff['bound'])} "
+              f"(uniform: {_num(ff['bound_uniform'])})")
     return 0
+
+
+def _num(v) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
 
 
 def cmd_simulate(args) -> int:
@@ -226,7 +252,15 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--objective", choices=["bound", "feasibility"],
                         help="override the scenario's LMI objective")
         sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
-                        help="override design.corner_fraction (interpolation window width)")
+                        help="fixed centred corner fraction (same as --corners FRACTION)")
+        sp.add_argument("--corners", help="'auto' (default: chosen for the smallest bound) or "
+                        "a fixed centred fraction of each overlap")
+        sp.add_argument("--rate-condition", choices=["pointwise", "uniform"],
+                        dest="rate_condition", help="Theorem 2 rate condition (default pointwise)")
+        sp.add_argument("--points", choices=["auto"],
+                        help="search the design points (up to --max-points) for the best bound")
+        sp.add_argument("--max-points", type=int, dest="max_points",
+                        help="budget of design.points: auto (default 8)")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
     s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",

@@ -14,11 +14,12 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from .corners import envelope_breaks, optimise_corners, rate_envelope, window_profiles
 from .errors import InfeasibleError, LPVError
 from .graphs import GraphData, analyse_graphs
 from .lmi import LMIData, pi_matrix
@@ -53,6 +54,15 @@ class Design:
     interp: Interpolation
     certificate: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    corner_choice: dict = field(default_factory=dict)
+    point_search: dict = field(default_factory=dict)
+
+    def with_corners(self, corners: list[tuple[float, float]]) -> Design:
+        """The same LMI solutions interpolated with other corners (no certificate, no tables)."""
+        return replace(self, corners=list(corners),
+                       interp=Interpolation(self.points, list(corners),
+                                            [s_.x for s_ in self.solutions]),
+                       certificate={}, corner_choice={}, point_search={})
 
     # ---- gains, eq. (final gain) and eq. (fixed control gain)
     def Y(self, rho: float) -> np.ndarray:
@@ -122,23 +132,45 @@ def _progress_noop(msg: str) -> None:
 
 def synthesize(sc: Scenario, backend: str = "clarabel",
                progress: Callable[[str], None] = _progress_noop,
-               certify: bool = True, workers: int | None = None) -> Design:
+               certify: bool = True, workers: int | None = None,
+               points: list[float] | None = None, diagnose: bool = True) -> Design:
     """Run the offline design of Section 3 for a scenario.
 
     Steps: graphs and Assumption 1; design points and beta_s (eq. designpoints); U_s;
-    corners; the LMIs of Theorem 1 at every design point (verified); the Lemma 1
-    interpolation; the Theorem 2 certificate.
+    the LMIs of Theorem 1 at every design point (verified); the corners (chosen by
+    :func:`lpv_core.corners.optimise_corners` for ``design.corners: auto``, else the fixed
+    centred fraction); the Lemma 1 interpolation; the Theorem 2 certificate.
+
+    Parameters
+    ----------
+    sc : Scenario
+    backend : {'clarabel', 'cvxpy'}
+    progress : callable
+        Receives one-line progress messages.
+    certify : bool
+        Compute the Theorem 2 certificate (and the Upsilon grid check).
+    workers : int, optional
+        Design points solved in parallel (default 2).
+    points : list of float, optional
+        Design points overriding the scenario's (used by the point search).
+    diagnose : bool
+        On infeasibility, bisect for the largest feasible beta (slow; off in the search).
 
     Raises
     ------
     GraphError, InfeasibleError, LPVError
         With one-line messages naming the node or design point.
     """
+    des = sc.design
+    if points is None and des["points"] == "auto":
+        from .pointsearch import search_points
+
+        return search_points(sc, backend=backend, progress=progress, certify=certify,
+                             workers=workers)
     t0 = time.perf_counter()
     gd = analyse_graphs(sc)
     data = LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R)
-    des = sc.design
-    points = des["points"] or auto_design_points(sc.gamma, des["count"])
+    points = list(points or des["points"] or auto_design_points(sc.gamma, des["count"]))
     if des["beta"] == "auto":
         beta = auto_beta(sc.A, points, sc.gamma)
     else:
@@ -154,7 +186,7 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
         raise LPVError(f"{sc.source}: design: U_1 = [{U[0][0]:.4g}, {U[0][1]:.4g}] and "
                        f"U_M = [{U[-1][0]:.4g}, {U[-1][1]:.4g}] do not cover Gamma = "
                        f"[{sc.gamma[0]:g}, {sc.gamma[1]:g}] (eq. designpoints)")
-    corners = corner_points(points, U, des["corner_fraction"])
+    fixed = corner_points(points, U, des["corner_fraction"])  # also checks the overlaps
     for s, r in enumerate(switch_points(points)):
         if not (U[s][0] <= r <= U[s][1] and U[s + 1][0] <= r <= U[s + 1][1]):
             raise LPVError(f"switching point {r:.4g} lies outside U_{s + 1} or U_{s + 2}")
@@ -177,7 +209,7 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
     kwargs = {"mp_context": mp.get_context("fork")} if big else {}
     with pool_cls(max_workers=workers, **kwargs) as pool:
         futures = [pool.submit(solve_point, data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
-                               margin=des["margin"], backend=backend)
+                               margin=des["margin"], backend=backend, diagnose=diagnose)
                    for r, b in zip(points, beta)]
         for s, (fut, r, b) in enumerate(zip(futures, points, beta)):
             try:
@@ -191,21 +223,88 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
                      f"max eig Pi = {sol.max_eig_pi:.3e}, Thm 1 bound = {sol.bound_thm1:.4f}, "
                      f"solve {sol.timings['solve']:.3f} s")
             sols.append(sol)
-    interp = Interpolation(points, corners, [s_.x for s_ in sols])
-    t_design = time.perf_counter() - t0
+    interp = Interpolation(points, fixed, [s_.x for s_ in sols])
     d = Design(scenario=sc, graphs=gd, lmi=data, points=list(points), beta=beta, U=U,
-               corners=corners, solutions=sols, interp=interp)
+               corners=fixed, solutions=sols, interp=interp)
+    d.corner_choice = {"mode": "fixed", "fraction": des["corner_fraction"],
+                       "rate_condition": des["rate_condition"], "seconds": 0.0,
+                       "fixed_corners": [list(c) for c in fixed]}
+    if des["corners"] == "auto" and len(points) > 1:
+        choice = choose_corners(d)
+        d = d.with_corners(choice["corners"])
+        d.corner_choice = {"mode": "auto", "fraction": des["corner_fraction"],
+                           "rate_condition": des["rate_condition"],
+                           "seconds": choice["seconds"], "method": choice["method"],
+                           "q_windows_grid": choice["q_windows"],
+                           "fixed_corners": [list(c) for c in fixed]}
+        progress(f"corners chosen for the smallest Theorem 2 bound ({des['rate_condition']} "
+                 f"rate condition) in {choice['seconds']:.3f} s: "
+                 + ", ".join(f"[{a:+.4f}, {b:+.4f}]" for a, b in d.corners))
+    t_design = time.perf_counter() - t0
     d.timings = {
         "design_seconds": t_design,
         "build": t_template + sum(s_.timings["build"] for s_ in sols),
         "compile": sum(s_.timings["compile"] for s_ in sols),
         "solve": sum(s_.timings["solve"] for s_ in sols),
         "verify": sum(s_.timings["verify"] for s_ in sols),
+        "corners": d.corner_choice["seconds"],
     }
     if certify:
         progress("Theorem 2 certificate (eta, varrho, q, bound) and interpolation check")
-        d.certificate = theorem2_certificate(d)
+        certify_design(d)
     return d
+
+
+def _base_of_Y(d: Design) -> Callable[[np.ndarray], float]:
+    """Y -> lambda_hat/sigma^2 sum_i e_i(0)' Y^-1 e_i(0) (eq. cost function TH2 times 1 - q)."""
+    e0 = d.scenario.initial_errors()
+    c = d.graphs.lambda_hat / d.graphs.sigma ** 2
+
+    def base(Y: np.ndarray) -> float:
+        return c * float(np.sum(e0 * np.linalg.solve(Y, e0.T).T))
+
+    return base
+
+
+def choose_corners(d: Design) -> dict:
+    """Corners minimising the certified bound for the solved design points (no LMI re-solve).
+
+    The overlaps are those of U_s and U_{s+1} between rho_s and rho_{s+1} (errata 7);
+    see :mod:`lpv_core.corners` for what is minimised and how.
+    """
+    sc, data = d.scenario, d.lmi
+    BRB = sc.B1 @ data.Rinv @ sc.B1.T
+    overlaps = corner_points(d.points, d.U, 1.0)
+    profiles = window_profiles([s_.Y for s_ in d.solutions], overlaps, BRB, data.Qbar)
+    Yi = [np.linalg.inv(s_.Y) for s_ in d.solutions]
+    eta = min([float(np.linalg.eigvalsh(Y @ BRB @ Y + data.Qbar).min()) for Y in Yi]
+              + [float(p.lam.min()) for p in profiles])  # eta of eq. (condition TH3), on the grid
+    fractions = [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, sc.design["corner_fraction"]]
+    return optimise_corners(profiles, sc.rho, sc.design["rate_condition"], eta,
+                            float(sc.rho.value(0.0)), _base_of_Y(d), fractions)
+
+
+def certify_design(d: Design) -> dict:
+    """Theorem 2 certificate of ``d`` (stored in ``d.certificate``), with the comparisons.
+
+    For automatic corners the certificate of the fixed-fraction corners is added
+    (``fixed_fraction``) and, should the Upsilon grid check fail for the chosen corners
+    (Lemma 1 says it cannot inside the overlaps), the design falls back to them.
+    """
+    cert = theorem2_certificate(d)
+    if d.corner_choice.get("mode") == "auto":
+        fixed = [tuple(c) for c in d.corner_choice["fixed_corners"]]
+        ref = theorem2_certificate(d.with_corners(fixed), check=False)
+        if not cert["upsilon_max_eig"] < 0:
+            d.corners, d.interp = fixed, Interpolation(d.points, fixed, d.interp.xs)
+            d.corner_choice["mode"] = "fixed (fallback: Upsilon check failed for auto corners)"
+            cert = theorem2_certificate(d)
+        cert["fixed_fraction"] = {
+            "fraction": d.corner_choice["fraction"], "corners": [list(c) for c in fixed],
+            **{k: ref[k] for k in ("q", "bound", "guaranteed", "q_uniform", "bound_uniform",
+                                   "q_pointwise", "bound_pointwise", "varrho")}}
+    d.certificate = cert
+    return cert
 
 
 def _refine_max(f: Callable[[float], float], grid: np.ndarray) -> float:
@@ -220,7 +319,7 @@ def _refine_max(f: Callable[[float], float], grid: np.ndarray) -> float:
     return float(vals[k])
 
 
-def theorem2_certificate(d: Design) -> dict:
+def theorem2_certificate(d: Design, check: bool = True) -> dict:
     """eta, varrho (paper formula and corrected), q, admissible rate, bound (Theorem 2).
 
     * eta = min_rho lambda_min(Y_rho^-1 B1 R^-1 B1' Y_rho^-1 + Qbar) (eq. condition TH3).
@@ -229,12 +328,19 @@ def theorem2_certificate(d: Design) -> dict:
       d Y^-1/d rho = Y_gamma^-1 (Y_s - Y_{s+1}) Y_gamma^-1 / (bar rho_s - underline rho_{s+1}).
       The paper's eq. (Smooth 2) omits the divisor (errata 5): ``varrho_paper_formula``
       is reported beside the corrected ``varrho``, which alone is used for guarantees.
-    * q: the scenario's design.q if given, else the smallest admissible
-      q = sup|rho_dot| varrho / eta; the guarantee needs q < 1 and
-      sup|rho_dot| <= eta q / varrho (= ``rho_dot_max``).
+    * Two rate conditions (see :mod:`lpv_core.corners`): ``uniform``, eq. (condition TH3)
+      as printed, q_uniform = sup|rho_dot| varrho / eta; ``pointwise``, the inequality
+      ||d/dt Y_rho^-1|| <= q lambda_min(...) that the proof uses, along rho(t):
+      q_pointwise = max_s sup_{rho in window s} r(rho) ||d Y^-1/d rho|| / lambda_min(...)
+      with the rate envelope r of :func:`lpv_core.corners.rate_envelope`.  ``q``,
+      ``bound``, ``guaranteed``, ``rho_dot_max`` are those of ``design.rate_condition``.
+    * q: the scenario's design.q if given, else the smallest admissible one; the guarantee
+      needs q < 1 and q >= the smallest admissible q.  ``rho_dot_max`` is the largest
+      sup|rho_dot| of rho(t) run faster or slower that q still admits.
     * bound of eq. (cost function TH2) with Y_{rho(0)} (errata 6).
+    * ``check``: also evaluate the reduced LMIs Upsilon_i on the rho grid (Lemma 1).
     """
-    sc, gd, data = d.scenario, d.graphs, d.lmi
+    sc, data = d.scenario, d.lmi
     BRB = sc.B1 @ data.Rinv @ sc.B1.T
 
     def lam_min(Y: np.ndarray) -> float:
@@ -243,60 +349,87 @@ def theorem2_certificate(d: Design) -> dict:
 
     etas = [lam_min(s.Y) for s in d.solutions]
     g = np.linspace(0.0, 1.0, 201)  # gamma grid of each window, refined by _refine_max
-    varrho_paper, varrho, per_window = 0.0, 0.0, []
+    breaks = envelope_breaks(sc.rho)
+    varrho_paper, varrho, q_point, per_window = 0.0, 0.0, 0.0, []
     for s in range(len(d.points) - 1):
         Ys, Yn = d.solutions[s].Y, d.solutions[s + 1].Y
         under, bar = d.corners[s]
+        w = bar - under
 
         def Yg(gm: float, Ys=Ys, Yn=Yn) -> np.ndarray:
-            return gm * Ys + (1 - gm) * Yn  # Y_gamma
+            return gm * Ys + (1 - gm) * Yn  # Y_gamma, eq. (definitionY)
 
         etas.append(-_refine_max(lambda gm: -lam_min(Yg(gm)), g))
 
         def dnorm(gm: float, Ys=Ys, Yn=Yn) -> float:
             Yi = np.linalg.inv(Yg(gm))
-            return float(np.linalg.norm(Yi @ (Ys - Yn) @ Yi, 2))
+            return float(np.linalg.norm(Yi @ (Ys - Yn) @ Yi, 2))  # eq. (Smooth 2)
+
+        def pointwise(gm: float, bar=bar, w=w) -> float:
+            # r(rho) ||d Y^-1/d rho|| / lambda_min(M(rho)) at rho = bar - gamma w
+            r = float(rate_envelope(sc.rho, bar - gm * w))
+            return r * dnorm(gm) / (w * lam_min(Yg(gm))) if r > 0 else 0.0
 
         vp = _refine_max(dnorm, g)
-        vc = vp / (bar - under)  # times |d gamma / d rho|
-        per_window.append({"s": s + 1, "corners": [under, bar], "varrho_paper_formula": vp,
-                           "varrho": vc})
+        vc = vp / w  # times |d gamma / d rho|
+        gb = [(bar - rb) / w for rb in breaks if under < rb < bar]
+        qp = _refine_max(pointwise, np.unique(np.concatenate([g, gb])))
+        per_window.append({"s": s + 1, "corners": [under, bar], "width": w,
+                           "overlap": list(corner_points(d.points[s:s + 2], d.U[s:s + 2],
+                                                         1.0)[0]),
+                           "varrho_paper_formula": vp, "varrho": vc, "q_pointwise": qp})
         varrho_paper, varrho = max(varrho_paper, vp), max(varrho, vc)
+        q_point = max(q_point, qp)
     eta = float(min(etas))
     rate = sc.rho.sup_rate()
-    e0 = sc.initial_errors()
     rho0 = float(sc.rho.value(0.0))
-    base0 = gd.lambda_hat / gd.sigma ** 2 * float(np.sum(e0 * np.linalg.solve(d.Y(rho0), e0.T).T))
+    base0 = _base_of_Y(d)(d.Y(rho0))
+    q_fixed = d.scenario.design["q"]
 
-    def guarantee(vr: float) -> dict:
-        if vr == 0.0:  # a single design point or identical Y: no rate restriction
-            q = d.scenario.design["q"] or 0.0
+    def guarantee(q_min: float, rdm_per_q: float) -> dict:
+        if not d.corners or (q_min == 0.0 and varrho == 0.0):
+            # a single design point or identical Y: no rate restriction (Corollary 1)
+            q = q_fixed or 0.0
             return {"q": q, "rho_dot_max": math.inf, "guaranteed": True,
                     "bound": base0 / (1 - q), "reason": ""}
-        q_min = rate * vr / eta
-        q = d.scenario.design["q"] if d.scenario.design["q"] is not None else q_min
-        rdm = eta * q / vr
-        ok = q < 1 and rate <= rdm * (1 + 1e-12)
+        q = q_fixed if q_fixed is not None else q_min
+        ok = q < 1 and q_min <= q * (1 + 1e-12)
         reason = "" if ok else (
             f"sup|rho_dot| = {rate:.4g} needs q = {q_min:.4g}" + (" >= 1" if q_min >= 1 else
                                                                    f" > chosen q = {q:.4g}"))
-        return {"q": q, "rho_dot_max": rdm, "guaranteed": bool(ok),
+        return {"q": q, "rho_dot_max": rdm_per_q * q, "guaranteed": bool(ok),
                 "bound": base0 / (1 - q) if ok else None, "reason": reason}
 
-    corr, paper = guarantee(varrho), guarantee(varrho_paper)
-    ups = interpolation_check(d)
+    # largest sup|rho_dot| per unit q: eta/varrho (eq. condition TH3); pointwise, rho(t)
+    # run k times faster scales q_pointwise by k
+    unif_rdm = eta / varrho if varrho > 0 else math.inf
+    point_rdm = rate / q_point if q_point > 0 else unif_rdm
+    corr = guarantee(rate * varrho / eta, unif_rdm)
+    point = guarantee(q_point, point_rdm)
+    paper = guarantee(rate * varrho_paper / eta,
+                      eta / varrho_paper if varrho_paper > 0 else math.inf)
+    cond = d.scenario.design["rate_condition"]
+    sel = point if cond == "pointwise" else corr
+    ups = interpolation_check(d) if check else {"max_eig": None, "worst": None, "points": 0}
     return {
         "eta": eta, "varrho": varrho, "varrho_paper_formula": varrho_paper,
-        "windows": per_window, "sup_rho_dot": rate,
-        "rho_dot_limit": eta / varrho if varrho > 0 else math.inf,
-        "q": corr["q"], "rho_dot_max": corr["rho_dot_max"], "guaranteed": corr["guaranteed"],
-        "bound": corr["bound"], "reason": corr["reason"],
+        "windows": per_window, "sup_rho_dot": rate, "rate_condition": cond,
+        "rho_dot_limit": point_rdm if cond == "pointwise" else unif_rdm,
+        "q": sel["q"], "rho_dot_max": sel["rho_dot_max"], "guaranteed": sel["guaranteed"],
+        "bound": sel["bound"], "reason": sel["reason"],
+        "q_uniform": corr["q"], "bound_uniform": corr["bound"],
+        "guaranteed_uniform": corr["guaranteed"], "rho_dot_max_uniform": corr["rho_dot_max"],
+        "rho_dot_limit_uniform": unif_rdm,
+        "q_pointwise": point["q"], "bound_pointwise": point["bound"],
+        "guaranteed_pointwise": point["guaranteed"],
         "q_paper_formula": paper["q"], "rho_dot_max_paper_formula": paper["rho_dot_max"],
         "guaranteed_paper_formula": paper["guaranteed"],
         "bound_paper_formula": paper["bound"],
         "rho0": rho0, "bound_thm1_at_rho0": base0,
         "upsilon_max_eig": ups["max_eig"], "upsilon_worst": ups["worst"],
         "upsilon_points": ups["points"],
+        "verified": bool(sel["guaranteed"] and ups["max_eig"] is not None
+                         and ups["max_eig"] < 0),
     }
 
 

@@ -25,8 +25,10 @@ DECISIONS = [
     ("errata 5", "varrho", "reported with and without dgamma/drho = -1/(bar rho_s - underline "
      "rho_{s+1}); only the corrected one backs a guarantee"),
     ("errata 6", "Y in the bound", "Y_{rho(0)} (eq. cost function TH2)"),
-    ("errata 7", "corners", "centred fraction corner_fraction (default 0.9) of the overlap of "
-     "U_s and U_{s+1} between rho_s and rho_{s+1}"),
+    ("errata 7", "corners", "design.corners: auto (default) chooses each window's width and "
+     "position inside the overlap of U_s and U_{s+1} between rho_s and rho_{s+1} (corners at "
+     "least 0.25 % of the overlap inside it) for the smallest certified bound, without "
+     "re-solving the LMIs; a number is a fixed centred fraction (0.9 before)"),
     ("errata 8", "beta_s",
      "max ||A(rho) - A(rho_s)|| over the full spacing [rho_{s-1}, rho_{s+1}]"),
     ("errata 9", "switching", "nearest design point, switch at midpoints, upper gain at the "
@@ -34,6 +36,14 @@ DECISIONS = [
     ("errata 10", "example graph", "communication chain 1 -> 2 -> ... -> 20, pinned 1, 8, 12, 15"),
     ("errata 11", "uncertainty", "classes unit_interval ([0,1], default) and unit_ball ([-1,1])"),
     ("errata 12", "horizon", "J over [0, horizon] (12 s in the example)"),
+    ("decision 14", "rate condition", "design.rate_condition: pointwise (default) certifies "
+     "with the proof's inequality ||d/dt Y^-1|| <= q lambda_min(Y^-1 B1 R^-1 B1' Y^-1 + Qbar) "
+     "along rho(t), i.e. the rate envelope r(rho) = sup{|rho_dot(t)| : rho(t) = rho} times "
+     "||dY^-1/drho|| over lambda_min at the same rho; uniform is eq. (condition TH3) as "
+     "printed (global sup|rho_dot|, varrho, eta). Both are reported"),
+    ("decision 15", "design points", "design.points: auto searches 1..max_points points "
+     "(equally spaced, then a one-parameter end-clustering warp) for the smallest certified "
+     "bound, re-solving the LMIs per candidate; every candidate is reported"),
 ]
 
 
@@ -77,6 +87,14 @@ def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
         "U": [list(u) for u in design.U],
         "corners": [list(c) for c in design.corners],
         "corner_fraction": sc.design["corner_fraction"],
+        "corners_mode": design.corner_choice.get("mode", "fixed"),
+        "corner_choice": design.corner_choice,
+        "rate_condition": cert.get("rate_condition"),
+        "q_uniform": cert.get("q_uniform"), "bound_uniform": cert.get("bound_uniform"),
+        "q_pointwise": cert.get("q_pointwise"), "bound_pointwise": cert.get("bound_pointwise"),
+        "fixed_fraction": cert.get("fixed_fraction"),
+        "point_search": design.point_search or None,
+        "verified": cert.get("verified"),
         "switch_points": sorted(set(sgrid[1:-1].tolist())),
         "objective": sc.design["objective"], "margin": sc.design["margin"], "backend": backend,
         "lmi": [s.to_report() for s in design.solutions],
@@ -105,6 +123,52 @@ def _f(v: Any, fmt: str = ".6g") -> str:
     if isinstance(v, float) and not math.isfinite(v):
         return "inf" if v > 0 else "n/a"
     return format(v, fmt)
+
+
+def _choice_lines(rep: dict) -> list[str]:
+    """The corners and design points the design chose, beside the fixed-fraction default."""
+    cc = rep.get("corner_choice") or {}
+    lines = [
+        "## Corners and design points: what the design chose",
+        "",
+        f"Corners: **{rep.get('corners_mode', 'fixed')}** (rate condition "
+        f"`{rep.get('rate_condition')}`, the one behind `q` and `bound` above"
+        + (f"; chosen in {cc['seconds']:.3f} s, {', '.join(sorted(set(cc['method'])))}"
+           if cc.get("method") else "") + ").",
+        "",
+        "| corners | windows | q pointwise | bound pointwise | q uniform (eq. TH3) | "
+        "bound uniform |",
+        "|---|---|---|---|---|---|",
+        f"| chosen | {', '.join(f'[{a:+.4f}, {b:+.4f}]' for a, b in rep['corners'])} | "
+        f"{_f(rep.get('q_pointwise'), '.4f')} | {_f(rep.get('bound_pointwise'), '.2f')} | "
+        f"{_f(rep.get('q_uniform'), '.4f')} | {_f(rep.get('bound_uniform'), '.2f')} |",
+    ]
+    ff = rep.get("fixed_fraction")
+    if ff:
+        lines.append(
+            f"| fixed fraction {ff['fraction']:g} (the former default) | "
+            f"{', '.join(f'[{a:+.4f}, {b:+.4f}]' for a, b in ff['corners'])} | "
+            f"{_f(ff['q_pointwise'], '.4f')} | {_f(ff['bound_pointwise'], '.2f')} | "
+            f"{_f(ff['q_uniform'], '.4f')} | {_f(ff['bound_uniform'], '.2f')} |")
+    lines.append("")
+    ps = rep.get("point_search")
+    if ps:
+        lines += [
+            f"Design points: **searched** (`design.points: auto`, up to {ps['max_points']} "
+            f"points, {len(ps['candidates'])} candidates in {ps['seconds']:.2f} s); chosen: "
+            f"{', '.join(f'{r:+.4f}' for r in ps['chosen'])}.",
+            "",
+            "| # | M | warp | design points | feasible | q | bound | note |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for k, c in enumerate(ps["candidates"]):
+            lines.append(
+                f"| {k + 1} | {len(c['points'])} | {c['warp']:g} | "
+                f"{', '.join(f'{r:+.3f}' for r in c['points'])} | "
+                f"{'yes' if c['feasible'] else 'no'} | {_f(c['q'], '.4f')} | "
+                f"{_f(c['bound'], '.2f')} | {c.get('note') or ''} |")
+        lines.append("")
+    return lines
 
 
 def report_markdown(rep: dict) -> str:
@@ -157,6 +221,9 @@ def report_markdown(rep: dict) -> str:
             "Guarantee holds." if rep["guaranteed"] else
             f"**No guarantee claimed**: {rep['guarantee_refused_because']}."),
         "",
+    ]
+    lines += _choice_lines(rep)
+    lines += [
         f"Design wall time (build, compile, solve, verify every point): "
         f"{rep['solve_seconds']:.3f} s; Clarabel's own solve time "
         f"{rep['timings']['solve']:.3f} s.",

@@ -509,10 +509,13 @@ def _rho_signal(obj: Any, v: _V) -> RhoSignal:
 
 
 def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
-    v.mapping(obj, "design", {"points", "count", "beta", "corner_fraction", "objective",
-                              "margin", "q", "switching", "table_tol"}, set())
+    v.mapping(obj, "design", {"points", "count", "beta", "corner_fraction", "corners",
+                              "rate_condition", "max_points", "objective", "margin", "q",
+                              "switching", "table_tol"}, set())
     points = obj.get("points")
-    if points is not None:
+    if points == "auto":
+        pass  # searched by the design (lpv_core.pointsearch), up to max_points
+    elif points is not None:
         pts = v.vector(points, "design.points")
         if pts.size < 1 or np.any(np.diff(pts) <= 0):
             raise v.fail("design.points", "expected strictly increasing design points")
@@ -533,6 +536,21 @@ def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
         raise v.fail("design.corner_fraction",
                      "must lie in (0, 1) (strict ordering rho_s < underline rho_{s+1} < "
                      "bar rho_s < rho_{s+1})")
+    # corners: 'auto' (chosen by the design, lpv_core.corners) or a fixed centred fraction;
+    # a lone corner_fraction (the key of earlier versions) keeps meaning a fixed fraction
+    corners = obj.get("corners", cf if "corner_fraction" in obj else "auto")
+    if corners != "auto":
+        corners = v.number(corners, "design.corners")
+        if not 0 < corners < 1:
+            raise v.fail("design.corners", "expected 'auto' or a fraction in (0, 1)")
+        if "corner_fraction" in obj and corners != cf:
+            raise v.fail("design.corners", f"conflicts with design.corner_fraction = {cf:g}")
+        cf = corners
+    rate_condition = obj.get("rate_condition", "pointwise")
+    if rate_condition not in ("pointwise", "uniform"):
+        raise v.fail("design.rate_condition", "expected 'pointwise' (the proof's rate "
+                     "condition along rho(t)) or 'uniform' (eq. condition TH3 as printed)")
+    max_points = v.integer(obj.get("max_points", 8), "design.max_points", lo=1, hi=64)
     objective = obj.get("objective", "bound")
     if objective not in ("bound", "feasibility"):
         raise v.fail("design.objective", "expected 'bound' or 'feasibility'")
@@ -546,6 +564,7 @@ def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
             raise v.fail("design.q", "must lie in [0, 1)")
     return {
         "points": points, "count": count, "beta": beta, "corner_fraction": cf,
+        "corners": corners, "rate_condition": rate_condition, "max_points": max_points,
         "objective": objective, "switching": switching, "q": q,
         "margin": v.number(obj.get("margin", 1e-6), "design.margin", positive=True),
         "table_tol": v.number(obj.get("table_tol", 1e-5), "design.table_tol", positive=True),

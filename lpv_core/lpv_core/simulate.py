@@ -130,8 +130,9 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
                         max_step=0.05, dense_output=True)
         if sol.status != 0:
             raise RuntimeError(f"integration failed on [{a:.4g}, {b:.4g}]: {sol.message}")
-        ts.extend(sol.t)
-        zs.extend(sol.y.T)
+        if tev.size:  # a short segment between two cuts may hold no output time
+            ts.extend(sol.t)
+            zs.extend(np.asarray(sol.y).T)
         z = sol.sol(b)
     ts = np.array(ts)
     zs = np.array(zs)

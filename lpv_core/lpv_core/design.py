@@ -133,7 +133,8 @@ def _progress_noop(msg: str) -> None:
 def synthesize(sc: Scenario, backend: str = "clarabel",
                progress: Callable[[str], None] = _progress_noop,
                certify: bool = True, workers: int | None = None,
-               points: list[float] | None = None, diagnose: bool = True) -> Design:
+               points: list[float] | None = None, diagnose: bool = True,
+               prepared: tuple[GraphData, LMIData] | None = None) -> Design:
     """Run the offline design of Section 3 for a scenario.
 
     Steps: graphs and Assumption 1; design points and beta_s (eq. designpoints); U_s;
@@ -155,6 +156,8 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
         Design points overriding the scenario's (used by the point search).
     diagnose : bool
         On infeasibility, bisect for the largest feasible beta (slow; off in the search).
+    prepared : (GraphData, LMIData), optional
+        The graphs and LMI data of ``sc`` (their compiled SDP template is reused).
 
     Raises
     ------
@@ -168,8 +171,11 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
         return search_points(sc, backend=backend, progress=progress, certify=certify,
                              workers=workers)
     t0 = time.perf_counter()
-    gd = analyse_graphs(sc)
-    data = LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R)
+    if prepared is None:
+        gd = analyse_graphs(sc)
+        data = LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R)
+    else:
+        gd, data = prepared
     points = list(points or des["points"] or auto_design_points(sc.gamma, des["count"]))
     if des["beta"] == "auto":
         beta = auto_beta(sc.A, points, sc.gamma)
@@ -226,7 +232,8 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
     interp = Interpolation(points, fixed, [s_.x for s_ in sols])
     d = Design(scenario=sc, graphs=gd, lmi=data, points=list(points), beta=beta, U=U,
                corners=fixed, solutions=sols, interp=interp)
-    d.corner_choice = {"mode": "fixed", "fraction": des["corner_fraction"],
+    d.corner_choice = {"mode": "fixed" if len(points) > 1 else "none (one design point)",
+                       "fraction": des["corner_fraction"],
                        "rate_condition": des["rate_condition"], "seconds": 0.0,
                        "fixed_corners": [list(c) for c in fixed]}
     if des["corners"] == "auto" and len(points) > 1:

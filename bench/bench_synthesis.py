@@ -5,6 +5,11 @@ coefficients), compile (conic data / cvxpy canonicalisation), Clarabel's own sol
 and verification, and the ratio of the whole design to Clarabel's solve time (target for
 the paper example: <= 2).  The cvxpy path is timed on the paper example as the baseline.
 
+Then the certificate figures of issue 12: the Theorem 2 bound with the fixed 0.9 corner
+fraction, with the corners chosen by the design (``design.corners: auto``, both rate
+conditions) and with the design points searched (``design.points: auto``, budget 8), with
+the extra design time of each (paper example; the N = 100 ring for the corners only).
+
 Usage: python bench/bench_synthesis.py [N ...]     (default: 20 100 1000)
 """
 
@@ -18,15 +23,20 @@ from lpv_core.design import synthesize
 from lpv_core.scenario import load_scenario, scenario_from_dict
 
 
-def ring_chain(N: int) -> dict:
-    """Mass-spring-damper ring, communication chain 1 -> ... -> N, every 5th node pinned."""
+def ring_chain(N: int, omega: float = 1.0) -> dict:
+    """Mass-spring-damper ring, communication chain 1 -> ... -> N, every 5th node pinned.
+
+    rho(t) = cos(omega t); the certificate rows use omega = 0.365 at N = 100, where the
+    fixed 0.9 corners give q = 0.95 as in the paper example (at omega = 1 no corners
+    certify anything for this graph: q > 1).
+    """
     return {
         "name": f"ring_chain_{N}", "followers": N,
         "msd": {"mass": 3.0, "kbar": [2.4, -1.4], "spring": 0.1, "damper": 0.1,
                 "springs": "ring"},
         "communication": {"edges": [[i - 1, i] for i in range(2, N + 1)],
                           "pinned": list(range(1, N + 1, 5))},
-        "gamma": [-1.0, 1.0], "rho": {"type": "cos"},
+        "gamma": [-1.0, 1.0], "rho": {"type": "cos", "omega": omega},
         "cost": {"Q": [[10.0, 0.0], [0.0, 100.0]], "R": [[0.001]]},
         "initial_states": [[0.5 if i == 0 else 0.5 - 0.3 * ((i * 37) % 11) / 10, 0.0]
                            for i in range(N + 1)],
@@ -49,6 +59,45 @@ def run(sc, backend: str) -> dict:
     }
 
 
+def certificates(sc, search: bool) -> list[dict]:
+    """Bounds with fixed and chosen corners (both rate conditions) and with searched points."""
+    rows = []
+    for cond in ("uniform", "pointwise"):
+        sc.design.update(rate_condition=cond, corners="auto", points=sc.design["points"])
+        d = synthesize(sc)
+        c, ff = d.certificate, d.certificate["fixed_fraction"]
+        rows.append({"scenario": sc.name, "N": sc.N, "rate_condition": cond,
+                     "choice": "fixed 0.9", "M": len(d.points), "q": ff["q"],
+                     "bound": ff["bound"], "extra_s": 0.0})
+        rows.append({"scenario": sc.name, "N": sc.N, "rate_condition": cond,
+                     "choice": "auto corners", "M": len(d.points), "q": c["q"],
+                     "bound": c["bound"], "extra_s": d.timings["corners"],
+                     "verified": c["verified"]})
+        ff_u = ff["bound_uniform"]
+        if ff_u is not None and c["bound"] is not None:
+            rows[-1]["ratio"] = ff_u / c["bound"]
+    if search:
+        pts = sc.design["points"]
+        sc.design.update(points="auto", max_points=8)
+        t0 = time.perf_counter()
+        d = synthesize(sc)
+        wall = time.perf_counter() - t0
+        c = d.certificate
+        best4 = min((k for k in d.point_search["candidates"]
+                     if k["bound"] is not None and len(k["points"]) > 1),
+                    key=lambda k: k["bound"])
+        rows.append({"scenario": sc.name, "N": sc.N, "rate_condition": "pointwise",
+                     "choice": f"auto points ({len(d.point_search['candidates'])} candidates)",
+                     "M": len(d.points), "q": c["q"], "bound": c["bound"], "extra_s": wall,
+                     "verified": c["verified"]})
+        rows.append({"scenario": sc.name, "N": sc.N, "rate_condition": "pointwise",
+                     "choice": "best scheduled candidate (M > 1) of the search",
+                     "M": len(best4["points"]), "q": best4["q"], "bound": best4["bound"],
+                     "extra_s": wall, "points": best4["points"]})
+        sc.design["points"] = pts
+    return rows
+
+
 def main(argv: list[str]) -> None:
     sizes = [int(a) for a in argv] or [20, 100, 1000]
     print(f"# bench_synthesis  {time.strftime('%Y-%m-%d %H:%M')}  "
@@ -65,6 +114,19 @@ def main(argv: list[str]) -> None:
                          + [f"{r[k]:.3f}" for k in hdr[3:9]] + [r["status"],
                                                                 f"{r['max_eig_pi']:.2e}"]),
               flush=True)
+    print()
+    print("scenario | N | rate condition | corners / points | M | q | bound | extra_s | "
+          "verified | fixed-0.9 uniform bound / bound")
+    crows = certificates(load_scenario("paper_example"), search=True)
+    crows += certificates(scenario_from_dict(ring_chain(100, 0.365), "ring_chain_100"),
+                          search=False)
+    for r in crows:
+        b = "n/a" if r["bound"] is None else f"{r['bound']:.2f}"
+        print(f"{r['scenario']} | {r['N']} | {r['rate_condition']} | {r['choice']} | {r['M']} | "
+              f"{r['q']:.4f} | {b} | {r['extra_s']:.3f} | {r.get('verified', '-')} | "
+              + (f"{r['ratio']:.2f}x" if "ratio" in r else "-")
+              + (f" | points {', '.join(f'{x:+.3f}' for x in r['points'])}"
+                 if "points" in r else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -237,7 +237,9 @@ def synthesize(sc: Scenario, backend: str = "clarabel",
                        "rate_condition": des["rate_condition"], "seconds": 0.0,
                        "fixed_corners": [list(c) for c in fixed]}
     if des["corners"] == "auto" and len(points) > 1:
+        t_c = time.perf_counter()
         choice = choose_corners(d)
+        choice["seconds"] = time.perf_counter() - t_c  # profiles and optimisation
         d = d.with_corners(choice["corners"])
         d.corner_choice = {"mode": "auto", "fraction": des["corner_fraction"],
                            "rate_condition": des["rate_condition"],

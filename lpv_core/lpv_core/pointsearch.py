@@ -8,7 +8,7 @@ number M and the placement are searched for the smallest certified Theorem 2 bou
 follows from A(rho) (errata 8), U_s from eq. (designpoints), and the corners of each
 candidate are chosen as ``design.corners`` says (:mod:`lpv_core.corners`).
 
-Search (decision 15)
+Search (decision 14)
 --------------------
 Placement family: rho_s = T_w(u_s) for u_s equally spaced on [-1, 1] (Gamma's ends always
 design points), with T_w(u) = (1 - w) u + w sin(pi u / 2) mapped onto Gamma: w = 0 is

@@ -36,12 +36,12 @@ DECISIONS = [
     ("errata 10", "example graph", "communication chain 1 -> 2 -> ... -> 20, pinned 1, 8, 12, 15"),
     ("errata 11", "uncertainty", "classes unit_interval ([0,1], default) and unit_ball ([-1,1])"),
     ("errata 12", "horizon", "J over [0, horizon] (12 s in the example)"),
-    ("decision 14", "rate condition", "design.rate_condition: pointwise (default) certifies "
+    ("decision 13", "rate condition", "design.rate_condition: pointwise (default) certifies "
      "with the proof's inequality ||d/dt Y^-1|| <= q lambda_min(Y^-1 B1 R^-1 B1' Y^-1 + Qbar) "
      "along rho(t), i.e. the rate envelope r(rho) = sup{|rho_dot(t)| : rho(t) = rho} times "
      "||dY^-1/drho|| over lambda_min at the same rho; uniform is eq. (condition TH3) as "
      "printed (global sup|rho_dot|, varrho, eta). Both are reported"),
-    ("decision 15", "design points", "design.points: auto searches 1..max_points points "
+    ("decision 14", "design points", "design.points: auto searches 1..max_points points "
      "(equally spaced, then a one-parameter end-clustering warp) for the smallest certified "
      "bound, re-solving the LMIs per candidate; every candidate is reported"),
 ]

@@ -211,10 +211,14 @@ def report_markdown(rep: dict) -> str:
         "|---|---|---|",
         f"| eta | {_f(rep['eta'], '.5g')} | {_f(rep['eta'], '.5g')} |",
         f"| varrho | {_f(rep['varrho'], '.5g')} | {_f(rep['varrho_paper_formula'], '.5g')} |",
-        f"| q | {_f(rep['q'], '.5g')} | {_f(rep['q_paper_formula'], '.5g')} |",
+        f"| q, eq. (condition TH3) as printed | {_f(rep.get('q_uniform'), '.5g')} | "
+        f"{_f(rep['q_paper_formula'], '.5g')} |",
+        f"| q ({rep.get('rate_condition')} rate condition: used below) | {_f(rep['q'], '.5g')} "
+        "| - |",
         f"| admissible sup abs(rho_dot) | {_f(rep['rho_dot_max'], '.5g')} | "
         f"{_f(rep['rho_dot_max_paper_formula'], '.5g')} |",
-        f"| bound (Y at rho(0) = {rep['rho0']:+.4g}) | {_f(rep['bound'], '.6g')} | "
+        f"| bound (Y at rho(0) = {rep['rho0']:+.4g}, {rep.get('rate_condition')} q) | "
+        f"{_f(rep['bound'], '.6g')} | "
         f"{_f(rep['bound_paper_formula'], '.6g')} |",
         "",
         f"sup abs(rho_dot) of the scenario: {_f(rep['sup_rho_dot'], '.5g')}. " + (

@@ -16,7 +16,6 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -24,8 +23,16 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Bring-up of the live LPV tracking network",
     license="Apache-2.0",
-    entry_points={"console_scripts": [
-        "run = lpv_bringup.runner:main",
-        "record = lpv_bringup.recorder:main",  # the bag recorder (lpv_bringup/recorder.py)
-    ]},
+    entry_points={
+        "console_scripts": [
+            "run = lpv_bringup.runner:main",
+            "record = lpv_bringup.recorder:main",
+        ],
+        # verbs of the `lpv` command (lpv_core.cli.VERB_GROUP): name = module:register
+        "lpv.verbs": [
+            "run = lpv_bringup.verbs:register_run",
+            "analyze = lpv_bringup.verbs:register_analyze",
+            "record = lpv_bringup.verbs:register_record",
+        ],
+    },
 )

@@ -24,11 +24,14 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rosbags", reason="rosbags is not installed (requirements/ros-jazzy.txt)")
+pytest.importorskip("mcap", reason="mcap is not installed (requirements/ros-jazzy.txt)")
 
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from lpv_core.bag import add_msg_types, repair_bag, scan_mcap  # noqa: E402
+from lpv_bringup.bag_repair import repair_bag, scan_mcap  # noqa: E402
+from lpv_bringup.bag_types import add_msg_types  # noqa: E402
+from lpv_bringup.bag_writer import BagWriter, qos_dict  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MSG_SRC = ROOT / "lpv_msgs" / "msg"
@@ -174,10 +177,17 @@ def bags(runs, tmp_path_factory):
     return a, b
 
 
+def source_env() -> dict:
+    """The environment with the repository's packages first on PYTHONPATH."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "lpv_core"), str(ROOT / "lpv_ros"),
+                                         str(ROOT / "lpv_bringup"), env.get("PYTHONPATH", "")])
+    return env
+
+
 def run_lpv(*args) -> tuple[int, str, str]:
     """Run the `lpv` CLI in a subprocess (a clean interpreter, as a user would)."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "lpv_core"), env.get("PYTHONPATH", "")])
+    env = source_env()
     r = subprocess.run([sys.executable, "-m", "lpv_core.cli", *map(str, args)],
                        capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
     return r.returncode, r.stdout, r.stderr
@@ -313,16 +323,20 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
     store = source_typestore()
     bag = tmp_path / "cut"
     written = []
-    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conns = {}
-        for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=store)
-            data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
-            w.write(conns[topic], 1000 + j, data)
-            written.append((topic, data))
-            if (j + 1) % 100 == 0:  # small chunks, as the recorder writes them
-                w.storage.close_chunk()
+    w = BagWriter(bag, chunk_size=4096)  # small chunks, as the recorder writes them
+    topics = {}
+    for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
+        if topic not in topics:
+            latched = topic == "/gain_schedule"
+            topics[topic] = w.add_topic(
+                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
+                store.hash_rihs01(typ),
+                [qos_dict(depth=1 if latched else 1000,
+                          durability="transient_local" if latched else "volatile")])
+        data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
+        w.write(topics[topic], 1000 + j, data)
+        written.append((topic, data))
+    w.close()
     mcap = bag / "cut.mcap"
     raw = mcap.read_bytes()
     mcap.write_bytes(raw[: int(0.6 * len(raw))])  # killed in the middle of a chunk
@@ -331,11 +345,13 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
     _one_line_error(rc, se, "not finalized", "--repair")
     rep = repair_bag(bag)
     n = rep["messages"]
-    assert rep["repaired"] and rep["dropped_bytes"] > 0
-    assert 0 < n < len(written) and n % 100 == 0
+    assert rep["repaired"] and rep["dropped_bytes"] > 0 and rep["chunks"] > 1
+    assert 0 < n < len(written)
     with Reader(bag) as r:
         got = [(c.topic, bytes(d)) for c, _t, d in r.messages()]
-    assert got == written[:n]
+        qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
+    assert got == written[:n]  # every message of every complete chunk, nothing else
+    assert qos["/gain_schedule"][0].durability.name == "TRANSIENT_LOCAL"
     rc, _, se = run_lpv("analyze", bag, "--out", tmp_path / "o", "--no-figures", "-q")
     assert rc == 0, se
     out = json.loads((tmp_path / "o" / "analysis.json").read_text())
@@ -350,7 +366,7 @@ def ros():
     """rclpy and lpv_msgs, or skip; a private context on a random localhost domain."""
     rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed")
     pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup_ros.sh)")
-    from lpv_core.bag import msg_dir
+    from lpv_bringup.bag_types import msg_dir
 
     if msg_dir("lpv_msgs") is None:
         pytest.skip("lpv_msgs .msg files are not installed (source tools/ros_env.sh)")
@@ -477,11 +493,9 @@ def ready_path(bag: Path) -> Path:
 
 def start_recorder(bag: Path, domain: int, *params: str) -> subprocess.Popen:
     """The recorder as its own process (`python -m lpv_bringup.recorder`) from the sources."""
-    env = dict(os.environ)
+    env = source_env()
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "lpv_bringup"), str(ROOT / "lpv_core"),
-                                         env.get("PYTHONPATH", "")])
     cmd = [sys.executable, "-m", "lpv_bringup.recorder", "--ros-args", "-p", f"output:={bag}",
            "-p", f"ready_file:={ready_path(bag)}", *sum((["-p", p] for p in params), [])]
     log = open(bag.parent / f"{bag.name}.log", "w")  # noqa: SIM115 - closed by the caller

@@ -2,26 +2,26 @@
 # SPDX-License-Identifier: Apache-2.0
 """The bag recorder: the network's topics into a rosbag2 directory (MCAP), without rosbag2.
 
-Run it as ``ros2 run lpv_bringup record --ros-args -p output:=DIR [-p ...]`` (``lpv run``
-starts it by default).  It subscribes with ``raw=True``, so the CDR bytes rclpy receives
-go to the bag untouched (nothing is deserialized), and writes them with rosbags: a real
-rosbag2 directory (``metadata.yaml`` version 9 and one MCAP file, Jazzy's default storage)
-whose message definitions and type hashes come from the installed ``.msg`` files
-(``lpv_msgs`` through ``get_package_share_directory``) registered into rosbags' Jazzy
-typestore.  The QoS profiles the publishers offer (``get_publishers_info_by_topic``) are
-stored per topic, so a latched topic (``gain_schedule``: transient_local) replays latched;
-the recorder's own subscription matches the publisher's durability, so a recorder started
-late still gets the latched schedule.
+Run it as ``ros2 run lpv_bringup record --ros-args -p output:=DIR [-p ...]`` or ``lpv
+record DIR`` (``lpv run`` starts it by default).  It subscribes with ``raw=True``, so the
+CDR bytes rclpy receives go to the bag untouched (nothing is deserialized), with the QoS
+of :mod:`lpv_ros.topics` (``SCHEDULE_QOS`` for the latched ``gain_schedule``, so a
+recorder started late still gets it; ``RECORD_QOS`` for the per-step topics), and writes
+them with :class:`~lpv_bringup.bag_writer.BagWriter`: a rosbag2 directory (Jazzy's
+``metadata.yaml`` version 9 and one MCAP file) whose message definitions and type hashes
+come from the installed ``.msg`` files (:func:`lpv_bringup.bag_types.make_typestore`).
+The QoS profiles the publishers offer (``get_publishers_info_by_topic``) are stored per
+topic, so ``gain_schedule`` replays latched.  The node is named ``recorder``
+(:data:`lpv_ros.topics.RECORDER_NODE`): the plant waits for that reader on every topic.
 
-ROS parameters (all typed, read once at start):
+ROS parameters (all typed and read-only, read once at start):
 
 ``output`` (string, ``''``)
     Bag directory to create; ``''``: ``rosbag2_<YYYY_MM_DD-HH_MM_SS>`` in the working
     directory (as ``ros2 bag record``).  It must not exist yet.
 ``topics`` (string array, unset)
     Topics to record (relative names resolve in the node's namespace).  Unset: the
-    network's topics ``gain_schedule``, ``rho``, ``clock``, ``agent_<i>/state`` for
-    i = 0..N and ``agent_<i>/control`` for i = 1..N.
+    network's topics (:func:`lpv_ros.topics.network_topics`).
 ``num_followers`` (int, -1)
     N for the default topics.  -1: learn it from the gain schedule and from the topics
     that appear in the graph (subscribing as they are discovered).
@@ -41,16 +41,19 @@ ROS parameters (all typed, read once at start):
     ``matched``: those whose subscription has matched a publisher, ``pending``: named
     topics whose type is not known yet) and rewritten whenever that changes; ``lpv run``
     waits for it before starting the plant, a test waits for ``matched``.
+``counts_file`` (string, ``''``)
+    Written when the bag is finalized: JSON ``{"received": {topic: count}, "written":
+    {topic: count}}`` with topic names relative to the node's namespace (``rho``,
+    ``agent_3/state``), every subscribed topic listed; ``''``: none.
 
 Shutdown: SIGINT or SIGTERM drains and finalizes the bag (MCAP summary and
 ``metadata.yaml``).  A bag cut by SIGKILL has no ``metadata.yaml``; every complete chunk
-is recovered with ``lpv analyze --repair BAG`` (see :func:`lpv_core.bag.repair_bag`).
+is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bringup.bag_repair.repair_bag`).
 """
 
 from __future__ import annotations
 
 import json
-import re
 import signal
 import sys
 import time
@@ -63,116 +66,89 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from lpv_core.bag import LPV_TYPES, make_typestore
 from lpv_core.errors import LPVError
+from lpv_ros.qos import profile
+from lpv_ros.topics import (
+    CLOCK,
+    GAIN_SCHEDULE,
+    RECORD_QOS,
+    RECORDER_NODE,
+    RHO,
+    SCHEDULE_QOS,
+    network_topics,
+    parse_topic,
+)
 
-__all__ = ["BagRecorder", "LATCHED_QOS", "DATA_QOS", "default_topics", "main"]
+from .bag_types import NETWORK_TYPES, make_typestore
+from .bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 
-#: Subscription QoS of ``gain_schedule``: matches the gain server's latched publisher.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Subscription QoS of every other topic: reliable, volatile, deep queue.
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-_AGENT_TOPIC = re.compile(r"agent_(\d+)/(state|control)")
+__all__ = ["BagRecorder", "main"]
+
 _GRAPH_POLL_SECONDS = 0.1
 
 
-def default_topics(num_followers: int) -> list[str]:
-    """The network's topics (relative names) for N followers.
-
-    Parameters
-    ----------
-    num_followers : int
-        N; agent 0 is the leader.
-
-    Returns
-    -------
-    list of str
-        ``gain_schedule``, ``rho``, ``clock``, ``agent_<i>/state`` (i = 0..N) and
-        ``agent_<i>/control`` (i = 1..N).
-    """
-    out = ["gain_schedule", "rho", "clock"]
-    out += [f"agent_{i}/state" for i in range(num_followers + 1)]
-    out += [f"agent_{i}/control" for i in range(1, num_followers + 1)]
-    return out
+def _duration(d) -> dict:
+    ns = int(d.nanoseconds)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def _known_type(name: str) -> str | None:
-    """The ROS type of a network topic from its (relative or absolute) name."""
-    last = name.rstrip("/").rsplit("/", 1)[-1]
-    if last in ("state", "control") and _AGENT_TOPIC.search(name):
-        return LPV_TYPES[last]
-    return LPV_TYPES.get(last) if last in ("gain_schedule", "rho", "clock") else None
+def _bag_qos(q: QoSProfile) -> dict:
+    """An rclpy QoSProfile as the bag's metadata stores it."""
+    return qos_dict(q.history.name.lower(), q.depth, q.reliability.name.lower(),
+                    q.durability.name.lower(), _duration(q.deadline), _duration(q.lifespan),
+                    q.liveliness.name.lower(), _duration(q.liveliness_lease_duration),
+                    q.avoid_ros_namespace_conventions)
 
 
-def _message_class(ros_type: str):
+def _message_class(ros_type: str) -> type:
     """Import the Python class of ``pkg/msg/Name``."""
     pkg, kind, name = ros_type.split("/")
     return getattr(import_module(f"{pkg}.{kind}"), name)
 
 
-def _duration_qos(d):
-    from rosbags.interfaces import QosTime
-
-    ns = int(d.nanoseconds)
-    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
-
-
-def _bag_qos(profile):
-    """An rclpy QoSProfile as rosbags' Qos (what metadata.yaml stores)."""
-    from rosbags.interfaces import (
-        Qos,
-        QosDurability,
-        QosHistory,
-        QosLiveliness,
-        QosReliability,
-    )
-
-    return Qos(QosHistory(int(profile.history)), int(profile.depth),
-               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               _duration_qos(profile.deadline), _duration_qos(profile.lifespan),
-               QosLiveliness(int(profile.liveliness)),
-               _duration_qos(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
-
-
 class BagRecorder(Node):
-    """Subscribe raw to the chosen topics and write every message to an MCAP rosbag2 bag.
+    """Subscribe raw to the network's topics and write every message to an MCAP rosbag2 bag.
 
-    See the module docstring for the parameters.  The bag's connection of a topic is
-    created at its first message, with the QoS profiles its publishers offer at that time.
+    See the module docstring for the parameters.  The bag's topic is created at its first
+    message, with the QoS profiles its publishers offer at that time.
 
     Parameters
     ----------
-    node_name : str
-        Name of the node.
+    node_name : str, optional
+        Name of the node (default ``recorder``, which the plant waits for).
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    LPVError
+        If the output exists or lpv_msgs is not installed.
     """
 
-    def __init__(self, node_name: str = "recorder", **kwargs) -> None:
+    def __init__(self, node_name: str = RECORDER_NODE, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
 
-        def declare(name, default, text):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=text, read_only=True)).value
+        def ro(text: str) -> ParameterDescriptor:
+            return ParameterDescriptor(description=text, read_only=True)
 
-        output = declare("output", "", "bag directory to create ('': rosbag2_<time>)")
-        topics = declare("topics", Parameter.Type.STRING_ARRAY,
-                         "topics to record (unset: the network's topics)")
-        self.num_followers = declare("num_followers", -1,
-                                     "N for the default topics (-1: discover)")
-        self.chunk_size = declare("chunk_size", 65536, "bytes per MCAP chunk")
-        self.flush_period = declare("flush_period", 0.2, "seconds between chunk flushes")
-        self.drain_time = declare("drain_time", 0.3, "quiet time before closing [s]")
-        self.drain_max = declare("drain_max", 10.0, "longest drain on shutdown [s]")
-        self.ready_file = declare("ready_file", "", "file written once subscribed")
+        params = self.declare_parameters("", [
+            ("output", "", ro("bag directory to create ('': rosbag2_<time>)")),
+            ("topics", Parameter.Type.STRING_ARRAY,
+             ro("topics to record (unset: the network's topics)")),
+            ("num_followers", -1, ro("N for the default topics (-1: discover)")),
+            ("chunk_size", CHUNK_SIZE, ro("bytes per MCAP chunk")),
+            ("flush_period", 0.2, ro("seconds between chunk flushes")),
+            ("drain_time", 0.3, ro("quiet time before closing [s]")),
+            ("drain_max", 10.0, ro("longest drain on shutdown [s]")),
+            ("ready_file", "", ro("file written once subscribed")),
+            ("counts_file", "", ro("JSON of received and written counts, at the end")),
+        ])
+        (output, topics, self.num_followers, chunk_size, self.flush_period,
+         self.drain_time, self.drain_max, self.ready_file, self.counts_file) = (
+            p.value for p in params)
         if not output:
             output = datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self.path = Path(output)
@@ -180,29 +156,20 @@ class BagRecorder(Node):
         self.discover = self.explicit is None and self.num_followers < 0
         self.typestore = make_typestore(required=True)
         self.messages = 0
-        self.counts: dict[str, int] = {}
+        self.received: dict[str, int] = {}
         self._subs: dict[str, object] = {}
         self._types: dict[str, str] = {}
-        self._conns: dict[str, object] = {}
+        self._topics: dict[str, object] = {}
         self._pending: list[str] = []
         self._warned: set[str] = set()
         self._last_flush = time.monotonic()
         self._last_poll = -1.0
         self._ready_state = None
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        if self.path.exists():
-            raise LPVError(f"output {self.path} exists already: choose a new bag directory")
-        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.set_custom_data("recorder", "lpv_bringup/record")
-        self.writer.open()
-        self._storage = self.writer.storage
-        if not hasattr(self._storage, "close_chunk"):  # another rosbags: no small chunks
-            self.get_logger().warning("this rosbags has no McapWriter.close_chunk: chunks are "
-                                      "written every 1 MiB only")
-        wanted = self.explicit or ["gain_schedule", "rho", "clock"]
+        self.writer = BagWriter(self.path, chunk_size=chunk_size,
+                                custom_data={"recorder": "lpv_bringup/record"})
+        wanted = self.explicit or [GAIN_SCHEDULE, RHO, CLOCK]
         if self.num_followers >= 0 and self.explicit is None:
-            wanted = default_topics(self.num_followers)
+            wanted = network_topics(self.num_followers)
         for name in wanted:
             self._want(name)
         self._poll_graph()
@@ -210,15 +177,20 @@ class BagRecorder(Node):
                                + (" (discovering agent topics)" if self.discover else ""))
 
     # ------------------------------------------------------------------ subscriptions
+    def _relative(self, topic: str) -> str:
+        """A topic name relative to the node's namespace (``agent_3/state``)."""
+        ns = self.get_namespace().rstrip("/")
+        return topic[len(ns) + 1:] if topic.startswith(ns + "/") else topic
+
     def _want(self, name: str) -> None:
         topic = self.resolve_topic_name(name)
         if topic in self._subs or topic in self._pending:
             return
-        ros_type = _known_type(topic)
-        if ros_type is None:
+        parsed = parse_topic(self._relative(topic))
+        if parsed is None or parsed[0]:
             self._pending.append(topic)  # type from the graph once a publisher appears
             return
-        self._subscribe(topic, ros_type)
+        self._subscribe(topic, NETWORK_TYPES[parsed[2]])
 
     def _offered(self, topic: str) -> list:
         return [i for i in self.get_publishers_info_by_topic(topic)
@@ -239,21 +211,12 @@ class BagRecorder(Node):
                 self.get_logger().error(f"{topic}: no definition of {ros_type} (install its "
                                         "package's .msg files): not recorded")
             return
-        qos = LATCHED_QOS if topic.endswith("/gain_schedule") else DATA_QOS
-        offered = [i.qos_profile for i in self._offered(topic)]
-        if offered:  # adapt to the publishers, as rosbag2 does
-            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            best_effort = any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 1000,
-                             reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
-                                          else ReliabilityPolicy.RELIABLE),
-                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                         else DurabilityPolicy.VOLATILE))
+        spec = SCHEDULE_QOS if self._relative(topic) == GAIN_SCHEDULE else RECORD_QOS
         self._types[topic] = ros_type
-        self.counts[topic] = 0
+        self.received[topic] = 0
         self._subs[topic] = self.create_subscription(
-            cls, topic, lambda data, topic=topic: self.message_callback(topic, data), qos,
-            raw=True)
+            cls, topic, lambda data, topic=topic: self.message_callback(topic, data),
+            profile(spec), raw=True)
 
     def _poll_graph(self) -> None:
         """Subscribe to what the graph now makes known.
@@ -271,10 +234,9 @@ class BagRecorder(Node):
                 self._pending.remove(topic)
                 self._subscribe(topic, types[0])
         if self.discover:
-            ns = self.get_namespace().rstrip("/")
             for topic in graph:
-                rest = topic[len(ns) + 1:] if topic.startswith(ns + "/") else None
-                if rest and _AGENT_TOPIC.fullmatch(rest):
+                parsed = parse_topic(self._relative(topic))
+                if parsed is not None and not parsed[0] and parsed[1] is not None:
                     self._want(topic)
 
     def _learn_followers(self, data: bytes) -> None:
@@ -289,13 +251,13 @@ class BagRecorder(Node):
             self.get_logger().warning(f"gain_schedule does not decode ({exc})")
             return
         self.num_followers = n
-        for name in default_topics(n):
+        for name in network_topics(n):
             self._want(name)
         self.discover = False
         self.get_logger().info(f"gain schedule: N = {n}; recording all agent topics")
 
     # ------------------------------------------------------------------ writing
-    def _connection(self, topic: str):
+    def _bag_topic(self, topic: str):
         ros_type = self._types[topic]
         offered = self._offered(topic)
         profiles = [_bag_qos(i.qos_profile) for i in offered]
@@ -307,32 +269,34 @@ class BagRecorder(Node):
             if theirs is not None and str(theirs).startswith("RIHS01_") and str(theirs) != have:
                 self.get_logger().warning(f"{topic}: publisher {i.node_name} has type hash "
                                           f"{theirs}, the installed definition {have}")
-        return self.writer.add_connection(topic, ros_type, typestore=self.typestore,
-                                          offered_qos_profiles=profiles)
+        msgdef, _ = self.typestore.generate_msgdef(ros_type, ros_version=2)
+        return self.writer.add_topic(topic, ros_type, msgdef, have, profiles)
 
     def message_callback(self, topic: str, data: bytes) -> None:
-        """Write one message's CDR bytes, stamped with the receive time."""
-        conn = self._conns.get(topic)
-        if conn is None:
-            conn = self._conns[topic] = self._connection(topic)
-        self.writer.write(conn, time.time_ns(), data)
+        """Write one message's CDR bytes, stamped with the receive time.
+
+        Parameters
+        ----------
+        topic : str
+            Absolute topic name.
+        data : bytes
+            The serialized message (``raw=True``).
+        """
+        self.received[topic] += 1
+        if self.writer.closed:
+            return
+        bag_topic = self._topics.get(topic)
+        if bag_topic is None:
+            bag_topic = self._topics[topic] = self._bag_topic(topic)
+        self.writer.write(bag_topic, time.time_ns(), data)
         self.messages += 1
-        self.counts[topic] += 1
-        if self.discover and topic.endswith("/gain_schedule"):
+        if self.discover and topic.endswith("/" + GAIN_SCHEDULE):
             self._learn_followers(data)
-        chunk = getattr(self._storage, "chunk", None)
-        if chunk is not None and chunk.bio.tell() >= self.chunk_size:
-            self.flush()
 
     def flush(self) -> None:
-        """Write the pending chunk (if it holds a message) and flush the file."""
+        """Write the open chunk (if it holds a message) and flush the file."""
         self._last_flush = time.monotonic()
-        st = self._storage
-        if st is None or not hasattr(st, "close_chunk"):
-            return
-        if st.chunk.msgs:
-            st.close_chunk()
-            st.bio.flush()
+        self.writer.flush()
 
     def housekeeping(self) -> None:
         """Periodic work of the main loop: flush chunks, poll the graph, signal readiness."""
@@ -351,18 +315,42 @@ class BagRecorder(Node):
         if state == self._ready_state:
             return
         self._ready_state = state
-        path = Path(self.ready_file)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps({"bag": str(self.path), "topics": state[0],
-                                   "matched": matched, "pending": state[2]}))
-        tmp.replace(path)
+        _write_json(Path(self.ready_file), {"bag": str(self.path), "topics": state[0],
+                                            "matched": matched, "pending": state[2]})
+
+    def counts(self) -> dict:
+        """Messages received and written per topic (relative names).
+
+        Returns
+        -------
+        dict
+            ``{"received": {topic: count}, "written": {topic: count}}`` over every
+            subscribed topic.
+        """
+        written = {t.name: t.count for t in self.writer.topics.values()}
+        return {"received": {self._relative(t): n for t, n in sorted(self.received.items())},
+                "written": {self._relative(t): written.get(t, 0)
+                            for t in sorted(self.received)}}
 
     def close(self) -> dict:
-        """Finalize the bag (MCAP summary, metadata.yaml); return the counts per topic."""
-        if self._storage is not None:
-            self.writer.close()
-            self._storage = None
-        return dict(self.counts)
+        """Finalize the bag (MCAP summary, metadata.yaml) and write the counts file.
+
+        Returns
+        -------
+        dict
+            Messages written per topic (absolute names).
+        """
+        written = self.writer.close()
+        if self.counts_file:
+            _write_json(Path(self.counts_file), self.counts())
+        return written
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Write JSON atomically (a reader polling the file never sees half of it)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data))
+    tmp.replace(path)
 
 
 class _Stop:

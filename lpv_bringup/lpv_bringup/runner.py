@@ -280,7 +280,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         # the paper's figures from the recorded bag, beside run.json (lpv analyze)
         say("[run] analysing the bag: J from the recording and the paper's figures")
         try:
-            from lpv_core.analyze import analyze
+            from lpv_bringup.analyze import analyze
 
             ana = analyze([bag_dir], out, scenario=scenario, say=None if quiet else say)
             run["J_bag"] = ana.get("J")

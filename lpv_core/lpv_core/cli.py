@@ -1,6 +1,14 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The ``lpv`` command line: the ROS-free verbs (synth, simulate, montecarlo, sampling, scenarios).
+"""The ``lpv`` command line: the core verbs and the verbs other packages plug in.
+
+lpv_core defines the ROS-free verbs (synth, simulate, montecarlo, sampling, scenarios).
+Other packages add verbs through the entry-point group :data:`VERB_GROUP`, as ros2cli and
+colcon grow their commands: an entry point ``name = module:register`` names a callable
+``register(subparsers) -> handler`` that adds the subparser ``name`` and returns the
+function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run``, ``analyze`` and
+``record`` this way).  lpv_core never imports those packages; a verb whose plugin is not
+installed, or does not load, is one line naming what to install.
 
 Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
 ``--debug`` shows the traceback instead.
@@ -11,11 +19,20 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 from .errors import LPVError
 
-__all__ = ["main"]
+__all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "build_parser", "main"]
+
+#: Entry-point group of the verbs other packages add to ``lpv``.
+VERB_GROUP = "lpv.verbs"
+#: Verbs the project's other packages add, and the package that provides each (named in
+#: the error when it is not installed).
+PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_bringup", "record": "lpv_bringup"}
+_INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and `source "
+                 "tools/ros_env.sh`")
 
 
 def _progress(quiet: bool):
@@ -60,15 +77,12 @@ def cmd_synth(args) -> int:
     write_json(out / "schedule.json", schedule_dict(d))
     write_json(out / "report.json", rep)
     (out / "report.md").write_text(report_markdown(rep))
-    try:
-        from .plots import schedule_figure
+    from .plots import schedule_figure
 
-        grid, vals, _ = d.tables("interpolated")
-        sgrid, svals, _ = d.tables("switching")
-        schedule_figure(grid, vals, d.points, d.corners, out / "gain_schedule.png",
-                        switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
-    except ImportError:
-        pass
+    grid, vals, _ = d.tables("interpolated")
+    sgrid, svals, _ = d.tables("switching")
+    schedule_figure(grid, vals, d.points, d.corners, out / "gain_schedule.png",
+                    switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
     cert = d.certificate
     g = "guaranteed" if cert["guaranteed"] else f"NO guarantee ({cert['reason']})"
     print(f"{d.scenario.name}: {len(d.points)} design points solved and verified "
@@ -133,12 +147,9 @@ def cmd_montecarlo(args) -> int:
     res = monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass, per=args.per,
                       hold=args.hold, progress=say)
     write_json(out / "montecarlo.json", res)
-    try:
-        from .plots import monte_carlo_figure
+    from .plots import monte_carlo_figure
 
-        monte_carlo_figure(res["J"], res["bound"], out / "montecarlo.png")
-    except ImportError:
-        pass
+    monte_carlo_figure(res["J"], res["bound"], out / "montecarlo.png")
     b = res["bound"]
     print(f"{d.scenario.name}: J in [{res['J_min']:.4f}, {res['J_max']:.4f}] over {args.draws} "
           f"draws; bound {'n/a' if b is None else f'{b:.4f}'} "
@@ -165,41 +176,6 @@ def cmd_sampling(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    try:
-        from lpv_bringup.runner import RunError, run_from_args
-    except ImportError:
-        raise LPVError("`lpv run` needs the ROS 2 workspace: run `bash tools/setup.sh`, then "
-                       "`source tools/ros_env.sh`") from None
-    try:
-        return run_from_args(args)
-    except RunError as exc:
-        raise LPVError(str(exc)) from None
-
-
-# --- analyze (recorded runs) ------------------------------------------------------------
-def cmd_analyze(args) -> int:
-    """``lpv analyze BAG [BAG2]``: J, distances, inputs and figures of recorded runs."""
-    from .analyze import analyze
-
-    say = _progress(args.quiet)
-    res = analyze(args.bags, args.out, scenario=args.scenario, namespace=args.namespace,
-                  uncertainty=args.uncertainty, seed=args.seed, period=args.period,
-                  figures=not args.no_figures, open_loop=not args.no_open_loop,
-                  repair=args.repair, say=say)
-    sw = (f", J_switching = {res['J_switching']:.6f}" if "J_switching" in res
-          and res["J_switching"] != res["J"] else "")
-    live = (f" (live {res['J_live']:.6f}, rel. diff {res['J_live_rel_diff']:.1e})"
-            if "J_live" in res else "")
-    print(f"{res['scenario']} ({res['mode']}, {res['steps']} steps, h = "
-          f"{1e3 * res['period']:g} ms{'' if res['complete'] else ', INCOMPLETE'}): "
-          f"J = {res['J']:.6f}{live}{sw}; relative distance in "
-          f"[{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m, max |u| = "
-          f"{res['max_abs_u']:.4g} -> {Path(args.out) / 'analysis.json'}")
-    return 0
-# --- end analyze -----------------------------------------------------------------------
-
-
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios, load_scenario
 
@@ -209,7 +185,19 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
+    """The ``lpv`` parser: the core verbs, and the plugin verbs unless ``plugins`` is False.
+
+    Parameters
+    ----------
+    plugins : bool, optional
+        Load the :data:`VERB_GROUP` entry points (default True).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its default ``unavailable_verbs`` maps the verbs that cannot run here to the reason.
+    """
     p = argparse.ArgumentParser(
         prog="lpv", description="Gain-scheduled leader-follower tracking for interconnected "
         "LPV systems (Cheng & Ugrinovskii): offline synthesis, reference simulation, analysis.")
@@ -256,48 +244,76 @@ def build_parser() -> argparse.ArgumentParser:
     common(s, "out")
     s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
     s.set_defaults(func=cmd_sampling)
-    s = sub.add_parser("run", help="the live ROS 2 network: gain server, plant, N agents",
-                       description="Run a scenario as a live ROS 2 node network (lpv_bringup) "
-                       "and write DIR/run.json.")
-    try:
-        from lpv_bringup.runner import build_parser as run_parser
-
-        run_parser(s)
-    except ImportError:  # without the workspace: parse enough to say what is missing
-        s.add_argument("scenario")
-        s.add_argument("rest", nargs=argparse.REMAINDER)
-    s.set_defaults(func=cmd_run)
-    # --- analyze ---
-    s = sub.add_parser("analyze", help="analyse recorded run bags: J, distances, figures",
-                       description="Read one or two rosbag2 bags of live runs (an interpolated "
-                       "and a switching run), recompute J with the plant's integrator from the "
-                       "recorded states and inputs, write DIR/analysis.json and the paper's "
-                       "figures. A bag cut by a killed recorder is rebuilt with --repair.")
-    s.add_argument("bags", nargs="+", metavar="BAG", help="bag directory (one or two)")
-    s.add_argument("--out", default="out/analysis", help="output folder (default out/analysis)")
-    s.add_argument("--scenario", help="scenario name or YAML (default: the gain schedule's)")
-    s.add_argument("--namespace", help="namespace of the network's topics, if several")
-    s.add_argument("--uncertainty", choices=["nominal", "constant", "random"],
-                   help="Delta(t) model the plant overrode the scenario's with")
-    s.add_argument("--seed", type=int, help="seed of the random Delta(t) (with --uncertainty)")
-    s.add_argument("--period", type=float, help="control period h [s] (default: from stamps)")
-    s.add_argument("--repair", action="store_true",
-                   help="first rebuild bags that were not finalized (recorder killed)")
-    s.add_argument("--no-figures", dest="no_figures", action="store_true",
-                   help="numbers only")
-    s.add_argument("--no-open-loop", dest="no_open_loop", action="store_true",
-                   help="skip the 'without control' panel (a u = 0 reference simulation)")
-    s.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    s.set_defaults(func=cmd_analyze)
-    # --- end analyze ---
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
+    unavailable = add_plugin_verbs(sub) if plugins else {}
+    p.set_defaults(unavailable_verbs=unavailable)
+    if unavailable:
+        p.epilog = (f"not available here: {', '.join(sorted(unavailable))} "
+                    "(`lpv VERB` says what to install)")
     return p
 
 
+def add_plugin_verbs(subparsers: argparse._SubParsersAction) -> dict[str, str]:
+    """Add the verbs of every installed :data:`VERB_GROUP` entry point.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``lpv`` subparsers; a plugin's ``register(subparsers)`` adds its verb there and
+        returns its handler.  Core verbs and verbs added earlier win over duplicates.
+
+    Returns
+    -------
+    dict
+        Verb -> one-line reason, for every verb that cannot run here: a plugin that does not
+        load (a missing dependency such as rclpy), and the known :data:`PLUGIN_VERBS`
+        whose package is not installed.
+    """
+    unavailable: dict[str, str] = {}
+    for ep in sorted(metadata.entry_points(group=VERB_GROUP), key=lambda e: e.name):
+        if ep.name in subparsers.choices or ep.name in unavailable:
+            continue
+        dist = getattr(ep.dist, "name", None) or ep.value.split(".")[0]
+        try:
+            handler = ep.load()(subparsers)
+            if ep.name not in subparsers.choices or not callable(handler):
+                raise TypeError(f"{ep.value} did not add the subparser {ep.name!r} and "
+                                "return its handler")
+        except Exception as exc:  # a broken plugin must not break the core verbs
+            unavailable[ep.name] = (f"`lpv {ep.name}` (from {dist}) does not load here: "
+                                    f"{type(exc).__name__}: {' '.join(str(exc).split())}; "
+                                    f"{_INSTALL_HINT}")
+            continue
+        subparsers.choices[ep.name].set_defaults(func=handler)
+    for verb, pkg in PLUGIN_VERBS.items():
+        if verb not in subparsers.choices and verb not in unavailable:
+            unavailable[verb] = (f"`lpv {verb}` is not installed: it comes with the package "
+                                 f"{pkg}; {_INSTALL_HINT}")
+    return unavailable
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``lpv``."""
-    args = build_parser().parse_args(argv)
+    """Entry point of ``lpv``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code: 0, 2 for bad input or an unavailable verb, 1 for an unexpected error.
+    """
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    parser = build_parser()
+    verb = next((a for a in argv if not a.startswith("-")), None)
+    unavailable = parser.get_default("unavailable_verbs")
+    if verb in unavailable:
+        print(f"lpv: error: {unavailable[verb]}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
     try:
         return args.func(args)
     except LPVError as exc:

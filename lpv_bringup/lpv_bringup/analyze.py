@@ -5,16 +5,26 @@
 One bag gives ``analysis.json`` and the figures of :func:`lpv_core.plots.paper_figures`;
 with two bags (an interpolated and a switching run of the same scenario) the control
 signals and accelerations of both are drawn together and side by side
-(:func:`lpv_core.plots.comparison_figure`, like the paper's Figs. 8 and 9).  Pure Python:
-the bags are read with rosbags (:mod:`lpv_core.bag`), nothing imports rclpy.
+(:func:`lpv_core.plots.comparison_figure`, like the paper's Figs. 8 and 9).  The bags are
+read by :mod:`lpv_bringup.bag_reader` (rosbags), repaired by :mod:`lpv_bringup.bag_repair`
+(mcap) and replayed by :mod:`lpv_bringup.replay` (lpv_core's plant); nothing imports rclpy.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
-from .bag import read_bag, reconstruct, repair_bag, run_summary
-from .errors import LPVError
+from lpv_core.errors import LPVError
+from lpv_core.model import DeltaSchedule
+from lpv_core.plots import comparison_figure, paper_figures
+from lpv_core.report import write_json
+from lpv_core.scenario import load_scenario
+from lpv_core.simulate import open_loop as simulate_open_loop
+
+from .bag_reader import read_bag
+from .bag_repair import repair_bag
+from .replay import reconstruct, run_summary
 
 __all__ = ["analyze", "COMPARISON_FILE"]
 
@@ -32,10 +42,11 @@ def _assign(runs: list) -> tuple[int, int | None]:
     return 0, 1
 
 
-def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | None = None,
-            uncertainty: str | None = None, seed: int | None = None,
-            period: float | None = None, figures: bool = True, open_loop: bool = True,
-            repair: bool = False, say=None) -> dict:
+def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
+            namespace: str | None = None, uncertainty: str | None = None,
+            seed: int | None = None, period: float | None = None, figures: bool = True,
+            open_loop: bool = True, repair: bool = False,
+            say: Callable[[str], None] | None = None) -> dict:
     """Analyse one or two run bags; write ``analysis.json`` and the figures to ``out_dir``.
 
     Parameters
@@ -58,7 +69,7 @@ def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | Non
     open_loop : bool, optional
         Add the "without control" accelerations panel (reference simulation with u = 0).
     repair : bool, optional
-        Repair unfinalized bags first (:func:`lpv_core.bag.repair_bag`).
+        Repair unfinalized bags first (:func:`lpv_bringup.bag_repair.repair_bag`).
     say : callable, optional
         Progress sink (one line per call).
 
@@ -75,8 +86,6 @@ def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | Non
     LPVError
         On any bad input (one line).
     """
-    from .report import write_json
-
     say = say or (lambda _m: None)
     if not 1 <= len(bags) <= 2:
         raise LPVError("give one bag, or two (an interpolated and a switching run)")
@@ -93,8 +102,6 @@ def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | Non
                 say(f"{b}: finalized, nothing to repair")
     sc = None
     if scenario is not None:
-        from .scenario import load_scenario
-
         sc = load_scenario(scenario)
     runs = []
     for b in bags:
@@ -141,16 +148,10 @@ def analyze(bags: list, out_dir: str | Path, scenario=None, namespace: str | Non
 
 
 def _figures(runs, ia, ib, out: Path, open_loop: bool, sc, uncertainty, seed) -> dict:
-    from .plots import comparison_figure, paper_figures
-
     ra = runs[ia][1]
     rb = runs[ib][1] if ib is not None else None
     ol = None
     if open_loop:
-        from .model import DeltaSchedule
-        from .scenario import load_scenario
-        from .simulate import open_loop as simulate_open_loop
-
         if sc is None:  # reconstruct() loaded it by the schedule's name already
             sc = load_scenario(runs[ia][0].schedule["scenario"])
         delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty

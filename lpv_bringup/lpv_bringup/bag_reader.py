@@ -1,0 +1,393 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""Reading run bags with rosbags: the network's topics of a rosbag2 directory as arrays.
+
+A run bag is a rosbag2 directory (``metadata.yaml`` and MCAP or sqlite3 storage) holding
+the topics of the live network (:func:`lpv_ros.topics.network_topics`): ``gain_schedule``,
+``rho``, ``clock``, ``agent_<i>/state`` for i = 0..N and ``agent_<i>/control`` for
+i = 1..N.  Topics are found by name (in any one namespace, :func:`lpv_ros.topics.parse_topic`)
+and type, and messages are decoded with the definitions stored in the bag, so a bag of
+``lpv_bringup``'s recorder and one of ``ros2 bag record`` read the same way; types without
+a stored definition come from :func:`lpv_bringup.bag_types.make_typestore`.  Nothing here
+imports rclpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rosbags import rosbag2, typesys
+
+from lpv_core.errors import LPVError
+from lpv_ros.topics import parse_topic
+
+from .bag_types import NETWORK_TYPES, make_typestore, oneline, types_from_definition
+
+__all__ = ["BagRun", "classify_topic", "open_reader", "read_bag", "REPAIR_HINT"]
+
+#: How to repair an unfinalized bag (``{path}`` is the bag).
+REPAIR_HINT = "repair it with `lpv analyze --repair {path}`"
+
+
+def _bag_typestore(connections, path: Path, warnings: list) -> tuple:
+    """A typestore for the connections, and the types it cannot decode.
+
+    The bag's own definitions come first, then the Jazzy store and the installed lpv_msgs.
+    """
+    stored: dict = {}
+    undefined = set()
+    for c in connections:
+        fmt = c.msgdef.format.name.lower()
+        if fmt in ("msg", "idl") and c.msgdef.data.strip():
+            try:
+                stored.update(types_from_definition(c.msgtype, fmt, c.msgdef.data))
+            except (typesys.TypesysError, IndexError, ValueError) as exc:
+                warnings.append(f"{c.topic}: stored definition of {c.msgtype} does not "
+                                f"parse ({oneline(exc)}); using the installed one")
+                undefined.add(c.msgtype)
+        else:
+            undefined.add(c.msgtype)
+    if undefined - set(stored):
+        store = make_typestore()
+        try:
+            store.register(dict(stored))
+        except typesys.TypesysError as exc:
+            raise LPVError(f"{path}: {oneline(exc)}") from None
+    else:
+        store = typesys.get_typestore(typesys.Stores.EMPTY)
+        store.register(stored)
+    missing = {c.msgtype for c in connections if c.msgtype not in store.fielddefs}
+    for c in connections:
+        if c.msgtype in missing or not c.digest:
+            continue
+        have = store.hash_rihs01(c.msgtype)
+        if have != c.digest:
+            msg = (f"{path}: topic {c.topic}: type {c.msgtype} hash {c.digest} differs from "
+                   f"the definition used ({have})")
+            if c.msgtype in stored:
+                warnings.append(msg)
+            else:
+                raise LPVError(msg + ": the installed package does not match the bag")
+    return store, missing
+
+
+def classify_topic(topic: str) -> tuple[str, str, int | None] | None:
+    """The namespace, role and agent id of a network topic, or None for any other topic.
+
+    Parameters
+    ----------
+    topic : str
+        Topic name as stored in the bag (absolute, e.g. ``/ns/agent_3/state``).
+
+    Returns
+    -------
+    tuple or None
+        ``(namespace, role, id)`` with ``namespace`` '' for the root, ``role`` one of
+        'state', 'control', 'rho', 'gain_schedule', 'clock' and ``id`` the agent index
+        (None for the plain topics).
+    """
+    name = "/" + topic.lstrip("/")
+    parsed = parse_topic(name)
+    if parsed is None:
+        return None
+    ns, i, kind = parsed
+    if ns and not (ns.startswith("/") and name.startswith(ns + "/")):
+        return None  # e.g. ``/xagent_1/state``: not a topic of the network
+    return ns, kind, i
+
+
+@dataclass
+class BagRun:
+    """One recorded run: what :func:`read_bag` found in a bag.
+
+    Attributes
+    ----------
+    path : Path
+        The bag directory.
+    storage : str
+        'mcap' or 'sqlite3'.
+    namespace : str
+        Namespace of the network's topics ('' for the root).
+    messages : dict
+        Message count per topic (every topic of the bag).
+    qos : dict
+        Offered QoS profiles per topic, as stored in the metadata.
+    duration : float
+        Time from the first to the last message of the bag [s] (receive time).
+    schedule : dict or None
+        Fields of the (last) GainSchedule except the gain tables, or None.
+    N, n, p : int
+        Followers and the state and input dimensions.
+    state_steps : ndarray
+        Sorted step indices k with the state of every agent 0..N, shape (S,).
+    stamps : ndarray
+        Sim-time stamps [ns] of those states, shape (S,).
+    X : ndarray
+        The states of those steps, shape (S, N+1, n).
+    controls : dict
+        Step k -> (N+1, p) inputs (row 0 zero) for the steps with every follower's u.
+    rho : dict
+        Step k -> (rho, rho_dot).
+    partial_steps : list of int
+        Steps that have some but not all states.
+    agent_controls : dict
+        Follower id -> {step k: u_i}, every input recorded (also of incomplete steps).
+    warnings : list of str
+        Anything odd found while reading.
+    """
+
+    path: Path
+    storage: str
+    namespace: str
+    messages: dict
+    qos: dict
+    duration: float
+    schedule: dict | None
+    N: int
+    n: int
+    p: int
+    state_steps: np.ndarray
+    stamps: np.ndarray
+    X: np.ndarray
+    controls: dict
+    rho: dict
+    partial_steps: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    agent_controls: dict = field(default_factory=dict)
+
+
+def _qos_dump(profiles) -> list[dict]:
+    """Offered QoS profiles as plain dicts of the policies that matter for replay."""
+    out = []
+    for q in profiles:
+        out.append({"history": q.history.name.lower(), "depth": int(q.depth),
+                    "reliability": q.reliability.name.lower(),
+                    "durability": q.durability.name.lower()})
+    return out
+
+
+def open_reader(path: Path) -> rosbag2.Reader:
+    """Open a rosbag2 directory with rosbags.
+
+    Parameters
+    ----------
+    path : Path
+        The bag directory.
+
+    Returns
+    -------
+    rosbags.rosbag2.Reader
+        The open reader (close it).
+
+    Raises
+    ------
+    LPVError
+        One line for every failure: no such path, not a bag, not finalized (with the
+        repair command), storage incomplete, metadata that does not parse.
+    """
+    if not path.exists():
+        raise LPVError(f"{path}: no such file or directory")
+    if not path.is_dir():
+        raise LPVError(f"{path}: not a bag (a rosbag2 bag is a directory with metadata.yaml)")
+    if not (path / "metadata.yaml").is_file():
+        if any(path.glob("*.mcap")):
+            raise LPVError(f"{path}: bag was not finalized (no metadata.yaml: the recorder was "
+                           f"killed?); " + REPAIR_HINT.format(path=path))
+        raise LPVError(f"{path}: not a bag (no metadata.yaml)")
+    reader = rosbag2.Reader(path)
+    try:
+        reader.open()
+    except rosbag2.ReaderError as exc:
+        text = oneline(exc)
+        if "magic" in text.lower() or "truncated" in text.lower() or "footer" in text.lower():
+            raise LPVError(f"{path}: storage file is incomplete ({text}); "
+                           + REPAIR_HINT.format(path=path)) from None
+        raise LPVError(f"{path}: not a readable bag: {text}") from None
+    except Exception as exc:  # a malformed metadata.yaml surfaces as many error types
+        raise LPVError(f"{path}: not a readable bag: {type(exc).__name__}: "
+                       f"{oneline(exc)}") from None
+    return reader
+
+
+def _pick_namespace(found: dict, namespace: str | None, path: Path) -> str:
+    spaces = sorted({ns for (ns, role, _i) in found if role == "state"})
+    if namespace is not None:
+        ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+        if ns not in spaces:
+            raise LPVError(f"{path}: no agent_<i>/state topics in namespace {namespace!r} "
+                           f"(found: {', '.join(s or '/' for s in spaces) or 'none'})")
+        return ns
+    if not spaces:
+        raise LPVError(f"{path}: no agent_<i>/state topics of type {NETWORK_TYPES['state']} "
+                       "in the bag")
+    if len(spaces) > 1:
+        raise LPVError(f"{path}: topics of several networks ({', '.join(s or '/' for s in spaces)}"
+                       "): choose one with --namespace")
+    return spaces[0]
+
+
+def _warn_once(warnings: list, text: str) -> None:
+    if text not in warnings:
+        warnings.append(text)
+
+
+def _time_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
+    """Read the network's topics of a bag into arrays.
+
+    Parameters
+    ----------
+    path : str or Path
+        rosbag2 directory (MCAP or sqlite3 storage).
+    namespace : str, optional
+        Namespace of the network when the bag holds several.
+
+    Returns
+    -------
+    BagRun
+        States grouped by step (only steps with every agent's state), the controls of the
+        steps with every follower's input, rho per step and the last gain schedule.
+
+    Raises
+    ------
+    LPVError
+        One line: not a bag, an unfinalized bag (with the repair command), no state topics,
+        types that cannot be decoded, or inconsistent dimensions.
+    """
+    path = Path(path)
+    warnings: list[str] = []
+    reader = open_reader(path)
+    try:
+        conns = list(reader.connections)
+        messages: dict[str, int] = {}
+        qos: dict[str, list] = {}
+        for c in conns:
+            messages[c.topic] = messages.get(c.topic, 0) + int(c.msgcount)
+            profiles = getattr(c.ext, "offered_qos_profiles", None) or []
+            if profiles and c.topic not in qos:
+                qos[c.topic] = _qos_dump(profiles)
+        found: dict = {}
+        for c in conns:
+            cl = classify_topic(c.topic)
+            if cl is None:
+                continue
+            want = NETWORK_TYPES[cl[1]]
+            if c.msgtype != want:
+                warnings.append(f"{c.topic} has type {c.msgtype}, expected {want}: ignored")
+                continue
+            found.setdefault(cl, []).append(c)
+        ns = _pick_namespace(found, namespace, path)
+        chosen = {}
+        root_clock = (ns, "clock", None) not in found
+        for (cns, role, i), cs in found.items():
+            if cns == ns or (role == "clock" and cns == "" and root_clock):
+                chosen.update({c.id: (role, i) for c in cs})
+        use = [c for c in conns if c.id in chosen]
+        store, missing = _bag_typestore(use, path, warnings)
+        if missing:
+            raise LPVError(f"{path}: cannot decode type(s) {', '.join(sorted(missing))}: the bag "
+                           "stores no definition and the package is not installed")
+        states: dict[int, dict[int, np.ndarray]] = {}
+        stamps: dict[int, int] = {}
+        controls: dict[int, dict[int, np.ndarray]] = {}
+        rho: dict[int, tuple[float, float]] = {}
+        schedule = None
+        t_first = t_last = None
+        for c, t, raw in reader.messages(connections=use):
+            t_first = t if t_first is None else min(t_first, t)
+            t_last = t if t_last is None else max(t_last, t)
+            role, i = chosen[c.id]
+            if role == "clock":
+                continue
+            try:
+                msg = store.deserialize_cdr(raw, c.msgtype)
+            except Exception as exc:  # rosbags raises several types on a bad payload
+                raise LPVError(f"{path}: topic {c.topic}: message does not decode as "
+                               f"{c.msgtype} ({type(exc).__name__}: {oneline(exc)})") from None
+            if role == "state":
+                if int(msg.id) != i:
+                    _warn_once(warnings, f"{c.topic}: messages with another agent's id "
+                                         f"({msg.id}) ignored")
+                    continue
+                k = int(msg.step)
+                row = states.setdefault(k, {})
+                if i not in row:
+                    row[i] = np.asarray(msg.x, dtype=float).copy()
+                    stamps.setdefault(k, _time_ns(msg.stamp))
+            elif role == "control":
+                if int(msg.id) != i:
+                    _warn_once(warnings, f"{c.topic}: messages with another agent's id "
+                                         f"({msg.id}) ignored")
+                    continue
+                controls.setdefault(int(msg.step), {}).setdefault(
+                    i, np.asarray(msg.u, dtype=float).copy())
+            elif role == "rho":
+                rho.setdefault(int(msg.step), (float(msg.rho), float(msg.rho_dot)))
+            elif role == "gain_schedule":
+                schedule = {k: getattr(msg, k) for k in (
+                    "scenario", "scenario_hash", "n", "p", "num_followers", "rho_min", "rho_max",
+                    "mode", "rho_dot_max", "performance_bound", "table_rel_error")}
+                schedule["design_points"] = [float(v) for v in msg.design_points]
+                schedule["corner_points"] = [float(v) for v in msg.corner_points]
+                schedule["agents"] = [{"id": int(a.id), "neighbors": [int(j) for j in a.neighbors],
+                                       "pinned": bool(a.pinned)} for a in msg.agents]
+                for k in ("n", "p", "num_followers"):
+                    schedule[k] = int(schedule[k])
+                for k in ("rho_min", "rho_max", "rho_dot_max", "performance_bound",
+                          "table_rel_error"):
+                    schedule[k] = float(schedule[k])
+    finally:
+        reader.close()
+    storage = "sqlite3" if any(path.glob("*.db3")) else "mcap"
+    ids_seen = {i for row in states.values() for i in row}
+    if not ids_seen:
+        raise LPVError(f"{path}: the agent_<i>/state topics hold no messages")
+    if schedule is not None:
+        N = schedule["num_followers"]
+    else:
+        N = max(ids_seen)
+    want_ids = set(range(N + 1))
+    full = sorted(k for k, row in states.items() if want_ids <= set(row))
+    partial = sorted(k for k, row in states.items() if not want_ids <= set(row))
+    if not full:
+        raise LPVError(f"{path}: no step has the states of all {N + 1} agents (0..{N})")
+    dims = {v.size for k in full for v in states[k].values()}
+    if len(dims) != 1:
+        raise LPVError(f"{path}: states of different lengths {sorted(dims)}")
+    n = dims.pop()
+    if schedule is not None and schedule["n"] != n:
+        raise LPVError(f"{path}: states have {n} components but the schedule says n = "
+                       f"{schedule['n']}")
+    X = np.array([[states[k][i] for i in range(N + 1)] for k in full])
+    p = schedule["p"] if schedule is not None else None
+    U: dict[int, np.ndarray] = {}
+    follower_ids = set(range(1, N + 1))
+    for k, row in controls.items():
+        if not follower_ids <= set(row):
+            continue
+        sizes = {row[i].size for i in follower_ids}
+        if p is None:
+            p = sizes.pop() if len(sizes) == 1 else None
+        if p is None or sizes != {p}:
+            raise LPVError(f"{path}: step {k}: controls of lengths {sorted(sizes)}")
+        Uk = np.zeros((N + 1, p))
+        for i in follower_ids:
+            Uk[i] = row[i]
+        U[k] = Uk
+    if p is None:
+        p = 1
+        warnings.append("no step has the controls of every follower")
+    agent_u = {i: {k: row[i] for k, row in controls.items() if i in row and row[i].size == p}
+               for i in follower_ids}
+    duration = (t_last - t_first) * 1e-9 if t_first is not None else 0.0
+    return BagRun(path, storage, ns, messages, qos, duration, schedule, N, n, p,
+                  np.array(full, dtype=np.int64), np.array([stamps[k] for k in full],
+                                                           dtype=np.int64),
+                  X, U, rho, partial, warnings, agent_u)
+
+

@@ -1,0 +1,261 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""Replaying a recorded run: J and the trajectory from a bag, by lpv_core's plant model.
+
+:func:`reconstruct` recomputes the run step by step with the plant's own integrator
+(:meth:`lpv_core.model.CoupledPlant.step`) from the recorded x_k and u_k, which gives the
+live J of a lockstep run to rounding; :func:`run_summary` condenses one run into the
+figures of ``analysis.json``.  The numbers come from lpv_core; this module only maps the
+bag's content (:class:`~lpv_bringup.bag_reader.BagRun`) onto it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lpv_core.errors import LPVError
+from lpv_core.model import CoupledPlant, DeltaSchedule
+from lpv_core.scenario import Scenario, load_scenario
+from lpv_core.simulate import SimResult
+
+from .bag_reader import BagRun
+
+__all__ = ["reconstruct", "run_summary"]
+
+
+def _period(run: BagRun, period: float | None, nominal: float) -> float:
+    """The period from the state stamps (whole ns); the scenario's h when they agree."""
+    if period:
+        return float(period)
+    k, s = run.state_steps, run.stamps
+    if k.size >= 2:
+        dk = np.diff(k)
+        ds = np.diff(s)
+        per = ds[dk > 0] / dk[dk > 0]
+        if per.size and np.median(per) > 0:
+            h = round(float(np.median(per))) / 1e9
+            return float(nominal) if abs(h - nominal) < 1e-9 else h
+    raise LPVError(f"{run.path}: cannot tell the control period from fewer than two steps: "
+                   "pass --period")
+
+
+def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
+                uncertainty: str | None = None, seed: int | None = None,
+                period: float | None = None) -> tuple[SimResult, dict]:
+    """The recorded run as a SimResult, with J recomputed by the plant's integrator.
+
+    For every step k with the states x_k and every follower's u_k recorded, the step cost
+    is ``CoupledPlant(sc).step(t_k, X_k, U_k, h)[1]`` (e'Qe integrated with the state by
+    RK4, plus u'Ru h), summed in step order as the plant node does: in lockstep this is
+    the live J to rounding.  The same step also predicts x_{k+1}, compared with the
+    recorded one (``state_residual_max``).
+
+    Parameters
+    ----------
+    run : BagRun
+        From :func:`read_bag`.
+    scenario : Scenario or str or Path, optional
+        The scenario (object, built-in name or YAML path); default: the gain schedule's
+        scenario name.  Its content hash must match the schedule's.
+    uncertainty : str, optional
+        Delta(t) model the plant was run with when it overrode the scenario's
+        ('nominal', 'constant' or 'random'), as the plant's ``uncertainty`` parameter.
+    seed : int, optional
+        Seed of the random model (with ``uncertainty``).
+    period : float, optional
+        Control period h [s]; default: from consecutive state stamps.
+
+    Returns
+    -------
+    result : SimResult
+        ``kind`` 'bag'; t = k h on the recorded steps, X, U (held over steps without
+        controls; the last row repeats the previous one), dX from the plant model, J.
+    info : dict
+        ``J``, ``J_steps`` (steps summed), ``complete`` (every step 0..K-1 has all states
+        and every follower's input of that step), ``missing_steps`` (without all states),
+        ``held_steps`` (some input held from an earlier step, as a realtime plant does:
+        J is then approximate), ``first_step``, ``last_step``, ``period``,
+        ``state_residual_max``, ``rho_residual_max``, ``stamp_residual_ns``, ``scenario``
+        and ``scenario_hash``.
+
+    Raises
+    ------
+    LPVError
+        If no scenario is known, the scenario does not load, its hash differs from the
+        schedule's, or the dimensions differ from the bag's.
+    """
+    sched = run.schedule
+    if scenario is None:
+        if sched is None:
+            raise LPVError(f"{run.path}: the bag has no gain_schedule message: name the "
+                           "scenario with --scenario")
+        try:
+            sc = load_scenario(sched["scenario"])
+        except LPVError as exc:
+            raise LPVError(f"{run.path}: the schedule's scenario {sched['scenario']!r} does "
+                           f"not load ({exc}): pass its YAML file with --scenario") from None
+    else:
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if sched is not None and sc.content_hash() != sched["scenario_hash"]:
+        raise LPVError(f"{run.path}: scenario {sc.name} (hash {sc.content_hash()[:12]}) is not "
+                       f"the one the run's schedule was made for (hash "
+                       f"{sched['scenario_hash'][:12]}, scenario {sched['scenario']!r})")
+    if (sc.N, sc.n) != (run.N, run.n) or (run.controls and sc.p != run.p):
+        raise LPVError(f"{run.path}: bag has N = {run.N}, n = {run.n}, p = {run.p}; scenario "
+                       f"{sc.name} has N = {sc.N}, n = {sc.n}, p = {sc.p}")
+    h = _period(run, period, sc.simulation["period"])
+    delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
+             else DeltaSchedule(sc))
+    plant = CoupledPlant(sc, delta)
+    steps = [int(k) for k in run.state_steps]
+    index = {k: j for j, k in enumerate(steps)}
+    J = 0.0
+    summed = []
+    resid = 0.0
+    # the last step the plant published (a state of it may have been lost: partial step)
+    last = max([steps[-1], *run.partial_steps])
+    U_of = _held_inputs(run, sc.p, steps[0], last)
+    held_steps = 0
+    for k in range(steps[0], last):
+        if k not in index:
+            continue
+        Uk, exact = U_of[k]
+        held_steps += not exact
+        X1, dJ = plant.step(k * h, run.X[index[k]], Uk, h)
+        J += dJ
+        summed.append(k)
+        if k + 1 in index:
+            scale = max(1.0, float(np.abs(run.X[index[k + 1]]).max()))
+            resid = max(resid, float(np.abs(X1 - run.X[index[k + 1]]).max()) / scale)
+    missing = sorted(set(range(0, last)) - set(summed))
+    t = np.array(steps, dtype=float) * h
+    U = np.array([U_of[k][0] for k in steps])
+    dX = np.array([plant.rhs(tk, Xk, Uk) for tk, Xk, Uk in zip(t, run.X, U)])
+    rho_res = max((abs(r - float(sc.rho.value(k * h))) for k, (r, _rd) in run.rho.items()),
+                  default=None)
+    stamp_res = int(np.abs(run.stamps - np.round(run.state_steps * h * 1e9)).max())
+    mode = sched["mode"] if sched is not None else "unknown"
+    res = SimResult("bag", mode, t, run.X, U, dX, float(J), h, sc.simulation["headway"])
+    info = {
+        "J": float(J), "J_steps": len(summed),
+        "complete": not missing and steps[0] == 0 and not held_steps,
+        "held_steps": held_steps,
+        "missing_steps": _ranges(missing), "first_step": steps[0], "last_step": last,
+        "period": h, "sim_duration": (last - steps[0]) * h,
+        "state_residual_max": resid, "rho_residual_max": rho_res,
+        "stamp_residual_ns": stamp_res, "scenario": sc.name,
+        "scenario_hash": sc.content_hash(), "uncertainty": delta.u["model"],
+    }
+    return res, info
+
+
+def _held_inputs(run: BagRun, p: int, first: int, last: int) -> dict:
+    """Step k -> (U_k, exact) for k in [first, last], as the plant holds them.
+
+    A step with every follower's u of that step is exact (lockstep); otherwise each u_i is
+    the newest one recorded for a step <= k (zero before the first), as the realtime
+    plant applies its latest input, which is then an approximation of what it used.
+    """
+    N = run.N
+    cur = np.zeros((N + 1, p))
+    for i, byk in run.agent_controls.items():
+        before = [k for k in byk if k < first]
+        if before:
+            cur[i] = byk[max(before)]
+    out = {}
+    for k in range(first, last + 1):
+        if k in run.controls:
+            cur = run.controls[k].copy()
+            out[k] = (run.controls[k], True)
+            continue
+        for i, byk in run.agent_controls.items():
+            if k in byk:
+                cur[i] = byk[k]
+        out[k] = (cur.copy(), False)
+    return out
+
+
+def _ranges(ks: list[int]) -> list:
+    """Compress sorted ints into [a, b] ranges (single values stay ints)."""
+    out: list = []
+    for k in ks:
+        if out and isinstance(out[-1], list) and out[-1][1] == k - 1:
+            out[-1][1] = k
+        elif out and isinstance(out[-1], int) and out[-1] == k - 1:
+            out[-1] = [out[-1], k]
+        else:
+            out.append(k)
+    return out
+
+
+def run_summary(run: BagRun, res: SimResult, info: dict) -> dict:
+    """The scalar figures of one recorded run (the per-run part of ``analysis.json``).
+
+    Parameters
+    ----------
+    run : BagRun
+        The bag's content.
+    res : SimResult
+        From :func:`reconstruct`.
+    info : dict
+        From :func:`reconstruct`.
+
+    Returns
+    -------
+    dict
+        ``bag``, ``mode``, ``J``, ``rel_distance_min``/``max``, ``max_abs_u``,
+        ``control_jumps`` (follower id -> largest |u_i(t_{k+1}) - u_i(t_k)| over recorded
+        consecutive steps), ``messages``, ``duration``, ``qos``, the reconstruction
+        ``info`` and, when a ``run.json`` of ``lpv run`` sits beside the bag, ``J_live``
+        and ``J_live_rel_diff``.
+    """
+    rd = res.rel_distance
+    ks = sorted(run.controls)
+    jumps = {}
+    for i in range(1, run.N + 1):
+        best = 0.0
+        for a, b in zip(ks[:-1], ks[1:]):
+            if b == a + 1:
+                best = max(best, float(np.abs(run.controls[b][i] - run.controls[a][i]).max()))
+        jumps[str(i)] = best
+    max_u = max((float(np.abs(u[1:]).max()) for u in run.controls.values()), default=0.0)
+    out = {
+        "bag": str(run.path), "storage": run.storage, "namespace": run.namespace or "/",
+        "mode": res.mode, "J": res.J,
+        "rel_distance_min": float(rd.min()), "rel_distance_max": float(rd.max()),
+        "max_abs_u": max_u, "control_jumps": jumps,
+        "messages": dict(sorted(run.messages.items())), "duration": run.duration,
+        "qos": run.qos, "steps": info["last_step"] - info["first_step"],
+        "final_error_norm": float(np.linalg.norm(res.errors[-1])),
+        "schedule": None if run.schedule is None else {
+            k: v for k, v in run.schedule.items() if k != "agents"},
+        **{k: v for k, v in info.items() if k != "J"},
+        "partial_steps": _ranges(run.partial_steps), "warnings": list(run.warnings),
+    }
+    live = run.path.parent / "run.json"
+    if live.is_file():
+        try:
+            rj = json.loads(live.read_text())
+            if str(rj.get("bag", "")) and Path(rj["bag"]).name == run.path.name and \
+                    rj.get("J_live") is not None:
+                out["J_live"] = float(rj["J_live"])
+                out["J_live_rel_diff"] = abs(res.J - out["J_live"]) / max(abs(out["J_live"]),
+                                                                         1e-300)
+        except (ValueError, OSError, TypeError):
+            pass
+    if info["state_residual_max"] > 1e-9:
+        out["warnings"].append(
+            f"recorded states differ from the plant model by up to "
+            f"{info['state_residual_max']:.3g} (relative): another Delta(t) model "
+            "(--uncertainty/--seed) or realtime timing? J is then not the live J")
+    if info["missing_steps"] or info["first_step"]:
+        out["warnings"].append("the bag misses steps (see missing_steps): J covers only the "
+                               "recorded ones")
+    if info["held_steps"]:
+        out["warnings"].append(f"{info['held_steps']} steps lack some follower's input of that "
+                               "step (realtime timing or lost messages): the newest earlier "
+                               "input was held, so J approximates the live J")
+    return out

@@ -12,8 +12,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- the linter tests in test/ run ruff (flake8 and pydocstyle rules), not ament_flake8 -->
+  <test_depend>ruff</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

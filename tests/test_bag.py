@@ -193,6 +193,43 @@ def run_lpv(*args) -> tuple[int, str, str]:
     return r.returncode, r.stdout, r.stderr
 
 
+def check_bag(bag: Path) -> dict[str, int]:
+    """Read a bag the project wrote with rosbags and with the mcap library; both must agree.
+
+    The metadata is Jazzy's rosbag2 version 9 with per-topic counts and offered QoS (the
+    schedule latched); mcap's reader decodes every message with mcap-ros2-support from
+    the schema stored in the file.  Returns the message count per topic.
+    """
+    import yaml
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["ros_distro"] == "jazzy"
+    assert info["storage_identifier"] == "mcap"
+    meta = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    declared = {name: t["message_count"] for name, t in meta.items()}
+    assert sum(declared.values()) == info["message_count"]
+    for name, t in meta.items():
+        qos = t["topic_metadata"]["offered_qos_profiles"]
+        assert qos and t["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+        want = "transient_local" if name.endswith("/gain_schedule") else "volatile"
+        assert {q["durability"] for q in qos} == {want}, name
+    with Reader(bag) as r:
+        by_rosbags: dict[str, int] = {}
+        for c, _t, _raw in r.messages():
+            by_rosbags[c.topic] = by_rosbags.get(c.topic, 0) + 1
+    by_mcap: dict[str, int] = {}
+    for f in info["relative_file_paths"]:
+        with open(bag / f, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for _s, channel, _m, decoded in reader.iter_decoded_messages():
+                assert decoded is not None
+                by_mcap[channel.topic] = by_mcap.get(channel.topic, 0) + 1
+    assert by_rosbags == by_mcap == {k: v for k, v in declared.items() if v}
+    return by_mcap
+
+
 def png_size(path: Path) -> tuple[int, int]:
     """Width and height from a PNG's IHDR chunk."""
     head = path.read_bytes()[:24]
@@ -337,6 +374,7 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
         w.write(topics[topic], 1000 + j, data)
         written.append((topic, data))
     w.close()
+    assert sum(check_bag(bag).values()) == len(written)
     mcap = bag / "cut.mcap"
     raw = mcap.read_bytes()
     mcap.write_bytes(raw[: int(0.6 * len(raw))])  # killed in the middle of a chunk
@@ -352,6 +390,7 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
         qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
     assert got == written[:n]  # every message of every complete chunk, nothing else
     assert qos["/gain_schedule"][0].durability.name == "TRANSIENT_LOCAL"
+    assert sum(check_bag(bag).values()) == n
     rc, _, se = run_lpv("analyze", bag, "--out", tmp_path / "o", "--no-figures", "-q")
     assert rc == 0, se
     out = json.loads((tmp_path / "o" / "analysis.json").read_text())
@@ -527,7 +566,9 @@ def test_recorder_sigint_keeps_everything(ros, runs, tmp_path):
     sc, rr = runs
     res, wire = rr["interpolated"]
     bag = tmp_path / "rec"
-    proc = start_recorder(bag, domain, f"num_followers:={sc.N}", "flush_period:=0.1")
+    counts_file = tmp_path / "counts.json"
+    proc = start_recorder(bag, domain, f"num_followers:={sc.N}", "flush_period:=0.1",
+                          f"counts_file:={counts_file}")
     try:
         net = FakeNetwork(node, sc)
         net.wait_matched(proc, ready_path(bag))
@@ -554,6 +595,13 @@ def test_recorder_sigint_keeps_everything(ros, runs, tmp_path):
         assert rec[:len(sent)] == net.decoded(topic, sent), topic
         assert rec == net.decoded(topic, net.sent[topic][:len(rec)]), topic
     assert sum(len(v) for v in before.values()) == cut >= 200
+    in_bag = check_bag(bag)
+    counts = json.loads(counts_file.read_text())
+    assert set(counts) == {"received", "written"}
+    assert set(counts["written"]) == {t.lstrip("/") for t in net.pubs}  # relative names
+    assert counts["received"] == counts["written"]
+    assert {t: n for t, n in counts["written"].items() if n} == {
+        t.lstrip("/"): n for t, n in in_bag.items()}
     with Reader(bag) as r:
         qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
         digests = {c.topic: c.digest for c in r.connections}
@@ -620,5 +668,32 @@ def test_recorder_sigkill_is_repairable(ros, runs, tmp_path):
     bad = {t: (len(got.get(t, [])), len(v)) for t, v in net.sent.items()
            if net.decoded(t, got.get(t, [])) != net.decoded(t, v)}
     assert not bad, bad
+    assert sum(check_bag(bag).values()) == len(msgs)
     assert (bag / f"{mcap.name}.truncated").is_file()
     assert repair_bag(bag)["repaired"] is False  # a finalized bag is left alone
+
+
+# ---------------------------------------------------------------------------------------
+# the bag of a live run
+# ---------------------------------------------------------------------------------------
+def test_live_run_bag_reads_everywhere_and_replays_j_live(tmp_path):
+    """`lpv run` records by default: the bag reads with both libraries, J_bag == J_live."""
+    pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed")
+    from lpv_bringup.runner import RunError, find_executable
+
+    try:
+        for pkg, exe in (("gain_server", "gain_server"), ("agent_node", "agent_group"),
+                         ("plant_sim", "plant_sim"), ("lpv_bringup", "record")):
+            find_executable(pkg, exe)
+    except RunError as exc:
+        pytest.skip(str(exc))
+    domain = random.randint(231, 232)  # apart from the other tests' domains
+    rc, so, se = run_lpv("run", "paper_example", "--out", tmp_path, "--horizon", "0.1",
+                         "--agents-per-process", "10", "--domain-id", domain, "-q")
+    assert rc == 0, se[-2000:]
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["bag"] and run["J_bag"] == pytest.approx(run["J_live"], rel=1e-9)
+    counts = check_bag(Path(run["bag"]))
+    steps = run["steps"]
+    assert counts["/gain_schedule"] == 1 and counts["/agent_0/state"] == steps + 1
+    assert counts["/agent_20/control"] >= steps  # (the agents also answer the last state)

@@ -34,6 +34,17 @@ CHUNK_SIZE = 64 * 1024
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
 
 
+class _Dumper(yaml.SafeDumper):
+    """YAML without anchors and aliases (each mapping written out, as rosbag2 does)."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
+def _yaml(data) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False)
+
+
 def qos_dict(history: str = "keep_last", depth: int = 0, reliability: str = "reliable",
              durability: str = "volatile", deadline: dict | None = None,
              lifespan: dict | None = None, liveliness: str = "automatic",
@@ -225,7 +236,7 @@ class BagWriter:
             sid = self._schemas[msgtype] = self._mcap.register_schema(
                 msgtype, encoding, msgdef.encode("utf-8"))
         profiles = list(qos or [])
-        meta = {"offered_qos_profiles": yaml.safe_dump(profiles, sort_keys=False).strip()
+        meta = {"offered_qos_profiles": _yaml(profiles).strip()
                 if profiles else "", "topic_type_hash": type_hash}
         channel = self._mcap.register_channel(name, serialization_format, sid, meta)
         topic = self.topics[name] = BagTopic(name, msgtype, type_hash, profiles, channel,
@@ -269,13 +280,12 @@ class BagWriter:
                                 self.custom_data)
             # as rosbag2's MCAP storage: the metadata also inside the file
             self._mcap.add_metadata("rosbag2", {
-                "serialized_metadata": yaml.safe_dump(info, sort_keys=False),
+                "serialized_metadata": _yaml(info),
                 "ros_distro": ROS_DISTRO})
             self._mcap.finish()
             self._fh.close()
             self._mcap = None
             tmp = self.path / "metadata.yaml.tmp"
-            tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info},
-                                          sort_keys=False), encoding="utf-8")
+            tmp.write_text(_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
             tmp.replace(self.path / "metadata.yaml")
         return {t.name: t.count for t in self.topics.values()}

@@ -412,7 +412,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
         say("[run] analysing the bag: J from the recording and the paper's figures")
         try:
-            from lpv_core.analyze import analyze
+            from lpv_bringup.analyze import analyze
 
             ana = analyze([bag_dir], out, scenario=scenario, say=None if quiet else say)
             run["J_bag"] = ana.get("J")

@@ -95,6 +95,11 @@ def test_run_completes_and_matches_reference(live_run):
     assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 50
     assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
     assert run["missed_steps"] == 0
+    # defect 5 of the integrity issue: the lockstep bag is complete and gives the same J
+    assert run["bag_complete"] is True and run["bag_missing"] == {}, run["bag_missing"]
+    assert run["bag_messages"] == run["bag_expected"] > 0
+    assert run["J_bag"] == pytest.approx(run["J_live"], rel=1e-12)
+    assert run["integrity_events"] == [] and run["schedules_refused"] == 0
     # every process was stopped cleanly by the runner
     assert all(p["returncode"] is not None for p in run["processes"].values())
     assert "J_live" in r.stdout and "J_reference" in r.stdout and "bound" in r.stdout

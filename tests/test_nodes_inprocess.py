@@ -407,3 +407,66 @@ def test_plant_gives_up_waiting_for_an_absent_network(net, tmp_path):
                                    "agent_1, agent_12, agent_15, agent_8")
     res = json.loads(result_file.read_text())
     assert res["status"] == "timeout" and res["steps"] == 0
+
+
+# ----------------------------------------------------------------------------- integrity
+
+
+def test_extra_reader_does_not_stand_in_for_an_agent(net, schedule_path, tmp_path):
+    """Defect 6: a reader of every topic (a hand-started recorder) is not agent_5."""
+    add_server(net, schedule_path)
+    for i in range(1, N + 1):
+        if i != 5:
+            add_agent(net, i)
+    probe = net.add(Node("recorder_by_hand", **net.kw))
+    for j in range(N + 1):
+        probe.create_subscription(AgentState, f"agent_{j}/state", lambda _m: None, 10)
+    probe.create_subscription(SchedulingParameter, "rho", lambda _m: None, 10)
+    plant = net.add(PlantSim(parameter_overrides=params(
+        horizon=HORIZON, start_timeout=3.0, result_file=str(tmp_path / "r.json")), **net.kw))
+    assert plant.done_event.wait(RUN_TIMEOUT)
+    assert plant.status == "timeout" and not plant.started, plant.reason
+    assert "agent_5/state lacks agent_5" in plant.reason, plant.reason
+    assert "no control writer from agent_5" in plant.reason
+
+
+def test_second_rho_publisher_is_reported_and_its_values_refused(net, schedule_path):
+    """Defect 7: two writers on rho are logged once; a different rho for a step is refused."""
+    add_server(net, schedule_path)
+    entry = load_schedule(schedule_path).agents[8]
+    agent = add_agent(net, 8)
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    fake = net.add(FakePlant(8, [8, *entry.neighbors, 0], **net.kw))
+    rogue = net.add(Node("rogue_rho", **net.kw))
+    rogue_pub = rogue.create_publisher(SchedulingParameter, "rho", 10)
+    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    assert wait_until(lambda: rogue_pub.get_subscription_count() >= 1, GRAPH_TIMEOUT)
+    fake.send(0, rho=0.5)
+    assert wait_until(lambda: len(fake.controls) >= 1, GRAPH_TIMEOUT)
+    rogue_pub.publish(SchedulingParameter(rho=0.9, step=0))  # a second value for step 0
+    assert wait_until(lambda: agent.conflicts >= 1, GRAPH_TIMEOUT)
+    assert wait_until(lambda: any(e["kind"] == "multiple_publishers" for e in agent.events),
+                      GRAPH_TIMEOUT)
+    ev = [e for e in agent.events if e["kind"] == "multiple_publishers"]
+    assert len(ev) == 1 and ev[0]["topic"].endswith("/rho") and "rogue_rho" in ev[0]["detail"]
+    assert [c.step for c in fake.controls] == [0]  # the refused value made no control
+    assert agent.summary()["conflicts"] == 1
+
+
+def test_agent_keeps_its_table_against_another_design(net, schedule_path, tmp_path):
+    """Defect 3: with expected_hash set, another design's schedule is refused once."""
+    sched = load_schedule(schedule_path)
+    add_server(net, schedule_path)
+    agent = net.add(AgentNode("agent_3", parameter_overrides=params(
+        agent_id=3, expected_hash=sched.scenario_hash), **net.kw))
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    sc = load_scenario("paper_example")
+    sc.design["corners"] = 0.5
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(schedule_dict(synthesize(sc))))
+    net.add(GainServer("rogue_server", parameter_overrides=params(
+        schedule_file=str(other)), **net.kw))
+    assert wait_until(lambda: agent.schedules_refused >= 1, GRAPH_TIMEOUT)
+    assert agent.digest == sched.raw["digests"]["interpolated"]
+    refused = [e for e in agent.events if e["kind"] == "schedule_refused"]
+    assert len(refused) == 1 and "expected" in refused[0]["detail"]

@@ -35,6 +35,7 @@ from pathlib import Path
 
 from lpv_ros.topics import (
     CLOCK,
+    GAIN_SCHEDULE,
     PLANT_NODE,
     RECORDER_NODE,
     RHO,
@@ -222,7 +223,7 @@ class _Progress:
 
 def _bag_check(counts_file: Path, bag_dir: Path, res: dict, reports: dict, N: int) -> dict:
     """Compare what the recorder received with what the plant and agents published."""
-    expected = {}
+    expected = {GAIN_SCHEDULE: 1}  # the one latched schedule of the run's gain server
     k = res.get("published_steps") or 0
     for topic in [RHO, CLOCK, *(state_topic(i) for i in range(N + 1))]:
         expected[topic] = k

@@ -148,10 +148,21 @@ def test_divergence_is_reported_and_exits_nonzero(tmp_path):
 
 
 def test_short_realtime_run_has_a_complete_bag(tmp_path):
-    """Defect 5: a realtime run (100 Hz, 2 s, grouped) records every message it sent."""
+    """Defect 5: a realtime run (100 Hz, 2 s, grouped) records every message it sent.
+
+    Also the real-time issue's CI run: it finishes, writes the timing keys of run.json, and
+    its J is finite and within 5 % of the sampled reference.
+    """
     r = _lpv_run("--out", str(tmp_path), "--timing", "realtime", "--period", "0.01",
                  "--horizon", "2", "--agents-per-process", "20")
     res = json.loads((tmp_path / "run.json").read_text())
+    assert res["steps"] == 200 and res["mode"] == "realtime", res["reason"]
+    for key in ("late_controls", "late_fraction", "latency_ms_p50", "latency_ms_p99",
+                "latency_ms_max", "cpu_seconds_per_step", "J_reference_delayed"):
+        assert res[key] is not None, key
+    assert {"plant", "agent", "gain_server", "recorder"} <= set(res["cpu_seconds_per_step"])
+    assert abs(res["J_live"] - res["J_reference"]) <= 0.05 * res["J_reference"]
+    assert 0 <= res["late_fraction"] <= 1 and res["latency_ms_p50"] > 0
     assert res["bag_complete"] is True, res["bag_missing"]
     assert res["bag_messages"] == res["bag_expected"] > 3 * 200
     assert r.returncode == (0 if res["status"] == "done" else 1)

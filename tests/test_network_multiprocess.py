@@ -143,14 +143,17 @@ def test_ros2_run_agent_by_hand():
     assert "Traceback" not in out
 
 
-def test_grouped_agents_give_the_same_run(tmp_path):
-    # --agents-per-process: the same 20 agent nodes in 2 processes, same J to rounding
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_grouped_agents_give_the_same_run(tmp_path, executor):
+    # --agents-per-process: the same 20 agent nodes in 2 processes, same J to rounding,
+    # under the EventsExecutor (default) and the SingleThreadedExecutor
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(tmp_path),
-           "--horizon", "0.1", "--agents-per-process", "10", "--no-record", "-q"]
+           "--horizon", "0.1", "--agents-per-process", "10", "--no-record", "-q",
+           "--executor", executor]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert r.returncode == 0, r.stderr[-2000:]
     run = json.loads((tmp_path / "run.json").read_text())
-    assert run["status"] == "done" and run["steps"] == 20
+    assert run["status"] == "done" and run["steps"] == 20 and run["executor"] == executor
     assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
     assert sorted(run["processes"]) == ["agents_1-10", "agents_11-20", "gain_server",
                                         "plant_sim"]

@@ -1,0 +1,93 @@
+"""The zero-copy per-step codec (lpv_ros.cdr) against rclpy's own (de)serialization."""
+
+import array
+import random
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
+
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: E402
+from lpv_ros.cdr import (  # noqa: E402
+    CdrError,
+    ControlEncoder,
+    RhoEncoder,
+    StateEncoder,
+    decode_control,
+    decode_rho,
+    decode_state,
+)
+
+RNG = random.Random(20261215)
+
+
+def _floats(k: int) -> list[float]:
+    special = [0.0, -0.0, 1e-308, -1e308, float("inf"), 3.141592653589793]
+    return [RNG.choice(special) if RNG.random() < 0.2 else RNG.uniform(-1e6, 1e6)
+            for _ in range(k)]
+
+
+def _stamp() -> tuple[int, int]:
+    return RNG.randint(-2**31, 2**31 - 1), RNG.randint(0, 999_999_999)
+
+
+@pytest.mark.parametrize("trial", range(40))
+def test_state_decode_matches_rclpy(trial):
+    n = RNG.randint(1, 9)
+    m = AgentState(id=RNG.randint(0, 2**32 - 1), x=array.array("d", _floats(n)),
+                   step=RNG.randint(0, 2**64 - 1))
+    m.stamp.sec, m.stamp.nanosec = _stamp()
+    data = serialize_message(m)
+    step, ident, sec, nsec, x = decode_state(data, n)
+    assert (step, ident, sec, nsec) == (m.step, m.id, m.stamp.sec, m.stamp.nanosec)
+    np.testing.assert_array_equal(x, np.asarray(m.x))
+    # and our encoder writes what rclpy reads back
+    enc = StateEncoder(m.id, n).encode(m.step, m.stamp.sec, m.stamp.nanosec, np.asarray(m.x))
+    assert enc == data
+    back = deserialize_message(enc, AgentState)
+    assert back.step == m.step and list(back.x) == list(m.x)
+
+
+@pytest.mark.parametrize("trial", range(40))
+def test_rho_and_control_decode_match_rclpy(trial):
+    r = SchedulingParameter(rho=_floats(1)[0], rho_dot=_floats(1)[0],
+                            step=RNG.randint(0, 2**64 - 1))
+    r.stamp.sec, r.stamp.nanosec = _stamp()
+    data = serialize_message(r)
+    assert decode_rho(data)[:3] == (r.step, r.rho, r.rho_dot)
+    assert RhoEncoder().encode(r.step, r.stamp.sec, r.stamp.nanosec, r.rho, r.rho_dot) == data
+    p = RNG.randint(1, 5)
+    c = ControlInput(id=RNG.randint(0, 2**32 - 1), u=array.array("d", _floats(p)),
+                     step=RNG.randint(0, 2**64 - 1))
+    c.stamp.sec, c.stamp.nanosec = _stamp()
+    c.state_stamp.sec, c.state_stamp.nanosec = _stamp()
+    data = serialize_message(c)
+    step, ident, u, ssec, snsec = decode_control(data, p)
+    assert (step, ident, ssec, snsec) == (c.step, c.id, c.state_stamp.sec,
+                                          c.state_stamp.nanosec)
+    np.testing.assert_array_equal(u, np.asarray(c.u))
+    enc = ControlEncoder(c.id, p).encode(c.step, c.stamp.sec, c.stamp.nanosec, np.asarray(c.u),
+                                         c.state_stamp.sec, c.state_stamp.nanosec)
+    assert enc == data
+
+
+def test_wrong_sizes_and_headers_raise_cdr_error():
+    m = AgentState(id=1, x=array.array("d", [1.0, 2.0]), step=3)
+    data = serialize_message(m)
+    with pytest.raises(CdrError, match="expected"):
+        decode_state(data, 3)
+    with pytest.raises(CdrError, match="encapsulation"):
+        decode_state(b"\x07\x07" + data[2:], 2)
+    # a length field that lies about the array
+    bad = bytearray(data)
+    bad[4 + 12] = 5
+    with pytest.raises(CdrError, match="values"):
+        decode_state(bytes(bad), 2)
+    with pytest.raises(CdrError):
+        decode_rho(b"")
+    with pytest.raises(CdrError):
+        decode_control(data, 1)

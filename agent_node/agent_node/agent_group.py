@@ -2,9 +2,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """Several followers in one process: ``agent_group --ids 1-10`` hosts agent_1 .. agent_10.
 
-Each follower is the same :class:`agent_node.agent_node.AgentNode` (its own node, own
-subscriptions: the graph is the one of one-process-per-follower), all spun by one
-executor. On a machine with few cores this trades process isolation for fewer context
+Each follower is the same :class:`agent_node.agent_node.AgentNode` (its own node, its own
+schedule check and control publisher), all spun by one executor.  For a contiguous range
+of ids their inputs come through one :class:`agent_node.agent_hub.AgentHub` (node
+``agents_<lo>_<hi>``): one subscription per topic for the whole process instead of one per
+agent (``--no-shared-inputs``: one per agent, as in one-process-per-follower).  On a
+machine with few cores this trades process isolation for fewer deliveries and context
 switches per step (see bench/RESULTS.md); ``lpv run --agents-per-process K`` uses it.
 """
 
@@ -16,8 +19,10 @@ import sys
 import rclpy
 from rclpy.parameter import Parameter
 
+from agent_node.agent_hub import AgentHub
 from agent_node.agent_node import AgentNode, run_agents
 from lpv_ros import spin
+from lpv_ros.topics import hub_node_name
 
 __all__ = ["parse_ids", "main"]
 
@@ -50,6 +55,9 @@ def main(args: list[str] | None = None) -> int:
                     help="write agent_<i>.json reports (counts, integrity events) here")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
                     help="executor of the process (default events)")
+    ap.add_argument("--no-shared-inputs", dest="shared", action="store_false",
+                    help="one subscription per agent and topic (default: one per topic for "
+                         "the process, through the hub node agents_<lo>_<hi>)")
     opts = ap.parse_args(own)
     try:
         ids = parse_ids(opts.ids)
@@ -57,10 +65,14 @@ def main(args: list[str] | None = None) -> int:
         print(f"agent_group: error: {exc}", file=sys.stderr)
         return 2
     stopper = spin.init(args)
-    nodes: list[AgentNode] = []
+    nodes: list = []
+    hub = None
+    if opts.shared and ids == list(range(ids[0], ids[-1] + 1)):
+        hub = AgentHub(hub_node_name(ids[0], ids[-1]))
+        nodes.append(hub)
     for i in ids:
         report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
-        node = AgentNode(f"agent_{i}", parameter_overrides=[
+        node = AgentNode(f"agent_{i}", hub=hub, parameter_overrides=[
             Parameter("agent_id", value=i), Parameter("mode", value=opts.mode),
             Parameter("expected_hash", value=opts.expected_hash),
             Parameter("expected_digest", value=opts.expected_digest),

@@ -43,6 +43,8 @@ RING = 64
 ERROR_THROTTLE_SECONDS = 2.0
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Steps an input may lag behind the agent's own state before it is reported stale.
+STALE_STEPS = 10
 
 _NO_EVENTS = {"event_callbacks": SubscriptionEventCallbacks(use_default_callbacks=False)}
 
@@ -99,8 +101,11 @@ class AgentNode(Node):
     once and listed in :attr:`events`.
     """
 
-    def __init__(self, node_name: str = "agent_node", **kwargs) -> None:
+    def __init__(self, node_name: str = "agent_node", hub=None, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        #: An :class:`agent_node.agent_hub.AgentHub` that subscribes once per topic for all
+        #: agents of a process and feeds this agent's inputs, or None (own subscriptions).
+        self.hub = hub
 
         def declare(name, default, text):
             descriptor = ParameterDescriptor(description=text, read_only=True)
@@ -137,6 +142,7 @@ class AgentNode(Node):
         self.conflicts = 0
         self.stale = 0
         self.schedules_refused = 0
+        self.stale_inputs = 0
         self.last_step = -1
         #: Integrity events (dicts with ``kind``, ``topic``, ``detail``), each logged once.
         self.events: list[dict] = []
@@ -175,7 +181,7 @@ class AgentNode(Node):
         self.get_logger().error(reason)
         self.error = reason  # after the log line: watchers may read the log once it is set
 
-    def _event(self, kind: str, topic: str, detail: str, key=None) -> bool:
+    def event(self, kind: str, topic: str, detail: str, key=None) -> bool:
         """Record and log an integrity event once per ``key``; True if it was new."""
         key = key if key is not None else (kind, topic)
         if key in self._said:
@@ -192,7 +198,7 @@ class AgentNode(Node):
             if sub.get_publisher_count() > 1:
                 infos = self.get_publishers_info_by_topic(sub.topic_name)
                 names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
-                self._event("multiple_publishers", sub.topic_name,
+                self.event("multiple_publishers", sub.topic_name,
                             f"{len(infos)} publishers ({', '.join(names)}): a second value "
                             "for a step is refused")
 
@@ -204,7 +210,7 @@ class AgentNode(Node):
         except LPVError as exc:
             self.schedules_refused += 1
             if self.configured:
-                self._event("schedule_refused", GAIN_SCHEDULE,
+                self.event("schedule_refused", GAIN_SCHEDULE,
                             f"{exc}; keeping the current table (digest {self.digest[:12]})",
                             key=("schedule_refused", str(msg.digest), str(exc)))
             elif ("refused", str(exc)) not in self._said:
@@ -216,7 +222,7 @@ class AgentNode(Node):
                 return  # the same schedule again (a restarted gain server): nothing to do
             if (neighbors, pinned, int(msg.n), int(msg.p)) != (self.neighbors, self.pinned,
                                                                self.n, self.p):
-                self._event("schedule_refused", GAIN_SCHEDULE,
+                self.event("schedule_refused", GAIN_SCHEDULE,
                             "it changes this agent's neighbours, pinning or dimensions "
                             "(restart the agent to follow it)", key=("shape", digest))
                 return
@@ -284,19 +290,27 @@ class AgentNode(Node):
         self._bad: list[str | None] = [None] * RING
         self._stamp = [(0, 0)] * RING
         self._own = self._col[i]
+        self._names = {c: state_topic(j) for j, c in self._col.items()}
+        self._names[m] = RHO
+        self._last_seen = [-1] * (m + 1)  # newest step of each input (rho last)
+        self._stale: set[int] = set()
         self._nb_cols = [self._col[j] for j in self.neighbors]
         self._leader_col = self._col.get(0)
         # The per-step topics go without rclpy's default QoS-event handlers (incompatible
         # QoS / type warnings): each is an extra waitable in every executor wait.
         qos = profile(DATA_QOS)
-        self._state_subs = [
-            self.create_subscription(AgentState, state_topic(j),
-                                     lambda data, j=j: self.state_callback(j, data), qos,
-                                     raw=True, **_NO_EVENTS)
-            for j in required]
-        self._rho_sub = self.create_subscription(SchedulingParameter, RHO, self.rho_callback,
-                                                 qos, raw=True, **_NO_EVENTS)
-        self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
+        if self.hub is not None:  # the process's hub subscribes once per topic for all
+            self.hub.attach(self, required)
+        else:
+            self._state_subs = [
+                self.create_subscription(AgentState, state_topic(j),
+                                         lambda data, j=j: self.state_callback(j, data), qos,
+                                         raw=True, **_NO_EVENTS)
+                for j in required]
+            self._rho_sub = self.create_subscription(SchedulingParameter, RHO,
+                                                     self.rho_callback, qos, raw=True,
+                                                     **_NO_EVENTS)
+            self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
         self._control_pub = self.create_publisher(
             ControlInput, control_topic(i), qos,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
@@ -323,7 +337,7 @@ class AgentNode(Node):
 
     def _conflict(self, step: int, topic: str) -> None:
         self.conflicts += 1
-        self._event("conflicting_value", topic, f"a second, different value for step {step} "
+        self.event("conflicting_value", topic, f"a second, different value for step {step} "
                     "was refused (and every later one is counted, not logged)")
 
     def state_callback(self, j: int, data: bytes) -> None:
@@ -331,10 +345,18 @@ class AgentNode(Node):
         try:
             step, ident, sec, nsec, x = decode_state(data, self.n)
         except CdrError as exc:
-            self.bad_steps += 1
-            self.get_logger().error(f"{state_topic(j)}: {exc}",
-                                    throttle_duration_sec=ERROR_THROTTLE_SECONDS)
+            self.bad_input(state_topic(j), exc)
             return
+        self.state_input(j, step, ident, sec, nsec, x)
+
+    def bad_input(self, topic: str, exc: Exception) -> None:
+        """Count and log (throttled) a message that is not the expected layout."""
+        self.bad_steps += 1
+        self.get_logger().error(f"{topic}: {exc}", throttle_duration_sec=ERROR_THROTTLE_SECONDS)
+
+    def state_input(self, j: int, step: int, ident: int, sec: int, nsec: int,
+                    x: np.ndarray) -> None:
+        """Store a decoded x_j of one step; serve the step when it is complete."""
         slot = self._slot(step, state_topic(j))
         if slot is None:
             return
@@ -346,6 +368,9 @@ class AgentNode(Node):
             return
         self._X[slot, c] = x
         self._got[slot] |= bit
+        self._last_seen[c] = step
+        if c == self._own:
+            self._check_stale(step)
         if ident != j:
             self._bad[slot] = f"agent_{j}/state carries id {ident}"
         elif not np.isfinite(x).all():
@@ -360,9 +385,12 @@ class AgentNode(Node):
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
         except CdrError as exc:
-            self.bad_steps += 1
-            self.get_logger().error(f"{RHO}: {exc}", throttle_duration_sec=ERROR_THROTTLE_SECONDS)
+            self.bad_input(RHO, exc)
             return
+        self.rho_input(step, rho)
+
+    def rho_input(self, step: int, rho: float) -> None:
+        """Store a decoded rho of one step; serve the step when it is complete."""
         slot = self._slot(step, RHO)
         if slot is None:
             return
@@ -373,11 +401,32 @@ class AgentNode(Node):
             return
         self._rho[slot] = rho
         self._got[slot] |= self._rho_bit
+        self._last_seen[-1] = step
         lo, hi = self.rho_range
         if not lo <= rho <= hi:  # also catches NaN
             self._bad[slot] = f"rho = {rho!r} is outside the schedule's range [{lo:g}, {hi:g}]"
         if self._got[slot] == self._full:
             self._serve(step, slot)
+
+    def _check_stale(self, step: int) -> None:
+        """Report (once per episode) an input lagging STALE_STEPS behind the own state.
+
+        While an input is stale its steps never complete, so the agent publishes nothing
+        and the plant holds this agent's last u (the documented behaviour); the agent
+        logs when the input stops and when it is fresh again.
+        """
+        for c, seen in enumerate(self._last_seen):
+            lag = step - seen
+            if lag > STALE_STEPS and c not in self._stale:
+                self._stale.add(c)
+                self.stale_inputs += 1
+                self.event("stale_input", self._names[c],
+                           f"no value for {lag} steps (last step {seen}, own state at "
+                           f"{step}): no control until it is back, the plant holds the "
+                           "last u", key=("stale", c, step))
+            elif lag <= 1 and c in self._stale:
+                self._stale.discard(c)
+                self.get_logger().info(f"{self._names[c]} is fresh again at step {step}")
 
     def _serve(self, step: int, slot: int) -> None:
         if step <= self.last_step:
@@ -407,7 +456,8 @@ class AgentNode(Node):
             "scenario_hash": self.scenario_hash, "digest": self.digest,
             "controls_published": self.controls_published, "last_step": self.last_step,
             "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
-            "schedules_refused": self.schedules_refused, "events": self.events,
+            "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,
+            "events": self.events,
         }
 
     def write_report(self) -> None:
@@ -439,8 +489,8 @@ def default_node_name(argv: list[str]) -> str:
     return "agent_node"
 
 
-def run_agents(nodes: list[AgentNode], stopper: spin.Stopper, kind: str) -> None:
-    """Spin the agents with one executor until a signal; write their reports."""
+def run_agents(nodes: list, stopper: spin.Stopper, kind: str) -> None:
+    """Spin the agents (and a hub) with one executor until a signal; write their reports."""
     executor = spin.make_executor(kind)
     try:
         for node in nodes:
@@ -448,7 +498,8 @@ def run_agents(nodes: list[AgentNode], stopper: spin.Stopper, kind: str) -> None
         spin.spin_until(executor, stopper)
     finally:
         for node in nodes:
-            node.write_report()
+            if isinstance(node, AgentNode):
+                node.write_report()
         spin.shutdown(executor, nodes)
 
 

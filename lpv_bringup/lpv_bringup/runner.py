@@ -86,7 +86,15 @@ class Proc:
     log: Path
     peak_rss_mb: float = 0.0
     cpu_seconds: float = 0.0
+    cpu_before: float = 0.0  # CPU of earlier incarnations (before restarts)
+    restarts: int = 0
+    handled: bool = False  # an exit already dealt with (continue policy)
     extra: dict = field(default_factory=dict)
+
+    @property
+    def cpu_total(self) -> float:
+        """CPU seconds of every incarnation of this process."""
+        return self.cpu_before + self.cpu_seconds
 
     def sample(self) -> None:
         """Peak RSS (VmHWM) and CPU time from /proc while the process lives."""
@@ -173,13 +181,28 @@ class _Network:
               cmd: list | None = None) -> Proc:
         cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
         log = self.out / "logs" / f"{name}.log"
-        fh = open(log, "w")  # noqa: SIM115 - closed with the process below
-        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-        fh.close()
-        pr = Proc(name, kind, cmd, p, log)
+        pr = Proc(name, kind, cmd, self._popen(cmd, log, "w"), log)
         self.procs.append(pr)
         return pr
+
+    def _popen(self, cmd: list, log: Path, mode: str) -> subprocess.Popen:
+        fh = open(log, mode)  # noqa: SIM115 - closed right after the process has it
+        if mode == "a":
+            fh.write(f"\n--- restarted by lpv run at {time.strftime('%H:%M:%S')} ---\n")
+            fh.flush()
+        try:
+            return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+                                    stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            fh.close()
+
+    def restart(self, p: Proc) -> None:
+        """Start a process that exited again, with the same command (its log appended)."""
+        p.sample()
+        p.cpu_before += p.cpu_seconds
+        p.cpu_seconds = 0.0
+        p.popen = self._popen(p.cmd, p.log, "a")
+        p.restarts += 1
 
     def sample(self) -> None:
         for p in self.procs:
@@ -272,7 +295,7 @@ def _reference(sc, sched, mode: str, h: float, T: float, delay: float = 0.0) -> 
 def _cpu_per_step(procs: list[Proc], steps: int) -> dict:
     kinds: dict[str, list[float]] = {}
     for p in procs:
-        kinds.setdefault(p.kind, []).append(p.cpu_seconds)
+        kinds.setdefault(p.kind, []).append(p.cpu_total)
     steps = max(1, steps or 0)
     return {k: {"processes": len(v), "cpu_seconds": round(sum(v), 3),
                 "cpu_seconds_per_step": sum(v) / steps,
@@ -281,24 +304,35 @@ def _cpu_per_step(procs: list[Proc], steps: int) -> dict:
 
 
 def _judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]:
-    """The run's status and reason (see the module notes)."""
+    """The run's status and reason (see the module notes).
+
+    The plant's verdict comes first (diverged, timeout, interrupted); a run that reached
+    its horizon is ``degraded`` for every reason found (the plant's late controls, a
+    process that exited, a lossy bag, an integrity event), all named in ``reason``.
+    """
     status, reason = res.get("status") or "failed", res.get("reason")
     if status == "done" and plant_rc not in (0, None):
         return "failed", f"plant_sim exited with code {plant_rc}"
     J = run.get("J_live")
-    if status == "done" and (J is None or not math.isfinite(J)):
+    if status in ("done", "degraded") and (J is None or not math.isfinite(J)):
         return "diverged", "J_live is not finite"
-    if status != "done":
+    if status not in ("done", "degraded"):
         return status, reason
+    why = [reason] if status == "degraded" and reason else []
+    if run.get("process_events"):
+        ev = run["process_events"][0]
+        why.insert(0, f"{len(run['process_events'])} process exits, first: {ev['name']} "
+                      f"exited with code {ev['code']} at {ev['wall_seconds']:.1f} s "
+                      f"({ev['action']}); gaps per agent in run.json")
     if run.get("bag") is not None and run.get("bag_complete") is False:
         missing = run.get("bag_missing") or {}
         lost = sum(missing.values()) if missing else "?"
-        return "degraded", f"the bag lost {lost} messages ({', '.join(list(missing)[:4])})"
+        why.append(f"the bag lost {lost} messages ({', '.join(list(missing)[:4])})")
     if run.get("integrity_events"):
         ev = run["integrity_events"][0]
-        return "degraded", (f"{len(run['integrity_events'])} integrity events, first: "
-                            f"{ev['node']}: {ev['kind']} on {ev['topic']}")
-    return "done", None
+        why.append(f"{len(run['integrity_events'])} integrity events, first: "
+                   f"{ev['node']}: {ev['kind']} on {ev['topic']}")
+    return ("degraded", "; ".join(why)) if why else ("done", None)
 
 
 def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
@@ -307,7 +341,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 1,
-                executor: str = "events", key_file: str | None = None) -> dict:
+                executor: str = "events", key_file: str | None = None,
+                on_agent_exit: str = "restart") -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -350,7 +385,10 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     env["PYTHONUNBUFFERED"] = "1"
     result_file = out / "plant_result.json"
     result_file.unlink(missing_ok=True)
+    if on_agent_exit not in ON_EXIT:
+        raise RunError(f"--on-agent-exit {on_agent_exit!r} is not one of {', '.join(ON_EXIT)}")
     net = _Network(out, env, exes)
+    process_events: list[dict] = []
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
                  "key_file": str(Path(key_file).resolve()) if key_file else ""}
 
@@ -359,6 +397,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         f"{steps} steps, executor {executor}, schedule digest {digest[:12]})")
     t0 = time.perf_counter()
     rec = plant = None
+    failure: tuple[str, str] | None = None
     try:
         if record:  # first, so it is subscribed before anything is published
             rec = net.start(RECORDER_NODE, "recorder", "lpv_bringup", {
@@ -394,8 +433,14 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             # the recorder must be subscribed (by name) before step 0: nothing is lost
             "expected_readers": [RECORDER_NODE] if rec is not None else []})
         _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
-            T * 50 if timing == "lockstep" else 3 * T)), out, say if timing == "realtime"
-            else None)
+            T * 50 if timing == "lockstep" else 3 * T)), out, say,
+            say if timing == "realtime" else None, on_agent_exit, process_events)
+    except RunError as exc:
+        failure = ("failed", str(exc))
+        raise
+    except KeyboardInterrupt:
+        failure = ("interrupted", "interrupted (Ctrl-C)")
+        raise
     finally:
         net.sample()
         _stop_all([p for p in net.procs if p is not rec])
@@ -403,13 +448,16 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             _stop_all([rec], grace=15.0)
             if not (bag_dir / "metadata.yaml").is_file():
                 say(f"[run] the bag was not finalized: `lpv analyze --repair {bag_dir}`")
+        if failure is not None:  # run.json in every case, saying what happened
+            _write_failed(out, sc, sched, failure, net, process_events, result_file,
+                          time.perf_counter() - t0)
     wall = time.perf_counter() - t0
     if not result_file.is_file():
         raise RunError(f"plant_sim wrote no result (exit code {plant.popen.returncode}); "
                        f"see {out / 'logs' / 'plant_sim.log'}")
     res = json.loads(result_file.read_text())
     run = _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
-                   counts_file, reports_dir, rec, say)
+                   counts_file, reports_dir, rec, say, process_events)
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
         say("[run] analysing the bag: J from the recording and the paper's figures")
         try:
@@ -428,19 +476,69 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     return run
 
 
-def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say) -> None:
-    """Wait for the plant to exit; fail fast if another node dies or time runs out."""
-    progress = _Progress(plant.log, say) if say is not None else None
+#: What `lpv run` does when a follower process (or the gain server) exits mid-run.
+ON_EXIT = ("restart", "continue", "abort")
+#: Restarts of one process at most; after that it is left down (continue).
+MAX_RESTARTS = 5
+
+
+def _write_failed(out: Path, sc, sched, failure: tuple[str, str], net: _Network,
+                  process_events: list, result_file: Path, wall: float) -> None:
+    """run.json of a run that did not get to its end (status failed or interrupted)."""
+    from lpv_core.report import write_json
+
+    res = {}
+    if result_file.is_file():
+        try:
+            res = json.loads(result_file.read_text())
+        except (OSError, ValueError):
+            res = {}
+    write_json(out / "run.json", {
+        "scenario": sc.name, "scenario_hash": sched.scenario_hash,
+        "status": failure[0], "reason": failure[1], "steps": res.get("steps"),
+        "J_live": res.get("J"), "plant_status": res.get("status"),
+        "late_controls": res.get("late_controls"), "gaps": res.get("gaps", {}),
+        "process_events": process_events,
+        "restarts": {p.name: p.restarts for p in net.procs if p.restarts},
+        "processes": {p.name: {"returncode": p.popen.returncode, "restarts": p.restarts}
+                      for p in net.procs},
+        "wall_seconds": wall, "logs": str(out / "logs")})
+
+
+def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say,
+               progress_say, on_exit: str, events: list) -> None:
+    """Wait for the plant to exit; deal with other processes that exit meanwhile.
+
+    An agent (or agent group) or the gain server that exits is restarted (``restart``,
+    the default: it rejoins from the latched schedule), left down (``continue``: the
+    realtime plant holds its last u and records the gap), or ends the run (``abort``).
+    The recorder exiting always ends the run (the bag would be incomplete).
+    """
+    progress = _Progress(plant.log, progress_say) if progress_say is not None else None
     last = 0.0
     while plant.popen.poll() is None:
         now = time.perf_counter()
         if now - t0 > limit:
             raise RunError(f"the run did not finish within {limit:.0f} s "
                            f"(see {out / 'logs'})")
-        dead = [p for p in net.procs if p is not plant and p.popen.poll() is not None]
-        if dead:
-            raise RunError(f"{dead[0].name} exited early with code "
-                           f"{dead[0].popen.returncode} (see {dead[0].log})")
+        for p in net.procs:
+            if p is plant or p.handled or p.popen.poll() is None:
+                continue
+            code = p.popen.returncode
+            ev = {"name": p.name, "kind": p.kind, "code": code,
+                  "wall_seconds": round(now - t0, 3)}
+            if on_exit == "abort" or p.kind not in ("agent", "gain_server"):
+                raise RunError(f"{p.name} exited early with code {code} (see {p.log})")
+            if on_exit == "restart" and p.restarts < MAX_RESTARTS:
+                say(f"[run] {p.name} exited with code {code}: restarting it "
+                    f"({p.restarts + 1}/{MAX_RESTARTS})")
+                net.restart(p)
+                ev["action"] = "restarted"
+            else:
+                say(f"[run] {p.name} exited with code {code}: the run goes on without it")
+                p.handled = True
+                ev["action"] = "left down"
+            events.append(ev)
         if now - last > 0.5:
             net.sample()
             last = now
@@ -450,7 +548,7 @@ def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, s
 
 
 def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
-             counts_file, reports_dir, rec, say) -> dict:
+             counts_file, reports_dir, rec, say, process_events) -> dict:
     """The run.json mapping (status judged afterwards)."""
     say("[run] computing the sampled reference at the same period")
     J_ref = _reference(sc, sched, mode, h, T)
@@ -496,7 +594,8 @@ def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, 
         "domain_id": int(env["ROS_DOMAIN_ID"]),
         "executor": executor,
         "processes": {p.name: {"peak_rss_mb": round(p.peak_rss_mb, 1),
-                               "cpu_seconds": round(p.cpu_seconds, 2),
+                               "cpu_seconds": round(p.cpu_total, 2),
+                               "restarts": p.restarts,
                                "returncode": p.popen.returncode} for p in net.procs},
         "cpu_seconds_per_step": _cpu_per_step(net.procs, res.get("steps")),
         "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
@@ -504,6 +603,9 @@ def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, 
             r.get("conflicts", 0) for r in reports.values()),
         "schedules_refused": sum(r.get("schedules_refused", 0) for r in reports.values()),
         "integrity_events": events,
+        "process_events": process_events,
+        "restarts": {p.name: p.restarts for p in net.procs if p.restarts},
+        "gaps": res.get("gaps", {}), "u_age_steps_max": res.get("u_age_steps_max", {}),
         "logs": str(out / "logs"),
         "bag": str(bag_dir) if rec is not None else None,
     }
@@ -552,6 +654,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
                         "missing)")
+    p.add_argument("--on-agent-exit", choices=ON_EXIT, default="restart", dest="on_agent_exit",
+                   help="when a follower process or the gain server exits mid-run: restart "
+                        "it (default; it rejoins from the latched schedule), continue "
+                        "without it (realtime: the plant holds its last u), or abort")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -592,7 +698,8 @@ def run_from_args(args) -> int:
                       record=not getattr(args, "no_record", False),
                       agents_per_process=args.agents_per_process,
                       executor=getattr(args, "executor", "events"),
-                      key_file=getattr(args, "key_file", None))
+                      key_file=getattr(args, "key_file", None),
+                      on_agent_exit=getattr(args, "on_agent_exit", "restart"))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

@@ -616,9 +616,16 @@ def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
     }
 
 
+def _choice(value: Any, key: str, options: tuple[str, ...], v: _V) -> str:
+    if value not in options:
+        raise v.fail(key, f"expected one of {', '.join(repr(o) for o in options)}")
+    return value
+
+
 def _simulation(obj: Any, v: _V) -> dict:
     v.mapping(obj, "simulation", {"horizon", "period", "headway", "max_tracking_error",
-                                  "max_control", "max_late_fraction"}, set())
+                                  "max_control", "max_late_fraction", "on_missing_control",
+                                  "gap_steps"}, set())
     late = v.number(obj.get("max_late_fraction", 0.001), "simulation.max_late_fraction",
                     nonneg=True)
     if late > 1:
@@ -634,6 +641,11 @@ def _simulation(obj: Any, v: _V) -> dict:
                                 positive=True),
         # realtime: more late controls than this fraction make the run 'degraded'
         "max_late_fraction": late,
+        # realtime: what the plant applies for a follower with no fresh u (a dead agent)
+        "on_missing_control": _choice(obj.get("on_missing_control", "hold"),
+                                      "simulation.on_missing_control", ("hold", "zero"), v),
+        # realtime: steps without a fresh u after which a follower is in a gap (logged)
+        "gap_steps": v.integer(obj.get("gap_steps", 10), "simulation.gap_steps", lo=1),
     }
 
 

@@ -13,6 +13,7 @@ acknowledgements or a context being shut down, so no log ends in a traceback.
 
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 from collections.abc import Callable, Iterable
@@ -81,7 +82,14 @@ def init(args: list[str] | None = None) -> Stopper:
 def spin_until(executor: Executor, stopper: Stopper,
                done: Callable[[], bool] = lambda: False,
                timeout: float = SPIN_TIMEOUT) -> None:
-    """Spin until a signal, ``done()``, or the context is shut down."""
+    """Spin until a signal, ``done()``, or the context is shut down.
+
+    Everything allocated while setting up (modules, nodes, tables) is moved out of the
+    garbage collector's generations first (``gc.freeze``), so a collection in the hot path
+    only scans what the loop itself allocates.
+    """
+    gc.collect()
+    gc.freeze()
     context = executor.context
     while not stopper.stopped and not done() and context.ok():
         executor.spin_once(timeout_sec=timeout)

@@ -16,6 +16,7 @@ __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "RECORD_QOS", "CLOCK_QOS",
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
+    "hub_node_name", "readers_by_agent",
 ]
 
 
@@ -66,6 +67,22 @@ def control_topic(i: int) -> str:
 def agent_node_name(i: int) -> str:
     """``agent_<i>``: the node name of follower i."""
     return f"agent_{int(i)}"
+
+
+_HUB_NODE = re.compile(r"agents_(?P<lo>\d+)_(?P<hi>\d+)")
+
+
+def hub_node_name(lo: int, hi: int) -> str:
+    """``agents_<lo>_<hi>``: the node that reads the inputs of followers lo..hi at once."""
+    return f"agents_{int(lo)}_{int(hi)}"
+
+
+def readers_by_agent(node_name: str) -> list[str]:
+    """The agent node names a reader stands for: itself, or agent_lo..agent_hi for a hub."""
+    m = _HUB_NODE.fullmatch(node_name)
+    if m is None:
+        return [node_name]
+    return [agent_node_name(i) for i in range(int(m["lo"]), int(m["hi"]) + 1)]
 
 
 def parse_topic(name: str) -> tuple[str, int | None, str] | None:

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import sys
@@ -32,6 +33,7 @@ from lpv_ros.topics import (
     RHO,
     agent_node_name,
     control_topic,
+    readers_by_agent,
     state_topic,
 )
 
@@ -202,6 +204,8 @@ class PlantSim(Node):
         self.max_error = float(sim["max_tracking_error"])
         self.max_control = float(sim["max_control"])
         self.max_late_fraction = float(sim["max_late_fraction"])
+        self.on_missing = sim["on_missing_control"]
+        self.gap_steps = int(sim["gap_steps"])
         self.delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
                       else DeltaSchedule(sc))
         self.plant = CoupledPlant(sc, self.delta)
@@ -224,6 +228,11 @@ class PlantSim(Node):
         self._got = np.zeros(N + 1, dtype=bool)
         self._n_got = 0
         self._latest_step = np.full(N + 1, -1, dtype=np.int64)
+        #: realtime: age (steps) of the u applied to each follower at each step
+        self.u_age = np.zeros((steps, N), dtype=np.int32)
+        self._in_gap = np.zeros(N + 1, dtype=bool)
+        #: realtime: per follower, the gaps [first step, last step] without a fresh u
+        self.gaps: dict[int, list[list[int]]] = {}
         self.arrived = np.zeros((steps, N), dtype=bool)
         self.latency_ms = np.full((steps, N), np.nan)
         self.missed = np.zeros((steps, N), dtype=bool)
@@ -267,8 +276,9 @@ class PlantSim(Node):
     # ------------------------------------------------------------------ waiting
     def _readers(self, pub) -> set[str]:
         ns = self.get_namespace()
-        return {i.node_name for i in self.get_subscriptions_info_by_topic(pub.topic_name)
-                if i.node_namespace == ns}
+        # a hub node (agents_<lo>_<hi>) reads on behalf of the agents of its process
+        return {name for i in self.get_subscriptions_info_by_topic(pub.topic_name)
+                if i.node_namespace == ns for name in readers_by_agent(i.node_name)}
 
     def network_gaps(self) -> list[str]:
         """List what the network still lacks before step 0 (empty when ready)."""
@@ -437,10 +447,42 @@ class PlantSim(Node):
         self.missed[k] = ~self.arrived[k]
         if time.monotonic() > self.deadline() + self.h:
             self.overruns += 1
+        self._account_ages(k)
         self._advance()
         if self.running and time.monotonic() >= self._next_progress:
             self._next_progress += PROGRESS_SECONDS
             self.get_logger().info(self._progress_line())
+
+    def _account_ages(self, k: int) -> None:
+        """Realtime: how old each follower's u is at step k; open and close its gaps.
+
+        A follower without a fresh u for ``simulation.gap_steps`` steps (a dead process, a
+        cut link) is logged once when the gap opens and once when it rejoins; meanwhile
+        its last u is held (``simulation.on_missing_control: hold``, the default) or set to
+        zero (``zero``).
+        """
+        latest = self._latest_step[1:]
+        age = np.where(latest >= 0, k - latest, k + 1)
+        self.u_age[k] = age
+        stale = age >= self.gap_steps
+        for i in np.nonzero(stale != self._in_gap[1:])[0] + 1:
+            i = int(i)
+            if stale[i - 1]:
+                first = k - self.gap_steps + 1
+                self.gaps.setdefault(i, []).append([max(first, 0), k])
+                what = "holding its last u" if self.on_missing == "hold" else "applying u = 0"
+                self.get_logger().warning(f"agent_{i}: no fresh control for "
+                                          f"{self.gap_steps} steps (since step "
+                                          f"{max(first, 0)}): {what}")
+            else:
+                gap = self.gaps[i][-1]
+                self.get_logger().info(f"agent_{i} rejoined at step {k} after "
+                                       f"{k - gap[0]} steps")
+            self._in_gap[i] = stale[i - 1]
+        for i in np.nonzero(self._in_gap)[0]:
+            self.gaps[int(i)][-1][1] = k
+            if self.on_missing == "zero":
+                self.U[i] = 0.0
 
     def _progress_line(self) -> str:
         k = max(self.k, 1)
@@ -536,7 +578,7 @@ class PlantSim(Node):
                 self.get_logger().error(f"could not write result_file {self.result_file}: "
                                         f"{exc}")
         self.get_logger().info(line)
-        if self.exit_on_done and status != "interrupted":
+        if self.exit_on_done and status in ("done", "degraded"):
             # the last step's messages must reach every reader (agents, a recorder) before
             # the process goes: reliable writers report when all readers acknowledged
             for pub in [*self._state_pubs, self._rho_pub]:
@@ -580,6 +622,11 @@ class PlantSim(Node):
             "missed_per_agent": {str(i + 1): int(c) for i, c in enumerate(per_agent)},
             "missed_by_step": missed_by_step,
             "overruns": self.overruns,
+            "gaps": {str(i): g for i, g in sorted(self.gaps.items())},
+            "u_age_steps_max": {str(i + 1): int(a) for i, a in
+                                enumerate(self.u_age[:steps_done].max(axis=0))}
+            if steps_done and self.timing == "realtime" else {},
+            "on_missing_control": self.on_missing,
             "controls_received": int(lat.size),
             "controls_rejected": self.rejected,
             "conflicts": self.conflicts,
@@ -598,6 +645,8 @@ class PlantSim(Node):
 
 def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:
     """Drive the plant: realtime ticks on absolute deadlines, events in between."""
+    gc.collect()
+    gc.freeze()  # as lpv_ros.spin.spin_until: set-up objects leave the collector's view
     ctx = executor.context
     while ctx.ok() and not stopper.stopped and not (node.exit_on_done and node.done):
         now = time.monotonic()

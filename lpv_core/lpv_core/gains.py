@@ -12,19 +12,21 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from .errors import LPVError
 from .integrity import seal_schedule, verify_schedule_file
+from .limits import DEFAULT_LIMITS, Limits
 from .report import clean
 from .schedule import table_eval
 
 __all__ = ["GainTable", "AgentSchedule", "Schedule", "schedule_dict", "load_schedule"]
 
 SCHEMA_VERSION = 1
+_UNBOUNDED = Limits(**{f.name: 1 << 62 for f in fields(Limits)})
 
 
 @dataclass
@@ -113,63 +115,193 @@ def schedule_dict(design, key: bytes | None = None) -> dict:
     }), key)
 
 
-def _parse(raw: dict, source: str) -> Schedule:
-    try:
-        n, p = int(raw["n"]), int(raw["p"])
-        agents = {}
-        for a in raw["agents"]:
-            tables = {}
-            for mode in ("interpolated", "switching"):
-                grid = np.asarray(a[mode]["rho_grid"], dtype=float)
-                vals = np.asarray(a[mode]["gains"], dtype=float)
-                if vals.size != grid.size * p * n or grid.size < 2 or np.any(np.diff(grid) < 0):
-                    raise LPVError(f"{source}: agent {a['id']}: {mode} table has "
-                                   f"{vals.size} gains for {grid.size} grid points "
-                                   f"(p*n = {p * n})")
-                tables[mode] = GainTable(grid, vals.reshape(grid.size, p * n), p, n)
-            agents[int(a["id"])] = AgentSchedule(int(a["id"]), [int(j) for j in a["neighbors"]],
-                                                 bool(a["pinned"]), float(a["vartheta"]), tables)
+class _Check:
+    """Type and size checks of a parsed schedule mapping, each failure one LPVError line."""
 
-        def f(v):
-            return float("nan") if v is None else float(v)
+    def __init__(self, source: str, limits: Limits) -> None:
+        self.source = source
+        self.limits = limits
 
-        return Schedule(
-            scenario=str(raw["scenario"]), scenario_hash=str(raw["scenario_hash"]), n=n, p=p,
-            N=int(raw["N"]), gamma=(float(raw["gamma"][0]), float(raw["gamma"][1])),
-            design_points=[float(r) for r in raw["design_points"]],
-            corner_points=[float(r) for r in raw["corner_points"]],
-            rho_dot_max=f(raw.get("rho_dot_max")),
-            performance_bound=f(raw.get("performance_bound")),
-            table_rel_error=f(raw.get("table_rel_error")), agents=agents, raw=raw)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise LPVError(f"{source}: not a valid schedule file "
-                       f"({type(exc).__name__}: {exc})") from None
+    def fail(self, where: str, what: str) -> LPVError:
+        return LPVError(f"{self.source}: not a valid schedule file ({where}: {what})")
+
+    def get(self, obj: dict, key: str, where: str):
+        if not isinstance(obj, dict):
+            raise self.fail(where, f"expected an object, got {_kind(obj)}")
+        if key not in obj:
+            raise self.fail(f"{where}.{key}" if where else key, "missing")
+        return obj[key]
+
+    def integer(self, v, where: str, lo: int, hi: int, limit: str = "") -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(where, f"expected an integer, got {_kind(v)}")
+        if v < lo:
+            raise self.fail(where, f"must be >= {lo}, got {v}")
+        if v > hi:
+            hint = (f" exceeds the limit {limit} = {hi} (allow more with the limit "
+                    f"{limit}=N)") if limit else f" must be <= {hi}"
+            raise self.fail(where, f"{v if v < 10 ** 30 else 'a huge integer'}{hint}")
+        return v
+
+    def number(self, v, where: str, optional: bool = False) -> float:
+        if v is None and optional:
+            return float("nan")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(where, f"expected a number, got {_kind(v)}")
+        try:
+            return float(v)
+        except OverflowError:
+            raise self.fail(where, "a number too large for float64") from None
+
+    def text(self, v, where: str) -> str:
+        if not isinstance(v, str):
+            raise self.fail(where, f"expected a string, got {_kind(v)}")
+        return v
+
+    def floats(self, v, where: str) -> np.ndarray:
+        if not isinstance(v, list):
+            raise self.fail(where, f"expected a list of numbers, got {_kind(v)}")
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise self.fail(where, f"expected a list of numbers, got an entry that is "
+                                       f"{_kind(x)}")
+        try:
+            return np.array(v, dtype=float)
+        except OverflowError:
+            raise self.fail(where, "a number too large for float64") from None
+
+    def ints(self, v, where: str, lo: int, hi: int) -> list[int]:
+        if not isinstance(v, list):
+            raise self.fail(where, f"expected a list of integers, got {_kind(v)}")
+        return [self.integer(x, where, lo, hi) for x in v]
 
 
-def load_schedule(path: str | Path, key: bytes | None = None, verify: bool = True) -> Schedule:
+def _kind(v) -> str:
+    if v is None:
+        return "null"
+    return {"dict": "an object", "list": "a list", "str": "a string", "bool": "a boolean",
+            "int": "an integer", "float": "a number"}.get(type(v).__name__,
+                                                          type(v).__name__)
+
+
+def _parse(raw: dict, source: str, limits: Limits | None = None) -> Schedule:
+    """Check every field's type and size, then build the :class:`Schedule`."""
+    lim = limits or DEFAULT_LIMITS
+    c = _Check(source, lim)
+    if not isinstance(raw, dict):
+        raise c.fail("schedule", f"expected an object, got {_kind(raw)}")
+    n = c.integer(c.get(raw, "n", ""), "n", 1, lim.max_dim, "max_dim")
+    p = c.integer(c.get(raw, "p", ""), "p", 1, lim.max_dim, "max_dim")
+    N = c.integer(c.get(raw, "N", ""), "N", 1, lim.max_followers, "max_followers")
+    gamma = c.floats(c.get(raw, "gamma", ""), "gamma")
+    if gamma.size != 2:
+        raise c.fail("gamma", f"expected [rho_min, rho_max], got {gamma.size} numbers")
+    agents_raw = c.get(raw, "agents", "")
+    if not isinstance(agents_raw, list):
+        raise c.fail("agents", f"expected a list, got {_kind(agents_raw)}")
+    if len(agents_raw) > N:
+        raise c.fail("agents", f"{len(agents_raw)} agents for N = {N} followers")
+    agents = {}
+    for k, a in enumerate(agents_raw):
+        where = f"agents[{k}]"
+        ident = c.integer(c.get(a, "id", where), f"{where}.id", 1, N)
+        if ident in agents:
+            raise c.fail(f"{where}.id", f"agent {ident} appears twice")
+        neighbors = c.ints(c.get(a, "neighbors", where), f"{where}.neighbors", 1, N)
+        pinned = c.get(a, "pinned", where)
+        if not isinstance(pinned, bool):
+            raise c.fail(f"{where}.pinned", f"expected true or false, got {_kind(pinned)}")
+        vartheta = c.number(c.get(a, "vartheta", where), f"{where}.vartheta")
+        tables = {}
+        for mode in ("interpolated", "switching"):
+            t = c.get(a, mode, where)
+            grid = c.floats(c.get(t, "rho_grid", f"{where}.{mode}"), f"{where}.{mode}.rho_grid")
+            vals = c.floats(c.get(t, "gains", f"{where}.{mode}"), f"{where}.{mode}.gains")
+            if vals.size != grid.size * p * n or grid.size < 2 or np.any(np.diff(grid) < 0):
+                raise LPVError(f"{source}: agent {ident}: {mode} table has "
+                               f"{vals.size} gains for {grid.size} grid points "
+                               f"(p*n = {p * n})")
+            tables[mode] = GainTable(grid, vals.reshape(grid.size, p * n), p, n)
+        agents[ident] = AgentSchedule(ident, neighbors, pinned, vartheta, tables)
+    return Schedule(
+        scenario=c.text(c.get(raw, "scenario", ""), "scenario"),
+        scenario_hash=c.text(c.get(raw, "scenario_hash", ""), "scenario_hash"), n=n, p=p,
+        N=N, gamma=(float(gamma[0]), float(gamma[1])),
+        design_points=c.floats(c.get(raw, "design_points", ""), "design_points").tolist(),
+        corner_points=c.floats(c.get(raw, "corner_points", ""), "corner_points").tolist(),
+        rho_dot_max=c.number(raw.get("rho_dot_max"), "rho_dot_max", optional=True),
+        performance_bound=c.number(raw.get("performance_bound"), "performance_bound",
+                                   optional=True),
+        table_rel_error=c.number(raw.get("table_rel_error"), "table_rel_error", optional=True),
+        agents=agents, raw=raw)
+
+
+def load_schedule(path: str | Path, key: bytes | None = None, verify: bool = True,
+                  limits: Limits | None = None) -> Schedule:
     """Read and validate ``schedule.json`` written by ``lpv synth``.
 
     With ``verify`` (the default) the file must match its own digests and, with ``key``,
-    carry valid signatures (:func:`lpv_core.integrity.verify_schedule_file`).
+    carry valid signatures (:func:`lpv_core.integrity.verify_schedule_file`).  The file's
+    size is checked against ``limits.max_schedule_bytes`` before it is read, N, n and p
+    against their limits before any table is built.
+
+    Raises
+    ------
+    LPVError
+        One line naming the file, for every malformed file: missing, unreadable, too
+        large, not UTF-8, not JSON, any field of the wrong type or size, tampered.
     """
+    lim = limits or DEFAULT_LIMITS
     path = Path(path)
     if not path.is_file():
         raise LPVError(f"{path}: schedule file not found (run `lpv synth SCENARIO --out DIR`)")
+    cap = lim.max_schedule_bytes
     try:
-        raw = json.loads(path.read_text())
+        size = path.stat().st_size
+        if size <= cap:
+            with path.open("rb") as fh:
+                data = fh.read(cap + 1)
+            size = len(data) if len(data) > cap else size
+    except OSError as exc:
+        raise LPVError(f"{path}: cannot read the schedule file "
+                       f"({exc.strerror or type(exc).__name__})") from None
+    if size > cap:
+        raise LPVError(f"{path}: schedule file of {size} bytes exceeds the limit "
+                       f"max_schedule_bytes = {cap} (allow more with the limit "
+                       "max_schedule_bytes=N)")
+    try:
+        raw = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise LPVError(f"{path}: not a schedule file (not UTF-8 text: byte "
+                       f"0x{data[exc.start]:02x} at offset {exc.start})") from None
     except json.JSONDecodeError as exc:
         raise LPVError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
-    except UnicodeDecodeError:
-        raise LPVError(f"{path}: not a schedule file (not UTF-8 text)") from None
+    except RecursionError:
+        raise LPVError(f"{path}: malformed JSON: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise LPVError(f"{path}: malformed JSON: {' '.join(str(exc).split())[:200]}") from None
     if not isinstance(raw, dict):
         raise LPVError(f"{path}: not a schedule file (JSON {type(raw).__name__}, "
                        "expected an object)")
-    sched = _parse(raw, str(path))
-    if verify:
-        verify_schedule_file(raw, str(path), key)
+    try:
+        sched = _parse(raw, str(path), lim)
+        if verify:
+            verify_schedule_file(raw, str(path), key)
+    except LPVError:
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError,
+            RecursionError) as exc:
+        # a structure the checks above did not foresee: still one line naming the file
+        raise LPVError(f"{path}: not a valid schedule file ({type(exc).__name__}: "
+                       f"{' '.join(str(exc).split())[:200]})") from None
     return sched
 
 
-def schedule_from_dict(raw: dict, source: str = "<schedule>") -> Schedule:
-    """Parse an in-memory schedule mapping (as written by :func:`schedule_dict`)."""
-    return _parse(raw, source)
+def schedule_from_dict(raw: dict, source: str = "<schedule>",
+                       limits: Limits | None = None) -> Schedule:
+    """Parse an in-memory schedule mapping (as written by :func:`schedule_dict`).
+
+    Types are checked as for a file; sizes only against ``limits`` if given (the data is
+    in memory already: the limits of :func:`load_schedule` apply to files).
+    """
+    return _parse(raw, source, limits or _UNBOUNDED)

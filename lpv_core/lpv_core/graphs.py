@@ -73,34 +73,47 @@ def check_assumption1(N: int, comm_edges: list[tuple[int, int]], pinned: list[in
 
     Equivalently (for a directed graph) every follower is reachable from some pinned node
     along communication edges, *and* one pinned node reaches them all.  The paper states
-    a single root; we check exactly that.
+    a single root; we check exactly that, in O(N + edges): searches from the pinned nodes
+    in turn, sharing one visited set, leave as the only candidate the last pinned node that
+    started a search (a pinned root reaching all would have left nothing for a later one),
+    and one more search from it decides.
 
     Raises
     ------
     GraphError
-        Naming a node that no candidate root reaches.
+        Naming the candidate root and the smallest follower it does not reach.
     """
     succ: dict[int, list[int]] = {i: [] for i in range(1, N + 1)}
     for j, i in comm_edges:
         succ[j].append(i)
-    best_root, best_reach = None, set()
+
+    def reach(roots, seen):
+        for r in roots:
+            if r in seen:
+                continue
+            seen.add(r)
+            stack = [r]
+            while stack:
+                u = stack.pop()
+                for w in succ[u]:
+                    if w not in seen:
+                        seen.add(w)
+                        stack.append(w)
+        return seen
+
+    candidate = None
+    seen: set[int] = set()
     for r in pinned:
-        seen = {r}
-        stack = [r]
-        while stack:
-            u = stack.pop()
-            for w in succ[u]:
-                if w not in seen:
-                    seen.add(w)
-                    stack.append(w)
-        if len(seen) == N:
-            return
-        if len(seen) > len(best_reach):
-            best_root, best_reach = r, seen
-    missing = min(set(range(1, N + 1)) - best_reach)
+        if r not in seen:
+            candidate = r
+            reach([r], seen)
+    reached = reach([candidate], set())
+    if len(reached) == N:
+        return
+    missing = min(set(range(1, N + 1)) - reached)
     raise GraphError(
         f"Assumption 1 violated: no pinned node is the root of a spanning tree of the "
-        f"communication graph (best root {best_root} does not reach follower {missing})")
+        f"communication graph (pinned node {candidate} does not reach follower {missing})")
 
 
 def topology_constants(L: np.ndarray) -> tuple[np.ndarray, float, float, float]:
@@ -173,7 +186,10 @@ def analyse_graphs(sc: Scenario) -> GraphData:
             out_phi[j].append(i)
     for lst in S_phi + out_phi:
         lst.sort()
-    check_assumption1(N, sc.comm_edges, sc.pinned)
+    try:
+        check_assumption1(N, sc.comm_edges, sc.pinned)
+    except GraphError as exc:  # named like every other scenario error: FILE: KEY: ...
+        raise GraphError(f"{sc.source}: communication: {exc}") from None
     A0c = np.zeros((N, N))
     S_c: list[list[int]] = [[] for _ in range(N + 1)]
     for j, i in sc.comm_edges:
@@ -184,7 +200,10 @@ def analyse_graphs(sc: Scenario) -> GraphData:
     L0c = np.diag(A0c.sum(axis=1)) - A0c
     g = np.zeros(N + 1)
     g[sc.pinned] = 1.0
-    vt, sigma, lambda_hat, zeta = topology_constants(L0c + np.diag(g[1:]))
+    try:
+        vt, sigma, lambda_hat, zeta = topology_constants(L0c + np.diag(g[1:]))
+    except GraphError as exc:
+        raise GraphError(f"{sc.source}: communication: {exc}") from None
     vartheta = np.concatenate([[0.0], vt])
     return GraphData(N=N, d=d, dbar=dbar, S_phi=S_phi, out_phi=out_phi, C=C, S_c=S_c, g=g,
                      L0c=L0c, vartheta=vartheta, sigma=sigma, lambda_hat=lambda_hat, zeta=zeta)

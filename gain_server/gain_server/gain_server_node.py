@@ -14,6 +14,7 @@ from rclpy.node import Node
 from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
 from lpv_core.integrity import load_key
+from lpv_core.limits import DEFAULT_LIMITS
 from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
@@ -86,6 +87,9 @@ class GainServer(Node):
         If set, the schedule's scenario hash must equal it.
     ``key_file`` (str, '')
         If set, the shared key (``lpv synth --key``): the schedule must be signed with it.
+    ``limits`` (str, '')
+        Input limits other than the defaults, ``NAME=VALUE`` comma-separated (e.g.
+        ``max_schedule_bytes=600000000,max_followers=5000``; :mod:`lpv_core.limits`).
 
     Parameters
     ----------
@@ -119,6 +123,9 @@ class GainServer(Node):
                                      "'events' (C++ EventsExecutor) or 'single'")
         self.key_file = declare(
             "key_file", "", "if set, the shared key: the schedule file must be signed with it")
+        self.limits_text = declare(
+            "limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
+            "(e.g. max_schedule_bytes=600000000)")
 
         #: The one-line reason nothing was published, or None.
         self.error: str | None = None
@@ -129,7 +136,10 @@ class GainServer(Node):
         try:
             fields = self._prepare()
         except (LPVError, OSError) as exc:
-            self.error = str(exc)
+            self.error = " ".join(str(exc).split())
+        except Exception as exc:  # noqa: BLE001 - a malformed input must stay one line
+            self.error = f"unexpected {type(exc).__name__}: {' '.join(str(exc).split())}"
+        if self.error is not None:
             self.get_logger().error(f"not publishing a gain schedule: {self.error}")
             return
         self._publish(fields)
@@ -142,15 +152,16 @@ class GainServer(Node):
             raise LPVError("set parameter schedule_file (a schedule.json) or scenario "
                            "(a scenario to synthesize)")
         log = self.get_logger()
+        limits = DEFAULT_LIMITS.with_overrides(self.limits_text)
         scenario_hash = None
         if self.scenario:
-            sc = load_scenario(self.scenario)
+            sc = load_scenario(self.scenario, limits=limits)
             scenario_hash = sc.content_hash()
         key = load_key(self.key_file) if self.key_file else None
         if self.schedule_file:
             # refuses a file whose content does not match its digests (or, with a key, its
             # signatures): an edited gain, a NaN, a changed neighbour or a missing agent
-            schedule = load_schedule(self.schedule_file, key=key)
+            schedule = load_schedule(self.schedule_file, key=key, limits=limits)
             log.info(f"loaded {self.schedule_file} (scenario '{schedule.scenario}')")
             if scenario_hash is not None and scenario_hash != schedule.scenario_hash:
                 raise LPVError(

@@ -44,9 +44,11 @@ def _progress(quiet: bool):
 
 def _design(args, say):
     from .design import synthesize
+    from .limits import DEFAULT_LIMITS
     from .scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario,
+                       limits=DEFAULT_LIMITS.with_overrides(getattr(args, "limit", None)))
     if getattr(args, "objective", None):
         sc.design["objective"] = args.objective
     if getattr(args, "corner_fraction", None) is not None:
@@ -259,6 +261,9 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
                         help="search the design points (up to --max-points) for the best bound")
         sp.add_argument("--max-points", type=int, dest="max_points",
                         help="budget of design.points: auto (default 8)")
+        sp.add_argument("--limit", action="append", metavar="NAME=VALUE",
+                        help="raise (or lower) an input limit, e.g. max_followers=5000 "
+                             "(repeatable; names and defaults: docs/scenario.md, Limits)")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
     s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",

@@ -95,3 +95,28 @@ def paper_scenario():
     from lpv_core.scenario import load_scenario
 
     return load_scenario("paper_example")
+
+
+def small_schedule_dict(N: int = 3, n: int = 2, p: int = 1) -> dict:
+    """A valid sealed schedule mapping with constant gains (no synthesis needed)."""
+    import copy
+
+    from lpv_core.integrity import seal_schedule
+
+    agents = []
+    for i in range(1, N + 1):
+        table = {"rho_grid": [-1.0, 0.0, 1.0], "gains": [0.5] * (3 * n * p)}
+        agents.append({"id": i, "neighbors": [i - 1] if i > 1 else [], "pinned": i == 1,
+                       "vartheta": float(i), "interpolated": dict(table),
+                       "switching": copy.deepcopy(table)})
+    return seal_schedule({
+        "schema": 1, "scenario": "small", "scenario_hash": "0" * 64, "n": n, "p": p, "N": N,
+        "gamma": [-1.0, 1.0], "design_points": [-1.0, 1.0], "corner_points": [-0.1, 0.1],
+        "switch_points": [0.0], "rho_dot_max": 1.0, "performance_bound": 10.0,
+        "table_rel_error": 0.0, "sigma": 0.5, "lambda_hat": 1.0, "agents": agents})
+
+
+@pytest.fixture
+def small_schedule():
+    """Factory of small valid sealed schedule mappings (:func:`small_schedule_dict`)."""
+    return small_schedule_dict

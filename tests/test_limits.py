@@ -13,7 +13,6 @@ from lpv_core import cli
 from lpv_core.errors import LPVError, ScenarioError
 from lpv_core.gains import load_schedule
 from lpv_core.graphs import analyse_graphs
-from lpv_core.integrity import seal_schedule
 from lpv_core.limits import DEFAULT_LIMITS, Limits, parse_limits
 from lpv_core.scenario import load_scenario, scenario_from_dict
 
@@ -36,21 +35,6 @@ def _refused(fn, *words, error=ScenarioError):
         assert w in msg, (w, msg)
     assert elapsed < FAST, (elapsed, msg)
     return ei.value
-
-
-def small_schedule(N: int = 3, n: int = 2, p: int = 1) -> dict:
-    """A valid sealed schedule mapping with constant gains (no synthesis needed)."""
-    agents = []
-    for i in range(1, N + 1):
-        table = {"rho_grid": [-1.0, 0.0, 1.0], "gains": [0.5] * (3 * n * p)}
-        agents.append({"id": i, "neighbors": [i - 1] if i > 1 else [], "pinned": i == 1,
-                       "vartheta": float(i), "interpolated": dict(table),
-                       "switching": copy.deepcopy(table)})
-    return seal_schedule({
-        "schema": 1, "scenario": "small", "scenario_hash": "0" * 64, "n": n, "p": p, "N": N,
-        "gamma": [-1.0, 1.0], "design_points": [-1.0, 1.0], "corner_points": [-0.1, 0.1],
-        "switch_points": [0.0], "rho_dot_max": 1.0, "performance_bound": 10.0,
-        "table_rel_error": 0.0, "sigma": 0.5, "lambda_hat": 1.0, "agents": agents})
 
 
 # ----------------------------------------------------------------------------- the limits
@@ -243,7 +227,7 @@ def test_assumption1_check_is_linear(make_dict):
 # ----------------------------------------------------------------------------- schedules
 
 
-def test_small_schedule_is_valid(tmp_path):
+def test_small_schedule_is_valid(tmp_path, small_schedule):
     f = tmp_path / "schedule.json"
     f.write_text(json.dumps(small_schedule()))
     assert load_schedule(f).N == 3
@@ -277,7 +261,8 @@ def _tamper(raw: dict, path: tuple, value) -> dict:
     (("digests",), [], ["does not match its file_digest"]),
     (("agents", 0, "vartheta"), 2.5, ["file_digest"]),  # well-typed: the digest says
 ])
-def test_malformed_schedule_structures_are_one_line(tmp_path, path, value, words):
+def test_malformed_schedule_structures_are_one_line(tmp_path, small_schedule, path, value,
+                                                    words):
     f = tmp_path / "schedule.json"
     f.write_text(json.dumps(_tamper(small_schedule(), path, value)))
     _refused(lambda: load_schedule(f), str(f), *words, error=LPVError)
@@ -296,7 +281,7 @@ def test_undecodable_schedule_files(tmp_path, content, words):
     _refused(lambda: load_schedule(f), str(f), *words, error=LPVError)
 
 
-def test_schedule_size_checked_before_reading(tmp_path):
+def test_schedule_size_checked_before_reading(tmp_path, small_schedule):
     f = tmp_path / "schedule.json"
     f.write_text(json.dumps(small_schedule()))
     _refused(lambda: load_schedule(f, limits=Limits(max_schedule_bytes=100)), str(f),

@@ -11,13 +11,22 @@ class LPVError(ValueError):
     """Base class of every error the ``lpv`` CLI reports as a single line."""
 
 
+def one_line(text: str) -> str:
+    """``text`` itself if printable, else with its control characters escaped (one line)."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
 class ScenarioError(LPVError):
-    """A scenario file is malformed: names the file and the key."""
+    """A scenario file is malformed: names the file and the key, always on one line."""
 
     def __init__(self, source: str, key: str, message: str) -> None:
-        self.source = source
-        self.key = key
-        super().__init__(f"{source}: {key}: {message}")
+        self.source = one_line(source)
+        self.key = one_line(key)
+        super().__init__(f"{self.source}: {self.key}: {one_line(message)}")
 
 
 class GraphError(LPVError):

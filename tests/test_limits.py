@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import json
+import shutil
+import subprocess
 import time
 
 import pytest
@@ -286,3 +288,28 @@ def test_schedule_size_checked_before_reading(tmp_path, small_schedule):
     f.write_text(json.dumps(small_schedule()))
     _refused(lambda: load_schedule(f, limits=Limits(max_schedule_bytes=100)), str(f),
              "max_schedule_bytes = 100", error=LPVError)
+
+
+def _gain_server_built() -> bool:
+    if shutil.which("ros2") is None:
+        return False
+    try:
+        from lpv_msgs.msg import AgentState  # noqa: F401 - the generated messages
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _gain_server_built(), reason="the ROS workspace is not built and "
+                    "sourced (tools/setup_ros.sh .venv; source tools/ros_env.sh)")
+@pytest.mark.parametrize("content", [
+    bytes(range(256)) * 8, b'{"n": "2"}', b"[" * 100000, b'{"agents": {"1": 2}}'])
+def test_gain_server_executable_logs_one_line_and_exits_1(tmp_path, content):
+    f = tmp_path / "schedule.json"
+    f.write_bytes(content)
+    r = subprocess.run(["ros2", "run", "gain_server", "gain_server", "--ros-args", "-p",
+                        f"schedule_file:={f}"], capture_output=True, text=True, timeout=60)
+    out = (r.stdout + r.stderr).strip().splitlines()
+    assert r.returncode == 1, out
+    assert len(out) == 1 and "Traceback" not in out[0], out
+    assert "not publishing a gain schedule" in out[0] and str(f) in out[0]

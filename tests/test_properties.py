@@ -25,7 +25,6 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import lpv_core
 from lpv_core.errors import LPVError, ScenarioError
 from lpv_core.gains import Schedule, load_schedule
 from lpv_core.scenario import Scenario, load_scenario, scenario_from_dict
@@ -47,8 +46,8 @@ PROPS = settings(max_examples=120, deadline=2000, derandomize=True,
                                         HealthCheck.too_slow])
 FAST_PROPS = settings(max_examples=300, deadline=500, derandomize=True)
 
-PAPER = yaml.safe_load((Path(lpv_core.__file__).parent / "scenarios" /
-                        "paper_example.yaml").read_text())
+PAPER = yaml.safe_load((Path(__file__).resolve().parents[1] / "lpv_core" / "lpv_core" /
+                        "scenarios" / "paper_example.yaml").read_text())
 
 # any value a YAML or JSON document can hold, small
 leaves = st.one_of(

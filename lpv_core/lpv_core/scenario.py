@@ -401,7 +401,7 @@ def _kind(obj: Any) -> str:
 
 
 def _short(obj: Any, width: int = 60) -> str:
-    """repr of a value on one line, cut to ``width`` characters (inputs can be huge)."""
+    """Show a value on one line (its repr), cut to ``width`` characters (inputs can be huge)."""
     if isinstance(obj, (np.floating, np.integer)):
         obj = obj.item()
     if isinstance(obj, int) and not isinstance(obj, bool) and abs(obj) > 10 ** 30:

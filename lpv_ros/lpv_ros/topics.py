@@ -78,7 +78,7 @@ def hub_node_name(lo: int, hi: int) -> str:
 
 
 def readers_by_agent(node_name: str) -> list[str]:
-    """The agent node names a reader stands for: itself, or agent_lo..agent_hi for a hub."""
+    """Return the agent names a reader stands for (itself, or agent_lo..agent_hi of a hub)."""
     m = _HUB_NODE.fullmatch(node_name)
     if m is None:
         return [node_name]
@@ -105,7 +105,7 @@ def parse_topic(name: str) -> tuple[str, int | None, str] | None:
 
 
 def network_topics(num_followers: int) -> list[str]:
-    """Every topic of a network of N followers (the recorder records these)."""
+    """List every topic of a network of N followers (the recorder records these)."""
     out = [GAIN_SCHEDULE, RHO, CLOCK]
     out += [state_topic(i) for i in range(num_followers + 1)]
     out += [control_topic(i) for i in range(1, num_followers + 1)]

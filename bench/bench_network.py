@@ -1,58 +1,126 @@
-"""Live network benchmark: the paper example as 20 agent processes + plant + gain server.
+"""Live network benchmark: the real-time issue's targets beside the measured figures.
 
-Runs `lpv run` (lpv_bringup.runner.run_network) twice on the project's ROS 2 workspace:
-lockstep (steps per second, the J_live = J_reference check) and realtime at 200 Hz
-(missed steps, p50/p99 sensing-to-actuation latency, J against the sampled reference at the
-same period), and prints CPU seconds and peak RSS per process.
+Runs `lpv run` (lpv_bringup.runner.run_network) on the paper example in both deployments
+(one process per follower; all 20 followers in one agent_group process) under both
+executors (rclpy's C++ EventsExecutor, the default; the Python SingleThreadedExecutor,
+the baseline), in lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms
+with the recorder on (late controls, sensing-to-actuation latency, J against the sampled
+reference and against the reference with the measured median actuation delay), plus the
+grouped deployment at h = 1 ms.  CPU per step is counted from step 0 (start-up excluded)
+for every process kind; peak RSS per agent process.
 
 Usage (after `source tools/ros_env.sh`):
-    python bench/bench_network.py [--horizon-lockstep 2.0] [--horizon-realtime 12.0]
+    python bench/bench_network.py [--lockstep 4] [--realtime 60] [--json out.json]
+    python bench/bench_network.py --quick      # 2 s lockstep, 10 s realtime
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
-import statistics
 import tempfile
 import time
 
 from lpv_bringup.runner import run_network
 
+#: The issue's targets (target 1: one process per follower; 2: grouped; 3: lockstep).
+TARGETS = {
+    ("realtime", 1): {"late_fraction": 0.001, "latency_ms_p99": 2.0, "J_rel": 0.005},
+    ("realtime", 20): {"late_controls": 0, "latency_ms_p99": 1.0},
+    ("lockstep", 1): {"steps_per_second": 250},
+    ("lockstep", 20): {"steps_per_second": 500},
+}
 
-def show(run: dict) -> None:
-    procs = run["processes"]
-    agents = [v for k, v in procs.items() if k.startswith("agent")]
-    print(f"  status {run['status']}, steps {run['steps']}, wall {run['wall_seconds']:.1f} s "
-          f"(plant loop {run['plant_wall_seconds']:.2f} s), "
-          f"steps/s {run['steps_per_second']:.1f}")
-    print(f"  J_live {run['J_live']:.6f}  J_reference {run['J_reference']:.6f}  "
-          f"rel diff {run['J_rel_diff']:.3e}")
-    print(f"  missed steps {run['missed_steps']}, latency p50 {run['latency_ms_p50']} ms, "
-          f"p99 {run['latency_ms_p99']} ms")
-    print(f"  peak RSS MB: agents max {max(a['peak_rss_mb'] for a in agents):.1f} / median "
-          f"{statistics.median(a['peak_rss_mb'] for a in agents):.1f}, plant "
-          f"{procs['plant_sim']['peak_rss_mb']:.1f}, gain server "
-          f"{procs['gain_server']['peak_rss_mb']:.1f}")
-    print(f"  CPU s: agents total {sum(a['cpu_seconds'] for a in agents):.1f}, plant "
-          f"{procs['plant_sim']['cpu_seconds']:.1f}, gain server "
-          f"{procs['gain_server']['cpu_seconds']:.1f}")
+
+def _cpu(run: dict) -> dict:
+    return {k: v["cpu_seconds_per_step"] for k, v in run["cpu_seconds_per_step"].items()}
+
+
+def measure(timing: str, app: int, executor: str, horizon: float, period: float = 0.005,
+            record: bool = True) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run = run_network("paper_example", tmp, timing=timing, period=period,
+                          horizon=horizon, quiet=True, record=record, agents_per_process=app,
+                          executor=executor)
+        wall = time.perf_counter() - t0
+    agents = [v for k, v in run["processes"].items() if k.startswith("agent")]
+    cpu = _cpu(run)
+    row = {
+        "timing": timing, "agents_per_process": app, "executor": executor,
+        "period_ms": 1e3 * period, "horizon": horizon, "record": record,
+        "status": run["status"], "reason": run.get("reason"), "steps": run["steps"],
+        "steps_per_second": run["steps_per_second"], "late_controls": run["late_controls"],
+        "late_fraction": run["late_fraction"], "latency_ms_p50": run["latency_ms_p50"],
+        "latency_ms_p99": run["latency_ms_p99"], "latency_ms_max": run["latency_ms_max"],
+        "J_live": run["J_live"], "J_reference": run["J_reference"],
+        "J_rel": run["J_rel_diff"], "J_reference_delayed": run.get("J_reference_delayed"),
+        "J_rel_delayed": run.get("J_rel_diff_delayed"), "cpu_ms_per_step": {
+            k: 1e3 * v for k, v in cpu.items()},
+        "cpu_cores_at_rate": sum(cpu.values()) / period,
+        "agent_peak_rss_mb": max((a["peak_rss_mb"] for a in agents), default=None),
+        "bag_missing": run.get("bag_missing"), "startup_seconds": run.get("startup_seconds"),
+        "wall_seconds": wall,
+    }
+    target = TARGETS.get((timing, app))
+    if target and period == 0.005 and executor == "events":
+        row["target"] = target
+        row["meets"] = {k: _meets(k, row, v) for k, v in target.items()}
+    return row
+
+
+def _meets(key: str, row: dict, want: float) -> bool | None:
+    got = abs(row["J_rel"]) if key == "J_rel" else row.get(key)
+    if got is None:
+        return None
+    return got >= want if key == "steps_per_second" else got <= want
+
+
+def show(row: dict) -> None:
+    cpu = ", ".join(f"{k} {v:.3f}" for k, v in row["cpu_ms_per_step"].items())
+    p50, p99 = row["latency_ms_p50"], row["latency_ms_p99"]
+    jd = "-" if row["J_rel_delayed"] is None else f"{row['J_rel_delayed']:.2e}"
+    lat = "n/a" if p50 is None else f"{p50:.2f} / {p99:.2f}"
+    print(f"| {row['timing']} | {row['agents_per_process']} | {row['executor']} | "
+          f"{row['period_ms']:g} | {row['status']} | {row['steps_per_second']:.0f} | "
+          f"{row['late_controls']} ({100 * (row['late_fraction'] or 0):.2f} %) | "
+          f"{lat} | {row['J_rel']:.2e} | {jd} | "
+          f"{cpu} ({row['cpu_cores_at_rate']:.2f} cores at 1/h) | "
+          f"{row['agent_peak_rss_mb']:.1f} |"
+          + (f" {row['meets']}" if "meets" in row else ""), flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--horizon-lockstep", type=float, default=2.0)
-    ap.add_argument("--horizon-realtime", type=float, default=12.0)
+    ap.add_argument("--lockstep", type=float, default=4.0, help="lockstep horizon [s]")
+    ap.add_argument("--realtime", type=float, default=60.0, help="realtime horizon [s]")
+    ap.add_argument("--quick", action="store_true", help="2 s lockstep, 10 s realtime")
+    ap.add_argument("--json", help="also write every row to this file")
     args = ap.parse_args()
+    if args.quick:
+        args.lockstep, args.realtime = 2.0, 10.0
     print(f"# bench_network  {time.strftime('%Y-%m-%d %H:%M')}  {platform.machine()}  "
-          f"python {platform.python_version()}")
-    with tempfile.TemporaryDirectory() as tmp:
-        print(f"lockstep, h = 5 ms, horizon {args.horizon_lockstep} s")
-        show(run_network("paper_example", tmp, timing="lockstep",
-                         horizon=args.horizon_lockstep, quiet=True))
-        print(f"realtime 200 Hz, horizon {args.horizon_realtime} s")
-        show(run_network("paper_example", tmp, timing="realtime", period=0.005,
-                         horizon=args.horizon_realtime, quiet=True))
+          f"{os.cpu_count()} cores  python {platform.python_version()}")
+    print("| timing | agents/process | executor | h [ms] | status | steps/s | late | "
+          "latency p50 / p99 [ms] | J rel. diff | J rel. diff (delayed ref.) | "
+          "CPU ms per step | agent peak RSS [MB] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for app in (1, 20):
+        for executor in ("events", "single"):
+            rows.append(measure("lockstep", app, executor, args.lockstep, record=False))
+            show(rows[-1])
+    for app in (1, 20):
+        for executor in ("events", "single"):
+            rows.append(measure("realtime", app, executor, args.realtime))
+            show(rows[-1])
+    rows.append(measure("realtime", 20, "events", min(args.realtime, 20.0), period=0.001))
+    show(rows[-1])
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
 
 
 if __name__ == "__main__":

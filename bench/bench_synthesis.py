@@ -20,28 +20,8 @@ import sys
 import time
 
 from lpv_core.design import synthesize
+from lpv_core.families import ring_chain
 from lpv_core.scenario import load_scenario, scenario_from_dict
-
-
-def ring_chain(N: int, omega: float = 1.0) -> dict:
-    """Mass-spring-damper ring, communication chain 1 -> ... -> N, every 5th node pinned.
-
-    rho(t) = cos(omega t); the certificate rows use omega = 0.365 at N = 100, where the
-    fixed 0.9 corners give q = 0.95 as in the paper example (at omega = 1 no corners
-    certify anything for this graph: q > 1).
-    """
-    return {
-        "name": f"ring_chain_{N}", "followers": N,
-        "msd": {"mass": 3.0, "kbar": [2.4, -1.4], "spring": 0.1, "damper": 0.1,
-                "springs": "ring"},
-        "communication": {"edges": [[i - 1, i] for i in range(2, N + 1)],
-                          "pinned": list(range(1, N + 1, 5))},
-        "gamma": [-1.0, 1.0], "rho": {"type": "cos", "omega": omega},
-        "cost": {"Q": [[10.0, 0.0], [0.0, 100.0]], "R": [[0.001]]},
-        "initial_states": [[0.5 if i == 0 else 0.5 - 0.3 * ((i * 37) % 11) / 10, 0.0]
-                           for i in range(N + 1)],
-        "design": {"points": [-1.0, -1 / 3, 1 / 3, 1.0]},
-    }
 
 
 def run(sc, backend: str) -> dict:

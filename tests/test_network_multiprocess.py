@@ -157,3 +157,23 @@ def test_grouped_agents_give_the_same_run(tmp_path, executor):
     assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
     assert sorted(run["processes"]) == ["agents_1-10", "agents_11-20", "gain_server",
                                         "plant_sim"]
+
+
+def test_fifty_followers_in_the_default_deployment(tmp_path):
+    # scale: N = 50 (a ring/chain, every 5th pinned) in the default deployment (grouped
+    # over at most 20 agent processes) becomes ready and reproduces the reference
+    import yaml
+
+    from lpv_core.families import ring_chain
+
+    scenario = tmp_path / "ring_chain_50.yaml"
+    scenario.write_text(yaml.safe_dump(ring_chain(50)))
+    cmd = [sys.executable, "-m", "lpv_core.cli", "run", str(scenario), "--out",
+           str(tmp_path / "run"), "--horizon", "0.1", "--no-record", "-q"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["status"] == "done", (run["reason"], r.stderr[-2000:])
+    assert run["steps"] == 20 and run["agents_per_process"] == 3
+    assert sum(1 for k in run["processes"] if k.startswith("agents_")) == 17
+    assert run["J_live"] == pytest.approx(run["J_reference"], rel=1e-9)
+    assert run["startup_seconds"] is not None and run["startup_seconds"] > 0

@@ -63,13 +63,14 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from lpv_core.errors import LPVError
+from lpv_ros import spin
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
@@ -145,10 +146,14 @@ class BagRecorder(Node):
             ("drain_max", 10.0, ro("longest drain on shutdown [s]")),
             ("ready_file", "", ro("file written once subscribed")),
             ("counts_file", "", ro("JSON of received and written counts, at the end")),
+            ("executor", spin.DEFAULT_EXECUTOR, ro("'events' (C++ EventsExecutor) or 'single'")),
         ])
         (output, topics, self.num_followers, chunk_size, self.flush_period,
-         self.drain_time, self.drain_max, self.ready_file, self.counts_file) = (
-            p.value for p in params)
+         self.drain_time, self.drain_max, self.ready_file, self.counts_file,
+         self.executor_kind) = (p.value for p in params)
+        if self.executor_kind not in spin.EXECUTORS:
+            raise LPVError(f"parameter executor = {self.executor_kind!r} is not one of "
+                           f"{', '.join(spin.EXECUTORS)}")
         if not output:
             output = datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self.path = Path(output)
@@ -377,7 +382,9 @@ def main(args: list[str] | None = None) -> int:
         except LPVError as exc:
             print(f"record: error: {exc}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        # rclpy's C++ EventsExecutor by default (lpv_ros.spin): about a quarter of the CPU
+        # per message of the SingleThreadedExecutor, which a recorder of every topic needs
+        executor = spin.make_executor(node.executor_kind)
         executor.add_node(node)
         while not stop.count and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)

@@ -87,6 +87,9 @@ class Proc:
     peak_rss_mb: float = 0.0
     cpu_seconds: float = 0.0
     cpu_before: float = 0.0  # CPU of earlier incarnations (before restarts)
+    cpu_at_start: float | None = None  # CPU when the network was ready (start-up done)
+    rss_mb: float = 0.0  # resident set now (the last sample)
+    rss_at_start: float | None = None  # ... when the network was ready
     restarts: int = 0
     handled: bool = False  # an exit already dealt with (continue policy)
     extra: dict = field(default_factory=dict)
@@ -103,6 +106,8 @@ class Proc:
             for line in Path(f"/proc/{pid}/status").read_text().splitlines():
                 if line.startswith("VmHWM:"):
                     self.peak_rss_mb = max(self.peak_rss_mb, int(line.split()[1]) / 1024)
+                elif line.startswith("VmRSS:"):
+                    self.rss_mb = int(line.split()[1]) / 1024
             stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
             tick = os.sysconf("SC_CLK_TCK")
             self.cpu_seconds = (int(stat[11]) + int(stat[12])) / tick
@@ -221,15 +226,19 @@ def _wait_ready_file(rec: Proc, ready: Path, timeout: float) -> None:
         time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
 
 
-class _Progress:
-    """Echo the plant's progress lines (realtime) from its log while the run goes."""
+class _PlantLog:
+    """Follow the plant's log while the run goes: when the network is ready (the CPU of
+    every process is sampled then, so ``cpu_seconds_per_step`` excludes start-up), and
+    its progress lines (echoed for a realtime run)."""
 
-    def __init__(self, log: Path, say) -> None:
-        self.log, self.say, self.pos, self.last = log, say, 0, 0.0
+    def __init__(self, log: Path, net: _Network, say) -> None:
+        self.log, self.net, self.say, self.pos, self.last = log, net, say, 0, 0.0
+        self.ready = False
+        self.ready_at: float | None = None
 
     def poll(self) -> None:
         now = time.perf_counter()
-        if now - self.last < PROGRESS_SECONDS:
+        if self.ready and (self.say is None or now - self.last < PROGRESS_SECONDS):
             return
         self.last = now
         try:
@@ -239,8 +248,14 @@ class _Progress:
                 self.pos = fh.tell()
         except OSError:
             return
+        if not self.ready and "network ready" in text:
+            self.ready = True
+            self.ready_at = now
+            for p in self.net.procs:
+                p.sample()
+                p.cpu_at_start, p.rss_at_start = p.cpu_total, p.rss_mb
         lines = [ln for ln in text.splitlines() if "progress:" in ln]
-        if lines:
+        if lines and self.say is not None:
             self.say("[run] " + lines[-1].split("progress:", 1)[1].strip())
 
 
@@ -293,14 +308,22 @@ def _reference(sc, sched, mode: str, h: float, T: float, delay: float = 0.0) -> 
 
 
 def _cpu_per_step(procs: list[Proc], steps: int) -> dict:
-    kinds: dict[str, list[float]] = {}
+    """CPU per step for every process kind, from step 0 on (start-up excluded) and total."""
+    kinds: dict[str, list[Proc]] = {}
     for p in procs:
-        kinds.setdefault(p.kind, []).append(p.cpu_total)
+        kinds.setdefault(p.kind, []).append(p)
     steps = max(1, steps or 0)
-    return {k: {"processes": len(v), "cpu_seconds": round(sum(v), 3),
-                "cpu_seconds_per_step": sum(v) / steps,
-                "cpu_seconds_per_step_per_process": sum(v) / steps / len(v)}
-            for k, v in kinds.items()}
+    out = {}
+    for k, ps in kinds.items():
+        total = sum(p.cpu_total for p in ps)
+        run = sum(p.cpu_total - (p.cpu_at_start if p.cpu_at_start is not None else 0.0)
+                  for p in ps)
+        out[k] = {"processes": len(ps), "cpu_seconds": round(total, 3),
+                  "cpu_seconds_running": round(run, 3),
+                  "cpu_seconds_per_step": run / steps,
+                  "cpu_seconds_per_step_per_process": run / steps / len(ps),
+                  "cpu_seconds_per_step_with_startup": total / steps}
+    return out
 
 
 def _judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]:
@@ -335,12 +358,28 @@ def _judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]
     return ("degraded", "; ".join(why)) if why else ("done", None)
 
 
+#: Agent processes at most in the default deployment: with localhost discovery Fast DDS
+#: finds about 30 participants per host (52 were measured not to match: see bench/RESULTS.md).
+MAX_AGENT_PROCESSES = 20
+
+
+def default_grouping(N: int) -> int:
+    """Followers per process of the default deployment: 1 up to N = 20, then grouped.
+
+    One process per follower is the default (the deployment the paper's example is
+    measured in); for larger networks the followers are spread evenly over at most
+    :data:`MAX_AGENT_PROCESSES` agent_group processes, which keeps the number of DDS
+    participants on the host bounded (22-23 with plant, gain server and recorder).
+    """
+    return max(1, math.ceil(N / MAX_AGENT_PROCESSES))
+
+
 def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 period: float | None = None, horizon: float | None = None,
                 mode: str = "interpolated", domain_id: int | None = None,
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
-                analyze_bag: bool = True, record: bool = True, agents_per_process: int = 1,
+                analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
                 executor: str = "events", key_file: str | None = None,
                 on_agent_exit: str = "restart") -> dict:
     """Run the live network once and return (and write) the run.json mapping.
@@ -387,6 +426,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     result_file.unlink(missing_ok=True)
     if on_agent_exit not in ON_EXIT:
         raise RunError(f"--on-agent-exit {on_agent_exit!r} is not one of {', '.join(ON_EXIT)}")
+    agents_per_process = agents_per_process or default_grouping(sc.N)
     net = _Network(out, env, exes)
     process_events: list[dict] = []
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
@@ -396,18 +436,19 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, {timing}, h = {1e3 * h:g} ms, "
         f"{steps} steps, executor {executor}, schedule digest {digest[:12]})")
     t0 = time.perf_counter()
-    rec = plant = None
+    rec = plant = ready_at = None
     failure: tuple[str, str] | None = None
     try:
         if record:  # first, so it is subscribed before anything is published
             rec = net.start(RECORDER_NODE, "recorder", "lpv_bringup", {
                 "output": str(bag_dir.resolve()), "num_followers": sc.N,
-                "ready_file": str(ready.resolve()), "counts_file": str(counts_file.resolve())})
+                "ready_file": str(ready.resolve()), "counts_file": str(counts_file.resolve()),
+                "executor": executor})
         net.start("gain_server", "gain_server", "gain_server", {
             "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
-        if agents_per_process <= 1:  # the default: one process per follower
+        if agents_per_process <= 1:  # one process per follower (the default up to N = 20)
             for i in range(1, sc.N + 1):
                 net.start(f"agent_{i}", "agent", "agent_node", {
                     "agent_id": i, "mode": mode, "executor": executor,
@@ -432,7 +473,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "executor": executor,
             # the recorder must be subscribed (by name) before step 0: nothing is lost
             "expected_readers": [RECORDER_NODE] if rec is not None else []})
-        _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
+        ready_at = _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
             T * 50 if timing == "lockstep" else 3 * T)), out, say,
             say if timing == "realtime" else None, on_agent_exit, process_events)
     except RunError as exc:
@@ -456,8 +497,11 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         raise RunError(f"plant_sim wrote no result (exit code {plant.popen.returncode}); "
                        f"see {out / 'logs' / 'plant_sim.log'}")
     res = json.loads(result_file.read_text())
+    startup = ready_at - t0 if ready_at is not None else None
     run = _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
                    counts_file, reports_dir, rec, say, process_events)
+    run["startup_seconds"] = startup
+    run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
         say("[run] analysing the bag: J from the recording and the paper's figures")
         try:
@@ -506,7 +550,7 @@ def _write_failed(out: Path, sc, sched, failure: tuple[str, str], net: _Network,
 
 
 def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say,
-               progress_say, on_exit: str, events: list) -> None:
+               progress_say, on_exit: str, events: list) -> float | None:
     """Wait for the plant to exit; deal with other processes that exit meanwhile.
 
     An agent (or agent group) or the gain server that exits is restarted (``restart``,
@@ -514,7 +558,7 @@ def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, s
     realtime plant holds its last u and records the gap), or ends the run (``abort``).
     The recorder exiting always ends the run (the bag would be incomplete).
     """
-    progress = _Progress(plant.log, progress_say) if progress_say is not None else None
+    progress = _PlantLog(plant.log, net, progress_say)
     last = 0.0
     while plant.popen.poll() is None:
         now = time.perf_counter()
@@ -542,9 +586,9 @@ def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, s
         if now - last > 0.5:
             net.sample()
             last = now
-        if progress is not None:
-            progress.poll()
+        progress.poll()
         time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
+    return progress.ready_at
 
 
 def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
@@ -596,6 +640,9 @@ def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, 
         "processes": {p.name: {"peak_rss_mb": round(p.peak_rss_mb, 1),
                                "cpu_seconds": round(p.cpu_total, 2),
                                "restarts": p.restarts,
+                               "rss_mb_start": (round(p.rss_at_start, 1)
+                                                if p.rss_at_start is not None else None),
+                               "rss_mb_end": round(p.rss_mb, 1),
                                "returncode": p.popen.returncode} for p in net.procs},
         "cpu_seconds_per_step": _cpu_per_step(net.procs, res.get("steps")),
         "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
@@ -606,6 +653,7 @@ def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, 
         "process_events": process_events,
         "restarts": {p.name: p.restarts for p in net.procs if p.restarts},
         "gaps": res.get("gaps", {}), "u_age_steps_max": res.get("u_age_steps_max", {}),
+        "windows": res.get("windows", []),
         "logs": str(out / "logs"),
         "bag": str(bag_dir) if rec is not None else None,
     }
@@ -645,8 +693,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="gain schedule mode (default interpolated)")
     p.add_argument("--domain-id", type=int, dest="domain_id",
                    help="ROS_DOMAIN_ID (default: random)")
-    p.add_argument("--agents-per-process", type=int, default=1, dest="agents_per_process",
-                   help="followers per agent process (default 1: one process each)")
+    p.add_argument("--agents-per-process", type=int, default=0, dest="agents_per_process",
+                   help="followers per agent process (default 0: one process each up to "
+                        f"N = {MAX_AGENT_PROCESSES}, then at most {MAX_AGENT_PROCESSES} "
+                        "processes)")
     p.add_argument("--executor", choices=["events", "single"], default="events",
                    help="executor of every node: rclpy's C++ EventsExecutor (default) or "
                         "the SingleThreadedExecutor (for comparison)")

@@ -590,6 +590,22 @@ class PlantSim(Node):
         self.done = True
         self.done_event.set()
 
+    def _windows(self, steps_done: int, seconds: float = 60.0) -> list[dict]:
+        """Late controls and latency percentiles per window of ``seconds`` (a soak's minutes)."""
+        w = max(1, int(round(seconds / self.h)))
+        out = []
+        for a in range(0, steps_done, w):
+            b = min(steps_done, a + w)
+            lat = self.latency_ms[a:b]
+            lat = lat[np.isfinite(lat)]
+            late = int(self.missed[a:b].sum())
+            p50, p99 = np.percentile(lat, [50, 99]) if lat.size else (math.nan, math.nan)
+            out.append({"t0": a * self.h, "t1": b * self.h, "late_controls": late,
+                        "late_fraction": late / max(1, (b - a) * self.N),
+                        "latency_ms_p50": _json_number(p50),
+                        "latency_ms_p99": _json_number(p99)})
+        return out
+
     def _summary(self) -> dict:
         steps_done = self.k
         wall = self._wall_end - self._wall0 if self.started else 0.0
@@ -627,6 +643,7 @@ class PlantSim(Node):
                                 enumerate(self.u_age[:steps_done].max(axis=0))}
             if steps_done and self.timing == "realtime" else {},
             "on_missing_control": self.on_missing,
+            "windows": self._windows(steps_done),
             "controls_received": int(lat.size),
             "controls_rejected": self.rejected,
             "conflicts": self.conflicts,

@@ -164,16 +164,23 @@ def ensure_schedule(scenario: str, out: Path, say, key: bytes | None = None) -> 
 class _Network:
     """The processes of one run: start, supervise, stop."""
 
-    def __init__(self, out: Path, env: dict, exes: dict) -> None:
+    def __init__(self, out: Path, env: dict, exes: dict, hosts=None) -> None:
         self.out, self.env, self.exes = out, env, exes
+        self.hosts = hosts  # lpv_bringup.netns.Hosts or None (everything on this host)
         self.procs: list[Proc] = []
+        self.placement: dict[str, int] = {}
 
     def start(self, name: str, kind: str, pkg: str, params: dict,
-              cmd: list | None = None) -> Proc:
+              cmd: list | None = None, host: int = 0) -> Proc:
         cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
+        env = self.env
+        if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
+            cmd = [*self.hosts.exec_prefix(host), *cmd]
+            env = {**env, **self.hosts.env(host)}
+            self.placement[name] = host
         log = self.out / "logs" / f"{name}.log"
         fh = open(log, "w")  # noqa: SIM115 - closed with the process below
-        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
                              stdin=subprocess.DEVNULL, start_new_session=True)
         fh.close()
         pr = Proc(name, kind, cmd, p, log)
@@ -306,7 +313,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 1,
-                executor: str = "events", key_file: str | None = None) -> dict:
+                executor: str = "events", key_file: str | None = None,
+                hosts: int = 0, link: dict | None = None) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -314,6 +322,11 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     for it by name on every topic; it is stopped last, with SIGINT, after the plant
     finished and the other nodes were stopped, and its per-topic counts are compared with
     what was published (``bag_messages``, ``bag_missing``).
+
+    With ``hosts`` = K >= 2 the nodes run on K network namespaces of their own
+    (:mod:`lpv_bringup.netns`: gain server, plant and recorder on host 0, the followers
+    over hosts 1..K-1, UDP only); ``link`` (keys ``host``, ``delay_ms``, ``loss_pct``,
+    ``emulator``, ``cut_at``, ``cut_for``) puts faults on one follower host's link.
     """
     def say(msg: str) -> None:
         if not quiet:
@@ -349,7 +362,12 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     env["PYTHONUNBUFFERED"] = "1"
     result_file = out / "plant_result.json"
     result_file.unlink(missing_ok=True)
-    net = _Network(out, env, exes)
+    topo = fault = None
+    if hosts:
+        from lpv_bringup import netns
+
+        topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
+    net = _Network(out, env, exes, hosts=topo)
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
                  "key_file": str(Path(key_file).resolve()) if key_file else ""}
 
@@ -367,22 +385,25 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
-        if agents_per_process <= 1:  # the default: one process per follower
-            for i in range(1, sc.N + 1):
+        from lpv_bringup.netns import agent_groups
+
+        for host, lo, hi in agent_groups(sc.N, hosts, agents_per_process):
+            if lo == hi and agents_per_process <= 1:  # default: one process per follower
+                i = lo
                 net.start(f"agent_{i}", "agent", "agent_node", {
                     "agent_id": i, "mode": mode, "executor": executor,
                     "report_file": str((reports_dir / f"agent_{i}.json").resolve()),
-                    **integrity})
-        else:  # followers grouped, k per process (agent_group: same nodes, one executor)
-            group = find_executable("agent_node", "agent_group")
-            for lo in range(1, sc.N + 1, agents_per_process):
-                hi = min(sc.N, lo + agents_per_process - 1)
-                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, cmd=[
+                    **integrity}, host=host or 0)
+            else:  # followers grouped, k per process (agent_group: same nodes, one executor)
+                group = find_executable("agent_node", "agent_group")
+                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=[
                     str(group), "--ids", f"{lo}-{hi}", "--mode", mode, "--executor", executor,
                     "--expected-hash", integrity["expected_hash"],
                     "--expected-digest", integrity["expected_digest"],
                     *(["--key-file", integrity["key_file"]] if key_file else []),
                     "--report-dir", str(reports_dir.resolve())])
+        if topo is not None and link:
+            fault = _link_faults(topo, link, out, h, say)
         if rec is not None:
             _wait_ready_file(rec, ready, start_timeout)
         plant = net.start(PLANT_NODE, "plant", "plant_sim", {
@@ -392,6 +413,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "executor": executor,
             # the recorder must be subscribed (by name) before step 0: nothing is lost
             "expected_readers": [RECORDER_NODE] if rec is not None else []})
+        if fault is not None:
+            fault.start()
         _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
             T * 50 if timing == "lockstep" else 3 * T)), out, say if timing == "realtime"
             else None)
@@ -402,6 +425,10 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             _stop_all([rec], grace=15.0)
             if not (bag_dir / "metadata.yaml").is_file():
                 say(f"[run] the bag was not finalized: `lpv analyze --repair {bag_dir}`")
+        if fault is not None:
+            fault.stop()
+        if topo is not None:
+            topo.destroy()
     wall = time.perf_counter() - t0
     if not result_file.is_file():
         raise RunError(f"plant_sim wrote no result (exit code {plant.popen.returncode}); "
@@ -420,11 +447,32 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
             say(f"[run] bag analysis failed: {exc}")
             run["J_bag"] = None
+    if topo is not None:
+        from lpv_bringup.netns import gaps_per_agent
+
+        run["hosts"] = topo.describe(net.placement)
+        run["link_cut"] = fault.describe(h) if fault is not None and fault.cut_at is not None \
+            else None
+        run["gaps_per_agent"] = gaps_per_agent(res.get("missed_by_step"), h)
     run["status"], run["reason"] = _judge(run, res, plant.popen.returncode)
     from lpv_core.report import write_json
 
     write_json(out / "run.json", run)
     return run
+
+
+def _link_faults(topo, link: dict, out: Path, h: float, say):
+    """Shape one follower host's link now; return the cut plan (not started) or None."""
+    from lpv_bringup.netns import FaultPlan
+
+    k = int(link.get("host") or topo.count - 1)
+    if link.get("delay_ms") or link.get("loss_pct") or link.get("emulator") == "relay":
+        topo.shape(k, float(link.get("delay_ms") or 0.0), float(link.get("loss_pct") or 0.0),
+                   emulator=link.get("emulator") or "auto", seed=int(link.get("seed") or 0))
+    if link.get("cut_at") is None:
+        return None
+    return FaultPlan(topo, k, float(link["cut_at"]), link.get("cut_for"),
+                     out / "logs" / f"{PLANT_NODE}.log")
 
 
 def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say) -> None:
@@ -543,7 +591,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--domain-id", type=int, dest="domain_id",
                    help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--agents-per-process", type=int, default=1, dest="agents_per_process",
-                   help="followers per agent process (default 1: one process each)")
+                   help="followers per agent process (default 1: one process each; "
+                        "with --hosts, 0: one process per follower host)")
     p.add_argument("--executor", choices=["events", "single"], default="events",
                    help="executor of every node: rclpy's C++ EventsExecutor (default) or "
                         "the SingleThreadedExecutor (for comparison)")
@@ -553,6 +602,22 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "missing)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
+    p.add_argument("--hosts", type=int, default=0,
+                   help="run on K network namespaces of their own (root, iproute2): gain "
+                        "server, plant, recorder on host 0, followers over hosts 1..K-1, "
+                        "UDP only, discovery SUBNET (lpv_bringup.netns)")
+    p.add_argument("--link-host", type=int, dest="link_host",
+                   help="the follower host whose link gets the faults (default K-1)")
+    p.add_argument("--link-delay", type=float, dest="link_delay", metavar="MS",
+                   help="added delay on that link, each way [ms] (tc netem, or a relay)")
+    p.add_argument("--link-loss", type=float, dest="link_loss", metavar="PCT",
+                   help="loss on that link, each way [%%]")
+    p.add_argument("--link-emulator", choices=["auto", "netem", "relay"], default="auto",
+                   dest="link_emulator",
+                   help="auto: tc netem where the kernel has it, else the userspace relay")
+    p.add_argument("--link-cut", dest="link_cut", metavar="AT[:FOR]",
+                   help="cut that link AT s after the plant starts stepping, restore it "
+                        "FOR s later (never without FOR)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.add_argument("--no-record", dest="no_record", action="store_true",
                    help="do not record the run's topics into DIR/bag")
@@ -583,6 +648,23 @@ def final_line(run: dict, out: str | Path) -> str:
     return line + f"; {run['wall_seconds']:.1f} s -> {Path(out) / 'run.json'}"
 
 
+def _link_args(args) -> dict | None:
+    """The ``link`` mapping of run_network from the --link-* options (None: no faults)."""
+    cut = getattr(args, "link_cut", None)
+    link = {"host": getattr(args, "link_host", None),
+            "delay_ms": getattr(args, "link_delay", None),
+            "loss_pct": getattr(args, "link_loss", None),
+            "emulator": getattr(args, "link_emulator", "auto")}
+    if cut:
+        at, _, dur = str(cut).partition(":")
+        link["cut_at"], link["cut_for"] = float(at), float(dur) if dur else None
+    if not (link["delay_ms"] or link["loss_pct"] or cut):
+        return None
+    if not getattr(args, "hosts", 0):
+        raise RunError("--link-delay/--link-loss/--link-cut need --hosts K")
+    return link
+
+
 def run_from_args(args) -> int:
     """Run with parsed arguments; print the final line; exit 0 only for status done."""
     run = run_network(args.scenario, args.out, timing=args.timing, period=args.period,
@@ -591,7 +673,8 @@ def run_from_args(args) -> int:
                       record=not getattr(args, "no_record", False),
                       agents_per_process=args.agents_per_process,
                       executor=getattr(args, "executor", "events"),
-                      key_file=getattr(args, "key_file", None))
+                      key_file=getattr(args, "key_file", None),
+                      hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

@@ -37,6 +37,7 @@ gone (matching this prefix only), and runs before every new one.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -328,7 +329,8 @@ class Hosts:
         'auto' (netem where the kernel has it, else the relay).
         """
         if not 0 < k < self.count:
-            raise NetnsError(f"link faults on host {k}: choose a follower host 1..{self.count - 1}")
+            raise NetnsError(f"link faults on host {k}: choose a follower host "
+                             f"1..{self.count - 1}")
         use = emulator
         if emulator == "auto":
             use = "netem" if netem_available(self.ns[k], self.dev) else "relay"
@@ -400,9 +402,32 @@ def _sigterm_to_interrupt(signum, frame):  # noqa: ARG001 - signal handler signa
     raise KeyboardInterrupt("SIGTERM")
 
 
+def link_faults(hosts: Hosts, link: dict, out: Path, env: dict) -> FaultPlan | None:
+    """Shape one follower host's link now; return its cut plan (not started) or None.
+
+    ``link``: ``host`` (default the last host), ``delay_ms``, ``loss_pct`` (each way),
+    ``emulator`` ('auto' | 'netem' | 'relay'), ``seed``, ``cut_at`` and ``cut_for`` [s
+    after the plant starts stepping].
+    """
+    k = int(link.get("host") or hosts.count - 1)
+    if link.get("delay_ms") or link.get("loss_pct") or link.get("emulator") == "relay":
+        hosts.shape(k, float(link.get("delay_ms") or 0.0), float(link.get("loss_pct") or 0.0),
+                    emulator=link.get("emulator") or "auto", seed=int(link.get("seed") or 0))
+    if link.get("cut_at") is None:
+        return None
+    plan = FaultPlan(hosts, k, float(link["cut_at"]), link.get("cut_for"),
+                     Path(out) / "logs" / "plant_sim.log")
+    plan.start_probe(env, Path(out) / "logs" / f"schedule_probe_h{k}.json")
+    return plan
+
+
 class FaultPlan(threading.Thread):
     """Cut host k's link ``cut_at`` s after the plant starts stepping; restore it after
-    ``cut_for`` s (never if None).  Start time: the plant's "network ready" log line."""
+    ``cut_for`` s (never if None).  Start time: the plant's "network ready" log line.
+
+    A :mod:`lpv_bringup.schedule_probe` on that host counts the deliveries of the latched
+    schedule (again after the restore, once the leases expired during the cut).
+    """
 
     def __init__(self, hosts: Hosts, host: int, cut_at: float, cut_for: float | None,
                  plant_log: Path, limit: float = 600.0) -> None:
@@ -414,8 +439,33 @@ class FaultPlan(threading.Thread):
         self.t_cut: float | None = None
         self.t_restore: float | None = None
         self.error: str | None = None
+        self.probe: subprocess.Popen | None = None
+        self.probe_file: Path | None = None
 
-    def _started(self) -> bool:
+    def start_probe(self, env: dict, path: Path) -> None:
+        """Start the schedule probe on the cut host (its output: ``path``)."""
+        path.unlink(missing_ok=True)
+        self.probe_file = path
+        log = open(path.with_suffix(".log"), "w")  # noqa: SIM115 - closed below
+        self.probe = subprocess.Popen(
+            [*self.hosts.exec_prefix(self.host), sys.executable, "-m",
+             "lpv_bringup.schedule_probe", str(path)],
+            env={**env, **self.hosts.env(self.host)}, stdin=subprocess.DEVNULL,
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        log.close()
+
+    def probe_data(self) -> dict:
+        """What the probe saw: ``deliveries`` (wall times) and ``writers`` ([t, count])."""
+        try:
+            return json.loads(self.probe_file.read_text())
+        except (OSError, ValueError, AttributeError):
+            return {}
+
+    def deliveries(self) -> list[float]:
+        """Wall times the probe received the latched schedule."""
+        return self.probe_data().get("deliveries", [])
+
+    def _plant_started(self) -> bool:
         try:
             return "network ready" in self.plant_log.read_text(errors="replace")
         except OSError:
@@ -424,7 +474,7 @@ class FaultPlan(threading.Thread):
     def run(self) -> None:
         end = time.monotonic() + self.limit
         try:
-            while not self._started():
+            while not self._plant_started():
                 if self.stop_event.wait(0.02) or time.monotonic() > end:
                     return
             self.t_start = time.time()
@@ -440,9 +490,17 @@ class FaultPlan(threading.Thread):
             self.error = str(exc)
 
     def stop(self) -> None:
-        """End the plan (the run is over); join the thread."""
+        """End the plan (the run is over); join the thread; stop the probe."""
         self.stop_event.set()
-        self.join(timeout=5)
+        if self.is_alive():
+            self.join(timeout=5)
+        if self.probe is not None and self.probe.poll() is None:
+            self.probe.send_signal(signal.SIGINT)
+            try:
+                self.probe.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.probe.kill()
+                self.probe.wait(timeout=5)
 
     def describe(self, h: float) -> dict:
         """The plan and when it acted, in wall seconds after the start and in steps."""
@@ -454,7 +512,73 @@ class FaultPlan(threading.Thread):
                                     else int(rel(self.t_cut) / h)),
                 "restore_step_approx": (None if rel(self.t_restore) is None
                                         else int(rel(self.t_restore) / h)),
+                "schedule_deliveries_after_s": [rel(t) for t in self.deliveries()],
+                # the cut host's view of the gain server's latched writer: matched count
+                # at every change (0 once the lease expired during the cut, 1 again once
+                # discovery found it after the restore)
+                "schedule_writers_after_s": [[rel(t), n] for t, n in
+                                             self.probe_data().get("writers", [])],
                 "error": self.error}
+
+
+def _writer_line(writers: list) -> str:
+    lost = next((t for t, n in writers if n == 0 and t is not None and t > 0), None)
+    back = next((t for t, n in writers if n > 0 and lost is not None and t > lost), None)
+    if lost is None:
+        return "; the schedule writer stayed matched on that host"
+    return (f"; the schedule writer unmatched at {lost:.2f} s (lease), matched again at "
+            f"{back:.2f} s" if back is not None else f"; schedule writer lost at {lost:.2f} s")
+
+
+def run_keys(hosts: Hosts, plan: FaultPlan | None, res: dict, h: float, placement: dict,
+             say=None) -> dict:
+    """The run.json keys of a run on hosts; says once which agents a cut left unreachable.
+
+    ``hosts`` (namespaces, addresses, placement, link shaping, cut/restore events),
+    ``link_cut`` (:meth:`FaultPlan.describe`, or None) and ``gaps_per_agent``
+    (:func:`gaps_per_agent`); with a cut, ``cut_gap_per_agent``: each agent of the cut host
+    (``cut_host_agents``) with its gap that overlaps the cut ([first, last] step), and
+    ``rejoined_per_agent``: the first step after the restore whose control arrived in
+    time.
+    """
+    gaps = gaps_per_agent(res.get("missed_by_step"), h)
+    out = {"hosts": hosts.describe(placement), "gaps_per_agent": gaps, "link_cut": None}
+    if plan is None:
+        return out
+    d = plan.describe(h)
+    out["link_cut"] = d
+    c0, c1 = d["cut_step_approx"], d["restore_step_approx"]
+    if c0 is None:
+        return out
+    steps = int(res.get("steps") or 0)
+    N = len(res.get("missed_per_agent") or {})
+    on_host = {str(i) for i in range(1, N + 1) if host_of_agent(i, N, hosts.count) == plan.host}
+    missed = {int(k): set(v) for k, v in (res.get("missed_by_step") or {}).items()}
+    cut_gap, rejoined = {}, {}
+    for i, g in gaps.items():
+        if i not in on_host:
+            continue
+        over = [ab for ab in g["gaps"] if ab[1] >= c0 and (c1 is None or ab[0] <= c1)]
+        if over:
+            cut_gap[i] = [over[0][0], over[-1][1]] if len(over) == 1 else \
+                max(over, key=lambda ab: ab[1] - ab[0])
+    for i in cut_gap:
+        start = cut_gap[i][1] + 1
+        rejoined[i] = next((k for k in range(start, steps) if int(i) not in missed.get(k, ())),
+                           None) if c1 is not None else None
+    out["cut_gap_per_agent"] = cut_gap
+    out["rejoined_per_agent"] = rejoined
+    out["cut_host_agents"] = sorted(on_host, key=int)
+    if say is not None and cut_gap:
+        ids = sorted(cut_gap, key=int)
+        longest = max(cut_gap[i][1] - cut_gap[i][0] + 1 for i in ids)
+        back = [rejoined[i] for i in ids if rejoined.get(i) is not None]
+        say(f"[hosts] host {plan.host} cut at step ~{c0}: unreachable "
+            f"{', '.join('agent_' + i for i in ids)} (longest gap {longest} steps = "
+            f"{longest * h:.3f} s)"
+            + (f"; rejoined from step {min(back)}" if back else "; not rejoined")
+            + _writer_line(d.get("schedule_writers_after_s") or []))
+    return out
 
 
 def gaps_per_agent(missed_by_step: dict | None, h: float | None = None) -> dict:

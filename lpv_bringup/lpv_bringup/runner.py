@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lpv_bringup import netns
 from lpv_ros.topics import (
     CLOCK,
     PLANT_NODE,
@@ -364,8 +365,6 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     result_file.unlink(missing_ok=True)
     topo = fault = None
     if hosts:
-        from lpv_bringup import netns
-
         topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
     net = _Network(out, env, exes, hosts=topo)
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
@@ -385,9 +384,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
-        from lpv_bringup.netns import agent_groups
-
-        for host, lo, hi in agent_groups(sc.N, hosts, agents_per_process):
+        for host, lo, hi in netns.agent_groups(sc.N, hosts, agents_per_process):
             if lo == hi and agents_per_process <= 1:  # default: one process per follower
                 i = lo
                 net.start(f"agent_{i}", "agent", "agent_node", {
@@ -403,7 +400,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                     *(["--key-file", integrity["key_file"]] if key_file else []),
                     "--report-dir", str(reports_dir.resolve())])
         if topo is not None and link:
-            fault = _link_faults(topo, link, out, h, say)
+            fault = netns.link_faults(topo, link, out, env)
         if rec is not None:
             _wait_ready_file(rec, ready, start_timeout)
         plant = net.start(PLANT_NODE, "plant", "plant_sim", {
@@ -447,32 +444,13 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
             say(f"[run] bag analysis failed: {exc}")
             run["J_bag"] = None
-    if topo is not None:
-        from lpv_bringup.netns import gaps_per_agent
-
-        run["hosts"] = topo.describe(net.placement)
-        run["link_cut"] = fault.describe(h) if fault is not None and fault.cut_at is not None \
-            else None
-        run["gaps_per_agent"] = gaps_per_agent(res.get("missed_by_step"), h)
+    if topo is not None:  # hosts, placement, link faults, the gap of every agent
+        run.update(netns.run_keys(topo, fault, res, h, net.placement, say))
     run["status"], run["reason"] = _judge(run, res, plant.popen.returncode)
     from lpv_core.report import write_json
 
     write_json(out / "run.json", run)
     return run
-
-
-def _link_faults(topo, link: dict, out: Path, h: float, say):
-    """Shape one follower host's link now; return the cut plan (not started) or None."""
-    from lpv_bringup.netns import FaultPlan
-
-    k = int(link.get("host") or topo.count - 1)
-    if link.get("delay_ms") or link.get("loss_pct") or link.get("emulator") == "relay":
-        topo.shape(k, float(link.get("delay_ms") or 0.0), float(link.get("loss_pct") or 0.0),
-                   emulator=link.get("emulator") or "auto", seed=int(link.get("seed") or 0))
-    if link.get("cut_at") is None:
-        return None
-    return FaultPlan(topo, k, float(link["cut_at"]), link.get("cut_for"),
-                     out / "logs" / f"{PLANT_NODE}.log")
 
 
 def _supervise(net: _Network, plant: Proc, t0: float, limit: float, out: Path, say) -> None:
@@ -658,7 +636,7 @@ def _link_args(args) -> dict | None:
     if cut:
         at, _, dur = str(cut).partition(":")
         link["cut_at"], link["cut_for"] = float(at), float(dur) if dur else None
-    if not (link["delay_ms"] or link["loss_pct"] or cut):
+    if not (link["delay_ms"] or link["loss_pct"] or cut or link["emulator"] == "relay"):
         return None
     if not getattr(args, "hosts", 0):
         raise RunError("--link-delay/--link-loss/--link-cut need --hosts K")

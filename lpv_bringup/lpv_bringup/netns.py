@@ -217,7 +217,7 @@ class Hosts:
         self.profile = (Path(out) if out else Path("/tmp")) / f"fastdds_hosts_{self.pid}.xml"
         self.created: list[str] = []
         self.relays: dict[int, subprocess.Popen] = {}
-        self.shaped: dict[int, dict] = {}
+        self.shaped: dict[str, dict] = {}
         self.cut_hosts: set[int] = set()
         self.events: list[dict] = []
         self._old_handler = None
@@ -348,7 +348,7 @@ class Hosts:
             raise NetnsError(f"unknown link emulator {emulator!r}")
         info = {"host": k, "delay_ms": delay_ms, "loss_pct": loss_pct, "emulator": use,
                 "directions": "both"}
-        self.shaped[k] = info
+        self.shaped[str(k)] = info
         self.say(f"[hosts] host {k} link: +{delay_ms:g} ms each way, {loss_pct:g} % loss "
                  f"each way ({'tc netem' if use == 'netem' else 'userspace relay'})")
         return info
@@ -550,6 +550,9 @@ def run_keys(hosts: Hosts, plan: FaultPlan | None, res: dict, h: float, placemen
     c0, c1 = d["cut_step_approx"], d["restore_step_approx"]
     if c0 is None:
         return out
+    if res.get("timing") == "lockstep":  # wall time is not sim time: every gap counts
+        d["cut_step_approx"] = d["restore_step_approx"] = None
+        c0, c1 = 0, d["restore_step_approx"]
     steps = int(res.get("steps") or 0)
     N = len(res.get("missed_per_agent") or {})
     on_host = {str(i) for i in range(1, N + 1) if host_of_agent(i, N, hosts.count) == plan.host}

@@ -155,10 +155,10 @@ def test_lockstep_over_three_hosts_equals_the_sampled_reference(tmp_path):
 @needs_netns
 @needs_ros
 def test_lockstep_cut_names_the_unreachable_agents_and_stops(tmp_path):
-    run = _run(tmp_path, hosts=3, horizon=5.0, timeout=1.0,
+    run = _run(tmp_path, hosts=3, horizon=5.0, timeout=2.0,
                link={"host": 2, "cut_at": 0.3, "cut_for": None})
     # UDP only: with shared memory the cut would not stop anything
-    assert run["status"] == "timeout"
+    assert run["status"] == "timeout", (run["status"], run["reason"], run["link_cut"])
     assert "agent_11, agent_12" in run["reason"] and "agent_20" in run["reason"]
     assert "agent_10," not in run["reason"] and "agent_1," not in run["reason"]
     assert 0 < run["steps"] < 1000

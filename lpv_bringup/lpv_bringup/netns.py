@@ -181,8 +181,10 @@ def host_of_agent(i: int, N: int, K: int) -> int:
 
 
 def agent_groups(N: int, K: int, per_process: int) -> list[tuple[int | None, int, int]]:
-    """The agent processes as (host, lo, hi): ``per_process`` followers each, no group
-    spanning two hosts (host None without hosts)."""
+    """Return the agent processes as (host, lo, hi), ``per_process`` followers each.
+
+    No group spans two hosts; host is None without hosts; 0 with hosts: one per host.
+    """
     if K <= 1:
         k = max(1, per_process)
         return [(None, lo, min(N, lo + k - 1)) for lo in range(1, N + 1, k)]
@@ -251,8 +253,7 @@ class Hosts:
         self.destroy()
 
     def create(self) -> Hosts:
-        """Create the bridge namespace, the K hosts and their links; check they see each
-        other."""
+        """Create the bridge namespace, the K hosts and their links."""
         cleanup_stale(self.say)
         if threading.current_thread() is threading.main_thread():
             # SIGTERM (e.g. a CI timeout) unwinds like Ctrl-C, so destroy() runs
@@ -422,8 +423,10 @@ def link_faults(hosts: Hosts, link: dict, out: Path, env: dict) -> FaultPlan | N
 
 
 class FaultPlan(threading.Thread):
-    """Cut host k's link ``cut_at`` s after the plant starts stepping; restore it after
-    ``cut_for`` s (never if None).  Start time: the plant's "network ready" log line.
+    """Cut host k's link ``cut_at`` s after the plant starts stepping, restore it later.
+
+    The restore comes ``cut_for`` s after the cut (never if None).  Start time: the
+    plant's "network ready" log line.
 
     A :mod:`lpv_bringup.schedule_probe` on that host counts the deliveries of the latched
     schedule (again after the restore, once the leases expired during the cut).
@@ -472,6 +475,7 @@ class FaultPlan(threading.Thread):
             return False
 
     def run(self) -> None:
+        """Wait for the plant's start, cut, wait, restore (the thread's body)."""
         end = time.monotonic() + self.limit
         try:
             while not self._plant_started():

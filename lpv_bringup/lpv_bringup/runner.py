@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lpv_bringup import netns
 from lpv_ros.topics import (
     CLOCK,
     GAIN_SCHEDULE,
@@ -178,25 +179,33 @@ def ensure_schedule(scenario: str, out: Path, say, key: bytes | None = None) -> 
 class _Network:
     """The processes of one run: start, supervise, stop."""
 
-    def __init__(self, out: Path, env: dict, exes: dict) -> None:
+    def __init__(self, out: Path, env: dict, exes: dict, hosts=None) -> None:
         self.out, self.env, self.exes = out, env, exes
+        self.hosts = hosts  # lpv_bringup.netns.Hosts or None (everything on this host)
         self.procs: list[Proc] = []
+        self.placement: dict[str, int] = {}
 
     def start(self, name: str, kind: str, pkg: str, params: dict,
-              cmd: list | None = None) -> Proc:
+              cmd: list | None = None, host: int = 0) -> Proc:
         cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
+        env = self.env
+        if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
+            cmd = [*self.hosts.exec_prefix(host), *cmd]
+            env = {**env, **self.hosts.env(host)}
+            self.placement[name] = host
         log = self.out / "logs" / f"{name}.log"
-        pr = Proc(name, kind, cmd, self._popen(cmd, log, "w"), log)
+        pr = Proc(name, kind, cmd, self._popen(cmd, env, log, "w"), log)
+        pr.extra["env"] = env
         self.procs.append(pr)
         return pr
 
-    def _popen(self, cmd: list, log: Path, mode: str) -> subprocess.Popen:
+    def _popen(self, cmd: list, env: dict, log: Path, mode: str) -> subprocess.Popen:
         fh = open(log, mode)  # noqa: SIM115 - closed right after the process has it
         if mode == "a":
             fh.write(f"\n--- restarted by lpv run at {time.strftime('%H:%M:%S')} ---\n")
             fh.flush()
         try:
-            return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+            return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
                                     stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             fh.close()
@@ -206,7 +215,7 @@ class _Network:
         p.sample()
         p.cpu_before += p.cpu_seconds
         p.cpu_seconds = 0.0
-        p.popen = self._popen(p.cmd, p.log, "a")
+        p.popen = self._popen(p.cmd, p.extra.get("env", self.env), p.log, "a")
         p.restarts += 1
 
     def sample(self) -> None:
@@ -381,7 +390,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 run_timeout: float | None = None, quiet: bool = False,
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
                 executor: str = "events", key_file: str | None = None,
-                on_agent_exit: str = "restart") -> dict:
+                on_agent_exit: str = "restart", hosts: int = 0,
+                link: dict | None = None) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -389,6 +399,11 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     for it by name on every topic; it is stopped last, with SIGINT, after the plant
     finished and the other nodes were stopped, and its per-topic counts are compared with
     what was published (``bag_messages``, ``bag_missing``).
+
+    With ``hosts`` = K >= 2 the nodes run on K network namespaces of their own
+    (:mod:`lpv_bringup.netns`: gain server, plant and recorder on host 0, the followers
+    over hosts 1..K-1, UDP only); ``link`` (keys ``host``, ``delay_ms``, ``loss_pct``,
+    ``emulator``, ``cut_at``, ``cut_for``) puts faults on one follower host's link.
     """
     def say(msg: str) -> None:
         if not quiet:
@@ -426,8 +441,12 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     result_file.unlink(missing_ok=True)
     if on_agent_exit not in ON_EXIT:
         raise RunError(f"--on-agent-exit {on_agent_exit!r} is not one of {', '.join(ON_EXIT)}")
-    agents_per_process = agents_per_process or default_grouping(sc.N)
-    net = _Network(out, env, exes)
+    if not hosts:  # with hosts, 0 means one agent_group process per follower host
+        agents_per_process = agents_per_process or default_grouping(sc.N)
+    topo = fault = None
+    if hosts:
+        topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
+    net = _Network(out, env, exes, hosts=topo)
     process_events: list[dict] = []
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
                  "key_file": str(Path(key_file).resolve()) if key_file else ""}
@@ -448,22 +467,23 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
-        if agents_per_process <= 1:  # one process per follower (the default up to N = 20)
-            for i in range(1, sc.N + 1):
+        for host, lo, hi in netns.agent_groups(sc.N, hosts, agents_per_process):
+            if lo == hi and agents_per_process <= 1:  # default: one process per follower
+                i = lo
                 net.start(f"agent_{i}", "agent", "agent_node", {
                     "agent_id": i, "mode": mode, "executor": executor,
                     "report_file": str((reports_dir / f"agent_{i}.json").resolve()),
-                    **integrity})
-        else:  # followers grouped, k per process (agent_group: same nodes, one executor)
-            group = find_executable("agent_node", "agent_group")
-            for lo in range(1, sc.N + 1, agents_per_process):
-                hi = min(sc.N, lo + agents_per_process - 1)
-                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, cmd=[
+                    **integrity}, host=host or 0)
+            else:  # followers grouped, k per process (agent_group: same nodes, one executor)
+                group = find_executable("agent_node", "agent_group")
+                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=[
                     str(group), "--ids", f"{lo}-{hi}", "--mode", mode, "--executor", executor,
                     "--expected-hash", integrity["expected_hash"],
                     "--expected-digest", integrity["expected_digest"],
                     *(["--key-file", integrity["key_file"]] if key_file else []),
                     "--report-dir", str(reports_dir.resolve())])
+        if topo is not None and link:
+            fault = netns.link_faults(topo, link, out, env)
         if rec is not None:
             _wait_ready_file(rec, ready, start_timeout)
         plant = net.start(PLANT_NODE, "plant", "plant_sim", {
@@ -473,6 +493,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "executor": executor,
             # the recorder must be subscribed (by name) before step 0: nothing is lost
             "expected_readers": [RECORDER_NODE] if rec is not None else []})
+        if fault is not None:
+            fault.start()
         ready_at = _supervise(net, plant, t0, run_timeout or (start_timeout + 60.0 + (
             T * 50 if timing == "lockstep" else 3 * T)), out, say,
             say if timing == "realtime" else None, on_agent_exit, process_events)
@@ -489,6 +511,10 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             _stop_all([rec], grace=15.0)
             if not (bag_dir / "metadata.yaml").is_file():
                 say(f"[run] the bag was not finalized: `lpv analyze --repair {bag_dir}`")
+        if fault is not None:
+            fault.stop()
+        if topo is not None:
+            topo.destroy()
         if failure is not None:  # run.json in every case, saying what happened
             _write_failed(out, sc, sched, failure, net, process_events, result_file,
                           time.perf_counter() - t0)
@@ -513,6 +539,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
             say(f"[run] bag analysis failed: {exc}")
             run["J_bag"] = None
+    if topo is not None:  # hosts, placement, link faults, the gap of every agent
+        run.update(netns.run_keys(topo, fault, res, h, net.placement, say))
     run["status"], run["reason"] = _judge(run, res, plant.popen.returncode)
     from lpv_core.report import write_json
 
@@ -696,7 +724,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--agents-per-process", type=int, default=0, dest="agents_per_process",
                    help="followers per agent process (default 0: one process each up to "
                         f"N = {MAX_AGENT_PROCESSES}, then at most {MAX_AGENT_PROCESSES} "
-                        "processes)")
+                        "processes; with --hosts, one process per follower host)")
     p.add_argument("--executor", choices=["events", "single"], default="events",
                    help="executor of every node: rclpy's C++ EventsExecutor (default) or "
                         "the SingleThreadedExecutor (for comparison)")
@@ -710,6 +738,22 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "without it (realtime: the plant holds its last u), or abort")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="lockstep wait for a missing control before giving up [s]")
+    p.add_argument("--hosts", type=int, default=0,
+                   help="run on K network namespaces of their own (root, iproute2): gain "
+                        "server, plant, recorder on host 0, followers over hosts 1..K-1, "
+                        "UDP only, discovery SUBNET (lpv_bringup.netns)")
+    p.add_argument("--link-host", type=int, dest="link_host",
+                   help="the follower host whose link gets the faults (default K-1)")
+    p.add_argument("--link-delay", type=float, dest="link_delay", metavar="MS",
+                   help="added delay on that link, each way [ms] (tc netem, or a relay)")
+    p.add_argument("--link-loss", type=float, dest="link_loss", metavar="PCT",
+                   help="loss on that link, each way [%%]")
+    p.add_argument("--link-emulator", choices=["auto", "netem", "relay"], default="auto",
+                   dest="link_emulator",
+                   help="auto: tc netem where the kernel has it, else the userspace relay")
+    p.add_argument("--link-cut", dest="link_cut", metavar="AT[:FOR]",
+                   help="cut that link AT s after the plant starts stepping, restore it "
+                        "FOR s later (never without FOR)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.add_argument("--no-record", dest="no_record", action="store_true",
                    help="do not record the run's topics into DIR/bag")
@@ -740,6 +784,23 @@ def final_line(run: dict, out: str | Path) -> str:
     return line + f"; {run['wall_seconds']:.1f} s -> {Path(out) / 'run.json'}"
 
 
+def _link_args(args) -> dict | None:
+    """The ``link`` mapping of run_network from the --link-* options (None: no faults)."""
+    cut = getattr(args, "link_cut", None)
+    link = {"host": getattr(args, "link_host", None),
+            "delay_ms": getattr(args, "link_delay", None),
+            "loss_pct": getattr(args, "link_loss", None),
+            "emulator": getattr(args, "link_emulator", "auto")}
+    if cut:
+        at, _, dur = str(cut).partition(":")
+        link["cut_at"], link["cut_for"] = float(at), float(dur) if dur else None
+    if not (link["delay_ms"] or link["loss_pct"] or cut or link["emulator"] == "relay"):
+        return None
+    if not getattr(args, "hosts", 0):
+        raise RunError("--link-delay/--link-loss/--link-cut need --hosts K")
+    return link
+
+
 def run_from_args(args) -> int:
     """Run with parsed arguments; print the final line; exit 0 only for status done."""
     run = run_network(args.scenario, args.out, timing=args.timing, period=args.period,
@@ -749,7 +810,8 @@ def run_from_args(args) -> int:
                       agents_per_process=args.agents_per_process,
                       executor=getattr(args, "executor", "events"),
                       key_file=getattr(args, "key_file", None),
-                      on_agent_exit=getattr(args, "on_agent_exit", "restart"))
+                      on_agent_exit=getattr(args, "on_agent_exit", "restart"),
+                      hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

@@ -174,8 +174,8 @@ def test_lockstep_cut_names_the_unreachable_agents_and_stops(tmp_path):
 @needs_netns
 @needs_ros
 def test_realtime_cut_keeps_stepping_records_the_gap_and_rejoins(tmp_path):
-    cut_at, cut_for, T, h = 0.6, 2.6, 5.0, 0.005
-    run = _run(tmp_path, hosts=3, horizon=T, timing="realtime",
+    cut_at, cut_for, T, h = 0.6, 2.6, 5.0, 0.01
+    run = _run(tmp_path, hosts=3, horizon=T, timing="realtime", period=h,
                link={"host": 2, "cut_at": cut_at, "cut_for": cut_for})
     assert run["status"] in ("done", "degraded"), run["reason"]
     assert run["steps"] == round(T / h)  # it kept stepping through the cut

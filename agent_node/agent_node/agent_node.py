@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
@@ -43,6 +44,8 @@ RING = 64
 ERROR_THROTTLE_SECONDS = 2.0
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Seconds at most that a stopping agent waits for its last controls to be acknowledged.
+ACK_SECONDS = 0.5
 #: Steps an input may lag behind the agent's own state before it is reported stale.
 STALE_STEPS = 10
 
@@ -460,6 +463,16 @@ class AgentNode(Node):
             "events": self.events,
         }
 
+    def flush(self, until: float) -> None:
+        """Wait (until monotonic time ``until``) for readers to acknowledge our controls."""
+        left = until - time.monotonic()
+        if self._control_pub is None or left <= 0:
+            return
+        try:
+            self._control_pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        except Exception:  # noqa: BLE001 - best effort at shutdown
+            pass
+
     def write_report(self) -> None:
         """Write :meth:`summary` to ``report_file`` (if set); errors are logged, not raised."""
         if not self.report_file:
@@ -497,9 +510,12 @@ def run_agents(nodes: list, stopper: spin.Stopper, kind: str) -> None:
             executor.add_node(node)
         spin.spin_until(executor, stopper)
     finally:
-        for node in nodes:
-            if isinstance(node, AgentNode):
-                node.write_report()
+        agents = [n for n in nodes if isinstance(n, AgentNode)]
+        until = time.monotonic() + ACK_SECONDS
+        for node in agents:  # the last controls reach their readers (plant, recorder)
+            node.flush(until)
+        for node in agents:
+            node.write_report()
         spin.shutdown(executor, nodes)
 
 

@@ -223,22 +223,55 @@ class _Network:
             p.sample()
 
 
-def _wait_ready_file(rec: Proc, ready: Path, timeout: float) -> None:
+def _wait_recorder(rec: Proc, ready: Path, timeout: float,
+                   matched: tuple[str, ...] = ()) -> None:
+    """Wait until the recorder has subscribed to every topic and matched ``matched``.
+
+    The recorder rewrites its ready file whenever what it has subscribed and matched
+    changes.  The agents' control writers exist before the plant starts, so the runner
+    waits until the recorder has matched every one of them (and the gain schedule): the
+    first controls of a run are not lost to a late match.  The plant's own writers are
+    checked by the plant (readers by name and matched count).
+    """
     ready_by = time.perf_counter() + timeout
-    while not ready.is_file():
+    while True:
+        state = None
+        if ready.is_file():
+            try:
+                state = json.loads(ready.read_text())
+            except (OSError, ValueError):
+                state = None
+        if state is not None:
+            have = {_relative(t) for t in state.get("matched", [])}
+            if set(matched) <= have:
+                return
         if rec.popen.poll() is not None:
             raise RunError(f"the recorder exited with code {rec.popen.returncode} "
                            f"(see {rec.log})")
         if time.perf_counter() > ready_by:
-            raise RunError(f"the recorder did not subscribe within {timeout:.0f} s "
+            what = ("subscribe" if state is None else
+                    f"match {', '.join(sorted(set(matched) - have)[:4])}")
+            raise RunError(f"the recorder did not {what} within {timeout:.0f} s "
                            f"(see {rec.log})")
         time.sleep(0.05)  # process supervision poll, not a synchronisation sleep
 
 
+def _relative(topic: str) -> str:
+    """A network topic name without its namespace (``/ns/agent_3/state`` -> ``agent_3/state``)."""
+    parsed = parse_topic(topic)
+    if parsed is None:
+        return topic
+    _ns, i, kind = parsed
+    return state_topic(i) if kind == "state" else control_topic(i) if kind == "control" else kind
+
+
 class _PlantLog:
-    """Follow the plant's log while the run goes: when the network is ready (the CPU of
-    every process is sampled then, so ``cpu_seconds_per_step`` excludes start-up), and
-    its progress lines (echoed for a realtime run)."""
+    """Follow the plant's log while the run goes.
+
+    It notes when the network is ready (the CPU of every process is sampled then, so
+    ``cpu_seconds_per_step`` excludes start-up) and echoes the progress lines of a
+    realtime run.
+    """
 
     def __init__(self, log: Path, net: _Network, say) -> None:
         self.log, self.net, self.say, self.pos, self.last = log, net, say, 0, 0.0
@@ -289,14 +322,8 @@ def _bag_check(counts_file: Path, bag_dir: Path, res: dict, reports: dict, N: in
 
         meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())
         info = meta.get("rosbag2_bagfile_information", {})
-        received = {}
-        for t in info.get("topics_with_message_count", []):
-            parsed = parse_topic(t["topic_metadata"]["name"])
-            if parsed is not None:
-                _ns, i, kind = parsed
-                name = {"state": state_topic, "control": control_topic}.get(
-                    kind, lambda _i, kind=kind: kind)(i)
-                received[name] = int(t["message_count"])
+        received = {_relative(t["topic_metadata"]["name"]): int(t["message_count"])
+                    for t in info.get("topics_with_message_count", [])}
     if received is None:
         return {"bag_messages": None, "bag_missing": None, "bag_complete": False}
     missing = {t: n - int(received.get(t, 0)) for t, n in expected.items()
@@ -485,7 +512,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         if topo is not None and link:
             fault = netns.link_faults(topo, link, out, env)
         if rec is not None:
-            _wait_ready_file(rec, ready, start_timeout)
+            _wait_recorder(rec, ready, start_timeout, (
+                GAIN_SCHEDULE, *(control_topic(i) for i in range(1, sc.N + 1))))
         plant = net.start(PLANT_NODE, "plant", "plant_sim", {
             "scenario": scenario, "timing": timing, "period": float(h), "horizon": float(T),
             "timeout": float(timeout), "result_file": str(result_file.resolve()),

@@ -275,10 +275,18 @@ class PlantSim(Node):
 
     # ------------------------------------------------------------------ waiting
     def _readers(self, pub) -> set[str]:
+        """Agent (and other) node names reading ``pub``'s topic, if all are matched.
+
+        A reader counts by its node name (a hub node ``agents_<lo>_<hi>`` for its agents);
+        and only once this writer has matched as many subscriptions as the ROS graph shows
+        (discovered is not yet matched: a message published then would be lost to it).
+        """
         ns = self.get_namespace()
-        # a hub node (agents_<lo>_<hi>) reads on behalf of the agents of its process
-        return {name for i in self.get_subscriptions_info_by_topic(pub.topic_name)
-                if i.node_namespace == ns for name in readers_by_agent(i.node_name)}
+        infos = [i for i in self.get_subscriptions_info_by_topic(pub.topic_name)
+                 if i.node_namespace == ns]
+        if pub.get_subscription_count() < len(infos):
+            return set()
+        return {name for i in infos for name in readers_by_agent(i.node_name)}
 
     def network_gaps(self) -> list[str]:
         """List what the network still lacks before step 0 (empty when ready)."""
@@ -293,7 +301,8 @@ class PlantSim(Node):
                         f"{', ...' if len(missing) > 4 else ''})")
         ns = self.get_namespace()
         silent = [i for i in range(1, self.N + 1)
-                  if agent_node_name(i) not in {
+                  if self._control_subs[i].get_publisher_count() < 1
+                  or agent_node_name(i) not in {
                       w.node_name for w in self.get_publishers_info_by_topic(
                           self._control_subs[i].topic_name) if w.node_namespace == ns}]
         if silent:
@@ -581,10 +590,13 @@ class PlantSim(Node):
         if self.exit_on_done and status in ("done", "degraded"):
             # the last step's messages must reach every reader (agents, a recorder) before
             # the process goes: reliable writers report when all readers acknowledged
-            for pub in [*self._state_pubs, self._rho_pub]:
+            until = time.monotonic() + 2.0
+            for pub in [*self._state_pubs, self._rho_pub, self._clock_pub]:
+                left = until - time.monotonic()
+                if left <= 0:
+                    break
                 try:
-                    if not pub.wait_for_all_acked(Duration(seconds=2.0)):
-                        break
+                    pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
                 except Exception:  # noqa: BLE001 - best effort at shutdown
                     break
         self.done = True

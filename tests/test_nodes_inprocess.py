@@ -219,9 +219,12 @@ def test_agents_subscribe_to_exactly_their_neighbours(lockstep_run, schedule_pat
             want_subs.add(f"{ns}/agent_0/state")
         want_pubs = {f"{ns}/agent_{i}/control", "/rosout", "/parameter_events"}
 
-        def graph(agent=agent):
+        def graph(agent=agent, i=i):
+            # the states are read through the agent's inputs node agents_<i>_<i>_in
             name, ns = agent.get_name(), agent.get_namespace()
-            return (topics(agent.get_subscriber_names_and_types_by_node(name, ns)),
+            inputs = agent.get_subscriber_names_and_types_by_node(f"agents_{i}_{i}_in", ns)
+            return (topics(agent.get_subscriber_names_and_types_by_node(name, ns))
+                    | topics(inputs),
                     topics(agent.get_publisher_names_and_types_by_node(name, ns)))
 
         want = (want_subs, want_pubs)

@@ -17,11 +17,14 @@ every agent reads what it needs before step 0.
 
 from __future__ import annotations
 
+import time
+
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from lpv_msgs.msg import AgentState, SchedulingParameter
 from lpv_ros.cdr import CdrError, decode_rho, decode_state
+from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, state_topic
 
@@ -29,6 +32,9 @@ __all__ = ["AgentHub"]
 
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Period of the retry that takes a state which arrived after its rho [s], and how long.
+RETRY_SECONDS = 0.0005
+RETRY_FOR = 0.5
 
 
 class AgentHub(Node):
@@ -44,6 +50,12 @@ class AgentHub(Node):
 
     def __init__(self, node_name: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        # states through a node no executor spins, taken when rho arrives (lpv_ros.drain):
+        # one wake a step for the whole process
+        self._inputs = DrainedInputs(self, node_name + "_in")
+        self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
+        self._retry.cancel()
+        self._waiting: tuple[int, float] | None = None
         self._state_readers: dict[int, list] = {}
         self._rho_readers: list = []
         self._subs: dict[str, object] = {}
@@ -58,10 +70,9 @@ class AgentHub(Node):
             readers = self._state_readers.setdefault(j, [])
             readers.append(agent)
             if state_topic(j) not in self._subs:
-                self._subs[state_topic(j)] = self.create_subscription(
-                    AgentState, state_topic(j),
-                    lambda data, j=j, n=n: self._state(j, n, data), qos, raw=True,
-                    event_callbacks=self._events)
+                self._n = n
+                self._subs[state_topic(j)] = self._inputs.subscribe(AgentState, state_topic(j),
+                                                                    qos, j)
         self._rho_readers.append(agent)
         if RHO not in self._subs:
             self._subs[RHO] = self.create_subscription(
@@ -79,7 +90,11 @@ class AgentHub(Node):
         for agent in readers:
             agent.state_input(j, step, ident, sec, nsec, x)
 
+    def _drained(self, j: int, data: bytes, _received_ns: int) -> None:
+        self._state(j, self._n, data)
+
     def _rho(self, data: bytes) -> None:
+        self._inputs.drain(self._drained)
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
         except CdrError as exc:
@@ -88,6 +103,21 @@ class AgentHub(Node):
             return
         for agent in self._rho_readers:
             agent.rho_input(step, rho)
+        if any(agent.last_step < step for agent in self._rho_readers):
+            self._waiting = (step, time.monotonic() + RETRY_FOR)
+            self._retry.reset()
+
+    def _retry_callback(self) -> None:
+        """Take states that arrived after their rho (DDS does not order across topics)."""
+        self._inputs.drain(self._drained)
+        step, until = self._waiting
+        if all(a.last_step >= step for a in self._rho_readers) or time.monotonic() > until:
+            self._retry.cancel()
+
+    def destroy_node(self) -> None:
+        """Destroy the hub and its inputs node."""
+        self._inputs.destroy()
+        super().destroy_node()
 
     def _graph_callback(self) -> None:
         """Report more than one publisher on a shared topic to every agent reading it."""

@@ -26,6 +26,7 @@ from lpv_core.wire import MODES, agent_from_wire, fields_from_message
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter
 from lpv_ros import spin
 from lpv_ros.cdr import CdrError, ControlEncoder, decode_rho, decode_state
+from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_QOS,
@@ -33,6 +34,7 @@ from lpv_ros.topics import (
     RHO,
     SCHEDULE_QOS,
     control_topic,
+    hub_node_name,
     state_topic,
 )
 
@@ -44,6 +46,9 @@ RING = 64
 ERROR_THROTTLE_SECONDS = 2.0
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Period of the retry that takes a state which arrived after its rho [s], and how long.
+RETRY_SECONDS = 0.0005
+RETRY_FOR = 0.5
 #: Seconds at most that a stopping agent waits for its last controls to be acknowledged.
 ACK_SECONDS = 0.5
 #: Steps an input may lag behind the agent's own state before it is reported stale.
@@ -305,14 +310,16 @@ class AgentNode(Node):
         if self.hub is not None:  # the process's hub subscribes once per topic for all
             self.hub.attach(self, required)
         else:
-            self._state_subs = [
-                self.create_subscription(AgentState, state_topic(j),
-                                         lambda data, j=j: self.state_callback(j, data), qos,
-                                         raw=True, **_NO_EVENTS)
-                for j in required]
+            # one wake a step: rho (published last by the plant) by callback; the states
+            # through a node no executor spins, taken when rho arrives (lpv_ros.drain)
+            self._inputs = DrainedInputs(self, hub_node_name(i, i) + "_in")
+            self._state_subs = [self._inputs.subscribe(AgentState, state_topic(j), qos, j)
+                                for j in required]
             self._rho_sub = self.create_subscription(SchedulingParameter, RHO,
                                                      self.rho_callback, qos, raw=True,
                                                      **_NO_EVENTS)
+            self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
+            self._retry.cancel()
             self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
         self._control_pub = self.create_publisher(
             ControlInput, control_topic(i), qos,
@@ -384,13 +391,33 @@ class AgentNode(Node):
             self._serve(step, slot)
 
     def rho_callback(self, data: bytes) -> None:
-        """Store rho of one step (CDR bytes); serve the step when it is complete."""
+        """Store rho of one step (CDR bytes), take the queued states, serve if complete.
+
+        The plant publishes a step's states before its rho, so they are normally queued
+        already; if one is not (DDS does not order across topics), a short retry timer
+        takes it as soon as it is there.
+        """
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
         except CdrError as exc:
             self.bad_input(RHO, exc)
             return
+        if self.hub is None:
+            self._inputs.drain(self._drained)
         self.rho_input(step, rho)
+        if self.hub is None and self.last_step < step:
+            self._waiting_for = step
+            self._retries = 0
+            self._retry.reset()
+
+    def _drained(self, j: int, data: bytes, _received_ns: int) -> None:
+        self.state_callback(j, data)
+
+    def _retry_callback(self) -> None:
+        self._inputs.drain(self._drained)
+        self._retries += 1
+        if self.last_step >= self._waiting_for or self._retries * RETRY_SECONDS > RETRY_FOR:
+            self._retry.cancel()
 
     def rho_input(self, step: int, rho: float) -> None:
         """Store a decoded rho of one step; serve the step when it is complete."""
@@ -462,6 +489,13 @@ class AgentNode(Node):
             "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,
             "events": self.events,
         }
+
+    def destroy_node(self) -> None:
+        """Destroy the node and its inputs node."""
+        inputs = getattr(self, "_inputs", None)
+        if inputs is not None:
+            inputs.destroy()
+        super().destroy_node()
 
     def flush(self, until: float) -> None:
         """Wait (until monotonic time ``until``) for readers to acknowledge our controls."""

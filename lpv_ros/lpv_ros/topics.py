@@ -69,11 +69,15 @@ def agent_node_name(i: int) -> str:
     return f"agent_{int(i)}"
 
 
-_HUB_NODE = re.compile(r"agents_(?P<lo>\d+)_(?P<hi>\d+)")
+_HUB_NODE = re.compile(r"agents_(?P<lo>\d+)_(?P<hi>\d+)(?:_in)?")
 
 
 def hub_node_name(lo: int, hi: int) -> str:
-    """``agents_<lo>_<hi>``: the node that reads the inputs of followers lo..hi at once."""
+    """``agents_<lo>_<hi>``: the node that reads the inputs of followers lo..hi at once.
+
+    Its states are read through a second node ``agents_<lo>_<hi>_in``
+    (:class:`lpv_ros.drain.DrainedInputs`); both stand for agents lo..hi.
+    """
     return f"agents_{int(lo)}_{int(hi)}"
 
 

@@ -25,6 +25,7 @@ from lpv_core.scenario import load_scenario
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
 from lpv_ros.cdr import CdrError, RhoEncoder, StateEncoder, decode_control
+from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
@@ -257,12 +258,21 @@ class PlantSim(Node):
         self._state_pubs = [self.create_publisher(AgentState, state_topic(i), qos,
                                                   event_callbacks=_NO_PUB_EVENTS)
                             for i in range(N + 1)]
-        self._control_subs = [None] + [
-            self.create_subscription(
-                ControlInput, control_topic(i),
-                lambda data, i=i: self.control_callback(i, data), qos, raw=True,
-                event_callbacks=_NO_SUB_EVENTS)
-            for i in range(1, N + 1)]
+        if self.timing == "realtime":
+            # realtime: no wake per control; every control is taken at the tick, with its
+            # DDS receive time (lpv_ros.drain)
+            self._inputs = DrainedInputs(self, self.get_name() + "_in")
+            self._control_subs = [None] + [
+                self._inputs.subscribe(ControlInput, control_topic(i), qos, i)
+                for i in range(1, N + 1)]
+        else:
+            self._inputs = None
+            self._control_subs = [None] + [
+                self.create_subscription(
+                    ControlInput, control_topic(i),
+                    lambda data, i=i: self.control_callback(i, data), qos, raw=True,
+                    event_callbacks=_NO_SUB_EVENTS)
+                for i in range(1, N + 1)]
         # Messages are built in place (lpv_ros.cdr) and sent as bytes.
         self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
         self._rho_enc = RhoEncoder()
@@ -354,23 +364,32 @@ class PlantSim(Node):
 
     # ------------------------------------------------------------------ per step
     def _publish_step(self, k: int) -> None:
-        """Publish the clock, rho and every state of step k (t_k = k h)."""
+        """Publish the clock, every state and then rho of step k (t_k = k h).
+
+        rho goes last: an agent is woken by rho and takes its states, already queued, in
+        the same wake (lpv_ros.drain).  Latencies are measured from the wall time
+        (system clock, as DDS stamps arrivals) when the states went out.
+        """
         t = k * self.h
         t_ns = round(t * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         if k < self._pub_wall.size:
-            self._pub_wall[k] = time.perf_counter()
+            self._pub_wall[k] = time.time_ns() * 1e-9
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
         self._clock_pub.publish(self._clock_msg)
-        self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, float(self.sc.rho.value(t)),
-                                                   float(self.sc.rho.derivative(t))))
         X = self.X
         for i, (pub, enc) in enumerate(zip(self._state_pubs, self._state_enc)):
             pub.publish(enc.encode(k, sec, nsec, X[i]))
+        self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, float(self.sc.rho.value(t)),
+                                                   float(self.sc.rho.derivative(t))))
         self.published_steps += 1
 
-    def control_callback(self, i: int, data: bytes) -> None:
-        """Take u_i of a step (lockstep: the current one; realtime: the newest)."""
+    def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:
+        """Take u_i of a step (lockstep: the current one; realtime: the newest).
+
+        ``received_ns`` is the DDS receive time (system clock) of a drained message;
+        a callback's arrival is now.
+        """
         if not self.running:
             return
         try:
@@ -386,7 +405,7 @@ class PlantSim(Node):
                 f"ignored a control on agent_{i}/control: {why} (expected id {i}, "
                 f"p = {self.p})", throttle_duration_sec=WAIT_LOG_SECONDS)
             return
-        arrival = time.perf_counter()
+        arrival = (time.time_ns() if received_ns is None else received_ns) * 1e-9
         k = self.k
         if self.timing == "lockstep":
             if step != k:
@@ -435,12 +454,18 @@ class PlantSim(Node):
         if not self.running:
             return
         k = self.k
-        waited = time.perf_counter() - self._pub_wall[k]
+        waited = time.time_ns() * 1e-9 - self._pub_wall[k]
         if waited > self.timeout:
             missing = [i for i in range(1, self.N + 1) if not self._got[i]]
             self.missed[k, [i - 1 for i in missing]] = True
             self._finish("timeout", f"step {k}: no control from {_names(missing)} after "
                                     f"{self.timeout:.1f} s")
+
+    def destroy_node(self) -> None:
+        """Destroy the node and its inputs node."""
+        if getattr(self, "_inputs", None) is not None:
+            self._inputs.destroy()
+        super().destroy_node()
 
     def deadline(self) -> float:
         """Monotonic time of the next realtime tick (inf when not stepping in realtime)."""
@@ -453,6 +478,9 @@ class PlantSim(Node):
         if not self.running:
             return
         k = self.k
+        self._inputs.drain(self.control_callback)
+        if not self.running:
+            return  # a control beyond the limits ended the run
         self.missed[k] = ~self.arrived[k]
         if time.monotonic() > self.deadline() + self.h:
             self.overruns += 1

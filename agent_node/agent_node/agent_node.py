@@ -151,6 +151,8 @@ class AgentNode(Node):
         self.stale = 0
         self.schedules_refused = 0
         self.stale_inputs = 0
+        #: steps whose states were not all queued when their rho arrived (retried)
+        self.late_states = 0
         self.last_step = -1
         #: Integrity events (dicts with ``kind``, ``topic``, ``detail``), each logged once.
         self.events: list[dict] = []
@@ -406,6 +408,7 @@ class AgentNode(Node):
             self._inputs.drain(self._drained)
         self.rho_input(step, rho)
         if self.hub is None and self.last_step < step:
+            self.late_states += 1
             self._waiting_for = step
             self._retries = 0
             self._retry.reset()
@@ -487,6 +490,7 @@ class AgentNode(Node):
             "controls_published": self.controls_published, "last_step": self.last_step,
             "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
             "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,
+            "late_states": self.late_states,
             "events": self.events,
         }
 

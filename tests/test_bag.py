@@ -263,7 +263,7 @@ def test_analysis_keys_and_counts(analysis, runs):
     assert res["messages"]["/gain_schedule"] == 1
     assert sorted(res["control_jumps"]) == sorted(str(i) for i in range(1, sc.N + 1))
     assert res["complete"] and res["steps"] == steps
-    assert res["period"] == pytest.approx(sc.simulation["period"], rel=1e-12)
+    assert res["period"] == pytest.approx(sc.simulation.period, rel=1e-12)
     assert res["runs"]["interpolated"]["storage"] == "mcap"
     assert res["runs"]["switching"]["storage"] == "sqlite3"
     qos = res["runs"]["interpolated"]["qos"]["/gain_schedule"][0]

@@ -64,7 +64,7 @@ def test_auto_corners_no_worse_than_every_fixed_fraction(which, request):
 
 def test_auto_corners_uniform_condition_no_worse():
     sc = load_scenario("paper_example")
-    sc.design["rate_condition"] = "uniform"
+    sc.override_design(rate_condition="uniform")
     d = synthesize(sc)
     for f in FRACTIONS:
         ref = _fixed(d, f)
@@ -101,7 +101,7 @@ def test_K_continuous_across_chosen_corners(which, request):
 def test_upsilon_negative_on_chosen_windows(which, request):
     # Lemma 1 re-verified for the chosen corners, independently of interpolation_check
     d = request.getfixturevalue(which)
-    sc, margin = d.scenario, d.scenario.design["margin"]
+    sc, margin = d.scenario, d.scenario.design.margin
     assert d.certificate["upsilon_max_eig"] < -margin and d.certificate["verified"]
     for under, bar in d.corners:
         for r in np.concatenate([[under, bar], np.linspace(under, bar, 23)]):
@@ -155,11 +155,11 @@ def test_rate_envelope_bounds_rho_dot():
 
 def test_points_auto_returns_the_best_verified_design(paper):
     sc = load_scenario("paper_example")
-    sc.design["points"] = "auto"
+    sc.override_design(points="auto")
     d = synthesize(sc)
     ps = d.point_search
     assert d.certificate["verified"] and d.certificate["upsilon_max_eig"] < 0
-    assert len(d.points) <= sc.design["max_points"] and ps["chosen"] == d.points
+    assert len(d.points) <= sc.design.max_points and ps["chosen"] == d.points
     for c in ps["candidates"]:
         assert {"points", "q", "bound", "feasible"} <= set(c)
         if c["bound"] is not None:
@@ -183,13 +183,13 @@ def test_points_auto_never_returns_an_unverified_design(monkeypatch):
 
     monkeypatch.setattr(design_mod, "interpolation_check", failing_for_few_points)
     sc = load_scenario("paper_example")
-    sc.design.update(points="auto", max_points=4)
+    sc.override_design(points="auto", max_points=4)
     d = synthesize(sc)
     assert len(d.points) == 4 and d.certificate["verified"]
     rejected = [c for c in d.point_search["candidates"] if c.get("verified") is False]
     assert rejected and all(len(c["points"]) <= 3 for c in rejected)
     sc = load_scenario("paper_example")
-    sc.design.update(points="auto", max_points=3)
+    sc.override_design(points="auto", max_points=3)
     with pytest.raises(LPVError, match="no verified design"):
         synthesize(sc)
 
@@ -214,13 +214,13 @@ def test_design_keys_validated(design, key, make_dict):
 def test_design_keys_defaults_and_legacy_fraction(make_dict):
     d = make_dict()
     des = scenario_from_dict(d).design
-    assert des["corners"] == "auto" and des["rate_condition"] == "pointwise"
-    assert des["corner_fraction"] == 0.9 and des["max_points"] == 8
+    assert des.corners == "auto" and des.rate_condition == "pointwise"
+    assert des.corner_fraction == 0.9 and des.max_points == 8
     d["design"] = {"corner_fraction": 0.8}  # the key of earlier versions: a fixed fraction
-    assert scenario_from_dict(d).design["corners"] == 0.8
+    assert scenario_from_dict(d).design.corners == 0.8
     d["design"] = {"corners": 0.7, "points": "auto"}
     des = scenario_from_dict(d).design
-    assert des["corners"] == des["corner_fraction"] == 0.7 and des["points"] == "auto"
+    assert des.corners == des.corner_fraction == 0.7 and des.points == "auto"
     # the new keys live in the design mapping, so they change the content hash
     base = scenario_from_dict(make_dict()).content_hash()
     assert scenario_from_dict(d).content_hash() != base

@@ -39,7 +39,7 @@ def test_design_overrides_change_the_hash():
     for key, value in (("corner_fraction", 0.5), ("objective", "feasibility"),
                        ("backend", "cvxpy"), ("margin", 1e-5)):
         sc = load_scenario("paper_example")
-        sc.design[key] = value
+        sc.override_design(**{key: value})
         h = sc.content_hash()
         assert h not in seen, key
         seen.add(h)

@@ -461,7 +461,7 @@ def test_agent_keeps_its_table_against_another_design(net, schedule_path, tmp_pa
         agent_id=3, expected_hash=sched.scenario_hash), **net.kw))
     assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
     sc = load_scenario("paper_example")
-    sc.design["corners"] = 0.5
+    sc.override_design(corners=0.5)
     other = tmp_path / "other.json"
     other.write_text(json.dumps(schedule_dict(synthesize(sc))))
     net.add(GainServer("rogue_server", parameter_overrides=params(

@@ -15,6 +15,7 @@ from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
 from lpv_core.integrity import load_key
 from lpv_core.limits import DEFAULT_LIMITS
+from lpv_core.progress import forwarded
 from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
@@ -178,7 +179,8 @@ class GainServer(Node):
             log.info(f"synthesizing the gain schedule of scenario '{sc.name}' "
                      f"(N = {sc.N}, hash {scenario_hash[:12]})")
             t0 = time.perf_counter()
-            design = synthesize(sc, progress=lambda text: log.info(f"synthesis: {text}"))
+            with forwarded(lambda text: log.info(f"synthesis: {text}")):
+                design = synthesize(sc)
             raw = schedule_dict(design, key=key)
             log.info(f"synthesis done in {time.perf_counter() - t0:.2f} s")
         if self.expected_hash and self.expected_hash != raw["scenario_hash"]:

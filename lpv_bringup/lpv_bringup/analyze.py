@@ -12,12 +12,12 @@ read by :mod:`lpv_bringup.bag_reader` (rosbags), repaired by :mod:`lpv_bringup.b
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 from lpv_core.errors import LPVError
 from lpv_core.model import DeltaSchedule
 from lpv_core.plots import comparison_figure, paper_figures
+from lpv_core.progress import logger
 from lpv_core.report import write_json
 from lpv_core.scenario import load_scenario
 from lpv_core.simulate import open_loop as simulate_open_loop
@@ -27,6 +27,8 @@ from .bag_repair import repair_bag
 from .replay import reconstruct, run_summary
 
 __all__ = ["analyze", "COMPARISON_FILE"]
+
+_log = logger("analyze")
 
 #: File name of the side-by-side figure of two runs.
 COMPARISON_FILE = "comparison.png"
@@ -45,8 +47,7 @@ def _assign(runs: list) -> tuple[int, int | None]:
 def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
             namespace: str | None = None, uncertainty: str | None = None,
             seed: int | None = None, period: float | None = None, figures: bool = True,
-            open_loop: bool = True, repair: bool = False,
-            say: Callable[[str], None] | None = None) -> dict:
+            open_loop: bool = True, repair: bool = False) -> dict:
     """Analyse one or two run bags; write ``analysis.json`` and the figures to ``out_dir``.
 
     Parameters
@@ -70,8 +71,6 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
         Add the "without control" accelerations panel (reference simulation with u = 0).
     repair : bool, optional
         Repair unfinalized bags first (:func:`lpv_bringup.bag_repair.repair_bag`).
-    say : callable, optional
-        Progress sink (one line per call).
 
     Returns
     -------
@@ -85,8 +84,11 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     ------
     LPVError
         On any bad input (one line).
+
+    Notes
+    -----
+    Progress lines go to the logger ``lpv.analyze`` (:mod:`lpv_core.progress`).
     """
-    say = say or (lambda _m: None)
     if not 1 <= len(bags) <= 2:
         raise LPVError("give one bag, or two (an interpolated and a switching run)")
     out = Path(out_dir)
@@ -96,16 +98,16 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
             r = repair_bag(b)
             repairs.append(r)
             if r["repaired"]:
-                say(f"repaired {b}: {r['messages']} messages from {r['chunks']} complete "
+                _log.info(f"repaired {b}: {r['messages']} messages from {r['chunks']} complete "
                     f"chunks ({r['dropped_bytes']} bytes of a cut chunk dropped)")
             else:
-                say(f"{b}: finalized, nothing to repair")
+                _log.info(f"{b}: finalized, nothing to repair")
     sc = None
     if scenario is not None:
         sc = load_scenario(scenario)
     runs = []
     for b in bags:
-        say(f"reading {b}")
+        _log.info(f"reading {b}")
         run = read_bag(b, namespace=namespace)
         res, info = reconstruct(run, scenario=sc, uncertainty=uncertainty, seed=seed,
                                 period=period)
@@ -141,7 +143,7 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     result["repairs"] = repairs
     out.mkdir(parents=True, exist_ok=True)
     if figures:
-        say("drawing the figures")
+        _log.info("drawing the figures")
         result["figures"] = _figures(runs, ia, ib, out, open_loop, sc, uncertainty, seed)
     write_json(out / "analysis.json", result)
     return result
@@ -154,8 +156,7 @@ def _figures(runs, ia, ib, out: Path, open_loop: bool, sc, uncertainty, seed) ->
     if open_loop:
         if sc is None:  # reconstruct() loaded it by the schedule's name already
             sc = load_scenario(runs[ia][0].schedule["scenario"])
-        delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
-                 else DeltaSchedule(sc))
+        delta = DeltaSchedule.for_run(sc, uncertainty, seed)
         horizon = float(ra.t[-1])
         if horizon > 0:
             ol = simulate_open_loop(sc, delta, horizon=horizon,

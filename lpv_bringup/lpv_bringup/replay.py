@@ -106,9 +106,8 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
     if (sc.N, sc.n) != (run.N, run.n) or (run.controls and sc.p != run.p):
         raise LPVError(f"{run.path}: bag has N = {run.N}, n = {run.n}, p = {run.p}; scenario "
                        f"{sc.name} has N = {sc.N}, n = {sc.n}, p = {sc.p}")
-    h = _period(run, period, sc.simulation["period"])
-    delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
-             else DeltaSchedule(sc))
+    h = _period(run, period, sc.simulation.period)
+    delta = DeltaSchedule.for_run(sc, uncertainty, seed)
     plant = CoupledPlant(sc, delta)
     steps = [int(k) for k in run.state_steps]
     index = {k: j for j, k in enumerate(steps)}
@@ -138,7 +137,7 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
                   default=None)
     stamp_res = int(np.abs(run.stamps - np.round(run.state_steps * h * 1e9)).max())
     mode = sched["mode"] if sched is not None else "unknown"
-    res = SimResult("bag", mode, t, run.X, U, dX, float(J), h, sc.simulation["headway"])
+    res = SimResult("bag", mode, t, run.X, U, dX, float(J), h, sc.simulation.headway)
     info = {
         "J": float(J), "J_steps": len(summed),
         "complete": not missing and steps[0] == 0 and not held_steps,

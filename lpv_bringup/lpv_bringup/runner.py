@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
     CLOCK,
     GAIN_SCHEDULE,
@@ -165,7 +166,7 @@ def ensure_schedule(scenario: str, out: Path, say, key: bytes | None = None) -> 
     from lpv_core.design import synthesize
 
     say(f"[run] synthesizing the gain schedule of {sc.name}")
-    d = synthesize(sc, progress=say)
+    d = synthesize(sc)
     write_json(path, schedule_dict(d, key=key))
     return sc, load_schedule(path, key=key), path
 
@@ -351,17 +352,15 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     finished and the other nodes were stopped, and its per-topic counts are compared with
     what was published (``bag_messages``, ``bag_missing``).
     """
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, file=sys.stderr, flush=True)
-
+    cli_output(quiet)
+    say = logger("run").info
     out = Path(out_dir)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     key = _key(key_file, say)
     sc, sched, sched_path = ensure_schedule(scenario, out, say, key=key)
     digest = sched.raw["digests"][mode]
-    h = period or sc.simulation["period"]
-    T = horizon or sc.simulation["horizon"]
+    h = period or sc.simulation.period
+    T = horizon or sc.simulation.horizon
     steps = int(round(T / h))
     exes = {pkg: find_executable(pkg, pkg) for pkg in ("gain_server", "agent_node", "plant_sim")}
     bag_dir = out / "bag"
@@ -463,7 +462,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         try:
             from lpv_bringup.analyze import analyze
 
-            ana = analyze([bag_dir], out, scenario=scenario, say=None if quiet else say)
+            ana = analyze([bag_dir], out, scenario=scenario)
             run["J_bag"] = ana.get("J")
             run["figures"] = ana.get("figures")
         except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json

@@ -12,11 +12,11 @@ line (:class:`~lpv_core.errors.LPVError`).
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from lpv_core.errors import LPVError
+from lpv_core.progress import cli_output
 
 __all__ = ["register_run", "register_analyze", "register_record"]
 
@@ -28,13 +28,6 @@ def _needs(verb: str, exc: ImportError) -> LPVError:
     return LPVError(f"`lpv {verb}` needs {exc.name or exc}, which does not import here: build "
                     "the workspace (bash tools/setup_ros.sh .venv) and `source "
                     "tools/ros_env.sh`")
-
-
-def _progress(quiet: bool) -> Callable[[str], None]:
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, file=sys.stderr, flush=True)
-    return say
 
 
 # --- run ---------------------------------------------------------------------------------
@@ -113,10 +106,11 @@ def _analyze(args: argparse.Namespace) -> int:
         from .analyze import analyze
     except ImportError as exc:
         raise _needs("analyze", exc) from None
+    cli_output(args.quiet)
     res = analyze(args.bags, args.out, scenario=args.scenario, namespace=args.namespace,
                   uncertainty=args.uncertainty, seed=args.seed, period=args.period,
                   figures=not args.no_figures, open_loop=not args.no_open_loop,
-                  repair=args.repair, say=_progress(args.quiet))
+                  repair=args.repair)
     sw = (f", J_switching = {res['J_switching']:.6f}" if "J_switching" in res
           and res["J_switching"] != res["J"] else "")
     live = (f" (live {res['J_live']:.6f}, rel. diff {res['J_live_rel_diff']:.1e})"

@@ -5,23 +5,21 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
 import numpy as np
 
 from .model import DeltaSchedule
+from .progress import logger
 from .simulate import simulate_continuous, simulate_sampled, summary, tables_of
 
 __all__ = ["monte_carlo", "sampling_check"]
 
-
-def _noop(msg: str) -> None:
-    pass
+_log = logger("analysis")
 
 
 def monte_carlo(design, draws: int = 10, seed: int = 0, uclass: str | None = None,
-                per: str | None = None, hold: float | None = None, mode: str = "interpolated",
-                progress: Callable[[str], None] = _noop) -> dict:
+                per: str | None = None, hold: float | None = None,
+                mode: str = "interpolated") -> dict:
     """Closed-loop J over random piecewise-constant Delta(t) draws, against the bound.
 
     Each draw is a :class:`DeltaSchedule` of model ``random`` with seed ``seed + k``;
@@ -38,7 +36,7 @@ def monte_carlo(design, draws: int = 10, seed: int = 0, uclass: str | None = Non
         Js.append(s["J"])
         rd_min.append(s["rel_distance_min"])
         rd_max.append(s["rel_distance_max"])
-        progress(f"  draw {k + 1}/{draws} (seed {seed + k}): J = {s['J']:.4f}")
+        _log.info(f"  draw {k + 1}/{draws} (seed {seed + k}): J = {s['J']:.4f}")
     bound = design.certificate.get("bound") if design.certificate else None
     return {
         "draws": draws, "seed": seed, "mode": mode,
@@ -51,8 +49,8 @@ def monte_carlo(design, draws: int = 10, seed: int = 0, uclass: str | None = Non
     }
 
 
-def sampling_check(design, tol: float = 0.01, h_max: float = 0.1, mode: str = "interpolated",
-                   progress: Callable[[str], None] = _noop) -> dict:
+def sampling_check(design, tol: float = 0.01, h_max: float = 0.1,
+                   mode: str = "interpolated") -> dict:
     """Largest control period h for which the sampled (ZOH) closed loop is stable / within tol.
 
     "Stable" over the horizon: J finite and the final tracking error norm below half the
@@ -73,7 +71,7 @@ def sampling_check(design, tol: float = 0.01, h_max: float = 0.1, mode: str = "i
             stable = bool(np.isfinite(res.J) and fin < 0.5 * e0)
             cache[h] = {"h": h, "J": res.J, "stable": stable,
                         "rel_gap": abs(res.J - J_c) / J_c if np.isfinite(res.J) else float("inf")}
-            progress(f"  h = {1e3 * h:7.3f} ms: J = {res.J:.5g}, "
+            _log.info(f"  h = {1e3 * h:7.3f} ms: J = {res.J:.5g}, "
                      f"{'stable' if stable else 'UNSTABLE'}, gap {cache[h]['rel_gap']:.2%}")
         return cache[h]
 
@@ -97,7 +95,7 @@ def sampling_check(design, tol: float = 0.01, h_max: float = 0.1, mode: str = "i
 
     h_stable = largest(lambda r: r["stable"])
     h_tol = largest(lambda r: r["stable"] and r["rel_gap"] <= tol)
-    period = sc.simulation["period"]
+    period = sc.simulation.period
     at_period = run(period)
     return {
         "J_continuous": J_c, "tol": tol, "h_max_stable": h_stable, "h_max_within_tol": h_tol,

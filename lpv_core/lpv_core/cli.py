@@ -23,6 +23,7 @@ from importlib import metadata
 from pathlib import Path
 
 from .errors import LPVError
+from .progress import cli_output, logger
 
 __all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "build_parser", "main"]
 
@@ -35,56 +36,62 @@ _INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and 
                  "tools/ros_env.sh`")
 
 
-def _progress(quiet: bool):
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, file=sys.stderr, flush=True)
-    return say
+_log = logger("cli")
 
 
-def _design(args, say):
-    from .design import synthesize
-    from .limits import DEFAULT_LIMITS
-    from .scenario import load_scenario
-
-    sc = load_scenario(args.scenario,
-                       limits=DEFAULT_LIMITS.with_overrides(getattr(args, "limit", None)))
+def _overrides(args) -> dict:
+    """The ``design`` settings the command line overrides (validated again when applied)."""
+    changes = {}
     if getattr(args, "objective", None):
-        sc.design["objective"] = args.objective
+        changes["objective"] = args.objective
     if getattr(args, "corner_fraction", None) is not None:
         if not 0 < args.corner_fraction < 1:
             raise LPVError("--corner-fraction must lie in (0, 1)")
-        sc.design["corner_fraction"] = sc.design["corners"] = args.corner_fraction
+        changes["corner_fraction"] = changes["corners"] = args.corner_fraction
     if getattr(args, "corners", None) is not None:  # 'auto' or a fixed fraction
-        if args.corners != "auto":
+        if args.corners == "auto":
+            changes["corners"] = "auto"
+        else:
             try:
                 frac = float(args.corners)
             except ValueError:
                 raise LPVError("--corners expects 'auto' or a fraction in (0, 1)") from None
             if not 0 < frac < 1:
                 raise LPVError("--corners must be 'auto' or lie in (0, 1)")
-            sc.design["corner_fraction"] = frac
-        sc.design["corners"] = args.corners if args.corners == "auto" else frac
+            changes["corner_fraction"] = changes["corners"] = frac
     if getattr(args, "rate_condition", None):
-        sc.design["rate_condition"] = args.rate_condition
+        changes["rate_condition"] = args.rate_condition
     if getattr(args, "points", None) == "auto":
-        sc.design["points"] = "auto"
+        changes["points"] = "auto"
     if getattr(args, "max_points", None) is not None:
-        sc.design["max_points"] = args.max_points
-    say(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
-        f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
-        f"pinned {sc.pinned}")
+        changes["max_points"] = args.max_points
     if getattr(args, "backend", None):
-        sc.design["backend"] = args.backend
-    return synthesize(sc, progress=say)
+        changes["backend"] = args.backend
+    return changes
+
+
+def _design(args):
+    from .design import synthesize
+    from .limits import DEFAULT_LIMITS
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario,
+                       limits=DEFAULT_LIMITS.with_overrides(getattr(args, "limit", None)))
+    changes = _overrides(args)
+    if changes:
+        sc.override_design(**changes)
+    _log.info(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
+              f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
+              f"pinned {sc.pinned}")
+    return synthesize(sc, solver_verbose=getattr(args, "solver_verbose", False))
 
 
 def _start(args):
-    """Progress printer, the (created) output folder and the design of a scenario verb."""
-    say = _progress(args.quiet)
+    """Progress output, the (created) output folder and the design of a scenario verb."""
+    cli_output(args.quiet)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    return say, out, _design(args, say)
+    return _log.info, out, _design(args)
 
 
 def cmd_synth(args) -> int:
@@ -92,7 +99,7 @@ def cmd_synth(args) -> int:
     from .report import report_markdown, synthesis_report, write_json
 
     say, out, d = _start(args)
-    rep = synthesis_report(d, d.scenario.design["backend"], d.timings["design_seconds"])
+    rep = synthesis_report(d, d.scenario.design.backend, d.timings["design_seconds"])
     say("writing gain tables")
     key = None
     if getattr(args, "key_file", None):
@@ -139,22 +146,22 @@ def cmd_simulate(args) -> int:
     say, out, d = _start(args)
     sc = d.scenario
     t0 = time.perf_counter()
-    say(f"continuous closed loop, interpolated gains, [0, {sc.simulation['horizon']:g}] s")
+    say(f"continuous closed loop, interpolated gains, [0, {sc.simulation.horizon:g}] s")
     a = simulate_continuous(d, "interpolated")
     say("continuous closed loop, switching gains")
     b = simulate_continuous(d, "switching")
     say("open loop (accelerations without control)")
     o = open_loop(sc)
-    say(f"sampled closed loop, zero-order hold at h = {1e3 * sc.simulation['period']:g} ms")
+    say(f"sampled closed loop, zero-order hold at h = {1e3 * sc.simulation.period:g} ms")
     tabs, nb, pn = tables_of(d, "interpolated")
     s = simulate_sampled(sc, tabs, nb, pn)
     sa, sb, ss = summary(a), summary(b), summary(s)
     bound = d.certificate.get("bound")
     res = {
         "scenario": sc.name, "scenario_hash": sc.content_hash(),
-        "horizon": sc.simulation["horizon"], "uncertainty": sc.uncertainty,
+        "horizon": sc.simulation.horizon, "uncertainty": sc.uncertainty,
         "J_interpolated": sa["J"], "J_switching": sb["J"], "J_sampled": ss["J"],
-        "period": sc.simulation["period"], "bound": bound,
+        "period": sc.simulation.period, "bound": bound,
         "bound_paper_formula": d.certificate.get("bound_paper_formula"),
         "below_bound": bool(bound is not None and sa["J"] <= bound),
         "rel_distance_min": sa["rel_distance_min"], "rel_distance_max": sa["rel_distance_max"],
@@ -168,7 +175,7 @@ def cmd_simulate(args) -> int:
     res["figures"] = figs
     write_json(out / "simulation.json", res)
     print(f"{sc.name}: J_interpolated = {sa['J']:.4f}, J_switching = {sb['J']:.4f}, "
-          f"J_sampled(h={1e3 * sc.simulation['period']:g} ms) = {ss['J']:.4f}, bound = "
+          f"J_sampled(h={1e3 * sc.simulation.period:g} ms) = {ss['J']:.4f}, bound = "
           f"{'n/a' if bound is None else f'{bound:.4f}'}; relative distance in "
           f"[{sa['rel_distance_min']:.4f}, {sa['rel_distance_max']:.4f}] m "
           f"-> {out}/simulation.json")
@@ -182,7 +189,7 @@ def cmd_montecarlo(args) -> int:
     say, out, d = _start(args)
     say(f"Monte Carlo: {args.draws} random piecewise-constant Delta(t) draws")
     res = monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass, per=args.per,
-                      hold=args.hold, progress=say)
+                      hold=args.hold)
     write_json(out / "montecarlo.json", res)
     from .plots import monte_carlo_figure
 
@@ -201,7 +208,7 @@ def cmd_sampling(args) -> int:
 
     say, out, d = _start(args)
     say("sampled-data check: largest control period h")
-    res = sampling_check(d, tol=args.tol, progress=say)
+    res = sampling_check(d, tol=args.tol)
     write_json(out / "sampling.json", res)
 
     def ms(h):
@@ -265,6 +272,8 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
                         help="raise (or lower) an input limit, e.g. max_followers=5000 "
                              "(repeatable; names and defaults: docs/scenario.md, Limits)")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+        sp.add_argument("--solver-verbose", action="store_true", dest="solver_verbose",
+                        help="print Clarabel's iteration log of every design point")
 
     s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",
                        description="Solve Theorem 1 at every design point, interpolate (Lemma 1), "

@@ -23,6 +23,7 @@ from .corners import envelope_breaks, optimise_corners, rate_envelope, window_pr
 from .errors import InfeasibleError, LPVError
 from .graphs import GraphData, analyse_graphs
 from .lmi import LMIData, pi_matrix
+from .progress import logger
 from .scenario import Scenario
 from .schedule import (
     Interpolation,
@@ -34,9 +35,11 @@ from .schedule import (
     switch_points,
     table_eval,
 )
-from .solver import PointSolution, _template, initial_error_gram, solve_point
+from .solver import PointSolution, initial_error_gram, solve_point
 
 __all__ = ["Design", "synthesize", "theorem2_certificate"]
+
+_log = logger("design")
 
 
 @dataclass
@@ -64,7 +67,6 @@ class Design:
                                             [s_.x for s_ in self.solutions]),
                        certificate={}, corner_choice={}, point_search={})
 
-    # ---- gains, eq. (final gain) and eq. (fixed control gain)
     def Y(self, rho: float) -> np.ndarray:
         """Y_rho of eq. (definitionY)."""
         return self.lmi.layout.Y(self.interp.x(rho))
@@ -107,7 +109,7 @@ class Design:
             flat = [b for c in self.corners for b in c]
             grid, values = build_table(lambda r: self.K_base(r), sc.gamma,
                                        self.points + flat, self.corners,
-                                       tol=sc.design["table_tol"])
+                                       tol=sc.design.table_tol)
             out = (grid, values, self._table_error(grid, values))
         self.__dict__[key] = out
         return out
@@ -126,15 +128,11 @@ class Design:
         return err
 
 
-def _progress_noop(msg: str) -> None:
-    pass
-
-
 def synthesize(sc: Scenario, backend: str | None = None,
-               progress: Callable[[str], None] = _progress_noop,
                certify: bool = True, workers: int | None = None,
                points: list[float] | None = None, diagnose: bool = True,
-               prepared: tuple[GraphData, LMIData] | None = None) -> Design:
+               prepared: tuple[GraphData, LMIData] | None = None,
+               solver_verbose: bool = False) -> Design:
     """Run the offline design of Section 3 for a scenario.
 
     Steps: graphs and Assumption 1; design points and beta_s (eq. designpoints); U_s;
@@ -146,8 +144,6 @@ def synthesize(sc: Scenario, backend: str | None = None,
     ----------
     sc : Scenario
     backend : {'clarabel', 'cvxpy'}
-    progress : callable
-        Receives one-line progress messages.
     certify : bool
         Compute the Theorem 2 certificate (and the Upsilon grid check).
     workers : int, optional
@@ -158,9 +154,14 @@ def synthesize(sc: Scenario, backend: str | None = None,
         On infeasibility, bisect for the largest feasible beta (slow; off in the search).
     prepared : (GraphData, LMIData), optional
         The graphs and LMI data of ``sc`` (their compiled SDP template is reused).
+    solver_verbose : bool
+        Let Clarabel print its iteration log for every design point.
 
-    ``backend`` (None: the scenario's ``design.backend``) is written into
-    ``sc.design`` so that the scenario hash of the schedule covers the solver that made it.
+    Progress lines go to the logger ``lpv.design`` (:mod:`lpv_core.progress`).
+
+    ``backend`` (None: the scenario's ``design.backend``) is written into ``sc.design``
+    (:meth:`Scenario.override_design`) so that the scenario hash of the schedule covers
+    the solver that made it.
 
     Raises
     ------
@@ -168,25 +169,25 @@ def synthesize(sc: Scenario, backend: str | None = None,
         With one-line messages naming the node or design point.
     """
     if backend is not None:
-        sc.design["backend"] = backend
-    backend = sc.design.get("backend", "clarabel")
+        sc.override_design(backend=backend)
+    backend = sc.design.backend
     des = sc.design
-    if points is None and des["points"] == "auto":
+    if points is None and des.points == "auto":
         from .pointsearch import search_points
 
-        return search_points(sc, backend=backend, progress=progress, certify=certify,
-                             workers=workers)
+        return search_points(sc, backend=backend, certify=certify, workers=workers,
+                             solver_verbose=solver_verbose)
     t0 = time.perf_counter()
     if prepared is None:
         gd = analyse_graphs(sc)
         data = LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R)
     else:
         gd, data = prepared
-    points = list(points or des["points"] or auto_design_points(sc.gamma, des["count"]))
-    if des["beta"] == "auto":
+    points = list(points or des.points or auto_design_points(sc.gamma, des.count))
+    if des.beta == "auto":
         beta = auto_beta(sc.A, points, sc.gamma)
     else:
-        beta = list(des["beta"])
+        beta = list(des.beta)
         if len(beta) == 1:
             beta = beta * len(points)
         if len(beta) != len(points):
@@ -198,18 +199,17 @@ def synthesize(sc: Scenario, backend: str | None = None,
         raise LPVError(f"{sc.source}: design: U_1 = [{U[0][0]:.4g}, {U[0][1]:.4g}] and "
                        f"U_M = [{U[-1][0]:.4g}, {U[-1][1]:.4g}] do not cover Gamma = "
                        f"[{sc.gamma[0]:g}, {sc.gamma[1]:g}] (eq. designpoints)")
-    fixed = corner_points(points, U, des["corner_fraction"])  # also checks the overlaps
+    fixed = corner_points(points, U, des.corner_fraction)  # also checks the overlaps
     for s, r in enumerate(switch_points(points)):
         if not (U[s][0] <= r <= U[s][1] and U[s + 1][0] <= r <= U[s + 1][1]):
             raise LPVError(f"switching point {r:.4g} lies outside U_{s + 1} or U_{s + 2}")
-    W = initial_error_gram(sc.initial_errors()) if des["objective"] == "bound" else None
+    W = initial_error_gram(sc.initial_errors()) if des.objective == "bound" else None
     if W is not None and not np.any(W):
         W = None
     if backend == "clarabel":
-        progress(f"compiling the SDP of Theorem 1 once for all {len(points)} design points "
+        _log.info(f"compiling the SDP of Theorem 1 once for all {len(points)} design points "
                  f"(N = {sc.N}, {data.layout.size} multipliers)")
-        tpl = _template(data, W, des["margin"], [sc.A(r) for r in points])
-        t_template = tpl.__dict__.pop("build_seconds", 0.0)  # counted once, here
+        _, t_template = data.templates.get(data, W, des.margin, [sc.A(r) for r in points])
     else:
         t_template = 0.0
     # the design points are independent SDPs: solve them two at a time, in forked worker
@@ -221,7 +221,8 @@ def synthesize(sc: Scenario, backend: str | None = None,
     kwargs = {"mp_context": mp.get_context("fork")} if big else {}
     with pool_cls(max_workers=workers, **kwargs) as pool:
         futures = [pool.submit(solve_point, data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
-                               margin=des["margin"], backend=backend, diagnose=diagnose)
+                               margin=des.margin, backend=backend, diagnose=diagnose,
+                               verbose=solver_verbose)
                    for r, b in zip(points, beta)]
         for s, (fut, r, b) in enumerate(zip(futures, points, beta)):
             try:
@@ -231,7 +232,7 @@ def synthesize(sc: Scenario, backend: str | None = None,
                     f.cancel()
                 raise InfeasibleError(f"{sc.source}: {exc}", exc.rho, exc.node,
                                       exc.beta_feasible) from None
-            progress(f"[{s + 1}/{len(points)}] rho = {r:+.4f} (beta = {b:.4f}): {sol.status}, "
+            _log.info(f"[{s + 1}/{len(points)}] rho = {r:+.4f} (beta = {b:.4f}): {sol.status}, "
                      f"max eig Pi = {sol.max_eig_pi:.3e}, Thm 1 bound = {sol.bound_thm1:.4f}, "
                      f"solve {sol.timings['solve']:.3f} s")
             sols.append(sol)
@@ -239,20 +240,20 @@ def synthesize(sc: Scenario, backend: str | None = None,
     d = Design(scenario=sc, graphs=gd, lmi=data, points=list(points), beta=beta, U=U,
                corners=fixed, solutions=sols, interp=interp)
     d.corner_choice = {"mode": "fixed" if len(points) > 1 else "none (one design point)",
-                       "fraction": des["corner_fraction"],
-                       "rate_condition": des["rate_condition"], "seconds": 0.0,
+                       "fraction": des.corner_fraction,
+                       "rate_condition": des.rate_condition, "seconds": 0.0,
                        "fixed_corners": [list(c) for c in fixed]}
-    if des["corners"] == "auto" and len(points) > 1:
+    if des.corners == "auto" and len(points) > 1:
         t_c = time.perf_counter()
         choice = choose_corners(d)
         choice["seconds"] = time.perf_counter() - t_c  # profiles and optimisation
         d = d.with_corners(choice["corners"])
-        d.corner_choice = {"mode": "auto", "fraction": des["corner_fraction"],
-                           "rate_condition": des["rate_condition"],
+        d.corner_choice = {"mode": "auto", "fraction": des.corner_fraction,
+                           "rate_condition": des.rate_condition,
                            "seconds": choice["seconds"], "method": choice["method"],
                            "q_windows_grid": choice["q_windows"],
                            "fixed_corners": [list(c) for c in fixed]}
-        progress(f"corners chosen for the smallest Theorem 2 bound ({des['rate_condition']} "
+        _log.info(f"corners chosen for the smallest Theorem 2 bound ({des.rate_condition} "
                  f"rate condition) in {choice['seconds']:.3f} s: "
                  + ", ".join(f"[{a:+.4f}, {b:+.4f}]" for a, b in d.corners))
     t_design = time.perf_counter() - t0
@@ -265,7 +266,7 @@ def synthesize(sc: Scenario, backend: str | None = None,
         "corners": d.corner_choice["seconds"],
     }
     if certify:
-        progress("Theorem 2 certificate (eta, varrho, q, bound) and interpolation check")
+        _log.info("Theorem 2 certificate (eta, varrho, q, bound) and interpolation check")
         certify_design(d)
     return d
 
@@ -294,8 +295,8 @@ def choose_corners(d: Design) -> dict:
     Yi = [np.linalg.inv(s_.Y) for s_ in d.solutions]
     eta = min([float(np.linalg.eigvalsh(Y @ BRB @ Y + data.Qbar).min()) for Y in Yi]
               + [float(p.lam.min()) for p in profiles])  # eta of eq. (condition TH3), on the grid
-    fractions = [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, sc.design["corner_fraction"]]
-    return optimise_corners(profiles, sc.rho, sc.design["rate_condition"], eta,
+    fractions = [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, sc.design.corner_fraction]
+    return optimise_corners(profiles, sc.rho, sc.design.rate_condition, eta,
                             float(sc.rho.value(0.0)), _base_of_Y(d), fractions)
 
 
@@ -399,7 +400,7 @@ def theorem2_certificate(d: Design, check: bool = True) -> dict:
     rate = sc.rho.sup_rate()
     rho0 = float(sc.rho.value(0.0))
     base0 = _base_of_Y(d)(d.Y(rho0))
-    q_fixed = d.scenario.design["q"]
+    q_fixed = d.scenario.design.q
 
     def guarantee(q_min: float, rdm_per_q: float) -> dict:
         if not d.corners or (q_min == 0.0 and varrho == 0.0):
@@ -423,7 +424,7 @@ def theorem2_certificate(d: Design, check: bool = True) -> dict:
     point = guarantee(q_point, point_rdm)
     paper = guarantee(rate * varrho_paper / eta,
                       eta / varrho_paper if varrho_paper > 0 else math.inf)
-    cond = d.scenario.design["rate_condition"]
+    cond = d.scenario.design.rate_condition
     sel = point if cond == "pointwise" else corr
     ups = interpolation_check(d) if check else {"max_eig": None, "worst": None, "points": 0}
     return {

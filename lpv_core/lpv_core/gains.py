@@ -11,7 +11,6 @@ switching point, the later entry applying for rho >= the point (jumps encoded ex
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -19,8 +18,8 @@ import numpy as np
 
 from .errors import LPVError
 from .integrity import seal_schedule, verify_schedule_file
+from .jsondata import clean, json_number
 from .limits import DEFAULT_LIMITS, Limits
-from .report import clean
 from .schedule import table_eval
 
 __all__ = ["GainTable", "AgentSchedule", "Schedule", "schedule_dict", "load_schedule"]
@@ -97,9 +96,6 @@ def schedule_dict(design, key: bytes | None = None) -> dict:
                          "gains": (values / gd.vartheta[i]).ravel().tolist()}
         agents.append(ent)
 
-    def num(v):
-        return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
-
     return seal_schedule(clean({
         "schema": SCHEMA_VERSION,
         "scenario": sc.name, "scenario_hash": sc.content_hash(),
@@ -107,8 +103,8 @@ def schedule_dict(design, key: bytes | None = None) -> dict:
         "design_points": design.points,
         "corner_points": [c for pair in design.corners for c in pair],
         "switch_points": [float(r) for r in np.unique(tables["switching"][0][1:-1])],
-        "rho_dot_max": num(cert.get("rho_dot_max")) if cert.get("guaranteed") else None,
-        "performance_bound": num(cert.get("bound")),
+        "rho_dot_max": json_number(cert.get("rho_dot_max")) if cert.get("guaranteed") else None,
+        "performance_bound": json_number(cert.get("bound")),
         "table_rel_error": tables["interpolated"][2],
         "sigma": gd.sigma, "lambda_hat": gd.lambda_hat,
         "agents": agents,

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .errors import LPVError
+from .jsondata import nan_if_none
 
 __all__ = [
     "HEADER_KEYS", "wire_digest", "file_digest", "sign", "check_signature", "load_key",
@@ -50,10 +51,6 @@ HEADER_KEYS = ("scenario", "scenario_hash", "n", "p", "num_followers", "rho_min"
 MIN_KEY_BYTES = 16
 #: Largest key file read (bytes).
 MAX_KEY_BYTES = 4096
-
-
-def _num(v: Any) -> float:
-    return float("nan") if v is None else float(v)
 
 
 def _canon(obj: Any) -> bytes:
@@ -87,7 +84,7 @@ def wire_digest(fields: Mapping[str, Any]) -> str:
         elif k in ("scenario", "scenario_hash", "mode"):
             v = str(v)
         else:
-            v = _num(v)
+            v = nan_if_none(v)
         header[k] = v
     h.update(_canon(header))
     for a in fields["agents"]:

@@ -32,11 +32,16 @@ Pi_i <= -margin I, and every returned point is re-verified in float64 (errata 3)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .graphs import GraphData
+
+if TYPE_CHECKING:
+    from .solver import TemplateCache
 
 __all__ = [
     "VarLayout",
@@ -100,10 +105,6 @@ class VarLayout:
         Y[iu] = x[: self.nY]
         return Y + np.triu(Y, 1).T
 
-    def y_vector(self, Y: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`Y`."""
-        return np.asarray(Y)[np.triu_indices(self.n)]
-
     def local(self, gd: GraphData, i: int) -> list[int]:
         """Indices of x that appear in Pi_i (Y, own multipliers, Omega_i's mu_ri, all 1/mu_0k)."""
         idx = list(range(self.nY))
@@ -129,6 +130,11 @@ class LMIData:
     Rinv: np.ndarray
     Qbar_half: np.ndarray
     Qbar: np.ndarray
+    #: The compiled SDPs of Theorem 1 for these data (:class:`lpv_core.solver.TemplateCache`).
+    templates: TemplateCache = field(default_factory=lambda: _template_cache(), repr=False,
+                                     compare=False)
+    #: Static pieces of each Pi_i (:meth:`node`), filled on first use.
+    _nodes: dict = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
     def build(gd: GraphData, B1: np.ndarray, B2: np.ndarray, Q: np.ndarray,
@@ -141,7 +147,7 @@ class LMIData:
 
     def node(self, i: int) -> dict:
         """Static pieces of Pi_i (cached): Chat_i, Cbar_i and the row counts of their blocks."""
-        cache = self.__dict__.setdefault("_nodes", {})
+        cache = self._nodes
         if i not in cache:
             gd = self.gd
             n = self.layout.n
@@ -154,19 +160,15 @@ class LMIData:
             }
         return cache[i]
 
-    @property
+    @cached_property
     def B2B2(self) -> np.ndarray:
         """B2 B2' (cached)."""
-        if "_B2B2" not in self.__dict__:
-            self.__dict__["_B2B2"] = self.B2 @ self.B2.T
-        return self.__dict__["_B2B2"]
+        return self.B2 @ self.B2.T
 
-    @property
+    @cached_property
     def BRB(self) -> np.ndarray:
         """B1 R^-1 B1' (cached)."""
-        if "_BRB" not in self.__dict__:
-            self.__dict__["_BRB"] = self.B1 @ self.Rinv @ self.B1.T
-        return self.__dict__["_BRB"]
+        return self.B1 @ self.Rinv @ self.B1.T
 
     def block_sizes(self, i: int, reduced: bool = False) -> list[int]:
         """Sizes of the diagonal blocks of Pi_i (or Upsilon_i when ``reduced``)."""
@@ -315,3 +317,9 @@ def affine_coefficients(data: LMIData, i: int, A: np.ndarray, beta: float,
         coeffs.append(pi_matrix(data, i, x, A, beta, reduced) - M0)
         x[k] = 0.0
     return M0, idx, coeffs
+
+
+def _template_cache() -> TemplateCache:
+    from .solver import TemplateCache  # the solver builds on these data: imported late
+
+    return TemplateCache()

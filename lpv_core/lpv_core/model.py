@@ -51,6 +51,18 @@ class DeltaSchedule:
         self.hold = float(u["hold"])
         self._cache: dict[int, np.ndarray] = {}
 
+    @classmethod
+    def for_run(cls, sc: Scenario, model: str | None = None,
+                seed: int | None = None) -> DeltaSchedule:
+        """Delta(t) of a run: the scenario's model, or ``model`` (with ``seed``) overriding it.
+
+        The seed counts only with an overriding model (as the plant node and the bag
+        replay apply a run's ``uncertainty``/``seed`` parameters).
+        """
+        if model:
+            return cls(sc, model=model, seed=seed)
+        return cls(sc)
+
     def _eye(self) -> np.ndarray:
         D = np.zeros((self.E, self.m, self.qmax))
         for e in range(self.E):
@@ -169,17 +181,6 @@ class CoupledPlant:
                 G[i * n:(i + 1) * n, i * n:(i + 1) * n] -= blocks[e]
         self._G, self._G_key = G, key
         return G
-
-    def coupling_force(self, t: float, X: np.ndarray) -> np.ndarray:
-        """sum_j Delta_ij C_ij (x_j - x_i) per agent, shape (N+1, m) (for inspection)."""
-        out = np.zeros((X.shape[0], self.sc.m))
-        if self.src.size == 0:
-            return out
-        D = self.delta.at(t)
-        rel = X[self.src] - X[self.dst]                       # x_j - x_i per edge
-        f = np.einsum("emq,eqn,en->em", D, self.C, rel)       # Delta_ij C_ij (x_j - x_i)
-        np.add.at(out, self.dst, f)
-        return out
 
     def rhs(self, t: float, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """State derivative at time t with inputs U (row 0, the leader's, is ignored)."""

@@ -32,9 +32,9 @@ taken, so the search never returns an unverified design.  Every candidate is rep
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
-from collections.abc import Callable
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -42,12 +42,15 @@ from scipy.optimize import minimize_scalar
 from .errors import GraphError, LPVError
 from .graphs import analyse_graphs
 from .lmi import LMIData
+from .progress import logger
 from .scenario import Scenario
 
 __all__ = ["warped_points", "search_points"]
 
 WARPS = (-0.5, 0.25, 0.5, 0.75, 1.0)
 
+
+_log = logger("design")
 
 def warped_points(gamma: tuple[float, float], M: int, warp: float) -> list[float]:
     """M design points T_w(u_s) on Gamma (see the module docstring); M = 1 gives the middle."""
@@ -60,20 +63,16 @@ def warped_points(gamma: tuple[float, float], M: int, warp: float) -> list[float
     return [float(r) for r in pts]
 
 
-def _noop(msg: str) -> None:
-    pass
-
-
 def search_points(sc: Scenario, backend: str = "clarabel",
-                  progress: Callable[[str], None] = _noop, certify: bool = True,
-                  workers: int | None = None):
+                  certify: bool = True, workers: int | None = None,
+                  solver_verbose: bool = False):
     """Search the number and placement of the design points for the smallest certified bound.
 
     Parameters
     ----------
     sc : Scenario
         With ``design.points: auto`` and ``design.max_points``.
-    backend, progress, certify, workers
+    backend, certify, workers, solver_verbose
         As for :func:`lpv_core.design.synthesize`.
 
     Returns
@@ -90,14 +89,14 @@ def search_points(sc: Scenario, backend: str = "clarabel",
 
     t0 = time.perf_counter()
     des = sc.design
-    if des["beta"] != "auto" and len(des["beta"]) != 1:
+    if des.beta != "auto" and len(des.beta) != 1:
         raise LPVError(f"{sc.source}: design.beta: with design.points: auto give 'auto' or one "
                        "number (beta_s follows from A(rho))")
-    budget = des["max_points"]
+    budget = des.max_points
     gd = analyse_graphs(sc)  # graph errors are not a property of the design points
     prepared = (gd, LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R))
     sc_fixed = copy.copy(sc)
-    sc_fixed.design = dict(des, points=None)
+    sc_fixed.design = dataclasses.replace(des, points=None)
     cands: list[dict] = []
     designs: dict[int, object] = {}
 
@@ -111,7 +110,8 @@ def search_points(sc: Scenario, backend: str = "clarabel",
         t = time.perf_counter()
         try:
             d = synthesize(sc_fixed, backend=backend, certify=False, workers=workers,
-                           points=pts, diagnose=False, prepared=prepared)
+                           points=pts, diagnose=False, prepared=prepared,
+                           solver_verbose=solver_verbose)
             cert = theorem2_certificate(d, check=False)
             c.update(feasible=True, guaranteed=cert["guaranteed"], q=cert["q"],
                      bound=cert["bound"], note=cert["reason"])
@@ -122,7 +122,7 @@ def search_points(sc: Scenario, backend: str = "clarabel",
             c["note"] = str(exc).split(": ", 1)[-1][:160]
         c["seconds"] = time.perf_counter() - t
         cands.append(c)
-        progress(f"point search [{len(cands)}] M = {M}, warp = {warp:+.3f}: "
+        _log.info(f"point search [{len(cands)}] M = {M}, warp = {warp:+.3f}: "
                  + (f"q = {c['q']:.4f}, bound = "
                     + ("n/a" if c["bound"] is None else f"{c['bound']:.4f}")
                     if c["feasible"] else f"infeasible ({c['note'][:80]})"))
@@ -166,6 +166,6 @@ def search_points(sc: Scenario, backend: str = "clarabel",
                       "chosen_index": chosen, "seconds": seconds}
     d.timings["point_search"] = seconds
     d.timings["design_seconds"] = seconds
-    progress(f"point search: {len(cands)} candidates in {seconds:.2f} s; chosen M = "
+    _log.info(f"point search: {len(cands)} candidates in {seconds:.2f} s; chosen M = "
              f"{len(d.points)}: {', '.join(f'{r:+.4f}' for r in d.points)}")
     return d

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from .jsondata import clean
 
 __all__ = ["clean", "synthesis_report", "write_json", "report_markdown"]
 
@@ -47,24 +47,6 @@ DECISIONS = [
 ]
 
 
-def clean(obj: Any) -> Any:
-    """JSON-safe copy: numpy to Python, NaN/inf to None."""
-    if isinstance(obj, dict):
-        return {str(k): clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def write_json(path: str | Path, data: dict) -> None:
     """Write ``data`` as indented, strict JSON."""
     Path(path).write_text(json.dumps(clean(data), indent=2, allow_nan=False) + "\n")
@@ -86,7 +68,7 @@ def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
         "beta": design.beta,
         "U": [list(u) for u in design.U],
         "corners": [list(c) for c in design.corners],
-        "corner_fraction": sc.design["corner_fraction"],
+        "corner_fraction": sc.design.corner_fraction,
         "corners_mode": design.corner_choice.get("mode", "fixed"),
         "corner_choice": design.corner_choice,
         "rate_condition": cert.get("rate_condition"),
@@ -96,7 +78,7 @@ def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
         "point_search": design.point_search or None,
         "verified": cert.get("verified"),
         "switch_points": sorted(set(sgrid[1:-1].tolist())),
-        "objective": sc.design["objective"], "margin": sc.design["margin"], "backend": backend,
+        "objective": sc.design.objective, "margin": sc.design.margin, "backend": backend,
         "lmi": [s.to_report() for s in design.solutions],
         "eta": cert["eta"], "varrho": cert["varrho"],
         "varrho_paper_formula": cert["varrho_paper_formula"],

@@ -25,6 +25,8 @@ import yaml
 
 from .errors import ScenarioError
 from .limits import DEFAULT_LIMITS, Limits
+from .settings import DesignSettings, SimulationSettings
+from .validate import _V, MAX_DESIGN_POINTS, _fmt_list, _kind, _plain, _short
 
 __all__ = [
     "CouplingEdge",
@@ -34,6 +36,9 @@ __all__ = [
     "scenario_from_dict",
     "builtin_scenarios",
     "expand_msd",
+    "DesignSettings",
+    "SimulationSettings",
+    "MAX_DESIGN_POINTS",
 ]
 
 _SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -44,8 +49,6 @@ _TOP_KEYS = {
 _RHO_TYPES = {"cos", "constant", "ramp", "table"}
 _DELTA_MODELS = {"nominal", "constant", "random"}
 _DELTA_CLASSES = {"unit_interval", "unit_ball"}
-#: Most design points (``design.count``, ``design.points``, ``design.max_points``, beta).
-MAX_DESIGN_POINTS = 64
 
 
 @dataclass(frozen=True)
@@ -158,8 +161,8 @@ class Scenario:
     Q: np.ndarray
     R: np.ndarray
     x0: np.ndarray
-    design: dict
-    simulation: dict
+    design: DesignSettings
+    simulation: SimulationSettings
     description: str = ""
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False)
@@ -196,8 +199,8 @@ class Scenario:
         """The configuration the design and the plant actually use, as plain JSON data.
 
         Every validated field with its defaults filled in and every override applied since
-        loading (``lpv synth --corner-fraction``, ``--objective``, ``--backend`` write into
-        :attr:`design`): the matrices, both graphs, Gamma, rho(t), the uncertainty model,
+        loading (``lpv synth --corner-fraction``, ``--objective``, ``--backend`` go through
+        :meth:`override_design`): the matrices, both graphs, Gamma, rho(t), the uncertainty model,
         Q, R, x0, the ``design`` and ``simulation`` sections.  The name is included; the
         prose ``description`` and the file the scenario came from are not.
         """
@@ -213,7 +216,8 @@ class Scenario:
             "gamma": [float(g) for g in self.gamma],
             "rho": {"type": self.rho.kind, **self.rho.params},
             "uncertainty": self.uncertainty, "Q": arr(self.Q), "R": arr(self.R),
-            "x0": arr(self.x0), "design": self.design, "simulation": self.simulation,
+            "x0": arr(self.x0), "design": self.design.to_dict(),
+            "simulation": self.simulation.to_dict(),
         }
 
     def content_hash(self) -> str:
@@ -226,6 +230,16 @@ class Scenario:
         text = json.dumps(self.effective_config(), sort_keys=True, separators=(",", ":"),
                           default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()
+
+    def override_design(self, **changes: Any) -> None:
+        """Apply overrides to the design section, validated again (the hash covers them).
+
+        Raises
+        ------
+        ScenarioError
+            If an overridden value is not a valid ``design`` setting.
+        """
+        self.design = self.design.replace(self.gamma, _V(self.source), **changes)
 
     def initial_errors(self) -> np.ndarray:
         """e_i(0) = x_0(0) - x_i(0), i = 1..N, as an N x n array."""
@@ -241,183 +255,6 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.floating):
         return float(obj)
     raise TypeError(f"not JSON data: {type(obj).__name__}")
-
-
-# ----------------------------------------------------------------------------- validation
-
-
-class _V:
-    """Validation context: knows the source name and the limits, builds one-line errors."""
-
-    def __init__(self, source: str, limits: Limits | None = None) -> None:
-        self.source = source
-        self.limits = limits or DEFAULT_LIMITS
-
-    def fail(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(self.source, key, message)
-
-    def over(self, key: str, what: str, got: int, limit: str) -> ScenarioError:
-        """The error for an input beyond a limit, saying how to allow it."""
-        value = getattr(self.limits, limit)
-        return self.fail(key, f"{what} {got} exceeds the limit {limit} = {value} "
-                              f"(allow more with --limit {limit}=N)")
-
-    def mapping(self, obj: Any, key: str, allowed: set[str], required: set[str]) -> dict:
-        if not isinstance(obj, dict):
-            raise self.fail(key, f"expected a mapping, got {_kind(obj)}")
-        extra = sorted((k for k in obj if k not in allowed), key=str)
-        if extra:
-            raise self.fail(f"{key}.{extra[0]}" if key else str(extra[0]),
-                            f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        missing = sorted(required - set(obj))
-        if missing:
-            raise self.fail(f"{key}.{missing[0]}" if key else missing[0], "missing required key")
-        return obj
-
-    def choice(self, obj: Any, key: str, options, message: str) -> str:
-        """A string among ``options`` (unhashable or non-string values are refused too)."""
-        if not isinstance(obj, str) or obj not in options:
-            raise self.fail(key, message)
-        return obj
-
-    def number(self, obj: Any, key: str, positive: bool = False, nonneg: bool = False) -> float:
-        if not _is_number(obj):
-            raise self.fail(key, f"expected a number, got {_short(obj)}")
-        try:
-            val = float(obj)
-        except OverflowError:
-            val = math.inf
-        if not math.isfinite(val):
-            raise self.fail(key, f"must be finite, got {_short(obj)}")
-        if positive and val <= 0:
-            raise self.fail(key, f"must be positive, got {_short(obj)}")
-        if nonneg and val < 0:
-            raise self.fail(key, f"must be non-negative, got {_short(obj)}")
-        return val
-
-    def integer(self, obj: Any, key: str, lo: int | None = None, hi: int | None = None) -> int:
-        if isinstance(obj, (bool, np.bool_)) or not isinstance(obj, (int, np.integer)):
-            raise self.fail(key, f"expected an integer, got {_short(obj)}")
-        obj = int(obj)
-        if lo is not None and obj < lo:
-            raise self.fail(key, f"must be >= {lo}, got {_short(obj)}")
-        if hi is not None and obj > hi:
-            raise self.fail(key, f"must be <= {hi}, got {_short(obj)}")
-        return obj
-
-    def _floats(self, obj: Any, key: str, message: str) -> np.ndarray:
-        """Nested lists of numbers (sizes already checked) as a float64 array."""
-        try:
-            return np.array(obj, dtype=float)
-        except OverflowError:
-            raise self.fail(key, "contains NaN or infinity (a number too large for float64)") \
-                from None
-        except (TypeError, ValueError):
-            raise self.fail(key, message) from None
-
-    def matrix(self, obj: Any, key: str, shape: tuple[int | None, int | None]) -> np.ndarray:
-        message = "expected a matrix (equal-length rows of numbers)"
-        obj = _plain(obj)
-        limit = self.limits.max_dim
-        if not _is_number(obj):
-            if not isinstance(obj, list):
-                raise self.fail(key, f"{message}, got {_kind(obj)}")
-            if len(obj) > limit:
-                raise self.over(key, "a matrix of", len(obj), "max_dim")
-            for row in obj:
-                if _is_number(row):
-                    continue
-                if not isinstance(row, list):
-                    raise self.fail(key, f"{message}, got a row that is {_kind(row)}")
-                if len(row) > limit:
-                    raise self.over(key, "a matrix row of", len(row), "max_dim")
-                bad = next((x for x in row if not _is_number(x)), None)
-                if bad is not None or any(not _is_number(x) for x in row):
-                    raise self.fail(key, f"{message}, got an entry that is {_kind(bad)}")
-        arr = self._floats(obj, key, message)
-        if arr.ndim == 1 and shape[0] is not None and shape[1] == 1:
-            arr = arr.reshape(-1, 1)
-        if arr.ndim == 0 and shape == (1, 1):
-            arr = arr.reshape(1, 1)
-        if arr.ndim != 2:
-            raise self.fail(key, f"expected a 2-D matrix, got {arr.ndim}-D")
-        for axis, want in enumerate(shape):
-            if want is not None and arr.shape[axis] != want:
-                raise self.fail(key, f"expected shape {_fmt_shape(shape)}, got "
-                                     f"{arr.shape[0]}x{arr.shape[1]}")
-        if not np.all(np.isfinite(arr)):
-            raise self.fail(key, "contains NaN or infinity")
-        return arr
-
-    def vector(self, obj: Any, key: str, length: int | None = None,
-               limit: str = "max_dim") -> np.ndarray:
-        """A flat list of finite numbers, at most the limit ``limit`` long.
-
-        ``limit`` names a :class:`~lpv_core.limits.Limits` field, or is ``"design"``
-        (at most :data:`MAX_DESIGN_POINTS`).
-        """
-        obj = _plain(obj)
-        if not isinstance(obj, list):
-            raise self.fail(key, f"expected a list of numbers, got {_kind(obj)}")
-        cap = MAX_DESIGN_POINTS if limit == "design" else getattr(self.limits, limit)
-        if len(obj) > cap:
-            if limit == "design":
-                raise self.fail(key, f"{len(obj)} entries, more than {MAX_DESIGN_POINTS}")
-            raise self.over(key, "a list of", len(obj), limit)
-        bad = next((x for x in obj if not _is_number(x)), None)
-        if bad is not None or any(not _is_number(x) for x in obj):
-            if isinstance(bad, list):
-                raise self.fail(key, "expected a flat list of numbers")
-            raise self.fail(key, f"expected a list of numbers, got an entry that is {_kind(bad)}")
-        arr = self._floats(obj, key, "expected a list of numbers")
-        if length is not None and arr.size != length:
-            raise self.fail(key, f"expected {length} entries, got {arr.size}")
-        if not np.all(np.isfinite(arr)):
-            raise self.fail(key, "contains NaN or infinity")
-        return arr
-
-
-def _is_number(x: Any) -> bool:
-    """A real number (int or float, numpy scalars too), not a bool."""
-    return (isinstance(x, (int, float, np.integer, np.floating))
-            and not isinstance(x, (bool, np.bool_)))
-
-
-def _plain(obj: Any) -> Any:
-    """A numpy array as nested lists (a small one: callers check sizes after this)."""
-    if isinstance(obj, np.ndarray) and obj.size <= (1 << 20):
-        return obj.tolist()
-    return obj
-
-
-def _kind(obj: Any) -> str:
-    """Name what a value is, briefly (for messages)."""
-    if obj is None:
-        return "null"
-    if isinstance(obj, str):
-        return f"the string {_short(obj)}"
-    return {"dict": "a mapping", "list": "a list", "bool": f"the boolean {obj}"}.get(
-        type(obj).__name__, f"a {type(obj).__name__}")
-
-
-def _short(obj: Any, width: int = 60) -> str:
-    """Show a value on one line (its repr), cut to ``width`` characters (inputs can be huge)."""
-    if isinstance(obj, (np.floating, np.integer)):
-        obj = obj.item()
-    if isinstance(obj, int) and not isinstance(obj, bool) and abs(obj) > 10 ** 30:
-        return f"an integer of about {int(obj.bit_length() * 0.30103) + 1} digits"
-    text = " ".join(repr(obj).split()) if not isinstance(obj, (list, dict)) else \
-        f"{_kind(obj)} of {len(obj)} entries"
-    return text if len(text) <= width else text[:width - 3] + "..."
-
-
-def _fmt_list(values) -> str:
-    """[a, b] with plain numbers (no numpy reprs such as np.float64(1.0))."""
-    return "[" + ", ".join(f"{float(x):g}" for x in values) + "]"
-
-
-def _fmt_shape(shape: tuple[int | None, int | None]) -> str:
-    return "x".join("?" if s is None else str(s) for s in shape)
 
 
 def expand_msd(msd: dict, N: int, v: _V | None = None) -> tuple[dict, list[dict]]:
@@ -504,9 +341,45 @@ def scenario_from_dict(data: Any, source: str = "<dict>",
 
 
 def _from_dict(data: Any, v: _V) -> Scenario:
-    source, lim = v.source, v.limits
     data = v.mapping(data, "", _TOP_KEYS, {"name", "followers", "communication", "gamma",
                                            "cost", "initial_states"})
+    name, description = _names(data, v)
+    N = v.integer(data["followers"], "followers", lo=1)
+    if N > v.limits.max_followers:
+        raise v.over("followers", "N =", N, "max_followers")
+    # cheap structural checks of everything of size N first, before any work grows with N
+    x0_raw = data["initial_states"]
+    if not isinstance(x0_raw, list) or len(x0_raw) != N + 1:
+        got = len(x0_raw) if isinstance(x0_raw, list) else _kind(x0_raw)
+        raise v.fail("initial_states", f"expected N+1 = {N + 1} states (leader first), got {got}")
+    raw = copy.deepcopy(data)
+    A_coeffs, B1, B2, coupling_raw = _model(data, N, v)
+    n, p = B1.shape
+    coupling = _coupling(coupling_raw, N, n, v)
+    comm_edges, pinned = _communication(data["communication"], N, v)
+    gam = v.vector(data["gamma"], "gamma", 2)
+    if not gam[0] < gam[1]:
+        raise v.fail("gamma", f"expected [rho_min, rho_max] with rho_min < rho_max, "
+                              f"got {_fmt_list(gam)}")
+    gamma = (float(gam[0]), float(gam[1]))
+    rho = _rho_signal(data.get("rho", {"type": "constant", "value": float(np.mean(gamma))}), v)
+    uncertainty = _uncertainty(data.get("uncertainty", {}), v)
+    Q, R = _cost(data["cost"], n, p, v)
+    # the initial states (their count was checked first)
+    x0 = np.array([v.vector(x, f"initial_states[{k}]", n) for k, x in enumerate(x0_raw)])
+    design = DesignSettings.from_mapping(data.get("design", {}), gamma, v)
+    simulation = SimulationSettings.from_mapping(data.get("simulation", {}), v)
+    _check_rho_in_gamma(rho, gamma, simulation.horizon, v)
+    return Scenario(
+        name=name, N=N, A_coeffs=A_coeffs, B1=B1, B2=B2, coupling=coupling,
+        comm_edges=comm_edges, pinned=pinned, gamma=gamma, rho=rho, uncertainty=uncertainty,
+        Q=Q, R=R, x0=x0, design=design, simulation=simulation,
+        description=description, source=v.source, raw=raw,
+    )
+
+
+def _names(data: dict, v: _V) -> tuple[str, str]:
+    """The scenario's name and its prose description."""
     name = data["name"]
     if not isinstance(name, str) or not name:
         raise v.fail("name", "expected a non-empty string")
@@ -515,29 +388,26 @@ def _from_dict(data: Any, v: _V) -> Scenario:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise v.fail("description", f"expected a string, got {_kind(description)}")
-    N = v.integer(data["followers"], "followers", lo=1)
-    if N > lim.max_followers:
-        raise v.over("followers", "N =", N, "max_followers")
-    # cheap structural checks of everything of size N first, before any work grows with N
-    x0_raw = data["initial_states"]
-    if not isinstance(x0_raw, list) or len(x0_raw) != N + 1:
-        got = len(x0_raw) if isinstance(x0_raw, list) else _kind(x0_raw)
-        raise v.fail("initial_states", f"expected N+1 = {N + 1} states (leader first), got {got}")
-    raw = copy.deepcopy(data)
+    return name, description
 
-    # ---- model: generic form or the mass-spring-damper helper
+
+def _model(data: dict, N: int, v: _V) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, Any]:
+    """A_k, B1, B2 from the generic form or the mass-spring-damper helper.
+
+    Also returns the raw coupling edges: the helper's springs, or the ``coupling`` section's.
+    """
     if ("model" in data) == ("msd" in data):
         raise v.fail("model", "give exactly one of 'model' (generic LPV form) or 'msd' "
                               "(mass-spring-damper helper)")
-    coupling_raw = None
     if "msd" in data:
         model_raw, coupling_raw = expand_msd(data["msd"], N, v)
         if "coupling" in data:
             raise v.fail("coupling", "not allowed with 'msd' (springs define the coupling)")
     else:
         model_raw = v.mapping(data["model"], "model", {"A", "B1", "B2"}, {"A", "B1", "B2"})
+        coupling_raw = None
     B1 = v.matrix(model_raw["B1"], "model.B1", (None, None))
-    n, p = B1.shape
+    n = B1.shape[0]
     B2 = v.matrix(model_raw["B2"], "model.B2", (n, None))
     A_list = _plain(model_raw["A"])
     if not isinstance(A_list, list) or not A_list:
@@ -545,18 +415,27 @@ def _from_dict(data: Any, v: _V) -> Scenario:
                                 "(A(rho) = sum_k rho^k A[k])")
     if isinstance(A_list[0], list) and A_list[0] and not isinstance(A_list[0][0], list):
         A_list = [A_list]  # a single constant matrix (rows of numbers), not a list of them
-    if len(A_list) > lim.max_terms:
+    if len(A_list) > v.limits.max_terms:
         raise v.over("model.A", "a polynomial of", len(A_list), "max_terms")
     A_coeffs = [v.matrix(Ak, f"model.A[{k}]", (n, n)) for k, Ak in enumerate(A_list)]
-
-    # ---- coupling graph G^phi
     if coupling_raw is None:
-        coup = v.mapping(data.get("coupling", {"edges": []}), "coupling", {"edges"}, {"edges"})
-        coupling_raw = coup["edges"]
-        if not isinstance(coupling_raw, list):
-            raise v.fail("coupling.edges", "expected a list of {from, to, C} mappings")
-        if len(coupling_raw) > lim.max_edges:
-            raise v.over("coupling.edges", "a list of", len(coupling_raw), "max_edges")
+        coupling_raw = _coupling_list(data.get("coupling", {"edges": []}), v)
+    return A_coeffs, B1, B2, coupling_raw
+
+
+def _coupling_list(obj: Any, v: _V) -> list:
+    """The ``coupling.edges`` list (its length checked)."""
+    coup = v.mapping(obj, "coupling", {"edges"}, {"edges"})
+    edges = coup["edges"]
+    if not isinstance(edges, list):
+        raise v.fail("coupling.edges", "expected a list of {from, to, C} mappings")
+    if len(edges) > v.limits.max_edges:
+        raise v.over("coupling.edges", "a list of", len(edges), "max_edges")
+    return edges
+
+
+def _coupling(coupling_raw: list, N: int, n: int, v: _V) -> list[CouplingEdge]:
+    """The coupling graph G^phi: edges (j, i) with their C_ij and Delta groups."""
     coupling: list[CouplingEdge] = []
     seen: set[tuple[int, int]] = set()
     group_rows: dict[str, int] = {}
@@ -580,15 +459,17 @@ def _from_dict(data: Any, v: _V) -> Scenario:
             raise v.fail("coupling.edges", f"edges of group {_short(group)} have different "
                                            f"C row counts ({rows} and {C.shape[0]})")
         coupling.append(CouplingEdge(j, i, C, group))
+    return coupling
 
-    # ---- communication graph G^c among followers, and pinning
-    comm = v.mapping(data["communication"], "communication", {"edges", "pinned"},
-                     {"edges", "pinned"})
+
+def _communication(obj: Any, N: int, v: _V) -> tuple[list[tuple[int, int]], list[int]]:
+    """The communication graph G^c among followers, and the pinned followers."""
+    comm = v.mapping(obj, "communication", {"edges", "pinned"}, {"edges", "pinned"})
     comm_edges: list[tuple[int, int]] = []
     comm_seen: set[tuple[int, int]] = set()
     if not isinstance(comm["edges"], list):
         raise v.fail("communication.edges", "expected a list of [from, to] pairs")
-    if len(comm["edges"]) > lim.max_edges:
+    if len(comm["edges"]) > v.limits.max_edges:
         raise v.over("communication.edges", "a list of", len(comm["edges"]), "max_edges")
     for idx, e in enumerate(comm["edges"]):
         key = f"communication.edges[{idx}]"
@@ -606,22 +487,16 @@ def _from_dict(data: Any, v: _V) -> Scenario:
         comm_edges.append((j, i))
     if not isinstance(comm["pinned"], list) or not comm["pinned"]:
         raise v.fail("communication.pinned", "expected a non-empty list of follower ids")
-    if len(comm["pinned"]) > lim.max_edges:
+    if len(comm["pinned"]) > v.limits.max_edges:
         raise v.over("communication.pinned", "a list of", len(comm["pinned"]), "max_edges")
     pinned = sorted({v.integer(x, "communication.pinned", 1, N) for x in comm["pinned"]})
+    return comm_edges, pinned
 
-    # ---- Gamma and rho(t)
-    gam = v.vector(data["gamma"], "gamma", 2)
-    if not gam[0] < gam[1]:
-        raise v.fail("gamma", f"expected [rho_min, rho_max] with rho_min < rho_max, "
-                              f"got {_fmt_list(gam)}")
-    gamma = (float(gam[0]), float(gam[1]))
-    rho_raw = data.get("rho", {"type": "constant", "value": float(np.mean(gamma))})
-    rho = _rho_signal(rho_raw, v)
 
-    # ---- uncertainty Delta(t)
-    unc = v.mapping(data.get("uncertainty", {}), "uncertainty",
-                    {"class", "model", "value", "hold", "seed", "per"}, set())
+def _uncertainty(obj: Any, v: _V) -> dict:
+    """The uncertainty model Delta(t), defaults filled in."""
+    unc = v.mapping(obj, "uncertainty", {"class", "model", "value", "hold", "seed", "per"},
+                    set())
     uclass = v.choice(unc.get("class", "unit_interval"), "uncertainty.class", _DELTA_CLASSES,
                       f"expected one of {sorted(_DELTA_CLASSES)}")
     umodel = v.choice(unc.get("model", "nominal"), "uncertainty.model", _DELTA_MODELS,
@@ -632,14 +507,16 @@ def _from_dict(data: Any, v: _V) -> Scenario:
     lo = 0.0 if uclass == "unit_interval" else -1.0
     if not lo <= uvalue <= 1.0:
         raise v.fail("uncertainty.value", f"must lie in [{lo:g}, 1] for class {uclass}")
-    uncertainty = {
+    return {
         "class": uclass, "model": umodel, "value": uvalue, "per": per,
         "hold": v.number(unc.get("hold", 0.5), "uncertainty.hold", positive=True),
         "seed": v.integer(unc.get("seed", 0), "uncertainty.seed", lo=0),
     }
 
-    # ---- cost weights of eq. (cost function)
-    cost = v.mapping(data["cost"], "cost", {"Q", "R"}, {"Q", "R"})
+
+def _cost(obj: Any, n: int, p: int, v: _V) -> tuple[np.ndarray, np.ndarray]:
+    """Q and R of eq. (cost function), symmetric positive definite."""
+    cost = v.mapping(obj, "cost", {"Q", "R"}, {"Q", "R"})
     Q = v.matrix(cost["Q"], "cost.Q", (n, n))
     R = v.matrix(cost["R"], "cost.R", (p, p))
     for key, M in (("cost.Q", Q), ("cost.R", R)):
@@ -647,24 +524,17 @@ def _from_dict(data: Any, v: _V) -> Scenario:
             raise v.fail(key, "must be symmetric")
         if np.linalg.eigvalsh(M).min() <= 0:
             raise v.fail(key, "must be positive definite (Q = Q' > 0, R = R' > 0)")
+    return Q, R
 
-    # ---- initial states (their count was checked first)
-    x0 = np.array([v.vector(x, f"initial_states[{k}]", n) for k, x in enumerate(x0_raw)])
 
-    design = _design(data.get("design", {}), gamma, v)
-    simulation = _simulation(data.get("simulation", {}), v)
-    rmin, rmax = rho.range_on(simulation["horizon"])
+def _check_rho_in_gamma(rho: RhoSignal, gamma: tuple[float, float], horizon: float,
+                        v: _V) -> None:
+    """rho(t) must stay in Gamma over the simulation horizon."""
+    rmin, rmax = rho.range_on(horizon)
     tol = 1e-12 * max(1.0, abs(gamma[0]), abs(gamma[1]))
     if rmin < gamma[0] - tol or rmax > gamma[1] + tol:
         raise v.fail("rho", f"rho(t) leaves Gamma = [{gamma[0]:g}, {gamma[1]:g}] on "
-                            f"[0, {simulation['horizon']:g}] s (range [{rmin:.4g}, {rmax:.4g}])")
-
-    return Scenario(
-        name=name, N=N, A_coeffs=A_coeffs, B1=B1, B2=B2, coupling=coupling,
-        comm_edges=comm_edges, pinned=pinned, gamma=gamma, rho=rho, uncertainty=uncertainty,
-        Q=Q, R=R, x0=x0, design=design, simulation=simulation,
-        description=description, source=source, raw=raw,
-    )
+                            f"[0, {horizon:g}] s (range [{rmin:.4g}, {rmax:.4g}])")
 
 
 def _rho_signal(obj: Any, v: _V) -> RhoSignal:
@@ -692,112 +562,6 @@ def _rho_signal(obj: Any, v: _V) -> RhoSignal:
             raise v.fail("rho.t", "expected at least two strictly increasing times from 0")
         params = {"t": ts.tolist(), "rho": rs.tolist()}
     return RhoSignal(kind, params)
-
-
-def _design(obj: Any, gamma: tuple[float, float], v: _V) -> dict:
-    v.mapping(obj, "design", {"points", "count", "beta", "corner_fraction", "corners",
-                              "rate_condition", "max_points", "objective", "margin", "q",
-                              "switching", "table_tol", "backend"}, set())
-    points = obj.get("points")
-    if points == "auto":
-        pass  # searched by the design (lpv_core.pointsearch), up to max_points
-    elif points is not None:
-        pts = v.vector(points, "design.points", limit="design")
-        if pts.size < 1 or np.any(np.diff(pts) <= 0):
-            raise v.fail("design.points", "expected strictly increasing design points")
-        for r in pts:
-            if not gamma[0] <= r <= gamma[1]:
-                raise v.fail("design.points", f"design point {r:g} outside Gamma "
-                                              f"[{gamma[0]:g}, {gamma[1]:g}]")
-        points = pts.tolist()
-    count = v.integer(obj.get("count", 4), "design.count", lo=1, hi=MAX_DESIGN_POINTS)
-    beta = obj.get("beta", "auto")
-    if beta != "auto":
-        b = v.vector(beta if isinstance(beta, list) else [beta], "design.beta", limit="design")
-        if np.any(b <= 0):
-            raise v.fail("design.beta", "must be positive")
-        beta = b.tolist()
-    cf = v.number(obj.get("corner_fraction", 0.9), "design.corner_fraction")
-    if not 0 < cf < 1:
-        raise v.fail("design.corner_fraction",
-                     "must lie in (0, 1) (strict ordering rho_s < underline rho_{s+1} < "
-                     "bar rho_s < rho_{s+1})")
-    # corners: 'auto' (chosen by the design, lpv_core.corners) or a fixed centred fraction;
-    # a lone corner_fraction (the key of earlier versions) keeps meaning a fixed fraction
-    corners = obj.get("corners", cf if "corner_fraction" in obj else "auto")
-    if corners != "auto":
-        corners = v.number(corners, "design.corners")
-        if not 0 < corners < 1:
-            raise v.fail("design.corners", "expected 'auto' or a fraction in (0, 1)")
-        if "corner_fraction" in obj and corners != cf:
-            raise v.fail("design.corners", f"conflicts with design.corner_fraction = {cf:g}")
-        cf = corners
-    rate_condition = obj.get("rate_condition", "pointwise")
-    if rate_condition not in ("pointwise", "uniform"):
-        raise v.fail("design.rate_condition", "expected 'pointwise' (the proof's rate "
-                     "condition along rho(t)) or 'uniform' (eq. condition TH3 as printed)")
-    max_points = v.integer(obj.get("max_points", 8), "design.max_points", lo=1,
-                           hi=MAX_DESIGN_POINTS)
-    objective = obj.get("objective", "bound")
-    if objective not in ("bound", "feasibility"):
-        raise v.fail("design.objective", "expected 'bound' or 'feasibility'")
-    switching = obj.get("switching", "nearest")
-    if switching not in ("nearest",):
-        raise v.fail("design.switching", "expected 'nearest'")
-    backend = obj.get("backend", "clarabel")
-    if backend not in ("clarabel", "cvxpy"):
-        raise v.fail("design.backend", "expected 'clarabel' (conic data built directly) or "
-                                       "'cvxpy' (the reference path)")
-    q = obj.get("q")
-    if q is not None:
-        q = v.number(q, "design.q")
-        if not 0 <= q < 1:
-            raise v.fail("design.q", "must lie in [0, 1)")
-    return {
-        "points": points, "count": count, "beta": beta, "corner_fraction": cf,
-        "corners": corners, "rate_condition": rate_condition, "max_points": max_points,
-        "objective": objective, "switching": switching, "q": q, "backend": backend,
-        "margin": v.number(obj.get("margin", 1e-6), "design.margin", positive=True),
-        "table_tol": v.number(obj.get("table_tol", 1e-5), "design.table_tol", positive=True),
-    }
-
-
-def _choice(value: Any, key: str, options: tuple[str, ...], v: _V) -> str:
-    if value not in options:
-        raise v.fail(key, f"expected one of {', '.join(repr(o) for o in options)}")
-    return value
-
-
-def _simulation(obj: Any, v: _V) -> dict:
-    v.mapping(obj, "simulation", {"horizon", "period", "headway", "max_tracking_error",
-                                  "max_control", "max_late_fraction", "on_missing_control",
-                                  "gap_steps"}, set())
-    late = v.number(obj.get("max_late_fraction", 0.001), "simulation.max_late_fraction",
-                    nonneg=True)
-    if late > 1:
-        raise v.fail("simulation.max_late_fraction", "must lie in [0, 1]")
-    horizon = v.number(obj.get("horizon", 12.0), "simulation.horizon", positive=True)
-    period = v.number(obj.get("period", 0.005), "simulation.period", positive=True)
-    if horizon / period > v.limits.max_steps:
-        raise v.over("simulation", "horizon / period =", math.ceil(horizon / period),
-                     "max_steps")
-    return {
-        "horizon": horizon,
-        "period": period,
-        "headway": v.number(obj.get("headway", 1.0), "simulation.headway"),
-        # safety limits of a live run: beyond them the plant stops with status 'diverged'
-        "max_tracking_error": v.number(obj.get("max_tracking_error", 100.0),
-                                       "simulation.max_tracking_error", positive=True),
-        "max_control": v.number(obj.get("max_control", 1.0e4), "simulation.max_control",
-                                positive=True),
-        # realtime: more late controls than this fraction make the run 'degraded'
-        "max_late_fraction": late,
-        # realtime: what the plant applies for a follower with no fresh u (a dead agent)
-        "on_missing_control": _choice(obj.get("on_missing_control", "hold"),
-                                      "simulation.on_missing_control", ("hold", "zero"), v),
-        # realtime: steps without a fresh u after which a follower is in a gap (logged)
-        "gap_steps": v.integer(obj.get("gap_steps", 10), "simulation.gap_steps", lo=1),
-    }
 
 
 def builtin_scenarios() -> list[str]:

@@ -87,7 +87,7 @@ def _finish(kind, mode, plant, sc, K_of, ts, Xs, J, S_c, g, period=None) -> SimR
         (len(ts), sc.N + 1, sc.p))
     dXs = np.array([plant.rhs(t, X, U) for t, X, U in zip(ts, Xs, Us)])
     return SimResult(kind, mode, np.asarray(ts), np.asarray(Xs), Us, dXs, float(J), period,
-                     sc.simulation["headway"])
+                     sc.simulation.headway)
 
 
 def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule | None = None,
@@ -97,7 +97,7 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
     sc = design.scenario
     gd = design.graphs
     plant = CoupledPlant(sc, delta)
-    horizon = horizon or sc.simulation["horizon"]
+    horizon = horizon or sc.simulation.horizon
     N1, n = sc.N + 1, sc.n
 
     memo: dict = {}
@@ -165,8 +165,8 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
     if not delay >= 0:
         raise ValueError(f"delay = {delay} must be >= 0")
     plant = CoupledPlant(sc, delta)
-    h = period or sc.simulation["period"]
-    horizon = horizon or sc.simulation["horizon"]
+    h = period or sc.simulation.period
+    horizon = horizon or sc.simulation.horizon
     steps = int(round(horizon / h))
     X = sc.x0.copy()
     J = 0.0
@@ -207,7 +207,7 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
     Us.append(Us[-1] if Us else np.zeros((sc.N + 1, sc.p)))
     Xa, Ua = np.array(Xs), np.array(Us)
     dX = np.array([plant.rhs(t, Xk, Uk) for t, Xk, Uk in zip(ts, Xa, Ua)])
-    return SimResult("sampled", mode, np.array(ts), Xa, Ua, dX, J, h, sc.simulation["headway"])
+    return SimResult("sampled", mode, np.array(ts), Xa, Ua, dX, J, h, sc.simulation.headway)
 
 
 def tables_of(design, mode: str = "interpolated") -> tuple[dict, dict, dict]:
@@ -222,7 +222,7 @@ def open_loop(sc: Scenario, delta: DeltaSchedule | None = None, horizon: float |
               out_dt: float = 0.01) -> SimResult:
     """The plant with u = 0 (accelerations without control forces, Fig. acce top)."""
     plant = CoupledPlant(sc, delta)
-    horizon = horizon or sc.simulation["horizon"]
+    horizon = horizon or sc.simulation.horizon
     N1, n = sc.N + 1, sc.n
     zero = np.zeros((N1, sc.p))
     t_out = np.arange(0.0, horizon + 1e-12, out_dt)

@@ -26,7 +26,6 @@ Every returned point is verified independently in float64 (:func:`verify_point`)
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -36,7 +35,7 @@ import scipy.sparse as sp
 from .errors import InfeasibleError
 from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
 
-__all__ = ["PointSolution", "solve_point", "verify_point", "initial_error_gram"]
+__all__ = ["PointSolution", "TemplateCache", "solve_point", "verify_point", "initial_error_gram"]
 
 _SQRT2 = np.sqrt(2.0)
 
@@ -180,7 +179,6 @@ class ConicTemplate:
 
     def __init__(self, data: LMIData, W: np.ndarray | None, margin: float,
                  A_ref: np.ndarray, free: set, t_slack: bool = False, lift: bool = True) -> None:
-        t0 = time.perf_counter()
         L = data.layout
         n = L.n
         self.A_ref = np.array(A_ref, dtype=float)
@@ -287,7 +285,6 @@ class ConicTemplate:
         self.Aeq = Aeq
         self.extra = extra_rows
         self.q = q
-        self.build_seconds = time.perf_counter() - t0
 
     def supports(self, A_rho: np.ndarray) -> bool:
         """True if A(rho) differs from the reference only in the template's free entries."""
@@ -303,7 +300,9 @@ class ConicTemplate:
                 M = M + d * G
         return sp.vstack([self.Aeq, M, *self.extra]).tocsc()
 
-    def solve(self, A_rho: np.ndarray, beta: float) -> tuple[str, np.ndarray, dict, int]:
+    def solve(self, A_rho: np.ndarray, beta: float,
+              verbose: bool = False) -> tuple[str, np.ndarray, dict, int]:
+        """Solve at a design point: (status, x, timings, iterations); ``verbose``: solver log."""
         import clarabel
 
         t0 = time.perf_counter()
@@ -313,7 +312,7 @@ class ConicTemplate:
         if self.extra:
             cones.append(clarabel.NonnegativeConeT(1))
         settings = clarabel.DefaultSettings()
-        settings.verbose = os.environ.get("LPV_SOLVER_VERBOSE", "") not in ("", "0")
+        settings.verbose = bool(verbose)
         tol = _gap_tolerance(len(self.sizes))
         settings.tol_gap_abs = settings.tol_gap_rel = tol
         P = sp.csc_matrix((self.nvar, self.nvar))
@@ -326,28 +325,41 @@ class ConicTemplate:
         return str(sol.status), np.asarray(sol.x), timings, int(sol.iterations)
 
 
-def _template(data: LMIData, W: np.ndarray | None, margin: float, A_points: list,
-              t_slack: bool = False) -> ConicTemplate:
-    """The (cached) compiled SDP of a scenario: one per objective, margin and mode.
+class TemplateCache:
+    """The compiled SDPs of one :class:`~lpv_core.lmi.LMIData`: one per objective, margin, mode.
 
-    ``A_points`` are the A(rho_s) the template must serve; entries of A that are equal at
-    all of them are baked into the constant part (for the mass-spring-damper only
-    -kbar(rho)/m varies).  A cached template is rebuilt if asked for an A it cannot serve.
+    Held by the data (``LMIData.templates``).  A template's build time is handed out once,
+    with its first use, so that a design counts it once however many points share it.
     """
-    key = ("t" if t_slack else "p", margin, None if W is None else W.tobytes())
-    cache = data.__dict__.setdefault("_templates", {})
-    tpl = cache.get(key)
-    if tpl is None or not all(tpl.supports(A) for A in A_points):
-        A_ref = tpl.A_ref if tpl is not None else np.asarray(A_points[0], dtype=float)
-        free = set(tpl.free) if tpl is not None else set()
-        for A in A_points:
-            free |= {(int(a), int(b)) for a, b in np.argwhere(np.asarray(A) != A_ref)}
-        cache[key] = tpl = ConicTemplate(data, W, margin, A_ref, free, t_slack=t_slack)
-    return tpl
+
+    def __init__(self) -> None:
+        self._templates: dict[tuple, ConicTemplate] = {}
+        self._unreported: dict[tuple, float] = {}
+
+    def get(self, data: LMIData, W: np.ndarray | None, margin: float, A_points: list,
+            t_slack: bool = False) -> tuple[ConicTemplate, float]:
+        """The template serving every A in ``A_points``, and its build seconds not yet counted.
+
+        Entries of A that are equal at all of ``A_points`` are baked into the constant part
+        (for the mass-spring-damper only -kbar(rho)/m varies); a cached template is rebuilt
+        if asked for an A it cannot serve.
+        """
+        key = ("t" if t_slack else "p", margin, None if W is None else W.tobytes())
+        tpl = self._templates.get(key)
+        if tpl is None or not all(tpl.supports(A) for A in A_points):
+            A_ref = tpl.A_ref if tpl is not None else np.asarray(A_points[0], dtype=float)
+            free = set(tpl.free) if tpl is not None else set()
+            for A in A_points:
+                free |= {(int(a), int(b)) for a, b in np.argwhere(np.asarray(A) != A_ref)}
+            t0 = time.perf_counter()
+            tpl = ConicTemplate(data, W, margin, A_ref, free, t_slack=t_slack)
+            self._templates[key] = tpl
+            self._unreported[key] = time.perf_counter() - t0
+        return tpl, self._unreported.pop(key, 0.0)
 
 
-def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float
-                 ) -> tuple[str, np.ndarray, dict, int]:
+def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float,
+                 verbose: bool = False) -> tuple[str, np.ndarray, dict, int]:
     import cvxpy as cp
 
     L = data.layout
@@ -371,7 +383,7 @@ def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float
     prob = cp.Problem(objective, cons)
     data_, chain, inverse = prob.get_problem_data(cp.CLARABEL)
     t1 = time.perf_counter()
-    prob.solve(solver=cp.CLARABEL)
+    prob.solve(solver=cp.CLARABEL, verbose=verbose)
     t2 = time.perf_counter()
     stats = prob.solver_stats
     timings = {"compile": t1 - t0, "solve": float(stats.solve_time or 0.0), "solve_wall": t2 - t1}
@@ -416,7 +428,8 @@ def verify_point(data: LMIData, x: np.ndarray, A_rho: np.ndarray, beta: float,
 
 def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
                 W: np.ndarray | None, lambda_hat: float, sigma: float, margin: float = 1e-6,
-                backend: str = "clarabel", diagnose: bool = True) -> PointSolution:
+                backend: str = "clarabel", diagnose: bool = True,
+                verbose: bool = False) -> PointSolution:
     """Solve and verify the LMIs (LMI Dircted) of Theorem 1 at the design point rho.
 
     Parameters
@@ -436,6 +449,10 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     margin : float
         Strictness margin: Pi_i <= -margin I and Y >= margin I.
     backend : {'clarabel', 'cvxpy'}
+    diagnose : bool
+        On infeasibility, find the most violated node and the largest feasible beta.
+    verbose : bool
+        Let Clarabel print its iteration log.
 
     Raises
     ------
@@ -445,15 +462,15 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     """
     t0 = time.perf_counter()
     if backend == "clarabel":
-        tpl = _template(data, W, margin, [A_rho])
-        status, x, timings, iters = tpl.solve(A_rho, beta)
-        # the template is built once per scenario: count its build at its first use only
-        timings["build"] = tpl.__dict__.pop("build_seconds", 0.0)
+        # the template is built once per scenario: its build counts at its first use only
+        tpl, t_build = data.templates.get(data, W, margin, [A_rho])
+        status, x, timings, iters = tpl.solve(A_rho, beta, verbose)
+        timings["build"] = t_build
     elif backend == "cvxpy":
         terms = _problem_terms(data, A_rho, beta, margin)
         t_build = time.perf_counter() - t0
         try:
-            status, x, timings, iters = _solve_cvxpy(data, terms, W, margin)
+            status, x, timings, iters = _solve_cvxpy(data, terms, W, margin, verbose)
         except Exception as exc:  # cvxpy raises SolverError where Clarabel gives up
             if type(exc).__name__ != "SolverError":
                 raise
@@ -487,7 +504,7 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float
                    ) -> tuple[float, np.ndarray]:
     """Min t s.t. Pi_i <= (t - margin) I: t < 0 iff the LMIs are feasible."""
-    tpl = _template(data, None, margin, [A_rho], t_slack=True)
+    tpl, _ = data.templates.get(data, None, margin, [A_rho], t_slack=True)
     status, x, _, _ = tpl.solve(A_rho, beta)
     if status not in ("Solved", "AlmostSolved"):
         return float("inf"), x

@@ -17,15 +17,12 @@ import numpy as np
 
 from .errors import LPVError
 from .gains import GainTable, schedule_from_dict
+from .jsondata import nan_if_none
 
 __all__ = ["MODES", "schedule_to_wire", "agent_from_wire", "fields_from_message"]
 
 #: The two gain-scheduling modes a schedule carries tables for.
 MODES = ("interpolated", "switching")
-
-
-def _nan_if_none(value: float | None) -> float:
-    return float("nan") if value is None else float(value)
 
 
 def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
@@ -83,7 +80,7 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
             "gains": [float(v) for v in table.values.ravel()],
         })
     interpolated = mode == "interpolated"
-    table_error = _nan_if_none(raw.get("table_rel_error")) if interpolated else 0.0
+    table_error = nan_if_none(raw.get("table_rel_error")) if interpolated else 0.0
     return {
         "scenario": sched.scenario,
         "scenario_hash": sched.scenario_hash,
@@ -95,8 +92,8 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         "design_points": [float(r) for r in sched.design_points],
         "corner_points": [float(r) for r in sched.corner_points],
         "mode": mode,
-        "rho_dot_max": _nan_if_none(raw.get("rho_dot_max") if interpolated else None),
-        "performance_bound": _nan_if_none(raw.get("performance_bound") if interpolated
+        "rho_dot_max": nan_if_none(raw.get("rho_dot_max") if interpolated else None),
+        "performance_bound": nan_if_none(raw.get("performance_bound") if interpolated
                                           else None),
         "table_rel_error": table_error,
         "agents": agents,

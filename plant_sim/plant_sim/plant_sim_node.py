@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from lpv_core.errors import LPVError
+from lpv_core.jsondata import json_number
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
@@ -51,12 +52,6 @@ GRAPH_CHECK_SECONDS = 1.0
 
 _NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 _NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
-
-
-def _json_number(v: float) -> float | None:
-    """Return a float for JSON: NaN and infinities become None (null)."""
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 def _names(ids) -> str:
@@ -194,20 +189,19 @@ class PlantSim(Node):
         sc = load_scenario(self.scenario_name)
         self.sc = sc
         self.N, self.n, self.p = sc.N, sc.n, sc.p
-        self.h = float(period or sc.simulation["period"])
-        self.horizon = float(horizon or sc.simulation["horizon"])
+        self.h = float(period or sc.simulation.period)
+        self.horizon = float(horizon or sc.simulation.horizon)
         self.steps = int(round(self.horizon / self.h))
         if self.steps < 1:
             raise LPVError(f"horizon {self.horizon} s is shorter than one period {self.h} s")
         sim = sc.simulation
-        self.headway = float(sim["headway"])
-        self.max_error = float(sim["max_tracking_error"])
-        self.max_control = float(sim["max_control"])
-        self.max_late_fraction = float(sim["max_late_fraction"])
-        self.on_missing = sim["on_missing_control"]
-        self.gap_steps = int(sim["gap_steps"])
-        self.delta = (DeltaSchedule(sc, model=uncertainty, seed=seed) if uncertainty
-                      else DeltaSchedule(sc))
+        self.headway = float(sim.headway)
+        self.max_error = float(sim.max_tracking_error)
+        self.max_control = float(sim.max_control)
+        self.max_late_fraction = float(sim.max_late_fraction)
+        self.on_missing = sim.on_missing_control
+        self.gap_steps = int(sim.gap_steps)
+        self.delta = DeltaSchedule.for_run(sc, uncertainty, seed)
         self.plant = CoupledPlant(sc, self.delta)
         # Readers (node names) each state topic must have: agent i reads x_i, follower i
         # reads x_j for j in S^c_i, the pinned followers read x_0; everyone reads rho.
@@ -612,10 +606,10 @@ class PlantSim(Node):
             "steps_planned": self.steps,
             "uncertainty": self.delta.u["model"],
             "seed": int(self.delta.u["seed"]),
-            "J": _json_number(self.J),
+            "J": json_number(self.J),
             "t_final": steps_done * self.h,
-            "rel_distance_min": _json_number(self._rd_min),
-            "rel_distance_max": _json_number(self._rd_max),
+            "rel_distance_min": json_number(self._rd_min),
+            "rel_distance_max": json_number(self._rd_max),
             "late_controls": late,
             "late_fraction": late / max(1, steps_done * self.N),
             "missed_steps": late,
@@ -632,14 +626,14 @@ class PlantSim(Node):
             "conflicts": self.conflicts,
             "events": self.events,
             "published_steps": self.published_steps,
-            "latency_ms_p50": _json_number(p50),
-            "latency_ms_p99": _json_number(p99),
-            "latency_ms_max": _json_number(pmax),
+            "latency_ms_p50": json_number(p50),
+            "latency_ms_p99": json_number(p99),
+            "latency_ms_max": json_number(pmax),
             "wall_seconds": wall,
-            "steps_per_second": _json_number(steps_done / wall) if wall > 0 else None,
+            "steps_per_second": json_number(steps_done / wall) if wall > 0 else None,
             # simulated seconds per wall second (1 when realtime keeps up)
-            "realtime_factor": _json_number(steps_done * self.h / wall) if wall > 0 else None,
-            "final_state": [[_json_number(v) for v in row] for row in self.X],
+            "realtime_factor": json_number(steps_done * self.h / wall) if wall > 0 else None,
+            "final_state": [[json_number(v) for v in row] for row in self.X],
         }
 
 

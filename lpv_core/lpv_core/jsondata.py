@@ -1,0 +1,47 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""Numbers in JSON, one convention: NaN and infinities are written as null, read back as NaN.
+
+Strict JSON has no NaN: every file the project writes (schedule.json, report.json,
+run.json, analysis.json) goes through :func:`clean`, and every reader of an optional
+number that became ``null`` turns it back into NaN with :func:`nan_if_none`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["clean", "json_number", "nan_if_none"]
+
+
+def json_number(v: Any) -> float | None:
+    """A float for JSON: None, NaN and infinities become None (null)."""
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def nan_if_none(v: Any) -> float:
+    """The float of a JSON number, NaN for null (the inverse of :func:`json_number`)."""
+    return float("nan") if v is None else float(v)
+
+
+def clean(obj: Any) -> Any:
+    """JSON-safe copy: numpy to Python, NaN/inf to None (:func:`json_number`), tuples to lists."""
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return clean(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return json_number(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj

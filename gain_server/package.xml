@@ -13,10 +13,8 @@
   <exec_depend>lpv_core</exec_depend>
   <exec_depend>lpv_ros</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
-  <test_depend>ament_xmllint</test_depend>
+  <!-- the linter tests in test/ run ruff (flake8 and pydocstyle rules), not ament_flake8 -->
+  <test_depend>ruff</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -63,14 +63,18 @@ def _children(run: subprocess.Popen) -> dict[str, int]:
     return out
 
 
+def _kill_child(tmp_path, run, name, delay):
+    """Once the run is ready and ``delay`` seconds later, SIGKILL its child process ``name``."""
+    _wait_ready(tmp_path, run)
+    time.sleep(delay)
+    os.kill(_children(run)[name], signal.SIGKILL)
+
+
 def test_killed_agent_group_is_restarted_and_rejoins(tmp_path):
     run = _start(tmp_path, "--timing", "realtime", "--period", "0.01", "--horizon", "4",
                  "--agents-per-process", "5")
     try:
-        _wait_ready(tmp_path, run)
-        time.sleep(1.0)
-        kids = _children(run)
-        os.kill(kids["agents_6-10"], signal.SIGKILL)
+        _kill_child(tmp_path, run, "agents_6-10", 1.0)
         stdout, stderr = run.communicate(timeout=240)
     finally:
         if run.poll() is None:
@@ -102,9 +106,7 @@ def test_lockstep_names_a_killed_agent_and_stops_in_time(tmp_path):
     run = _start(tmp_path, "--horizon", "30", "--timeout", "2", "--agents-per-process", "1",
                  "--on-agent-exit", "continue")
     try:
-        _wait_ready(tmp_path, run)
-        time.sleep(0.5)
-        os.kill(_children(run)["agent_7"], signal.SIGKILL)
+        _kill_child(tmp_path, run, "agent_7", 0.5)
         t_kill = time.monotonic()
         run.communicate(timeout=120)
         took = time.monotonic() - t_kill

@@ -103,16 +103,21 @@ def mutated(draw, base, paths):
     return doc
 
 
-def _loads_or_one_line(fn, source):
+def _result_or_one_line(fn, source, error=ScenarioError, kind=Scenario):
+    """fn()'s result (a ``kind``), or None after an ``error`` of one line naming ``source``."""
     try:
         result = fn()
-    except ScenarioError as exc:
+    except error as exc:
         msg = str(exc)
         assert "\n" not in msg, msg
         assert msg.startswith(f"{source}: "), msg
         return None
-    assert isinstance(result, Scenario)
+    assert isinstance(result, kind)
     return result
+
+
+def _loads_or_one_line(fn, source):
+    return _result_or_one_line(fn, source)
 
 
 @PROPS
@@ -155,15 +160,7 @@ def test_random_bytes_as_a_scenario_file(tmp_path_factory, data):
 # ----------------------------------------------------------------------------- schedules
 
 def _schedule_or_one_line(path):
-    try:
-        result = load_schedule(path)
-    except LPVError as exc:
-        msg = str(exc)
-        assert "\n" not in msg, msg
-        assert msg.startswith(f"{path}: "), msg
-        return None
-    assert isinstance(result, Schedule)
-    return result
+    return _result_or_one_line(lambda: load_schedule(path), path, LPVError, Schedule)
 
 
 @PROPS

@@ -92,12 +92,8 @@ class GainServer(Node):
         Input limits other than the defaults, ``NAME=VALUE`` comma-separated (e.g.
         ``max_schedule_bytes=600000000,max_followers=5000``; :mod:`lpv_core.limits`).
 
-    Parameters
-    ----------
-    node_name : str
-        Name of the node.
-    **kwargs
-        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+    The constructor takes the node's name and passes every other keyword argument
+    (``context``, ``parameter_overrides``, ...) to :class:`rclpy.node.Node`.
 
     Notes
     -----

@@ -30,20 +30,8 @@ def _needs(verb: str, exc: ImportError) -> LPVError:
                     "tools/ros_env.sh`")
 
 
-# --- run ---------------------------------------------------------------------------------
 def register_run(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv run`` (the live network, :mod:`lpv_bringup.runner`).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv run`` (the live network, :mod:`lpv_bringup.runner`); return its handler."""
     from .runner import build_parser
 
     s = subparsers.add_parser(
@@ -63,20 +51,8 @@ def _run(args: argparse.Namespace) -> int:
         raise LPVError(str(exc)) from None
 
 
-# --- analyze -----------------------------------------------------------------------------
 def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv analyze BAG [BAG2]`` (:func:`lpv_bringup.analyze.analyze`).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv analyze BAG [BAG2]`` (:func:`lpv_bringup.analyze.analyze`); return its handler."""
     s = subparsers.add_parser(
         "analyze", help="analyse recorded run bags: J, distances, figures",
         description="Read one or two rosbag2 bags of live runs (an interpolated and a "
@@ -123,20 +99,8 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-# --- record ------------------------------------------------------------------------------
 def register_record(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv record BAG`` (the recorder, as ``ros2 run lpv_bringup record``).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv record BAG`` (``ros2 run lpv_bringup record``); return its handler."""
     s = subparsers.add_parser(
         "record", help="record the network's topics into a bag (until Ctrl-C)",
         description="Record the live network's topics into a rosbag2 bag (MCAP) with the "

@@ -182,15 +182,24 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_montecarlo(args) -> int:
-    from .analysis import monte_carlo
+def _analysis(args, heading: str, run, filename: str):
+    """Design, then run one analysis of it and write its JSON: (out, design, result)."""
     from .report import write_json
 
-    say, out, d = _start(args)
-    say(f"Monte Carlo: {args.draws} random piecewise-constant Delta(t) draws")
-    res = monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass, per=args.per,
-                      hold=args.hold)
-    write_json(out / "montecarlo.json", res)
+    _, out, d = _start(args)
+    _log.info(heading)
+    res = run(d)
+    write_json(out / filename, res)
+    return out, d, res
+
+
+def cmd_montecarlo(args) -> int:
+    from .analysis import monte_carlo
+
+    out, d, res = _analysis(
+        args, f"Monte Carlo: {args.draws} random piecewise-constant Delta(t) draws",
+        lambda d: monte_carlo(d, draws=args.draws, seed=args.seed, uclass=args.uclass,
+                              per=args.per, hold=args.hold), "montecarlo.json")
     from .plots import monte_carlo_figure
 
     monte_carlo_figure(res["J"], res["bound"], out / "montecarlo.png")
@@ -204,12 +213,9 @@ def cmd_montecarlo(args) -> int:
 
 def cmd_sampling(args) -> int:
     from .analysis import sampling_check
-    from .report import write_json
 
-    say, out, d = _start(args)
-    say("sampled-data check: largest control period h")
-    res = sampling_check(d, tol=args.tol)
-    write_json(out / "sampling.json", res)
+    _, d, res = _analysis(args, "sampled-data check: largest control period h",
+                          lambda d: sampling_check(d, tol=args.tol), "sampling.json")
 
     def ms(h):
         return "none" if h is None else f"{1e3 * h:.2f} ms"

@@ -159,6 +159,14 @@ def test_random_bytes_as_a_scenario_file(tmp_path_factory, data):
 
 # ----------------------------------------------------------------------------- schedules
 
+def _mutated_schedule_file(tmp_path_factory, small_schedule, data):
+    """A small valid schedule with random edits, written to a fresh schedule.json."""
+    base = small_schedule()
+    f = tmp_path_factory.mktemp("sched") / "schedule.json"
+    f.write_text(json.dumps(data.draw(mutated(base, _paths(base)))))
+    return f
+
+
 def _schedule_or_one_line(path):
     return _result_or_one_line(lambda: load_schedule(path), path, LPVError, Schedule)
 
@@ -166,10 +174,7 @@ def _schedule_or_one_line(path):
 @PROPS
 @given(st.data())
 def test_random_schedule_structures(tmp_path_factory, small_schedule, data):
-    base = small_schedule()
-    doc = data.draw(mutated(base, _paths(base)))
-    f = tmp_path_factory.mktemp("sched") / "schedule.json"
-    f.write_text(json.dumps(doc))
+    f = _mutated_schedule_file(tmp_path_factory, small_schedule, data)
     _schedule_or_one_line(f)
 
 
@@ -177,10 +182,7 @@ def test_random_schedule_structures(tmp_path_factory, small_schedule, data):
 @given(st.data())
 def test_random_schedule_structures_unsealed(tmp_path_factory, small_schedule, data):
     """Skip the digest check: the type checks alone must hold every structure."""
-    base = small_schedule()
-    doc = data.draw(mutated(base, _paths(base)))
-    f = tmp_path_factory.mktemp("sched") / "schedule.json"
-    f.write_text(json.dumps(doc))
+    f = _mutated_schedule_file(tmp_path_factory, small_schedule, data)
     try:
         load_schedule(f, verify=False)
     except LPVError as exc:

@@ -54,12 +54,9 @@ class DesignSettings:
     @classmethod
     def from_mapping(cls, obj: Any, gamma: tuple[float, float],
                      v: _V | None = None) -> DesignSettings:
-        """Validate a ``design`` mapping (design points must lie in ``gamma``).
+        """Validate a ``design`` mapping; design points must lie in ``gamma``.
 
-        Raises
-        ------
-        ScenarioError
-            One line naming the key (``design.<key>``) and what is wrong.
+        A :class:`~lpv_core.errors.ScenarioError` names the key (``design.<key>``).
         """
         v = v or _V("<design>")
         v.mapping(obj, "design", _DESIGN_KEYS, set())
@@ -136,13 +133,7 @@ class SimulationSettings:
 
     @classmethod
     def from_mapping(cls, obj: Any, v: _V | None = None) -> SimulationSettings:
-        """Validate a ``simulation`` mapping (horizon / period within ``max_steps``).
-
-        Raises
-        ------
-        ScenarioError
-            One line naming the key (``simulation.<key>``) and what is wrong.
-        """
+        """Validate a ``simulation`` mapping (raises ScenarioError naming the key)."""
         v = v or _V("<simulation>")
         v.mapping(obj, "simulation", _SIMULATION_KEYS, set())
         late = v.number(obj.get("max_late_fraction", 0.001), "simulation.max_late_fraction",

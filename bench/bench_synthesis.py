@@ -43,7 +43,7 @@ def certificates(sc, search: bool) -> list[dict]:
     """Bounds with fixed and chosen corners (both rate conditions) and with searched points."""
     rows = []
     for cond in ("uniform", "pointwise"):
-        sc.design.update(rate_condition=cond, corners="auto", points=sc.design["points"])
+        sc.override_design(rate_condition=cond, corners="auto")
         d = synthesize(sc)
         c, ff = d.certificate, d.certificate["fixed_fraction"]
         rows.append({"scenario": sc.name, "N": sc.N, "rate_condition": cond,
@@ -57,8 +57,8 @@ def certificates(sc, search: bool) -> list[dict]:
         if ff_u is not None and c["bound"] is not None:
             rows[-1]["ratio"] = ff_u / c["bound"]
     if search:
-        pts = sc.design["points"]
-        sc.design.update(points="auto", max_points=8)
+        pts = sc.design.points
+        sc.override_design(points="auto", max_points=8)
         t0 = time.perf_counter()
         d = synthesize(sc)
         wall = time.perf_counter() - t0
@@ -74,7 +74,7 @@ def certificates(sc, search: bool) -> list[dict]:
                      "choice": "best scheduled candidate (M > 1) of the search",
                      "M": len(best4["points"]), "q": best4["q"], "bound": best4["bound"],
                      "extra_s": wall, "points": best4["points"]})
-        sc.design["points"] = pts
+        sc.override_design(points=pts)
     return rows
 
 

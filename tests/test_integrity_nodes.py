@@ -98,7 +98,7 @@ def test_rogue_gain_server_changes_no_gain(tmp_path):
     out.mkdir()
     domain = random.randint(110, 160)
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
-           "--horizon", "5.0", "--agents-per-process", "10", "--no-record",
+           "--horizon", "20.0", "--agents-per-process", "10", "--no-record",
            "--domain-id", str(domain), "-q"]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            cwd=ROOT)
@@ -125,7 +125,7 @@ def test_rogue_gain_server_changes_no_gain(tmp_path):
         if run.poll() is None:
             run.kill()
     res = json.loads((out / "run.json").read_text())
-    assert res["steps"] == 1000
+    assert res["steps"] == 4000
     # no agent took the rogue table: the run is the sampled reference exactly
     assert abs(res["J_live"] - res["J_reference"]) <= 1e-9 * res["J_reference"]
     kinds = {(e["kind"], e["topic"].rsplit("/", 1)[-1]) for e in res["integrity_events"]}

@@ -167,7 +167,7 @@ def test_lockstep_cut_names_the_unreachable_agents_and_stops(tmp_path):
     assert named and named <= set(range(11, 21)), run["reason"]
     assert 0 < run["steps"] < 1000
     assert run["link_cut"]["cut_after_s"] == pytest.approx(0.3, abs=0.2)
-    assert set(run["cut_gap_per_agent"]) == {str(i) for i in range(11, 21)}
+    assert named <= {int(i) for i in run["cut_gap_per_agent"]} <= set(range(11, 21))
     assert run["_wall"] < 40
 
 

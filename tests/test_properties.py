@@ -103,16 +103,21 @@ def mutated(draw, base, paths):
     return doc
 
 
-def _loads_or_one_line(fn, source):
+def _result_or_one_line(fn, source, error=ScenarioError, kind=Scenario):
+    """fn()'s result (a ``kind``), or None after an ``error`` of one line naming ``source``."""
     try:
         result = fn()
-    except ScenarioError as exc:
+    except error as exc:
         msg = str(exc)
         assert "\n" not in msg, msg
         assert msg.startswith(f"{source}: "), msg
         return None
-    assert isinstance(result, Scenario)
+    assert isinstance(result, kind)
     return result
+
+
+def _loads_or_one_line(fn, source):
+    return _result_or_one_line(fn, source)
 
 
 @PROPS
@@ -154,25 +159,22 @@ def test_random_bytes_as_a_scenario_file(tmp_path_factory, data):
 
 # ----------------------------------------------------------------------------- schedules
 
+def _mutated_schedule_file(tmp_path_factory, small_schedule, data):
+    """A small valid schedule with random edits, written to a fresh schedule.json."""
+    base = small_schedule()
+    f = tmp_path_factory.mktemp("sched") / "schedule.json"
+    f.write_text(json.dumps(data.draw(mutated(base, _paths(base)))))
+    return f
+
+
 def _schedule_or_one_line(path):
-    try:
-        result = load_schedule(path)
-    except LPVError as exc:
-        msg = str(exc)
-        assert "\n" not in msg, msg
-        assert msg.startswith(f"{path}: "), msg
-        return None
-    assert isinstance(result, Schedule)
-    return result
+    return _result_or_one_line(lambda: load_schedule(path), path, LPVError, Schedule)
 
 
 @PROPS
 @given(st.data())
 def test_random_schedule_structures(tmp_path_factory, small_schedule, data):
-    base = small_schedule()
-    doc = data.draw(mutated(base, _paths(base)))
-    f = tmp_path_factory.mktemp("sched") / "schedule.json"
-    f.write_text(json.dumps(doc))
+    f = _mutated_schedule_file(tmp_path_factory, small_schedule, data)
     _schedule_or_one_line(f)
 
 
@@ -180,10 +182,7 @@ def test_random_schedule_structures(tmp_path_factory, small_schedule, data):
 @given(st.data())
 def test_random_schedule_structures_unsealed(tmp_path_factory, small_schedule, data):
     """Skip the digest check: the type checks alone must hold every structure."""
-    base = small_schedule()
-    doc = data.draw(mutated(base, _paths(base)))
-    f = tmp_path_factory.mktemp("sched") / "schedule.json"
-    f.write_text(json.dumps(doc))
+    f = _mutated_schedule_file(tmp_path_factory, small_schedule, data)
     try:
         load_schedule(f, verify=False)
     except LPVError as exc:

@@ -12,11 +12,11 @@ line (:class:`~lpv_core.errors.LPVError`).
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from lpv_core.errors import LPVError
+from lpv_core.progress import cli_output
 
 __all__ = ["register_run", "register_analyze", "register_record"]
 
@@ -30,27 +30,8 @@ def _needs(verb: str, exc: ImportError) -> LPVError:
                     "tools/ros_env.sh`")
 
 
-def _progress(quiet: bool) -> Callable[[str], None]:
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, file=sys.stderr, flush=True)
-    return say
-
-
-# --- run ---------------------------------------------------------------------------------
 def register_run(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv run`` (the live network, :mod:`lpv_bringup.runner`).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv run`` (the live network, :mod:`lpv_bringup.runner`); return its handler."""
     from .runner import build_parser
 
     s = subparsers.add_parser(
@@ -70,20 +51,8 @@ def _run(args: argparse.Namespace) -> int:
         raise LPVError(str(exc)) from None
 
 
-# --- analyze -----------------------------------------------------------------------------
 def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv analyze BAG [BAG2]`` (:func:`lpv_bringup.analyze.analyze`).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv analyze BAG [BAG2]`` (:func:`lpv_bringup.analyze.analyze`); return its handler."""
     s = subparsers.add_parser(
         "analyze", help="analyse recorded run bags: J, distances, figures",
         description="Read one or two rosbag2 bags of live runs (an interpolated and a "
@@ -113,10 +82,11 @@ def _analyze(args: argparse.Namespace) -> int:
         from .analyze import analyze
     except ImportError as exc:
         raise _needs("analyze", exc) from None
+    cli_output(args.quiet)
     res = analyze(args.bags, args.out, scenario=args.scenario, namespace=args.namespace,
                   uncertainty=args.uncertainty, seed=args.seed, period=args.period,
                   figures=not args.no_figures, open_loop=not args.no_open_loop,
-                  repair=args.repair, say=_progress(args.quiet))
+                  repair=args.repair)
     sw = (f", J_switching = {res['J_switching']:.6f}" if "J_switching" in res
           and res["J_switching"] != res["J"] else "")
     live = (f" (live {res['J_live']:.6f}, rel. diff {res['J_live_rel_diff']:.1e})"
@@ -129,20 +99,8 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-# --- record ------------------------------------------------------------------------------
 def register_record(subparsers: argparse._SubParsersAction) -> Handler:
-    """Add ``lpv record BAG`` (the recorder, as ``ros2 run lpv_bringup record``).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``lpv`` subparsers.
-
-    Returns
-    -------
-    callable
-        The handler of the verb.
-    """
+    """Add ``lpv record BAG`` (``ros2 run lpv_bringup record``); return its handler."""
     s = subparsers.add_parser(
         "record", help="record the network's topics into a bag (until Ctrl-C)",
         description="Record the live network's topics into a rosbag2 bag (MCAP) with the "

@@ -71,10 +71,12 @@ from rclpy.signals import SignalHandlerOptions
 
 from lpv_core.errors import LPVError
 from lpv_ros import spin
+from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
     GAIN_SCHEDULE,
+    INPUTS_SUFFIX,
     RECORD_QOS,
     RECORDER_NODE,
     RHO,
@@ -89,6 +91,9 @@ from .bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 __all__ = ["BagRecorder", "main"]
 
 _GRAPH_POLL_SECONDS = 0.1
+#: Seconds between two drains of the per-step topics: 10 ms holds 2 steps at 200 Hz, far
+#: below the RECORD_QOS depth of 1000 per topic.
+DRAIN_SECONDS = 0.01
 
 
 def _duration(d) -> dict:
@@ -160,6 +165,9 @@ class BagRecorder(Node):
         self.explicit = list(topics) if topics else None
         self.discover = self.explicit is None and self.num_followers < 0
         self.typestore = make_typestore(required=True)
+        # the per-step topics are taken in batches (lpv_ros.drain); recorder_in is counted
+        # as this recorder by the plant's readiness check
+        self._inputs = DrainedInputs(self, self.get_name() + INPUTS_SUFFIX)
         self.messages = 0
         self.received: dict[str, int] = {}
         self._subs: dict[str, object] = {}
@@ -219,9 +227,12 @@ class BagRecorder(Node):
         spec = SCHEDULE_QOS if self._relative(topic) == GAIN_SCHEDULE else RECORD_QOS
         self._types[topic] = ros_type
         self.received[topic] = 0
-        self._subs[topic] = self.create_subscription(
-            cls, topic, lambda data, topic=topic: self.message_callback(topic, data),
-            profile(spec), raw=True)
+        if spec is SCHEDULE_QOS:  # read by callback: N is learnt from it
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda data, topic=topic: self.message_callback(topic, data),
+                profile(spec), raw=True)
+        else:  # the per-step topics: taken in batches, no wake per message (lpv_ros.drain)
+            self._subs[topic] = self._inputs.subscribe(cls, topic, profile(spec), topic)
 
     def _poll_graph(self) -> None:
         """Subscribe to what the graph now makes known.
@@ -277,7 +288,16 @@ class BagRecorder(Node):
         msgdef, _ = self.typestore.generate_msgdef(ros_type, ros_version=2)
         return self.writer.add_topic(topic, ros_type, msgdef, have, profiles)
 
-    def message_callback(self, topic: str, data: bytes) -> None:
+    def destroy_node(self) -> None:
+        """Destroy the recorder and its inputs node."""
+        self._inputs.destroy()
+        super().destroy_node()
+
+    def drain(self) -> int:
+        """Write every message queued on the per-step topics (stamped by DDS at receipt)."""
+        return self._inputs.drain(self.message_callback)
+
+    def message_callback(self, topic: str, data: bytes, received_ns: int | None = None) -> None:
         """Write one message's CDR bytes, stamped with the receive time.
 
         Parameters
@@ -293,7 +313,7 @@ class BagRecorder(Node):
         bag_topic = self._topics.get(topic)
         if bag_topic is None:
             bag_topic = self._topics[topic] = self._bag_topic(topic)
-        self.writer.write(bag_topic, time.time_ns(), data)
+        self.writer.write(bag_topic, received_ns or time.time_ns(), data)
         self.messages += 1
         if self.discover and topic.endswith("/" + GAIN_SCHEDULE):
             self._learn_followers(data)
@@ -305,6 +325,7 @@ class BagRecorder(Node):
 
     def housekeeping(self) -> None:
         """Periodic work of the main loop: flush chunks, poll the graph, signal readiness."""
+        self.drain()
         now = time.monotonic()
         if now - self._last_flush >= self.flush_period:
             self.flush()
@@ -387,13 +408,14 @@ def main(args: list[str] | None = None) -> int:
         executor = spin.make_executor(node.executor_kind)
         executor.add_node(node)
         while not stop.count and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=DRAIN_SECONDS)  # per-step topics: drained below
             node.housekeeping()
         # Drain: take what is queued or still in flight until quiet (or the bound).
         start = last_change = time.monotonic()
         seen = node.messages
         while stop.count < 2 and rclpy.ok():
             executor.spin_once(timeout_sec=0.02)
+            node.drain()
             now = time.monotonic()
             if node.messages != seen:
                 seen, last_change = node.messages, now

@@ -69,6 +69,8 @@ def agent_node_name(i: int) -> str:
     return f"agent_{int(i)}"
 
 
+#: Suffix of the node that holds a node's drained inputs (lpv_ros.drain).
+INPUTS_SUFFIX = "_in"
 _HUB_NODE = re.compile(r"agents_(?P<lo>\d+)_(?P<hi>\d+)(?:_in)?")
 
 
@@ -82,11 +84,17 @@ def hub_node_name(lo: int, hi: int) -> str:
 
 
 def readers_by_agent(node_name: str) -> list[str]:
-    """Return the agent names a reader stands for (itself, or agent_lo..agent_hi of a hub)."""
+    """Return the node names a reader stands for.
+
+    Itself; a node ``<name>_in`` (the inputs node of :class:`lpv_ros.drain.DrainedInputs`)
+    stands for ``<name>``; a hub ``agents_<lo>_<hi>`` (or its ``_in``) for agent_lo..hi.
+    """
     m = _HUB_NODE.fullmatch(node_name)
-    if m is None:
-        return [node_name]
-    return [agent_node_name(i) for i in range(int(m["lo"]), int(m["hi"]) + 1)]
+    if m is not None:
+        return [agent_node_name(i) for i in range(int(m["lo"]), int(m["hi"]) + 1)]
+    if node_name.endswith(INPUTS_SUFFIX):
+        return [node_name[: -len(INPUTS_SUFFIX)]]
+    return [node_name]
 
 
 def parse_topic(name: str) -> tuple[str, int | None, str] | None:

@@ -473,3 +473,50 @@ def test_agent_keeps_its_table_against_another_design(net, schedule_path, tmp_pa
     assert agent.digest == sched.raw["digests"]["interpolated"]
     refused = [e for e in agent.events if e["kind"] == "schedule_refused"]
     assert len(refused) == 1 and "expected" in refused[0]["detail"]
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def test_restarted_gain_server_is_taken_silently(net, schedule_path):
+    """A gain server that dies and comes back with the same schedule changes nothing."""
+    server = add_server(net, schedule_path)
+    agent = add_agent(net, 4)
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    digest = agent.digest
+    net.executor.remove_node(server)
+    net.nodes.remove(server)
+    server.destroy_node()
+    again = add_server(net, schedule_path)
+    assert wait_until(lambda: again.publisher.get_subscription_count() >= 1, GRAPH_TIMEOUT)
+    sub = agent._schedule_sub
+    assert wait_until(lambda: sub.get_publisher_count() == 1, GRAPH_TIMEOUT)
+    time.sleep(0.3)  # the latched schedule reaches the agent again
+    assert agent.digest == digest and agent.schedules_refused == 0
+    assert agent.events == [] and agent.error is None
+
+
+def test_agent_reports_a_stale_neighbour_once(net, schedule_path):
+    """A neighbour's state that stops arriving is logged once; no control meanwhile."""
+    add_server(net, schedule_path)
+    entry = load_schedule(schedule_path).agents[8]  # neighbour 7, pinned
+    agent = add_agent(net, 8)
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    fake = net.add(FakePlant(8, [8, *entry.neighbors, 0], **net.kw))
+    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    for k in range(5):
+        fake.send(k)
+    assert wait_until(lambda: len(fake.controls) >= 5, GRAPH_TIMEOUT)
+    silent = fake.state_pubs.pop(7)  # neighbour 7's state stops
+    for k in range(5, 30):
+        fake.send(k)
+    assert wait_until(lambda: agent.stale_inputs >= 1, GRAPH_TIMEOUT)
+    stale = [e for e in agent.events if e["kind"] == "stale_input"]
+    assert len(stale) == 1 and stale[0]["topic"].endswith("agent_7/state")
+    assert len(fake.controls) == 5  # held: the plant keeps the last u
+    fake.state_pubs[7] = silent
+    for k in range(30, 33):
+        fake.send(k)
+    assert wait_until(lambda: len(fake.controls) >= 8, GRAPH_TIMEOUT)
+    again = [e for e in agent.events if e["kind"] == "stale_input"]
+    assert len(again) == 1, [(e["detail"], e["wall_time"]) for e in again]

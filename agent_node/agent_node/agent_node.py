@@ -381,8 +381,6 @@ class AgentNode(Node):
         self._X[slot, c] = x
         self._got[slot] |= bit
         self._last_seen[c] = step
-        if c == self._own:
-            self._check_stale(step)
         if ident != j:
             self._bad[slot] = f"agent_{j}/state carries id {ident}"
         elif not np.isfinite(x).all():
@@ -435,6 +433,7 @@ class AgentNode(Node):
         self._rho[slot] = rho
         self._got[slot] |= self._rho_bit
         self._last_seen[-1] = step
+        self._check_stale(step)
         lo, hi = self.rho_range
         if not lo <= rho <= hi:  # also catches NaN
             self._bad[slot] = f"rho = {rho!r} is outside the schedule's range [{lo:g}, {hi:g}]"
@@ -442,21 +441,23 @@ class AgentNode(Node):
             self._serve(step, slot)
 
     def _check_stale(self, step: int) -> None:
-        """Report (once per episode) an input lagging STALE_STEPS behind the own state.
+        """Report (once per episode) a state lagging STALE_STEPS behind rho.
 
-        While an input is stale its steps never complete, so the agent publishes nothing
-        and the plant holds this agent's last u (the documented behaviour); the agent
-        logs when the input stops and when it is fresh again.
+        rho is the agent's step clock (it wakes the agent, and the states of its step are
+        taken then): a state whose newest step lags it is stale.  While a state is stale
+        its steps never complete, so the agent publishes nothing and the plant holds this
+        agent's last u (the documented behaviour); the agent logs when the input stops and
+        when it is fresh again.
         """
-        for c, seen in enumerate(self._last_seen):
+        for c, seen in enumerate(self._last_seen[:-1]):
             lag = step - seen
             if lag > STALE_STEPS and c not in self._stale:
                 self._stale.add(c)
                 self.stale_inputs += 1
                 self.event("stale_input", self._names[c],
-                           f"no value for {lag} steps (last step {seen}, own state at "
-                           f"{step}): no control until it is back, the plant holds the "
-                           "last u", key=("stale", c, step))
+                           f"no value for {lag} steps (last step {seen}, rho at {step}): "
+                           "no control until it is back, the plant holds the last u",
+                           key=("stale", c, step))
             elif lag <= 1 and c in self._stale:
                 self._stale.discard(c)
                 self.get_logger().info(f"{self._names[c]} is fresh again at step {step}")

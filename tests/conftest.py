@@ -120,3 +120,30 @@ def small_schedule_dict(N: int = 3, n: int = 2, p: int = 1) -> dict:
 def small_schedule():
     """Factory of small valid sealed schedule mappings (:func:`small_schedule_dict`)."""
     return small_schedule_dict
+
+
+def nodes_built(pkgs: tuple[str, ...] = ("gain_server", "agent_node", "plant_sim")) -> bool:
+    """True if every package's executable is on AMENT_PREFIX_PATH (`ros2 run` finds it)."""
+    import os
+
+    def have(pkg: str) -> bool:
+        return any(prefix and Path(prefix, "lib", pkg, pkg).is_file()
+                   for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep))
+
+    return all(have(p) for p in pkgs)
+
+
+def pytest_configure(config) -> None:
+    """Register the ``nodes`` marker: a test that starts node processes."""
+    config.addinivalue_line("markers", "nodes: needs the built node executables (ros2 run)")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Skip the ``nodes`` tests, with the reason, where the workspace is not built."""
+    if nodes_built():
+        return
+    skip = pytest.mark.skip(reason="node executables not built: bash tools/setup.sh && "
+                                   "source tools/ros_env.sh")
+    for item in items:
+        if "nodes" in item.keywords:
+            item.add_marker(skip)

@@ -20,16 +20,7 @@ OK, WHY = netns.available()
 needs_netns = pytest.mark.skipif(not OK, reason=f"no network namespaces here: {WHY}")
 
 
-def _have(pkg: str, exe: str) -> bool:
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix and Path(prefix, "lib", pkg, exe).is_file():
-            return True
-    return False
-
-
-needs_ros = pytest.mark.skipif(
-    not all(_have(p, p) for p in ("gain_server", "agent_node", "plant_sim")),
-    reason="node executables not built: bash tools/setup.sh && source tools/ros_env.sh")
+needs_ros = pytest.mark.nodes
 
 
 def _ours() -> list[str]:

@@ -22,16 +22,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _have(pkg: str, exe: str) -> bool:
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix and Path(prefix, "lib", pkg, exe).is_file():
-            return True
-    return False
-
-
-pytestmark = pytest.mark.skipif(
-    not all(_have(p, p) for p in ("gain_server", "agent_node", "plant_sim")),
-    reason="node executables not built: bash tools/setup.sh && source tools/ros_env.sh")
+pytestmark = pytest.mark.nodes
 
 
 class Observer:

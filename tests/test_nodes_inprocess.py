@@ -375,14 +375,20 @@ class FakePlant(Node):
         self.rho_pub.publish(SchedulingParameter(rho=rho, step=step))
 
 
+def agent_with_fake_plant(net: Network, schedule_path: Path, i: int = 8):
+    """Follower i (8: neighbour 7, pinned) configured, fed by a FakePlant; (agent, fake, entry)."""
+    add_server(net, schedule_path)
+    entry = load_schedule(schedule_path).agents[i]
+    agent = add_agent(net, i)
+    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+    fake = net.add(FakePlant(i, [i, *entry.neighbors, 0], **net.kw))
+    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    return agent, fake, entry
+
+
 def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
     """NaN or wrong-length states and rho outside Gamma: logged, no control that step."""
-    add_server(net, schedule_path)
-    entry = load_schedule(schedule_path).agents[8]  # neighbour 7, pinned
-    agent = add_agent(net, 8)
-    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
-    fake = net.add(FakePlant(8, [8, *entry.neighbors, 0], **net.kw))
-    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    agent, fake, entry = agent_with_fake_plant(net, schedule_path)
     fake.send(0)
     fake.send(1, bad={7: [float("nan"), 0.0]})
     fake.send(2, rho=1.5)
@@ -498,12 +504,7 @@ def test_restarted_gain_server_is_taken_silently(net, schedule_path):
 
 def test_agent_reports_a_stale_neighbour_once(net, schedule_path):
     """A neighbour's state that stops arriving is logged once; no control meanwhile."""
-    add_server(net, schedule_path)
-    entry = load_schedule(schedule_path).agents[8]  # neighbour 7, pinned
-    agent = add_agent(net, 8)
-    assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
-    fake = net.add(FakePlant(8, [8, *entry.neighbors, 0], **net.kw))
-    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    agent, fake, entry = agent_with_fake_plant(net, schedule_path)
     for k in range(5):
         fake.send(k)
     assert wait_until(lambda: len(fake.controls) >= 5, GRAPH_TIMEOUT)

@@ -203,12 +203,7 @@ def main(args: list[str] | None = None) -> int:
     if node.error is not None:
         spin.shutdown(None, [node])
         return 1
-    executor = spin.make_executor(node.executor_kind)
-    try:
-        executor.add_node(node)
-        spin.spin_until(executor, stopper)
-    finally:
-        spin.shutdown(executor, [node])
+    spin.run_node(stopper, node)
     return 0
 
 

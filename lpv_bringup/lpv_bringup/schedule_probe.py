@@ -60,12 +60,7 @@ def main(argv: list | None = None) -> int:
             save()
 
     node.create_timer(0.05, watch)
-    executor = spin.make_executor("single")
-    executor.add_node(node)
-    try:
-        spin.spin_until(executor, stopper)
-    finally:
-        spin.shutdown(executor, [node])
+    spin.run_node(stopper, node, kind="single")
     return 0
 
 

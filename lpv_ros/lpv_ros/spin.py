@@ -23,7 +23,7 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
-           "init", "shutdown"]
+           "init", "shutdown", "run_node"]
 
 #: Executor names accepted by every node's ``executor`` parameter and ``--executor``.
 EXECUTORS = ("events", "single")
@@ -103,3 +103,17 @@ def shutdown(executor: Executor | None, nodes: Iterable) -> None:
             step()
         except Exception:  # noqa: BLE001 - teardown must finish; nothing left to report to
             pass
+
+
+def run_node(stopper: Stopper, node, loop: Callable | None = None,
+             kind: str | None = None) -> None:
+    """Spin one node until a signal (or ``loop(executor, stopper)`` returns), then shut down.
+
+    The executor is ``kind``, else the node's ``executor_kind`` parameter, else the default.
+    """
+    executor = make_executor(kind or getattr(node, "executor_kind", DEFAULT_EXECUTOR))
+    try:
+        executor.add_node(node)
+        (loop or spin_until)(executor, stopper)
+    finally:
+        shutdown(executor, [node])

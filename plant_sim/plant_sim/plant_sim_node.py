@@ -721,12 +721,7 @@ def main(args: list[str] | None = None) -> int:
     if node.error is not None:
         spin.shutdown(None, [node])
         return 1
-    executor = spin.make_executor(node.executor_kind)
-    try:
-        executor.add_node(node)
-        run(node, executor, stopper)
-    finally:
-        spin.shutdown(executor, [node])
+    spin.run_node(stopper, node, lambda executor, st: run(node, executor, st))
     if node.exit_on_done or node.status in ("timeout", "diverged", "degraded"):
         return 0 if node.status == "done" else 1
     return 0

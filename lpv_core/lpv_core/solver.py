@@ -199,64 +199,13 @@ class ConicTemplate:
         cb = _ConeBuilder(nvar)
         dcb = {ab: _ConeBuilder(nvar) for ab in sorted(self.free)}
         bcb = _ConeBuilder(nvar)
-        eq_rows, eq_cols, eq_vals = [], [], []
+        eq: tuple[list, list, list] = ([], [], [])
         for k, i in enumerate(range(1, N + 1)):
-            M0, idx, coeffs = affine_coefficients(data, i, self.A_ref, 0.0)
-            size = M0.shape[0]
-            const = -M0 - margin * np.eye(size)
-            coeffs = [-F for F in coeffs]
-            loc = {}
-            if lift:
-                off = base + k * len(shared)
-                loc = {g: off + m for m, g in enumerate(shared)}
-                for m, g in enumerate(shared):
-                    row = len(eq_rows) // 2
-                    eq_rows += [row, row]
-                    eq_cols += [off + m, g]
-                    eq_vals += [1.0, -1.0]
-            cols = [loc.get(j, j) for j in idx]
-            if t_slack:  # -Pi_i - margin I + t I >= 0  (diagnosis: minimise t)
-                cols = cols + [self.t_index]
-                coeffs = coeffs + [np.eye(size)]
-            cb.add_psd(const, cols, coeffs)
-            # d/dA_ab of -Z_i's Y terms: -(e_a e_b' E_k + E_k e_b e_a') for Y entry k
-            for (a, b), builder in dcb.items():
-                Eab = np.zeros((n, n))
-                Eab[a, b] = 1.0
-                dcoeffs = []
-                for E in basis:
-                    F = np.zeros((size, size))
-                    F[:n, :n] = -(Eab @ E + E @ Eab.T)
-                    dcoeffs.append(F)
-                builder.add_psd(np.zeros((size, size)),
-                                [loc.get(j, j) for j in range(L.nY)], dcoeffs)
-            # d/d(beta^2) of -Z_i: -(1/pi_i) I
-            F = np.zeros((size, size))
-            F[:n, :n] = -np.eye(n)
-            bcb.add_psd(np.zeros((size, size)), [L.c[i]], [F])
+            loc = self._lift(k, base, shared, eq) if lift else {}
+            self._node_cones(data, i, loc, margin, t_slack, basis, cb, dcb, bcb)
         if Lw is None or not lift:
             cb.add_psd(-margin * np.eye(n), list(range(L.nY)), basis)  # Y >= margin I
-        q = np.zeros(nvar)
-        if Lw is not None:
-            # epigraph [[S, L'], [L, Y]] >= 0: trace(S) >= trace(Y^-1 W)
-            G0 = np.zeros((r + n, r + n))
-            G0[r:, :r] = Lw
-            G0[:r, r:] = Lw.T
-            ecoeffs, eidx = [], []
-            for k, E in enumerate(basis_S):
-                F = np.zeros((r + n, r + n))
-                F[:r, :r] = E
-                ecoeffs.append(F)
-                eidx.append(L.size + k)
-            for k, E in enumerate(basis):
-                F = np.zeros((r + n, r + n))
-                F[r:, r:] = E
-                ecoeffs.append(F)
-                eidx.append(k)
-            cb.add_psd(G0, eidx, ecoeffs)
-            for k, (a, b) in enumerate(zip(*np.triu_indices(r))):
-                if a == b:
-                    q[L.size + k] = 1.0
+        q = self._epigraph(cb, Lw, basis, basis_S) if Lw is not None else np.zeros(nvar)
         # minimise the bound itself, lambda_hat/sigma^2 trace(S) (eq. cost function TH1):
         # with trace(S) alone the primal objective is ~1e3 times smaller than the dual's
         # constants and Clarabel needs ~25% more iterations (bench/RESULTS.md)
@@ -264,6 +213,78 @@ class ConicTemplate:
         if t_slack:
             q[:] = 0.0
             q[self.t_index] = 1.0
+        self._assemble(cb, dcb, bcb, eq, t_slack, q)
+
+    def _lift(self, k: int, base: int, shared: list, eq: tuple[list, list, list]) -> dict:
+        """Per-cone copies of the shared variables of node k, tied by equalities."""
+        off = base + k * len(shared)
+        rows, cols, vals = eq
+        for m, g in enumerate(shared):
+            row = len(rows) // 2
+            rows += [row, row]
+            cols += [off + m, g]
+            vals += [1.0, -1.0]
+        return {g: off + m for m, g in enumerate(shared)}
+
+    def _node_cones(self, data: LMIData, i: int, loc: dict, margin: float, t_slack: bool,
+                    basis: list, cb: _ConeBuilder, dcb: dict, bcb: _ConeBuilder) -> None:
+        """The cone -Pi_i - margin I >= 0 of node i and its A(rho) and beta^2 derivatives."""
+        L, n = self.layout, self.layout.n
+        M0, idx, coeffs = affine_coefficients(data, i, self.A_ref, 0.0)
+        size = M0.shape[0]
+        const = -M0 - margin * np.eye(size)
+        coeffs = [-F for F in coeffs]
+        cols = [loc.get(j, j) for j in idx]
+        if t_slack:  # -Pi_i - margin I + t I >= 0  (diagnosis: minimise t)
+            cols = cols + [self.t_index]
+            coeffs = coeffs + [np.eye(size)]
+        cb.add_psd(const, cols, coeffs)
+        # d/dA_ab of -Z_i's Y terms: -(e_a e_b' E_k + E_k e_b e_a') for Y entry k
+        for (a, b), builder in dcb.items():
+            Eab = np.zeros((n, n))
+            Eab[a, b] = 1.0
+            dcoeffs = []
+            for E in basis:
+                F = np.zeros((size, size))
+                F[:n, :n] = -(Eab @ E + E @ Eab.T)
+                dcoeffs.append(F)
+            builder.add_psd(np.zeros((size, size)),
+                            [loc.get(j, j) for j in range(L.nY)], dcoeffs)
+        # d/d(beta^2) of -Z_i: -(1/pi_i) I
+        F = np.zeros((size, size))
+        F[:n, :n] = -np.eye(n)
+        bcb.add_psd(np.zeros((size, size)), [L.c[i]], [F])
+
+    def _epigraph(self, cb: _ConeBuilder, Lw: np.ndarray, basis: list,
+                  basis_S: list) -> np.ndarray:
+        """[[S, L'], [L, Y]] >= 0, so trace(S) >= trace(Y^-1 W); returns q = d trace(S)."""
+        L, n = self.layout, self.layout.n
+        r = Lw.shape[1]
+        G0 = np.zeros((r + n, r + n))
+        G0[r:, :r] = Lw
+        G0[:r, r:] = Lw.T
+        ecoeffs, eidx = [], []
+        for k, E in enumerate(basis_S):
+            F = np.zeros((r + n, r + n))
+            F[:r, :r] = E
+            ecoeffs.append(F)
+            eidx.append(L.size + k)
+        for k, E in enumerate(basis):
+            F = np.zeros((r + n, r + n))
+            F[r:, r:] = E
+            ecoeffs.append(F)
+            eidx.append(k)
+        cb.add_psd(G0, eidx, ecoeffs)
+        q = np.zeros(self.nvar)
+        for k, (a, b) in enumerate(zip(*np.triu_indices(r))):
+            if a == b:
+                q[L.size + k] = 1.0
+        return q
+
+    def _assemble(self, cb: _ConeBuilder, dcb: dict, bcb: _ConeBuilder,
+                  eq: tuple[list, list, list], t_slack: bool, q: np.ndarray) -> None:
+        """The constraint matrices A0, G_ab, G_beta, A_eq, b and the objective q."""
+        nvar = self.nvar
         A0, bvec = cb.matrices()
         m = A0.shape[0]
 
@@ -278,11 +299,11 @@ class ConicTemplate:
         if t_slack:  # keep the diagnosis bounded: t >= -1
             extra_rows.append(sp.csc_matrix(([-1.0], ([0], [self.t_index])), shape=(1, nvar)))
             extra_b.append(np.array([1.0]))
-        self.neq = len(eq_rows) // 2
-        Aeq = sp.csc_matrix((eq_vals, (eq_rows, eq_cols)), shape=(self.neq, nvar))
+        rows, cols, vals = eq
+        self.neq = len(rows) // 2
         self.A0 = A0
         self.b = np.concatenate([np.zeros(self.neq), bvec, *extra_b])
-        self.Aeq = Aeq
+        self.Aeq = sp.csc_matrix((vals, (rows, cols)), shape=(self.neq, nvar))
         self.extra = extra_rows
         self.q = q
 

@@ -48,6 +48,9 @@ _UNCERTAINTY_MODELS = ("nominal", "constant", "random")
 WAIT_LOG_SECONDS = 2.0
 PROGRESS_SECONDS = 1.0
 WAIT_POLL_SECONDS = 0.05
+#: Steps with late controls listed one by one in the result (the first ones); the rest
+#: are counted per agent and per minute only, so a long degraded run stays small.
+MAX_STEP_RECORDS = 20000
 #: Seconds between two looks at the ROS graph for extra publishers of a control topic.
 GRAPH_CHECK_SECONDS = 1.0
 
@@ -224,13 +227,15 @@ class PlantSim(Node):
         self._n_got = 0
         self._latest_step = np.full(N + 1, -1, dtype=np.int64)
         #: realtime: age (steps) of the u applied to each follower at each step
-        self.u_age = np.zeros((steps, N), dtype=np.int32)
+        # Per-step records for the whole horizon, written at once (np.full touches every
+        # page): the plant's memory is set at start-up and does not grow while it runs.
+        self.u_age = np.full((steps, N), 0, dtype=np.int32)
         self._in_gap = np.zeros(N + 1, dtype=bool)
         #: realtime: per follower, the gaps [first step, last step] without a fresh u
         self.gaps: dict[int, list[list[int]]] = {}
-        self.arrived = np.zeros((steps, N), dtype=bool)
+        self.arrived = np.full((steps, N), False)
         self.latency_ms = np.full((steps, N), np.nan)
-        self.missed = np.zeros((steps, N), dtype=bool)
+        self.missed = np.full((steps, N), False)
         self._pub_wall = np.full(steps + 1, np.nan)
         self.rejected = 0
         self.conflicts = 0
@@ -648,8 +653,9 @@ class PlantSim(Node):
                           else (math.nan, math.nan, math.nan))
         per_agent = self.missed.sum(axis=0)
         late = int(per_agent.sum())
-        missed_by_step = {str(k): [int(i) + 1 for i in np.nonzero(row)[0]]
-                          for k, row in enumerate(self.missed) if row.any()}
+        late_steps = np.nonzero(self.missed[:steps_done].any(axis=1))[0]
+        missed_by_step = {str(k): [int(i) + 1 for i in np.nonzero(self.missed[k])[0]]
+                          for k in late_steps[:MAX_STEP_RECORDS]}
         return {
             "status": self.status,
             "reason": self.reason,
@@ -671,6 +677,9 @@ class PlantSim(Node):
             "missed_steps": late,
             "missed_per_agent": {str(i + 1): int(c) for i, c in enumerate(per_agent)},
             "missed_by_step": missed_by_step,
+            # steps with a late control beyond the first MAX_STEP_RECORDS are counted in
+            # missed_per_agent and windows, not listed
+            "missed_by_step_truncated": bool(late_steps.size > MAX_STEP_RECORDS),
             "overruns": self.overruns,
             "gaps": {str(i): g for i, g in sorted(self.gaps.items())},
             "u_age_steps_max": {str(i + 1): int(a) for i, a in

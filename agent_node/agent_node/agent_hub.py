@@ -35,6 +35,8 @@ GRAPH_CHECK_SECONDS = 1.0
 #: Period of the retry that takes a state which arrived after its rho [s], and how long.
 RETRY_SECONDS = 0.0005
 RETRY_FOR = 0.5
+#: Period of the slow sweep that takes a state of a still incomplete step [s].
+SWEEP_SECONDS = 0.02
 
 
 class AgentHub(Node):
@@ -56,6 +58,7 @@ class AgentHub(Node):
         self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
         self._retry.cancel()
         self._waiting: tuple[int, float] | None = None
+        self._sweep = self.create_timer(SWEEP_SECONDS, self._sweep_callback)
         self._state_readers: dict[int, list] = {}
         self._rho_readers: list = []
         self._subs: dict[str, object] = {}
@@ -113,6 +116,12 @@ class AgentHub(Node):
         step, until = self._waiting
         if all(a.last_step >= step for a in self._rho_readers) or time.monotonic() > until:
             self._retry.cancel()
+
+    def _sweep_callback(self) -> None:
+        """Take states of a step still incomplete after the fast retry (see AgentNode)."""
+        if self._waiting is not None and any(
+                a.last_step < self._waiting[0] for a in self._rho_readers):
+            self._inputs.drain(self._drained)
 
     def destroy_node(self) -> None:
         """Destroy the hub and its inputs node."""

@@ -49,6 +49,8 @@ GRAPH_CHECK_SECONDS = 1.0
 #: Period of the retry that takes a state which arrived after its rho [s], and how long.
 RETRY_SECONDS = 0.0005
 RETRY_FOR = 0.5
+#: Period of the slow sweep that takes a state of a still incomplete step [s].
+SWEEP_SECONDS = 0.02
 #: Seconds at most that a stopping agent waits for its last controls to be acknowledged.
 ACK_SECONDS = 0.5
 #: Steps an input may lag behind the agent's own state before it is reported stale.
@@ -322,6 +324,8 @@ class AgentNode(Node):
                                                      **_NO_EVENTS)
             self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
             self._retry.cancel()
+            self._waiting_for = -1
+            self._sweep = self.create_timer(SWEEP_SECONDS, self._sweep_callback)
             self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
         self._control_pub = self.create_publisher(
             ControlInput, control_topic(i), qos,
@@ -419,6 +423,15 @@ class AgentNode(Node):
         self._retries += 1
         if self.last_step >= self._waiting_for or self._retries * RETRY_SECONDS > RETRY_FOR:
             self._retry.cancel()
+
+    def _sweep_callback(self) -> None:
+        """Take the states of a step still incomplete after the fast retry.
+
+        A reader that matched its writer late gets the step's sample only at the writer's
+        next heartbeat; without the sweep a lockstep run would wait for it forever.
+        """
+        if self.last_step < self._waiting_for:
+            self._inputs.drain(self._drained)
 
     def rho_input(self, step: int, rho: float) -> None:
         """Store a decoded rho of one step; serve the step when it is complete."""

@@ -237,6 +237,85 @@ def _time_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _schedule_fields(msg) -> dict:
+    """The GainSchedule header and every follower's neighbours and pinning, as plain data."""
+    schedule = {k: getattr(msg, k) for k in (
+        "scenario", "scenario_hash", "n", "p", "num_followers", "rho_min", "rho_max",
+        "mode", "rho_dot_max", "performance_bound", "table_rel_error")}
+    schedule["design_points"] = [float(v) for v in msg.design_points]
+    schedule["corner_points"] = [float(v) for v in msg.corner_points]
+    schedule["agents"] = [{"id": int(a.id), "neighbors": [int(j) for j in a.neighbors],
+                           "pinned": bool(a.pinned)} for a in msg.agents]
+    for k in ("n", "p", "num_followers"):
+        schedule[k] = int(schedule[k])
+    for k in ("rho_min", "rho_max", "rho_dot_max", "performance_bound", "table_rel_error"):
+        schedule[k] = float(schedule[k])
+    return schedule
+
+
+def _decode_messages(reader, use: list, chosen: dict, store, path: Path,
+                     warnings: list[str]) -> tuple:
+    """Every state, control, rho and the schedule of the chosen connections, by step."""
+    states: dict[int, dict[int, np.ndarray]] = {}
+    stamps: dict[int, int] = {}
+    controls: dict[int, dict[int, np.ndarray]] = {}
+    rho: dict[int, tuple[float, float]] = {}
+    schedule = None
+    t_first = t_last = None
+    for c, t, raw in reader.messages(connections=use):
+        t_first = t if t_first is None else min(t_first, t)
+        t_last = t if t_last is None else max(t_last, t)
+        role, i = chosen[c.id]
+        if role == "clock":
+            continue
+        try:
+            msg = store.deserialize_cdr(raw, c.msgtype)
+        except Exception as exc:  # rosbags raises several types on a bad payload
+            raise LPVError(f"{path}: topic {c.topic}: message does not decode as "
+                           f"{c.msgtype} ({type(exc).__name__}: {oneline(exc)})") from None
+        if role in ("state", "control") and int(msg.id) != i:
+            _warn_once(warnings, f"{c.topic}: messages with another agent's id "
+                                 f"({msg.id}) ignored")
+            continue
+        if role == "state":
+            k = int(msg.step)
+            row = states.setdefault(k, {})
+            if i not in row:
+                row[i] = np.asarray(msg.x, dtype=float).copy()
+                stamps.setdefault(k, _time_ns(msg.stamp))
+        elif role == "control":
+            controls.setdefault(int(msg.step), {}).setdefault(
+                i, np.asarray(msg.u, dtype=float).copy())
+        elif role == "rho":
+            rho.setdefault(int(msg.step), (float(msg.rho), float(msg.rho_dot)))
+        elif role == "gain_schedule":
+            schedule = _schedule_fields(msg)
+    return states, stamps, controls, rho, schedule, t_first, t_last
+
+
+def _control_arrays(controls: dict, N: int, p: int | None, path: Path,
+                    warnings: list[str]) -> tuple[int, dict[int, np.ndarray]]:
+    """U of every step that has the controls of all followers (and p if not known)."""
+    U: dict[int, np.ndarray] = {}
+    follower_ids = set(range(1, N + 1))
+    for k, row in controls.items():
+        if not follower_ids <= set(row):
+            continue
+        sizes = {row[i].size for i in follower_ids}
+        if p is None:
+            p = sizes.pop() if len(sizes) == 1 else None
+        if p is None or sizes != {p}:
+            raise LPVError(f"{path}: step {k}: controls of lengths {sorted(sizes)}")
+        Uk = np.zeros((N + 1, p))
+        for i in follower_ids:
+            Uk[i] = row[i]
+        U[k] = Uk
+    if p is None:
+        p = 1
+        warnings.append("no step has the controls of every follower")
+    return p, U
+
+
 def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
     """Read the network's topics of a bag into arrays.
 
@@ -292,55 +371,8 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
         if missing:
             raise LPVError(f"{path}: cannot decode type(s) {', '.join(sorted(missing))}: the bag "
                            "stores no definition and the package is not installed")
-        states: dict[int, dict[int, np.ndarray]] = {}
-        stamps: dict[int, int] = {}
-        controls: dict[int, dict[int, np.ndarray]] = {}
-        rho: dict[int, tuple[float, float]] = {}
-        schedule = None
-        t_first = t_last = None
-        for c, t, raw in reader.messages(connections=use):
-            t_first = t if t_first is None else min(t_first, t)
-            t_last = t if t_last is None else max(t_last, t)
-            role, i = chosen[c.id]
-            if role == "clock":
-                continue
-            try:
-                msg = store.deserialize_cdr(raw, c.msgtype)
-            except Exception as exc:  # rosbags raises several types on a bad payload
-                raise LPVError(f"{path}: topic {c.topic}: message does not decode as "
-                               f"{c.msgtype} ({type(exc).__name__}: {oneline(exc)})") from None
-            if role == "state":
-                if int(msg.id) != i:
-                    _warn_once(warnings, f"{c.topic}: messages with another agent's id "
-                                         f"({msg.id}) ignored")
-                    continue
-                k = int(msg.step)
-                row = states.setdefault(k, {})
-                if i not in row:
-                    row[i] = np.asarray(msg.x, dtype=float).copy()
-                    stamps.setdefault(k, _time_ns(msg.stamp))
-            elif role == "control":
-                if int(msg.id) != i:
-                    _warn_once(warnings, f"{c.topic}: messages with another agent's id "
-                                         f"({msg.id}) ignored")
-                    continue
-                controls.setdefault(int(msg.step), {}).setdefault(
-                    i, np.asarray(msg.u, dtype=float).copy())
-            elif role == "rho":
-                rho.setdefault(int(msg.step), (float(msg.rho), float(msg.rho_dot)))
-            elif role == "gain_schedule":
-                schedule = {k: getattr(msg, k) for k in (
-                    "scenario", "scenario_hash", "n", "p", "num_followers", "rho_min", "rho_max",
-                    "mode", "rho_dot_max", "performance_bound", "table_rel_error")}
-                schedule["design_points"] = [float(v) for v in msg.design_points]
-                schedule["corner_points"] = [float(v) for v in msg.corner_points]
-                schedule["agents"] = [{"id": int(a.id), "neighbors": [int(j) for j in a.neighbors],
-                                       "pinned": bool(a.pinned)} for a in msg.agents]
-                for k in ("n", "p", "num_followers"):
-                    schedule[k] = int(schedule[k])
-                for k in ("rho_min", "rho_max", "rho_dot_max", "performance_bound",
-                          "table_rel_error"):
-                    schedule[k] = float(schedule[k])
+        states, stamps, controls, rho, schedule, t_first, t_last = _decode_messages(
+            reader, use, chosen, store, path, warnings)
     finally:
         reader.close()
     storage = "sqlite3" if any(path.glob("*.db3")) else "mcap"
@@ -364,26 +396,10 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
         raise LPVError(f"{path}: states have {n} components but the schedule says n = "
                        f"{schedule['n']}")
     X = np.array([[states[k][i] for i in range(N + 1)] for k in full])
-    p = schedule["p"] if schedule is not None else None
-    U: dict[int, np.ndarray] = {}
-    follower_ids = set(range(1, N + 1))
-    for k, row in controls.items():
-        if not follower_ids <= set(row):
-            continue
-        sizes = {row[i].size for i in follower_ids}
-        if p is None:
-            p = sizes.pop() if len(sizes) == 1 else None
-        if p is None or sizes != {p}:
-            raise LPVError(f"{path}: step {k}: controls of lengths {sorted(sizes)}")
-        Uk = np.zeros((N + 1, p))
-        for i in follower_ids:
-            Uk[i] = row[i]
-        U[k] = Uk
-    if p is None:
-        p = 1
-        warnings.append("no step has the controls of every follower")
+    p, U = _control_arrays(controls, N, schedule["p"] if schedule is not None else None,
+                           path, warnings)
     agent_u = {i: {k: row[i] for k, row in controls.items() if i in row and row[i].size == p}
-               for i in follower_ids}
+               for i in range(1, N + 1)}
     duration = (t_last - t_first) * 1e-9 if t_first is not None else 0.0
     return BagRun(path, storage, ns, messages, qos, duration, schedule, N, n, p,
                   np.array(full, dtype=np.int64), np.array([stamps[k] for k in full],

@@ -411,6 +411,61 @@ def default_grouping(N: int) -> int:
     return max(1, math.ceil(N / MAX_AGENT_PROCESSES))
 
 
+def _fresh_outputs(out: Path, record: bool) -> tuple[Path, Path, Path, Path, Path]:
+    """Clear the previous run's files and return their paths.
+
+    (bag, recorder ready file, recorder counts, agent reports, plant result); a ``bag``
+    folder that is not a bag is refused, never removed.
+    """
+    bag_dir = out / "bag"
+    ready = out / "logs" / "recorder.ready"
+    counts_file = out / "logs" / "recorder_counts.json"
+    reports_dir = out / "logs" / "agents"
+    result_file = out / "plant_result.json"
+    if reports_dir.exists():
+        shutil.rmtree(reports_dir)
+    if record and bag_dir.exists():  # the previous run's bag (like run.json, it is replaced)
+        if not bag_dir.is_dir() or any(f.is_dir() or f.suffix not in (
+                ".yaml", ".mcap", ".db3", ".truncated") for f in bag_dir.iterdir()):
+            raise RunError(f"{bag_dir} exists and is not a bag: move it away")
+        shutil.rmtree(bag_dir)
+    for f in (ready, counts_file, result_file):
+        f.unlink(missing_ok=True)
+    return bag_dir, ready, counts_file, reports_dir, result_file
+
+
+def _start_agents(net: _Network, N: int, hosts: int, per_process: int, mode: str,
+                  executor: str, integrity: dict, reports_dir: Path) -> None:
+    """One agent_node per follower, or agent_group processes of ``per_process``."""
+    for host, lo, hi in netns.agent_groups(N, hosts, per_process):
+        if lo == hi and per_process <= 1:  # one process per follower
+            net.start(f"agent_{lo}", "agent", "agent_node", {
+                "agent_id": lo, "mode": mode, "executor": executor,
+                "report_file": str((reports_dir / f"agent_{lo}.json").resolve()),
+                **integrity}, host=host or 0)
+        else:  # followers grouped (agent_group: the same nodes, one executor and hub)
+            group = find_executable("agent_node", "agent_group")
+            net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=[
+                str(group), "--ids", f"{lo}-{hi}", "--mode", mode, "--executor", executor,
+                "--expected-hash", integrity["expected_hash"],
+                "--expected-digest", integrity["expected_digest"],
+                *(["--key-file", integrity["key_file"]] if integrity["key_file"] else []),
+                "--report-dir", str(reports_dir.resolve())])
+
+
+def _analyze_bag(bag_dir: Path, out: Path, scenario: str, say) -> dict:
+    """J and the paper's figures from the recorded bag (``lpv analyze``), beside run.json."""
+    say("[run] analysing the bag: J from the recording and the paper's figures")
+    try:
+        from lpv_bringup.analyze import analyze
+
+        ana = analyze([bag_dir], out, scenario=scenario)
+        return {"J_bag": ana.get("J"), "figures": ana.get("figures")}
+    except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
+        say(f"[run] bag analysis failed: {exc}")
+        return {"J_bag": None}
+
+
 def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 period: float | None = None, horizon: float | None = None,
                 mode: str = "interpolated", domain_id: int | None = None,
@@ -444,27 +499,13 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     T = horizon or sc.simulation.horizon
     steps = int(round(T / h))
     exes = {pkg: find_executable(pkg, pkg) for pkg in ("gain_server", "agent_node", "plant_sim")}
-    bag_dir = out / "bag"
-    ready = out / "logs" / "recorder.ready"
-    counts_file = out / "logs" / "recorder_counts.json"
-    reports_dir = out / "logs" / "agents"
-    if reports_dir.exists():
-        shutil.rmtree(reports_dir)
+    bag_dir, ready, counts_file, reports_dir, result_file = _fresh_outputs(out, record)
     if record:
         exes["lpv_bringup"] = find_executable("lpv_bringup", "record")
-        if bag_dir.exists():  # the previous run's bag (like run.json, it is replaced)
-            if not bag_dir.is_dir() or any(f.is_dir() or f.suffix not in (
-                    ".yaml", ".mcap", ".db3", ".truncated") for f in bag_dir.iterdir()):
-                raise RunError(f"{bag_dir} exists and is not a bag: move it away")
-            shutil.rmtree(bag_dir)
-        ready.unlink(missing_ok=True)
-        counts_file.unlink(missing_ok=True)
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
-    result_file = out / "plant_result.json"
-    result_file.unlink(missing_ok=True)
     if on_agent_exit not in ON_EXIT:
         raise RunError(f"--on-agent-exit {on_agent_exit!r} is not one of {', '.join(ON_EXIT)}")
     if not hosts:  # with hosts, 0 means one agent_group process per follower host
@@ -493,21 +534,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "schedule_file": str(sched_path.resolve()), "scenario": scenario, "mode": mode,
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
-        for host, lo, hi in netns.agent_groups(sc.N, hosts, agents_per_process):
-            if lo == hi and agents_per_process <= 1:  # default: one process per follower
-                i = lo
-                net.start(f"agent_{i}", "agent", "agent_node", {
-                    "agent_id": i, "mode": mode, "executor": executor,
-                    "report_file": str((reports_dir / f"agent_{i}.json").resolve()),
-                    **integrity}, host=host or 0)
-            else:  # followers grouped, k per process (agent_group: same nodes, one executor)
-                group = find_executable("agent_node", "agent_group")
-                net.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=[
-                    str(group), "--ids", f"{lo}-{hi}", "--mode", mode, "--executor", executor,
-                    "--expected-hash", integrity["expected_hash"],
-                    "--expected-digest", integrity["expected_digest"],
-                    *(["--key-file", integrity["key_file"]] if key_file else []),
-                    "--report-dir", str(reports_dir.resolve())])
+        _start_agents(net, sc.N, hosts, agents_per_process, mode, executor, integrity,
+                      reports_dir)
         if topo is not None and link:
             fault = netns.link_faults(topo, link, out, env)
         if rec is not None:
@@ -556,16 +584,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     run["startup_seconds"] = startup
     run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
-        say("[run] analysing the bag: J from the recording and the paper's figures")
-        try:
-            from lpv_bringup.analyze import analyze
-
-            ana = analyze([bag_dir], out, scenario=scenario)
-            run["J_bag"] = ana.get("J")
-            run["figures"] = ana.get("figures")
-        except Exception as exc:  # noqa: BLE001 - the run is done: report, keep run.json
-            say(f"[run] bag analysis failed: {exc}")
-            run["J_bag"] = None
+        run.update(_analyze_bag(bag_dir, out, scenario, say))
     if topo is not None:  # hosts, placement, link faults, the gap of every agent
         run.update(netns.run_keys(topo, fault, res, h, net.placement, say))
     run["status"], run["reason"] = _judge(run, res, plant.popen.returncode)

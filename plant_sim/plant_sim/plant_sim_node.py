@@ -653,7 +653,8 @@ class PlantSim(Node):
                           else (math.nan, math.nan, math.nan))
         per_agent = self.missed.sum(axis=0)
         late = int(per_agent.sum())
-        late_steps = np.nonzero(self.missed[:steps_done].any(axis=1))[0]
+        # the step being closed (or waited for, on a timeout) is step steps_done
+        late_steps = np.nonzero(self.missed[:steps_done + 1].any(axis=1))[0]
         missed_by_step = {str(k): [int(i) + 1 for i in np.nonzero(self.missed[k])[0]]
                           for k in late_steps[:MAX_STEP_RECORDS]}
         return {

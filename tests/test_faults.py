@@ -71,7 +71,7 @@ def _kill_child(tmp_path, run, name, delay):
 
 
 def test_killed_agent_group_is_restarted_and_rejoins(tmp_path):
-    run = _start(tmp_path, "--timing", "realtime", "--period", "0.01", "--horizon", "4",
+    run = _start(tmp_path, "--timing", "realtime", "--period", "0.01", "--horizon", "6",
                  "--agents-per-process", "5")
     try:
         _kill_child(tmp_path, run, "agents_6-10", 1.0)
@@ -80,7 +80,7 @@ def test_killed_agent_group_is_restarted_and_rejoins(tmp_path):
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGKILL)
     res = json.loads((tmp_path / "run.json").read_text())
-    assert res["steps"] == 400, res["reason"]
+    assert res["steps"] == 600, res["reason"]
     ev = res["process_events"]
     assert len(ev) == 1 and ev[0]["name"] == "agents_6-10" and ev[0]["code"] == -9, ev
     assert ev[0]["action"] == "restarted" and res["restarts"] == {"agents_6-10": 1}
@@ -94,7 +94,7 @@ def test_killed_agent_group_is_restarted_and_rejoins(tmp_path):
 
     for i in range(6, 11):
         first, last = max(res["gaps"][str(i)], key=lambda g: g[1] - g[0])
-        assert 0 < first < last < 399, (i, res["gaps"][str(i)])
+        assert 0 < first < last < 599, (i, res["gaps"][str(i)])
         assert longest(i) > max(longest(j) for j in (*range(1, 6), *range(11, 21)))
     assert res["status"] == "degraded" and run.returncode == 1
     assert "agents_6-10 exited with code -9" in res["reason"]

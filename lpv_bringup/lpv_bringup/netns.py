@@ -48,6 +48,8 @@ import threading
 import time
 from pathlib import Path
 
+from lpv_ros.topics import fastdds_profile
+
 __all__ = ["PREFIX", "available", "cleanup_stale", "Hosts", "FaultPlan", "agent_groups",
            "host_of_agent", "gaps_per_agent", "NetnsError"]
 
@@ -59,11 +61,9 @@ LEASE_SECONDS = 2.0
 #: Upper bound of every ip/tc command [s].
 CMD_TIMEOUT = 10.0
 
-_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
-<!-- lpv run --hosts: participants of the namespaced hosts (written by lpv_bringup.netns).
-     UDPv4 only (also set by FASTDDS_BUILTIN_TRANSPORTS), short lease so a cut link is
-     noticed within seconds. -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+_PROFILE = """  <!-- lpv run --hosts: participants of the namespaced hosts (lpv_bringup.netns):
+       UDPv4 only (also set by FASTDDS_BUILTIN_TRANSPORTS), short lease so a cut link is
+       noticed within seconds. -->
   <participant profile_name="lpv_hosts" is_default_profile="true">
     <rtps>
       <builtin>
@@ -74,7 +74,6 @@ _PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
       </builtin>
     </rtps>
   </participant>
-</profiles>
 """
 
 
@@ -268,8 +267,8 @@ class Hosts:
     def _create(self) -> None:
         lease = LEASE_SECONDS
         self.profile.parent.mkdir(parents=True, exist_ok=True)
-        self.profile.write_text(_PROFILE.format(lease_s=int(lease),
-                                                lease_ns=int(round((lease % 1) * 1e9))))
+        self.profile.write_text(fastdds_profile(_PROFILE.format(
+            lease_s=int(lease), lease_ns=int(round((lease % 1) * 1e9)))))
         for ns in [self.ns_bridge, *self.ns]:
             _ip("netns", "add", ns)
             self.created.append(ns)

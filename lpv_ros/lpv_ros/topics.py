@@ -16,7 +16,7 @@ __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "RECORD_QOS", "CLOCK_QOS",
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
-    "hub_node_name", "readers_by_agent",
+    "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "fastdds_profile",
 ]
 
 
@@ -122,3 +122,40 @@ def network_topics(num_followers: int) -> list[str]:
     out += [state_topic(i) for i in range(num_followers + 1)]
     out += [control_topic(i) for i in range(1, num_followers + 1)]
     return out
+
+
+#: Heartbeat period of every reliable writer of a run [s] (Fast DDS default: 3 s).  A
+#: reader that matched its writer after a sample went out (a restarted agent, the latched
+#: schedule of a late joiner, the first step of a large network) gets it at the writer's
+#: next heartbeat: 0.1 s instead of 3 s.
+HEARTBEAT_SECONDS = 0.1
+
+#: The writer profile (Fast DDS XML) of every node of a run (FASTRTPS_DEFAULT_PROFILES_FILE).
+_HB_NS = int(HEARTBEAT_SECONDS * 1e9)
+WRITER_PROFILE = f"""  <data_writer profile_name="lpv_writers" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{_HB_NS}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+"""
+#: Participant announcements every 0.5 s (Fast DDS default: 3 s), lease 5 s (default 20 s):
+#: a restarted process is found (and finds the latched schedule) within about a second.
+PARTICIPANT_PROFILE = """  <participant profile_name="lpv_participants" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>5</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+"""
+
+
+def fastdds_profile(participant: str = PARTICIPANT_PROFILE) -> str:
+    """Return a Fast DDS XML profiles file: the run's writer and participant profiles."""
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            '<!-- written by lpv run: writer heartbeat and discovery periods of lpv_ros -->\n'
+            '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+            f"{participant}{WRITER_PROFILE}</profiles>\n")

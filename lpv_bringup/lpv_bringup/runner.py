@@ -306,7 +306,8 @@ class _PlantLog:
 def _bag_check(counts_file: Path, bag_dir: Path, res: dict, reports: dict, N: int) -> dict:
     """Compare what the recorder received with what the plant and agents published."""
     expected = {GAIN_SCHEDULE: 1}  # the one latched schedule of the run's gain server
-    k = res.get("published_steps") or 0
+    # steps sent again by a waiting lockstep plant are in the bag too
+    k = (res.get("published_steps") or 0) + (res.get("republished_steps") or 0)
     for topic in [RHO, CLOCK, *(state_topic(i) for i in range(N + 1))]:
         expected[topic] = k
     for i in range(1, N + 1):

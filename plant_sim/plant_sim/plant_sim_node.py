@@ -48,6 +48,8 @@ _UNCERTAINTY_MODELS = ("nominal", "constant", "random")
 WAIT_LOG_SECONDS = 2.0
 PROGRESS_SECONDS = 1.0
 WAIT_POLL_SECONDS = 0.05
+#: Lockstep: seconds without every control of a step before the step is sent again.
+REPUBLISH_SECONDS = 1.0
 #: Steps with late controls listed one by one in the result (the first ones); the rest
 #: are counted per agent and per minute only, so a long degraded run stays small.
 MAX_STEP_RECORDS = 20000
@@ -241,6 +243,8 @@ class PlantSim(Node):
         self.conflicts = 0
         self.overruns = 0
         self.published_steps = 0
+        self.republished = 0  # lockstep: steps sent again while waiting for controls
+        self._republished_at = 0.0
         self._rd_min, self._rd_max = math.inf, -math.inf
         self._wall0 = math.nan
         self._wall_end = math.nan
@@ -369,11 +373,17 @@ class PlantSim(Node):
         the same wake (lpv_ros.drain).  Latencies are measured from the wall time
         (system clock, as DDS stamps arrivals) when the states went out.
         """
+        if k < self._pub_wall.size:
+            self._pub_wall[k] = time.time_ns() * 1e-9
+        self._republished_at = 0.0
+        self._send_step(k)
+        self.published_steps += 1
+
+    def _send_step(self, k: int) -> None:
+        """Publish clock, states and rho of step k (identical messages when sent again)."""
         t = k * self.h
         t_ns = round(t * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-        if k < self._pub_wall.size:
-            self._pub_wall[k] = time.time_ns() * 1e-9
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
         self._clock_pub.publish(self._clock_msg)
         X = self.X
@@ -381,7 +391,6 @@ class PlantSim(Node):
             pub.publish(enc.encode(k, sec, nsec, X[i]))
         self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, float(self.sc.rho.value(t)),
                                                    float(self.sc.rho.derivative(t))))
-        self.published_steps += 1
 
     def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:
         """Take u_i of a step (lockstep: the current one; realtime: the newest).
@@ -454,6 +463,17 @@ class PlantSim(Node):
             return
         k = self.k
         waited = time.time_ns() * 1e-9 - self._pub_wall[k]
+        if waited > self._republished_at + REPUBLISH_SECONDS and waited < self.timeout:
+            # a reader that matched its writer late, or a lost sample: send step k again
+            # (identical content: agents that have it ignore it, the others complete it)
+            self._republished_at = waited
+            self.republished += 1
+            self.get_logger().warning(
+                f"step {k}: no control from "
+                f"{_names([i for i in range(1, self.N + 1) if not self._got[i]])} after "
+                f"{waited:.1f} s: publishing step {k} again", throttle_duration_sec=2.0)
+            self._send_step(k)
+            return
         if waited > self.timeout:
             missing = [i for i in range(1, self.N + 1) if not self._got[i]]
             self.missed[k, [i - 1 for i in missing]] = True
@@ -693,6 +713,7 @@ class PlantSim(Node):
             "conflicts": self.conflicts,
             "events": self.events,
             "published_steps": self.published_steps,
+            "republished_steps": self.republished,
             "latency_ms_p50": json_number(p50),
             "latency_ms_p99": json_number(p99),
             "latency_ms_max": json_number(pmax),

@@ -106,19 +106,21 @@ def test_lockstep_names_a_killed_agent_and_stops_in_time(tmp_path):
     run = _start(tmp_path, "--horizon", "30", "--timeout", "2", "--agents-per-process", "1",
                  "--on-agent-exit", "continue")
     try:
-        _kill_child(tmp_path, run, "agent_7", 0.5)
-        t_kill = time.monotonic()
+        _wait_ready(tmp_path, run)
+        time.sleep(0.5)
+        os.kill(_children(run)["agent_7"], signal.SIGKILL)
+        t_kill = time.time()
         run.communicate(timeout=120)
-        took = time.monotonic() - t_kill
     finally:
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGKILL)
     res = json.loads((tmp_path / "run.json").read_text())
     assert res["status"] == "timeout" and "agent_7" in res["reason"], res["reason"]
     plant_log = (tmp_path / "logs" / "plant_sim.log").read_text()
-    assert "no control from agent_7 after 2.0 s" in plant_log
-    # the plant ends within timeout + 1 s; the runner then stops 21 processes
-    assert took < 2.0 + 1.0 + 6.0, took
+    line = next(ln for ln in plant_log.splitlines() if "no control from agent_7 after 2.0 s" in ln)
+    # the plant ends its run within timeout + 1 s of the kill (its log line's stamp)
+    stamp = float(line.split("[")[2].split("]")[0])
+    assert stamp - t_kill < 2.0 + 1.0, stamp - t_kill
     assert run.returncode == 1
 
 

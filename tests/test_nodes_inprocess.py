@@ -521,3 +521,39 @@ def test_agent_reports_a_stale_neighbour_once(net, schedule_path):
     assert wait_until(lambda: len(fake.controls) >= 8, GRAPH_TIMEOUT)
     again = [e for e in agent.events if e["kind"] == "stale_input"]
     assert len(again) == 1, [(e["detail"], e["wall_time"]) for e in again]
+
+
+class DeafOnceAgent(SilentAgent):
+    """Stands in for follower i: misses the first delivery of every step, answers repeats."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.seen: dict[int, int] = {}
+
+    def state_callback(self, msg: AgentState) -> None:
+        """Answer its own state with u = 0, but only the second time a step arrives."""
+        if msg.id != self.i:
+            return
+        self.seen[msg.step] = self.seen.get(msg.step, 0) + 1
+        if self.seen[msg.step] == 2:
+            self.control_pub.publish(ControlInput(id=self.i, u=[0.0] * self.p, step=msg.step))
+
+
+def test_lockstep_plant_sends_a_step_again(net, schedule_path, tmp_path):
+    """A control missing for 1 s makes the lockstep plant send the step again: the run ends."""
+    sched = load_schedule(schedule_path)
+    add_server(net, schedule_path)
+    for i in range(1, N + 1):
+        if i == 7:
+            a = sched.agents[7]
+            net.add(DeafOnceAgent(7, a.neighbors, a.pinned, sched.p, **net.kw))
+        else:
+            add_agent(net, i)
+    result_file = tmp_path / "repeat.json"
+    plant = net.add(PlantSim(parameter_overrides=params(
+        horizon=3 * PERIOD, timeout=3.0, result_file=str(result_file)), **net.kw))
+    assert plant.done_event.wait(RUN_TIMEOUT), f"no end; missing: {plant.network_gaps()}"
+    res = json.loads(result_file.read_text())
+    assert res["status"] == "done" and res["steps"] == 3, res["reason"]
+    assert res["republished_steps"] == 3  # every step once, for agent 7
+    assert res["conflicts"] == 0  # the other agents ignored the identical repeats

@@ -118,7 +118,14 @@ class AgentHub(Node):
             self._retry.cancel()
 
     def _sweep_callback(self) -> None:
-        """Take states of a step still incomplete after the fast retry (see AgentNode)."""
+        """Take rho the executor did not deliver, and states of a still incomplete step.
+
+        See :meth:`AgentNode._sweep_callback`.
+        """
+        rho = self._subs.get(RHO)
+        if rho is not None:
+            while (got := rho.handle.take_message(SchedulingParameter, True)) is not None:
+                self._rho(got[0])
         if self._waiting is not None and any(
                 a.last_step < self._waiting[0] for a in self._rho_readers):
             self._inputs.drain(self._drained)

@@ -425,11 +425,16 @@ class AgentNode(Node):
             self._retry.cancel()
 
     def _sweep_callback(self) -> None:
-        """Take the states of a step still incomplete after the fast retry.
+        """Take rho the executor did not deliver, and states of a still incomplete step.
 
         A reader that matched its writer late gets the step's sample only at the writer's
-        next heartbeat; without the sweep a lockstep run would wait for it forever.
+        next heartbeat; and rclpy 7.1.6's EventsExecutor was seen (about once in 20 runs
+        of 17 processes) never to call a subscription created inside a callback.  Every
+        20 ms the sweep takes what is queued, so neither stalls a run: rho through the
+        same handler (a take removes it, so nothing is handled twice).
         """
+        while (got := self._rho_sub.handle.take_message(SchedulingParameter, True)) is not None:
+            self.rho_callback(got[0])
         if self.last_step < self._waiting_for:
             self._inputs.drain(self._drained)
 

@@ -51,8 +51,16 @@ class Observer:
             self.node_names.update(self.node.get_node_names())
 
     def close(self) -> None:
+        """Stop the spin thread, then tear down; never blocks the test session.
+
+        rclpy 7.1 can deadlock destroying a node whose executor is still in use by another
+        thread: if the thread has not stopped, the context is left to the interpreter's
+        exit (the thread is a daemon) rather than torn down under it.
+        """
         self.stop.set()
-        self.thread.join(timeout=5)
+        self.thread.join(timeout=10)
+        if self.thread.is_alive():
+            return
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.ctx)

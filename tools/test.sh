@@ -13,4 +13,7 @@ pkg_tests=()
 for pkg in lpv_core lpv_ros gain_server agent_node plant_sim lpv_bringup; do
   [ -d "$pkg/test" ] && pkg_tests+=("$pkg/test")
 done
-python -m pytest -q tests "${pkg_tests[@]}" "$@"
+# bounded: a hung test fails the run in 40 minutes instead of holding CI (faulthandler
+# dumps every thread's stack after 10 minutes without a finished test)
+timeout --signal=INT 2400 python -m pytest -q -o faulthandler_timeout=600 tests \
+  "${pkg_tests[@]}" "$@"

@@ -4,9 +4,9 @@
 
 Each follower is the same :class:`agent_node.agent_node.AgentNode` (its own node, its own
 schedule check and control publisher), all spun by one executor.  For a contiguous range
-of ids their inputs come through one :class:`agent_node.agent_hub.AgentHub` (node
-``agents_<lo>_<hi>``): one subscription per topic for the whole process instead of one per
-agent (``--no-shared-inputs``: one per agent, as in one-process-per-follower).  On a
+of ids their inputs can come through one :class:`agent_node.agent_hub.AgentHub` (node
+``agents_<lo>_<hi>``, ``--shared-inputs``): one subscription per topic for the whole
+process instead of one per agent (the default, as in one-process-per-follower).  On a
 machine with few cores this trades process isolation for fewer deliveries and context
 switches per step (see bench/RESULTS.md); ``lpv run --agents-per-process K`` uses it.
 """
@@ -55,9 +55,11 @@ def main(args: list[str] | None = None) -> int:
                     help="write agent_<i>.json reports (counts, integrity events) here")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
                     help="executor of the process (default events)")
-    ap.add_argument("--no-shared-inputs", dest="shared", action="store_false",
-                    help="one subscription per agent and topic (default: one per topic for "
-                         "the process, through the hub node agents_<lo>_<hi>)")
+    ap.add_argument("--shared-inputs", dest="shared", action="store_true",
+                    help="one subscription per topic for the whole process, through the hub "
+                         "node agents_<lo>_<hi> (fewer deliveries; off by default: a hub's "
+                         "late-created readers were seen to miss a step's states about once "
+                         "in 15 runs, see bench/RESULTS.md)")
     opts = ap.parse_args(own)
     try:
         ids = parse_ids(opts.ids)

@@ -325,16 +325,21 @@ class SilentAgent(Node):
                                                   step=msg.step))
 
 
-def test_plant_times_out_naming_the_silent_agent(net, schedule_path, tmp_path):
-    """A follower that never answers ends the run with 'timeout' after `timeout` s."""
+def network_with_stand_in(net: Network, schedule_path: Path, stand_in: type, i: int = 7):
+    """A gain server and the 20 followers, follower i replaced by ``stand_in``."""
     sched = load_schedule(schedule_path)
     add_server(net, schedule_path)
-    for i in range(1, N + 1):
-        if i == 7:
-            a = sched.agents[7]
-            net.add(SilentAgent(7, a.neighbors, a.pinned, sched.p, **net.kw))
+    for j in range(1, N + 1):
+        if j == i:
+            a = sched.agents[i]
+            net.add(stand_in(i, a.neighbors, a.pinned, sched.p, **net.kw))
         else:
-            add_agent(net, i)
+            add_agent(net, j)
+
+
+def test_plant_times_out_naming_the_silent_agent(net, schedule_path, tmp_path):
+    """A follower that never answers ends the run with 'timeout' after `timeout` s."""
+    network_with_stand_in(net, schedule_path, SilentAgent)
     result_file = tmp_path / "timeout.json"
     plant = net.add(PlantSim(parameter_overrides=params(
         horizon=HORIZON, timeout=1.0, result_file=str(result_file)), **net.kw))
@@ -541,14 +546,7 @@ class DeafOnceAgent(SilentAgent):
 
 def test_lockstep_plant_sends_a_step_again(net, schedule_path, tmp_path):
     """A control missing for 1 s makes the lockstep plant send the step again: the run ends."""
-    sched = load_schedule(schedule_path)
-    add_server(net, schedule_path)
-    for i in range(1, N + 1):
-        if i == 7:
-            a = sched.agents[7]
-            net.add(DeafOnceAgent(7, a.neighbors, a.pinned, sched.p, **net.kw))
-        else:
-            add_agent(net, i)
+    network_with_stand_in(net, schedule_path, DeafOnceAgent)
     result_file = tmp_path / "repeat.json"
     plant = net.add(PlantSim(parameter_overrides=params(
         horizon=3 * PERIOD, timeout=3.0, result_file=str(result_file)), **net.kw))

@@ -1,13 +1,17 @@
 """Live network benchmark: the real-time issue's targets beside the measured figures.
 
 Runs `lpv run` (lpv_bringup.runner.run_network) on the paper example in both deployments
-(one process per follower; all 20 followers in one agent_group process) under both
-executors (rclpy's C++ EventsExecutor, the default; the Python SingleThreadedExecutor,
-the baseline), in lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms
-with the recorder on (late controls, sensing-to-actuation latency, J against the sampled
-reference and against the reference with the measured median actuation delay), plus the
-grouped deployment at h = 1 ms.  CPU per step is counted from step 0 (start-up excluded)
-for every process kind; peak RSS per agent process.
+(one process per follower; all 20 followers in one agent_group process) under the three
+executors (``waitset``, the default: per-step inputs in one rcl wait set; rclpy's C++
+EventsExecutor; the Python SingleThreadedExecutor, the baseline of the issue), in
+lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms with the recorder
+on (late controls, sensing-to-actuation latency, J against the sampled reference and
+against the reference with the measured median actuation delay), realtime also with
+``--rt-priority 10`` (SCHED_FIFO, where permitted), plus the grouped deployment at
+h = 1 ms.  CPU per step is counted from step 0 (start-up excluded) for every process
+kind; peak RSS per agent process.  Each run of it also measures the floor of this
+machine (bench/bench_floor.py: the same processes and messages doing no work), so the
+figures of a noisy shared machine can be read against what it allowed that hour.
 
 Usage (after `source tools/ros_env.sh`):
     python bench/bench_network.py [--lockstep 4] [--realtime 60] [--json out.json]
@@ -20,8 +24,11 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 from lpv_bringup.runner import run_network
 
@@ -39,17 +46,18 @@ def _cpu(run: dict) -> dict:
 
 
 def measure(timing: str, app: int, executor: str, horizon: float, period: float = 0.005,
-            record: bool = True) -> dict:
+            record: bool = True, rt_priority: int = 0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run = run_network("paper_example", tmp, timing=timing, period=period,
                           horizon=horizon, quiet=True, record=record, agents_per_process=app,
-                          executor=executor)
+                          executor=executor, rt_priority=rt_priority)
         wall = time.perf_counter() - t0
     agents = [v for k, v in run["processes"].items() if k.startswith("agent")]
     cpu = _cpu(run)
     row = {
         "timing": timing, "agents_per_process": app, "executor": executor,
+        "rt_priority": run.get("rt_priority", 0),
         "period_ms": 1e3 * period, "horizon": horizon, "record": record,
         "status": run["status"], "reason": run.get("reason"), "steps": run["steps"],
         "steps_per_second": run["steps_per_second"], "late_controls": run["late_controls"],
@@ -65,7 +73,7 @@ def measure(timing: str, app: int, executor: str, horizon: float, period: float 
         "wall_seconds": wall,
     }
     target = TARGETS.get((timing, app))
-    if target and period == 0.005 and executor == "events":
+    if target and period == 0.005 and executor == "waitset":
         row["target"] = target
         row["meets"] = {k: _meets(k, row, v) for k, v in target.items()}
     return row
@@ -83,13 +91,25 @@ def show(row: dict) -> None:
     p50, p99 = row["latency_ms_p50"], row["latency_ms_p99"]
     jd = "-" if row["J_rel_delayed"] is None else f"{row['J_rel_delayed']:.2e}"
     lat = "n/a" if p50 is None else f"{p50:.2f} / {p99:.2f}"
-    print(f"| {row['timing']} | {row['agents_per_process']} | {row['executor']} | "
+    ex = row["executor"] + (f" FIFO {row['rt_priority']}" if row.get("rt_priority") else "")
+    print(f"| {row['timing']} | {row['agents_per_process']} | {ex} | "
           f"{row['period_ms']:g} | {row['status']} | {row['steps_per_second']:.0f} | "
           f"{row['late_controls']} ({100 * (row['late_fraction'] or 0):.2f} %) | "
           f"{lat} | {row['J_rel']:.2e} | {jd} | "
           f"{cpu} ({row['cpu_cores_at_rate']:.2f} cores at 1/h) | "
           f"{row['agent_peak_rss_mb']:.1f} |"
           + (f" {row['meets']}" if "meets" in row else ""), flush=True)
+
+
+def floor(extra: list[str], seconds: float) -> dict:
+    """One row of bench/bench_floor.py (its JSON line), run in a fresh process."""
+    out = subprocess.run([sys.executable, str(Path(__file__).with_name("bench_floor.py")),
+                          "--seconds", str(seconds), *extra],
+                         capture_output=True, text=True, timeout=60 + 20 * seconds)
+    for line in reversed(out.stdout.splitlines()):
+        if line.startswith("{"):
+            return {"floor": True, **json.loads(line)}
+    return {"floor": True, "args": extra, "error": (out.stderr or out.stdout)[-300:]}
 
 
 def main() -> None:
@@ -109,15 +129,21 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for app in (1, 20):
-        for executor in ("events", "single"):
+        for executor in ("waitset", "events", "single"):
             rows.append(measure("lockstep", app, executor, args.lockstep, record=False))
             show(rows[-1])
     for app in (1, 20):
-        for executor in ("events", "single"):
-            rows.append(measure("realtime", app, executor, args.realtime))
+        for executor, prio in (("waitset", 0), ("waitset", 10), ("events", 0), ("single", 0)):
+            rows.append(measure("realtime", app, executor, args.realtime, rt_priority=prio))
             show(rows[-1])
-    rows.append(measure("realtime", 20, "events", min(args.realtime, 20.0), period=0.001))
+    rows.append(measure("realtime", 20, "waitset", min(args.realtime, 20.0), period=0.001))
     show(rows[-1])
+    print("\nfloor (bench/bench_floor.py, same hour):")
+    for extra in (["--lockstep"], ["--lockstep", "--group"], [], ["--fifo", "10"], ["--group"],
+                  ["--group", "--fifo", "10"]):
+        seconds = min(args.realtime, 20.0) if "--lockstep" not in extra else 10.0
+        rows.append(floor(extra, seconds))
+        print(json.dumps(rows[-1]), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

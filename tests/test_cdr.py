@@ -2,6 +2,7 @@
 
 import array
 import random
+import struct
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from lpv_ros.cdr import (  # noqa: E402
     CdrError,
     ControlEncoder,
     RhoEncoder,
+    StateDecoder,
     StateEncoder,
     decode_control,
     decode_rho,
@@ -45,6 +47,10 @@ def test_state_decode_matches_rclpy(trial):
     step, ident, sec, nsec, x = decode_state(data, n)
     assert (step, ident, sec, nsec) == (m.step, m.id, m.stamp.sec, m.stamp.nanosec)
     np.testing.assert_array_equal(x, np.asarray(m.x))
+    # the agents' struct decoder reads the same, x as a tuple
+    fast = StateDecoder(n).decode(data)
+    assert fast[:4] == (step, ident, sec, nsec) and isinstance(fast[4], tuple)
+    np.testing.assert_array_equal(np.asarray(fast[4]), np.asarray(m.x))
     # and our encoder writes what rclpy reads back
     enc = StateEncoder(m.id, n).encode(m.step, m.stamp.sec, m.stamp.nanosec, np.asarray(m.x))
     assert enc == data
@@ -87,6 +93,19 @@ def test_wrong_sizes_and_headers_raise_cdr_error():
     bad[4 + 12] = 5
     with pytest.raises(CdrError, match="values"):
         decode_state(bytes(bad), 2)
+    for wrong, what in ((data, "expected"), (b"\x07\x07" + data[2:], "encapsulation"),
+                        (bytes(bad), "values"), (b"", "expected")):
+        with pytest.raises(CdrError, match=what):
+            StateDecoder(3 if wrong is data else 2).decode(wrong)
+
+
+def test_big_endian_state_decodes_alike():
+    x = (1.5, -2.25)
+    body = struct.pack(">iIII2dQ", 7, 8, 3, 2, *x, 99)
+    data = b"\x00\x00\x00\x00" + body
+    assert StateDecoder(2).decode(data) == (99, 3, 7, 8, x)
+    step, ident, sec, nsec, arr = decode_state(data, 2)
+    assert (step, ident, sec, nsec, tuple(arr)) == (99, 3, 7, 8, x)
     with pytest.raises(CdrError):
         decode_rho(b"")
     with pytest.raises(CdrError):

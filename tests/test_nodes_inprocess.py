@@ -51,6 +51,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from agent_node.agent_node import AgentNode  # noqa: E402
 from gain_server.gain_server_node import GainServer  # noqa: E402
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter  # noqa: E402
+from lpv_ros import spin  # noqa: E402
 from lpv_ros.qos import profile  # noqa: E402
 from lpv_ros.topics import SCHEDULE_QOS  # noqa: E402
 from plant_sim.plant_sim_node import PlantSim  # noqa: E402
@@ -99,8 +100,14 @@ class Network:
         self._thread.start()
 
     def _spin(self) -> None:
+        # as the nodes' own processes do (executor 'waitset', the default): the per-step
+        # inputs in one wait set, everything else on the executor
+        # (the plain test nodes here, stand-ins and fake plants, are served every 10 ms)
+        loop = spin.WaitLoop(self.executor, lambda: [
+            src for node in list(self.nodes) for src in getattr(node, "wake_sources", list)()],
+            cold_seconds=0.01)
         while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+            loop.turn()
 
     def add(self, node: Node) -> Node:
         """Spin ``node`` from now on (also while the executor runs)."""

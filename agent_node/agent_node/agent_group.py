@@ -54,7 +54,8 @@ def main(args: list[str] | None = None) -> int:
     ap.add_argument("--report-dir", default="",
                     help="write agent_<i>.json reports (counts, integrity events) here")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
-                    help="executor of the process (default events)")
+                    help="executor of the process (default waitset: per-step inputs in one "
+                         "rcl wait set, the rest on an EventsExecutor)")
     ap.add_argument("--shared-inputs", dest="shared", action="store_true",
                     help="one subscription per topic for the whole process, through the hub "
                          "node agents_<lo>_<hi> (fewer deliveries; off by default: a hub's "
@@ -70,7 +71,7 @@ def main(args: list[str] | None = None) -> int:
     nodes: list = []
     hub = None
     if opts.shared and ids == list(range(ids[0], ids[-1] + 1)):
-        hub = AgentHub(hub_node_name(ids[0], ids[-1]))
+        hub = AgentHub(hub_node_name(ids[0], ids[-1]), waitset=opts.executor == "waitset")
         nodes.append(hub)
     for i in ids:
         report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
@@ -79,6 +80,7 @@ def main(args: list[str] | None = None) -> int:
             Parameter("expected_hash", value=opts.expected_hash),
             Parameter("expected_digest", value=opts.expected_digest),
             Parameter("key_file", value=opts.key_file),
+            Parameter("executor", value=opts.executor),
             Parameter("report_file", value=report)])
         nodes.append(node)
         if node.error is not None:

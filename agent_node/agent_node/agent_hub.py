@@ -17,14 +17,11 @@ every agent reads what it needs before step 0.
 
 from __future__ import annotations
 
-import time
-
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from lpv_msgs.msg import AgentState, SchedulingParameter
-from lpv_ros.cdr import CdrError, decode_rho, decode_state
-from lpv_ros.drain import DrainedInputs
+from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
+from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, state_topic
 
@@ -32,13 +29,6 @@ __all__ = ["AgentHub"]
 
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
-#: Period of the retry that takes a state which arrived after its rho [s], and how long.
-RETRY_SECONDS = 0.0005
-RETRY_FOR = 0.5
-#: Period of the slow sweep that takes a state of a still incomplete step [s].
-SWEEP_SECONDS = 0.02
-
-
 class AgentHub(Node):
     """One subscription per input topic for the agents of a process (see the module).
 
@@ -50,42 +40,45 @@ class AgentHub(Node):
         Passed to :class:`rclpy.node.Node`.
     """
 
-    def __init__(self, node_name: str, **kwargs) -> None:
+    def __init__(self, node_name: str, waitset: bool = True, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        # states through a node no executor spins, taken when rho arrives (lpv_ros.drain):
-        # one wake a step for the whole process
-        self._inputs = DrainedInputs(self, node_name + "_in")
-        self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
-        self._retry.cancel()
-        self._waiting: tuple[int, float] | None = None
-        self._sweep = self.create_timer(SWEEP_SECONDS, self._sweep_callback)
+        self._waitset = waitset
+        self._inputs: StepInputs | None = None
         self._state_readers: dict[int, list] = {}
         self._rho_readers: list = []
         self._subs: dict[str, object] = {}
-        self._events = SubscriptionEventCallbacks(use_default_callbacks=False)
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
 
     def attach(self, agent, required: list[int]) -> None:
         """Feed ``agent`` the states of ``required`` and rho from now on."""
-        n = agent.n
         qos = profile(DATA_QOS)
+        if self._inputs is None:
+            self._decoder = StateDecoder(agent.n)
+            # rho wakes the whole process once a step; the states come through a node no
+            # executor spins and are taken then (lpv_ros.drain)
+            self._inputs = StepInputs(self, self.get_name() + "_in", SchedulingParameter,
+                                      RHO, qos, self._rho, self._state, self._complete,
+                                      waitset=self._waitset)
+            self._subs[RHO] = self._inputs.rho_sub
         for j in required:
             readers = self._state_readers.setdefault(j, [])
             readers.append(agent)
             if state_topic(j) not in self._subs:
-                self._n = n
-                self._subs[state_topic(j)] = self._inputs.subscribe(AgentState, state_topic(j),
-                                                                    qos, j)
+                self._subs[state_topic(j)] = self._inputs.subscribe(
+                    AgentState, state_topic(j), qos, j)
         self._rho_readers.append(agent)
-        if RHO not in self._subs:
-            self._subs[RHO] = self.create_subscription(
-                SchedulingParameter, RHO, self._rho, qos, raw=True,
-                event_callbacks=self._events)
 
-    def _state(self, j: int, n: int, data: bytes) -> None:
+    def wake_sources(self) -> list:
+        """Return the hub's :class:`lpv_ros.spin.WakeSource` (waitset), if attached."""
+        return [self._inputs] if self._inputs is not None and self._waitset else []
+
+    def _complete(self, step: int) -> bool:
+        return all(agent.last_step >= step for agent in self._rho_readers)
+
+    def _state(self, j: int, data: bytes) -> None:
         readers = self._state_readers[j]
         try:
-            step, ident, sec, nsec, x = decode_state(data, n)
+            step, ident, sec, nsec, x = self._decoder.decode(data)
         except CdrError as exc:
             for agent in readers:
                 agent.bad_input(state_topic(j), exc)
@@ -93,46 +86,21 @@ class AgentHub(Node):
         for agent in readers:
             agent.state_input(j, step, ident, sec, nsec, x)
 
-    def _drained(self, j: int, data: bytes, _received_ns: int) -> None:
-        self._state(j, self._n, data)
-
-    def _rho(self, data: bytes) -> None:
-        self._inputs.drain(self._drained)
+    def _rho(self, data: bytes) -> int | None:
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
         except CdrError as exc:
             for agent in self._rho_readers:
                 agent.bad_input(RHO, exc)
-            return
+            return None
         for agent in self._rho_readers:
             agent.rho_input(step, rho)
-        if any(agent.last_step < step for agent in self._rho_readers):
-            self._waiting = (step, time.monotonic() + RETRY_FOR)
-            self._retry.reset()
-
-    def _retry_callback(self) -> None:
-        """Take states that arrived after their rho (DDS does not order across topics)."""
-        self._inputs.drain(self._drained)
-        step, until = self._waiting
-        if all(a.last_step >= step for a in self._rho_readers) or time.monotonic() > until:
-            self._retry.cancel()
-
-    def _sweep_callback(self) -> None:
-        """Take rho the executor did not deliver, and states of a still incomplete step.
-
-        See :meth:`AgentNode._sweep_callback`.
-        """
-        rho = self._subs.get(RHO)
-        if rho is not None:
-            while (got := rho.handle.take_message(SchedulingParameter, True)) is not None:
-                self._rho(got[0])
-        if self._waiting is not None and any(
-                a.last_step < self._waiting[0] for a in self._rho_readers):
-            self._inputs.drain(self._drained)
+        return step
 
     def destroy_node(self) -> None:
         """Destroy the hub and its inputs node."""
-        self._inputs.destroy()
+        if self._inputs is not None:
+            self._inputs.inputs.destroy()
         super().destroy_node()
 
     def _graph_callback(self) -> None:

@@ -25,8 +25,8 @@ from lpv_core.model import consensus_control
 from lpv_core.wire import MODES, agent_from_wire, fields_from_message
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter
 from lpv_ros import spin
-from lpv_ros.cdr import CdrError, ControlEncoder, decode_rho, decode_state
-from lpv_ros.drain import DrainedInputs
+from lpv_ros.cdr import CdrError, ControlEncoder, StateDecoder, decode_rho
+from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_QOS,
@@ -46,11 +46,6 @@ RING = 64
 ERROR_THROTTLE_SECONDS = 2.0
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
-#: Period of the retry that takes a state which arrived after its rho [s], and how long.
-RETRY_SECONDS = 0.0005
-RETRY_FOR = 0.5
-#: Period of the slow sweep that takes a state of a still incomplete step [s].
-SWEEP_SECONDS = 0.02
 #: Seconds at most that a stopping agent waits for its last controls to be acknowledged.
 ACK_SECONDS = 0.5
 #: Steps an input may lag behind the agent's own state before it is reported stale.
@@ -132,6 +127,7 @@ class AgentNode(Node):
                                 "be signed with")
         self.report_file = declare("report_file", "", "JSON summary written at shutdown")
         self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
+                                     "'waitset' (per-step inputs in a wait set), "
                                      "'events' (C++ EventsExecutor) or 'single'")
 
         #: One-line reason the agent is not (or no longer) controlling, or None.
@@ -153,14 +149,14 @@ class AgentNode(Node):
         self.stale = 0
         self.schedules_refused = 0
         self.stale_inputs = 0
-        #: steps whose states were not all queued when their rho arrived (retried)
-        self.late_states = 0
         self.last_step = -1
         #: Integrity events (dicts with ``kind``, ``topic``, ``detail``), each logged once.
         self.events: list[dict] = []
         self._said: set = set()
         self._control_pub = None
         self._key = None
+        self._cpu_first: tuple[float, float] | None = None
+        self._cpu_last = (0.0, 0.0)
 
         if self.agent_id < 1:
             self._fail(f"parameter agent_id = {self.agent_id} is unset or invalid: "
@@ -314,23 +310,20 @@ class AgentNode(Node):
         if self.hub is not None:  # the process's hub subscribes once per topic for all
             self.hub.attach(self, required)
         else:
-            # one wake a step: rho (published last by the plant) by callback; the states
-            # through a node no executor spins, taken when rho arrives (lpv_ros.drain)
-            self._inputs = DrainedInputs(self, hub_node_name(i, i) + "_in")
-            self._state_subs = [self._inputs.subscribe(AgentState, state_topic(j), qos, j)
-                                for j in required]
-            self._rho_sub = self.create_subscription(SchedulingParameter, RHO,
-                                                     self.rho_callback, qos, raw=True,
-                                                     **_NO_EVENTS)
-            self._retry = self.create_timer(RETRY_SECONDS, self._retry_callback)
-            self._retry.cancel()
-            self._waiting_for = -1
-            self._sweep = self.create_timer(SWEEP_SECONDS, self._sweep_callback)
-            self._watch = [self._schedule_sub, self._rho_sub, *self._state_subs]
+            # one wake a step: rho (published last by the plant) wakes the agent; its
+            # states come through a node no executor spins, taken then (lpv_ros.drain)
+            self._inputs = StepInputs(self, hub_node_name(i, i) + "_in", SchedulingParameter,
+                                      RHO, qos, self.rho_callback, self.state_callback,
+                                      lambda step: self.last_step >= step,
+                                      waitset=self.executor_kind == "waitset")
+            for j in required:
+                self._inputs.subscribe(AgentState, state_topic(j), qos, j)
+            self._watch = [self._schedule_sub, *self._inputs.subscriptions]
         self._control_pub = self.create_publisher(
             ControlInput, control_topic(i), qos,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self._encoder = ControlEncoder(i, self.p)
+        self._decoder = StateDecoder(n)
 
     # ------------------------------------------------------------------ per step
     def _slot(self, step: int, topic: str) -> int | None:
@@ -359,7 +352,7 @@ class AgentNode(Node):
     def state_callback(self, j: int, data: bytes) -> None:
         """Store x_j of one step (CDR bytes); serve the step when it is complete."""
         try:
-            step, ident, sec, nsec, x = decode_state(data, self.n)
+            step, ident, sec, nsec, x = self._decoder.decode(data)
         except CdrError as exc:
             self.bad_input(state_topic(j), exc)
             return
@@ -371,72 +364,48 @@ class AgentNode(Node):
         self.get_logger().error(f"{topic}: {exc}", throttle_duration_sec=ERROR_THROTTLE_SECONDS)
 
     def state_input(self, j: int, step: int, ident: int, sec: int, nsec: int,
-                    x: np.ndarray) -> None:
-        """Store a decoded x_j of one step; serve the step when it is complete."""
-        slot = self._slot(step, state_topic(j))
+                    x) -> None:
+        """Store a decoded x_j (n floats) of one step; serve the step when it is complete."""
+        c = self._col[j]
+        slot = self._slot(step, self._names[c])
         if slot is None:
             return
-        c = self._col[j]
         bit = 1 << c
         if self._got[slot] & bit:
             if not np.array_equal(self._X[slot, c], x):
-                self._conflict(step, state_topic(j))
+                self._conflict(step, self._names[c])
             return
         self._X[slot, c] = x
         self._got[slot] |= bit
         self._last_seen[c] = step
         if ident != j:
             self._bad[slot] = f"agent_{j}/state carries id {ident}"
-        elif not np.isfinite(x).all():
-            self._bad[slot] = f"state of agent {j} is not finite: {x.tolist()}"
+        elif not all(map(math.isfinite, x)):
+            self._bad[slot] = f"state of agent {j} is not finite: {list(map(float, x))}"
         if c == self._own:
             self._stamp[slot] = (sec, nsec)
         if self._got[slot] == self._full:
             self._serve(step, slot)
 
-    def rho_callback(self, data: bytes) -> None:
-        """Store rho of one step (CDR bytes), take the queued states, serve if complete.
+    def rho_callback(self, data: bytes) -> int | None:
+        """Store rho of one step (CDR bytes), serve the step if complete; return the step.
 
-        The plant publishes a step's states before its rho, so they are normally queued
-        already; if one is not (DDS does not order across topics), a short retry timer
-        takes it as soon as it is there.
+        The agent's :class:`lpv_ros.drain.StepInputs` has taken the step's queued states
+        just before (the plant publishes them first), and takes them again while the
+        step is incomplete (DDS does not order across topics).
         """
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
         except CdrError as exc:
             self.bad_input(RHO, exc)
-            return
-        if self.hub is None:
-            self._inputs.drain(self._drained)
+            return None
         self.rho_input(step, rho)
-        if self.hub is None and self.last_step < step:
-            self.late_states += 1
-            self._waiting_for = step
-            self._retries = 0
-            self._retry.reset()
+        return step
 
-    def _drained(self, j: int, data: bytes, _received_ns: int) -> None:
-        self.state_callback(j, data)
-
-    def _retry_callback(self) -> None:
-        self._inputs.drain(self._drained)
-        self._retries += 1
-        if self.last_step >= self._waiting_for or self._retries * RETRY_SECONDS > RETRY_FOR:
-            self._retry.cancel()
-
-    def _sweep_callback(self) -> None:
-        """Take rho the executor did not deliver, and states of a still incomplete step.
-
-        A reader that matched its writer late gets the step's sample only at the writer's
-        next heartbeat; and rclpy 7.1.6's EventsExecutor was seen (about once in 20 runs
-        of 17 processes) never to call a subscription created inside a callback.  Every
-        20 ms the sweep takes what is queued, so neither stalls a run: rho through the
-        same handler (a take removes it, so nothing is handled twice).
-        """
-        while (got := self._rho_sub.handle.take_message(SchedulingParameter, True)) is not None:
-            self.rho_callback(got[0])
-        if self.last_step < self._waiting_for:
-            self._inputs.drain(self._drained)
+    def wake_sources(self) -> list:
+        """Return the :class:`lpv_ros.spin.WakeSource` of this agent (its inputs), if any."""
+        inputs = getattr(self, "_inputs", None)
+        return [inputs] if inputs is not None and inputs.waitset else []
 
     def rho_input(self, step: int, rho: float) -> None:
         """Store a decoded rho of one step; serve the step when it is complete."""
@@ -484,6 +453,11 @@ class AgentNode(Node):
         if step <= self.last_step:
             return  # completed again by a duplicate after a new-run reset: served already
         self.last_step = step
+        # CPU of the process and of this thread from the first served step to the last
+        cpu = (time.process_time(), time.thread_time())
+        if self._cpu_first is None:
+            self._cpu_first = cpu
+        self._cpu_last = cpu
         bad = self._bad[slot]
         if bad is not None:
             self.bad_steps += 1
@@ -509,15 +483,25 @@ class AgentNode(Node):
             "controls_published": self.controls_published, "last_step": self.last_step,
             "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
             "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,
-            "late_states": self.late_states,
+            "late_states": (self._inputs.late_states if getattr(self, "_inputs", None)
+                            else 0),
             "events": self.events,
+            # process and main-thread CPU seconds per served step (first to last step)
+            "cpu_seconds_per_step": self._cpu_per_step(0),
+            "main_thread_cpu_seconds_per_step": self._cpu_per_step(1),
         }
+
+    def _cpu_per_step(self, which: int) -> float | None:
+        steps = self.controls_published - 1
+        if self._cpu_first is None or steps < 1:
+            return None
+        return (self._cpu_last[which] - self._cpu_first[which]) / steps
 
     def destroy_node(self) -> None:
         """Destroy the node and its inputs node."""
         inputs = getattr(self, "_inputs", None)
         if inputs is not None:
-            inputs.destroy()
+            inputs.inputs.destroy()
         super().destroy_node()
 
     def flush(self, until: float) -> None:
@@ -565,7 +549,11 @@ def run_agents(nodes: list, stopper: spin.Stopper, kind: str) -> None:
     try:
         for node in nodes:
             executor.add_node(node)
-        spin.spin_until(executor, stopper)
+        if kind == "waitset":
+            spin.spin_waitset(executor, stopper,
+                              lambda: [src for n in nodes for src in n.wake_sources()])
+        else:
+            spin.spin_until(executor, stopper)
     finally:
         agents = [n for n in nodes if isinstance(n, AgentNode)]
         until = time.monotonic() + ACK_SECONDS

@@ -151,7 +151,8 @@ class BagRecorder(Node):
             ("drain_max", 10.0, ro("longest drain on shutdown [s]")),
             ("ready_file", "", ro("file written once subscribed")),
             ("counts_file", "", ro("JSON of received and written counts, at the end")),
-            ("executor", spin.DEFAULT_EXECUTOR, ro("'events' (C++ EventsExecutor) or 'single'")),
+            ("executor", spin.DEFAULT_EXECUTOR,
+             ro("'waitset' or 'events' (C++ EventsExecutor; the recorder drains) or 'single'")),
         ])
         (output, topics, self.num_followers, chunk_size, self.flush_period,
          self.drain_time, self.drain_max, self.ready_file, self.counts_file,
@@ -405,7 +406,9 @@ def main(args: list[str] | None = None) -> int:
             return 2
         # rclpy's C++ EventsExecutor by default (lpv_ros.spin): about a quarter of the CPU
         # per message of the SingleThreadedExecutor, which a recorder of every topic needs
-        executor = spin.make_executor(node.executor_kind)
+        # the recorder drains its per-step topics itself: 'waitset' is the EventsExecutor
+        executor = spin.make_executor("events" if node.executor_kind == "waitset"
+                                      else node.executor_kind)
         executor.add_node(node)
         while not stop.count and rclpy.ok():
             executor.spin_once(timeout_sec=DRAIN_SECONDS)  # per-step topics: drained below

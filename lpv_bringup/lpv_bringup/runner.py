@@ -37,6 +37,8 @@ from lpv_bringup import netns
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
     CLOCK,
+    DEFAULT_EXECUTOR,
+    EXECUTORS,
     GAIN_SCHEDULE,
     PLANT_NODE,
     RECORDER_NODE,
@@ -118,6 +120,22 @@ class Proc:
             pass
 
 
+#: Process kinds that ``--rt-priority`` runs SCHED_FIFO (the control loop; the recorder
+#: and the gain server stay at normal priority: the recorder may lag, it drains).
+RT_KINDS = ("plant", "agent")
+
+
+def rt_priority_available(priority: int) -> bool:
+    """True if this user may run a process SCHED_FIFO at ``priority`` (``chrt`` exists)."""
+    if priority <= 0 or shutil.which("chrt") is None:
+        return False
+    try:
+        return subprocess.run(["chrt", "--fifo", str(priority), "true"],
+                              capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
 def _ros_args(params: dict, node_name: str) -> list:
     out = ["--ros-args", "-r", f"__node:={node_name}"]
     for k, v in params.items():
@@ -181,15 +199,19 @@ def ensure_schedule(scenario: str, out: Path, say, key: bytes | None = None) -> 
 class _Network:
     """The processes of one run: start, supervise, stop."""
 
-    def __init__(self, out: Path, env: dict, exes: dict, hosts=None) -> None:
+    def __init__(self, out: Path, env: dict, exes: dict, hosts=None,
+                 rt_priority: int = 0) -> None:
         self.out, self.env, self.exes = out, env, exes
         self.hosts = hosts  # lpv_bringup.netns.Hosts or None (everything on this host)
+        self.rt_priority = rt_priority  # SCHED_FIFO priority of plant and agents (0: off)
         self.procs: list[Proc] = []
         self.placement: dict[str, int] = {}
 
     def start(self, name: str, kind: str, pkg: str, params: dict,
               cmd: list | None = None, host: int = 0) -> Proc:
         cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
+        if self.rt_priority and kind in RT_KINDS:  # every thread of it inherits the policy
+            cmd = ["chrt", "--fifo", str(self.rt_priority), *cmd]
         env = self.env
         if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
             cmd = [*self.hosts.exec_prefix(host), *cmd]
@@ -474,9 +496,9 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 timeout: float = 5.0, start_timeout: float = 120.0,
                 run_timeout: float | None = None, quiet: bool = False,
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
-                executor: str = "events", key_file: str | None = None,
+                executor: str = DEFAULT_EXECUTOR, key_file: str | None = None,
                 on_agent_exit: str = "restart", hosts: int = 0,
-                link: dict | None = None) -> dict:
+                link: dict | None = None, rt_priority: int = 0) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -519,7 +541,13 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     topo = fault = None
     if hosts:
         topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
-    net = _Network(out, env, exes, hosts=topo)
+    if not 0 <= rt_priority <= 99:
+        raise RunError(f"--rt-priority {rt_priority}: expected 0 (off) or 1..99")
+    if rt_priority and not rt_priority_available(rt_priority):
+        say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here "
+            "(or chrt is missing): plant and agents run at normal priority")
+        rt_priority = 0
+    net = _Network(out, env, exes, hosts=topo, rt_priority=rt_priority)
     process_events: list[dict] = []
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
                  "key_file": str(Path(key_file).resolve()) if key_file else ""}
@@ -588,6 +616,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     run = _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
                    counts_file, reports_dir, rec, say, process_events)
     run["startup_seconds"] = startup
+    run["rt_priority"] = net.rt_priority  # SCHED_FIFO priority in effect (0: normal)
     run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
         run.update(_analyze_bag(bag_dir, out, scenario, say))
@@ -777,9 +806,15 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="followers per agent process (default 0: one process each up to "
                         f"N = {MAX_AGENT_PROCESSES}, then at most {MAX_AGENT_PROCESSES} "
                         "processes; with --hosts, one process per follower host)")
-    p.add_argument("--executor", choices=["events", "single"], default="events",
-                   help="executor of every node: rclpy's C++ EventsExecutor (default) or "
-                        "the SingleThreadedExecutor (for comparison)")
+    p.add_argument("--executor", choices=list(EXECUTORS), default=DEFAULT_EXECUTOR,
+                   help="executor of every node: waitset (default: per-step inputs in one "
+                        "rcl wait set, the rest on rclpy's C++ EventsExecutor), events (all "
+                        "on the EventsExecutor) or single (the SingleThreadedExecutor, for "
+                        "comparison)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
+                   help="run plant and agents SCHED_FIFO at this priority (1-99; default "
+                        "0: normal scheduling); where that is not permitted the run says so "
+                        "and goes on at normal priority")
     p.add_argument("--key", dest="key_file",
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
@@ -860,10 +895,11 @@ def run_from_args(args) -> int:
                       timeout=args.timeout, quiet=args.quiet,
                       record=not getattr(args, "no_record", False),
                       agents_per_process=args.agents_per_process,
-                      executor=getattr(args, "executor", "events"),
+                      executor=getattr(args, "executor", DEFAULT_EXECUTOR),
                       key_file=getattr(args, "key_file", None),
                       on_agent_exit=getattr(args, "on_agent_exit", "restart"),
-                      hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args))
+                      hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args),
+                      rt_priority=getattr(args, "rt_priority", 0) or 0)
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

@@ -11,6 +11,7 @@ switching point, the later entry applying for rho >= the point (jumps encoded ex
 from __future__ import annotations
 
 import json
+from bisect import bisect_right
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -37,9 +38,28 @@ class GainTable:
     p: int
     n: int
 
+    def __post_init__(self) -> None:
+        # the lookup of table_eval on plain floats and pre-shaped rows (an agent calls K
+        # once a step): bisect on a list instead of np.searchsorted, the same arithmetic
+        self._g = [float(g) for g in np.asarray(self.grid, dtype=float)]
+        self._rows = [np.asarray(v, dtype=float).reshape(self.p, self.n) for v in self.values]
+
     def K(self, rho: float) -> np.ndarray:
-        """Linear interpolation of the table at rho (clipped to the grid), shape (p, n)."""
-        return table_eval(self.grid, self.values, rho).reshape(self.p, self.n)
+        """Linear interpolation of the table at rho (clipped to the grid), shape (p, n).
+
+        The same value as :func:`lpv_core.schedule.table_eval` (a repeated grid point
+        takes the later entry for rho >= it), bit for bit.
+        """
+        g, rows = self._g, self._rows
+        if len(g) < 2:
+            return table_eval(self.grid, self.values, rho).reshape(self.p, self.n)
+        r = min(max(rho, g[0]), g[-1])
+        k = min(max(bisect_right(g, r) - 1, 0), len(g) - 2)
+        g0, g1 = g[k], g[k + 1]
+        if g1 == g0:
+            return rows[k + 1]
+        w = (r - g0) / (g1 - g0)
+        return (1 - w) * rows[k] + w * rows[k + 1]
 
 
 @dataclass

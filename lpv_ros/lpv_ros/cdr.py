@@ -30,7 +30,8 @@ import struct
 
 import numpy as np
 
-__all__ = ["CdrError", "decode_state", "decode_rho", "decode_control", "StateEncoder",
+__all__ = ["CdrError", "decode_state", "StateDecoder", "decode_rho", "decode_control",
+           "StateEncoder",
            "RhoEncoder", "ControlEncoder", "state_size", "control_size", "RHO_SIZE"]
 
 _LE = b"\x00\x01"
@@ -80,6 +81,44 @@ def decode_state(data: bytes, n: int) -> tuple[int, int, int, int, np.ndarray]:
     x = np.frombuffer(data, dtype=o + "f8", count=n, offset=_HDR + 16)
     (step,) = struct.unpack_from(o + "Q", data, _HDR + 16 + 8 * n)
     return step, ident, sec, nsec, x
+
+
+class StateDecoder:
+    """:func:`decode_state` for one n in a single ``struct`` call, x as a tuple of floats.
+
+    The agents' hot path: no numpy view per message (an n-vector is stored into the
+    agent's preallocated buffer from the tuple).  Same checks and errors as
+    :func:`decode_state`.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.size = state_size(n)
+        body = f"iIII{n}dQ"
+        self._le = struct.Struct("<" + body)
+        self._be = struct.Struct(">" + body)
+
+    def decode(self, data: bytes) -> tuple[int, int, int, int, tuple[float, ...]]:
+        """``(step, id, sec, nanosec, x)`` with x a tuple of n floats.
+
+        Raises
+        ------
+        CdrError
+            Wrong header, size or vector length.
+        """
+        if len(data) != self.size:
+            raise CdrError(f"AgentState of {len(data)} bytes, expected {self.size} "
+                           f"(n = {self.n})")
+        head = data[:2]
+        if head == _LE:
+            v = self._le.unpack_from(data, _HDR)
+        elif head == _BE:
+            v = self._be.unpack_from(data, _HDR)
+        else:
+            _order(data)  # raises with the header in the message
+        if v[3] != self.n:
+            raise CdrError(f"AgentState with {v[3]} values, expected n = {self.n}")
+        return v[-1], v[2], v[0], v[1], v[4:-1]
 
 
 def decode_rho(data: bytes) -> tuple[int, float, float, int, int]:

@@ -9,32 +9,64 @@ SIGTERM ignored), so every node here drives an executor with a loop of
 ``spin_once(timeout_sec=...)`` instead, and SIGINT/SIGTERM only set a flag that ends the
 loop: no exception is raised inside a callback, a publisher waiting for
 acknowledgements or a context being shut down, so no log ends in a traceback.
+
+The per-step inputs need less than any executor: ``waitset`` (the default) blocks in
+one rcl wait set over just the subscriptions that wake a node each step (an agent's
+rho, the lockstep plant's controls; :class:`WakeSource`), on a node no executor spins
+(:mod:`lpv_ros.drain`), and hands everything else (schedules, timers, parameter
+services, graph checks) to a SingleThreadedExecutor that it services without blocking
+every :data:`COLD_SECONDS`, or blocks in while there is nothing to wake for (an agent
+before its schedule).  Measured by ``bench/bench_floor.py`` (20 processes that only take
+and publish): 171 us of CPU per agent-step in a wait set against 254 us in
+``EventsExecutor.spin_once``; lockstep 395 against 298 steps/s.  The slow side is the
+level-triggered SingleThreadedExecutor, not the EventsExecutor: a non-blocking
+``spin_once`` of the latter costs ~100 us even idle, and under it one agent in a few
+runs never took the latched schedule (an event lost; the sweeps of the ``events`` mode
+exist for the same reason).
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import signal
 import threading
-from collections.abc import Callable, Iterable
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Protocol
 
 import rclpy
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import (
+    ConditionReachedException,
+    Executor,
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
-           "init", "shutdown", "run_node"]
+from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
-#: Executor names accepted by every node's ``executor`` parameter and ``--executor``.
-EXECUTORS = ("events", "single")
-#: The default: rclpy's C++ EventsExecutor, driven by spin_once.
-DEFAULT_EXECUTOR = "events"
+__all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
+           "init", "shutdown", "run_node", "WakeSource", "spin_waitset", "WaitLoop"]
+
 #: Longest a spin_once blocks, so a stop request is seen within this time [s].
 SPIN_TIMEOUT = 0.1
+#: ``waitset``: period at which the executor of the slow entities is serviced [s].  One
+#: wait of the SingleThreadedExecutor costs ~120 us (measured, rclpy 7.1.6): at 5 Hz that
+#: is 0.06 % of a core per process; what it serves (schedule updates, 1 s graph checks,
+#: the lockstep plant's watchdog, parameter services) waits <= 0.2 s.  Each service runs
+#: every callback ready then (one wait), at most :data:`COLD_MAX`.
+COLD_SECONDS = 0.2
+COLD_MAX = 256
 
 
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
     """Return an ``events`` (C++ EventsExecutor) or ``single`` (SingleThreadedExecutor).
+
+    ``waitset`` gives the SingleThreadedExecutor that a :class:`WaitLoop` services.
 
     Raises
     ------
@@ -45,7 +77,7 @@ def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor(context=context)
-    if kind == "single":
+    if kind in ("single", "waitset"):  # waitset: the slow side of a WaitLoop
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor {kind!r} is not one of {', '.join(EXECUTORS)}")
 
@@ -117,3 +149,105 @@ def run_node(stopper: Stopper, node, loop: Callable | None = None,
         (loop or spin_until)(executor, stopper)
     finally:
         shutdown(executor, [node])
+
+
+class WakeSource(Protocol):
+    """Per-step inputs read from a wait set (``waitset`` executor), not by an executor."""
+
+    def wake_subscriptions(self) -> Sequence:
+        """Return the subscriptions whose data should wake the loop now (may change)."""
+
+    def wake_timeout(self) -> float:
+        """Return the seconds until :meth:`on_wake` is due without data (inf: never)."""
+
+    def on_wake(self, ready: set[int] | None) -> None:
+        """Take and handle what is queued.
+
+        ``ready`` holds the ready subscriptions' handle pointers, or is None when the
+        loop polls every source.
+        """
+
+
+class WaitLoop:
+    """One rcl wait set over the sources' wake subscriptions, the executor on the side.
+
+    Each turn waits for data on any wake subscription (or a source's timeout, the
+    caller's deadline, or the next service of the executor) and calls every source's
+    ``on_wake``; every ``cold_seconds`` it runs the callbacks of the executor that are
+    ready (:meth:`service`, no blocking) and polls every source (what a wake
+    missed is taken then).  Without any wake subscription it blocks in the executor
+    (an agent before its schedule) or, given a deadline, sleeps to it (the realtime
+    plant between ticks).
+    """
+
+    def __init__(self, executor: Executor, sources: Callable[[], Sequence[WakeSource]],
+                 cold_seconds: float = COLD_SECONDS):
+        self.executor = executor
+        self.sources = sources
+        self.cold_seconds = cold_seconds
+        self._ws = None
+        self._size = -1
+        self._next_cold = 0.0
+
+    def service(self) -> int:
+        """Run every callback of the executor that is ready now (no blocking); count them."""
+        n = 0
+        while n < COLD_MAX:
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(
+                    timeout_sec=0.0)
+            except (TimeoutException, ShutdownException, ExternalShutdownException,
+                    ConditionReachedException):
+                break
+            handler()
+            if handler.exception() is not None:  # as Executor.spin_once does
+                raise handler.exception()
+            n += 1
+        return n
+
+    def turn(self, until: float = math.inf) -> None:
+        """Wait once (at most to monotonic time ``until``) and handle what woke the loop."""
+        sources = self.sources()
+        subs = [sub for src in sources for sub in src.wake_subscriptions()]
+        now = time.monotonic()
+        timeout = min(self._next_cold - now, SPIN_TIMEOUT, until - now,
+                      *(src.wake_timeout() for src in sources))
+        timeout = max(0.0, timeout)
+        if not subs:
+            if math.isfinite(until):
+                time.sleep(timeout)
+            else:
+                self.executor.spin_once(timeout_sec=timeout)
+        else:
+            if len(subs) != self._size:
+                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0,
+                                          self.executor.context.handle)
+                self._size = len(subs)
+            ws = self._ws
+            ws.clear_entities()
+            for sub in subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(int(timeout * 1e9))
+            ready = set(ws.get_ready_entities("subscription"))
+            for src in sources:
+                if ready:
+                    src.on_wake(ready)
+                elif src.wake_timeout() <= 0.0:
+                    src.on_wake(None)
+        if time.monotonic() >= self._next_cold:
+            self._next_cold = time.monotonic() + self.cold_seconds
+            self.service()
+            for src in self.sources():
+                src.on_wake(None)
+
+
+def spin_waitset(executor: Executor, stopper: Stopper,
+                 sources: Callable[[], Sequence[WakeSource]],
+                 done: Callable[[], bool] = lambda: False) -> None:
+    """:func:`spin_until` for the ``waitset`` executor: a :class:`WaitLoop` until stopped."""
+    gc.collect()
+    gc.freeze()
+    loop = WaitLoop(executor, sources)
+    context = executor.context
+    while not stopper.stopped and not done() and context.ok():
+        loop.turn()

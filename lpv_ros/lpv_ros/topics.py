@@ -17,7 +17,16 @@ __all__ = [
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "fastdds_profile",
+    "EXECUTORS", "DEFAULT_EXECUTOR",
 ]
+
+#: Executor names accepted by every node's ``executor`` parameter and ``--executor``
+#: (:mod:`lpv_ros.spin`): ``waitset`` (per-step inputs in one rcl wait set, the rest on
+#: rclpy's C++ EventsExecutor), ``events`` (everything on the EventsExecutor),
+#: ``single`` (everything on the SingleThreadedExecutor, the baseline).
+EXECUTORS = ("waitset", "events", "single")
+#: The default.
+DEFAULT_EXECUTOR = "waitset"
 
 
 @dataclass(frozen=True)

@@ -143,6 +143,7 @@ class PlantSim(Node):
         self.result_file = declare("result_file", "", "JSON summary written at the end")
         self.exit_on_done = declare("exit_on_done", False, "end the process after the run")
         self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
+                                     "'waitset' (per-step inputs in a wait set), "
                                      "'events' (C++ EventsExecutor) or 'single'")
 
         #: One-line configuration error (the node then does nothing), or None.
@@ -261,9 +262,10 @@ class PlantSim(Node):
         self._state_pubs = [self.create_publisher(AgentState, state_topic(i), qos,
                                                   event_callbacks=_NO_PUB_EVENTS)
                             for i in range(N + 1)]
-        if self.timing == "realtime":
+        if self.timing == "realtime" or self.executor_kind == "waitset":
             # realtime: no wake per control; every control is taken at the tick, with its
-            # DDS receive time (lpv_ros.drain)
+            # DDS receive time (lpv_ros.drain); lockstep with the wait set: the controls
+            # wake the plant's wait loop (wake_subscriptions) and are taken then
             self._inputs = DrainedInputs(self, self.get_name() + "_in")
             self._control_subs = [None] + [
                 self._inputs.subscribe(ControlInput, control_topic(i), qos, i)
@@ -485,6 +487,26 @@ class PlantSim(Node):
         if getattr(self, "_inputs", None) is not None:
             self._inputs.destroy()
         super().destroy_node()
+
+    # lpv_ros.spin.WakeSource (lockstep under the waitset executor)
+    def wake_sources(self) -> list:
+        """Return ``[self]``: the plant is the :class:`lpv_ros.spin.WakeSource` of its process."""
+        return [self]
+
+    def wake_subscriptions(self) -> list:
+        """Return the control subscriptions (lockstep, waitset), once the run has started."""
+        if not self.running or self.timing != "lockstep" or self._inputs is None:
+            return []
+        return self._control_subs[1:]
+
+    def wake_timeout(self) -> float:
+        """Return inf: the plant needs no call without data (its watchdog is a timer)."""
+        return math.inf
+
+    def on_wake(self, ready: set[int] | None) -> None:
+        """Take the controls that woke the loop (all of them when polled)."""
+        if self.running and self.timing == "lockstep" and self._inputs is not None:
+            self._inputs.drain(self.control_callback, ready)
 
     def deadline(self) -> float:
         """Monotonic time of the next realtime tick (inf when not stepping in realtime)."""
@@ -726,17 +748,27 @@ class PlantSim(Node):
 
 
 def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:
-    """Drive the plant: realtime ticks on absolute deadlines, events in between."""
+    """Drive the plant: realtime ticks on absolute deadlines, events in between.
+
+    Under the ``waitset`` executor a :class:`lpv_ros.spin.WaitLoop` waits: in lockstep
+    the controls wake it (the plant is its :class:`~lpv_ros.spin.WakeSource`), in
+    realtime it sleeps to the next tick; timers and the rest run on its executor.
+    """
     gc.collect()
     gc.freeze()  # as lpv_ros.spin.spin_until: set-up objects leave the collector's view
     ctx = executor.context
+    loop = spin.WaitLoop(executor, node.wake_sources) if node.executor_kind == "waitset" \
+        else None
     while ctx.ok() and not stopper.stopped and not (node.exit_on_done and node.done):
         now = time.monotonic()
         due = node.deadline()
         if now >= due:
             node.tick()
             continue
-        executor.spin_once(timeout_sec=min(spin.SPIN_TIMEOUT, due - now))
+        if loop is not None:
+            loop.turn(until=due)  # lockstep: the controls wake it; realtime: sleeps to due
+        else:
+            executor.spin_once(timeout_sec=min(spin.SPIN_TIMEOUT, due - now))
     if stopper.stopped:
         node.stop("interrupted")
 

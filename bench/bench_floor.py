@@ -1,0 +1,344 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The floor of the live network: the same processes and messages with no work at all.
+
+Every process here is the least an rclpy process can do for its role, with no
+executor: an "agent" blocks in one rcl wait set on ``rho``, takes rho and its states
+(raw bytes) and publishes a control prebuilt once (only its step changes); the "plant"
+takes every control at its tick and publishes the states and rho prebuilt the same way;
+the "recorder" takes everything every 10 ms.  Same topics, QoS, communication graph and
+message sizes as ``lpv run paper_example``.  What this network cannot do, the real one
+cannot either: its figures are what this machine and Fast DDS allow a Python network.
+
+    python bench/bench_floor.py                       # realtime 200 Hz, 1 process/follower
+    python bench/bench_floor.py --group               # every follower in one process
+    python bench/bench_floor.py --lockstep            # steps/s
+    python bench/bench_floor.py --no-recorder --h 0.001
+
+Prints one JSON line per run: late fraction, latency p50/p99/max [ms] (plant's publish
+of the states to the DDS arrival of each control), steps/s, CPU ms per step per kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ROLE_ENV = "LPV_FLOOR_ROLE"
+
+
+def _graph(name: str):
+    from lpv_core.scenario import load_scenario
+
+    sc = load_scenario(name)
+    nbrs = {i: sorted({i, *[j for (j, k) in sc.comm_edges if k == i],
+                       *([0] if i in sc.pinned else [])}) for i in range(1, sc.N + 1)}
+    return sc, nbrs
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+class _Proc:
+    """One rclpy context and node, raw endpoints, a wait set loop."""
+
+    def __init__(self, name: str, reliable_readers: bool) -> None:
+        import rclpy
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        from rclpy.signals import SignalHandlerOptions
+
+        from lpv_ros import qos, topics
+
+        prio = int(os.environ.get("LPV_FLOOR_FIFO", "0"))
+        prio = {"recorder": 0}.get(name, prio) if prio else 0
+        if prio:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.rclpy, self.impl, self.topics = rclpy, rclpy_implementation, topics
+        self.node = rclpy.create_node(name)
+        self.data_qos = qos.profile(topics.DATA_QOS if reliable_readers else
+                                    topics.QosSpec(depth=10, reliable=False))
+        self.pub_qos = qos.profile(topics.DATA_QOS)
+        self.stop = False
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+
+    def _on_signal(self, *_):
+        self.stop = True
+
+    def sub(self, msg_type, topic, profile=None):
+        return self.node.create_subscription(msg_type, topic, lambda _m: None,
+                                             profile or self.data_qos, raw=True)
+
+    def waitset(self, subs):
+        ws = self.impl.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
+        return ws
+
+    def wait(self, ws, subs, timeout_ns: int) -> None:
+        ws.clear_entities()
+        for s in subs:
+            ws.add_subscription(s.handle)
+        ws.wait(timeout_ns)
+
+    def report(self, **kw) -> None:
+        print("FLOOR " + json.dumps({"cpu_s": _cpu(), **kw}), flush=True)
+
+
+def _serialized(msg) -> bytearray:
+    from rclpy.serialization import serialize_message
+
+    return bytearray(serialize_message(msg))
+
+
+def agent_main(ids: list[int], reliable: bool) -> None:
+    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+
+    sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
+    p = _Proc(f"agent_{ids[0]}" if len(ids) == 1 else f"agents_{ids[0]}_{ids[-1]}", reliable)
+    T = p.topics
+    rho = p.sub(SchedulingParameter, T.RHO)
+    states = [p.sub(AgentState, T.state_topic(j)) for j in sorted({j for i in ids
+                                                                  for j in nbrs[i]})]
+    pubs = [p.node.create_publisher(ControlInput, T.control_topic(i), p.pub_qos)
+            for i in ids]
+    bufs = [_serialized(ControlInput(id=i, u=[0.0] * sc.p)) for i in ids]
+    step_off = len(bufs[0]) - 8 - 8  # ...step (uint64), state_stamp (8 bytes) at the end
+    count = [0, None]
+
+    def serve(data: bytes) -> None:
+        if count[1] is None:
+            count[1] = _cpu()
+        step = struct.unpack_from("<Q", data, len(data) - 8)[0]
+        for s in states:
+            while s.handle.take_message(AgentState, True) is not None:
+                pass
+        for pub, buf in zip(pubs, bufs):
+            struct.pack_into("<Q", buf, step_off, step)
+            pub.publish(bytes(buf))
+        count[0] += 1
+
+    if os.environ.get("LPV_FLOOR_EXECUTOR") == "events":
+        from rclpy.experimental import EventsExecutor
+
+        p.node.destroy_subscription(rho)
+        p.node.create_subscription(SchedulingParameter, T.RHO, serve, p.data_qos, raw=True)
+        ex = EventsExecutor()
+        ex.add_node(p.node)
+        while not p.stop:
+            ex.spin_once(timeout_sec=0.1)
+    else:
+        ws = p.waitset([rho])
+        while not p.stop:
+            p.wait(ws, [rho], 100_000_000)
+            got = rho.handle.take_message(SchedulingParameter, True)
+            if got is not None:
+                serve(got[0])
+    p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
+
+
+def recorder_main() -> None:
+    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+
+    sc, _ = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
+    p = _Proc("recorder", True)
+    T = p.topics
+    from lpv_ros import qos
+
+    prof = qos.profile(T.RECORD_QOS)
+    subs = [(p.sub(SchedulingParameter, T.RHO, prof), SchedulingParameter)]
+    subs += [(p.sub(AgentState, T.state_topic(j), prof), AgentState) for j in range(sc.N + 1)]
+    subs += [(p.sub(ControlInput, T.control_topic(j), prof), ControlInput)
+             for j in range(1, sc.N + 1)]
+    n = 0
+    cpu0 = None
+    while not p.stop:
+        time.sleep(0.01)
+        for s, t in subs:
+            while s.handle.take_message(t, True) is not None:
+                n += 1
+                if cpu0 is None:
+                    cpu0 = _cpu()
+    p.report(role="recorder", messages=n, cpu_steps_s=_cpu() - (cpu0 or _cpu()))
+
+
+def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None:
+    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+
+    sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
+    N = sc.N
+    p = _Proc("plant_sim", True)
+    T = p.topics
+    state_pubs = [p.node.create_publisher(AgentState, T.state_topic(j), p.pub_qos)
+                  for j in range(N + 1)]
+    rho_pub = p.node.create_publisher(SchedulingParameter, T.RHO, p.pub_qos)
+    ctrl = [p.sub(ControlInput, T.control_topic(i), p.pub_qos) for i in range(1, N + 1)]
+    sbufs = [_serialized(AgentState(id=j, x=[0.0] * sc.n)) for j in range(N + 1)]
+    rbuf = _serialized(SchedulingParameter())
+    group = os.environ.get("LPV_FLOOR_GROUP") == "1"
+    readers = {j: (min(1, sum(j in v for v in nbrs.values())) if group else
+                   sum(j in v for v in nbrs.values())) + recorder for j in range(N + 1)}
+    rho_readers = (1 if group else N) + recorder
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end:  # network ready: every endpoint matched
+        if (all(c.get_publisher_count() >= 1 for c in ctrl)
+                and rho_pub.get_subscription_count() >= rho_readers
+                and all(pub.get_subscription_count() >= readers[j]
+                        for j, pub in enumerate(state_pubs))):
+            break
+        time.sleep(0.05)
+    else:
+        p.report(role="plant", error="network not ready")
+        return
+    time.sleep(1.0)
+    steps = int(round(seconds / h))
+    pub_wall = np.zeros(steps + 1)
+    lat = np.full((steps + 1, N), np.nan)
+    on_time = np.zeros((steps + 1, N), bool)
+    ws = p.waitset(ctrl)
+
+    def publish(k: int) -> None:
+        pub_wall[k] = time.time_ns() * 1e-9
+        for pub, buf in zip(state_pubs, sbufs):
+            struct.pack_into("<Q", buf, len(buf) - 8, k)
+            pub.publish(bytes(buf))
+        struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)
+        rho_pub.publish(bytes(rbuf))
+
+    def drain(deadline_step: int) -> int:
+        n = 0
+        for i, c in enumerate(ctrl):
+            while True:
+                got = c.handle.take_message(ControlInput, True)
+                if got is None:
+                    break
+                data, info = got
+                k = struct.unpack_from("<Q", data, len(data) - 16)[0]
+                if k <= steps:
+                    lat[k, i] = info["received_timestamp"] * 1e-9 - pub_wall[k]
+                    on_time[k, i] = k >= deadline_step - 1
+                n += 1
+        return n
+
+    cpu0 = _cpu()
+    t0 = time.monotonic()
+    if lockstep:
+        for k in range(steps):
+            publish(k)
+            while not p.stop and not np.isfinite(lat[k]).all():
+                p.wait(ws, ctrl, 1_000_000_000)
+                drain(k + 1)
+    else:
+        for k in range(steps):
+            delay = t0 + k * h - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            drain(k)
+            publish(k)
+        time.sleep(max(0.0, t0 + steps * h - time.monotonic()))
+        drain(steps)
+    wall = time.monotonic() - t0
+    cpu = _cpu() - cpu0
+    ms = lat[:steps][np.isfinite(lat[:steps])] * 1e3
+    late = int((~on_time[:steps]).sum()) if not lockstep else 0
+    p.report(role="plant", steps=steps, wall_s=wall, steps_per_s=steps / wall,
+             late=late, late_fraction=late / (steps * N),
+             p50=float(np.percentile(ms, 50)), p99=float(np.percentile(ms, 99)),
+             max=float(ms.max()), cpu_steps_s=cpu)
+
+
+def coordinate(a: argparse.Namespace) -> dict:
+    sc, _ = _graph(a.scenario)
+    env = dict(os.environ, LPV_FLOOR_SCENARIO=a.scenario, LPV_FLOOR_GROUP=str(int(a.group)),
+               LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor)
+    me = [sys.executable, os.path.abspath(__file__)]
+    groups = [list(range(1, sc.N + 1))] if a.group else [[i] for i in range(1, sc.N + 1)]
+    rel = [] if a.best_effort else ["--reliable"]
+    procs = [subprocess.Popen(me + ["--role", "agent", "--ids", ",".join(map(str, g))] + rel,
+                              env=env, stdout=subprocess.PIPE, text=True) for g in groups]
+    if a.recorder:
+        procs.append(subprocess.Popen(me + ["--role", "recorder"], env=env,
+                                      stdout=subprocess.PIPE, text=True))
+    plant = subprocess.Popen(me + ["--role", "plant", "--h", str(a.h), "--seconds",
+                                   str(a.seconds)] + (["--lockstep"] if a.lockstep else [])
+                             + (["--recorder"] if a.recorder else []),
+                             env=env, stdout=subprocess.PIPE, text=True)
+    out = {}
+    reports = []
+    try:
+        out = _report(plant.communicate(timeout=a.seconds * 20 + 120)[0])
+    finally:
+        for q in [plant, *procs]:
+            if q.poll() is None:
+                q.send_signal(signal.SIGTERM)
+        for q in procs:
+            try:
+                reports.append(_report(q.communicate(timeout=30)[0]))
+            except subprocess.TimeoutExpired:
+                q.kill()
+                q.communicate()
+    steps = max(1, out.get("steps", 1))
+    cpu = {"plant": out.get("cpu_steps_s", float("nan")) / steps * 1e3}
+    for kind in ("agent", "recorder"):
+        rs = [r for r in reports if r.get("role") == kind]
+        if rs:
+            cpu[kind] = sum(r["cpu_steps_s"] for r in rs) / steps * 1e3
+    row = {"timing": "lockstep" if a.lockstep else "realtime", "h": a.h, "fifo": a.fifo,
+           "executor": a.executor,
+           "agents_per_process": sc.N if a.group else 1, "recorder": a.recorder,
+           "readers": "best_effort" if a.best_effort else "reliable",
+           **{k: out.get(k) for k in ("steps_per_s", "late", "late_fraction", "p50", "p99",
+                                      "max", "error")},
+           "cpu_ms_per_step": cpu, "cores": sum(cpu.values()) / (a.h * 1e3)}
+    return row
+
+
+def _report(text: str) -> dict:
+    for line in (text or "").splitlines():
+        if line.startswith("FLOOR "):
+            return json.loads(line[6:])
+    return {}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--role", choices=["agent", "plant", "recorder"])
+    ap.add_argument("--ids", default="")
+    ap.add_argument("--reliable", action="store_true")
+    ap.add_argument("--scenario", default="paper_example")
+    ap.add_argument("--h", type=float, default=0.005)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--group", action="store_true")
+    ap.add_argument("--executor", choices=["waitset", "events"], default="waitset",
+                    help="agents block in one rcl wait set, or in EventsExecutor.spin_once")
+    ap.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                    help="run every process SCHED_FIFO at this priority (0: normal)")
+    ap.add_argument("--best-effort", action="store_true",
+                    help="agents and plant read best effort (writers stay reliable)")
+    ap.add_argument("--recorder", dest="recorder", action="store_true", default=None)
+    ap.add_argument("--no-recorder", dest="recorder", action="store_false")
+    a = ap.parse_args()
+    if a.role == "agent":
+        agent_main([int(x) for x in a.ids.split(",")], a.reliable)
+    elif a.role == "recorder":
+        recorder_main()
+    elif a.role == "plant":
+        plant_main(a.h, a.seconds, a.lockstep, bool(a.recorder))
+    else:
+        a.recorder = (not a.lockstep) if a.recorder is None else a.recorder
+        print(json.dumps(coordinate(a)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

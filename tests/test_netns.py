@@ -165,7 +165,9 @@ def test_lockstep_cut_names_the_unreachable_agents_and_stops(tmp_path):
 @needs_netns
 @needs_ros
 def test_realtime_cut_keeps_stepping_records_the_gap_and_rejoins(tmp_path):
-    cut_at, cut_for, T, h = 0.6, 2.6, 5.0, 0.01
+    # T leaves 3.3 s after the restore: rediscovery of the latched writer takes a few
+    # participant announcements (0.5 s each), longer when the machine is busy
+    cut_at, cut_for, T, h = 0.6, 2.6, 6.5, 0.01
     run = _run(tmp_path, hosts=3, horizon=T, timing="realtime", period=h,
                link={"host": 2, "cut_at": cut_at, "cut_for": cut_for})
     assert run["status"] in ("done", "degraded"), run["reason"]

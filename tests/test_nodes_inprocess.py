@@ -417,6 +417,21 @@ def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
     assert "step 1: no control: state of agent 7 is not finite" in logged, logged
 
 
+def test_agent_answers_a_step_sent_again_with_the_same_control(net, schedule_path):
+    """The lockstep plant's second send of a step (its u was lost) gets the same u again."""
+    agent, fake, _entry = agent_with_fake_plant(net, schedule_path)
+    fake.send(0)
+    assert wait_until(lambda: len(fake.controls) >= 1, GRAPH_TIMEOUT)
+    fake.send(0)  # as the plant does after 1 s without this agent's control
+    assert wait_until(lambda: len(fake.controls) >= 2, GRAPH_TIMEOUT)
+    first, again = fake.controls[:2]
+    assert (again.step, list(again.u), again.stamp) == (first.step, list(first.u), first.stamp)
+    assert agent.resent == 1 and agent.controls_published == 1 and agent.conflicts == 0
+    fake.send(1)
+    assert wait_until(lambda: len(fake.controls) >= 3, GRAPH_TIMEOUT)
+    assert fake.controls[2].step == 1 and agent.resent == 1
+
+
 def test_plant_gives_up_waiting_for_an_absent_network(net, tmp_path):
     """With start_timeout, a plant nobody listens to ends with 'timeout', naming the gaps."""
     result_file = tmp_path / "absent.json"

@@ -6,7 +6,8 @@ Each follower is the same :class:`agent_node.agent_node.AgentNode` (its own node
 schedule check and control publisher), all spun by one executor.  For a contiguous range
 of ids their inputs can come through one :class:`agent_node.agent_hub.AgentHub` (node
 ``agents_<lo>_<hi>``, ``--shared-inputs``): one subscription per topic for the whole
-process instead of one per agent (the default, as in one-process-per-follower).  On a
+process instead of one per agent (without it, as in one-process-per-follower; ``lpv run``
+passes it).  On a
 machine with few cores this trades process isolation for fewer deliveries and context
 switches per step (see bench/RESULTS.md); ``lpv run --agents-per-process K`` uses it.
 """
@@ -58,9 +59,8 @@ def main(args: list[str] | None = None) -> int:
                          "rcl wait set, the rest on an EventsExecutor)")
     ap.add_argument("--shared-inputs", dest="shared", action="store_true",
                     help="one subscription per topic for the whole process, through the hub "
-                         "node agents_<lo>_<hi> (fewer deliveries; off by default: a hub's "
-                         "late-created readers were seen to miss a step's states about once "
-                         "in 15 runs, see bench/RESULTS.md)")
+                         "node agents_<lo>_<hi> (fewer deliveries; lpv run passes it unless "
+                         "--own-inputs)")
     opts = ap.parse_args(own)
     try:
         ids = parse_ids(opts.ids)

@@ -156,6 +156,9 @@ class AgentNode(Node):
         self._control_pub = None
         self._key = None
         self._cpu_first: tuple[float, float] | None = None
+        self._last_control: bytes | None = None
+        #: controls sent again for a step the plant sent again
+        self.resent = 0
         self._cpu_last = (0.0, 0.0)
 
         if self.agent_id < 1:
@@ -416,6 +419,12 @@ class AgentNode(Node):
             old = self._rho[slot]
             if old != rho and not (math.isnan(old) and math.isnan(rho)):
                 self._conflict(step, RHO)
+            elif step == self.last_step and self._last_control is not None:
+                # the plant sent this step again (lockstep, after 1 s without every
+                # control): our u may have gone out before the plant's reader matched our
+                # writer (discovery is not symmetric), so it is sent again, unchanged
+                self._control_pub.publish(self._last_control)
+                self.resent += 1
             return
         self._rho[slot] = rho
         self._got[slot] |= self._rho_bit
@@ -470,8 +479,9 @@ class AgentNode(Node):
                               X[self._leader_col] if self.pinned else None)
         now = time.time_ns()
         ssec, snsec = self._stamp[slot]
-        self._control_pub.publish(self._encoder.encode(step, now // 1_000_000_000,
-                                                       now % 1_000_000_000, u, ssec, snsec))
+        self._last_control = self._encoder.encode(step, now // 1_000_000_000,
+                                                  now % 1_000_000_000, u, ssec, snsec)
+        self._control_pub.publish(self._last_control)
         self.controls_published += 1
 
     # ------------------------------------------------------------------ the end
@@ -483,6 +493,7 @@ class AgentNode(Node):
             "controls_published": self.controls_published, "last_step": self.last_step,
             "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
             "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,
+            "resent": self.resent,
             "late_states": (self._inputs.late_states if getattr(self, "_inputs", None)
                             else 0),
             "events": self.events,

@@ -120,9 +120,24 @@ class Proc:
             pass
 
 
+#: SCHED_FIFO priority of plant and agents in realtime runs by default (``--rt-priority
+#: auto``) where permitted: measured on 2 cores (bench/RESULTS.md) it cuts late controls
+#: by 5x to 20x; low enough to leave the kernel's own real-time threads above it.
+DEFAULT_RT_PRIORITY = 10
 #: Process kinds that ``--rt-priority`` runs SCHED_FIFO (the control loop; the recorder
 #: and the gain server stay at normal priority: the recorder may lag, it drains).
 RT_KINDS = ("plant", "agent")
+
+
+def _rt_priority(text: str) -> int | None:
+    """``--rt-priority``: 'auto' (None) or an integer."""
+    if text == "auto":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto or an integer, got {text!r}") \
+            from None
 
 
 def rt_priority_available(priority: int) -> bool:
@@ -459,7 +474,8 @@ def _fresh_outputs(out: Path, record: bool) -> tuple[Path, Path, Path, Path, Pat
 
 
 def _start_agents(net: _Network, N: int, hosts: int, per_process: int, mode: str,
-                  executor: str, integrity: dict, reports_dir: Path) -> None:
+                  executor: str, integrity: dict, reports_dir: Path,
+                  shared_inputs: bool = False) -> None:
     """One agent_node per follower, or agent_group processes of ``per_process``."""
     for host, lo, hi in netns.agent_groups(N, hosts, per_process):
         if lo == hi and per_process <= 1:  # one process per follower
@@ -474,7 +490,8 @@ def _start_agents(net: _Network, N: int, hosts: int, per_process: int, mode: str
                 "--expected-hash", integrity["expected_hash"],
                 "--expected-digest", integrity["expected_digest"],
                 *(["--key-file", integrity["key_file"]] if integrity["key_file"] else []),
-                "--report-dir", str(reports_dir.resolve())])
+                "--report-dir", str(reports_dir.resolve()),
+                *(["--shared-inputs"] if shared_inputs else [])])
 
 
 def _analyze_bag(bag_dir: Path, out: Path, scenario: str, say) -> dict:
@@ -498,7 +515,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
                 executor: str = DEFAULT_EXECUTOR, key_file: str | None = None,
                 on_agent_exit: str = "restart", hosts: int = 0,
-                link: dict | None = None, rt_priority: int = 0) -> dict:
+                link: dict | None = None, rt_priority: int | None = None,
+                shared_inputs: bool = True) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -541,9 +559,13 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     topo = fault = None
     if hosts:
         topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
-    if not 0 <= rt_priority <= 99:
-        raise RunError(f"--rt-priority {rt_priority}: expected 0 (off) or 1..99")
-    if rt_priority and not rt_priority_available(rt_priority):
+    if rt_priority is None:  # auto: the control loop runs SCHED_FIFO in realtime
+        rt_priority = DEFAULT_RT_PRIORITY if timing == "realtime" else 0
+        if rt_priority and not rt_priority_available(rt_priority):
+            rt_priority = 0  # not permitted here: normal priority, silently
+    elif not 0 <= rt_priority <= 99:
+        raise RunError(f"--rt-priority {rt_priority}: expected auto, 0 (off) or 1..99")
+    elif rt_priority and not rt_priority_available(rt_priority):
         say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here "
             "(or chrt is missing): plant and agents run at normal priority")
         rt_priority = 0
@@ -569,7 +591,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
             "expected_hash": sched.scenario_hash, "key_file": integrity["key_file"],
             "executor": executor})
         _start_agents(net, sc.N, hosts, agents_per_process, mode, executor, integrity,
-                      reports_dir)
+                      reports_dir, shared_inputs)
         if topo is not None and link:
             fault = netns.link_faults(topo, link, out, env)
         if rec is not None:
@@ -617,6 +639,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                    counts_file, reports_dir, rec, say, process_events)
     run["startup_seconds"] = startup
     run["rt_priority"] = net.rt_priority  # SCHED_FIFO priority in effect (0: normal)
+    run["shared_inputs"] = shared_inputs
     run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
         run.update(_analyze_bag(bag_dir, out, scenario, say))
@@ -811,10 +834,15 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "rcl wait set, the rest on rclpy's C++ EventsExecutor), events (all "
                         "on the EventsExecutor) or single (the SingleThreadedExecutor, for "
                         "comparison)")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
-                   help="run plant and agents SCHED_FIFO at this priority (1-99; default "
-                        "0: normal scheduling); where that is not permitted the run says so "
-                        "and goes on at normal priority")
+    p.add_argument("--own-inputs", dest="shared_inputs", action="store_false",
+                   help="grouped followers (--agents-per-process > 1) each subscribe to "
+                        "their inputs (default: one hub subscription per topic and process, "
+                        "agent_group --shared-inputs)")
+    p.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="PRIO",
+                   help="run plant and agents SCHED_FIFO at this priority (1-99), 0 for "
+                        f"normal scheduling; default auto: {DEFAULT_RT_PRIORITY} in "
+                        "realtime where permitted, else 0 (an explicit priority that is "
+                        "not permitted is said, and the run goes on at normal priority)")
     p.add_argument("--key", dest="key_file",
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
@@ -899,7 +927,8 @@ def run_from_args(args) -> int:
                       key_file=getattr(args, "key_file", None),
                       on_agent_exit=getattr(args, "on_agent_exit", "restart"),
                       hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args),
-                      rt_priority=getattr(args, "rt_priority", 0) or 0)
+                      rt_priority=getattr(args, "rt_priority", None),
+                      shared_inputs=getattr(args, "shared_inputs", True))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

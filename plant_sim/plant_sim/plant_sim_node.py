@@ -48,7 +48,9 @@ _UNCERTAINTY_MODELS = ("nominal", "constant", "random")
 WAIT_LOG_SECONDS = 2.0
 PROGRESS_SECONDS = 1.0
 WAIT_POLL_SECONDS = 0.05
-#: Lockstep: seconds without every control of a step before the step is sent again.
+#: Lockstep: seconds without every control of a step before the step is sent again (an
+#: agent that answered it already sends its control again: it may have been lost to a
+#: reader that matched late).
 REPUBLISH_SECONDS = 1.0
 #: Steps with late controls listed one by one in the result (the first ones); the rest
 #: are counted per agent and per minute only, so a long degraded run stays small.

@@ -22,7 +22,13 @@ import pytest
 rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
-from lpv_bringup.runner import ensure_schedule, find_executable  # noqa: E402
+from lpv_bringup.runner import (  # noqa: E402
+    DEFAULT_RT_PRIORITY,
+    ensure_schedule,
+    find_executable,
+    rt_priority_available,
+    set_fifo,
+)
 from lpv_core.cli import main as lpv_main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,3 +172,23 @@ def test_short_realtime_run_has_a_complete_bag(tmp_path):
     assert res["bag_complete"] is True, res["bag_missing"]
     assert res["bag_messages"] == res["bag_expected"] > 3 * 200
     assert r.returncode == (0 if res["status"] == "done" else 1)
+    # --rt-priority auto: SCHED_FIFO 10 for plant and agents where this user may
+    want = DEFAULT_RT_PRIORITY if rt_priority_available(DEFAULT_RT_PRIORITY) else 0
+    assert res["rt_priority"] == want and res["shared_inputs"] is True
+
+
+def test_set_fifo_changes_every_thread_of_a_process():
+    """The runner's priority raise reaches every thread (those Fast DDS started too)."""
+    if not rt_priority_available(3):
+        pytest.skip("SCHED_FIFO is not permitted for this user")
+    code = ("import threading, time; [threading.Thread(target=time.sleep, args=(5,)).start()"
+            " for _ in range(3)]; time.sleep(5)")
+    child = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        time.sleep(0.5)
+        assert set_fifo(child.pid, 3) == 4
+        for tid in os.listdir(f"/proc/{child.pid}/task"):
+            assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO
+    finally:
+        child.kill()
+        child.wait()

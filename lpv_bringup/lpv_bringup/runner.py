@@ -141,14 +141,32 @@ def _rt_priority(text: str) -> int | None:
 
 
 def rt_priority_available(priority: int) -> bool:
-    """True if this user may run a process SCHED_FIFO at ``priority`` (``chrt`` exists)."""
-    if priority <= 0 or shutil.which("chrt") is None:
+    """True if this user may make a process SCHED_FIFO at ``priority`` (tried on a child)."""
+    if priority <= 0 or not hasattr(os, "SCHED_FIFO"):
         return False
+    code = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+            f"os.sched_param({int(priority)}))")
     try:
-        return subprocess.run(["chrt", "--fifo", str(priority), "true"],
-                              capture_output=True, timeout=10).returncode == 0
+        return subprocess.run([sys.executable, "-c", code], capture_output=True,
+                              timeout=30).returncode == 0
     except (OSError, subprocess.SubprocessError):
         return False
+
+
+def set_fifo(pid: int, priority: int) -> int:
+    """Make every thread of ``pid`` SCHED_FIFO at ``priority``; return how many it did."""
+    done = 0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            done += 1
+        except (OSError, ValueError):  # a thread that ended, or not permitted
+            pass
+    return done
 
 
 def _ros_args(params: dict, node_name: str) -> list:
@@ -225,8 +243,6 @@ class _Network:
     def start(self, name: str, kind: str, pkg: str, params: dict,
               cmd: list | None = None, host: int = 0) -> Proc:
         cmd = cmd or [str(self.exes[pkg]), *_ros_args(params, name)]
-        if self.rt_priority and kind in RT_KINDS:  # every thread of it inherits the policy
-            cmd = ["chrt", "--fifo", str(self.rt_priority), *cmd]
         env = self.env
         if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
             cmd = [*self.hosts.exec_prefix(host), *cmd]
@@ -248,6 +264,19 @@ class _Network:
                                     stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             fh.close()
+
+    def raise_priority(self) -> None:
+        """SCHED_FIFO at ``rt_priority`` for every thread of the plant and agent processes.
+
+        Done once the network is ready, not at exec: a start-up (imports, discovery of
+        23 participants) at real-time priority starves the recorder and the gain server,
+        seen as a recorder that had not matched every control writer after 120 s.
+        """
+        if not self.rt_priority:
+            return
+        for p in self.procs:
+            if p.kind in RT_KINDS and p.popen.poll() is None:
+                set_fifo(p.popen.pid, self.rt_priority)
 
     def restart(self, p: Proc) -> None:
         """Start a process that exited again, with the same command (its log appended)."""
@@ -332,6 +361,7 @@ class _PlantLog:
         if not self.ready and "network ready" in text:
             self.ready = True
             self.ready_at = now
+            self.net.raise_priority()
             for p in self.net.procs:
                 p.sample()
                 p.cpu_at_start, p.rss_at_start = p.cpu_total, p.rss_mb
@@ -566,8 +596,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     elif not 0 <= rt_priority <= 99:
         raise RunError(f"--rt-priority {rt_priority}: expected auto, 0 (off) or 1..99")
     elif rt_priority and not rt_priority_available(rt_priority):
-        say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here "
-            "(or chrt is missing): plant and agents run at normal priority")
+        say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here: "
+            "plant and agents run at normal priority")
         rt_priority = 0
     net = _Network(out, env, exes, hosts=topo, rt_priority=rt_priority)
     process_events: list[dict] = []

@@ -15,6 +15,7 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: E402
 from lpv_ros.cdr import (  # noqa: E402
     CdrError,
+    ControlDecoder,
     ControlEncoder,
     RhoEncoder,
     StateDecoder,
@@ -76,6 +77,9 @@ def test_rho_and_control_decode_match_rclpy(trial):
     assert (step, ident, ssec, snsec) == (c.step, c.id, c.state_stamp.sec,
                                           c.state_stamp.nanosec)
     np.testing.assert_array_equal(u, np.asarray(c.u))
+    fast = ControlDecoder(p).decode(data)
+    assert (fast[0], fast[1], fast[3], fast[4]) == (step, ident, ssec, snsec)
+    np.testing.assert_array_equal(np.asarray(fast[2]), np.asarray(c.u))
     enc = ControlEncoder(c.id, p).encode(c.step, c.stamp.sec, c.stamp.nanosec, np.asarray(c.u),
                                          c.state_stamp.sec, c.state_stamp.nanosec)
     assert enc == data
@@ -110,3 +114,12 @@ def test_big_endian_state_decodes_alike():
         decode_rho(b"")
     with pytest.raises(CdrError):
         decode_control(data, 1)
+    with pytest.raises(CdrError, match="expected"):
+        ControlDecoder(1).decode(data)
+    ctrl = serialize_message(ControlInput(id=1, u=array.array("d", [1.0]), step=2))
+    with pytest.raises(CdrError, match="encapsulation"):
+        ControlDecoder(1).decode(b"\x07\x07" + ctrl[2:])
+    bad = bytearray(ctrl)
+    bad[4 + 12] = 3
+    with pytest.raises(CdrError, match="values"):
+        ControlDecoder(1).decode(bytes(bad))

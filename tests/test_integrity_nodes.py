@@ -23,7 +23,6 @@ rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in t
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
 from lpv_bringup.runner import (  # noqa: E402
-    DEFAULT_RT_PRIORITY,
     ensure_schedule,
     find_executable,
     rt_priority_available,
@@ -172,9 +171,8 @@ def test_short_realtime_run_has_a_complete_bag(tmp_path):
     assert res["bag_complete"] is True, res["bag_missing"]
     assert res["bag_messages"] == res["bag_expected"] > 3 * 200
     assert r.returncode == (0 if res["status"] == "done" else 1)
-    # --rt-priority auto: SCHED_FIFO 10 for plant and agents where this user may
-    want = DEFAULT_RT_PRIORITY if rt_priority_available(DEFAULT_RT_PRIORITY) else 0
-    assert res["rt_priority"] == want and res["shared_inputs"] is True
+    # normal scheduling unless asked (--rt-priority), the hub for grouped followers
+    assert res["rt_priority"] == 0 and res["shared_inputs"] is True
 
 
 def test_set_fifo_changes_every_thread_of_a_process():

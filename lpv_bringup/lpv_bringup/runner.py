@@ -120,9 +120,11 @@ class Proc:
             pass
 
 
-#: SCHED_FIFO priority of plant and agents in realtime runs by default (``--rt-priority
-#: auto``) where permitted: measured on 2 cores (bench/RESULTS.md) it cuts late controls
-#: by 5x to 20x; low enough to leave the kernel's own real-time threads above it.
+#: SCHED_FIFO priority of plant and agents with ``--rt-priority auto`` (realtime runs,
+#: where permitted): measured on 2 cores (bench/RESULTS.md) it cuts late controls by 5x
+#: to 20x; low enough to leave the kernel's own real-time threads above it.  Not the
+#: default: in a 10-minute soak two agents' Fast DDS threads spun at FIFO priority,
+#: starving the normal-priority recorder they were waiting for, and the run livelocked.
 DEFAULT_RT_PRIORITY = 10
 #: Process kinds that ``--rt-priority`` runs SCHED_FIFO (the control loop; the recorder
 #: and the gain server stay at normal priority: the recorder may lag, it drains).
@@ -545,7 +547,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
                 executor: str = DEFAULT_EXECUTOR, key_file: str | None = None,
                 on_agent_exit: str = "restart", hosts: int = 0,
-                link: dict | None = None, rt_priority: int | None = None,
+                link: dict | None = None, rt_priority: int | None = 0,
                 shared_inputs: bool = True) -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
@@ -868,11 +870,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="grouped followers (--agents-per-process > 1) each subscribe to "
                         "their inputs (default: one hub subscription per topic and process, "
                         "agent_group --shared-inputs)")
-    p.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="PRIO",
-                   help="run plant and agents SCHED_FIFO at this priority (1-99), 0 for "
-                        f"normal scheduling; default auto: {DEFAULT_RT_PRIORITY} in "
-                        "realtime where permitted, else 0 (an explicit priority that is "
-                        "not permitted is said, and the run goes on at normal priority)")
+    p.add_argument("--rt-priority", type=_rt_priority, default=0, metavar="PRIO",
+                   help="run plant and agents SCHED_FIFO at this priority (1-99) once the "
+                        "network is ready; auto: "
+                        f"{DEFAULT_RT_PRIORITY} in realtime where permitted; default 0: "
+                        "normal scheduling (a SCHED_FIFO thread that spins starves the "
+                        "rest: seen once in a 10-minute soak, see bench/RESULTS.md)")
     p.add_argument("--key", dest="key_file",
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
@@ -957,7 +960,7 @@ def run_from_args(args) -> int:
                       key_file=getattr(args, "key_file", None),
                       on_agent_exit=getattr(args, "on_agent_exit", "restart"),
                       hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args),
-                      rt_priority=getattr(args, "rt_priority", None),
+                      rt_priority=getattr(args, "rt_priority", 0),
                       shared_inputs=getattr(args, "shared_inputs", True))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)

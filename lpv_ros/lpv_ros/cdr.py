@@ -31,6 +31,7 @@ import struct
 import numpy as np
 
 __all__ = ["CdrError", "decode_state", "StateDecoder", "decode_rho", "decode_control",
+           "ControlDecoder",
            "StateEncoder",
            "RhoEncoder", "ControlEncoder", "state_size", "control_size", "RHO_SIZE"]
 
@@ -141,6 +142,43 @@ def decode_control(data: bytes, p: int) -> tuple[int, int, np.ndarray, int, int]
     u = np.frombuffer(data, dtype=o + "f8", count=p, offset=_HDR + 16)
     step, ssec, snsec = struct.unpack_from(o + "QiI", data, _HDR + 16 + 8 * p)
     return step, ident, u, ssec, snsec
+
+
+class ControlDecoder:
+    """:func:`decode_control` for one p in a single ``struct`` call, u as a tuple of floats.
+
+    The plant's hot path (20 controls a step); same checks and errors as
+    :func:`decode_control`.
+    """
+
+    def __init__(self, p: int) -> None:
+        self.p = p
+        self.size = control_size(p)
+        body = f"iIII{p}dQiI"
+        self._le = struct.Struct("<" + body)
+        self._be = struct.Struct(">" + body)
+
+    def decode(self, data: bytes) -> tuple[int, int, tuple[float, ...], int, int]:
+        """``(step, id, u, state_sec, state_nanosec)`` with u a tuple of p floats.
+
+        Raises
+        ------
+        CdrError
+            Wrong header, size or vector length.
+        """
+        if len(data) != self.size:
+            raise CdrError(f"ControlInput of {len(data)} bytes, expected {self.size} "
+                           f"(p = {self.p})")
+        head = data[:2]
+        if head == _LE:
+            v = self._le.unpack_from(data, _HDR)
+        elif head == _BE:
+            v = self._be.unpack_from(data, _HDR)
+        else:
+            _order(data)  # raises with the header in the message
+        if v[3] != self.p:
+            raise CdrError(f"ControlInput with {v[3]} values, expected p = {self.p}")
+        return v[-3], v[2], v[4:-3], v[-2], v[-1]
 
 
 class _Encoder:

@@ -25,7 +25,7 @@ from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
-from lpv_ros.cdr import CdrError, RhoEncoder, StateEncoder, decode_control
+from lpv_ros.cdr import CdrError, ControlDecoder, RhoEncoder, StateEncoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
@@ -282,6 +282,7 @@ class PlantSim(Node):
                 for i in range(1, N + 1)]
         # Messages are built in place (lpv_ros.cdr) and sent as bytes.
         self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
+        self._cdec = ControlDecoder(self.p)
         self._rho_enc = RhoEncoder()
         self._clock_msg = Clock()
         self.get_logger().info(
@@ -405,7 +406,7 @@ class PlantSim(Node):
         if not self.running:
             return
         try:
-            step, ident, u, _ssec, _snsec = decode_control(data, self.p)
+            step, ident, u, _ssec, _snsec = self._cdec.decode(data)
         except CdrError as exc:
             ident, step, u = -1, -1, None
             why = str(exc)
@@ -432,10 +433,11 @@ class PlantSim(Node):
             if not np.array_equal(self.U[i], u):
                 self._conflict(i, step)
             return
-        if not np.isfinite(u).all() or np.abs(u).max() > self.max_control:
+        finite = all(map(math.isfinite, u))
+        if not finite or max(map(abs, u)) > self.max_control:
             self._finish("diverged", f"step {step}: control of agent_{i} is "
-                                     f"{'not finite' if not np.isfinite(u).all() else 'beyond'}"
-                                     f" max_control = {self.max_control:g} ({u.tolist()}): "
+                                     f"{'not finite' if not finite else 'beyond'}"
+                                     f" max_control = {self.max_control:g} ({list(u)}): "
                                      "refusing to step")
             return
         self.U[i] = u

@@ -84,7 +84,36 @@ def decode_state(data: bytes, n: int) -> tuple[int, int, int, int, np.ndarray]:
     return step, ident, sec, nsec, x
 
 
-class StateDecoder:
+class _StructDecoder:
+    """One fixed-layout message with an ``m``-vector, unpacked by a single ``struct`` call.
+
+    ``body`` is the struct format after the header with ``{m}`` for the vector: its four
+    leading fields are sec, nanosec, id and the vector length.  :meth:`_unpack` checks
+    size, header and length (the errors of the numpy decoders) and returns every field.
+    """
+
+    def __init__(self, kind: str, sym: str, m: int, size: int, body: str) -> None:
+        self.kind, self.sym, self.m, self.size = kind, sym, m, size
+        self._le = struct.Struct("<" + body.format(m=m))
+        self._be = struct.Struct(">" + body.format(m=m))
+
+    def _unpack(self, data: bytes) -> tuple:
+        if len(data) != self.size:
+            raise CdrError(f"{self.kind} of {len(data)} bytes, expected {self.size} "
+                           f"({self.sym} = {self.m})")
+        head = data[:2]
+        if head == _LE:
+            v = self._le.unpack_from(data, _HDR)
+        elif head == _BE:
+            v = self._be.unpack_from(data, _HDR)
+        else:
+            _order(data)  # raises with the header in the message
+        if v[3] != self.m:
+            raise CdrError(f"{self.kind} with {v[3]} values, expected {self.sym} = {self.m}")
+        return v
+
+
+class StateDecoder(_StructDecoder):
     """:func:`decode_state` for one n in a single ``struct`` call, x as a tuple of floats.
 
     The agents' hot path: no numpy view per message (an n-vector is stored into the
@@ -93,11 +122,8 @@ class StateDecoder:
     """
 
     def __init__(self, n: int) -> None:
+        super().__init__("AgentState", "n", n, state_size(n), "iIII{m}dQ")
         self.n = n
-        self.size = state_size(n)
-        body = f"iIII{n}dQ"
-        self._le = struct.Struct("<" + body)
-        self._be = struct.Struct(">" + body)
 
     def decode(self, data: bytes) -> tuple[int, int, int, int, tuple[float, ...]]:
         """``(step, id, sec, nanosec, x)`` with x a tuple of n floats.
@@ -107,18 +133,7 @@ class StateDecoder:
         CdrError
             Wrong header, size or vector length.
         """
-        if len(data) != self.size:
-            raise CdrError(f"AgentState of {len(data)} bytes, expected {self.size} "
-                           f"(n = {self.n})")
-        head = data[:2]
-        if head == _LE:
-            v = self._le.unpack_from(data, _HDR)
-        elif head == _BE:
-            v = self._be.unpack_from(data, _HDR)
-        else:
-            _order(data)  # raises with the header in the message
-        if v[3] != self.n:
-            raise CdrError(f"AgentState with {v[3]} values, expected n = {self.n}")
+        v = self._unpack(data)
         return v[-1], v[2], v[0], v[1], v[4:-1]
 
 
@@ -144,7 +159,7 @@ def decode_control(data: bytes, p: int) -> tuple[int, int, np.ndarray, int, int]
     return step, ident, u, ssec, snsec
 
 
-class ControlDecoder:
+class ControlDecoder(_StructDecoder):
     """:func:`decode_control` for one p in a single ``struct`` call, u as a tuple of floats.
 
     The plant's hot path (20 controls a step); same checks and errors as
@@ -152,11 +167,8 @@ class ControlDecoder:
     """
 
     def __init__(self, p: int) -> None:
+        super().__init__("ControlInput", "p", p, control_size(p), "iIII{m}dQiI")
         self.p = p
-        self.size = control_size(p)
-        body = f"iIII{p}dQiI"
-        self._le = struct.Struct("<" + body)
-        self._be = struct.Struct(">" + body)
 
     def decode(self, data: bytes) -> tuple[int, int, tuple[float, ...], int, int]:
         """``(step, id, u, state_sec, state_nanosec)`` with u a tuple of p floats.
@@ -166,18 +178,7 @@ class ControlDecoder:
         CdrError
             Wrong header, size or vector length.
         """
-        if len(data) != self.size:
-            raise CdrError(f"ControlInput of {len(data)} bytes, expected {self.size} "
-                           f"(p = {self.p})")
-        head = data[:2]
-        if head == _LE:
-            v = self._le.unpack_from(data, _HDR)
-        elif head == _BE:
-            v = self._be.unpack_from(data, _HDR)
-        else:
-            _order(data)  # raises with the header in the message
-        if v[3] != self.p:
-            raise CdrError(f"ControlInput with {v[3]} values, expected p = {self.p}")
+        v = self._unpack(data)
         return v[-3], v[2], v[4:-3], v[-2], v[-1]
 
 

@@ -45,12 +45,13 @@ class DrainedInputs:
         self.node = Node(name, context=owner.context, namespace=owner.get_namespace(),
                          start_parameter_services=False, enable_rosout=False)
         self.subs: list[tuple[object, object, type]] = []
-        self._events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        #: no default QoS-event handlers (each would be an extra waitable per wait)
+        self.event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
 
     def subscribe(self, msg_type: type, topic: str, qos, key) -> object:
         """Subscribe (raw) to ``topic``; messages are returned with ``key`` by drain."""
         sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
-                                            event_callbacks=self._events)
+                                            event_callbacks=self.event_callbacks)
         self.subs.append((key, sub, msg_type))
         return sub
 
@@ -116,12 +117,11 @@ class StepInputs:
         self.waitset = waitset
         #: steps whose states were not all queued when their rho arrived
         self.late_states = 0
-        if waitset:
-            self.rho_sub = self.inputs.node.create_subscription(
-                rho_type, topic, _never, qos, raw=True, event_callbacks=self.inputs._events)
-        else:
-            self.rho_sub = owner.create_subscription(
-                rho_type, topic, self._rho, qos, raw=True, event_callbacks=self.inputs._events)
+        # waitset: rho on the inputs node, taken by the wait loop; else a callback of owner
+        node, callback = (self.inputs.node, _never) if waitset else (owner, self._rho)
+        self.rho_sub = node.create_subscription(rho_type, topic, callback, qos, raw=True,
+                                                event_callbacks=self.inputs.event_callbacks)
+        if not waitset:
             self._retry = owner.create_timer(RETRY_SECONDS, self._retry_callback)
             self._retry.cancel()
             self._sweep = owner.create_timer(SWEEP_SECONDS, self._sweep_callback)

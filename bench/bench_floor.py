@@ -13,6 +13,7 @@ cannot either: its figures are what this machine and Fast DDS allow a Python net
     python bench/bench_floor.py                       # realtime 200 Hz, 1 process/follower
     python bench/bench_floor.py --group               # every follower in one process
     python bench/bench_floor.py --lockstep            # steps/s
+    python bench/bench_floor.py --lockstep --batch    # ... SCHED_BATCH, as lpv run
     python bench/bench_floor.py --no-recorder --h 0.001
 
 Prints one JSON line per run: late fraction, latency p50/p99/max [ms] (plant's publish
@@ -64,6 +65,8 @@ class _Proc:
         prio = {"recorder": 0}.get(name, prio) if prio else 0
         if prio:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        elif os.environ.get("LPV_FLOOR_BATCH") == "1" and name != "recorder":
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # as lpv run
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.rclpy, self.impl, self.topics = rclpy, rclpy_implementation, topics
         self.node = rclpy.create_node(name)
@@ -260,7 +263,8 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
 def coordinate(a: argparse.Namespace) -> dict:
     sc, _ = _graph(a.scenario)
     env = dict(os.environ, LPV_FLOOR_SCENARIO=a.scenario, LPV_FLOOR_GROUP=str(int(a.group)),
-               LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor)
+               LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor,
+               LPV_FLOOR_BATCH=str(int(a.batch)))
     me = [sys.executable, os.path.abspath(__file__)]
     groups = [list(range(1, sc.N + 1))] if a.group else [[i] for i in range(1, sc.N + 1)]
     rel = [] if a.best_effort else ["--reliable"]
@@ -294,6 +298,7 @@ def coordinate(a: argparse.Namespace) -> dict:
         if rs:
             cpu[kind] = sum(r["cpu_steps_s"] for r in rs) / steps * 1e3
     row = {"timing": "lockstep" if a.lockstep else "realtime", "h": a.h, "fifo": a.fifo,
+           "batch": a.batch,
            "executor": a.executor,
            "agents_per_process": sc.N if a.group else 1, "recorder": a.recorder,
            "readers": "best_effort" if a.best_effort else "reliable",
@@ -324,6 +329,8 @@ def main() -> None:
                     help="agents block in one rcl wait set, or in EventsExecutor.spin_once")
     ap.add_argument("--fifo", type=int, default=0, metavar="PRIO",
                     help="run every process SCHED_FIFO at this priority (0: normal)")
+    ap.add_argument("--batch", action="store_true",
+                    help="agents and plant SCHED_BATCH (lpv run's lockstep default)")
     ap.add_argument("--best-effort", action="store_true",
                     help="agents and plant read best effort (writers stay reliable)")
     ap.add_argument("--recorder", dest="recorder", action="store_true", default=None)

@@ -7,7 +7,9 @@ EventsExecutor; the Python SingleThreadedExecutor, the baseline of the issue), i
 lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms with the recorder
 on (late controls, sensing-to-actuation latency, J against the sampled reference and
 against the reference with the measured median actuation delay), realtime also with
-``--rt-priority 10`` (SCHED_FIFO, where permitted), plus the grouped deployment at
+``--rt-priority 10`` (SCHED_FIFO, where permitted) and ``--scheduling batch``; lockstep
+under lpv run's default (SCHED_BATCH) and ``--scheduling normal``; plus the grouped
+deployment at
 h = 1 ms.  CPU per step is counted from step 0 (start-up excluded) for every process
 kind; peak RSS per agent process.  Each run of it also measures the floor of this
 machine (bench/bench_floor.py: the same processes and messages doing no work), so the
@@ -46,18 +48,19 @@ def _cpu(run: dict) -> dict:
 
 
 def measure(timing: str, app: int, executor: str, horizon: float, period: float = 0.005,
-            record: bool = True, rt_priority: int = 0) -> dict:
+            record: bool = True, rt_priority: int = 0, scheduling: str = "auto") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run = run_network("paper_example", tmp, timing=timing, period=period,
                           horizon=horizon, quiet=True, record=record, agents_per_process=app,
-                          executor=executor, rt_priority=rt_priority)
+                          executor=executor, rt_priority=rt_priority,
+                          scheduling=scheduling)
         wall = time.perf_counter() - t0
     agents = [v for k, v in run["processes"].items() if k.startswith("agent")]
     cpu = _cpu(run)
     row = {
         "timing": timing, "agents_per_process": app, "executor": executor,
-        "rt_priority": run.get("rt_priority", 0),
+        "rt_priority": run.get("rt_priority", 0), "scheduling": run.get("scheduling"),
         "period_ms": 1e3 * period, "horizon": horizon, "record": record,
         "status": run["status"], "reason": run.get("reason"), "steps": run["steps"],
         "steps_per_second": run["steps_per_second"], "late_controls": run["late_controls"],
@@ -73,7 +76,7 @@ def measure(timing: str, app: int, executor: str, horizon: float, period: float 
         "wall_seconds": wall,
     }
     target = TARGETS.get((timing, app))
-    if target and period == 0.005 and executor == "waitset":
+    if target and period == 0.005 and executor == "waitset" and scheduling == "auto":
         row["target"] = target
         row["meets"] = {k: _meets(k, row, v) for k, v in target.items()}
     return row
@@ -91,7 +94,8 @@ def show(row: dict) -> None:
     p50, p99 = row["latency_ms_p50"], row["latency_ms_p99"]
     jd = "-" if row["J_rel_delayed"] is None else f"{row['J_rel_delayed']:.2e}"
     lat = "n/a" if p50 is None else f"{p50:.2f} / {p99:.2f}"
-    ex = row["executor"] + (f" FIFO {row['rt_priority']}" if row.get("rt_priority") else "")
+    ex = f"{row['executor']}, {row['scheduling']}" + (
+        f" {row['rt_priority']}" if row.get("rt_priority") else "")
     print(f"| {row['timing']} | {row['agents_per_process']} | {ex} | "
           f"{row['period_ms']:g} | {row['status']} | {row['steps_per_second']:.0f} | "
           f"{row['late_controls']} ({100 * (row['late_fraction'] or 0):.2f} %) | "
@@ -128,18 +132,26 @@ def main() -> None:
           "CPU ms per step | agent peak RSS [MB] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
+    # scheduling auto: batch in lockstep, normal in realtime (lpv run's default); the
+    # other policy beside it for the waitset executor
     for app in (1, 20):
-        for executor in ("waitset", "events", "single"):
-            rows.append(measure("lockstep", app, executor, args.lockstep, record=False))
+        for executor, sched in (("waitset", "auto"), ("waitset", "normal"), ("events", "auto"),
+                                ("single", "auto")):
+            rows.append(measure("lockstep", app, executor, args.lockstep, record=False,
+                                scheduling=sched))
             show(rows[-1])
     for app in (1, 20):
-        for executor, prio in (("waitset", 0), ("waitset", 10), ("events", 0), ("single", 0)):
-            rows.append(measure("realtime", app, executor, args.realtime, rt_priority=prio))
+        for executor, prio, sched in (("waitset", 0, "auto"), ("waitset", 10, "auto"),
+                                      ("waitset", 0, "batch"), ("events", 0, "auto"),
+                                      ("single", 0, "auto")):
+            rows.append(measure("realtime", app, executor, args.realtime, rt_priority=prio,
+                                scheduling=sched))
             show(rows[-1])
     rows.append(measure("realtime", 20, "waitset", min(args.realtime, 20.0), period=0.001))
     show(rows[-1])
     print("\nfloor (bench/bench_floor.py, same hour):")
-    for extra in (["--lockstep"], ["--lockstep", "--group"], [], ["--fifo", "10"], ["--group"],
+    for extra in (["--lockstep"], ["--lockstep", "--batch"], ["--lockstep", "--group"],
+                  ["--lockstep", "--group", "--batch"], [], ["--fifo", "10"], ["--group"],
                   ["--group", "--fifo", "10"]):
         seconds = min(args.realtime, 20.0) if "--lockstep" not in extra else 10.0
         rows.append(floor(extra, seconds))

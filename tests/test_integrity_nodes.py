@@ -27,6 +27,7 @@ from lpv_bringup.runner import (  # noqa: E402
     find_executable,
     rt_priority_available,
     set_fifo,
+    set_policy,
 )
 from lpv_core.cli import main as lpv_main  # noqa: E402
 
@@ -173,6 +174,22 @@ def test_short_realtime_run_has_a_complete_bag(tmp_path):
     assert r.returncode == (0 if res["status"] == "done" else 1)
     # normal scheduling unless asked (--rt-priority), the hub for grouped followers
     assert res["rt_priority"] == 0 and res["shared_inputs"] is True
+    assert res["scheduling"] == "normal"  # batch is lockstep's: it delays a woken agent
+
+
+def test_set_policy_batch_changes_every_thread_of_a_process():
+    """SCHED_BATCH (a normal priority: no permission needed) reaches every thread."""
+    code = ("import threading, time; [threading.Thread(target=time.sleep, args=(5,)).start()"
+            " for _ in range(3)]; time.sleep(5)")
+    child = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        time.sleep(0.5)
+        assert set_policy(child.pid, os.SCHED_BATCH) == 4
+        for tid in os.listdir(f"/proc/{child.pid}/task"):
+            assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH
+    finally:
+        child.kill()
+        child.wait()
 
 
 def test_set_fifo_changes_every_thread_of_a_process():

@@ -102,6 +102,10 @@ def test_run_completes_and_matches_reference(live_run):
     # every process was stopped cleanly by the runner
     assert all(p["returncode"] is not None for p in run["processes"].values())
     assert "J_live" in r.stdout and "J_reference" in r.stdout and "bound" in r.stdout
+    # lockstep runs plant and agents SCHED_BATCH by default, and the agents say they did
+    assert run["scheduling"] == "batch"
+    reports = [json.loads(f.read_text()) for f in (out / "logs" / "agents").glob("*.json")]
+    assert len(reports) == 20 and {r["scheduling"] for r in reports} == {"batch"}
 
 
 def test_messages_crossed_processes(live_run):

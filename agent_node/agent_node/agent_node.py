@@ -500,6 +500,7 @@ class AgentNode(Node):
             # process and main-thread CPU seconds per served step (first to last step)
             "cpu_seconds_per_step": self._cpu_per_step(0),
             "main_thread_cpu_seconds_per_step": self._cpu_per_step(1),
+            "scheduling": spin.scheduling_policy(),
         }
 
     def _cpu_per_step(self, which: int) -> float | None:

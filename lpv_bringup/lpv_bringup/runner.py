@@ -129,6 +129,18 @@ DEFAULT_RT_PRIORITY = 10
 #: Process kinds that ``--rt-priority`` runs SCHED_FIFO (the control loop; the recorder
 #: and the gain server stay at normal priority: the recorder may lag, it drains).
 RT_KINDS = ("plant", "agent")
+#: ``--scheduling``: auto (batch in lockstep, normal in realtime), normal, batch.
+SCHEDULING = ("auto", "normal", "batch")
+#: Process kinds that run SCHED_BATCH with ``--scheduling batch`` (lockstep's default).
+#: A lockstep step is a batch computation: the plant publishes 23 messages, 20 agents
+#: answer, the plant integrates.  Under SCHED_OTHER every publication wakes a reader's
+#: Fast DDS thread that preempts the writer at once (wakeup preemption), so the plant's
+#: burst and the agents' answers are cut into ~100 context switches a step; a
+#: SCHED_BATCH thread does not preempt on wakeup and runs when a core is free.  Measured
+#: (bench/RESULTS.md): lockstep +40 % steps/s one process per follower, +45 % grouped.
+#: Not for realtime: there the latency from rho to u is the figure, and a woken agent
+#: that waits for a slice is late (measured worse).  Same nice level, so nothing starves.
+BATCH_KINDS = ("plant", "agent")
 
 
 def _rt_priority(text: str) -> int | None:
@@ -155,8 +167,12 @@ def rt_priority_available(priority: int) -> bool:
         return False
 
 
-def set_fifo(pid: int, priority: int) -> int:
-    """Make every thread of ``pid`` SCHED_FIFO at ``priority``; return how many it did."""
+def set_policy(pid: int, policy: int, priority: int = 0) -> int:
+    """Give every thread of ``pid`` the scheduling ``policy``; return how many it did.
+
+    ``policy`` is ``os.SCHED_FIFO`` (with ``priority`` 1..99), ``os.SCHED_BATCH`` or
+    ``os.SCHED_OTHER`` (``priority`` 0).
+    """
     done = 0
     try:
         tids = os.listdir(f"/proc/{pid}/task")
@@ -164,11 +180,21 @@ def set_fifo(pid: int, priority: int) -> int:
         return 0
     for tid in tids:
         try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
             done += 1
         except (OSError, ValueError):  # a thread that ended, or not permitted
             pass
     return done
+
+
+def _batch() -> None:
+    """In the child before exec: SCHED_BATCH, inherited by every thread it will start."""
+    os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+
+
+def set_fifo(pid: int, priority: int) -> int:
+    """Make every thread of ``pid`` SCHED_FIFO at ``priority``; return how many it did."""
+    return set_policy(pid, os.SCHED_FIFO, priority)
 
 
 def _ros_args(params: dict, node_name: str) -> list:
@@ -235,8 +261,9 @@ class _Network:
     """The processes of one run: start, supervise, stop."""
 
     def __init__(self, out: Path, env: dict, exes: dict, hosts=None,
-                 rt_priority: int = 0) -> None:
+                 rt_priority: int = 0, batch: bool = False) -> None:
         self.out, self.env, self.exes = out, env, exes
+        self.batch = batch  # SCHED_BATCH for BATCH_KINDS (lockstep, see SCHEDULING)
         self.hosts = hosts  # lpv_bringup.netns.Hosts or None (everything on this host)
         self.rt_priority = rt_priority  # SCHED_FIFO priority of plant and agents (0: off)
         self.procs: list[Proc] = []
@@ -251,19 +278,22 @@ class _Network:
             env = {**env, **self.hosts.env(host)}
             self.placement[name] = host
         log = self.out / "logs" / f"{name}.log"
-        pr = Proc(name, kind, cmd, self._popen(cmd, env, log, "w"), log)
+        pr = Proc(name, kind, cmd, self._popen(cmd, env, log, "w", kind), log)
         pr.extra["env"] = env
         self.procs.append(pr)
         return pr
 
-    def _popen(self, cmd: list, env: dict, log: Path, mode: str) -> subprocess.Popen:
+    def _popen(self, cmd: list, env: dict, log: Path, mode: str,
+               kind: str) -> subprocess.Popen:
         fh = open(log, mode)  # noqa: SIM115 - closed right after the process has it
         if mode == "a":
             fh.write(f"\n--- restarted by lpv run at {time.strftime('%H:%M:%S')} ---\n")
             fh.flush()
         try:
             return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_batch if self.batch and kind in BATCH_KINDS
+                                    else None)
         finally:
             fh.close()
 
@@ -273,19 +303,23 @@ class _Network:
         Done once the network is ready, not at exec: a start-up (imports, discovery of
         23 participants) at real-time priority starves the recorder and the gain server,
         seen as a recorder that had not matched every control writer after 120 s.
+        (SCHED_BATCH, a normal priority, is set at exec: see :data:`BATCH_KINDS`.)
         """
-        if not self.rt_priority:
-            return
         for p in self.procs:
-            if p.kind in RT_KINDS and p.popen.poll() is None:
-                set_fifo(p.popen.pid, self.rt_priority)
+            self._schedule(p)
+
+    def _schedule(self, p: Proc) -> None:
+        if p.popen.poll() is not None:
+            return
+        if self.rt_priority and p.kind in RT_KINDS:  # FIFO wins over batch
+            set_fifo(p.popen.pid, self.rt_priority)
 
     def restart(self, p: Proc) -> None:
         """Start a process that exited again, with the same command (its log appended)."""
         p.sample()
         p.cpu_before += p.cpu_seconds
         p.cpu_seconds = 0.0
-        p.popen = self._popen(p.cmd, p.extra.get("env", self.env), p.log, "a")
+        p.popen = self._popen(p.cmd, p.extra.get("env", self.env), p.log, "a", p.kind)
         p.restarts += 1
 
     def sample(self) -> None:
@@ -548,7 +582,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 executor: str = DEFAULT_EXECUTOR, key_file: str | None = None,
                 on_agent_exit: str = "restart", hosts: int = 0,
                 link: dict | None = None, rt_priority: int | None = 0,
-                shared_inputs: bool = True) -> dict:
+                shared_inputs: bool = True, scheduling: str = "auto") -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
     With ``record`` (the default) the bag recorder (``lpv_bringup record``) runs first and
@@ -601,7 +635,12 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
         say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here: "
             "plant and agents run at normal priority")
         rt_priority = 0
-    net = _Network(out, env, exes, hosts=topo, rt_priority=rt_priority)
+    if scheduling not in SCHEDULING:
+        raise RunError(f"--scheduling {scheduling!r} is not one of {', '.join(SCHEDULING)}")
+    if scheduling == "auto":
+        scheduling = "batch" if timing == "lockstep" else "normal"
+    batch = scheduling == "batch" and hasattr(os, "SCHED_BATCH")
+    net = _Network(out, env, exes, hosts=topo, rt_priority=rt_priority, batch=batch)
     process_events: list[dict] = []
     integrity = {"expected_hash": sched.scenario_hash, "expected_digest": digest,
                  "key_file": str(Path(key_file).resolve()) if key_file else ""}
@@ -671,6 +710,8 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                    counts_file, reports_dir, rec, say, process_events)
     run["startup_seconds"] = startup
     run["rt_priority"] = net.rt_priority  # SCHED_FIFO priority in effect (0: normal)
+    # the policy of plant and agents: fifo (--rt-priority), batch or normal
+    run["scheduling"] = "fifo" if net.rt_priority else "batch" if net.batch else "normal"
     run["shared_inputs"] = shared_inputs
     run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
@@ -876,6 +917,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         f"{DEFAULT_RT_PRIORITY} in realtime where permitted; default 0: "
                         "normal scheduling (a SCHED_FIFO thread that spins starves the "
                         "rest: seen once in a 10-minute soak, see bench/RESULTS.md)")
+    p.add_argument("--scheduling", choices=list(SCHEDULING), default="auto",
+                   help="CPU scheduling policy of plant and agents: batch (SCHED_BATCH: "
+                        "no preemption on wakeup, +40 %% lockstep steps/s), normal, or "
+                        "auto (default: batch in lockstep, normal in realtime)")
     p.add_argument("--key", dest="key_file",
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
@@ -961,6 +1006,7 @@ def run_from_args(args) -> int:
                       on_agent_exit=getattr(args, "on_agent_exit", "restart"),
                       hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args),
                       rt_priority=getattr(args, "rt_priority", 0),
+                      scheduling=getattr(args, "scheduling", "auto"),
                       shared_inputs=getattr(args, "shared_inputs", True))
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)

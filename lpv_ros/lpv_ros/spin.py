@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import signal
 import threading
 import time
@@ -50,7 +51,8 @@ from rclpy.signals import SignalHandlerOptions
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
-           "init", "shutdown", "run_node", "WakeSource", "spin_waitset", "WaitLoop"]
+           "init", "shutdown", "run_node", "WakeSource", "spin_waitset", "WaitLoop",
+           "scheduling_policy"]
 
 #: Longest a spin_once blocks, so a stop request is seen within this time [s].
 SPIN_TIMEOUT = 0.1
@@ -61,6 +63,22 @@ SPIN_TIMEOUT = 0.1
 #: every callback ready then (one wait), at most :data:`COLD_MAX`.
 COLD_SECONDS = 0.2
 COLD_MAX = 256
+
+
+def scheduling_policy() -> str:
+    """Return the calling thread's CPU scheduling policy: normal, batch, fifo, rr or idle.
+
+    ``lpv run`` sets it per process kind (``--scheduling``, ``--rt-priority``); nodes
+    report it so a run shows what it ran with.
+    """
+    try:
+        policy = os.sched_getscheduler(0)
+    except (AttributeError, OSError):
+        return "unknown"
+    names = {getattr(os, f"SCHED_{k.upper()}", None): k
+             for k in ("other", "batch", "fifo", "rr", "idle")}
+    name = names.get(policy, str(policy))
+    return "normal" if name == "other" else name
 
 
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:

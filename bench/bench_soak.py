@@ -44,14 +44,17 @@ def main() -> None:
         print(f"| {k + 1} | {w['late_controls']} | {100 * w['late_fraction']:.3f} | "
               f"{'n/a' if p50 is None else f'{p50:.2f}'} | "
               f"{'n/a' if p99 is None else f'{p99:.2f}'} |")
-    print("| process | RSS at start [MB] | RSS at end [MB] | growth |")
-    print("|---|---|---|---|")
+    # the plant's end is its own figure at its last step (rss_mb_last_step): its
+    # end-of-run analysis allocates temporaries after the loop ended (rss_mb_end)
+    print("| process | RSS at start [MB] | RSS at end [MB] | growth | RSS after the run [MB] |")
+    print("|---|---|---|---|---|")
     worst = 0.0
     for name, p in sorted(run["processes"].items()):
-        a, b = p.get("rss_mb_start"), p.get("rss_mb_end")
+        a, b = p.get("rss_mb_start"), p.get("rss_mb_last_step") or p.get("rss_mb_end")
         g = (b - a) / a if a else None
         worst = max(worst, g or 0.0)
-        print(f"| {name} | {a} | {b} | {'n/a' if g is None else f'{100 * g:+.1f} %'} |")
+        print(f"| {name} | {a} | {b} | {'n/a' if g is None else f'{100 * g:+.1f} %'} | "
+              f"{p.get('rss_mb_end')} |")
     print(f"largest RSS growth {100 * worst:+.1f} % (target <= 5 %)")
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("rosbags", reason="rosbags is not installed (requirements/ros-jazzy.txt)")
 pytest.importorskip("mcap", reason="mcap is not installed (requirements/ros-jazzy.txt)")
@@ -354,6 +355,64 @@ def test_scenario_hash_must_match(bags, tmp_path):
     _one_line_error(rc, se, "not the one the run's schedule was made for")
 
 
+def _write_split_bag(runs, bag: Path, split_seconds: float) -> list:
+    """The run's messages 10 ms apart into a BagWriter that splits, flushed every 0.1 s."""
+    sc, rr = runs
+    res, wire = rr["interpolated"]
+    store = source_typestore()
+    w = BagWriter(bag, chunk_size=4096, split_seconds=split_seconds)
+    topics, written = {}, []
+    for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
+        if topic not in topics:
+            latched = topic == "/gain_schedule"
+            topics[topic] = w.add_topic(
+                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
+                store.hash_rihs01(typ),
+                [qos_dict(depth=1 if latched else 10,
+                          durability="transient_local" if latched else "volatile")])
+        data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
+        w.write(topics[topic], 10**9 + j * 10**7, data)
+        written.append((topic, data))
+        if j % 10 == 9:
+            w.flush()
+    w.close()
+    return written
+
+
+def test_split_bag_reads_as_one(runs, tmp_path):
+    """A recording split into files (bounded writer memory) reads back whole and in order."""
+    bag = tmp_path / "split"
+    written = _write_split_bag(runs, bag, split_seconds=1.0)
+    files = sorted(bag.glob("*.mcap"), key=lambda f: int(f.stem.rsplit("_", 1)[1]))
+    assert len(files) >= 3 and files[0].name == "split_0.mcap"
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["relative_file_paths"] == [f.name for f in files]
+    assert sum(f["message_count"] for f in meta["files"]) == len(written)
+    assert all(f["duration"]["nanoseconds"] < 1.2e9 for f in meta["files"])
+    with Reader(bag) as r:
+        got = [(c.topic, bytes(d)) for c, _t, d in r.messages()]
+    assert got == written
+    assert sum(check_bag(bag).values()) == len(written)
+
+
+def test_repair_split_bag_with_a_cut_last_file(runs, tmp_path):
+    """Killed while writing its third file: the finished files and the cut one's chunks."""
+    bag = tmp_path / "cutsplit"
+    written = _write_split_bag(runs, bag, split_seconds=1.0)
+    files = sorted(bag.glob("*.mcap"), key=lambda f: int(f.stem.rsplit("_", 1)[1]))
+    in_finished = sum(len(scan_mcap(f).messages) for f in files[:-1])
+    last = files[-1]
+    raw = last.read_bytes()
+    last.write_bytes(raw[: int(0.5 * len(raw))])
+    (bag / "metadata.yaml").unlink()
+    rep = repair_bag(bag)
+    assert rep["repaired"] and 0 < rep["messages"] < len(written)
+    with Reader(bag) as r:
+        got = [(c.topic, bytes(d)) for c, _t, d in r.messages()]
+    assert got == written[:rep["messages"]]
+    assert in_finished > 0 and rep["messages"] > in_finished  # and the cut file's chunks
+
+
 def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
     """A bag cut inside a chunk (as by SIGKILL) is rebuilt from every complete chunk."""
     sc, rr = runs
@@ -376,7 +435,7 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
         written.append((topic, data))
     w.close()
     assert sum(check_bag(bag).values()) == len(written)
-    mcap = bag / "cut.mcap"
+    mcap = bag / "cut_0.mcap"
     raw = mcap.read_bytes()
     mcap.write_bytes(raw[: int(0.6 * len(raw))])  # killed in the middle of a chunk
     (bag / "metadata.yaml").unlink()
@@ -643,7 +702,7 @@ def test_recorder_sigkill_is_repairable(ros, runs, tmp_path):
         net.wait_matched(proc, ready_path(bag))
         for topic, typ, f in msgs[1:]:
             net.publish(topic, typ, f)
-        mcap = bag / f"{bag.name}.mcap"
+        mcap = bag / f"{bag.name}_0.mcap"
         deadline = time.monotonic() + 20
         while _flushed(mcap) < len(msgs):
             assert proc.poll() is None and time.monotonic() < deadline, "not flushed"

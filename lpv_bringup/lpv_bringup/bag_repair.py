@@ -190,7 +190,10 @@ def repair_bag(path: str | Path, backup: bool = True) -> dict:
         for j, s in enumerate(scans):
             for cid, ch in sorted(s.channels.items()):
                 schema = s.schemas.get(ch.schema_id)
-                if schema is None or ch.topic in writer.topics:
+                if ch.topic in writer.topics:  # the same topic in a later file of the bag
+                    topics[(j, cid)] = writer.topics[ch.topic]
+                    continue
+                if schema is None:
                     continue
                 text = schema.data.decode("utf-8")
                 digest = ch.metadata.get("topic_type_hash") or ""

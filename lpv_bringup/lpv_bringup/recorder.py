@@ -25,11 +25,15 @@ ROS parameters (all typed and read-only, read once at start):
 ``num_followers`` (int, -1)
     N for the default topics.  -1: learn it from the gain schedule and from the topics
     that appear in the graph (subscribing as they are discovered).
-``chunk_size`` (int, 65536)
+``chunk_size`` (int, 262144)
     Bytes after which the current MCAP chunk is written out.
 ``flush_period`` (double, 0.2)
     Seconds after which a non-empty chunk is written out and flushed anyway, so a killed
     recorder loses at most this much.
+``max_bagfile_duration`` (double, 60.0)
+    Seconds of messages per MCAP file (``<bag>_0.mcap``, ``<bag>_1.mcap``, ...; rosbag2's
+    splitting): the MCAP writer holds the index of every chunk of its open file in
+    memory, so without splitting a recorder grows by ~40 kB/s at 200 Hz.  0: one file.
 ``drain_time`` (double, 0.3)
     On SIGINT/SIGTERM, keep taking messages until none came for this long (at most
     ``drain_max``) before closing, so nothing published before the signal is lost.
@@ -147,6 +151,8 @@ class BagRecorder(Node):
             ("num_followers", -1, ro("N for the default topics (-1: discover)")),
             ("chunk_size", CHUNK_SIZE, ro("bytes per MCAP chunk")),
             ("flush_period", 0.2, ro("seconds between chunk flushes")),
+            ("max_bagfile_duration", 60.0,
+             ro("seconds per MCAP file (a new file after; 0: one file)")),
             ("drain_time", 0.3, ro("quiet time before closing [s]")),
             ("drain_max", 10.0, ro("longest drain on shutdown [s]")),
             ("ready_file", "", ro("file written once subscribed")),
@@ -154,7 +160,7 @@ class BagRecorder(Node):
             ("executor", spin.DEFAULT_EXECUTOR,
              ro("'waitset' or 'events' (C++ EventsExecutor; the recorder drains) or 'single'")),
         ])
-        (output, topics, self.num_followers, chunk_size, self.flush_period,
+        (output, topics, self.num_followers, chunk_size, self.flush_period, split,
          self.drain_time, self.drain_max, self.ready_file, self.counts_file,
          self.executor_kind) = (p.value for p in params)
         if self.executor_kind not in spin.EXECUTORS:
@@ -179,7 +185,7 @@ class BagRecorder(Node):
         self._last_flush = time.monotonic()
         self._last_poll = -1.0
         self._ready_state = None
-        self.writer = BagWriter(self.path, chunk_size=chunk_size,
+        self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
                                 custom_data={"recorder": "lpv_bringup/record"})
         wanted = self.explicit or [GAIN_SCHEDULE, RHO, CLOCK]
         if self.num_followers >= 0 and self.explicit is None:

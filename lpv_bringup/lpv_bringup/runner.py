@@ -35,6 +35,7 @@ from pathlib import Path
 
 from lpv_bringup import netns
 from lpv_core.progress import cli_output, logger
+from lpv_core.stats import memory_mb
 from lpv_ros.topics import (
     CLOCK,
     DEFAULT_EXECUTOR,
@@ -107,12 +108,12 @@ class Proc:
     def sample(self) -> None:
         """Peak RSS (VmHWM) and CPU time from /proc while the process lives."""
         pid = self.popen.pid
+        rss, hwm = memory_mb(pid)
+        if math.isfinite(hwm):
+            self.peak_rss_mb = max(self.peak_rss_mb, hwm)
+        if math.isfinite(rss):
+            self.rss_mb = rss
         try:
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    self.peak_rss_mb = max(self.peak_rss_mb, int(line.split()[1]) / 1024)
-                elif line.startswith("VmRSS:"):
-                    self.rss_mb = int(line.split()[1]) / 1024
             stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
             tick = os.sysconf("SC_CLK_TCK")
             self.cpu_seconds = (int(stat[11]) + int(stat[12])) / tick
@@ -848,6 +849,10 @@ def _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, 
                                "rss_mb_start": (round(p.rss_at_start, 1)
                                                 if p.rss_at_start is not None else None),
                                "rss_mb_end": round(p.rss_mb, 1),
+                               # the plant's own figure at its last step, before its
+                               # end-of-run analysis allocates (rss_mb_end is after it)
+                               **({"rss_mb_last_step": res.get("rss_mb_last_step")}
+                                  if p.kind == "plant" else {}),
                                "returncode": p.popen.returncode} for p in net.procs},
         "cpu_seconds_per_step": _cpu_per_step(net.procs, res.get("steps")),
         "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),

@@ -23,6 +23,7 @@ from lpv_core.errors import LPVError
 from lpv_core.jsondata import json_number
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
+from lpv_core.stats import RunningQuantiles, memory_mb
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
 from lpv_ros.cdr import CdrError, ControlDecoder, RhoEncoder, StateEncoder
@@ -57,6 +58,9 @@ REPUBLISH_SECONDS = 1.0
 MAX_STEP_RECORDS = 20000
 #: Seconds between two looks at the ROS graph for extra publishers of a control topic.
 GRAPH_CHECK_SECONDS = 1.0
+#: Gaps listed per follower in the result (the first ones; later ones are counted in
+#: ``gaps_unlisted``), so a follower that flaps for hours cannot grow the plant's memory.
+MAX_GAP_RECORDS = 1000
 
 _NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 _NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
@@ -238,6 +242,8 @@ class PlantSim(Node):
         self._in_gap = np.zeros(N + 1, dtype=bool)
         #: realtime: per follower, the gaps [first step, last step] without a fresh u
         self.gaps: dict[int, list[list[int]]] = {}
+        self._gap_open: dict[int, list[int]] = {}  # the open gap of each follower in one
+        self.gaps_unlisted = 0  # gaps beyond MAX_GAP_RECORDS of a follower (counted)
         self.arrived = np.full((steps, N), False)
         self.latency_ms = np.full((steps, N), np.nan)
         self.missed = np.full((steps, N), False)
@@ -252,6 +258,9 @@ class PlantSim(Node):
         self._wall0 = math.nan
         self._wall_end = math.nan
         self._next_progress = math.inf
+        self._progress_k = 0  # steps counted by the progress line so far
+        self._progress_late = 0
+        self._progress_latency = RunningQuantiles()
 
     def _create_endpoints(self) -> None:
         N = self.N
@@ -551,26 +560,42 @@ class PlantSim(Node):
             i = int(i)
             if stale[i - 1]:
                 first = k - self.gap_steps + 1
-                self.gaps.setdefault(i, []).append([max(first, 0), k])
+                gap = self._gap_open[i] = [max(first, 0), k]
+                listed = self.gaps.setdefault(i, [])
+                if len(listed) < MAX_GAP_RECORDS:  # a flapping agent: count the rest
+                    listed.append(gap)
+                else:
+                    self.gaps_unlisted += 1
                 what = "holding its last u" if self.on_missing == "hold" else "applying u = 0"
                 self.get_logger().warning(f"agent_{i}: no fresh control for "
                                           f"{self.gap_steps} steps (since step "
                                           f"{max(first, 0)}): {what}")
             else:
-                gap = self.gaps[i][-1]
+                gap = self._gap_open[i]
                 self.get_logger().info(f"agent_{i} rejoined at step {k} after "
                                        f"{k - gap[0]} steps")
             self._in_gap[i] = stale[i - 1]
         for i in np.nonzero(self._in_gap)[0]:
-            self.gaps[int(i)][-1][1] = k
+            self._gap_open[int(i)][1] = k
             if self.on_missing == "zero":
                 self.U[i] = 0.0
 
     def _progress_line(self) -> str:
+        """Return the progress line: steps, late controls and latency p99 so far.
+
+        It costs O(steps since the last line): those are added to running counts (late
+        controls, a log-bin latency histogram, :class:`lpv_core.stats.RunningQuantiles`,
+        p99 within 0.6 %), so a line costs the same at minute ten of a soak as at second
+        one; the result's figures are exact (computed once from the full record).
+        """
         k = max(self.k, 1)
-        late = int(self.missed[:k].sum())
-        lat = self.latency_ms[:k][np.isfinite(self.latency_ms[:k])]
-        p99 = f"{np.percentile(lat, 99):.2f} ms" if lat.size else "n/a"
+        k0 = self._progress_k
+        self._progress_late += int(self.missed[k0:k].sum())
+        self._progress_latency.add(self.latency_ms[k0:k])
+        self._progress_k = k
+        late = self._progress_late
+        p99 = self._progress_latency.quantile(0.99)
+        p99 = f"{p99:.2f} ms" if math.isfinite(p99) else "n/a"
         return (f"progress: step {self.k}/{self.steps}, late {late} "
                 f"({100 * late / (k * self.N):.2f} %), latency p99 {p99}")
 
@@ -635,6 +660,7 @@ class PlantSim(Node):
         if self.status is not None:
             return
         self._wall_end = time.perf_counter()
+        self._rss_last_step = memory_mb()[0]  # before the summary's temporaries
         self.status, self.reason, self.running = status, reason, False
         for timer in (self._timer, self._wait_timer):
             if timer is not None:
@@ -729,6 +755,7 @@ class PlantSim(Node):
             "missed_by_step_truncated": bool(late_steps.size > MAX_STEP_RECORDS),
             "overruns": self.overruns,
             "gaps": {str(i): g for i, g in sorted(self.gaps.items())},
+            "gaps_unlisted": self.gaps_unlisted,
             "u_age_steps_max": {str(i + 1): int(a) for i, a in
                                 enumerate(self.u_age[:steps_done].max(axis=0))}
             if steps_done and self.timing == "realtime" else {},
@@ -748,6 +775,7 @@ class PlantSim(Node):
             # simulated seconds per wall second (1 when realtime keeps up)
             "realtime_factor": json_number(steps_done * self.h / wall) if wall > 0 else None,
             "final_state": [[json_number(v) for v in row] for row in self.X],
+            "rss_mb_last_step": json_number(getattr(self, "_rss_last_step", math.nan)),
         }
 
 

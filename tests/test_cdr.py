@@ -15,6 +15,7 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: E402
 from lpv_ros.cdr import (  # noqa: E402
     CdrError,
+    ClockEncoder,
     ControlDecoder,
     ControlEncoder,
     RhoEncoder,
@@ -57,6 +58,15 @@ def test_state_decode_matches_rclpy(trial):
     assert enc == data
     back = deserialize_message(enc, AgentState)
     assert back.step == m.step and list(back.x) == list(m.x)
+
+
+@pytest.mark.parametrize("trial", range(20))
+def test_clock_encode_matches_rclpy(trial):
+    from rosgraph_msgs.msg import Clock
+
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = _stamp()
+    assert ClockEncoder().encode(c.clock.sec, c.clock.nanosec) == serialize_message(c)
 
 
 @pytest.mark.parametrize("trial", range(40))

@@ -16,6 +16,7 @@ SchedulingParameter     sec i4 @0, nanosec u4 @4, rho f8 @8, rho_dot f8 @16,
 ControlInput            sec i4 @0, nanosec u4 @4, id u4 @8, len u4 @12,
                         u f8[len] @16, step u8 @16+8len,
                         state sec i4 @24+8len, state nanosec u4 @28+8len
+rosgraph_msgs/Clock     sec i4 @0, nanosec u4 @4 (encoded only: the plant's /clock)
 ======================  ========================================================
 
 Decoders validate the header, the total size and the array length and raise
@@ -33,7 +34,8 @@ import numpy as np
 __all__ = ["CdrError", "decode_state", "StateDecoder", "decode_rho", "decode_control",
            "ControlDecoder",
            "StateEncoder",
-           "RhoEncoder", "ControlEncoder", "state_size", "control_size", "RHO_SIZE"]
+           "RhoEncoder", "ControlEncoder", "ClockEncoder", "state_size", "control_size",
+           "RHO_SIZE"]
 
 _LE = b"\x00\x01"
 _BE = b"\x00\x00"
@@ -217,6 +219,18 @@ class RhoEncoder(_Encoder):
     def encode(self, step: int, sec: int, nsec: int, rho: float, rho_dot: float) -> bytes:
         """Return the serialized message of rho(t_k), d rho/dt (t_k) at step k."""
         struct.pack_into("<iIddQ", self.buf, _HDR, sec, nsec, rho, rho_dot, step)
+        return bytes(self.buf)
+
+
+class ClockEncoder(_Encoder):
+    """rosgraph_msgs/Clock (the plant publishes the simulated time every step)."""
+
+    def __init__(self) -> None:
+        super().__init__(_HDR + 8)
+
+    def encode(self, sec: int, nsec: int) -> bytes:
+        """Return the serialized Clock of time (sec, nsec)."""
+        struct.pack_into("<iI", self.buf, _HDR, sec, nsec)
         return bytes(self.buf)
 
 

@@ -26,7 +26,7 @@ from lpv_core.scenario import load_scenario
 from lpv_core.stats import RunningQuantiles, memory_mb
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
-from lpv_ros.cdr import CdrError, ControlDecoder, RhoEncoder, StateEncoder
+from lpv_ros.cdr import CdrError, ClockEncoder, ControlDecoder, RhoEncoder, StateEncoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
@@ -293,7 +293,7 @@ class PlantSim(Node):
         self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
         self._cdec = ControlDecoder(self.p)
         self._rho_enc = RhoEncoder()
-        self._clock_msg = Clock()
+        self._clock_enc = ClockEncoder()
         self.get_logger().info(
             f"scenario {self.sc.name} (hash {self.sc.content_hash()[:12]}): N = {N}, "
             f"{self.timing}, h = {self.h * 1e3:g} ms, {self.steps} steps "
@@ -398,8 +398,7 @@ class PlantSim(Node):
         t = k * self.h
         t_ns = round(t * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
-        self._clock_pub.publish(self._clock_msg)
+        self._clock_pub.publish(self._clock_enc.encode(sec, nsec))
         X = self.X
         for i, (pub, enc) in enumerate(zip(self._state_pubs, self._state_enc)):
             pub.publish(enc.encode(k, sec, nsec, X[i]))

@@ -7,7 +7,8 @@ EventsExecutor; the Python SingleThreadedExecutor, the baseline of the issue), i
 lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms with the recorder
 on (late controls, sensing-to-actuation latency, J against the sampled reference and
 against the reference with the measured median actuation delay), realtime also with
-``--rt-priority 10`` (SCHED_FIFO, where permitted) and ``--scheduling batch``; lockstep
+the default ``--rt-priority auto`` (SCHED_RR 10 for plant, agents and recorder, where
+permitted), ``--rt-priority 0`` (normal policy) and ``--scheduling batch``; lockstep
 under lpv run's default (SCHED_BATCH) and ``--scheduling normal``; plus the grouped
 deployment at
 h = 1 ms.  CPU per step is counted from step 0 (start-up excluded) for every process
@@ -32,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from lpv_bringup.runner import run_network
+from lpv_bringup.runner import RunError, run_network
 
 #: The issue's targets (target 1: one process per follower; 2: grouped; 3: lockstep).
 TARGETS = {
@@ -48,19 +49,25 @@ def _cpu(run: dict) -> dict:
 
 
 def measure(timing: str, app: int, executor: str, horizon: float, period: float = 0.005,
-            record: bool = True, rt_priority: int = 0, scheduling: str = "auto") -> dict:
+            record: bool = True, rt_priority: int | None = None,
+            scheduling: str = "auto") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        run = run_network("paper_example", tmp, timing=timing, period=period,
-                          horizon=horizon, quiet=True, record=record, agents_per_process=app,
-                          executor=executor, rt_priority=rt_priority,
-                          scheduling=scheduling)
+        try:
+            run = run_network("paper_example", tmp, timing=timing, period=period,
+                              horizon=horizon, quiet=True, record=record,
+                              agents_per_process=app, executor=executor,
+                              rt_priority=rt_priority, scheduling=scheduling)
+        except RunError as exc:  # e.g. a run that never finished: a row that says so
+            return _failed(timing, app, executor, rt_priority, scheduling, period,
+                           horizon, record, str(exc), time.perf_counter() - t0)
         wall = time.perf_counter() - t0
     agents = [v for k, v in run["processes"].items() if k.startswith("agent")]
     cpu = _cpu(run)
     row = {
         "timing": timing, "agents_per_process": app, "executor": executor,
         "rt_priority": run.get("rt_priority", 0), "scheduling": run.get("scheduling"),
+        "bag_complete": run.get("bag_complete"),
         "period_ms": 1e3 * period, "horizon": horizon, "record": record,
         "status": run["status"], "reason": run.get("reason"), "steps": run["steps"],
         "steps_per_second": run["steps_per_second"], "late_controls": run["late_controls"],
@@ -76,10 +83,26 @@ def measure(timing: str, app: int, executor: str, horizon: float, period: float 
         "wall_seconds": wall,
     }
     target = TARGETS.get((timing, app))
-    if target and period == 0.005 and executor == "waitset" and scheduling == "auto":
+    if (target and period == 0.005 and executor == "waitset" and scheduling == "auto"
+            and rt_priority is None):
         row["target"] = target
         row["meets"] = {k: _meets(k, row, v) for k, v in target.items()}
     return row
+
+
+def _failed(timing, app, executor, rt_priority, scheduling, period, horizon, record,
+            reason: str, wall: float) -> dict:
+    """The row of a run that raised (it did not finish): every figure None."""
+    return {"timing": timing, "agents_per_process": app, "executor": executor,
+            "rt_priority": rt_priority, "scheduling": "rr" if rt_priority else scheduling,
+            "period_ms": 1e3 * period, "horizon": horizon, "record": record,
+            "status": "failed", "reason": reason, "steps": None, "steps_per_second": None,
+            "late_controls": None, "late_fraction": None, "latency_ms_p50": None,
+            "latency_ms_p99": None, "latency_ms_max": None, "J_live": None,
+            "J_reference": None, "J_rel": None, "J_reference_delayed": None,
+            "J_rel_delayed": None, "cpu_ms_per_step": {}, "cpu_cores_at_rate": 0.0,
+            "agent_peak_rss_mb": None, "bag_missing": None, "startup_seconds": None,
+            "wall_seconds": wall}
 
 
 def _meets(key: str, row: dict, want: float) -> bool | None:
@@ -90,16 +113,25 @@ def _meets(key: str, row: dict, want: float) -> bool | None:
 
 
 def show(row: dict) -> None:
+    if row["status"] == "failed":
+        print(f"| {row['timing']} | {row['agents_per_process']} | {row['executor']}, "
+              f"{row['scheduling']} | {row['period_ms']:g} | failed: {row['reason']} |",
+              flush=True)
+        return
     cpu = ", ".join(f"{k} {v:.3f}" for k, v in row["cpu_ms_per_step"].items())
     p50, p99 = row["latency_ms_p50"], row["latency_ms_p99"]
     jd = "-" if row["J_rel_delayed"] is None else f"{row['J_rel_delayed']:.2e}"
     lat = "n/a" if p50 is None else f"{p50:.2f} / {p99:.2f}"
     ex = f"{row['executor']}, {row['scheduling']}" + (
         f" {row['rt_priority']}" if row.get("rt_priority") else "")
+    sps = f"{row['steps_per_second'] or 0:.0f}"
+    if len(row.get("steps_per_second_runs", [])) > 1:
+        sps += " ({:.0f}-{:.0f})".format(min(row["steps_per_second_runs"]),
+                                         max(row["steps_per_second_runs"]))
     print(f"| {row['timing']} | {row['agents_per_process']} | {ex} | "
-          f"{row['period_ms']:g} | {row['status']} | {row['steps_per_second']:.0f} | "
+          f"{row['period_ms']:g} | {row['status']} | {sps} | "
           f"{row['late_controls']} ({100 * (row['late_fraction'] or 0):.2f} %) | "
-          f"{lat} | {row['J_rel']:.2e} | {jd} | "
+          f"{lat} | {'-' if row['J_rel'] is None else format(row['J_rel'], '.2e')} | {jd} | "
           f"{cpu} ({row['cpu_cores_at_rate']:.2f} cores at 1/h) | "
           f"{row['agent_peak_rss_mb']:.1f} |"
           + (f" {row['meets']}" if "meets" in row else ""), flush=True)
@@ -121,6 +153,8 @@ def main() -> None:
     ap.add_argument("--lockstep", type=float, default=4.0, help="lockstep horizon [s]")
     ap.add_argument("--realtime", type=float, default=60.0, help="realtime horizon [s]")
     ap.add_argument("--quick", action="store_true", help="2 s lockstep, 10 s realtime")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each lockstep configuration (median shown)")
     ap.add_argument("--json", help="also write every row to this file")
     args = ap.parse_args()
     if args.quick:
@@ -133,26 +167,41 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     # scheduling auto: batch in lockstep, normal in realtime (lpv run's default); the
-    # other policy beside it for the waitset executor
+    # other policy beside it for the waitset executor.  Lockstep rows are short: each
+    # configuration runs --repeat times, interleaved (the machine's load drifts within
+    # minutes), and the row shows the median run with the range of steps/s
+    configs = [(app, executor, sched) for app in (1, 20)
+               for executor, sched in (("waitset", "auto"), ("waitset", "normal"),
+                                       ("events", "auto"), ("single", "auto"))]
+    runs: dict[tuple, list[dict]] = {c: [] for c in configs}
+    for _ in range(args.repeat):
+        for app, executor, sched in configs:
+            runs[(app, executor, sched)].append(measure(
+                "lockstep", app, executor, args.lockstep, record=False, scheduling=sched))
+    for c in configs:
+        done = sorted(runs[c], key=lambda r: r["steps_per_second"] or 0.0)
+        row = dict(done[len(done) // 2])
+        row["steps_per_second_runs"] = [r["steps_per_second"] for r in runs[c]]
+        if "target" in row:
+            row["meets"] = {k: _meets(k, row, v) for k, v in row["target"].items()}
+        rows.append(row)
+        show(row)
+    # realtime: the default (auto: SCHED_RR 10 for plant, agents and recorder where
+    # permitted), the normal policy (--rt-priority 0), batch, and the other executors
     for app in (1, 20):
-        for executor, sched in (("waitset", "auto"), ("waitset", "normal"), ("events", "auto"),
-                                ("single", "auto")):
-            rows.append(measure("lockstep", app, executor, args.lockstep, record=False,
-                                scheduling=sched))
-            show(rows[-1])
-    for app in (1, 20):
-        for executor, prio, sched in (("waitset", 0, "auto"), ("waitset", 10, "auto"),
-                                      ("waitset", 0, "batch"), ("events", 0, "auto"),
-                                      ("single", 0, "auto")):
+        for executor, prio, sched in (("waitset", None, "auto"), ("waitset", 0, "auto"),
+                                      ("waitset", 0, "batch"), ("events", None, "auto"),
+                                      ("single", None, "auto")):
             rows.append(measure("realtime", app, executor, args.realtime, rt_priority=prio,
                                 scheduling=sched))
             show(rows[-1])
     rows.append(measure("realtime", 20, "waitset", min(args.realtime, 20.0), period=0.001))
     show(rows[-1])
     print("\nfloor (bench/bench_floor.py, same hour):")
-    for extra in (["--lockstep"], ["--lockstep", "--batch"], ["--lockstep", "--group"],
-                  ["--lockstep", "--group", "--batch"], [], ["--fifo", "10"], ["--group"],
-                  ["--group", "--fifo", "10"]):
+    lock = [["--lockstep"], ["--lockstep", "--batch"], ["--lockstep", "--group"],
+            ["--lockstep", "--group", "--batch"]]
+    for extra in [x for _ in range(args.repeat) for x in lock] + [
+            [], ["--fifo", "10"], ["--group"], ["--group", "--fifo", "10"]]:
         seconds = min(args.realtime, 20.0) if "--lockstep" not in extra else 10.0
         rows.append(floor(extra, seconds))
         print(json.dumps(rows[-1]), flush=True)

@@ -23,6 +23,7 @@ rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in t
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
 from lpv_bringup.runner import (  # noqa: E402
+    DEFAULT_RT_PRIORITY,
     ensure_schedule,
     find_executable,
     rt_priority_available,
@@ -172,9 +173,17 @@ def test_short_realtime_run_has_a_complete_bag(tmp_path):
     assert res["bag_complete"] is True, res["bag_missing"]
     assert res["bag_messages"] == res["bag_expected"] > 3 * 200
     assert r.returncode == (0 if res["status"] == "done" else 1)
-    # normal scheduling unless asked (--rt-priority), the hub for grouped followers
-    assert res["rt_priority"] == 0 and res["shared_inputs"] is True
-    assert res["scheduling"] == "normal"  # batch is lockstep's: it delays a woken agent
+    # realtime: plant, agents and recorder SCHED_RR where permitted (--rt-priority auto),
+    # else the normal policy (batch is lockstep's: it delays a woken agent); the hub for
+    # grouped followers
+    if rt_priority_available(DEFAULT_RT_PRIORITY):
+        assert res["rt_priority"] == DEFAULT_RT_PRIORITY and res["scheduling"] == "rr"
+        reports = [json.loads(f.read_text())
+                   for f in (tmp_path / "logs" / "agents").glob("*.json")]
+        assert reports and {r["scheduling"] for r in reports} == {"rr"}
+    else:
+        assert res["rt_priority"] == 0 and res["scheduling"] == "normal"
+    assert res["shared_inputs"] is True
 
 
 def test_set_policy_batch_changes_every_thread_of_a_process():
@@ -195,7 +204,7 @@ def test_set_policy_batch_changes_every_thread_of_a_process():
 def test_set_fifo_changes_every_thread_of_a_process():
     """The runner's priority raise reaches every thread (those Fast DDS started too)."""
     if not rt_priority_available(3):
-        pytest.skip("SCHED_FIFO is not permitted for this user")
+        pytest.skip("real-time scheduling is not permitted for this user")
     code = ("import threading, time; [threading.Thread(target=time.sleep, args=(5,)).start()"
             " for _ in range(3)]; time.sleep(5)")
     child = subprocess.Popen([sys.executable, "-c", code])

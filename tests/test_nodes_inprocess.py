@@ -417,6 +417,24 @@ def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
     assert "step 1: no control: state of agent 7 is not finite" in logged, logged
 
 
+def test_agent_serves_a_step_whose_states_come_after_its_rho(net, schedule_path):
+    """rho first, the states 0.2 s later (DDS does not order across topics): the agent
+    waits for them in its wait set (its wake set changes) and answers once, then goes
+    back to waking on rho alone."""
+    agent, fake, _entry = agent_with_fake_plant(net, schedule_path)
+    fake.rho_pub.publish(SchedulingParameter(rho=0.5, step=0))
+    time.sleep(0.2)
+    assert fake.controls == [] and agent.last_step == -1
+    for j, pub in fake.state_pubs.items():
+        pub.publish(AgentState(id=j, x=[0.1 * j, 0.0], step=0))
+    assert wait_until(lambda: len(fake.controls) >= 1, GRAPH_TIMEOUT)
+    assert agent._inputs.late_states == 1 and fake.controls[0].step == 0
+    fake.send(1)  # in order again: served from one wake
+    assert wait_until(lambda: len(fake.controls) >= 2, GRAPH_TIMEOUT)
+    assert fake.controls[1].step == 1 and agent._inputs.late_states == 1
+    assert agent._inputs.wake_subscriptions() == [agent._inputs.rho_sub]
+
+
 def test_agent_answers_a_step_sent_again_with_the_same_control(net, schedule_path):
     """The lockstep plant's second send of a step (its u was lost) gets the same u again."""
     agent, fake, _entry = agent_with_fake_plant(net, schedule_path)

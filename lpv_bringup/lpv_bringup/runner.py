@@ -121,15 +121,23 @@ class Proc:
             pass
 
 
-#: SCHED_FIFO priority of plant and agents with ``--rt-priority auto`` (realtime runs,
-#: where permitted): measured on 2 cores (bench/RESULTS.md) it cuts late controls by 5x
-#: to 20x; low enough to leave the kernel's own real-time threads above it.  Not the
-#: default: in a 10-minute soak two agents' Fast DDS threads spun at FIFO priority,
-#: starving the normal-priority recorder they were waiting for, and the run livelocked.
+#: Real-time priority of plant, agents and recorder with ``--rt-priority auto`` (the
+#: default: realtime runs, where permitted): measured on 2 cores (bench/RESULTS.md) it
+#: cuts late controls from ~50 % to a few %; low enough to leave the kernel's own
+#: real-time threads above it.
 DEFAULT_RT_PRIORITY = 10
-#: Process kinds that ``--rt-priority`` runs SCHED_FIFO (the control loop; the recorder
-#: and the gain server stay at normal priority: the recorder may lag, it drains).
-RT_KINDS = ("plant", "agent")
+#: The policy is SCHED_RR, and the recorder gets it too, at the same priority.  With
+#: SCHED_FIFO for plant and agents only, a normal-priority recorder could livelock the
+#: run (seen in a 10-minute soak and in a 60 s benchmark): a reliable writer whose
+#: reader's shared-memory queue is full waits for it by yielding (Fast DDS: the agent's
+#: main thread and its ``dds.asyn`` thread, each at 100 % of a core), and a yield only
+#: lets threads of the same priority run, so the starved recorder never drained it.
+#: At one priority, in round robin, a yield reaches the recorder and no thread holds a
+#: core for longer than a quantum; the bag is complete too.
+RT_POLICY = getattr(os, "SCHED_RR", None)
+#: Process kinds that ``--rt-priority`` runs SCHED_RR (the control loop and the recorder
+#: it writes to; the gain server, idle once its schedule is latched, stays normal).
+RT_KINDS = ("plant", "agent", "recorder")
 #: ``--scheduling``: auto (batch in lockstep, normal in realtime), normal, batch.
 SCHEDULING = ("auto", "normal", "batch")
 #: Process kinds that run SCHED_BATCH with ``--scheduling batch`` (lockstep's default).
@@ -156,10 +164,10 @@ def _rt_priority(text: str) -> int | None:
 
 
 def rt_priority_available(priority: int) -> bool:
-    """True if this user may make a process SCHED_FIFO at ``priority`` (tried on a child)."""
-    if priority <= 0 or not hasattr(os, "SCHED_FIFO"):
+    """True if this user may make a process SCHED_RR at ``priority`` (tried on a child)."""
+    if priority <= 0 or RT_POLICY is None:
         return False
-    code = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+    code = ("import os; os.sched_setscheduler(0, os.SCHED_RR, "
             f"os.sched_param({int(priority)}))")
     try:
         return subprocess.run([sys.executable, "-c", code], capture_output=True,
@@ -171,8 +179,8 @@ def rt_priority_available(priority: int) -> bool:
 def set_policy(pid: int, policy: int, priority: int = 0) -> int:
     """Give every thread of ``pid`` the scheduling ``policy``; return how many it did.
 
-    ``policy`` is ``os.SCHED_FIFO`` (with ``priority`` 1..99), ``os.SCHED_BATCH`` or
-    ``os.SCHED_OTHER`` (``priority`` 0).
+    ``policy`` is ``os.SCHED_RR`` or ``os.SCHED_FIFO`` (with ``priority`` 1..99),
+    ``os.SCHED_BATCH`` or ``os.SCHED_OTHER`` (``priority`` 0).
     """
     done = 0
     try:
@@ -266,7 +274,7 @@ class _Network:
         self.out, self.env, self.exes = out, env, exes
         self.batch = batch  # SCHED_BATCH for BATCH_KINDS (lockstep, see SCHEDULING)
         self.hosts = hosts  # lpv_bringup.netns.Hosts or None (everything on this host)
-        self.rt_priority = rt_priority  # SCHED_FIFO priority of plant and agents (0: off)
+        self.rt_priority = rt_priority  # SCHED_RR priority of RT_KINDS (0: off)
         self.procs: list[Proc] = []
         self.placement: dict[str, int] = {}
 
@@ -299,7 +307,7 @@ class _Network:
             fh.close()
 
     def raise_priority(self) -> None:
-        """SCHED_FIFO at ``rt_priority`` for every thread of the plant and agent processes.
+        """SCHED_RR at ``rt_priority`` for every thread of the :data:`RT_KINDS` processes.
 
         Done once the network is ready, not at exec: a start-up (imports, discovery of
         23 participants) at real-time priority starves the recorder and the gain server,
@@ -312,8 +320,8 @@ class _Network:
     def _schedule(self, p: Proc) -> None:
         if p.popen.poll() is not None:
             return
-        if self.rt_priority and p.kind in RT_KINDS:  # FIFO wins over batch
-            set_fifo(p.popen.pid, self.rt_priority)
+        if self.rt_priority and p.kind in RT_KINDS:  # real time wins over batch
+            set_policy(p.popen.pid, RT_POLICY, self.rt_priority)
 
     def restart(self, p: Proc) -> None:
         """Start a process that exited again, with the same command (its log appended)."""
@@ -582,7 +590,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
                 analyze_bag: bool = True, record: bool = True, agents_per_process: int = 0,
                 executor: str = DEFAULT_EXECUTOR, key_file: str | None = None,
                 on_agent_exit: str = "restart", hosts: int = 0,
-                link: dict | None = None, rt_priority: int | None = 0,
+                link: dict | None = None, rt_priority: int | None = None,
                 shared_inputs: bool = True, scheduling: str = "auto") -> dict:
     """Run the live network once and return (and write) the run.json mapping.
 
@@ -626,15 +634,15 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     topo = fault = None
     if hosts:
         topo = netns.Hosts(hosts, out=out / "logs", say=say).create()
-    if rt_priority is None:  # auto: the control loop runs SCHED_FIFO in realtime
+    if rt_priority is None:  # auto: the control loop runs SCHED_RR in realtime
         rt_priority = DEFAULT_RT_PRIORITY if timing == "realtime" else 0
         if rt_priority and not rt_priority_available(rt_priority):
             rt_priority = 0  # not permitted here: normal priority, silently
     elif not 0 <= rt_priority <= 99:
         raise RunError(f"--rt-priority {rt_priority}: expected auto, 0 (off) or 1..99")
     elif rt_priority and not rt_priority_available(rt_priority):
-        say(f"[run] --rt-priority {rt_priority}: SCHED_FIFO is not permitted here: "
-            "plant and agents run at normal priority")
+        say(f"[run] --rt-priority {rt_priority}: SCHED_RR is not permitted here: "
+            "plant, agents and recorder run at normal priority")
         rt_priority = 0
     if scheduling not in SCHEDULING:
         raise RunError(f"--scheduling {scheduling!r} is not one of {', '.join(SCHEDULING)}")
@@ -710,9 +718,9 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     run = _collect(sc, sched, res, net, executor, timing, mode, h, T, wall, env, out, bag_dir,
                    counts_file, reports_dir, rec, say, process_events)
     run["startup_seconds"] = startup
-    run["rt_priority"] = net.rt_priority  # SCHED_FIFO priority in effect (0: normal)
-    # the policy of plant and agents: fifo (--rt-priority), batch or normal
-    run["scheduling"] = "fifo" if net.rt_priority else "batch" if net.batch else "normal"
+    run["rt_priority"] = net.rt_priority  # SCHED_RR priority in effect (0: none)
+    # the policy of plant and agents: rr (--rt-priority), batch or normal
+    run["scheduling"] = "rr" if net.rt_priority else "batch" if net.batch else "normal"
     run["shared_inputs"] = shared_inputs
     run["agents_per_process"] = agents_per_process
     if rec is not None and analyze_bag and (bag_dir / "metadata.yaml").is_file():
@@ -916,12 +924,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="grouped followers (--agents-per-process > 1) each subscribe to "
                         "their inputs (default: one hub subscription per topic and process, "
                         "agent_group --shared-inputs)")
-    p.add_argument("--rt-priority", type=_rt_priority, default=0, metavar="PRIO",
-                   help="run plant and agents SCHED_FIFO at this priority (1-99) once the "
-                        "network is ready; auto: "
-                        f"{DEFAULT_RT_PRIORITY} in realtime where permitted; default 0: "
-                        "normal scheduling (a SCHED_FIFO thread that spins starves the "
-                        "rest: seen once in a 10-minute soak, see bench/RESULTS.md)")
+    p.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="PRIO",
+                   help="run plant, agents and recorder SCHED_RR at this priority (1-99) "
+                        "once the network is ready; 0: off; default auto: "
+                        f"{DEFAULT_RT_PRIORITY} in realtime where permitted, off in lockstep")
     p.add_argument("--scheduling", choices=list(SCHEDULING), default="auto",
                    help="CPU scheduling policy of plant and agents: batch (SCHED_BATCH: "
                         "no preemption on wakeup, +40 %% lockstep steps/s), normal, or "
@@ -1010,7 +1016,7 @@ def run_from_args(args) -> int:
                       key_file=getattr(args, "key_file", None),
                       on_agent_exit=getattr(args, "on_agent_exit", "restart"),
                       hosts=getattr(args, "hosts", 0) or 0, link=_link_args(args),
-                      rt_priority=getattr(args, "rt_priority", 0),
+                      rt_priority=getattr(args, "rt_priority", None),
                       scheduling=getattr(args, "scheduling", "auto"),
                       shared_inputs=getattr(args, "shared_inputs", True))
     print(final_line(run, args.out))

@@ -45,6 +45,8 @@ class DrainedInputs:
         self.node = Node(name, context=owner.context, namespace=owner.get_namespace(),
                          start_parameter_services=False, enable_rosout=False)
         self.subs: list[tuple[object, object, type]] = []
+        #: per subscription: key, handle pointer (as a wait set reports it), bound take
+        self._entries: list[tuple[object, int, Callable, type]] = []
         #: no default QoS-event handlers (each would be an extra waitable per wait)
         self.event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
 
@@ -53,6 +55,7 @@ class DrainedInputs:
         sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
                                             event_callbacks=self.event_callbacks)
         self.subs.append((key, sub, msg_type))
+        self._entries.append((key, sub.handle.pointer, sub.handle.take_message, msg_type))
         return sub
 
     def drain(self, handler: Callable[[object, bytes, int], None],
@@ -62,10 +65,9 @@ class DrainedInputs:
         ``ready``: only the subscriptions whose handle pointers it holds (a wait set's).
         """
         n = 0
-        for key, sub, msg_type in self.subs:
-            if ready is not None and sub.handle.pointer not in ready:
+        for key, ptr, take, msg_type in self._entries:  # a lockstep plant: 20 per wake
+            if ready is not None and ptr not in ready:
                 continue
-            take = sub.handle.take_message
             while True:
                 got = take(msg_type, True)
                 if got is None:

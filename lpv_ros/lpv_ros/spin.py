@@ -173,7 +173,12 @@ class WakeSource(Protocol):
     """Per-step inputs read from a wait set (``waitset`` executor), not by an executor."""
 
     def wake_subscriptions(self) -> Sequence:
-        """Return the subscriptions whose data should wake the loop now (may change)."""
+        """Return the subscriptions whose data should wake the loop now (may change).
+
+        Return the same list object for as long as the set is unchanged, and a new one
+        when it changes (never mutate it in place): the loop caches the handles it adds
+        to its wait set by the identity of these lists.
+        """
 
     def wake_timeout(self) -> float:
         """Return the seconds until :meth:`on_wake` is due without data (inf: never)."""
@@ -206,6 +211,8 @@ class WaitLoop:
         self._ws = None
         self._size = -1
         self._next_cold = 0.0
+        self._wake_lists: list = []  # the sources' wake lists last seen, and ...
+        self._handles: list = []  # ... the subscription handles they gave
 
     def service(self) -> int:
         """Run every callback of the executor that is ready now (no blocking); count them."""
@@ -226,7 +233,12 @@ class WaitLoop:
     def turn(self, until: float = math.inf) -> None:
         """Wait once (at most to monotonic time ``until``) and handle what woke the loop."""
         sources = self.sources()
-        subs = [sub for src in sources for sub in src.wake_subscriptions()]
+        lists = [src.wake_subscriptions() for src in sources]
+        cached = self._wake_lists  # held, so no new list can reuse a cached one's id
+        if len(lists) != len(cached) or any(a is not b for a, b in zip(lists, cached)):
+            self._wake_lists = lists  # a wake set changed: collect the handles again
+            self._handles = [sub.handle for x in lists for sub in x]
+        subs = self._handles
         now = time.monotonic()
         timeout = min(self._next_cold - now, SPIN_TIMEOUT, until - now,
                       *(src.wake_timeout() for src in sources))
@@ -243,8 +255,8 @@ class WaitLoop:
                 self._size = len(subs)
             ws = self._ws
             ws.clear_entities()
-            for sub in subs:
-                ws.add_subscription(sub.handle)
+            for handle in subs:
+                ws.add_subscription(handle)
             ws.wait(int(timeout * 1e9))
             ready = set(ws.get_ready_entities("subscription"))
             for src in sources:

@@ -58,6 +58,7 @@ REPUBLISH_SECONDS = 1.0
 MAX_STEP_RECORDS = 20000
 #: Seconds between two looks at the ROS graph for extra publishers of a control topic.
 GRAPH_CHECK_SECONDS = 1.0
+_NO_SUBS: list = []  # wake_subscriptions before the run: one list object, never mutated
 #: Gaps listed per follower in the result (the first ones; later ones are counted in
 #: ``gaps_unlisted``), so a follower that flaps for hours cannot grow the plant's memory.
 MAX_GAP_RECORDS = 1000
@@ -273,6 +274,7 @@ class PlantSim(Node):
         self._state_pubs = [self.create_publisher(AgentState, state_topic(i), qos,
                                                   event_callbacks=_NO_PUB_EVENTS)
                             for i in range(N + 1)]
+        self._wake_subs: list | None = None
         if self.timing == "realtime" or self.executor_kind == "waitset":
             # realtime: no wake per control; every control is taken at the tick, with its
             # DDS receive time (lpv_ros.drain); lockstep with the wait set: the controls
@@ -508,8 +510,10 @@ class PlantSim(Node):
     def wake_subscriptions(self) -> list:
         """Return the control subscriptions (lockstep, waitset), once the run has started."""
         if not self.running or self.timing != "lockstep" or self._inputs is None:
-            return []
-        return self._control_subs[1:]
+            return _NO_SUBS
+        if self._wake_subs is None:  # the same list every call (WaitLoop caches by it)
+            self._wake_subs = list(self._control_subs[1:])
+        return self._wake_subs
 
     def wake_timeout(self) -> float:
         """Return inf: the plant needs no call without data (its watchdog is a timer)."""

@@ -238,9 +238,13 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
     if lockstep:
         for k in range(steps):
             publish(k)
+            sent = time.monotonic()
             while not p.stop and not np.isfinite(lat[k]).all():
-                p.wait(ws, ctrl, 1_000_000_000)
+                p.wait(ws, ctrl, 100_000_000)
                 drain(k + 1)
+                if time.monotonic() - sent > 1.0:  # as lpv's plant: a control lost to a
+                    publish(k)  # reader that matched late; the agents answer it again
+                    sent = time.monotonic()
     else:
         for k in range(steps):
             delay = t0 + k * h - time.monotonic()

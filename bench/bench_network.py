@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import tempfile
@@ -139,13 +140,20 @@ def show(row: dict) -> None:
 
 def floor(extra: list[str], seconds: float) -> dict:
     """One row of bench/bench_floor.py (its JSON line), run in a fresh process."""
-    out = subprocess.run([sys.executable, str(Path(__file__).with_name("bench_floor.py")),
-                          "--seconds", str(seconds), *extra],
-                         capture_output=True, text=True, timeout=60 + 20 * seconds)
-    for line in reversed(out.stdout.splitlines()):
+    proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("bench_floor.py")),
+                             "--seconds", str(seconds), *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=60 + 20 * seconds)
+    except subprocess.TimeoutExpired:  # a floor run that hung: its whole group goes
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return {"floor": True, "args": extra, "error": f"no result after "
+                f"{60 + 20 * seconds:.0f} s (killed)"}
+    for line in reversed(stdout.splitlines()):
         if line.startswith("{"):
             return {"floor": True, **json.loads(line)}
-    return {"floor": True, "args": extra, "error": (out.stderr or out.stdout)[-300:]}
+    return {"floor": True, "args": extra, "error": (stderr or stdout)[-300:]}
 
 
 def main() -> None:

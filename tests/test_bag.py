@@ -355,8 +355,10 @@ def test_scenario_hash_must_match(bags, tmp_path):
     _one_line_error(rc, se, "not the one the run's schedule was made for")
 
 
-def _write_split_bag(runs, bag: Path, split_seconds: float) -> list:
-    """The run's messages 10 ms apart into a BagWriter that splits, flushed every 0.1 s."""
+def _write_run_bag(runs, bag: Path, split_seconds: float = 0.0, t0: int = 1000,
+                   dt: int = 1, flush_every: int = 0) -> list:
+    """The run's messages (at t0 + j dt ns) into a BagWriter of small chunks, as the
+    recorder writes them (flushed every ``flush_every`` messages); the (topic, CDR) list."""
     sc, rr = runs
     res, wire = rr["interpolated"]
     store = source_typestore()
@@ -368,15 +370,20 @@ def _write_split_bag(runs, bag: Path, split_seconds: float) -> list:
             topics[topic] = w.add_topic(
                 topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
                 store.hash_rihs01(typ),
-                [qos_dict(depth=1 if latched else 10,
+                [qos_dict(depth=1 if latched else 1000,
                           durability="transient_local" if latched else "volatile")])
         data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
-        w.write(topics[topic], 10**9 + j * 10**7, data)
+        w.write(topics[topic], t0 + j * dt, data)
         written.append((topic, data))
-        if j % 10 == 9:
+        if flush_every and j % flush_every == flush_every - 1:
             w.flush()
     w.close()
     return written
+
+
+def _write_split_bag(runs, bag: Path, split_seconds: float) -> list:
+    """The run's messages 10 ms apart, flushed every 0.1 s, into files of split_seconds."""
+    return _write_run_bag(runs, bag, split_seconds, t0=10**9, dt=10**7, flush_every=10)
 
 
 def test_split_bag_reads_as_one(runs, tmp_path):
@@ -417,23 +424,8 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
     """A bag cut inside a chunk (as by SIGKILL) is rebuilt from every complete chunk."""
     sc, rr = runs
     res, wire = rr["interpolated"]
-    store = source_typestore()
     bag = tmp_path / "cut"
-    written = []
-    w = BagWriter(bag, chunk_size=4096)  # small chunks, as the recorder writes them
-    topics = {}
-    for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
-        if topic not in topics:
-            latched = topic == "/gain_schedule"
-            topics[topic] = w.add_topic(
-                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
-                store.hash_rihs01(typ),
-                [qos_dict(depth=1 if latched else 1000,
-                          durability="transient_local" if latched else "volatile")])
-        data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
-        w.write(topics[topic], 1000 + j, data)
-        written.append((topic, data))
-    w.close()
+    written = _write_run_bag(runs, bag)
     assert sum(check_bag(bag).values()) == len(written)
     mcap = bag / "cut_0.mcap"
     raw = mcap.read_bytes()

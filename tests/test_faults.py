@@ -118,9 +118,14 @@ def test_lockstep_names_a_killed_agent_and_stops_in_time(tmp_path):
     assert res["status"] == "timeout" and "agent_7" in res["reason"], res["reason"]
     plant_log = (tmp_path / "logs" / "plant_sim.log").read_text()
     line = next(ln for ln in plant_log.splitlines() if "no control from agent_7 after 2.0 s" in ln)
-    # the plant ends its run within timeout + 1 s of the kill (its log line's stamp)
+    # the plant ends its run within timeout + 1 s (its log line's stamp) of the kill, or
+    # of the step it waited for if that went out later (once in a full suite the timeout
+    # line came 3.02 s after the kill: the step's publication itself started late)
     stamp = float(line.split("[")[2].split("]")[0])
-    assert stamp - t_kill < 2.0 + 1.0, stamp - t_kill
+    result = json.loads((tmp_path / "plant_result.json").read_text())
+    since = max(t_kill, result["timeout_step_published"])
+    assert result["timeout_step_published"] - t_kill < 1.5
+    assert stamp - since < 2.0 + 1.0, (stamp - t_kill, stamp - since)
     assert run.returncode == 1
 
 

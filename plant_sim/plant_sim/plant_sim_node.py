@@ -493,6 +493,8 @@ class PlantSim(Node):
         if waited > self.timeout:
             missing = [i for i in range(1, self.N + 1) if not self._got[i]]
             self.missed[k, [i - 1 for i in missing]] = True
+            # when the step it waited for first went out (the timeout counts from it)
+            self._timeout_step_wall = float(self._pub_wall[k])
             self._finish("timeout", f"step {k}: no control from {_names(missing)} after "
                                     f"{self.timeout:.1f} s")
 
@@ -779,6 +781,9 @@ class PlantSim(Node):
             "realtime_factor": json_number(steps_done * self.h / wall) if wall > 0 else None,
             "final_state": [[json_number(v) for v in row] for row in self.X],
             "rss_mb_last_step": json_number(getattr(self, "_rss_last_step", math.nan)),
+            # lockstep timeout: wall time (system clock) the step it waited for went out
+            "timeout_step_published": json_number(getattr(self, "_timeout_step_wall",
+                                                          math.nan)),
         }
 
 

@@ -72,7 +72,7 @@ class _Proc:
         self.node = rclpy.create_node(name)
         self.data_qos = qos.profile(topics.DATA_QOS if reliable_readers else
                                     topics.QosSpec(depth=10, reliable=False))
-        self.pub_qos = qos.profile(topics.DATA_QOS)
+        self.pub_qos = qos.profile(topics.DATA_WRITER_QOS)
         self.stop = False
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)

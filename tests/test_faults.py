@@ -100,6 +100,10 @@ def test_killed_agent_group_is_restarted_and_rejoins(tmp_path):
     assert "agents_6-10 exited with code -9" in res["reason"]
     assert res["J_live"] is not None and res["J_live"] < 10 * res["J_reference"]
     assert "DEGRADED" in stdout.strip().splitlines()[-1]
+    # the restarted group runs at the network's real-time policy too (2 s after restart)
+    if res["rt_priority"]:
+        report = json.loads((tmp_path / "logs" / "agents" / "agent_6.json").read_text())
+        assert report["scheduling"] == "rr", report["scheduling"]
 
 
 def test_lockstep_names_a_killed_agent_and_stops_in_time(tmp_path):

@@ -30,6 +30,7 @@ from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_QOS,
+    DATA_WRITER_QOS,
     GAIN_SCHEDULE,
     RHO,
     SCHEDULE_QOS,
@@ -323,7 +324,7 @@ class AgentNode(Node):
                 self._inputs.subscribe(AgentState, state_topic(j), qos, j)
             self._watch = [self._schedule_sub, *self._inputs.subscriptions]
         self._control_pub = self.create_publisher(
-            ControlInput, control_topic(i), qos,
+            ControlInput, control_topic(i), profile(DATA_WRITER_QOS),
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self._encoder = ControlEncoder(i, self.p)
         self._decoder = StateDecoder(n)

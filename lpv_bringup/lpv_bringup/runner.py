@@ -135,6 +135,9 @@ DEFAULT_RT_PRIORITY = 10
 #: At one priority, in round robin, a yield reaches the recorder and no thread holds a
 #: core for longer than a quantum; the bag is complete too.
 RT_POLICY = getattr(os, "SCHED_RR", None)
+#: Seconds after a restart at which a restarted process gets the run's real-time policy
+#: (its imports and discovery done; threads it starts later inherit the policy).
+RESCHEDULE_SECONDS = 2.0
 #: Process kinds that ``--rt-priority`` runs SCHED_RR (the control loop and the recorder
 #: it writes to; the gain server, idle once its schedule is latched, stays normal).
 RT_KINDS = ("plant", "agent", "recorder")
@@ -330,10 +333,18 @@ class _Network:
         p.cpu_seconds = 0.0
         p.popen = self._popen(p.cmd, p.extra.get("env", self.env), p.log, "a", p.kind)
         p.restarts += 1
+        # the real-time policy once its start-up is done (at normal priority beside the
+        # SCHED_RR network it was starved and rejoined late)
+        p.extra["schedule_at"] = time.monotonic() + RESCHEDULE_SECONDS
 
     def sample(self) -> None:
+        now = time.monotonic()
         for p in self.procs:
             p.sample()
+            due = p.extra.get("schedule_at")
+            if due is not None and now >= due:
+                del p.extra["schedule_at"]
+                self._schedule(p)
 
 
 def _wait_recorder(rec: Proc, ready: Path, timeout: float,

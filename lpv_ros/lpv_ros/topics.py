@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass
 
 __all__ = [
-    "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "RECORD_QOS", "CLOCK_QOS",
+    "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "DATA_WRITER_QOS", "RECORD_QOS", "CLOCK_QOS",
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "fastdds_profile",
@@ -44,11 +44,18 @@ SCHEDULE_QOS = QosSpec(depth=1, reliable=True, transient_local=True)
 #: The per-step topics (rho, states, controls) between plant and agents: reliable,
 #: volatile; 10 steps of history cover a reader that is a few periods behind.
 DATA_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
+#: Their writers (plant: rho and states; agents: controls): the same, with 100 steps of
+#: history.  A reliable keep-last writer can resend only what its history still holds;
+#: a reader whose shared-memory queue overflowed while it was starved of CPU (the
+#: recorder, 62 topics) asks again later, and with 10 steps it was seen to lose a few
+#: controls and the final step of a lockstep run (`bag_missing`).  Readers keep depth
+#: 10, so a lagging agent does not work off a longer backlog.
+DATA_WRITER_QOS = QosSpec(depth=100, reliable=True, transient_local=False)
 #: The recorder's subscriptions to the per-step topics: the same, but deep enough for
 #: the recorder's own latency (it writes to disk) at 1 kHz for a second.
 RECORD_QOS = QosSpec(depth=1000, reliable=True, transient_local=False)
-#: ``clock``: rclpy's default (reliable, volatile, depth 10).
-CLOCK_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
+#: ``clock``: reliable, volatile; depth 100 as the other writers (only the recorder reads).
+CLOCK_QOS = QosSpec(depth=100, reliable=True, transient_local=False)
 
 GAIN_SCHEDULE = "gain_schedule"
 RHO = "rho"

@@ -33,6 +33,7 @@ from lpv_ros.topics import (
     CLOCK,
     CLOCK_QOS,
     DATA_QOS,
+    DATA_WRITER_QOS,
     RHO,
     agent_node_name,
     control_topic,
@@ -265,13 +266,13 @@ class PlantSim(Node):
 
     def _create_endpoints(self) -> None:
         N = self.N
-        qos = profile(DATA_QOS)
+        qos, wqos = profile(DATA_QOS), profile(DATA_WRITER_QOS)
         # The per-step topics go without rclpy's default QoS-event handlers (incompatible
         # QoS / type warnings): each is an extra waitable in every executor wait.
-        self._rho_pub = self.create_publisher(SchedulingParameter, RHO, qos,
+        self._rho_pub = self.create_publisher(SchedulingParameter, RHO, wqos,
                                               event_callbacks=_NO_PUB_EVENTS)
         self._clock_pub = self.create_publisher(Clock, CLOCK, profile(CLOCK_QOS))
-        self._state_pubs = [self.create_publisher(AgentState, state_topic(i), qos,
+        self._state_pubs = [self.create_publisher(AgentState, state_topic(i), wqos,
                                                   event_callbacks=_NO_PUB_EVENTS)
                             for i in range(N + 1)]
         self._wake_subs: list | None = None

@@ -27,7 +27,6 @@ from lpv_bringup.runner import (  # noqa: E402
     ensure_schedule,
     find_executable,
     rt_priority_available,
-    set_fifo,
     set_policy,
 )
 from lpv_core.cli import main as lpv_main  # noqa: E402
@@ -186,33 +185,21 @@ def test_short_realtime_run_has_a_complete_bag(tmp_path):
     assert res["shared_inputs"] is True
 
 
-def test_set_policy_batch_changes_every_thread_of_a_process():
-    """SCHED_BATCH (a normal priority: no permission needed) reaches every thread."""
-    code = ("import threading, time; [threading.Thread(target=time.sleep, args=(5,)).start()"
-            " for _ in range(3)]; time.sleep(5)")
-    child = subprocess.Popen([sys.executable, "-c", code])
-    try:
-        time.sleep(0.5)
-        assert set_policy(child.pid, os.SCHED_BATCH) == 4
-        for tid in os.listdir(f"/proc/{child.pid}/task"):
-            assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH
-    finally:
-        child.kill()
-        child.wait()
-
-
-def test_set_fifo_changes_every_thread_of_a_process():
-    """The runner's priority raise reaches every thread (those Fast DDS started too)."""
-    if not rt_priority_available(3):
+@pytest.mark.parametrize("policy, priority", [(os.SCHED_BATCH, 0), (os.SCHED_FIFO, 3)],
+                         ids=["batch", "fifo"])
+def test_set_policy_changes_every_thread_of_a_process(policy, priority):
+    """The runner's policy change reaches every thread (those Fast DDS started too);
+    SCHED_BATCH, a normal priority, needs no permission."""
+    if priority and not rt_priority_available(priority):
         pytest.skip("real-time scheduling is not permitted for this user")
     code = ("import threading, time; [threading.Thread(target=time.sleep, args=(5,)).start()"
             " for _ in range(3)]; time.sleep(5)")
     child = subprocess.Popen([sys.executable, "-c", code])
     try:
         time.sleep(0.5)
-        assert set_fifo(child.pid, 3) == 4
+        assert set_policy(child.pid, policy, priority) == 4
         for tid in os.listdir(f"/proc/{child.pid}/task"):
-            assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO
+            assert os.sched_getscheduler(int(tid)) == policy
     finally:
         child.kill()
         child.wait()

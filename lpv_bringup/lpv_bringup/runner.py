@@ -204,11 +204,6 @@ def _batch() -> None:
     os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
-def set_fifo(pid: int, priority: int) -> int:
-    """Make every thread of ``pid`` SCHED_FIFO at ``priority``; return how many it did."""
-    return set_policy(pid, os.SCHED_FIFO, priority)
-
-
 def _ros_args(params: dict, node_name: str) -> list:
     out = ["--ros-args", "-r", f"__node:={node_name}"]
     for k, v in params.items():

@@ -44,7 +44,6 @@ class DrainedInputs:
         # no parameter services and no rosout: 14 fewer DDS endpoints per node to discover
         self.node = Node(name, context=owner.context, namespace=owner.get_namespace(),
                          start_parameter_services=False, enable_rosout=False)
-        self.subs: list[tuple[object, object, type]] = []
         #: per subscription: key, handle pointer (as a wait set reports it), bound take
         self._entries: list[tuple[object, int, Callable, type]] = []
         #: no default QoS-event handlers (each would be an extra waitable per wait)
@@ -54,7 +53,6 @@ class DrainedInputs:
         """Subscribe (raw) to ``topic``; messages are returned with ``key`` by drain."""
         sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
                                             event_callbacks=self.event_callbacks)
-        self.subs.append((key, sub, msg_type))
         self._entries.append((key, sub.handle.pointer, sub.handle.take_message, msg_type))
         return sub
 

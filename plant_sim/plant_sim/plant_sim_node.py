@@ -275,7 +275,6 @@ class PlantSim(Node):
         self._state_pubs = [self.create_publisher(AgentState, state_topic(i), wqos,
                                                   event_callbacks=_NO_PUB_EVENTS)
                             for i in range(N + 1)]
-        self._wake_subs: list | None = None
         if self.timing == "realtime" or self.executor_kind == "waitset":
             # realtime: no wake per control; every control is taken at the tick, with its
             # DDS receive time (lpv_ros.drain); lockstep with the wait set: the controls
@@ -284,6 +283,7 @@ class PlantSim(Node):
             self._control_subs = [None] + [
                 self._inputs.subscribe(ControlInput, control_topic(i), qos, i)
                 for i in range(1, N + 1)]
+            self._wake_subs = self._control_subs[1:]
         else:
             self._inputs = None
             self._control_subs = [None] + [
@@ -514,9 +514,7 @@ class PlantSim(Node):
         """Return the control subscriptions (lockstep, waitset), once the run has started."""
         if not self.running or self.timing != "lockstep" or self._inputs is None:
             return _NO_SUBS
-        if self._wake_subs is None:  # the same list every call (WaitLoop caches by it)
-            self._wake_subs = list(self._control_subs[1:])
-        return self._wake_subs
+        return self._wake_subs  # the same list every call (WaitLoop caches by it)
 
     def wake_timeout(self) -> float:
         """Return inf: the plant needs no call without data (its watchdog is a timer)."""

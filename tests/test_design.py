@@ -5,7 +5,7 @@ import pytest
 
 from lpv_core.design import synthesize
 from lpv_core.gains import GainTable
-from lpv_core.model import DeltaSchedule
+from lpv_core.model import DeltaSchedule, consensus_control, consensus_error
 from lpv_core.scenario import load_scenario
 from lpv_core.schedule import table_eval
 from lpv_core.simulate import simulate_continuous, simulate_sampled, summary, tables_of
@@ -126,6 +126,43 @@ def test_switching_table_encodes_jumps_exactly(design):
     tab = GainTable(grid, values, 1, 2)
     for r in np.linspace(-1, 1, 101):
         assert np.allclose(tab.K(r), design.K_base(r, "switching"), rtol=1e-13)
+
+
+@pytest.mark.parametrize("mode", ["interpolated", "switching"])
+def test_gain_rows_are_the_table_bit_for_bit(design, mode):
+    """K_rows (the agents' per-step lookup, Python floats) equals K and table_eval exactly,
+    at and between grid points, at repeated (switching) points and clipped outside Gamma."""
+    grid, values, _ = design.tables(mode)
+    tab = GainTable(grid, values, 2, 1)  # p x n = 2 x 1: the rows are split, not just copied
+    rng = np.random.default_rng(1)
+    rhos = [*rng.uniform(-1.2, 1.2, 300), *grid[::7], -5.0, 5.0]
+    for r in rhos:
+        rows = tab.K_rows(float(r))
+        assert np.array_equal(np.array(rows), tab.K(float(r)))
+        assert np.array_equal(np.array(rows).ravel(), table_eval(grid, values, float(r)))
+        assert all(type(v) is float for row in rows for v in row)
+    one = GainTable(grid[:1], values[:1], 1, 2)  # a one-point table: constant
+    assert one.K_rows(0.3) == tuple(map(tuple, values[:1].reshape(1, 2).tolist()))
+
+
+def test_consensus_control_is_eq_controller():
+    """u_i = -K_i {sum_j (x_j - x_i) + g_i (x_0 - x_i)} in Python floats: the numpy formula
+    to rounding, the same value for arrays and tuples, and the terms summed in order."""
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        p, n, m = rng.integers(1, 4), rng.integers(1, 5), rng.integers(0, 4)
+        K = rng.normal(size=(p, n))
+        xi, x0 = rng.normal(size=n), rng.normal(size=n)
+        nbs = [rng.normal(size=n) for _ in range(m)]
+        pinned = bool(rng.integers(0, 2))
+        z = sum((xj - xi for xj in nbs), np.zeros(n)) + (x0 - xi if pinned else 0.0)
+        u = consensus_control(K, xi.tolist(), [x.tolist() for x in nbs], pinned, x0.tolist())
+        assert isinstance(u, tuple) and len(u) == p
+        np.testing.assert_allclose(u, -K @ z, rtol=1e-12, atol=1e-14)
+        assert u == consensus_control(K.tolist(), xi, nbs, pinned, x0)
+        e = consensus_error(xi.tolist(), [x.tolist() for x in nbs], pinned, x0.tolist())
+        assert e == list(z)  # elementwise, as numpy adds the terms: bit for bit
+    assert consensus_control([[1.0, 2.0]], (1.0, 1.0), [], False, None) == (-0.0,)
 
 
 def test_sampled_reference_converges_to_continuous(design):

@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -51,6 +50,8 @@ GRAPH_CHECK_SECONDS = 1.0
 ACK_SECONDS = 0.5
 #: Steps an input may lag behind the agent's own state before it is reported stale.
 STALE_STEPS = 10
+#: The CPU clocks are read every this many served steps (for ``cpu_seconds_per_step``).
+CPU_SAMPLE_STEPS = 16
 
 _NO_EVENTS = {"event_callbacks": SubscriptionEventCallbacks(use_default_callbacks=False)}
 
@@ -140,7 +141,7 @@ class AgentNode(Node):
         self.table: GainTable | None = None
         self.scenario_hash = ""
         self.digest = ""
-        self.rho_range = (-np.inf, np.inf)
+        self.rho_range = (-math.inf, math.inf)
         self.n = 0
         self.p = 0
         #: Controls published, steps skipped for bad inputs, second values refused.
@@ -156,11 +157,12 @@ class AgentNode(Node):
         self._said: set = set()
         self._control_pub = None
         self._key = None
-        self._cpu_first: tuple[float, float] | None = None
+        self._cpu_first: tuple[float, float, int] | None = None
         self._last_control: bytes | None = None
         #: controls sent again for a step the plant sent again
         self.resent = 0
-        self._cpu_last = (0.0, 0.0)
+        self._cpu_last = (0.0, 0.0, 0)
+        self._served = 0  # steps served (a control, or none for bad inputs)
 
         if self.agent_id < 1:
             self._fail(f"parameter agent_id = {self.agent_id} is unset or invalid: "
@@ -295,7 +297,7 @@ class AgentNode(Node):
         m = len(required)
         self._rho_bit = 1 << m
         self._full = (1 << (m + 1)) - 1
-        self._X = np.zeros((RING, m, n))
+        self._X: list[list] = [[None] * m for _ in range(RING)]  # x_j as tuples of floats
         self._rho = [math.nan] * RING
         self._slot_step = [-1] * RING
         self._got = [0] * RING
@@ -376,10 +378,10 @@ class AgentNode(Node):
             return
         bit = 1 << c
         if self._got[slot] & bit:
-            if not np.array_equal(self._X[slot, c], x):
+            if self._X[slot][c] != x:
                 self._conflict(step, self._names[c])
             return
-        self._X[slot, c] = x
+        self._X[slot][c] = x
         self._got[slot] |= bit
         self._last_seen[c] = step
         if ident != j:
@@ -464,10 +466,14 @@ class AgentNode(Node):
             return  # completed again by a duplicate after a new-run reset: served already
         self.last_step = step
         # CPU of the process and of this thread from the first served step to the last
-        cpu = (time.process_time(), time.thread_time())
-        if self._cpu_first is None:
-            self._cpu_first = cpu
-        self._cpu_last = cpu
+        # one sampled (every CPU_SAMPLE_STEPS: two clock reads a step are not free)
+        served = self._served
+        self._served += 1
+        if served % CPU_SAMPLE_STEPS == 0:
+            cpu = (time.process_time(), time.thread_time(), served)
+            if self._cpu_first is None:
+                self._cpu_first = cpu
+            self._cpu_last = cpu
         bad = self._bad[slot]
         if bad is not None:
             self.bad_steps += 1
@@ -475,7 +481,7 @@ class AgentNode(Node):
                                     throttle_duration_sec=ERROR_THROTTLE_SECONDS)
             return
         X = self._X[slot]
-        u = consensus_control(self.table.K(self._rho[slot]), X[self._own],
+        u = consensus_control(self.table.K_rows(self._rho[slot]), X[self._own],
                               [X[c] for c in self._nb_cols], self.pinned,
                               X[self._leader_col] if self.pinned else None)
         now = time.time_ns()
@@ -505,8 +511,10 @@ class AgentNode(Node):
         }
 
     def _cpu_per_step(self, which: int) -> float | None:
-        steps = self.controls_published - 1
-        if self._cpu_first is None or steps < 1:
+        if self._cpu_first is None:
+            return None
+        steps = self._cpu_last[2] - self._cpu_first[2]
+        if steps < 1:
             return None
         return (self._cpu_last[which] - self._cpu_first[which]) / steps
 

@@ -43,6 +43,8 @@ class GainTable:
         # once a step): bisect on a list instead of np.searchsorted, the same arithmetic
         self._g = [float(g) for g in np.asarray(self.grid, dtype=float)]
         self._rows = [np.asarray(v, dtype=float).reshape(self.p, self.n) for v in self.values]
+        self._flat = [tuple(float(x) for x in np.asarray(v, dtype=float).ravel())
+                      for v in self.values]
 
     def K(self, rho: float) -> np.ndarray:
         """Linear interpolation of the table at rho (clipped to the grid), shape (p, n).
@@ -60,6 +62,27 @@ class GainTable:
             return rows[k + 1]
         w = (r - g0) / (g1 - g0)
         return (1 - w) * rows[k] + w * rows[k + 1]
+
+    def K_rows(self, rho: float) -> tuple[tuple[float, ...], ...]:
+        """:meth:`K` as p rows of n Python floats, bit for bit the same values.
+
+        The agent's per-step lookup: the same bisection and the same IEEE operations per
+        entry ((1 - w) a + w b), no numpy array per call.
+        """
+        g, flat, n = self._g, self._flat, self.n
+        if len(g) < 2:
+            v = tuple(float(x) for x in self.K(rho).ravel())
+        else:
+            r = min(max(rho, g[0]), g[-1])
+            k = min(max(bisect_right(g, r) - 1, 0), len(g) - 2)
+            g0, g1 = g[k], g[k + 1]
+            if g1 == g0:
+                v = flat[k + 1]
+            else:
+                w = (r - g0) / (g1 - g0)
+                c = 1 - w
+                v = [c * a + w * b for a, b in zip(flat[k], flat[k + 1])]
+        return tuple(tuple(v[r0:r0 + n]) for r0 in range(0, len(v), n))
 
 
 @dataclass

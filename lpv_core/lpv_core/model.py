@@ -9,6 +9,8 @@ rounding.  The agent node uses :func:`consensus_control`, the protocol of eq. (c
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .scenario import Scenario
@@ -125,21 +127,58 @@ class DeltaSchedule:
         return out
 
 
-def consensus_error(x_i: np.ndarray, neighbours: list[np.ndarray], pinned: bool,
-                    x_leader: np.ndarray | None) -> np.ndarray:
-    """sum_{j in S^c_i} (x_j - x_i) + g_i (x_0 - x_i), the bracket of eq. (controller)."""
-    z = np.zeros_like(x_i, dtype=float)
+def consensus_error(x_i: Sequence[float], neighbours: Sequence[Sequence[float]], pinned: bool,
+                    x_leader: Sequence[float] | None) -> list[float]:
+    """sum_{j in S^c_i} (x_j - x_i) + g_i (x_0 - x_i), the bracket of eq. (controller).
+
+    Element by element in Python floats, in the order written (neighbours in the order
+    given, the leader's term last): the same IEEE operations as the numpy expression
+    ``zeros + (x_j - x_i) + ...``, without a numpy call per term.
+    """
+    z = [0.0] * len(x_i)
     for xj in neighbours:
-        z = z + (xj - x_i)
+        z = [a + (b - c) for a, b, c in zip(z, xj, x_i)]
     if pinned:
-        z = z + (x_leader - x_i)
+        z = [a + (b - c) for a, b, c in zip(z, x_leader, x_i)]
     return z
 
 
-def consensus_control(K_i: np.ndarray, x_i: np.ndarray, neighbours: list[np.ndarray],
-                      pinned: bool, x_leader: np.ndarray | None) -> np.ndarray:
-    """u_i = -K_i(rho) {sum_{j in S^c_i}(x_j - x_i) + g_i (x_0 - x_i)}  (eq. controller)."""
-    return -K_i @ consensus_error(x_i, neighbours, pinned, x_leader)
+def consensus_control(K_i: Sequence[Sequence[float]], x_i: Sequence[float],
+                      neighbours: Sequence[Sequence[float]], pinned: bool,
+                      x_leader: Sequence[float] | None) -> tuple[float, ...]:
+    """u_i = -K_i(rho) {sum_{j in S^c_i}(x_j - x_i) + g_i (x_0 - x_i)}  (eq. controller).
+
+    Parameters
+    ----------
+    K_i : sequence of p rows of n floats
+        K_i(rho): a (p, n) array or :meth:`lpv_core.gains.GainTable.K_rows`.
+    x_i, x_leader : sequence of n floats
+        The agent's and the leader's state (x_leader is used only if ``pinned``).
+    neighbours : sequence of n-vectors
+        x_j for j in S^c_i.
+    pinned : bool
+        g_i = 1.
+
+    Returns
+    -------
+    tuple of p floats
+
+    Notes
+    -----
+    Computed in Python floats, each row product summed left to right (no BLAS, no
+    fused multiply-add): the agent node calls this once a step, where a dozen numpy calls
+    on 2-vectors cost ~40 us of CPU in a loaded process (measured, lockstep 1/proc), and
+    the sampled reference (:mod:`lpv_core.simulate`) calls the same function, so a
+    lockstep live run reproduces the reference bit for bit.
+    """
+    z = consensus_error(x_i, neighbours, pinned, x_leader)
+    u = []
+    for row in K_i:
+        acc = 0.0
+        for k, e in zip(row, z):
+            acc += k * e
+        u.append(-acc)
+    return tuple(u)
 
 
 class CoupledPlant:

@@ -76,8 +76,9 @@ def controls_from(sc: Scenario, K_of: Callable[[int, float], np.ndarray], X: np.
                   rho: float, S_c: list, g: np.ndarray) -> np.ndarray:
     """u_i for every follower from the protocol of eq. (controller); row 0 (leader) is zero."""
     U = np.zeros((sc.N + 1, sc.p))
+    x = np.asarray(X, dtype=float).tolist()
     for i in range(1, sc.N + 1):
-        U[i] = consensus_control(K_of(i, rho), X[i], [X[j] for j in S_c[i]], bool(g[i]), X[0])
+        U[i] = consensus_control(K_of(i, rho), x[i], [x[j] for j in S_c[i]], bool(g[i]), x[0])
     return U
 
 
@@ -180,9 +181,10 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
         t = k * h
         rho = float(sc.rho.value(t))
         U = np.zeros((sc.N + 1, sc.p))
+        x = X.tolist()  # Python floats, as the agents decode them from the plant's states
         for i in range(1, sc.N + 1):
-            U[i] = consensus_control(tables[i].K(rho), X[i], [X[j] for j in neighbors[i]],
-                                     pinned[i], X[0])
+            U[i] = consensus_control(tables[i].K_rows(rho), x[i], [x[j] for j in neighbors[i]],
+                                     pinned[i], x[0])
         if k % record_every == 0:
             ts.append(t)
             Xs.append(X)

@@ -239,14 +239,17 @@ class ControlEncoder(_Encoder):
 
     def __init__(self, ident: int, p: int) -> None:
         super().__init__(control_size(p))
-        struct.pack_into("<II", self.buf, _HDR + 8, ident, p)
-        self.u = np.frombuffer(self.buf, dtype="<f8", count=p, offset=_HDR + 16)
-        self._tail = _HDR + 16 + 8 * p
+        self.ident, self.p = ident, p
+        self._body = struct.Struct(f"<iIII{p}dQiI")  # the whole message in one call
 
-    def encode(self, step: int, sec: int, nsec: int, u: np.ndarray, state_sec: int,
+    def encode(self, step: int, sec: int, nsec: int, u, state_sec: int,
                state_nsec: int) -> bytes:
-        """Return the serialized u_i of step k, made at (sec, nsec) from that stamped state."""
-        struct.pack_into("<iI", self.buf, _HDR, sec, nsec)
-        self.u[:] = u
-        struct.pack_into("<QiI", self.buf, self._tail, step, state_sec, state_nsec)
+        """Return the serialized u_i of step k, made at (sec, nsec) from that stamped state.
+
+        ``u`` is any sequence of p floats (the agent's tuple, or an array).
+        """
+        if len(u) != self.p:
+            raise ValueError(f"u has {len(u)} values, expected p = {self.p}")
+        self._body.pack_into(self.buf, _HDR, sec, nsec, self.ident, self.p, *u, step,
+                             state_sec, state_nsec)
         return bytes(self.buf)

@@ -146,11 +146,25 @@ def network_topics(num_followers: int) -> list[str]:
 #: next heartbeat: 0.1 s instead of 3 s.
 HEARTBEAT_SECONDS = 0.1
 
+#: NACK suppression of every reliable writer of a run [s] (Fast DDS default: 0).  Fast DDS
+#: 2.14 restarts a reader's suppression timer at every sample it sends to that reader; at 0
+#: the timer fires at once, so each publication woke the writer's event thread once per
+#: matched reader (measured: 12.6 k event-thread wake-ups for 5 k samples to one reader,
+#: 260 with 50 ms; publication CPU 42-64 -> 23-28 us).  A timer already running is not
+#: restarted, so at 50 ms a writer's event thread wakes ~20 times a second per reader
+#: whatever the rate.  The cost: a NACK for a sample sent less than 50 ms before is
+#: ignored, and the sample is sent again on the next NACK (the next heartbeat: a lost
+#: sample comes back within about 0.15 s instead of 0.1 s; none is lost on shared memory
+#: unless a reader's queue overflows).
+NACK_SUPPRESSION_SECONDS = 0.05
+
 #: The writer profile (Fast DDS XML) of every node of a run (FASTRTPS_DEFAULT_PROFILES_FILE).
 _HB_NS = int(HEARTBEAT_SECONDS * 1e9)
+_NS_NS = int(NACK_SUPPRESSION_SECONDS * 1e9)
 WRITER_PROFILE = f"""  <data_writer profile_name="lpv_writers" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>{_HB_NS}</nanosec></heartbeatPeriod>
+      <nackSupressionDuration><sec>0</sec><nanosec>{_NS_NS}</nanosec></nackSupressionDuration>
     </times>
   </data_writer>
 """
@@ -172,6 +186,6 @@ PARTICIPANT_PROFILE = """  <participant profile_name="lpv_participants" is_defau
 def fastdds_profile(participant: str = PARTICIPANT_PROFILE) -> str:
     """Return a Fast DDS XML profiles file: the run's writer and participant profiles."""
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
-            '<!-- written by lpv run: writer heartbeat and discovery periods of lpv_ros -->\n'
+            '<!-- written by lpv run: writer times and discovery periods of lpv_ros -->\n'
             '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
             f"{participant}{WRITER_PROFILE}</profiles>\n")

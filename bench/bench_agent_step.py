@@ -6,7 +6,7 @@ The live network's lockstep rate and real-time tail are set by what an agent pro
 costs per step (20 of them share 2 cores).  This benchmark isolates that cost: a gain
 server and a stand-in plant run in this process, ``--agents K`` real ``agent_node``
 processes (followers 1..K of the paper example, as ``lpv run`` starts them) answer; the
-stand-in publishes each step's states and rho (CDR bytes prebuilt once) and waits for
+stand-in publishes each step's rho and states (CDR bytes prebuilt once) and waits for
 every control, ``--steps`` times.  Printed: the agents' main-thread and process CPU per
 step (their own reports, sampled from the first served step), the round trip per step,
 and a per-call profile of one agent's hot path (``--profile``: cProfile in the agent,
@@ -116,9 +116,9 @@ def main() -> int:
     rtt = []
     for k in range(args.steps):
         t0 = time.perf_counter()
+        rho_pub.publish(rho_enc.encode(k, 0, 0, 0.5, 0.0))  # the plant's order: rho, states
         for j, pub in state_pubs.items():
             pub.publish(encs[j].encode(k, 0, 0, (0.01 * j, 0.001 * k)))
-        rho_pub.publish(rho_enc.encode(k, 0, 0, 0.5, 0.0))
         got = 0
         while got < len(subs):
             ws.clear_entities()

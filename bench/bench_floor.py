@@ -3,9 +3,10 @@
 """The floor of the live network: the same processes and messages with no work at all.
 
 Every process here is the least an rclpy process can do for its role, with no
-executor: an "agent" blocks in one rcl wait set on ``rho``, takes rho and its states
-(raw bytes) and publishes a control prebuilt once (only its step changes); the "plant"
-takes every control at its tick and publishes the states and rho prebuilt the same way;
+executor: an "agent" blocks in one rcl wait set on its last input (the plant publishes
+rho, then the states by id, as lpv's), takes it, rho and its other states (raw bytes)
+and publishes a control prebuilt once (only its step changes); the "plant" takes every
+control at its tick and publishes rho and the states prebuilt the same way;
 the "recorder" takes everything every 10 ms.  Same topics, QoS, communication graph and
 message sizes as ``lpv run paper_example``.  What this network cannot do, the real one
 cannot either: its figures are what this machine and Fast DDS allow a Python network.
@@ -113,6 +114,10 @@ def agent_main(ids: list[int], reliable: bool) -> None:
     rho = p.sub(SchedulingParameter, T.RHO)
     states = [p.sub(AgentState, T.state_topic(j)) for j in sorted({j for i in ids
                                                                   for j in nbrs[i]})]
+    # as lpv's agents: woken by the last input the plant publishes (rho first, then the
+    # states by id: the highest id read), the others taken then
+    wake, drained = states[-1], [(rho, SchedulingParameter)] + [
+        (s, AgentState) for s in states[:-1]]
     pubs = [p.node.create_publisher(ControlInput, T.control_topic(i), p.pub_qos)
             for i in ids]
     bufs = [_serialized(ControlInput(id=i, u=[0.0] * sc.p)) for i in ids]
@@ -122,9 +127,9 @@ def agent_main(ids: list[int], reliable: bool) -> None:
     def serve(data: bytes) -> None:
         if count[1] is None:
             count[1] = _cpu()
-        step = struct.unpack_from("<Q", data, len(data) - 8)[0]
-        for s in states:
-            while s.handle.take_message(AgentState, True) is not None:
+        step = struct.unpack_from("<Q", data, len(data) - 8)[0]  # last in both types
+        for s, t in drained:
+            while s.handle.take_message(t, True) is not None:
                 pass
         for pub, buf in zip(pubs, bufs):
             struct.pack_into("<Q", buf, step_off, step)
@@ -134,17 +139,17 @@ def agent_main(ids: list[int], reliable: bool) -> None:
     if os.environ.get("LPV_FLOOR_EXECUTOR") == "events":
         from rclpy.experimental import EventsExecutor
 
-        p.node.destroy_subscription(rho)
-        p.node.create_subscription(SchedulingParameter, T.RHO, serve, p.data_qos, raw=True)
+        p.node.destroy_subscription(wake)
+        p.node.create_subscription(AgentState, wake.topic_name, serve, p.data_qos, raw=True)
         ex = EventsExecutor()
         ex.add_node(p.node)
         while not p.stop:
             ex.spin_once(timeout_sec=0.1)
     else:
-        ws = p.waitset([rho])
+        ws = p.waitset([wake])
         while not p.stop:
-            p.wait(ws, [rho], 100_000_000)
-            got = rho.handle.take_message(SchedulingParameter, True)
+            p.wait(ws, [wake], 100_000_000)
+            got = wake.handle.take_message(AgentState, True)
             if got is not None:
                 serve(got[0])
     p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
@@ -212,11 +217,11 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
 
     def publish(k: int) -> None:
         pub_wall[k] = time.time_ns() * 1e-9
+        struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)  # rho first, then the states by id
+        rho_pub.publish(bytes(rbuf))
         for pub, buf in zip(state_pubs, sbufs):
             struct.pack_into("<Q", buf, len(buf) - 8, k)
             pub.publish(bytes(buf))
-        struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)
-        rho_pub.publish(bytes(rbuf))
 
     def drain(deadline_step: int) -> int:
         n = 0

@@ -380,11 +380,12 @@ class FakePlant(Node):
                 and self.sub.get_publisher_count() >= 1)
 
     def send(self, step: int, rho: float = 0.5, bad: dict | None = None) -> None:
-        """Publish one step; ``bad`` maps an agent id to the x to send instead."""
-        for j, pub in self.state_pubs.items():
+        """Publish one step as the plant does (rho, then the states by id); ``bad`` maps
+        an agent id to the x to send instead."""
+        self.rho_pub.publish(SchedulingParameter(rho=rho, step=step))
+        for j, pub in sorted(self.state_pubs.items()):
             x = (bad or {}).get(j, [0.1 * j, 0.0])
             pub.publish(AgentState(id=j, x=[float(v) for v in x], step=step))
-        self.rho_pub.publish(SchedulingParameter(rho=rho, step=step))
 
 
 def agent_with_fake_plant(net: Network, schedule_path: Path, i: int = 8):
@@ -417,22 +418,26 @@ def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
     assert "step 1: no control: state of agent 7 is not finite" in logged, logged
 
 
-def test_agent_serves_a_step_whose_states_come_after_its_rho(net, schedule_path):
-    """rho first, the states 0.2 s later (DDS does not order across topics): the agent
-    waits for them in its wait set (its wake set changes) and answers once, then goes
-    back to waking on rho alone."""
+def test_agent_serves_a_step_whose_inputs_come_after_its_wake_input(net, schedule_path):
+    """Agent 8 is woken by x_8, the last of its inputs the plant publishes.  x_8 first, rho
+    and the other states 0.2 s later (DDS does not order across topics): the agent waits
+    for them in its wait set (its wake set changes) and answers once, then goes back to
+    waking on x_8 alone; a step sent in the plant's order is served from one wake."""
     agent, fake, _entry = agent_with_fake_plant(net, schedule_path)
-    fake.rho_pub.publish(SchedulingParameter(rho=0.5, step=0))
+    assert agent._inputs.wake_key == 8
+    fake.state_pubs[8].publish(AgentState(id=8, x=[0.8, 0.0], step=0))
     time.sleep(0.2)
     assert fake.controls == [] and agent.last_step == -1
-    for j, pub in fake.state_pubs.items():
-        pub.publish(AgentState(id=j, x=[0.1 * j, 0.0], step=0))
+    assert len(agent._inputs.wake_subscriptions()) == 4  # rho and x_0, x_7, x_8
+    fake.rho_pub.publish(SchedulingParameter(rho=0.5, step=0))
+    for j in (0, 7):
+        fake.state_pubs[j].publish(AgentState(id=j, x=[0.1 * j, 0.0], step=0))
     assert wait_until(lambda: len(fake.controls) >= 1, GRAPH_TIMEOUT)
     assert agent._inputs.late_states == 1 and fake.controls[0].step == 0
     fake.send(1)  # in order again: served from one wake
     assert wait_until(lambda: len(fake.controls) >= 2, GRAPH_TIMEOUT)
     assert fake.controls[1].step == 1 and agent._inputs.late_states == 1
-    assert agent._inputs.wake_subscriptions() == [agent._inputs.rho_sub]
+    assert agent._inputs.wake_subscriptions() == [agent._inputs.wake_sub]
 
 
 def test_agent_answers_a_step_sent_again_with_the_same_control(net, schedule_path):

@@ -54,12 +54,11 @@ class AgentHub(Node):
         qos = profile(DATA_QOS)
         if self._inputs is None:
             self._decoder = StateDecoder(agent.n)
-            # rho wakes the whole process once a step; the states come through a node no
-            # executor spins and are taken then (lpv_ros.drain)
-            self._inputs = StepInputs(self, self.get_name() + "_in", SchedulingParameter,
-                                      RHO, qos, self._rho, self._state, self._complete,
-                                      waitset=self._waitset)
-            self._subs[RHO] = self._inputs.rho_sub
+            # the last input the plant publishes wakes the whole process once a step; the
+            # others come through a node no executor spins and are taken then (lpv_ros.drain)
+            self._inputs = StepInputs(self, self.get_name() + "_in", qos, self._input,
+                                      self._complete, waitset=self._waitset)
+            self._subs[RHO] = self._inputs.subscribe(SchedulingParameter, RHO, qos, RHO)
         for j in required:
             readers = self._state_readers.setdefault(j, [])
             readers.append(agent)
@@ -75,16 +74,20 @@ class AgentHub(Node):
     def _complete(self, step: int) -> bool:
         return all(agent.last_step >= step for agent in self._rho_readers)
 
-    def _state(self, j: int, data: bytes) -> None:
+    def _input(self, key, data: bytes) -> int | None:
+        return self._rho(data) if key == RHO else self._state(key, data)
+
+    def _state(self, j: int, data: bytes) -> int | None:
         readers = self._state_readers[j]
         try:
             step, ident, sec, nsec, x = self._decoder.decode(data)
         except CdrError as exc:
             for agent in readers:
                 agent.bad_input(state_topic(j), exc)
-            return
+            return None
         for agent in readers:
             agent.state_input(j, step, ident, sec, nsec, x)
+        return step
 
     def _rho(self, data: bytes) -> int | None:
         try:

@@ -316,12 +316,13 @@ class AgentNode(Node):
         if self.hub is not None:  # the process's hub subscribes once per topic for all
             self.hub.attach(self, required)
         else:
-            # one wake a step: rho (published last by the plant) wakes the agent; its
-            # states come through a node no executor spins, taken then (lpv_ros.drain)
-            self._inputs = StepInputs(self, hub_node_name(i, i) + "_in", SchedulingParameter,
-                                      RHO, qos, self.rho_callback, self.state_callback,
+            # one wake a step: the last of its inputs the plant publishes (rho first, then
+            # the states by id: x_i in a chain) wakes the agent, the others are taken then
+            # from a node no executor spins (lpv_ros.drain)
+            self._inputs = StepInputs(self, hub_node_name(i, i) + "_in", qos, self.input,
                                       lambda step: self.last_step >= step,
                                       waitset=self.executor_kind == "waitset")
+            self._inputs.subscribe(SchedulingParameter, RHO, qos, RHO)
             for j in required:
                 self._inputs.subscribe(AgentState, state_topic(j), qos, j)
             self._watch = [self._schedule_sub, *self._inputs.subscriptions]
@@ -355,14 +356,19 @@ class AgentNode(Node):
         self.event("conflicting_value", topic, f"a second, different value for step {step} "
                     "was refused (and every later one is counted, not logged)")
 
-    def state_callback(self, j: int, data: bytes) -> None:
-        """Store x_j of one step (CDR bytes); serve the step when it is complete."""
+    def input(self, key, data: bytes) -> int | None:
+        """Store one input (CDR bytes): rho (``key`` RHO) or x_j (``key`` j); its step."""
+        return self.rho_callback(data) if key == RHO else self.state_callback(key, data)
+
+    def state_callback(self, j: int, data: bytes) -> int | None:
+        """Store x_j of one step (CDR bytes), serve the step if complete; return the step."""
         try:
             step, ident, sec, nsec, x = self._decoder.decode(data)
         except CdrError as exc:
             self.bad_input(state_topic(j), exc)
-            return
+            return None
         self.state_input(j, step, ident, sec, nsec, x)
+        return step
 
     def bad_input(self, topic: str, exc: Exception) -> None:
         """Count and log (throttled) a message that is not the expected layout."""
@@ -396,9 +402,9 @@ class AgentNode(Node):
     def rho_callback(self, data: bytes) -> int | None:
         """Store rho of one step (CDR bytes), serve the step if complete; return the step.
 
-        The agent's :class:`lpv_ros.drain.StepInputs` has taken the step's queued states
-        just before (the plant publishes them first), and takes them again while the
-        step is incomplete (DDS does not order across topics).
+        The agent's :class:`lpv_ros.drain.StepInputs` takes every queued input when the
+        last one the plant publishes arrives, and again while the step is incomplete
+        (DDS does not order across topics).
         """
         try:
             step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
@@ -442,11 +448,11 @@ class AgentNode(Node):
     def _check_stale(self, step: int) -> None:
         """Report (once per episode) a state lagging STALE_STEPS behind rho.
 
-        rho is the agent's step clock (it wakes the agent, and the states of its step are
-        taken then): a state whose newest step lags it is stale.  While a state is stale
-        its steps never complete, so the agent publishes nothing and the plant holds this
-        agent's last u (the documented behaviour); the agent logs when the input stops and
-        when it is fresh again.
+        rho is the agent's step clock (published first every step, taken last at the
+        agent's wake, after the states): a state whose newest step lags it is stale.
+        While a state is stale its steps never complete, so the agent publishes nothing
+        and the plant holds this agent's last u (the documented behaviour); the agent
+        logs when the input stops and when it is fresh again.
         """
         for c, seen in enumerate(self._last_seen[:-1]):
             lag = step - seen

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "DATA_WRITER_QOS", "RECORD_QOS", "CLOCK_QOS",
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
+    "publication_rank",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "fastdds_profile",
     "EXECUTORS", "DEFAULT_EXECUTOR",
@@ -73,6 +74,19 @@ _PLAIN_TOPIC = re.compile(r"(?P<ns>.*?)/?(?P<kind>rho|gain_schedule|clock)")
 def state_topic(i: int) -> str:
     """``agent_<i>/state``: x_i of every step, plant -> agent i and its out-neighbours."""
     return f"agent_{int(i)}/state"
+
+
+def publication_rank(key: int | str) -> int:
+    """Position of an input in the plant's publication of a step: rho, then x_0 .. x_N.
+
+    Every step the plant publishes ``clock``, ``rho``, then ``agent_0/state``,
+    ``agent_1/state``, ..., ``agent_N/state`` (``key``: :data:`RHO` or a state's agent
+    id).  A reader of several of them is woken by the one of highest rank and takes the
+    others, already queued, in the same wake (:class:`lpv_ros.drain.StepInputs`): in a
+    chain each follower can answer while the plant still publishes the states after its
+    own.
+    """
+    return 0 if key == RHO else 1 + int(key)
 
 
 def control_topic(i: int) -> str:

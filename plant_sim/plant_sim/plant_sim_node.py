@@ -384,11 +384,13 @@ class PlantSim(Node):
 
     # ------------------------------------------------------------------ per step
     def _publish_step(self, k: int) -> None:
-        """Publish the clock, every state and then rho of step k (t_k = k h).
+        """Publish the clock, rho and then every state by id of step k (t_k = k h).
 
-        rho goes last: an agent is woken by rho and takes its states, already queued, in
-        the same wake (lpv_ros.drain).  Latencies are measured from the wall time
-        (system clock, as DDS stamps arrivals) when the states went out.
+        The order is :func:`lpv_ros.topics.publication_rank`'s: an agent is woken by the
+        last of its inputs in it and takes the others, already queued, in the same wake
+        (lpv_ros.drain); in a chain, follower i can answer while x_{i+1}.. still go out.
+        Latencies are measured from the wall time (system clock, as DDS stamps arrivals)
+        when the step's first message went out.
         """
         if k < self._pub_wall.size:
             self._pub_wall[k] = time.time_ns() * 1e-9
@@ -402,11 +404,11 @@ class PlantSim(Node):
         t_ns = round(t * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         self._clock_pub.publish(self._clock_enc.encode(sec, nsec))
-        X = self.X
-        for i, (pub, enc) in enumerate(zip(self._state_pubs, self._state_enc)):
-            pub.publish(enc.encode(k, sec, nsec, X[i]))
         self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, float(self.sc.rho.value(t)),
                                                    float(self.sc.rho.derivative(t))))
+        X = self.X  # the states by id: lpv_ros.topics.publication_rank
+        for pub, enc, x in zip(self._state_pubs, self._state_enc, X):
+            pub.publish(enc.encode(k, sec, nsec, x))
 
     def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:
         """Take u_i of a step (lockstep: the current one; realtime: the newest).

@@ -94,6 +94,7 @@ def test_writer_event_thread_does_not_wake_per_sample(tmp_path):
     with_suppression = _event_wakeups(tmp_path, profile, "run")
     without = _event_wakeups(tmp_path, "\n".join(
         x for x in profile.splitlines() if "nackSupressionDuration" not in x), "default")
-    # 400 samples over ~0.5 s: at 50 ms the timer fires ~10 times; at 0 s once a sample
+    # 400 samples over ~0.5 s: at 20 ms the timer runs ~25 times (two wake-ups each); at
+    # 0 s it fires once a sample
     assert without >= SAMPLES // 2, without
-    assert with_suppression <= SAMPLES // 8, (with_suppression, without)
+    assert with_suppression <= SAMPLES // 3, (with_suppression, without)

@@ -163,14 +163,16 @@ HEARTBEAT_SECONDS = 0.1
 #: NACK suppression of every reliable writer of a run [s] (Fast DDS default: 0).  Fast DDS
 #: 2.14 restarts a reader's suppression timer at every sample it sends to that reader; at 0
 #: the timer fires at once, so each publication woke the writer's event thread once per
-#: matched reader (measured: 12.6 k event-thread wake-ups for 5 k samples to one reader,
-#: 260 with 50 ms; publication CPU 42-64 -> 23-28 us).  A timer already running is not
-#: restarted, so at 50 ms a writer's event thread wakes ~20 times a second per reader
-#: whatever the rate.  The cost: a NACK for a sample sent less than 50 ms before is
-#: ignored, and the sample is sent again on the next NACK (the next heartbeat: a lost
-#: sample comes back within about 0.15 s instead of 0.1 s; none is lost on shared memory
-#: unless a reader's queue overflows).
-NACK_SUPPRESSION_SECONDS = 0.05
+#: matched reader (measured: 1002 event-thread wake-ups for 400 samples to one reader, 28
+#: at 50 ms; publication CPU 42-64 -> 23-28 us).  A timer still running is not
+#: restarted, so at 20 ms a writer's event thread wakes at most ~50 times a second per
+#: reader whatever the rate (one wake per 4-7 samples at 150-300 steps/s).  The cost: a
+#: NACK for a sample sent less than 20 ms before is ignored, and the sample goes again on
+#: the next NACK (the next sample's heartbeat), so a lost sample comes back within about
+#: 30 ms instead of 10 ms: under the agents' stale threshold (STALE_STEPS = 10 steps at 5 ms),
+#: which 50 ms was not (reliable readers deliver in order: a lost sample holds back the
+#: ones after it until it is repaired).
+NACK_SUPPRESSION_SECONDS = 0.02
 
 #: The writer profile (Fast DDS XML) of every node of a run (FASTRTPS_DEFAULT_PROFILES_FILE).
 _HB_NS = int(HEARTBEAT_SECONDS * 1e9)

@@ -7,9 +7,10 @@ executor: an "agent" blocks in one rcl wait set on its last input (the plant pub
 rho, then the states by id, as lpv's), takes it, rho and its other states (raw bytes)
 and publishes a control prebuilt once (only its step changes); the "plant" takes every
 control at its tick and publishes rho and the states prebuilt the same way;
-the "recorder" takes everything every 10 ms.  Same topics, QoS, communication graph and
-message sizes as ``lpv run paper_example``.  What this network cannot do, the real one
-cannot either: its figures are what this machine and Fast DDS allow a Python network.
+the "recorder" takes everything every 10 ms.  Same topics, QoS, communication graph,
+message sizes and Fast DDS profile as ``lpv run paper_example``.  What this network
+cannot do, the real one cannot either: its figures are what this machine and Fast DDS
+allow a Python network.
 
     python bench/bench_floor.py                       # realtime 200 Hz, 1 process/follower
     python bench/bench_floor.py --group               # every follower in one process
@@ -274,6 +275,15 @@ def coordinate(a: argparse.Namespace) -> dict:
     env = dict(os.environ, LPV_FLOOR_SCENARIO=a.scenario, LPV_FLOOR_GROUP=str(int(a.group)),
                LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor,
                LPV_FLOOR_BATCH=str(int(a.batch)))
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:  # the run's Fast DDS profile, as lpv run
+        import tempfile
+
+        from lpv_ros.topics import fastdds_profile
+
+        fd, path = tempfile.mkstemp(prefix="floor_fastdds_", suffix=".xml")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(fastdds_profile())
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
     me = [sys.executable, os.path.abspath(__file__)]
     groups = [list(range(1, sc.N + 1))] if a.group else [[i] for i in range(1, sc.N + 1)]
     rel = [] if a.best_effort else ["--reliable"]

@@ -56,7 +56,7 @@ class AgentHub(Node):
             self._decoder = StateDecoder(agent.n)
             # the last input the plant publishes wakes the whole process once a step; the
             # others come through a node no executor spins and are taken then (lpv_ros.drain)
-            self._inputs = StepInputs(self, self.get_name() + "_in", qos, self._input,
+            self._inputs = StepInputs(self, self.get_name() + "_in", self._input,
                                       self._complete, waitset=self._waitset)
             self._subs[RHO] = self._inputs.subscribe(SchedulingParameter, RHO, qos, RHO)
         for j in required:

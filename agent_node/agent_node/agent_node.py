@@ -66,9 +66,9 @@ class AgentNode(Node):
     For every step k it waits until rho_k and every one of these states of step k have
     arrived, then publishes u_i(t_k) with the step number and its own state's stamp.
 
-    The per-step topics are read as CDR bytes (``raw=True``) and decoded in place
-    (:mod:`lpv_ros.cdr`) into a ring of preallocated arrays; u_i goes out as bytes of a
-    preallocated buffer: no message object, dict or list per step.
+    The per-step topics are read as CDR bytes (``raw=True``) and decoded (:mod:`lpv_ros.cdr`)
+    into a ring of preallocated slots of Python floats; u_i goes out as bytes of a
+    preallocated buffer: no message object per step.
 
     ROS parameters (read-only after start):
 
@@ -319,7 +319,7 @@ class AgentNode(Node):
             # one wake a step: the last of its inputs the plant publishes (rho first, then
             # the states by id: x_i in a chain) wakes the agent, the others are taken then
             # from a node no executor spins (lpv_ros.drain)
-            self._inputs = StepInputs(self, hub_node_name(i, i) + "_in", qos, self.input,
+            self._inputs = StepInputs(self, hub_node_name(i, i) + "_in", self.input,
                                       lambda step: self.last_step >= step,
                                       waitset=self.executor_kind == "waitset")
             self._inputs.subscribe(SchedulingParameter, RHO, qos, RHO)

@@ -117,11 +117,11 @@ class StepInputs:
     never to call a subscription created inside a callback).
     """
 
-    def __init__(self, owner: Node, name: str, qos,
+    def __init__(self, owner: Node, name: str,
                  on_input: Callable[[object, bytes], int | None],
                  complete: Callable[[int], bool], waitset: bool) -> None:
         self.inputs = DrainedInputs(owner, name)
-        self._owner, self._qos = owner, qos
+        self._owner = owner
         self._on_input, self._complete = on_input, complete
         self._waiting: tuple[int, float] | None = None
         self._subs: list = []

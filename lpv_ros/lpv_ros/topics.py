@@ -17,7 +17,8 @@ __all__ = [
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
     "publication_rank",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
-    "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "fastdds_profile",
+    "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
+    "fastdds_profile",
     "EXECUTORS", "DEFAULT_EXECUTOR",
 ]
 

@@ -65,9 +65,7 @@ def main() -> int:
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 101)), PYTHONUNBUFFERED="1")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    profile_xml = out / "fastdds.xml"
-    profile_xml.write_text(topics.fastdds_profile())
-    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_xml)
+    topics.use_fastdds_profile(env, out / "fastdds.xml")  # as lpv run
     os.environ.update(env)
 
     rclpy.init()

@@ -33,6 +33,7 @@ import struct
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -275,15 +276,16 @@ def coordinate(a: argparse.Namespace) -> dict:
     env = dict(os.environ, LPV_FLOOR_SCENARIO=a.scenario, LPV_FLOOR_GROUP=str(int(a.group)),
                LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor,
                LPV_FLOOR_BATCH=str(int(a.batch)))
-    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:  # the run's Fast DDS profile, as lpv run
-        import tempfile
+    import tempfile
 
-        from lpv_ros.topics import fastdds_profile
+    from lpv_ros.topics import use_fastdds_profile
 
-        fd, path = tempfile.mkstemp(prefix="floor_fastdds_", suffix=".xml")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(fastdds_profile())
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    with tempfile.TemporaryDirectory(prefix="floor_") as tmp:
+        use_fastdds_profile(env, Path(tmp) / "fastdds.xml")  # as lpv run
+        return _run_floor(a, sc, env)
+
+
+def _run_floor(a: argparse.Namespace, sc, env: dict) -> dict:
     me = [sys.executable, os.path.abspath(__file__)]
     groups = [list(range(1, sc.N + 1))] if a.group else [[i] for i in range(1, sc.N + 1)]
     rel = [] if a.best_effort else ["--reliable"]

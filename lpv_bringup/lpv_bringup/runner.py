@@ -45,9 +45,9 @@ from lpv_ros.topics import (
     RECORDER_NODE,
     RHO,
     control_topic,
-    fastdds_profile,
     parse_topic,
     state_topic,
+    use_fastdds_profile,
 )
 
 __all__ = ["find_executable", "run_network", "main", "RunError", "EXIT_STATUS"]
@@ -629,10 +629,7 @@ def run_network(scenario: str, out_dir: str | Path, timing: str = "lockstep",
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
-    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:  # a user's own profile wins
-        profile = out / "logs" / "fastdds.xml"
-        profile.write_text(fastdds_profile())
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile.resolve())
+    use_fastdds_profile(env, out / "logs" / "fastdds.xml")  # a user's own profile wins
     if on_agent_exit not in ON_EXIT:
         raise RunError(f"--on-agent-exit {on_agent_exit!r} is not one of {', '.join(ON_EXIT)}")
     if not hosts:  # with hosts, 0 means one agent_group process per follower host

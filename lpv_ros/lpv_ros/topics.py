@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "DATA_WRITER_QOS", "RECORD_QOS", "CLOCK_QOS",
@@ -18,7 +19,7 @@ __all__ = [
     "publication_rank",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
-    "fastdds_profile",
+    "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile",
     "EXECUTORS", "DEFAULT_EXECUTOR",
 ]
 
@@ -206,3 +207,21 @@ def fastdds_profile(participant: str = PARTICIPANT_PROFILE) -> str:
             '<!-- written by lpv run: writer times and discovery periods of lpv_ros -->\n'
             '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
             f"{participant}{WRITER_PROFILE}</profiles>\n")
+
+
+#: The environment variable through which Fast DDS reads its XML profiles file.
+PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def use_fastdds_profile(env: dict, path) -> bool:
+    """Write :func:`fastdds_profile` to ``path`` and point ``env`` at it; True if done.
+
+    Nothing is done if ``env`` names a profiles file already: a user's own profile wins
+    (as with ``lpv run``, the benchmarks that start node processes use this).
+    """
+    if PROFILES_ENV in env:
+        return False
+    path = Path(path)
+    path.write_text(fastdds_profile())
+    env[PROFILES_ENV] = str(path.resolve())
+    return True

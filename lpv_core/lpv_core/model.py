@@ -200,6 +200,20 @@ class CoupledPlant:
         self.Qe = sc.Q
         self._G: np.ndarray | None = None
         self._G_key: int | None = None
+        # The step's precomputed operators on the row-major flattened X (length (N+1) n):
+        # I_{N+1} (x) A_k for every coefficient of A(rho) = sum_k rho^k A_k, and the weight W
+        # with x' W x = sum_i (x_0 - x_i)' Q (x_0 - x_i), the e'Qe part of eq. (cost function).
+        N1, n = sc.N + 1, sc.n
+        eye = np.eye(N1)
+        self._KA = [np.kron(eye, Ak) for Ak in sc.A_coeffs]
+        D = np.zeros((sc.N * n, N1 * n))  # e = D x, e_i = x_0 - x_i
+        for i in range(sc.N):
+            D[i * n:(i + 1) * n, :n] = np.eye(n)
+            D[i * n:(i + 1) * n, (i + 1) * n:(i + 2) * n] = -np.eye(n)
+        self._W = D.T @ np.kron(np.eye(sc.N), sc.Q) @ D
+        self._rk4_weights = np.array([1.0, 2.0, 2.0, 1.0])
+        self._base: np.ndarray | None = None
+        self._base_key: int | None = None
 
     def coupling_matrix(self, t: float) -> np.ndarray:
         """The linear map X -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
@@ -236,28 +250,71 @@ class CoupledPlant:
         return float(np.einsum("in,nm,im->", E, self.Qe, E)
                      + np.einsum("ip,pq,iq->", U[1:], self.sc.R, U[1:]))
 
+    def system_matrix(self, t: float, key: int) -> np.ndarray:
+        """M(t) = I_{N+1} (x) A(rho(t)) + G: x' = M(t) x + b on the flattened state.
+
+        eq. (all agents dymamic) with the coupling of piece ``key`` of Delta(t) (a piece is
+        constant on a step's sub-interval, :meth:`step`).
+        """
+        return self._matrix_at(float(self.sc.rho.value(t)), key)
+
+    def _matrix_at(self, rho: float, key: int) -> np.ndarray:
+        if self._base_key != key:  # G + I (x) A_0, once per piece of Delta(t)
+            t = key * self.delta.hold if self.delta.u["model"] == "random" else 0.0
+            self._base = self.coupling_matrix(t) + self._KA[0]
+            self._base_key = key
+        M = self._base
+        power = 1.0
+        for KA in self._KA[1:]:
+            power *= rho
+            M = M + power * KA
+        return M
+
     def step(self, t: float, X: np.ndarray, U: np.ndarray, h: float) -> tuple[np.ndarray, float]:
         """Integrate [t, t+h] with U held (zero-order hold): classical RK4, split at Delta jumps.
 
         Returns the state at t+h and the cost accumulated over the step (the e'Qe part
         integrated with the state, the u'Ru part exact for the held input).
+
+        Notes
+        -----
+        On each sub-interval [a, b] between jumps of Delta(t), the right-hand side of
+        eq. (all agents dymamic) is linear, x' = M(t) x + b with b = B1 u held: RK4 takes
+        M at a, (a+b)/2 and b (:meth:`system_matrix`, rho(t) exact at each stage) and the
+        sub-interval's own piece of Delta, on the flattened state, with the cost's stage
+        values x_s' W x_s in one product.  Decision: at a jump the whole sub-interval uses
+        the piece in force on it (the stage at its right end included).  The plant node
+        and the sampled reference both call this, so a lockstep run equals the reference.
         """
         cuts = [t, *self.delta.breakpoints(t, t + h), t + h]
-        uRu = float(np.einsum("ip,pq,iq->", U[1:], self.sc.R, U[1:]))
+        R = self.sc.R
+        Uf = U[1:]
+        uRu = float(((Uf @ R) * Uf).sum())
+        b = U @ self.sc.B1.T
+        b[0] = 0.0  # u_0 = 0: the leader is not controlled
+        b = b.ravel()
+        x = X.ravel()
         dJ = 0.0
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            dt = b - a
-            X, dq = self._rk4(a, X, U, dt)
-            dJ += dq + uRu * dt
-        return X, dJ
+        for lo, hi in zip(cuts[:-1], cuts[1:]):
+            x, dq = self._rk4_linear(lo, hi - lo, x, b)
+            dJ += dq + uRu * (hi - lo)
+        return x.reshape(X.shape), dJ
 
-    def _rk4(self, t: float, X: np.ndarray, U: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
-        def f(tt, XX):
-            E = XX[0][None, :] - XX[1:]
-            return self.rhs(tt, XX, U), float(np.einsum("in,nm,im->", E, self.Qe, E))
-
-        k1, c1 = f(t, X)
-        k2, c2 = f(t + dt / 2, X + dt / 2 * k1)
-        k3, c3 = f(t + dt / 2, X + dt / 2 * k2)
-        k4, c4 = f(t + dt, X + dt * k3)
-        return X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4)
+    def _rk4_linear(self, t: float, dt: float, x: np.ndarray,
+                    b: np.ndarray) -> tuple[np.ndarray, float]:
+        """One classical RK4 step of x' = M(t) x + b over [t, t + dt], with the cost quadrature."""
+        key = self.delta.key(t + dt / 2)
+        half = dt / 2
+        r1, r2, r3 = self.sc.rho.value(np.array((t, t + half, t + dt))).tolist()
+        M1, M2, M3 = (self._matrix_at(r, key) for r in (r1, r2, r3))
+        k1 = M1 @ x + b
+        x2 = x + half * k1
+        k2 = M2 @ x2 + b
+        x3 = x + half * k2
+        k3 = M2 @ x3 + b
+        x4 = x + dt * k3
+        k4 = M3 @ x4 + b
+        S = np.array((x, x2, x3, x4))
+        c = ((S @ self._W) * S).sum(axis=1)  # x_s' W x_s = sum_i e_i' Q e_i at each stage
+        return (x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+                dt / 6 * float(self._rk4_weights @ c))

@@ -1,0 +1,160 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The plant's two clocks: when a step is complete, when it is due, how u acts over it.
+
+The plant loop is the same in both modes (read the controls, update the plant, write the
+next step); only the clock differs, chosen once at construction (:func:`make_clock`).
+No ROS here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from lpv_core.model import CoupledPlant
+
+from .run_record import RunRecord
+
+__all__ = ["Clock", "Lockstep", "Realtime", "TIMINGS", "make_clock", "ACCEPT", "IGNORE",
+           "DUPLICATE"]
+
+#: The two ways the plant advances time.
+TIMINGS = ("lockstep", "realtime")
+#: What :meth:`Clock.admit` says of a control: take it, drop it, or a second value for a
+#: step already taken (equal: a re-send; different: a conflict).
+ACCEPT, IGNORE, DUPLICATE = "accept", "ignore", "duplicate"
+
+
+class Clock(Protocol):
+    """A timing mode of the plant (see :class:`Lockstep`, :class:`Realtime`)."""
+
+    name: str
+    realtime: bool
+
+    def start(self, mono0: float) -> None:
+        """Step 0 goes out at monotonic time ``mono0``."""
+
+    def deadline(self, k: int) -> float:
+        """Monotonic time step k closes whatever arrived (inf: only when complete)."""
+
+    def admit(self, i: int, step: int, k: int) -> str:
+        """Judge u_i of ``step`` while step k is open."""
+
+    def taken(self, i: int, step: int, k: int) -> bool:
+        """u_i of ``step`` was accepted; return True when step k is complete."""
+
+    def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
+                  record: RunRecord, k: int) -> tuple[np.ndarray, float]:
+        """Integrate [t_k, t_k + h] with the controls as they act; the state and dJ."""
+
+
+class Lockstep:
+    """Step k+1 goes out once every follower's u of step k is in; u held over [t_k, t_{k+1}].
+
+    Exactly the sampled reference's zero-order hold (:func:`lpv_core.simulate.
+    simulate_sampled`), so J_live = J_reference.
+    """
+
+    name = "lockstep"
+    realtime = False
+
+    def __init__(self, N: int, h: float) -> None:
+        self.N, self.h = N, h
+        self.got = np.zeros(N + 1, dtype=bool)
+        self.n_got = 0
+
+    def start(self, mono0: float) -> None:
+        """Nothing is due at a time in lockstep."""
+
+    def deadline(self, k: int) -> float:
+        """Never: a lockstep step waits for its controls (the watchdog bounds the wait)."""
+        return math.inf
+
+    def admit(self, i: int, step: int, k: int) -> str:
+        """The open step's control only, once."""
+        if step != k:
+            return IGNORE  # stale, or not yet published
+        return DUPLICATE if self.got[i] else ACCEPT
+
+    def taken(self, i: int, step: int, k: int) -> bool:
+        """Count u_i; complete when all N are in (the count starts again)."""
+        self.got[i] = True
+        self.n_got += 1
+        if self.n_got < self.N:
+            return False
+        self.got[:] = False
+        self.n_got = 0
+        return True
+
+    def missing(self) -> list[int]:
+        """Followers whose u of the open step has not arrived."""
+        return [i for i in range(1, self.N + 1) if not self.got[i]]
+
+    def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
+                  record: RunRecord, k: int) -> tuple[np.ndarray, float]:
+        """Zero-order hold of U over the whole step."""
+        return plant.step(t, X, U, self.h)
+
+
+class Realtime:
+    """Steps on absolute monotonic deadlines t_wall(0) + (k+1) h, whatever has arrived.
+
+    A u_i takes effect when it arrives, as a real actuator's would: [t_k, t_k + h] is split
+    once at the step's median arrival delay d (the previous u before it, the new one after;
+    decision: one split per step, not one per follower).  The newest u_i is taken; a late
+    one is held from the previous step and applied from the split of the step it arrives in.
+    """
+
+    name = "realtime"
+    realtime = True
+
+    def __init__(self, N: int, h: float, p: int) -> None:
+        self.N, self.h = N, h
+        self.mono0 = math.nan
+        self.latest_step = np.full(N + 1, -1, dtype=np.int64)
+        self.U_applied = np.zeros((N + 1, p))  # u in effect at the start of the step
+
+    def start(self, mono0: float) -> None:
+        """Deadlines count from ``mono0`` (no drift: a late tick is caught up at once)."""
+        self.mono0 = mono0
+
+    def deadline(self, k: int) -> float:
+        """Monotonic time step k closes."""
+        return self.mono0 + (k + 1) * self.h
+
+    def admit(self, i: int, step: int, k: int) -> str:
+        """The newest u_i of a step already published; an older one is dropped."""
+        last = self.latest_step[i]
+        if step > k or step < last:
+            return IGNORE
+        return DUPLICATE if step == last else ACCEPT
+
+    def taken(self, i: int, step: int, k: int) -> bool:
+        """Remember the newest step of u_i; a realtime step completes at its deadline."""
+        self.latest_step[i] = step
+        return False
+
+    def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
+                  record: RunRecord, k: int) -> tuple[np.ndarray, float]:
+        """The previous u over [t_k, t_k + d], the newest over [t_k + d, t_{k+1}]."""
+        d = min(max(record.median_delay(k), 0.0), self.h)
+        dJ = 0.0
+        if d > 0:
+            X, dJ = plant.step(t, X, self.U_applied, d)
+        if d < self.h:
+            X, dJ2 = plant.step(t + d, X, U, self.h - d)
+            dJ += dJ2
+        self.U_applied[:] = U
+        return X, dJ
+
+
+def make_clock(timing: str, N: int, h: float, p: int) -> Lockstep | Realtime:
+    """The clock of ``timing`` ('lockstep' or 'realtime')."""
+    if timing == "lockstep":
+        return Lockstep(N, h)
+    if timing == "realtime":
+        return Realtime(N, h, p)
+    raise ValueError(f"timing {timing!r} is not one of {', '.join(TIMINGS)}")

@@ -1,0 +1,163 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The plant's loop without ROS: take the controls, integrate a step, judge the state.
+
+The node (:mod:`plant_sim.plant_sim_node`) reads the controls off DDS and publishes what
+this loop computes; the loop holds the coupled plant of eq. (all agents dymamic), its
+state, the clock of the timing mode (:mod:`plant_sim.clocks`) and the run record
+(:mod:`plant_sim.run_record`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from lpv_core.model import CoupledPlant, DeltaSchedule
+from lpv_core.scenario import Scenario
+
+from .clocks import ACCEPT, IGNORE, make_clock
+from .run_record import GapEvent, RunRecord
+
+__all__ = ["PlantLoop", "Ended", "IGNORE", "CONFLICT", "TAKEN", "COMPLETE"]
+
+#: What :meth:`PlantLoop.take` says of a control besides the clock's IGNORE.
+CONFLICT, TAKEN, COMPLETE = "conflict", "taken", "complete"
+
+
+class Ended(Exception):
+    """The run must end: ``status`` ('diverged', 'done', 'degraded') and the reason."""
+
+    def __init__(self, status: str, reason: str | None = None) -> None:
+        super().__init__(reason or status)
+        self.status, self.reason = status, reason
+
+
+class PlantLoop:
+    """N+1 coupled agents stepped by a clock, with the limits of the scenario's simulation.
+
+    Parameters
+    ----------
+    sc : Scenario
+    delta : DeltaSchedule
+        Delta_ij(t) of the run (eq. nb).
+    timing : str
+        'lockstep' or 'realtime'.
+    h : float
+        Control period [s].
+    steps : int
+        Steps of the horizon.
+    """
+
+    def __init__(self, sc: Scenario, delta: DeltaSchedule, timing: str, h: float,
+                 steps: int) -> None:
+        sim = sc.simulation
+        self.sc, self.N, self.n, self.p = sc, sc.N, sc.n, sc.p
+        self.h, self.steps = h, steps
+        self.max_error = float(sim.max_tracking_error)
+        self.max_control = float(sim.max_control)
+        self.max_late_fraction = float(sim.max_late_fraction)
+        self.on_missing = sim.on_missing_control
+        self.headway = float(sim.headway)
+        self.plant = CoupledPlant(sc, delta)
+        self.clock = make_clock(timing, sc.N, h, sc.p)
+        self.record = RunRecord(steps, sc.N, h, int(sim.gap_steps))
+        self.k = 0
+        self.X = np.array(sc.x0, dtype=float)
+        self.U = np.zeros((sc.N + 1, sc.p))  # the newest u of every agent
+        self.J = 0.0
+        self.conflicts = 0
+        self.overruns = 0
+        self.rd_min, self.rd_max = math.inf, -math.inf
+        self.record_distances()
+
+    # ---------------------------------------------------------------- read
+    def take(self, i: int, step: int, u: Sequence[float], arrival: float) -> str:
+        """Offer u_i of ``step`` (arrived at wall time ``arrival``).
+
+        Returns IGNORE (stale, early or a re-send), CONFLICT (a second, different value
+        for a step already taken), TAKEN, or COMPLETE (lockstep: the step's last control).
+        Raises :class:`Ended` ('diverged') for a control that is not finite or beyond
+        ``simulation.max_control``.
+        """
+        k = self.k
+        verdict = self.clock.admit(i, step, k)
+        if verdict != ACCEPT:
+            if verdict == IGNORE or all(a == b for a, b in zip(self.U[i].tolist(), u)):
+                return IGNORE
+            self.conflicts += 1
+            return CONFLICT
+        finite = all(map(math.isfinite, u))
+        if not finite or max(map(abs, u)) > self.max_control:
+            raise Ended("diverged", f"step {step}: control of agent_{i} is "
+                                    f"{'not finite' if not finite else 'beyond'}"
+                                    f" max_control = {self.max_control:g} ({list(u)}): "
+                                    "refusing to step")
+        self.U[i] = u
+        self.record.control(step, i, arrival, step == k)
+        return COMPLETE if self.clock.taken(i, step, k) else TAKEN
+
+    def close_step(self) -> list[GapEvent]:
+        """Realtime, at the deadline: what has not arrived is late; ages and gaps.
+
+        A follower without a fresh u for ``simulation.gap_steps`` steps (a dead process, a
+        cut link) keeps its last u (``on_missing_control: hold``, the default) or gets
+        u = 0 (``zero``) while the gap lasts.
+        """
+        k = self.k
+        self.record.close(k)
+        events = self.record.account_ages(k, self.clock.latest_step)
+        if self.on_missing == "zero":
+            for i in self.record.in_gap():
+                self.U[i] = 0.0
+        return events
+
+    # ---------------------------------------------------------------- update
+    def advance(self) -> None:
+        """Integrate [t_k, t_k + h] as the clock applies u, then k <- k + 1.
+
+        Raises :class:`Ended`: 'diverged' for a non-finite state or a tracking error
+        beyond ``simulation.max_tracking_error``; 'done' or 'degraded' (realtime: more
+        late controls than ``simulation.max_late_fraction``) at the end of the horizon.
+        """
+        k = self.k
+        X, dJ = self.clock.integrate(self.plant, k * self.h, self.X, self.U, self.record, k)
+        if not (np.isfinite(X).all() and math.isfinite(dJ)):
+            raise Ended("diverged", f"step {k}: the state is not finite after integrating "
+                                    "[t_k, t_k + h]: refusing to go on")
+        self.X, self.J, self.k = X, self.J + dJ, k + 1
+        err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
+        if err > self.max_error:
+            raise Ended("diverged", f"step {k + 1}: tracking error max_i |x_i - x_0| = "
+                                    f"{err:.4g} beyond max_tracking_error = "
+                                    f"{self.max_error:g}: the plant stops")
+        self.record_distances()
+
+    def end_of_horizon(self) -> Ended | None:
+        """The run's end once the last step is integrated (None before)."""
+        if self.k < self.steps:
+            return None
+        late = int(self.record.missed.sum())
+        frac = late / max(1, self.steps * self.N)
+        if self.clock.realtime and frac > self.max_late_fraction:
+            return Ended("degraded", f"{late} of {self.steps * self.N} controls late "
+                                     f"({100 * frac:.3f} % > max_late_fraction "
+                                     f"{100 * self.max_late_fraction:g} %)")
+        return Ended("done")
+
+    def record_distances(self) -> None:
+        """Range of the relative distances x_{i,1} - x_{i-1,1} + headway (Fig. 7)."""
+        pos = self.X[:, 0]
+        rd = pos[1:] - pos[:-1]
+        if rd.size:
+            self.rd_min = min(self.rd_min, float(rd.min()) + self.headway)
+            self.rd_max = max(self.rd_max, float(rd.max()) + self.headway)
+
+    # ---------------------------------------------------------------- write
+    def step_message(self) -> tuple[int, float, float, list[list[float]]]:
+        """What step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N."""
+        t = self.k * self.h
+        rho = self.sc.rho
+        return self.k, float(rho.value(t)), float(rho.derivative(t)), self.X.tolist()

@@ -1,0 +1,195 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""What a plant run records per step, in plain numpy: arrivals, latency, misses, u age, gaps.
+
+No ROS here: the plant node feeds it and reads its summary, and the tests drive it alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lpv_core.jsondata import json_number
+from lpv_core.stats import RunningQuantiles
+
+__all__ = ["GapEvent", "RunRecord", "MAX_STEP_RECORDS", "MAX_GAP_RECORDS"]
+
+#: Steps with late controls listed one by one in the summary (the first ones); the rest
+#: are counted per agent and per window only, so a long degraded run stays small.
+MAX_STEP_RECORDS = 20000
+#: Gaps listed per follower (the first ones; later ones are counted in ``gaps_unlisted``),
+#: so a follower that flaps for hours cannot grow the plant's memory.
+MAX_GAP_RECORDS = 1000
+
+
+@dataclass(frozen=True)
+class GapEvent:
+    """A follower's gap without a fresh control opened (``opened``) or closed at ``step``."""
+
+    agent: int
+    opened: bool
+    step: int
+    first: int  # the gap's first step
+
+
+class RunRecord:
+    """Per-step records of a run of ``steps`` steps with ``N`` followers, set at start-up.
+
+    Every array spans the whole horizon and is written once at construction (``np.full``
+    touches every page), so the record does not grow while the run goes on.
+
+    Attributes
+    ----------
+    arrived : (steps, N) bool
+        u_i of step k arrived while step k was open (in time).
+    latency_ms : (steps, N) float
+        Sensing-to-actuation latency: arrival of u_i of step k minus the wall time the
+        states of step k went out (NaN: none arrived).
+    missed : (steps, N) bool
+        u_i of step k was late (realtime) or never came (a lockstep timeout).
+    u_age : (steps, N) int
+        Realtime: age in steps of the u applied to follower i at step k.
+    """
+
+    def __init__(self, steps: int, N: int, h: float, gap_steps: int) -> None:
+        self.steps, self.N, self.h, self.gap_steps = steps, N, h, gap_steps
+        self.arrived = np.full((steps, N), False)
+        self.latency_ms = np.full((steps, N), np.nan)
+        self.missed = np.full((steps, N), False)
+        self.u_age = np.full((steps, N), 0, dtype=np.int32)
+        self.pub_wall = np.full(steps + 1, np.nan)
+        self.gaps: dict[int, list[list[int]]] = {}
+        self.gaps_unlisted = 0
+        self._gap_open: dict[int, list[int]] = {}
+        self._in_gap = np.zeros(N + 1, dtype=bool)
+        self._progress_k = 0
+        self._progress_late = 0
+        self._progress_latency = RunningQuantiles()
+
+    # ---------------------------------------------------------------- per step
+    def published(self, k: int, wall: float) -> None:
+        """Step k's first message went out at wall time ``wall`` (system clock, seconds)."""
+        if k < self.pub_wall.size:
+            self.pub_wall[k] = wall
+
+    def control(self, step: int, i: int, arrival: float, in_time: bool) -> None:
+        """u_i of ``step`` arrived at wall time ``arrival``; ``in_time``: its step was open."""
+        self.latency_ms[step, i - 1] = (arrival - self.pub_wall[step]) * 1e3
+        self.arrived[step, i - 1] = in_time
+
+    def median_delay(self, k: int) -> float:
+        """Median arrival delay [s] of step k's in-time controls (0 when none arrived)."""
+        lat = self.latency_ms[k][self.arrived[k]].tolist()
+        if not lat:
+            return 0.0
+        lat.sort()
+        m = len(lat) // 2
+        mid = lat[m] if len(lat) % 2 else 0.5 * (lat[m - 1] + lat[m])
+        return mid * 1e-3
+
+    def close(self, k: int) -> None:
+        """Realtime: step k is over; what has not arrived is late."""
+        np.logical_not(self.arrived[k], out=self.missed[k])
+
+    def time_out(self, k: int, missing: list[int]) -> None:
+        """Lockstep: the controls of ``missing`` never came for step k."""
+        self.missed[k, [i - 1 for i in missing]] = True
+
+    def account_ages(self, k: int, latest_step: np.ndarray) -> list[GapEvent]:
+        """Realtime: record how old each follower's u is at step k; open and close gaps.
+
+        ``latest_step[i]`` is the newest step of u_i received (-1: none), i = 0..N.  A
+        follower without a fresh u for ``gap_steps`` steps opens a gap; a fresh u closes it.
+        Returns the gaps opened and closed at this step, for the node to log.
+        """
+        latest = latest_step[1:]
+        age = np.where(latest >= 0, k - latest, k + 1)
+        self.u_age[k] = age
+        stale = age >= self.gap_steps
+        events = []
+        for i in (np.nonzero(stale != self._in_gap[1:])[0] + 1).tolist():
+            if stale[i - 1]:
+                first = max(k - self.gap_steps + 1, 0)
+                gap = self._gap_open[i] = [first, k]
+                listed = self.gaps.setdefault(i, [])
+                if len(listed) < MAX_GAP_RECORDS:
+                    listed.append(gap)
+                else:
+                    self.gaps_unlisted += 1
+                events.append(GapEvent(i, True, k, first))
+            else:
+                events.append(GapEvent(i, False, k, self._gap_open[i][0]))
+            self._in_gap[i] = stale[i - 1]
+        for i in np.nonzero(self._in_gap)[0].tolist():
+            self._gap_open[i][1] = k
+        return events
+
+    def in_gap(self) -> list[int]:
+        """Followers in a gap now."""
+        return np.nonzero(self._in_gap)[0].tolist()
+
+    def progress(self, k: int) -> tuple[int, float, float]:
+        """Late controls, their fraction and the latency p99 [ms] over steps [0, k).
+
+        O(steps since the last call): those are added to running counts (a log-bin
+        histogram, :class:`lpv_core.stats.RunningQuantiles`, p99 within 0.6 %), so a call
+        costs the same at minute ten of a soak as at second one.
+        """
+        k = max(k, 1)
+        k0 = self._progress_k
+        self._progress_late += int(self.missed[k0:k].sum())
+        self._progress_latency.add(self.latency_ms[k0:k])
+        self._progress_k = k
+        late = self._progress_late
+        return late, late / (k * self.N), self._progress_latency.quantile(0.99)
+
+    # ---------------------------------------------------------------- the end
+    def windows(self, steps_done: int, seconds: float = 60.0) -> list[dict]:
+        """Late controls and latency percentiles per window of ``seconds`` (a soak's minutes)."""
+        w = max(1, int(round(seconds / self.h)))
+        out = []
+        for a in range(0, steps_done, w):
+            b = min(steps_done, a + w)
+            lat = self.latency_ms[a:b]
+            lat = lat[np.isfinite(lat)]
+            late = int(self.missed[a:b].sum())
+            p50, p99 = np.percentile(lat, [50, 99]) if lat.size else (math.nan, math.nan)
+            out.append({"t0": a * self.h, "t1": b * self.h, "late_controls": late,
+                        "late_fraction": late / max(1, (b - a) * self.N),
+                        "latency_ms_p50": json_number(p50),
+                        "latency_ms_p99": json_number(p99)})
+        return out
+
+    def summary(self, steps_done: int, realtime: bool) -> dict:
+        """The record's part of the plant's result (see :meth:`PlantSim._summary`)."""
+        lat = self.latency_ms[np.isfinite(self.latency_ms)]
+        p50, p99, pmax = (np.percentile(lat, [50, 99, 100]) if lat.size
+                          else (math.nan, math.nan, math.nan))
+        per_agent = self.missed.sum(axis=0)
+        late = int(per_agent.sum())
+        # the step being closed (or waited for, on a timeout) is step steps_done
+        late_steps = np.nonzero(self.missed[:steps_done + 1].any(axis=1))[0]
+        return {
+            "late_controls": late,
+            "late_fraction": late / max(1, steps_done * self.N),
+            "missed_steps": late,
+            "missed_per_agent": {str(i + 1): int(c) for i, c in enumerate(per_agent)},
+            "missed_by_step": {str(k): [int(i) + 1 for i in np.nonzero(self.missed[k])[0]]
+                               for k in late_steps[:MAX_STEP_RECORDS]},
+            # steps with a late control beyond the first MAX_STEP_RECORDS are counted in
+            # missed_per_agent and windows, not listed
+            "missed_by_step_truncated": bool(late_steps.size > MAX_STEP_RECORDS),
+            "gaps": {str(i): g for i, g in sorted(self.gaps.items())},
+            "gaps_unlisted": self.gaps_unlisted,
+            "u_age_steps_max": {str(i + 1): int(a) for i, a in
+                                enumerate(self.u_age[:steps_done].max(axis=0))}
+            if steps_done and realtime else {},
+            "windows": self.windows(steps_done),
+            "controls_received": int(lat.size),
+            "latency_ms_p50": json_number(p50),
+            "latency_ms_p99": json_number(p99),
+            "latency_ms_max": json_number(pmax),
+        }

@@ -1,0 +1,152 @@
+"""The plant's loop, clocks and run record without ROS (plant_sim.plant_loop, clocks, run_record).
+
+The node only moves bytes; what a control does to a run is decided here, so it is tested
+here: which controls a step takes in each timing mode, when a step is complete, how u
+acts over a realtime step, what counts as late, gaps and ages, the end of a run.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "plant_sim"))  # the source tree
+
+from lpv_core.model import CoupledPlant, DeltaSchedule  # noqa: E402
+from lpv_core.scenario import load_scenario  # noqa: E402
+from plant_sim.clocks import DUPLICATE, IGNORE, Lockstep, Realtime  # noqa: E402
+from plant_sim.plant_loop import COMPLETE, CONFLICT, TAKEN, Ended, PlantLoop  # noqa: E402
+from plant_sim.run_record import RunRecord  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return load_scenario("paper_example")
+
+
+def _loop(sc, timing: str, steps: int = 10) -> PlantLoop:
+    loop = PlantLoop(sc, DeltaSchedule(sc), timing, 0.005, steps)
+    loop.clock.start(0.0)
+    for k in range(steps + 1):
+        loop.record.published(k, 100.0 + k * 0.005)
+    return loop
+
+
+def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
+    loop = _loop(sc, "lockstep")
+    u = (0.5,)
+    assert loop.take(3, 1, u, 100.0) == IGNORE  # not yet published
+    for i in range(1, sc.N):
+        assert loop.take(i, 0, u, 100.001) == TAKEN
+    assert loop.take(1, 0, u, 100.002) == IGNORE  # an equal re-send
+    assert loop.take(1, 0, (0.25,), 100.002) == CONFLICT
+    assert loop.conflicts == 1
+    assert loop.clock.missing() == [sc.N]
+    assert loop.take(sc.N, 0, u, 100.003) == COMPLETE
+    assert loop.clock.missing() == list(range(1, sc.N + 1))  # counted afresh for step 1
+    assert loop.record.latency_ms[0, 0] == pytest.approx(1.0)
+
+
+def test_lockstep_step_is_the_sampled_reference_step(sc):
+    """The lockstep loop integrates exactly as CoupledPlant.step (the reference's)."""
+    loop = _loop(sc, "lockstep")
+    U = np.zeros((sc.N + 1, sc.p))
+    for i in range(1, sc.N + 1):
+        U[i] = 0.01 * i
+        loop.take(i, 0, tuple(U[i]), 100.001)
+    loop.advance()
+    X, dJ = CoupledPlant(sc, DeltaSchedule(sc)).step(0.0, np.array(sc.x0, float), U, 0.005)
+    assert np.array_equal(loop.X, X) and loop.J == dJ and loop.k == 1
+
+
+def test_realtime_takes_the_newest_and_drops_older_steps(sc):
+    clock = Realtime(sc.N, 0.005, sc.p)
+    assert clock.admit(1, 3, 5) == "accept"
+    clock.taken(1, 3, 5)
+    assert clock.admit(1, 2, 5) == IGNORE  # older than what agent 1 sent before
+    assert clock.admit(1, 3, 5) == DUPLICATE
+    assert clock.admit(1, 6, 5) == IGNORE  # a step not published yet
+    assert Lockstep(sc.N, 0.005).admit(1, 4, 5) == IGNORE
+
+
+def test_realtime_applies_u_from_the_median_arrival(sc):
+    """[t_k, t_k + d] keeps the previous u, [t_k + d, t_k + h] the new one (d: median delay)."""
+    loop = _loop(sc, "realtime")
+    U = np.zeros((sc.N + 1, sc.p))
+    for i in range(1, sc.N + 1):
+        U[i] = 0.02
+        delay = 0.001 if i <= sc.N // 2 else 0.003
+        assert loop.take(i, 0, (0.02,), 100.0 + delay) == TAKEN
+    assert loop.record.median_delay(0) == pytest.approx(0.002)
+    loop.close_step()
+    loop.advance()
+    plant = CoupledPlant(sc, DeltaSchedule(sc))
+    X0 = np.array(sc.x0, float)
+    d = loop.record.median_delay(0)
+    Xa, Ja = plant.step(0.0, X0, np.zeros_like(U), d)
+    Xb, Jb = plant.step(d, Xa, U, 0.005 - d)
+    assert np.array_equal(loop.X, Xb) and loop.J == Ja + Jb
+    assert not loop.record.missed[0].any()
+
+
+def test_realtime_late_controls_gaps_and_ages(sc):
+    loop = _loop(sc, "realtime", steps=40)
+    gap = loop.record.gap_steps
+    events = []
+    for k in range(gap + 3):
+        for i in range(2, sc.N + 1):  # agent 1 is silent
+            loop.take(i, k, (0.0,), 100.0 + k * 0.005 + 0.001)
+        events += loop.close_step()
+        loop.advance()
+    assert loop.record.missed[: gap + 3, 0].all() and not loop.record.missed[:, 1:].any()
+    assert [(e.agent, e.opened) for e in events] == [(1, True)]
+    assert loop.record.u_age[gap + 2, 0] == gap + 3
+    loop.take(1, gap + 3, (0.0,), 200.0)  # rejoins
+    assert [(e.agent, e.opened) for e in loop.close_step()] == [(1, False)]
+    assert loop.record.gaps == {1: [[0, gap + 2]]}
+    s = loop.record.summary(loop.k, realtime=True)
+    assert s["missed_per_agent"]["1"] == gap + 3
+    assert s["late_controls"] == gap + 3 + (sc.N - 1)  # step gap + 3: only agent 1 sent
+
+
+def test_a_control_beyond_the_limit_ends_the_run(sc):
+    loop = _loop(sc, "realtime")
+    with pytest.raises(Ended) as end:
+        loop.take(2, 0, (math.inf,), 100.0)
+    assert end.value.status == "diverged" and "agent_2" in end.value.reason
+    with pytest.raises(Ended):
+        loop.take(3, 0, (10 * loop.max_control,), 100.0)
+
+
+def test_end_of_horizon_is_degraded_when_too_many_are_late(sc):
+    loop = _loop(sc, "realtime", steps=2)
+    for _k in range(2):
+        loop.close_step()  # nothing arrived: every control late
+        loop.advance()
+    end = loop.end_of_horizon()
+    assert end.status == "degraded" and "controls late" in end.reason
+    lock = _loop(sc, "lockstep", steps=1)
+    assert lock.end_of_horizon() is None
+    lock.advance()
+    assert lock.end_of_horizon().status == "done"
+
+
+def test_record_windows_and_progress_count_what_was_recorded():
+    rec = RunRecord(steps=300, N=2, h=0.5, gap_steps=10)
+    for k in range(301):
+        rec.published(k, float(k))
+    for k in range(300):
+        rec.control(k, 1, k + 0.002, True)
+        if k % 3:
+            rec.control(k, 2, k + 0.004, True)
+        rec.close(k)
+    late, frac, p99 = rec.progress(300)
+    assert late == 100 and frac == pytest.approx(100 / 600)
+    assert 3.9 < p99 < 4.1
+    w = rec.windows(300, seconds=60.0)
+    assert [x["late_controls"] for x in w] == [40, 40, 20]
+    assert sum(x["late_controls"] for x in w) == rec.summary(300, True)["late_controls"]

@@ -66,7 +66,10 @@ class _Proc:
 
         prio = int(os.environ.get("LPV_FLOOR_FIFO", "0"))
         prio = {"recorder": 0}.get(name, prio) if prio else 0
-        if prio:
+        rr = int(os.environ.get("LPV_FLOOR_RR", "0"))
+        if rr:  # every process, the recorder too, as lpv run's realtime default
+            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(rr))
+        elif prio:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
         elif os.environ.get("LPV_FLOOR_BATCH") == "1" and name != "recorder":
             os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # as lpv run
@@ -138,22 +141,12 @@ def agent_main(ids: list[int], reliable: bool) -> None:
             pub.publish(bytes(buf))
         count[0] += 1
 
-    if os.environ.get("LPV_FLOOR_EXECUTOR") == "events":
-        from rclpy.experimental import EventsExecutor
-
-        p.node.destroy_subscription(wake)
-        p.node.create_subscription(AgentState, wake.topic_name, serve, p.data_qos, raw=True)
-        ex = EventsExecutor()
-        ex.add_node(p.node)
-        while not p.stop:
-            ex.spin_once(timeout_sec=0.1)
-    else:
-        ws = p.waitset([wake])
-        while not p.stop:
-            p.wait(ws, [wake], 100_000_000)
-            got = wake.handle.take_message(AgentState, True)
-            if got is not None:
-                serve(got[0])
+    ws = p.waitset([wake])
+    while not p.stop:
+        p.wait(ws, [wake], 100_000_000)
+        got = wake.handle.take_message(AgentState, True)
+        if got is not None:
+            serve(got[0])
     p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
 
 
@@ -274,7 +267,7 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
 def coordinate(a: argparse.Namespace) -> dict:
     sc, _ = _graph(a.scenario)
     env = dict(os.environ, LPV_FLOOR_SCENARIO=a.scenario, LPV_FLOOR_GROUP=str(int(a.group)),
-               LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_EXECUTOR=a.executor,
+               LPV_FLOOR_FIFO=str(a.fifo), LPV_FLOOR_RR=str(a.rr), LPV_FLOOR_EXECUTOR=a.executor,
                LPV_FLOOR_BATCH=str(int(a.batch)))
     import tempfile
 
@@ -319,6 +312,7 @@ def _run_floor(a: argparse.Namespace, sc, env: dict) -> dict:
         if rs:
             cpu[kind] = sum(r["cpu_steps_s"] for r in rs) / steps * 1e3
     row = {"timing": "lockstep" if a.lockstep else "realtime", "h": a.h, "fifo": a.fifo,
+           "rr": a.rr,
            "batch": a.batch,
            "executor": a.executor,
            "agents_per_process": sc.N if a.group else 1, "recorder": a.recorder,
@@ -346,10 +340,13 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--lockstep", action="store_true")
     ap.add_argument("--group", action="store_true")
-    ap.add_argument("--executor", choices=["waitset", "events"], default="waitset",
-                    help="agents block in one rcl wait set, or in EventsExecutor.spin_once")
+    ap.add_argument("--executor", choices=["waitset"], default="waitset",
+                    help="agents block in one rcl wait set")
     ap.add_argument("--fifo", type=int, default=0, metavar="PRIO",
                     help="run every process SCHED_FIFO at this priority (0: normal)")
+    ap.add_argument("--rr", type=int, default=0, metavar="PRIO",
+                    help="run every process SCHED_RR at this priority, as lpv run's "
+                         "realtime default (0: normal)")
     ap.add_argument("--batch", action="store_true",
                     help="agents and plant SCHED_BATCH (lpv run's lockstep default)")
     ap.add_argument("--best-effort", action="store_true",

@@ -2,8 +2,8 @@
 
 Runs `lpv run` (lpv_bringup.runner.run_network) on the paper example in both deployments
 (one process per follower; all 20 followers in one agent_group process) under the three
-executors (``waitset``, the default: per-step inputs in one rcl wait set; rclpy's C++
-EventsExecutor; the Python SingleThreadedExecutor, the baseline of the issue), in
+executors (``waitset``, the default: per-step inputs in one rcl wait set; the Python
+SingleThreadedExecutor, the baseline), in
 lockstep (steps/s, J_live = J_reference) and in realtime at h = 5 ms with the recorder
 on (late controls, sensing-to-actuation latency, J against the sampled reference and
 against the reference with the measured median actuation delay), realtime also with
@@ -180,7 +180,7 @@ def main() -> None:
     # minutes), and the row shows the median run with the range of steps/s
     configs = [(app, executor, sched) for app in (1, 20)
                for executor, sched in (("waitset", "auto"), ("waitset", "normal"),
-                                       ("events", "auto"), ("single", "auto"))]
+                                       ("single", "auto"))]
     runs: dict[tuple, list[dict]] = {c: [] for c in configs}
     for _ in range(args.repeat):
         for app, executor, sched in configs:
@@ -198,8 +198,7 @@ def main() -> None:
     # permitted), the normal policy (--rt-priority 0), batch, and the other executors
     for app in (1, 20):
         for executor, prio, sched in (("waitset", None, "auto"), ("waitset", 0, "auto"),
-                                      ("waitset", 0, "batch"), ("events", None, "auto"),
-                                      ("single", None, "auto")):
+                                      ("waitset", 0, "batch"), ("single", None, "auto")):
             rows.append(measure("realtime", app, executor, args.realtime, rt_priority=prio,
                                 scheduling=sched))
             show(rows[-1])

@@ -29,11 +29,17 @@ def sc():
 
 
 def _loop(sc, timing: str, steps: int = 10) -> PlantLoop:
+    """A loop whose step 0 went out at wall time 100 s (as the node publishes it)."""
     loop = PlantLoop(sc, DeltaSchedule(sc), timing, 0.005, steps)
     loop.clock.start(0.0)
-    for k in range(steps + 1):
-        loop.record.published(k, 100.0 + k * 0.005)
+    loop.record.published(0, 100.0)
     return loop
+
+
+def _advance(loop: PlantLoop) -> None:
+    """Integrate the open step and publish the next, as the node does."""
+    loop.advance()
+    loop.record.published(loop.k, 100.0 + loop.k * 0.005)
 
 
 def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
@@ -48,7 +54,10 @@ def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
     assert loop.clock.missing() == [sc.N]
     assert loop.take(sc.N, 0, u, 100.003) == COMPLETE
     assert loop.clock.missing() == list(range(1, sc.N + 1))  # counted afresh for step 1
+    _advance(loop)
     assert loop.record.latency_ms[0, 0] == pytest.approx(1.0)
+    assert loop.record.latency_ms[0, sc.N - 1] == pytest.approx(3.0)
+    assert loop.record.arrived[0].all()
 
 
 def test_lockstep_step_is_the_sampled_reference_step(sc):
@@ -83,7 +92,7 @@ def test_realtime_applies_u_from_the_median_arrival(sc):
         assert loop.take(i, 0, (0.02,), 100.0 + delay) == TAKEN
     assert loop.record.median_delay(0) == pytest.approx(0.002)
     loop.close_step()
-    loop.advance()
+    _advance(loop)
     plant = CoupledPlant(sc, DeltaSchedule(sc))
     X0 = np.array(sc.x0, float)
     d = loop.record.median_delay(0)
@@ -101,7 +110,7 @@ def test_realtime_late_controls_gaps_and_ages(sc):
         for i in range(2, sc.N + 1):  # agent 1 is silent
             loop.take(i, k, (0.0,), 100.0 + k * 0.005 + 0.001)
         events += loop.close_step()
-        loop.advance()
+        _advance(loop)
     assert loop.record.missed[: gap + 3, 0].all() and not loop.record.missed[:, 1:].any()
     assert [(e.agent, e.opened) for e in events] == [(1, True)]
     assert loop.record.u_age[gap + 2, 0] == gap + 3
@@ -126,12 +135,12 @@ def test_end_of_horizon_is_degraded_when_too_many_are_late(sc):
     loop = _loop(sc, "realtime", steps=2)
     for _k in range(2):
         loop.close_step()  # nothing arrived: every control late
-        loop.advance()
+        _advance(loop)
     end = loop.end_of_horizon()
     assert end.status == "degraded" and "controls late" in end.reason
     lock = _loop(sc, "lockstep", steps=1)
     assert lock.end_of_horizon() is None
-    lock.advance()
+    _advance(lock)
     assert lock.end_of_horizon().status == "done"
 
 
@@ -150,3 +159,18 @@ def test_record_windows_and_progress_count_what_was_recorded():
     w = rec.windows(300, seconds=60.0)
     assert [x["late_controls"] for x in w] == [40, 40, 20]
     assert sum(x["late_controls"] for x in w) == rec.summary(300, True)["late_controls"]
+
+
+def test_a_late_control_counts_late_and_still_acts(sc):
+    """u_i of step 0 arriving while step 1 is open: late for step 0, held from step 1."""
+    loop = _loop(sc, "realtime")
+    for i in range(2, sc.N + 1):
+        loop.take(i, 0, (0.0,), 100.001)
+    loop.close_step()
+    _advance(loop)
+    assert loop.take(1, 0, (0.125,), 100.007) == TAKEN
+    assert loop.record.missed[0, 0] and not loop.record.arrived[0, 0]
+    assert loop.record.latency_ms[0, 0] == pytest.approx(7.0)
+    assert loop.U[1, 0] == 0.125
+    loop.close_step()
+    assert loop.record.missed[1].all()  # nothing of step 1 came

@@ -197,16 +197,15 @@ class StateEncoder(_Encoder):
 
     def __init__(self, ident: int, n: int) -> None:
         super().__init__(state_size(n))
-        self.n = n
-        struct.pack_into("<II", self.buf, _HDR + 8, ident, n)
-        self.x = np.frombuffer(self.buf, dtype="<f8", count=n, offset=_HDR + 16)
-        self._step_at = _HDR + 16 + 8 * n
+        self.ident, self.n = ident, n
+        self._body = struct.Struct(f"<iIII{n}dQ")  # the whole message in one call
 
-    def encode(self, step: int, sec: int, nsec: int, x: np.ndarray) -> bytes:
-        """Return the serialized message for step ``step`` at stamp (sec, nsec) with state x."""
-        struct.pack_into("<iI", self.buf, _HDR, sec, nsec)
-        self.x[:] = x
-        struct.pack_into("<Q", self.buf, self._step_at, step)
+    def encode(self, step: int, sec: int, nsec: int, x) -> bytes:
+        """Return the serialized message for step ``step`` at stamp (sec, nsec) with state x.
+
+        ``x`` is any sequence of n floats (a list, or an array row).
+        """
+        self._body.pack_into(self.buf, _HDR, sec, nsec, self.ident, self.n, *x, step)
         return bytes(self.buf)
 
 

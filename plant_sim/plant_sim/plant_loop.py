@@ -66,7 +66,8 @@ class PlantLoop:
         self.record = RunRecord(steps, sc.N, h, int(sim.gap_steps))
         self.k = 0
         self.X = np.array(sc.x0, dtype=float)
-        self.U = np.zeros((sc.N + 1, sc.p))  # the newest u of every agent
+        self._zero_u = (0.0,) * sc.p
+        self._u = [self._zero_u] * (sc.N + 1)  # the newest u of every agent (Python floats)
         self.J = 0.0
         self.conflicts = 0
         self.overruns = 0
@@ -85,17 +86,19 @@ class PlantLoop:
         k = self.k
         verdict = self.clock.admit(i, step, k)
         if verdict != ACCEPT:
-            if verdict == IGNORE or all(a == b for a, b in zip(self.U[i].tolist(), u)):
+            if verdict == IGNORE or self._u[i] == tuple(u):
                 return IGNORE
             self.conflicts += 1
             return CONFLICT
-        finite = all(map(math.isfinite, u))
-        if not finite or max(map(abs, u)) > self.max_control:
-            raise Ended("diverged", f"step {step}: control of agent_{i} is "
-                                    f"{'not finite' if not finite else 'beyond'}"
-                                    f" max_control = {self.max_control:g} ({list(u)}): "
-                                    "refusing to step")
-        self.U[i] = u
+        lim = self.max_control
+        for v in u:
+            if not -lim <= v <= lim:  # also false for NaN
+                finite = all(map(math.isfinite, u))
+                raise Ended("diverged", f"step {step}: control of agent_{i} is "
+                                        f"{'not finite' if not finite else 'beyond'}"
+                                        f" max_control = {lim:g} ({list(u)}): "
+                                        "refusing to step")
+        self._u[i] = tuple(u)
         self.record.control(step, i, arrival, step == k)
         return COMPLETE if self.clock.taken(i, step, k) else TAKEN
 
@@ -111,8 +114,13 @@ class PlantLoop:
         events = self.record.account_ages(k, self.clock.latest_step)
         if self.on_missing == "zero":
             for i in self.record.in_gap():
-                self.U[i] = 0.0
+                self._u[i] = self._zero_u
         return events
+
+    @property
+    def U(self) -> np.ndarray:
+        """The newest u of every agent, shape (N+1, p) (row 0, the leader's, is zero)."""
+        return np.array(self._u, dtype=float)
 
     # ---------------------------------------------------------------- update
     def advance(self) -> None:
@@ -123,6 +131,7 @@ class PlantLoop:
         late controls than ``simulation.max_late_fraction``) at the end of the horizon.
         """
         k = self.k
+        self.record.flush()
         X, dJ = self.clock.integrate(self.plant, k * self.h, self.X, self.U, self.record, k)
         if not (np.isfinite(X).all() and math.isfinite(dJ)):
             raise Ended("diverged", f"step {k}: the state is not finite after integrating "

@@ -68,21 +68,53 @@ class RunRecord:
         self._progress_k = 0
         self._progress_late = 0
         self._progress_latency = RunningQuantiles()
+        # the open step's row in Python lists, written to the arrays once (flush)
+        self._row_k = -1
+        self._lat_row: list[float] = []
+        self._arr_row: list[bool] = []
 
     # ---------------------------------------------------------------- per step
     def published(self, k: int, wall: float) -> None:
-        """Step k's first message went out at wall time ``wall`` (system clock, seconds)."""
+        """Step k's first message went out at wall time ``wall`` (system clock, seconds).
+
+        It opens the step (:meth:`open`).
+        """
         if k < self.pub_wall.size:
             self.pub_wall[k] = wall
+        if k < self.steps:
+            self.open(k)
+
+    def open(self, k: int) -> None:
+        """Step k is open: its in-time controls go to a row of Python lists until :meth:`flush`."""
+        self.flush()
+        self._row_k = k
+        self._row_wall = float(self.pub_wall[k])
+        self._lat_row = [math.nan] * self.N
+        self._arr_row = [False] * self.N
+
+    def flush(self) -> None:
+        """Write the open step's row into the arrays (idempotent)."""
+        k = self._row_k
+        if k >= 0:
+            self.latency_ms[k] = self._lat_row
+            self.arrived[k] = self._arr_row
+            self._row_k = -1
 
     def control(self, step: int, i: int, arrival: float, in_time: bool) -> None:
         """u_i of ``step`` arrived at wall time ``arrival``; ``in_time``: its step was open."""
-        self.latency_ms[step, i - 1] = (arrival - self.pub_wall[step]) * 1e3
-        self.arrived[step, i - 1] = in_time
+        if in_time and step == self._row_k:
+            self._lat_row[i - 1] = (arrival - self._row_wall) * 1e3
+            self._arr_row[i - 1] = True
+        else:  # a late control of a closed step
+            self.latency_ms[step, i - 1] = (arrival - self.pub_wall[step]) * 1e3
+            self.arrived[step, i - 1] = in_time
 
     def median_delay(self, k: int) -> float:
         """Median arrival delay [s] of step k's in-time controls (0 when none arrived)."""
-        lat = self.latency_ms[k][self.arrived[k]].tolist()
+        if k == self._row_k:
+            lat = [v for v, a in zip(self._lat_row, self._arr_row) if a]
+        else:
+            lat = self.latency_ms[k][self.arrived[k]].tolist()
         if not lat:
             return 0.0
         lat.sort()
@@ -92,10 +124,12 @@ class RunRecord:
 
     def close(self, k: int) -> None:
         """Realtime: step k is over; what has not arrived is late."""
+        self.flush()
         np.logical_not(self.arrived[k], out=self.missed[k])
 
     def time_out(self, k: int, missing: list[int]) -> None:
         """Lockstep: the controls of ``missing`` never came for step k."""
+        self.flush()
         self.missed[k, [i - 1 for i in missing]] = True
 
     def account_ages(self, k: int, latest_step: np.ndarray) -> list[GapEvent]:
@@ -138,6 +172,7 @@ class RunRecord:
         histogram, :class:`lpv_core.stats.RunningQuantiles`, p99 within 0.6 %), so a call
         costs the same at minute ten of a soak as at second one.
         """
+        self.flush()
         k = max(k, 1)
         k0 = self._progress_k
         self._progress_late += int(self.missed[k0:k].sum())
@@ -165,6 +200,7 @@ class RunRecord:
 
     def summary(self, steps_done: int, realtime: bool) -> dict:
         """The record's part of the plant's result (see :meth:`PlantSim._summary`)."""
+        self.flush()
         lat = self.latency_ms[np.isfinite(self.latency_ms)]
         p50, p99, pmax = (np.percentile(lat, [50, 99, 100]) if lat.size
                           else (math.nan, math.nan, math.nan))

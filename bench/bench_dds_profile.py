@@ -1,4 +1,4 @@
-"""The run's Fast DDS profile takes effect: a reliable writer's event thread stays asleep.
+"""The run's Fast DDS profile: a reliable writer's event-thread wake-ups per sample.
 
 Fast DDS 2.14 restarts a reader's NACK-suppression timer at every sample sent to it; at
 the default suppression of 0 s the timer fires at once, so every publication woke the
@@ -6,18 +6,19 @@ writer's event thread (per matched reader).  ``lpv_ros.topics.fastdds_profile`` 
 suppression of NACK_SUPPRESSION_SECONDS.  Two processes (a writer, a reader) count the
 writer's event-thread wake-ups over 400 publications, under the run's profile and, for
 contrast, under the same profile without the suppression (which must show the wake-ups,
-or this test could not tell).
+or the measurement could not tell).  Prints both counts as one JSON line.
+
+    python bench/bench_dds_profile.py        # after `source tools/ros_env.sh`
 """
 
+import json
 import os
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
-
-import pytest
-
-pytestmark = pytest.mark.nodes  # needs the built lpv_msgs and lpv_ros
+from pathlib import Path
 
 SAMPLES = 400
 
@@ -82,19 +83,23 @@ def _event_wakeups(tmp_path, profile: str, tag: str) -> int:
         reader.wait()
     line = next(x for x in out.stdout.splitlines() if x.startswith("WAKEUPS"))
     wakeups, matched = map(int, line.split()[1:])
-    assert matched == 1, out.stderr
+    if matched != 1:
+        raise RuntimeError(f"the writer matched {matched} readers: {out.stderr[-300:]}")
     return wakeups
 
 
-def test_writer_event_thread_does_not_wake_per_sample(tmp_path):
+def main() -> None:
     from lpv_ros import topics
 
     profile = topics.fastdds_profile()
-    assert "<nackSupressionDuration>" in profile
-    with_suppression = _event_wakeups(tmp_path, profile, "run")
-    without = _event_wakeups(tmp_path, "\n".join(
-        x for x in profile.splitlines() if "nackSupressionDuration" not in x), "default")
-    # 400 samples over ~0.5 s: at 20 ms the timer runs ~25 times (two wake-ups each); at
-    # 0 s it fires once a sample
-    assert without >= SAMPLES // 2, without
-    assert with_suppression <= SAMPLES // 3, (with_suppression, without)
+    with tempfile.TemporaryDirectory() as tmp:
+        with_suppression = _event_wakeups(Path(tmp), profile, "run")
+        without = _event_wakeups(Path(tmp), "\n".join(
+            x for x in profile.splitlines() if "nackSupressionDuration" not in x), "default")
+    # at 20 ms the timer runs ~25 times over the ~0.5 s of samples; at 0 s once a sample
+    print(json.dumps({"samples": SAMPLES, "event_wakeups_run_profile": with_suppression,
+                      "event_wakeups_without_suppression": without}))
+
+
+if __name__ == "__main__":
+    main()

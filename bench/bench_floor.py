@@ -6,7 +6,7 @@ Every process here is the least an rclpy process can do for its role, with no
 executor: an "agent" blocks in one rcl wait set on its last input (the plant publishes
 rho, then the states by id, as lpv's), takes it, rho and its other states (raw bytes)
 and publishes a control prebuilt once (only its step changes); the "plant" takes every
-control at its tick and publishes rho and the states prebuilt the same way;
+control at its tick and publishes the clock, rho and the states prebuilt the same way;
 the "recorder" takes everything every 10 ms.  Same topics, QoS, communication graph,
 message sizes and Fast DDS profile as ``lpv run paper_example``.  What this network
 cannot do, the real one cannot either: its figures are what this machine and Fast DDS
@@ -151,6 +151,8 @@ def agent_main(ids: list[int], reliable: bool) -> None:
 
 
 def recorder_main() -> None:
+    from rosgraph_msgs.msg import Clock
+
     from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 
     sc, _ = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
@@ -159,7 +161,8 @@ def recorder_main() -> None:
     from lpv_ros import qos
 
     prof = qos.profile(T.RECORD_QOS)
-    subs = [(p.sub(SchedulingParameter, T.RHO, prof), SchedulingParameter)]
+    subs = [(p.sub(SchedulingParameter, T.RHO, prof), SchedulingParameter),
+            (p.sub(Clock, T.CLOCK, prof), Clock)]
     subs += [(p.sub(AgentState, T.state_topic(j), prof), AgentState) for j in range(sc.N + 1)]
     subs += [(p.sub(ControlInput, T.control_topic(j), prof), ControlInput)
              for j in range(1, sc.N + 1)]
@@ -176,7 +179,10 @@ def recorder_main() -> None:
 
 
 def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None:
+    from rosgraph_msgs.msg import Clock
+
     from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+    from lpv_ros import qos
 
     sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
     N = sc.N
@@ -185,9 +191,11 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
     state_pubs = [p.node.create_publisher(AgentState, T.state_topic(j), p.pub_qos)
                   for j in range(N + 1)]
     rho_pub = p.node.create_publisher(SchedulingParameter, T.RHO, p.pub_qos)
+    clock_pub = p.node.create_publisher(Clock, T.CLOCK, qos.profile(T.CLOCK_QOS))
     ctrl = [p.sub(ControlInput, T.control_topic(i), p.pub_qos) for i in range(1, N + 1)]
     sbufs = [_serialized(AgentState(id=j, x=[0.0] * sc.n)) for j in range(N + 1)]
     rbuf = _serialized(SchedulingParameter())
+    cbuf = _serialized(Clock())
     group = os.environ.get("LPV_FLOOR_GROUP") == "1"
     readers = {j: (min(1, sum(j in v for v in nbrs.values())) if group else
                    sum(j in v for v in nbrs.values())) + recorder for j in range(N + 1)}
@@ -212,7 +220,9 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
 
     def publish(k: int) -> None:
         pub_wall[k] = time.time_ns() * 1e-9
-        struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)  # rho first, then the states by id
+        struct.pack_into("<i", cbuf, 4, k)  # the clock, rho, then the states by id (as lpv)
+        clock_pub.publish(bytes(cbuf))
+        struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)
         rho_pub.publish(bytes(rbuf))
         for pub, buf in zip(state_pubs, sbufs):
             struct.pack_into("<Q", buf, len(buf) - 8, k)

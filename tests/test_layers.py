@@ -5,10 +5,15 @@
 Every check that needs a clean interpreter runs in a subprocess: one imports every lpv_core
 module and lists what got imported; another hides the ROS side (rclpy, the bag libraries,
 lpv_bringup, lpv_ros, lpv_msgs) with a ``sys.meta_path`` blocker and runs ``lpv``.
+
+Inside lpv_core the modules form no import cycle, counting the imports written inside
+functions (and under ``if TYPE_CHECKING``): the graph is read from the sources with
+:mod:`ast`, not from what an interpreter happens to import.
 """
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
@@ -21,6 +26,7 @@ import pytest
 from lpv_core import cli
 
 ROOT = Path(__file__).resolve().parents[1]
+CORE = ROOT / "lpv_core" / "lpv_core"
 #: What lpv_core must never import (the ROS side and the bag libraries).
 FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bringup", "lpv_ros", "lpv_msgs",
              "ament_index_python")
@@ -65,13 +71,172 @@ def test_lpv_core_imports_no_ros_and_no_bag_library() -> None:
     assert int(count) >= 14 and str(ROOT / "lpv_core") in where  # the sources, every module
 
 
+#: An import graph: module -> {imported module of the same package: line of the import}.
+Graph = dict[str, dict[str, int]]
+
+
+def import_graph(package_dir: Path, package: str) -> Graph:
+    """Every intra-package import of ``package`` (at ``package_dir``), wherever it is written.
+
+    All ``import`` and ``from ... import`` statements count: at module level, inside
+    functions, under ``if TYPE_CHECKING``.  A ``from X import name`` whose ``X.name`` is a
+    module of the package is an edge to that module, else to ``X``.
+    """
+    files = {}
+    for path in sorted(package_dir.rglob("*.py")):
+        parts = path.relative_to(package_dir).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        files[".".join((package, *parts))] = path
+    graph: Graph = {name: {} for name in files}
+
+    def known(name: str) -> str | None:
+        while name and name not in files:  # longest prefix that is a module
+            name = name.rpartition(".")[0]
+        return name or None
+
+    for name, path in files.items():
+        is_pkg = path.name == "__init__.py"
+        here = name.split(".") if is_pkg else name.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = ".".join(here[: len(here) - node.level + 1])
+                    mod = f"{base}.{node.module}" if node.module else base
+                else:
+                    mod = node.module or ""
+                targets = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in files else mod
+                           for a in node.names]
+            for target in targets:
+                if target == package or target.startswith(package + "."):
+                    dst = known(target)
+                    if dst and dst != name:
+                        graph[name].setdefault(dst, node.lineno)
+    return graph
+
+
+def find_cycle(graph: Graph) -> list[str] | None:
+    """One import cycle ``[a, b, ..., a]`` of ``graph``, or None if it is acyclic."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: finished
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state:
+            found = visit(start)
+            if found:
+                return found
+    return None
+
+
+def components(graph: Graph) -> list[set[str]]:
+    """The strongly connected components of ``graph`` with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[set[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for nxt in graph.get(node, ()):
+            if nxt not in index:
+                visit(nxt)
+                low[node] = min(low[node], low[nxt])
+            elif nxt in stack:
+                low[node] = min(low[node], index[nxt])
+        if low[node] == index[node]:
+            comp = {stack.pop()}
+            while node not in comp:
+                comp.add(stack.pop())
+            if len(comp) > 1:
+                out.append(comp)
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return sorted(out, key=min)
+
+
+def find_cycles(graph: Graph) -> list[list[str]]:
+    """One cycle per strongly connected component: every tangle of modules is named."""
+    return [find_cycle({a: {b: ln for b, ln in graph[a].items() if b in comp} for a in comp})
+            for comp in components(graph)]
+
+
+def describe_cycle(graph: Graph, cycle: list[str]) -> str:
+    """``a -> b -> a`` with the line of every import, for the failure message."""
+    steps = ", ".join(f"{a.rpartition('.')[2]}:{graph[a][b]} imports {b.rpartition('.')[2]}"
+                      for a, b in zip(cycle, cycle[1:]))
+    return f"import cycle {' -> '.join(cycle)} ({steps})"
+
+
+def test_find_cycle_on_small_graphs() -> None:
+    """The cycle finder names a cycle where there is one, and only there."""
+    assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {}, "d": {"a": 1}}) is None
+    assert find_cycle({}) is None
+    cyc = find_cycle({"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3}, "d": {"a": 4}})
+    assert cyc == ["a", "b", "c", "a"]
+    g = {"x": {"y": 1}, "y": {"z": 2, "x": 7}, "z": {}}
+    assert find_cycle(g) == ["x", "y", "x"]
+    assert describe_cycle(g, ["x", "y", "x"]) == ("import cycle x -> y -> x "
+                                                  "(x:1 imports y, y:7 imports x)")
+    two = {"a": {"b": 1}, "b": {"a": 2, "c": 3}, "c": {"d": 4}, "d": {"c": 5}, "e": {}}
+    assert components(two) == [{"a", "b"}, {"c", "d"}]
+    assert find_cycles(two) == [["a", "b", "a"], ["c", "d", "c"]]
+    assert find_cycles(g | {"z": {}}) == [["x", "y", "x"]] and find_cycles({"a": {}}) == []
+
+
+def test_import_graph_sees_imports_inside_functions(tmp_path: Path) -> None:
+    """Late imports (in a function, under TYPE_CHECKING, ``from . import``) are edges."""
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import os\nfrom .b import f\n")
+    (pkg / "b.py").write_text("def f():\n    from . import c\n    return c\n")
+    (pkg / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                              "    from pkg.a import thing\n")
+    (pkg / "sub" / "d.py").write_text("from ..a import x\nimport pkg.sub\nfrom .. import e\n")
+    g = import_graph(pkg, "pkg")
+    assert g["pkg.a"] == {"pkg.b": 2} and g["pkg.b"] == {"pkg.c": 2}
+    assert g["pkg.c"] == {"pkg.a": 3}
+    assert g["pkg.sub.d"] == {"pkg.a": 1, "pkg.sub": 2, "pkg": 3}
+    assert find_cycle(g) == ["pkg.a", "pkg.b", "pkg.c", "pkg.a"]
+
+
+def test_lpv_core_has_no_import_cycle() -> None:
+    """No two lpv_core modules need each other, not even through an import in a function."""
+    graph = import_graph(CORE, "lpv_core")
+    assert len(graph) >= 20 and graph["lpv_core.design"]  # the sources were read
+    cycles = find_cycles(graph)
+    assert not cycles, "; ".join(describe_cycle(graph, c) for c in cycles)
+
+
 def test_lpv_without_ros_synthesizes_and_simulates(tmp_path: Path) -> None:
     """With the ROS side hidden, ``lpv`` still helps, synthesizes and simulates (10 s)."""
     r = _python("-c", BLOCKER, "--help")
     assert r.returncode == 0, r.stderr
     for verb in CORE_VERBS:
         assert verb in r.stdout
-    assert "not available here: analyze, record, run" in " ".join(r.stdout.split())
+    hidden = " ".join(r.stdout.split()).partition("not available here: ")[2].split(" (")[0]
+    assert {"analyze", "record", "run"} <= set(hidden.split(", ")), r.stdout
     r = _python("-c", BLOCKER, "scenarios")
     assert r.returncode == 0 and "paper_example" in r.stdout, r.stderr
     r = _python("-c", BLOCKER, "synth", "paper_example", "--out", str(tmp_path), "-q")

@@ -23,6 +23,7 @@ from .corners import envelope_breaks, optimise_corners, rate_envelope, window_pr
 from .errors import InfeasibleError, LPVError
 from .graphs import GraphData, analyse_graphs
 from .lmi import LMIData, pi_matrix
+from .pointsearch import DesignSteps, search_points
 from .progress import logger
 from .scenario import Scenario
 from .schedule import (
@@ -35,7 +36,7 @@ from .schedule import (
     switch_points,
     table_eval,
 )
-from .solver import PointSolution, initial_error_gram, solve_point
+from .solver import PointSolution, initial_error_gram, solve_point, template_cache
 
 __all__ = ["Design", "synthesize", "theorem2_certificate"]
 
@@ -173,9 +174,8 @@ def synthesize(sc: Scenario, backend: str | None = None,
     backend = sc.design.backend
     des = sc.design
     if points is None and des.points == "auto":
-        from .pointsearch import search_points
-
-        return search_points(sc, backend=backend, certify=certify, workers=workers,
+        steps = DesignSteps(synthesize, theorem2_certificate, certify_design)
+        return search_points(sc, steps, backend=backend, certify=certify, workers=workers,
                              solver_verbose=solver_verbose)
     t0 = time.perf_counter()
     if prepared is None:
@@ -209,7 +209,8 @@ def synthesize(sc: Scenario, backend: str | None = None,
     if backend == "clarabel":
         _log.info(f"compiling the SDP of Theorem 1 once for all {len(points)} design points "
                  f"(N = {sc.N}, {data.layout.size} multipliers)")
-        _, t_template = data.templates.get(data, W, des.margin, [sc.A(r) for r in points])
+        A_points = [sc.A(r) for r in points]
+        _, t_template = template_cache(data).get(data, W, des.margin, A_points)
     else:
         t_template = 0.0
     # the design points are independent SDPs: solve them two at a time, in forked worker

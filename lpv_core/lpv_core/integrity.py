@@ -21,6 +21,9 @@ its content; agents recompute the digest of every GainSchedule they receive and,
 they hold the key, check its signature, so a gain server without the key cannot change
 a gain.  The key is a file of random bytes shared by ``lpv synth``, ``lpv run`` and the
 agents (:func:`load_key`); it is never put on the wire.
+
+A digest is taken of the wire form (:func:`lpv_core.wire.schedule_to_wire`), so this
+module builds on :mod:`lpv_core.wire`, which knows nothing of digests.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import numpy as np
 
 from .errors import LPVError
 from .jsondata import nan_if_none
+from .wire import MODES, schedule_to_wire
 
 __all__ = [
     "HEADER_KEYS", "wire_digest", "file_digest", "sign", "check_signature", "load_key",
@@ -159,8 +163,6 @@ def seal_schedule(raw: dict, key: bytes | None = None) -> dict:
     ``raw`` must be JSON data already (as :func:`lpv_core.report.clean` makes it), so
     the digest of the file read back equals the one computed here.
     """
-    from .wire import MODES, schedule_to_wire
-
     out = {k: v for k, v in raw.items() if k not in ("digests", "file_digest", "signatures")}
     digests = {mode: wire_digest(schedule_to_wire(out, mode)) for mode in MODES}
     out["digests"] = digests
@@ -180,8 +182,6 @@ def verify_schedule_file(raw: Mapping[str, Any], source: str, key: bytes | None 
         written before digests existed, or stripped), the file digest (any edit), a wire
         digest (an edit of a table), or, with a key, a missing or wrong signature.
     """
-    from .wire import MODES, schedule_to_wire
-
     if "file_digest" not in raw or "digests" not in raw:
         raise LPVError(f"{source}: the schedule has no digest (written by an older lpv or "
                        "edited): synthesize it again with `lpv synth`")

@@ -34,14 +34,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .graphs import GraphData
-
-if TYPE_CHECKING:
-    from .solver import TemplateCache
 
 __all__ = [
     "VarLayout",
@@ -130,9 +126,9 @@ class LMIData:
     Rinv: np.ndarray
     Qbar_half: np.ndarray
     Qbar: np.ndarray
-    #: The compiled SDPs of Theorem 1 for these data (:class:`lpv_core.solver.TemplateCache`).
-    templates: TemplateCache = field(default_factory=lambda: _template_cache(), repr=False,
-                                     compare=False)
+    #: What the solver keeps with these data (its compiled SDPs, see
+    #: :func:`lpv_core.solver.template_cache`), so that they go wherever the data go.
+    solver_memo: dict = field(default_factory=dict, repr=False, compare=False)
     #: Static pieces of each Pi_i (:meth:`node`), filled on first use.
     _nodes: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -317,9 +313,3 @@ def affine_coefficients(data: LMIData, i: int, A: np.ndarray, beta: float,
         coeffs.append(pi_matrix(data, i, x, A, beta, reduced) - M0)
         x[k] = 0.0
     return M0, idx, coeffs
-
-
-def _template_cache() -> TemplateCache:
-    from .solver import TemplateCache  # the solver builds on these data: imported late
-
-    return TemplateCache()

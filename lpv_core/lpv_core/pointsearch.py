@@ -27,6 +27,10 @@ A candidate is feasible when every design point's LMIs are solved and verified, 
 cover Gamma and overlap, and Theorem 2 gives q < 1.  The best feasible candidate is then
 fully certified (Upsilon_i < 0 on the grid, Lemma 1); if that fails the next best is
 taken, so the search never returns an unverified design.  Every candidate is reported.
+
+The search is the strategy only: how one candidate is designed and certified is handed
+in as :class:`DesignSteps` (by :func:`lpv_core.design.synthesize`, which calls it for
+``design.points: auto``), so this module does not import the design.
 """
 
 from __future__ import annotations
@@ -35,22 +39,58 @@ import copy
 import dataclasses
 import math
 import time
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from .errors import GraphError, LPVError
-from .graphs import analyse_graphs
+from .graphs import GraphData, analyse_graphs
 from .lmi import LMIData
 from .progress import logger
 from .scenario import Scenario
 
-__all__ = ["warped_points", "search_points"]
+__all__ = ["DesignSteps", "warped_points", "search_points"]
 
 WARPS = (-0.5, 0.25, 0.5, 0.75, 1.0)
 
 
 _log = logger("design")
+
+
+class SearchedDesign(Protocol):
+    """What the search reads and writes of a design (:class:`lpv_core.design.Design`)."""
+
+    scenario: Scenario
+    points: list[float]
+    timings: dict
+    point_search: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignSteps:
+    """The steps of the design that the search calls for every candidate.
+
+    Attributes
+    ----------
+    synthesize : callable
+        ``synthesize(sc, *, backend, certify, workers, points, diagnose, prepared,
+        solver_verbose) -> Design`` for fixed design points
+        (:func:`lpv_core.design.synthesize`).
+    certificate : callable
+        ``certificate(design, check=False) -> dict``: the Theorem 2 certificate (q, bound,
+        guaranteed, reason) without the Upsilon grid check
+        (:func:`lpv_core.design.theorem2_certificate`).
+    certify : callable
+        ``certify(design) -> dict``: the full certificate, stored in the design, with
+        ``verified`` (:func:`lpv_core.design.certify_design`).
+    """
+
+    synthesize: Callable[..., SearchedDesign]
+    certificate: Callable[..., dict[str, Any]]
+    certify: Callable[[SearchedDesign], dict[str, Any]]
+
 
 def warped_points(gamma: tuple[float, float], M: int, warp: float) -> list[float]:
     """M design points T_w(u_s) on Gamma (see the module docstring); M = 1 gives the middle."""
@@ -63,15 +103,17 @@ def warped_points(gamma: tuple[float, float], M: int, warp: float) -> list[float
     return [float(r) for r in pts]
 
 
-def search_points(sc: Scenario, backend: str = "clarabel",
+def search_points(sc: Scenario, steps: DesignSteps, backend: str = "clarabel",
                   certify: bool = True, workers: int | None = None,
-                  solver_verbose: bool = False):
+                  solver_verbose: bool = False) -> SearchedDesign:
     """Search the number and placement of the design points for the smallest certified bound.
 
     Parameters
     ----------
     sc : Scenario
         With ``design.points: auto`` and ``design.max_points``.
+    steps : DesignSteps
+        How a candidate is designed and certified.
     backend, certify, workers, solver_verbose
         As for :func:`lpv_core.design.synthesize`.
 
@@ -85,8 +127,6 @@ def search_points(sc: Scenario, backend: str = "clarabel",
     LPVError
         If no candidate within the budget gives a verified design.
     """
-    from .design import certify_design, synthesize, theorem2_certificate
-
     t0 = time.perf_counter()
     des = sc.design
     if des.beta != "auto" and len(des.beta) != 1:
@@ -94,11 +134,11 @@ def search_points(sc: Scenario, backend: str = "clarabel",
                        "number (beta_s follows from A(rho))")
     budget = des.max_points
     gd = analyse_graphs(sc)  # graph errors are not a property of the design points
-    prepared = (gd, LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R))
+    prepared: tuple[GraphData, LMIData] = (gd, LMIData.build(gd, sc.B1, sc.B2, sc.Q, sc.R))
     sc_fixed = copy.copy(sc)
     sc_fixed.design = dataclasses.replace(des, points=None)
     cands: list[dict] = []
-    designs: dict[int, object] = {}
+    designs: dict[int, SearchedDesign] = {}
 
     def run(M: int, warp: float, stage: int) -> float:
         pts = warped_points(sc.gamma, M, warp)
@@ -109,10 +149,10 @@ def search_points(sc: Scenario, backend: str = "clarabel",
              "guaranteed": False, "q": None, "bound": None, "note": ""}
         t = time.perf_counter()
         try:
-            d = synthesize(sc_fixed, backend=backend, certify=False, workers=workers,
-                           points=pts, diagnose=False, prepared=prepared,
-                           solver_verbose=solver_verbose)
-            cert = theorem2_certificate(d, check=False)
+            d = steps.synthesize(sc_fixed, backend=backend, certify=False, workers=workers,
+                                 points=pts, diagnose=False, prepared=prepared,
+                                 solver_verbose=solver_verbose)
+            cert = steps.certificate(d, check=False)
             c.update(feasible=True, guaranteed=cert["guaranteed"], q=cert["q"],
                      bound=cert["bound"], note=cert["reason"])
             designs[len(cands)] = d
@@ -148,7 +188,7 @@ def search_points(sc: Scenario, backend: str = "clarabel",
     for k in order:
         d = designs[k]
         if certify:
-            cert = certify_design(d)
+            cert = steps.certify(d)
             cands[k]["verified"] = cert["verified"]
             if not cert["verified"]:
                 cands[k]["note"] = "failed the Upsilon grid check"

@@ -35,7 +35,8 @@ import scipy.sparse as sp
 from .errors import InfeasibleError
 from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
 
-__all__ = ["PointSolution", "TemplateCache", "solve_point", "verify_point", "initial_error_gram"]
+__all__ = ["PointSolution", "TemplateCache", "template_cache", "solve_point", "verify_point",
+           "initial_error_gram"]
 
 _SQRT2 = np.sqrt(2.0)
 
@@ -349,7 +350,7 @@ class ConicTemplate:
 class TemplateCache:
     """The compiled SDPs of one :class:`~lpv_core.lmi.LMIData`: one per objective, margin, mode.
 
-    Held by the data (``LMIData.templates``).  A template's build time is handed out once,
+    Made and found by :func:`template_cache`.  A template's build time is handed out once,
     with its first use, so that a design counts it once however many points share it.
     """
 
@@ -377,6 +378,19 @@ class TemplateCache:
             self._templates[key] = tpl
             self._unreported[key] = time.perf_counter() - t0
         return tpl, self._unreported.pop(key, 0.0)
+
+
+def template_cache(data: LMIData) -> TemplateCache:
+    """The :class:`TemplateCache` of ``data``, made on first use.
+
+    The solver owns the cache; it is kept in the data's ``solver_memo`` so that it lives
+    as long as the data and travels with them (a worker process given the data gets the
+    templates already compiled).
+    """
+    cache = data.solver_memo.get("templates")
+    if cache is None:  # setdefault: two threads asking at once get the same cache
+        cache = data.solver_memo.setdefault("templates", TemplateCache())
+    return cache
 
 
 def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float,
@@ -484,7 +498,7 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     t0 = time.perf_counter()
     if backend == "clarabel":
         # the template is built once per scenario: its build counts at its first use only
-        tpl, t_build = data.templates.get(data, W, margin, [A_rho])
+        tpl, t_build = template_cache(data).get(data, W, margin, [A_rho])
         status, x, timings, iters = tpl.solve(A_rho, beta, verbose)
         timings["build"] = t_build
     elif backend == "cvxpy":
@@ -525,7 +539,7 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float
                    ) -> tuple[float, np.ndarray]:
     """Min t s.t. Pi_i <= (t - margin) I: t < 0 iff the LMIs are feasible."""
-    tpl, _ = data.templates.get(data, None, margin, [A_rho], t_slack=True)
+    tpl, _ = template_cache(data).get(data, None, margin, [A_rho], t_slack=True)
     status, x, _, _ = tpl.solve(A_rho, beta)
     if status not in ("Solved", "AlmostSolved"):
         return float("inf"), x

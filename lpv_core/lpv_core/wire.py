@@ -4,7 +4,7 @@
 
 The gain server turns a ``schedule.json`` mapping into the fields of one GainSchedule
 message with :func:`schedule_to_wire`; every agent turns its own AgentGains entry back
-into its neighbours, pinning and :class:`~lpv_core.gains.GainTable` with
+into its neighbours, pinning and :class:`~lpv_core.gaintable.GainTable` with
 :func:`agent_from_wire`.  Nothing here imports rclpy or the message package, so the
 conversion is tested without ROS and both ends share one validation.
 """
@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .errors import LPVError
-from .gains import GainTable, schedule_from_dict
+from .gaintable import GainTable, schedule_from_dict
 from .jsondata import nan_if_none
 
 __all__ = ["MODES", "schedule_to_wire", "agent_from_wire", "fields_from_message"]
@@ -33,7 +33,7 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
     schedule_raw : dict
         A schedule mapping as written by :func:`lpv_core.gains.schedule_dict` (the content
         of ``schedule.json``); it is validated with
-        :func:`lpv_core.gains.schedule_from_dict` first.
+        :func:`lpv_core.gaintable.schedule_from_dict` first.
     mode : {'interpolated', 'switching'}
         Which of the two tables of every follower goes on the wire.
 

@@ -24,8 +24,7 @@ HEAD = """\
 # only). Generated for N = {n} by docker/make_compose.py; regenerate for another N:
 #   python docker/make_compose.py {n}
 #   docker compose -f docker/compose.yaml up --build
-# Untested here (no Docker engine on the project's machines): see README "Running across
-# machines".
+# Untested here (no Docker engine on the project's machines): see docs/deployment.md.
 x-node: &node
   image: lpv-tracking
   build: {{context: .., dockerfile: docker/Dockerfile}}
@@ -44,16 +43,16 @@ def node_params(n: int, scenario: str = SCENARIO) -> dict:
     """The services' ``ros2 run`` commands: {service: (pkg, exe, {param: value})}."""
     out = {
         "gain_server": ("gain_server", "gain_server",
-                        {"scenario": scenario, "mode": "interpolated", "executor": "events"}),
+                        {"scenario": scenario, "mode": "interpolated", "executor": "waitset"}),
         "plant_sim": ("plant_sim", "plant_sim",
                       {"scenario": scenario, "timing": "lockstep", "timeout": 5.0,
                        "start_when_matched": True, "start_timeout": 300.0,
                        "result_file": "/data/plant_result.json", "exit_on_done": True,
-                       "executor": "events"}),
+                       "executor": "waitset"}),
     }
     for i in range(1, n + 1):
         out[f"agent_{i}"] = ("agent_node", "agent_node",
-                             {"agent_id": i, "mode": "interpolated", "executor": "events",
+                             {"agent_id": i, "mode": "interpolated", "executor": "waitset",
                               "report_file": f"/data/agents/agent_{i}.json"})
     return out
 

@@ -1,4 +1,4 @@
-"""The zero-copy per-step codec (lpv_ros.cdr) against rclpy's own (de)serialization."""
+"""The per-step codec (lpv_ros.cdr) against rclpy's own (de)serialization."""
 
 import array
 import random
@@ -21,9 +21,7 @@ from lpv_ros.cdr import (  # noqa: E402
     RhoEncoder,
     StateDecoder,
     StateEncoder,
-    decode_control,
     decode_rho,
-    decode_state,
 )
 
 RNG = random.Random(20261215)
@@ -46,13 +44,10 @@ def test_state_decode_matches_rclpy(trial):
                    step=RNG.randint(0, 2**64 - 1))
     m.stamp.sec, m.stamp.nanosec = _stamp()
     data = serialize_message(m)
-    step, ident, sec, nsec, x = decode_state(data, n)
+    step, ident, sec, nsec, x = StateDecoder(n).decode(data)
     assert (step, ident, sec, nsec) == (m.step, m.id, m.stamp.sec, m.stamp.nanosec)
-    np.testing.assert_array_equal(x, np.asarray(m.x))
-    # the agents' struct decoder reads the same, x as a tuple
-    fast = StateDecoder(n).decode(data)
-    assert fast[:4] == (step, ident, sec, nsec) and isinstance(fast[4], tuple)
-    np.testing.assert_array_equal(np.asarray(fast[4]), np.asarray(m.x))
+    assert isinstance(x, tuple)
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(m.x))
     # and our encoder writes what rclpy reads back
     enc = StateEncoder(m.id, n).encode(m.step, m.stamp.sec, m.stamp.nanosec, np.asarray(m.x))
     assert enc == data
@@ -75,7 +70,7 @@ def test_rho_and_control_decode_match_rclpy(trial):
                             step=RNG.randint(0, 2**64 - 1))
     r.stamp.sec, r.stamp.nanosec = _stamp()
     data = serialize_message(r)
-    assert decode_rho(data)[:3] == (r.step, r.rho, r.rho_dot)
+    assert decode_rho(data) == (r.step, r.rho, r.rho_dot, r.stamp.sec, r.stamp.nanosec)
     assert RhoEncoder().encode(r.step, r.stamp.sec, r.stamp.nanosec, r.rho, r.rho_dot) == data
     p = RNG.randint(1, 5)
     c = ControlInput(id=RNG.randint(0, 2**32 - 1), u=array.array("d", _floats(p)),
@@ -83,53 +78,47 @@ def test_rho_and_control_decode_match_rclpy(trial):
     c.stamp.sec, c.stamp.nanosec = _stamp()
     c.state_stamp.sec, c.state_stamp.nanosec = _stamp()
     data = serialize_message(c)
-    step, ident, u, ssec, snsec = decode_control(data, p)
+    step, ident, u, ssec, snsec = ControlDecoder(p).decode(data)
     assert (step, ident, ssec, snsec) == (c.step, c.id, c.state_stamp.sec,
                                           c.state_stamp.nanosec)
-    np.testing.assert_array_equal(u, np.asarray(c.u))
-    fast = ControlDecoder(p).decode(data)
-    assert (fast[0], fast[1], fast[3], fast[4]) == (step, ident, ssec, snsec)
-    np.testing.assert_array_equal(np.asarray(fast[2]), np.asarray(c.u))
+    assert isinstance(u, tuple)
+    np.testing.assert_array_equal(np.asarray(u), np.asarray(c.u))
     enc = ControlEncoder(c.id, p).encode(c.step, c.stamp.sec, c.stamp.nanosec, np.asarray(c.u),
                                          c.state_stamp.sec, c.state_stamp.nanosec)
     assert enc == data
 
 
 def test_wrong_sizes_and_headers_raise_cdr_error():
-    m = AgentState(id=1, x=array.array("d", [1.0, 2.0]), step=3)
-    data = serialize_message(m)
-    with pytest.raises(CdrError, match="expected"):
-        decode_state(data, 3)
-    with pytest.raises(CdrError, match="encapsulation"):
-        decode_state(b"\x07\x07" + data[2:], 2)
-    # a length field that lies about the array
+    data = serialize_message(AgentState(id=1, x=array.array("d", [1.0, 2.0]), step=3))
     bad = bytearray(data)
-    bad[4 + 12] = 5
-    with pytest.raises(CdrError, match="values"):
-        decode_state(bytes(bad), 2)
-    for wrong, what in ((data, "expected"), (b"\x07\x07" + data[2:], "encapsulation"),
-                        (bytes(bad), "values"), (b"", "expected")):
+    bad[4 + 12] = 5  # a length field that lies about the array
+    for wrong, n, what in ((data, 3, "expected"), (b"\x07\x07" + data[2:], 2, "encapsulation"),
+                           (bytes(bad), 2, "values"), (b"", 2, "expected")):
         with pytest.raises(CdrError, match=what):
-            StateDecoder(3 if wrong is data else 2).decode(wrong)
-
-
-def test_big_endian_state_decodes_alike():
-    x = (1.5, -2.25)
-    body = struct.pack(">iIII2dQ", 7, 8, 3, 2, *x, 99)
-    data = b"\x00\x00\x00\x00" + body
-    assert StateDecoder(2).decode(data) == (99, 3, 7, 8, x)
-    step, ident, sec, nsec, arr = decode_state(data, 2)
-    assert (step, ident, sec, nsec, tuple(arr)) == (99, 3, 7, 8, x)
-    with pytest.raises(CdrError):
-        decode_rho(b"")
-    with pytest.raises(CdrError):
-        decode_control(data, 1)
-    with pytest.raises(CdrError, match="expected"):
-        ControlDecoder(1).decode(data)
+            StateDecoder(n).decode(wrong)
     ctrl = serialize_message(ControlInput(id=1, u=array.array("d", [1.0]), step=2))
-    with pytest.raises(CdrError, match="encapsulation"):
-        ControlDecoder(1).decode(b"\x07\x07" + ctrl[2:])
     bad = bytearray(ctrl)
     bad[4 + 12] = 3
+    for wrong, p, what in ((ctrl, 2, "expected"), (b"\x07\x07" + ctrl[2:], 1, "encapsulation"),
+                           (bytes(bad), 1, "values"), (b"", 1, "expected"),
+                           (data, 1, "values")):  # a state of the same size as u in R^1
+        with pytest.raises(CdrError, match=what):
+            ControlDecoder(p).decode(wrong)
+    rho = serialize_message(SchedulingParameter(rho=0.5, rho_dot=-0.25, step=4))
+    for wrong, what in ((rho[:-1], "expected"), (b"\x07\x07" + rho[2:], "encapsulation"),
+                        (b"", "expected"), (data, "expected")):
+        with pytest.raises(CdrError, match=what):
+            decode_rho(wrong)
+
+
+def test_big_endian_messages_decode_alike():
+    x = (1.5, -2.25)
+    state = b"\x00\x00\x00\x00" + struct.pack(">iIII2dQ", 7, 8, 3, 2, *x, 99)
+    assert StateDecoder(2).decode(state) == (99, 3, 7, 8, x)
+    ctrl = b"\x00\x00\x00\x00" + struct.pack(">iIII2dQiI", 7, 8, 3, 2, *x, 99, -5, 6)
+    assert ControlDecoder(2).decode(ctrl) == (99, 3, x, -5, 6)
+    rho = b"\x00\x00\x00\x00" + struct.pack(">iIddQ", 7, 8, 0.5, -0.25, 99)
+    assert decode_rho(rho) == (99, 0.5, -0.25, 7, 8)
+    # a big-endian state read as a control of the same size: refused by its length field
     with pytest.raises(CdrError, match="values"):
-        ControlDecoder(1).decode(bytes(bad))
+        ControlDecoder(1).decode(state)

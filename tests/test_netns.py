@@ -206,9 +206,22 @@ def test_realtime_delay_on_one_host_makes_its_controls_late(tmp_path):
 
 # ----------------------------------------------------------------------------- containers
 def _declared(path: Path) -> set[str]:
-    import re
+    """Parameter names a node file declares: declare("x", ...) calls or a PARAMETERS table."""
+    import ast
 
-    return set(re.findall(r'declare(?:_parameter)?\(\s*"(\w+)"', path.read_text()))
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(
+                node.func, "id", "")) in ("declare", "declare_parameter") and node.args
+                and isinstance(node.args[0], ast.Constant)):
+            names.add(node.args[0].value)
+        elif (isinstance(node, ast.Assign) and any("PARAMETERS" in getattr(t, "id", "")
+                                                    for t in node.targets)
+              and isinstance(node.value, (ast.Tuple, ast.List))):
+            names |= {e.elts[0].value for e in node.value.elts
+                      if isinstance(e, ast.Tuple) and isinstance(e.elts[0], ast.Constant)}
+    return names
 
 
 def test_compose_one_service_per_node_with_the_nodes_parameters(tmp_path):

@@ -31,13 +31,13 @@ from lpv_core.scenario import Scenario, load_scenario, scenario_from_dict
 from lpv_ros.cdr import (
     RHO_SIZE,
     CdrError,
+    ControlDecoder,
     ControlEncoder,
     RhoEncoder,
+    StateDecoder,
     StateEncoder,
     control_size,
-    decode_control,
     decode_rho,
-    decode_state,
     state_size,
 )
 
@@ -230,9 +230,10 @@ def near_messages(draw):
 @given(st.one_of(st.tuples(st.integers(0, 6), st.binary(max_size=120)), near_messages()))
 def test_decoders_raise_only_cdr_error(case):
     n, data = case
+    state, control = StateDecoder(n), ControlDecoder(n)
     for buf in (data, bytearray(data), memoryview(data)):
-        _only_cdr_error(decode_state, buf, n)
-        _only_cdr_error(decode_control, buf, n)
+        _only_cdr_error(state.decode, buf)
+        _only_cdr_error(control.decode, buf)
         _only_cdr_error(decode_rho, buf)
 
 
@@ -251,10 +252,10 @@ def _same(a, b):
 def test_state_round_trip(ident, n, step, sec, nsec, data):
     x = np.array(data.draw(st.lists(finite_or_not, min_size=n, max_size=n)), dtype=float)
     buf = StateEncoder(ident, n).encode(step, sec, nsec, x)
-    got = decode_state(buf, n)
+    got = StateDecoder(n).decode(buf)
     assert got[:4] == (step, ident, sec, nsec) and _same(got[4], x)
     # the same message read with another dimension is refused, never misread
-    assert _only_cdr_error(decode_state, buf, n + 1) is None
+    assert _only_cdr_error(StateDecoder(n + 1).decode, buf) is None
 
 
 @FAST_PROPS
@@ -262,9 +263,9 @@ def test_state_round_trip(ident, n, step, sec, nsec, data):
 def test_control_round_trip(ident, p, step, sec, nsec, ssec, snsec, data):
     u = np.array(data.draw(st.lists(finite_or_not, min_size=p, max_size=p)), dtype=float)
     buf = ControlEncoder(ident, p).encode(step, sec, nsec, u, ssec, snsec)
-    got = decode_control(buf, p)
+    got = ControlDecoder(p).decode(buf)
     assert (got[0], got[1], got[3], got[4]) == (step, ident, ssec, snsec) and _same(got[2], u)
-    assert _only_cdr_error(decode_control, buf, p + 1) is None
+    assert _only_cdr_error(ControlDecoder(p + 1).decode, buf) is None
 
 
 @FAST_PROPS
@@ -277,8 +278,10 @@ def test_rho_round_trip(step, sec, nsec, rho, rho_dot):
 
 @FAST_PROPS
 @given(st.integers(0, 6), u64, st.data())
-def test_big_endian_state_with_a_wrong_length_field_is_refused(n, step, data):
+def test_big_endian_message_with_a_wrong_length_field_is_refused(n, step, data):
     length = data.draw(u32.filter(lambda v: v != n))
-    body = struct.pack(">iIII", 0, 0, 1, length) + b"\x00" * (8 * n) + struct.pack(">Q", step)
-    with pytest.raises(CdrError):
-        decode_state(b"\x00\x00\x00\x00" + body, n)
+    head = b"\x00\x00\x00\x00" + struct.pack(">iIII", 0, 0, 1, length) + b"\x00" * (8 * n)
+    with pytest.raises(CdrError, match="values"):
+        StateDecoder(n).decode(head + struct.pack(">Q", step))
+    with pytest.raises(CdrError, match="values"):
+        ControlDecoder(n).decode(head + struct.pack(">QiI", step, 0, 0))

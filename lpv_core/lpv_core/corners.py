@@ -7,8 +7,8 @@ eq. (cost function TH2), lambda_hat/((1 - q) sigma^2) sum_i e_i(0)' Y_{rho(0)}^-
 depends on the corners underline rho_{s+1} < bar rho_s only through q (and through
 Y_{rho(0)} when rho(0) lies inside a window).  This module chooses them.
 
-What is optimised (decision, README "Decisions" 7 and 13)
----------------------------------------------------------
+What is optimised (docs/reproduction.md, "Decisions (paper errata)" 7 and 13)
+-----------------------------------------------------------------------------
 The proof of Theorem 2 needs, at every t, ||d/dt Y_rho^-1|| <= q lambda_min(M(rho(t)))
 with M(rho) = Y_rho^-1 B1 R^-1 B1' Y_rho^-1 + Qbar (the inequality after eq. (V1-V1) is
 derived from it); eq. (condition TH3) is one sufficient condition for it, with the global

@@ -11,10 +11,9 @@ def ring_chain(N: int, omega: float = 1.0) -> dict:
     """Mass-spring-damper ring, communication chain 1 -> ... -> N, every 5th node pinned.
 
     The paper example's agents (m = 3, kbar(rho) = 2.4 - 1.4 rho, spring and damper 0.1)
-    on a ring of N + 1 masses; rho(t) = cos(omega t).  The synthesis benchmark's
-    certificate rows use omega = 0.365 at N = 100, where the fixed 0.9 corners give
-    q = 0.95 as in the paper example (at omega = 1 no corners certify anything for this
-    graph: q > 1, although every LMI is feasible and the closed loop is stable).
+    on a ring of N + 1 masses; rho(t) = cos(omega t).  A large ring is certified (q < 1)
+    only for a slow enough rho(t): ``omega`` sets that rate (the benchmark's value is in
+    ``bench/RESULTS.md``).
 
     Returns
     -------

@@ -5,8 +5,8 @@
 Every limit is checked before the work that grows with it: the file size before the file
 is read, the follower count before anything of size N is built, the length of an edge list
 before it is walked, a matrix's rows and columns before it is converted.  Defaults cover
-the benchmarked range (N = 1000 synthesizes in about 17 s, ``bench/RESULTS.md``) with
-room to spare; a larger problem is allowed explicitly, never by the environment:
+the benchmarked range (``bench/RESULTS.md``) with room to spare; a larger problem is
+allowed explicitly, never by the environment:
 
 - ``lpv synth SCENARIO --limit max_followers=5000`` (any verb that takes a scenario;
   the option repeats),

@@ -57,7 +57,7 @@ class CouplingEdge:
 
     The interaction is phi_ij(t, x_j - x_i) = Delta_ij(t) C_ij (x_j - x_i)
     (eq. all agents dymamic); ``group`` ties edges that share one Delta (a physical
-    spring acts on both masses, Delta_ij = Delta_ji, errata 11).
+    spring acts on both masses, Delta_ij = Delta_ji).
     """
 
     src: int
@@ -263,7 +263,7 @@ def expand_msd(msd: dict, N: int, v: _V | None = None) -> tuple[dict, list[dict]
     With state x_i = (alpha_i, alpha_i_dot): A(rho) = [[0, 1], [-kbar(rho)/m, 0]],
     B1 = B2 = [0, 1/m]', and each spring/damper pair (k1, k2) between masses a and b gives
     the two directed edges a -> b and b -> a with C = [k1 k2] and one shared Delta
-    (the paper's example, Section 4; errata 13 for the ring closure 20 - 0).
+    (the paper's example, Section 4; decision: the ring closes 20-0, docs/reproduction.md).
 
     Returns the ``model`` mapping and the list of coupling edge mappings.
     """

@@ -9,10 +9,11 @@ Section 3.2 of the paper.  Decisions where the paper is silent (errata 7-9):
   so neighbouring U_s overlap on a whole interval (errata 8; gives 0.3111 in Section 4).
 * **U_s**: the largest connected interval around rho_s inside Gamma where eq.
   (designpoints) holds, found on a dense grid and refined by bisection.
-* **corners** underline rho_{s+1} < bar rho_s: the interpolation window is the centred
-  fraction ``corner_fraction`` (default 0.9) of the overlap
-  [max(rho_s, inf U_{s+1}), min(rho_{s+1}, sup U_s)].  Wider windows give a smaller
-  d(Y^-1)/d rho and so a larger admissible rate in Theorem 2.
+* **corners** underline rho_{s+1} < bar rho_s: for a fixed ``design.corners`` fraction
+  the interpolation window is that centred fraction of the overlap
+  [max(rho_s, inf U_{s+1}), min(rho_{s+1}, sup U_s)] (:func:`corner_points`); with
+  ``auto`` (the default) :mod:`lpv_core.corners` chooses them.  Wider windows give a
+  smaller d(Y^-1)/d rho and so a larger admissible rate in Theorem 2.
 * **switching** rule (baseline): the nearest design point; the switch between s and s+1 is
   at the midpoint (rho_s + rho_{s+1})/2 (which must lie in U_s and U_{s+1}); at the
   midpoint itself the upper point's gain applies.

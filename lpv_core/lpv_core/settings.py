@@ -211,7 +211,7 @@ def _beta(beta: Any, v: _V) -> str | tuple[float, ...]:
 def _corners(obj: dict, v: _V) -> tuple[float, str | float]:
     """(corner_fraction, corners): 'auto' (chosen by the design) or a fixed fraction.
 
-    A lone ``corner_fraction`` (the key of earlier versions) keeps meaning a fixed fraction.
+    A lone ``corner_fraction`` means a fixed fraction (scenario files that predate ``corners``).
     """
     cf = v.number(obj.get("corner_fraction", 0.9), "design.corner_fraction")
     if not 0 < cf < 1:

@@ -155,12 +155,12 @@ def _problem_terms(data: LMIData, A_rho: np.ndarray, beta: float, margin: float,
 def _gap_tolerance(n_cones: int) -> float:
     """Clarabel duality-gap tolerance: 1e-8, or 5e-9 per PSD cone when larger.
 
-    The complementarity s'z sums one rounding error per cone: at N = 1000 followers the
-    gap stalls near 1e-6 in double precision whatever the settings (bench/RESULTS.md), and
-    Clarabel would report AlmostSolved with feasibility residuals of 1e-12.  Tying the gap
-    tolerance to the cone count keeps 1e-8 for the paper's example (22 cones) and asks
-    5e-6 at N = 1000; feasibility tolerances stay at 1e-8, and the certificate never rests
-    on the solver: every point is re-verified in float64 (:func:`verify_point`).
+    The complementarity s'z sums one rounding error per cone, so with many cones the gap
+    cannot reach 1e-8 in double precision and Clarabel would stop at AlmostSolved on a
+    feasible point (bench/RESULTS.md).  Tying the gap tolerance to the cone count keeps
+    1e-8 for the paper's example (22 cones) and asks 5e-6 at N = 1000; feasibility
+    tolerances stay at 1e-8, and the certificate never rests on the solver: every point is
+    re-verified in float64 (:func:`verify_point`).
     """
     return max(1e-8, 5e-9 * n_cones)
 
@@ -175,7 +175,7 @@ class ConicTemplate:
 
     Shared variables (the entries of Y and the leader multipliers 1/mu_0k, which enter
     every Pi_i) are *lifted*: each cone uses its own copy, tied to the shared variable by
-    an equality.  The KKT system then has no dense columns (3x faster at N = 1000).
+    an equality, so that the KKT system has no dense columns (bench/RESULTS.md).
     """
 
     def __init__(self, data: LMIData, W: np.ndarray | None, margin: float,
@@ -208,8 +208,7 @@ class ConicTemplate:
             cb.add_psd(-margin * np.eye(n), list(range(L.nY)), basis)  # Y >= margin I
         q = self._epigraph(cb, Lw, basis, basis_S) if Lw is not None else np.zeros(nvar)
         # minimise the bound itself, lambda_hat/sigma^2 trace(S) (eq. cost function TH1):
-        # with trace(S) alone the primal objective is ~1e3 times smaller than the dual's
-        # constants and Clarabel needs ~25% more iterations (bench/RESULTS.md)
+        # scaled like the dual's constants, it takes Clarabel fewer iterations than trace(S)
         q *= data.gd.lambda_hat / data.gd.sigma ** 2
         if t_slack:
             q[:] = 0.0

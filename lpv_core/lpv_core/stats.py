@@ -3,13 +3,12 @@
 """Running quantiles of a long series in constant memory, and a process's memory.
 
 A realtime plant prints, every second, the 99th percentile of every latency so far.  An
-exact percentile over the whole record costs time and temporaries that grow with the
-run (at minute ten of a soak, 2.4 million values: ~40 MB of temporaries and ~50 ms per
-line, inside the control loop).  :class:`RunningQuantiles` keeps a histogram on
-logarithmic bins instead: each new window of values is added once (O(window)), a
-quantile is read off the cumulative counts (O(bins)), and its relative error is at
-most half a bin (0.6 % with the default 200 bins per decade).  The final figures of a
-run are still computed exactly, once, from the full record.
+exact percentile over the whole record costs time and temporaries that grow with the run,
+inside the control loop.  :class:`RunningQuantiles` keeps a histogram on logarithmic bins
+instead: each new window of values is added once (O(window)), a quantile is read off the
+cumulative counts (O(bins)), and its relative error is at most half a bin (0.6 % with the
+default 200 bins per decade).  The final figures of a run are computed exactly, once,
+from the full record.
 """
 
 from __future__ import annotations

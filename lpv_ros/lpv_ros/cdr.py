@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""Zero-copy codec of the fixed-layout per-step messages (no rclpy, no message objects).
+"""Codec of the fixed-layout per-step messages on their CDR bytes (no rclpy, no message objects).
 
 AgentState, SchedulingParameter and ControlInput have a fixed layout once n and p are
 known, so the nodes read and write their CDR bytes (what a ``raw=True`` subscription
@@ -20,20 +20,15 @@ rosgraph_msgs/Clock     sec i4 @0, nanosec u4 @4 (encoded only: the plant's /clo
 ======================  ========================================================
 
 Decoders validate the header, the total size and the array length and raise
-:class:`CdrError` (a ValueError) otherwise; they return numpy *views* of the payload.
-``tests/test_cdr.py`` checks them against rclpy's own (de)serialization on random
-messages.
+:class:`CdrError` (a ValueError) otherwise.  ``tests/test_cdr.py`` checks them against
+rclpy's own (de)serialization on random messages.
 """
 
 from __future__ import annotations
 
 import struct
 
-import numpy as np
-
-__all__ = ["CdrError", "decode_state", "StateDecoder", "decode_rho", "decode_control",
-           "ControlDecoder",
-           "StateEncoder",
+__all__ = ["CdrError", "StateDecoder", "decode_rho", "ControlDecoder", "StateEncoder",
            "RhoEncoder", "ControlEncoder", "ClockEncoder", "state_size", "control_size",
            "RHO_SIZE"]
 
@@ -67,31 +62,12 @@ def _order(data: bytes) -> str:
     raise CdrError(f"not a CDR encapsulation header: {bytes(data[:4]).hex() or 'empty'}")
 
 
-def decode_state(data: bytes, n: int) -> tuple[int, int, int, int, np.ndarray]:
-    """Decode an AgentState with an n-vector: ``(step, id, sec, nanosec, x)``.
-
-    Raises
-    ------
-    CdrError
-        Wrong header, size or vector length.
-    """
-    if len(data) != _HDR + 24 + 8 * n:
-        raise CdrError(f"AgentState of {len(data)} bytes, expected {state_size(n)} (n = {n})")
-    o = _order(data)
-    sec, nsec, ident, length = struct.unpack_from(o + "iIII", data, _HDR)
-    if length != n:
-        raise CdrError(f"AgentState with {length} values, expected n = {n}")
-    x = np.frombuffer(data, dtype=o + "f8", count=n, offset=_HDR + 16)
-    (step,) = struct.unpack_from(o + "Q", data, _HDR + 16 + 8 * n)
-    return step, ident, sec, nsec, x
-
-
 class _StructDecoder:
     """One fixed-layout message with an ``m``-vector, unpacked by a single ``struct`` call.
 
     ``body`` is the struct format after the header with ``{m}`` for the vector: its four
     leading fields are sec, nanosec, id and the vector length.  :meth:`_unpack` checks
-    size, header and length (the errors of the numpy decoders) and returns every field.
+    size, header and length, raising :class:`CdrError`, and returns every field.
     """
 
     def __init__(self, kind: str, sym: str, m: int, size: int, body: str) -> None:
@@ -116,11 +92,10 @@ class _StructDecoder:
 
 
 class StateDecoder(_StructDecoder):
-    """:func:`decode_state` for one n in a single ``struct`` call, x as a tuple of floats.
+    """AgentState with an n-vector in a single ``struct`` call, x as a tuple of floats.
 
-    The agents' hot path: no numpy view per message (an n-vector is stored into the
-    agent's preallocated buffer from the tuple).  Same checks and errors as
-    :func:`decode_state`.
+    The agents' per-step decoder: no array per message (the agent stores the tuple into
+    its preallocated buffer).
     """
 
     def __init__(self, n: int) -> None:
@@ -140,32 +115,23 @@ class StateDecoder(_StructDecoder):
 
 
 def decode_rho(data: bytes) -> tuple[int, float, float, int, int]:
-    """Decode a SchedulingParameter: ``(step, rho, rho_dot, sec, nanosec)``."""
+    """Decode a SchedulingParameter: ``(step, rho, rho_dot, sec, nanosec)``.
+
+    Raises
+    ------
+    CdrError
+        Wrong header or size.
+    """
     if len(data) != RHO_SIZE:
         raise CdrError(f"SchedulingParameter of {len(data)} bytes, expected {RHO_SIZE}")
     sec, nsec, rho, rho_dot, step = struct.unpack_from(_order(data) + "iIddQ", data, _HDR)
     return step, rho, rho_dot, sec, nsec
 
 
-def decode_control(data: bytes, p: int) -> tuple[int, int, np.ndarray, int, int]:
-    """Decode a ControlInput with a p-vector: ``(step, id, u, state_sec, state_nanosec)``."""
-    if len(data) != _HDR + 32 + 8 * p:
-        raise CdrError(f"ControlInput of {len(data)} bytes, expected {control_size(p)} "
-                       f"(p = {p})")
-    o = _order(data)
-    _sec, _nsec, ident, length = struct.unpack_from(o + "iIII", data, _HDR)
-    if length != p:
-        raise CdrError(f"ControlInput with {length} values, expected p = {p}")
-    u = np.frombuffer(data, dtype=o + "f8", count=p, offset=_HDR + 16)
-    step, ssec, snsec = struct.unpack_from(o + "QiI", data, _HDR + 16 + 8 * p)
-    return step, ident, u, ssec, snsec
-
-
 class ControlDecoder(_StructDecoder):
-    """:func:`decode_control` for one p in a single ``struct`` call, u as a tuple of floats.
+    """ControlInput with a p-vector in a single ``struct`` call, u as a tuple of floats.
 
-    The plant's hot path (20 controls a step); same checks and errors as
-    :func:`decode_control`.
+    The plant's per-step decoder (one control per follower and step).
     """
 
     def __init__(self, p: int) -> None:

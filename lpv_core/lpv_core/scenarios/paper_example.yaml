@@ -8,10 +8,11 @@ msd:
   kbar: [2.4, -1.4]      # kbar(rho) = 2.4 - 1.4 rho [N/m]
   spring: 0.1            # k_{i,1} [N/m]
   damper: 0.1            # k_{i,2} [N/(m/s)]
-  springs: ring          # k_{i,*} between masses i-1 and i; k_{0,*} closes 20 - 0 (errata 13)
+  springs: ring          # k_{i,*} between masses i-1 and i, k_{0,*} between 20 and 0
+                         # (decision: the ring closes 20-0, docs/reproduction.md)
 communication:
   # Fig. 'control graph': the dashed segments elide nodes, read as the directed chain
-  # 1 -> 2 -> ... -> 20 (errata 10; see README "Reproducing the paper").
+  # 1 -> 2 -> ... -> 20 (errata 10, docs/reproduction.md).
   edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 7], [7, 8], [8, 9], [9, 10], [10, 11], [11, 12], [12, 13], [13, 14], [14, 15], [15, 16], [16, 17], [17, 18], [18, 19], [19, 20]]
   pinned: [1, 8, 12, 15] # agents observing the leader (g_i = 1)
 gamma: [-1.0, 1.0]

@@ -2,7 +2,7 @@
 
 The ring/chain family (lpv_core.families.ring_chain, every 5th follower pinned) in the
 default deployment of `lpv run` (one process per follower up to N = 20, then the followers
-spread over at most 20 agent_group processes): start-up time to "network ready",
+spread over at most 20 agent_group processes): start-up time until the plant's ready file,
 lockstep steps/s, J_live against the sampled reference, CPU per step, peak RSS.
 
 Usage (after `source tools/ros_env.sh`):

@@ -23,9 +23,12 @@ Usage (after ``source tools/ros_env.sh``)::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -110,6 +113,26 @@ def lockstep_pair(seconds: float, grouped: bool) -> dict:
                       "J_live = J_reference": exact}}
 
 
+@contextlib.contextmanager
+def busy_core():
+    """One process spinning beside the run (a core taken by something else)."""
+    spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        yield
+    finally:
+        spin.kill()
+        spin.wait()
+
+
+def overload(seconds: float) -> dict:
+    """The default deployment, realtime 200 Hz with the recorder, one core kept busy."""
+    with busy_core():
+        net = network("realtime", seconds)
+    return {"kind": "realtime, one core busy", "network": net,
+            "meets": {"status honest (not done unless within the limits)":
+                      net["status"] != "done" or (net.get("late_fraction") or 0) <= LATE}}
+
+
 def _fmt(v, spec=".2f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -146,6 +169,8 @@ def main() -> None:
                     help="the realtime floor's SCHED_RR priority, as lpv run's default "
                          "(0: normal policy)")
     ap.add_argument("--no-lockstep", action="store_true")
+    ap.add_argument("--busy", action="store_true",
+                    help="also one realtime run with a busy loop beside it")
     ap.add_argument("--json", help="also write every row to this file")
     a = ap.parse_args()
     print(f"# bench_vs_floor  {time.strftime('%Y-%m-%d %H:%M')}  {cpu_model()}  "
@@ -159,6 +184,14 @@ def main() -> None:
             for grouped in (False, True):
                 rows.append(lockstep_pair(a.lockstep, grouped))
                 show(rows[-1])
+    if a.busy:
+        rows.append(overload(a.realtime))
+        net = rows[-1]["network"]
+        print(f"| realtime, one core busy | {net['status']}: "
+              f"{_fmt(100 * (net.get('late_fraction') or 0), '.3f')} % late, p99 "
+              f"{_fmt(net.get('p99'))} ms, J {_fmt(net.get('J_live'), '.4f')} vs delayed ref. "
+              f"{_fmt(net.get('J_reference_delayed'), '.4f')} | {rows[-1]['meets']} |",
+              flush=True)
     khz = network("realtime", min(a.realtime, 10.0), period=0.001)
     rows.append({"kind": "realtime 1 kHz", "network": khz})
     print(f"| realtime 1 kHz | {khz['status']} | late "

@@ -33,6 +33,7 @@ setup(
             "run = lpv_bringup.verbs:register_run",
             "analyze = lpv_bringup.verbs:register_analyze",
             "record = lpv_bringup.verbs:register_record",
+            "repair = lpv_bringup.verbs:register_repair",
         ],
     },
 )

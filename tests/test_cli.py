@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -92,3 +93,200 @@ def test_help_on_every_verb():
     for verb in ("synth", "simulate", "montecarlo", "sampling", "scenarios"):
         r = _run(verb, "--help")
         assert r.returncode == 0 and "usage: lpv" in r.stdout
+
+
+def test_max_period_verb_and_its_old_name():
+    for verb in ("max-period", "sampling"):
+        r = _run(verb, "--help")
+        assert r.returncode == 0 and "--tol" in r.stdout, r.stderr
+    r = _run("--help")
+    assert "max-period" in r.stdout and "sampling" in r.stdout
+
+
+# ------------------------------------------------------------ lpv run's parts, without ROS
+def _bringup(module: str):
+    return pytest.importorskip(f"lpv_bringup.{module}",
+                               reason="lpv_bringup is not installed (tools/setup.sh)")
+
+
+def test_run_options_defaults_are_written_once():
+    """The parser's defaults are RunOptions' and a parsed command line round-trips."""
+    import dataclasses
+
+    options = _bringup("options")
+    args = options.build_parser().parse_args(["paper_example"])
+    parsed = options.RunOptions.from_args(args)
+    assert parsed == options.RunOptions("paper_example")
+    for f in dataclasses.fields(options.RunOptions):
+        if f.name in vars(args) and f.name != "scenario":
+            assert vars(args)[f.name] == f.default, f.name
+    args = options.build_parser().parse_args([
+        "paper_example", "--agents-per-process", "5", "--no-record", "--gains", "switching",
+        "--own-inputs", "--rt-priority", "0", "--timing", "realtime"])
+    opts = options.RunOptions.from_args(args)
+    assert (opts.agents_per_process, opts.record, opts.gains, opts.shared_inputs,
+            opts.rt_priority, opts.timing) == (5, False, "switching", False, 0, "realtime")
+    with pytest.raises(SystemExit):
+        options.build_parser().parse_args(["paper_example", "--agents-per-process", "-1"])
+    errors = _bringup("errors")
+    with pytest.raises(errors.RunError, match="need --hosts"):
+        options.RunOptions.from_args(options.build_parser().parse_args(
+            ["paper_example", "--link-delay", "3"]))
+    with pytest.raises(errors.RunError, match="--on-agent-exit"):
+        options.RunOptions("paper_example", on_agent_exit="sometimes")
+
+
+@pytest.mark.parametrize("N, cores, requested, hosts, want", [
+    (20, 2, "auto", 0, 20),    # 2 cores: every follower in one process
+    (20, 1, "auto", 0, 20),
+    (20, 4, "auto", 0, 10),    # two cores beyond plant and recorder: two processes
+    (20, 10, "auto", 0, 3),    # ceil(20 / 8)
+    (20, 22, "auto", 0, 1),    # N + 2 cores: one process per follower
+    (20, 64, 0, 0, 1),         # 0 is auto
+    (50, 200, "auto", 0, 3),   # never more than 20 agent processes (discovery)
+    (20, 2, 5, 0, 5),          # an explicit count is kept
+    (20, 2, "auto", 3, 0),     # hosts: one process per follower host
+])
+def test_followers_per_process_fits_the_cores(N, cores, requested, hosts, want):
+    deployment = _bringup("deployment")
+    assert deployment.followers_per_process(N, requested, hosts, cores=cores) == want
+
+
+def test_usable_cores_are_the_affinity():
+    import os
+
+    deployment = _bringup("deployment")
+    assert deployment.usable_cores() == len(os.sched_getaffinity(0))
+
+
+def _run_json(**kw) -> dict:
+    run = {"scenario": "paper_example", "status": "done", "reason": None,
+           "timing": "lockstep", "mode": "lockstep", "gains": "interpolated",
+           "period": 0.005, "steps": 400, "J_live": 40.1, "J_reference": 40.1,
+           "J_rel_diff": 0.0, "bound": 60.0, "late_controls": 0, "latency_ms_p99": 1.0,
+           "bag": None, "wall_seconds": 3.0, "process_events": [], "integrity_events": []}
+    run.update(kw)
+    return run
+
+
+def test_judge_names_every_reason_in_order():
+    report = _bringup("run_report")
+    res = {"status": "degraded", "reason": "12 late controls"}
+    ev = {"name": "agents_6-10", "code": -9, "wall_seconds": 1.5, "action": "restarted"}
+    run = _run_json(process_events=[ev], bag="bag", bag_complete=False,
+                    bag_missing={"rho": 2})
+    status, reason = report.judge(run, res, 0)
+    assert status == "degraded"
+    parts = reason.split("; ")
+    assert parts[0].startswith("1 process exits, first: agents_6-10 exited with code -9")
+    assert "12 late controls" in parts and parts[-1].startswith("the bag lost 2 messages")
+    assert report.judge(_run_json(), {"status": "done"}, 0) == ("done", None)
+    assert report.judge(_run_json(), {"status": "done"}, 3)[0] == "failed"
+    assert report.judge(_run_json(J_live=float("nan")), {"status": "done"}, 0)[0] == "diverged"
+    assert report.judge(_run_json(), {"status": "timeout", "reason": "x"}, 1) == ("timeout", "x")
+
+
+def test_final_line_says_the_timing(tmp_path):
+    report = _bringup("run_report")
+    line = report.final_line(_run_json(timing="realtime", mode="realtime"), tmp_path)
+    assert line.startswith("paper_example live (realtime, h = 5 ms, 400 steps): DONE")
+    assert line.endswith(f"-> {tmp_path / 'run.json'}")
+
+
+def _write_ready(path: Path) -> str:
+    """Python code that writes ``path`` as the plant does (atomically)."""
+    return (f"import json, os, time; p = {str(path)!r}; "
+            "open(p + '.tmp', 'w').write(json.dumps({'ready': True, 'wall_time': time.time(), "
+            "'timing': 'lockstep', 'steps': 1})); os.replace(p + '.tmp', p)")
+
+
+def _group(tmp_path: Path):
+    processes, cpu_policy = _bringup("processes"), _bringup("cpu_policy")
+    return processes.ProcessGroup(tmp_path, dict(__import__("os").environ), {},
+                                  cpu_policy.CpuPolicy())
+
+
+def test_supervisor_learns_readiness_from_the_plant_ready_file(tmp_path):
+    """The ready file marks the start (CPU, RSS); an exiting agent is restarted, then left."""
+    supervisor = _bringup("supervisor")
+    group = _group(tmp_path)
+    ready = tmp_path / "plant.ready"
+    agent_log = tmp_path / "agents_1-20.log"
+    # the plant waits until the agent has exited MAX_RESTARTS + 1 times (its log says so)
+    code = (f"import time; from pathlib import Path; end = time.monotonic() + 60\n"
+            f"while Path({str(agent_log)!r}).read_text().count('restarted by lpv run') < "
+            f"{supervisor.MAX_RESTARTS} and time.monotonic() < end: time.sleep(0.01)\n"
+            f"{_write_ready(ready)}\ntime.sleep(0.3)")
+    group.start("agents_1-20", "agent", "", {}, cmd=[sys.executable, "-c", "raise SystemExit(3)"])
+    plant = group.start("plant_sim", "plant", "", {}, cmd=[sys.executable, "-c", code])
+    sup = supervisor.Supervisor(group, ready, "restart", lambda _m: None)
+    sup.run(plant, limit=120)
+    assert sup.ready is not None and sup.ready["ready"] is True
+    actions = [e["action"] for e in sup.events]
+    assert actions[:supervisor.MAX_RESTARTS] == ["restarted"] * supervisor.MAX_RESTARTS
+    assert all(e["code"] == 3 for e in sup.events)
+    assert plant.popen.returncode == 0
+
+
+def test_a_recorder_that_exits_ends_the_run(tmp_path):
+    supervisor, errors = _bringup("supervisor"), _bringup("errors")
+    group = _group(tmp_path)
+    group.start("recorder", "recorder", "", {}, cmd=[sys.executable, "-c", "pass"])
+    plant = group.start("plant_sim", "plant", "", {},
+                        cmd=[sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        with pytest.raises(errors.RunError, match="recorder exited early with code 0"):
+            supervisor.Supervisor(group, tmp_path / "plant.ready", "restart",
+                                  lambda _m: None).run(plant, limit=120)
+    finally:
+        _bringup("processes").stop_all(group.procs, grace=0.0)
+
+
+def test_stop_is_staged(tmp_path):
+    """A process that ignores SIGINT gets SIGTERM; one that ignores both gets SIGKILL."""
+    processes = _bringup("processes")
+    group = _group(tmp_path)
+    procs = []
+    for name, ignored in (("polite", ()), ("stubborn", ("SIGINT",)),
+                          ("deaf", ("SIGINT", "SIGTERM"))):
+        marker = tmp_path / f"{name}.up"
+        code = ("import signal, time; from pathlib import Path; "
+                + "".join(f"signal.signal(signal.{s}, signal.SIG_IGN); " for s in ignored)
+                + f"Path({str(marker)!r}).touch(); time.sleep(120)")
+        procs.append((group.start(name, "agent", "", {}, cmd=[sys.executable, "-c", code]),
+                      marker))
+    for p, marker in procs:
+        while not marker.exists():  # its handlers are installed
+            assert p.alive, p.log.read_text()
+            time.sleep(0.01)
+    processes.stop_all(group.procs, grace=0.5)
+    codes = {p.name: p.popen.returncode for p, _ in procs}
+    assert codes["stubborn"] == -15 and codes["deaf"] == -9, codes
+    assert codes["polite"] != 0  # KeyboardInterrupt of the default handler
+
+
+def test_repair_verb(monkeypatch, tmp_path, capsys):
+    """`lpv repair BAG` is its own verb (and `lpv analyze --repair` stays)."""
+    _bringup("bag_repair")
+    from importlib import metadata
+
+    from lpv_core import cli
+
+    eps = [metadata.EntryPoint("repair", "lpv_bringup.verbs:register_repair", cli.VERB_GROUP)]
+    monkeypatch.setattr(metadata, "entry_points", lambda **kw: eps)
+    assert cli.main(["repair", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no .mcap file to repair" in err[0]
+    assert "repair" in cli.PLUGIN_VERBS
+
+
+def test_run_network_keywords_build_the_options():
+    """run_network(scenario, out, **kwargs) takes RunOptions' fields; `mode` is `gains`."""
+    runner = _bringup("runner")
+    opts = runner.keyword_options("paper_example", "o", mode="switching", timing="realtime",
+                                  agents_per_process=0)
+    assert (opts.out, opts.gains, opts.timing, opts.agents_per_process) == (
+        "o", "switching", "realtime", 0)
+    assert runner.keyword_options("paper_example").out == "out"
+    with pytest.raises(TypeError):
+        runner.keyword_options("paper_example", "o", no_such_option=1)

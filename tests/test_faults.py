@@ -21,6 +21,9 @@ import pytest
 pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
+from lpv_bringup.readiness import plant_ready  # noqa: E402
+from lpv_bringup.run_files import RunFiles  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -32,11 +35,12 @@ def _start(out: Path, *args: str) -> subprocess.Popen:
 
 
 def _wait_ready(out: Path, run: subprocess.Popen, timeout: float = 120) -> None:
-    log = out / "logs" / "plant_sim.log"
+    """Wait for the plant's ready file (written when the network is ready, before step 0)."""
+    ready = RunFiles(out).plant_ready
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert run.poll() is None, run.communicate()
-        if log.is_file() and "network ready" in log.read_text():
+        if plant_ready(ready) is not None:
             return
         time.sleep(0.02)
     pytest.fail("the network did not become ready")

@@ -22,6 +22,8 @@ import pytest
 rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
+from lpv_bringup.readiness import plant_ready  # noqa: E402
+from lpv_bringup.run_files import RunFiles  # noqa: E402
 from lpv_bringup.runner import (  # noqa: E402
     DEFAULT_RT_PRIORITY,
     ensure_schedule,
@@ -110,12 +112,12 @@ def test_rogue_gain_server_changes_no_gain(tmp_path):
                            cwd=ROOT)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    plant_log = out / "logs" / "plant_sim.log"
+    ready = RunFiles(out).plant_ready
     rogue = None
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and run.poll() is None:
-            if plant_log.is_file() and "network ready" in plant_log.read_text():
+            if plant_ready(ready) is not None:
                 break
             time.sleep(0.02)
         rogue = subprocess.Popen([_exe("gain_server", "gain_server"), "--ros-args", "-r",

@@ -30,7 +30,7 @@ CORE = ROOT / "lpv_core" / "lpv_core"
 #: What lpv_core must never import (the ROS side and the bag libraries).
 FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bringup", "lpv_ros", "lpv_msgs",
              "ament_index_python")
-CORE_VERBS = ("synth", "simulate", "montecarlo", "sampling", "scenarios")
+CORE_VERBS = ("synth", "simulate", "montecarlo", "max-period", "scenarios")
 BLOCKER = textwrap.dedent(f"""
     import importlib.abc, sys
 
@@ -247,7 +247,7 @@ def test_lpv_without_ros_synthesizes_and_simulates(tmp_path: Path) -> None:
     assert (tmp_path / "simulation.json").is_file() and "J_interpolated" in r.stdout
 
 
-@pytest.mark.parametrize("verb", ["run", "analyze", "record"])
+@pytest.mark.parametrize("verb", ["run", "analyze", "record", "repair"])
 def test_plugin_verb_without_ros_is_one_line(verb: str) -> None:
     """A verb whose plugin does not load is one line naming the package and the fix."""
     r = _python("-c", BLOCKER, verb, "paper_example")

@@ -165,10 +165,12 @@ def test_grouped_agents_give_the_same_run(tmp_path, executor):
 
 
 def test_fifty_followers_in_the_default_deployment(tmp_path):
-    # scale: N = 50 (a ring/chain, every 5th pinned) in the default deployment (grouped
-    # over at most 20 agent processes) becomes ready and reproduces the reference
+    # scale: N = 50 (a ring/chain, every 5th pinned) in the default deployment (as many
+    # followers per process as the host's cores ask for) becomes ready and reproduces
+    # the reference
     import yaml
 
+    from lpv_bringup.deployment import followers_per_process
     from lpv_core.families import ring_chain
 
     scenario = tmp_path / "ring_chain_50.yaml"
@@ -178,7 +180,9 @@ def test_fifty_followers_in_the_default_deployment(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["status"] == "done", (run["reason"], r.stderr[-2000:])
-    assert run["steps"] == 20 and run["agents_per_process"] == 3
-    assert sum(1 for k in run["processes"] if k.startswith("agents_")) == 17
+    per = followers_per_process(50, "auto", 0, run["usable_cores"])
+    assert run["steps"] == 20 and run["agents_per_process"] == per
+    assert run["agents_per_process_requested"] == "auto"
+    assert sum(1 for k in run["processes"] if k.startswith("agent")) == -(-50 // per)
     assert run["J_live"] == pytest.approx(run["J_reference"], rel=1e-9)
     assert run["startup_seconds"] is not None and run["startup_seconds"] > 0

@@ -50,6 +50,9 @@ from pathlib import Path
 
 from lpv_ros.topics import fastdds_profile
 
+from .readiness import plant_ready
+from .run_files import RunFiles
+
 __all__ = ["PREFIX", "available", "cleanup_stale", "Hosts", "FaultPlan", "agent_groups",
            "host_of_agent", "gaps_per_agent", "NetnsError"]
 
@@ -415,9 +418,9 @@ def link_faults(hosts: Hosts, link: dict, out: Path, env: dict) -> FaultPlan | N
                     emulator=link.get("emulator") or "auto", seed=int(link.get("seed") or 0))
     if link.get("cut_at") is None:
         return None
-    plan = FaultPlan(hosts, k, float(link["cut_at"]), link.get("cut_for"),
-                     Path(out) / "logs" / "plant_sim.log")
-    plan.start_probe(env, Path(out) / "logs" / f"schedule_probe_h{k}.json")
+    files = RunFiles(Path(out))
+    plan = FaultPlan(hosts, k, float(link["cut_at"]), link.get("cut_for"), files.plant_ready)
+    plan.start_probe(env, files.logs / f"schedule_probe_h{k}.json")
     return plan
 
 
@@ -425,17 +428,17 @@ class FaultPlan(threading.Thread):
     """Cut host k's link ``cut_at`` s after the plant starts stepping, restore it later.
 
     The restore comes ``cut_for`` s after the cut (never if None).  Start time: the
-    plant's "network ready" log line.
+    ``wall_time`` of the plant's ready file (:func:`lpv_bringup.readiness.plant_ready`).
 
     A :mod:`lpv_bringup.schedule_probe` on that host counts the deliveries of the latched
     schedule (again after the restore, once the leases expired during the cut).
     """
 
     def __init__(self, hosts: Hosts, host: int, cut_at: float, cut_for: float | None,
-                 plant_log: Path, limit: float = 600.0) -> None:
+                 ready_file: Path, limit: float = 600.0) -> None:
         super().__init__(daemon=True, name="lpv-faults")
         self.hosts, self.host, self.cut_at, self.cut_for = hosts, host, cut_at, cut_for
-        self.plant_log, self.limit = Path(plant_log), limit
+        self.ready_file, self.limit = Path(ready_file), limit
         self.stop_event = threading.Event()
         self.t_start: float | None = None
         self.t_cut: float | None = None
@@ -467,21 +470,15 @@ class FaultPlan(threading.Thread):
         """Wall times the probe received the latched schedule."""
         return self.probe_data().get("deliveries", [])
 
-    def _plant_started(self) -> bool:
-        try:
-            return "network ready" in self.plant_log.read_text(errors="replace")
-        except OSError:
-            return False
-
     def run(self) -> None:
         """Wait for the plant's start, cut, wait, restore (the thread's body)."""
         end = time.monotonic() + self.limit
         try:
-            while not self._plant_started():
+            while (ready := plant_ready(self.ready_file)) is None:
                 if self.stop_event.wait(0.02) or time.monotonic() > end:
                     return
-            self.t_start = time.time()
-            if self.stop_event.wait(self.cut_at):
+            self.t_start = float(ready.get("wall_time") or time.time())
+            if self.stop_event.wait(max(0.0, self.t_start + self.cut_at - time.time())):
                 return
             self.hosts.cut(self.host)
             self.t_cut = time.time()
@@ -560,6 +557,19 @@ def run_keys(hosts: Hosts, plan: FaultPlan | None, res: dict, h: float, placemen
     N = len(res.get("missed_per_agent") or {})
     on_host = {str(i) for i in range(1, N + 1) if host_of_agent(i, N, hosts.count) == plan.host}
     missed = {int(k): set(v) for k, v in (res.get("missed_by_step") or {}).items()}
+    cut_gap, rejoined = _cut_gaps(gaps, on_host, missed, c0, c1, steps)
+    out["cut_gap_per_agent"] = cut_gap
+    out["rejoined_per_agent"] = rejoined
+    out["cut_host_agents"] = sorted(on_host, key=int)
+    if say is not None and cut_gap:
+        say(_cut_line(plan.host, c0, cut_gap, rejoined, h,
+                      d.get("schedule_writers_after_s") or []))
+    return out
+
+
+def _cut_gaps(gaps: dict, on_host: set[str], missed: dict, c0: int, c1: int | None,
+              steps: int) -> tuple[dict, dict]:
+    """Each cut-host agent's gap overlapping the cut, and the step it rejoined from."""
     cut_gap, rejoined = {}, {}
     for i, g in gaps.items():
         if i not in on_host:
@@ -572,19 +582,20 @@ def run_keys(hosts: Hosts, plan: FaultPlan | None, res: dict, h: float, placemen
         start = cut_gap[i][1] + 1
         rejoined[i] = next((k for k in range(start, steps) if int(i) not in missed.get(k, ())),
                            None) if c1 is not None else None
-    out["cut_gap_per_agent"] = cut_gap
-    out["rejoined_per_agent"] = rejoined
-    out["cut_host_agents"] = sorted(on_host, key=int)
-    if say is not None and cut_gap:
-        ids = sorted(cut_gap, key=int)
-        longest = max(cut_gap[i][1] - cut_gap[i][0] + 1 for i in ids)
-        back = [rejoined[i] for i in ids if rejoined.get(i) is not None]
-        say(f"[hosts] host {plan.host} cut at step ~{c0}: unreachable "
+    return cut_gap, rejoined
+
+
+def _cut_line(host: int, c0: int, cut_gap: dict, rejoined: dict, h: float,
+              writers: list) -> str:
+    """The one line that names the agents a cut left unreachable."""
+    ids = sorted(cut_gap, key=int)
+    longest = max(cut_gap[i][1] - cut_gap[i][0] + 1 for i in ids)
+    back = [rejoined[i] for i in ids if rejoined.get(i) is not None]
+    return (f"[hosts] host {host} cut at step ~{c0}: unreachable "
             f"{', '.join('agent_' + i for i in ids)} (longest gap {longest} steps = "
             f"{longest * h:.3f} s)"
             + (f"; rejoined from step {min(back)}" if back else "; not rejoined")
-            + _writer_line(d.get("schedule_writers_after_s") or []))
-    return out
+            + _writer_line(writers))
 
 
 def gaps_per_agent(missed_by_step: dict | None, h: float | None = None) -> dict:

@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The ``lpv`` verbs of lpv_bringup: ``run``, ``analyze`` and ``record`` (entry points).
+"""The ``lpv`` verbs of lpv_bringup (entry points): ``run``, ``analyze``, ``repair``, ``record``.
 
 Each ``register_<verb>(subparsers)`` is an entry point of the group ``lpv.verbs``
 (:data:`lpv_core.cli.VERB_GROUP`, declared in setup.py): it adds the verb's subparser and
@@ -18,7 +18,7 @@ from pathlib import Path
 from lpv_core.errors import LPVError
 from lpv_core.progress import cli_output
 
-__all__ = ["register_run", "register_analyze", "register_record"]
+__all__ = ["register_run", "register_analyze", "register_repair", "register_record"]
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -32,7 +32,7 @@ def _needs(verb: str, exc: ImportError) -> LPVError:
 
 def register_run(subparsers: argparse._SubParsersAction) -> Handler:
     """Add ``lpv run`` (the live network, :mod:`lpv_bringup.runner`); return its handler."""
-    from .runner import build_parser
+    from .options import build_parser
 
     s = subparsers.add_parser(
         "run", help="the live ROS 2 network: gain server, plant, N agents",
@@ -68,7 +68,8 @@ def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
     s.add_argument("--seed", type=int, help="seed of the random Delta(t) (with --uncertainty)")
     s.add_argument("--period", type=float, help="control period h [s] (default: from stamps)")
     s.add_argument("--repair", action="store_true",
-                   help="first rebuild bags that were not finalized (recorder killed)")
+                   help="first rebuild bags that were not finalized (recorder killed), as "
+                        "`lpv repair` does")
     s.add_argument("--no-figures", dest="no_figures", action="store_true",
                    help="numbers only")
     s.add_argument("--no-open-loop", dest="no_open_loop", action="store_true",
@@ -96,6 +97,37 @@ def _analyze(args: argparse.Namespace) -> int:
           f"J = {res['J']:.6f}{live}{sw}; relative distance in "
           f"[{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m, max |u| = "
           f"{res['max_abs_u']:.4g} -> {Path(args.out) / 'analysis.json'}")
+    return 0
+
+
+def register_repair(subparsers: argparse._SubParsersAction) -> Handler:
+    """Add ``lpv repair BAG ...`` (:mod:`lpv_bringup.bag_repair`); return its handler."""
+    s = subparsers.add_parser(
+        "repair", help="rebuild bags that were not finalized (recorder killed)",
+        description="Rebuild a rosbag2 MCAP bag cut short (a recorder killed before it "
+        "finalized the bag): every complete chunk into a new, finalized bag with a fresh "
+        "metadata.yaml; the cut file is kept as <name>.truncated. A bag that reads is left "
+        "alone.")
+    s.add_argument("bags", nargs="+", metavar="BAG", help="bag directory")
+    s.add_argument("--no-backup", dest="backup", action="store_false",
+                   help="delete the cut file instead of keeping it as <name>.truncated")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    return _repair
+
+
+def _repair(args: argparse.Namespace) -> int:
+    try:
+        from .bag_repair import repair_bag
+    except ImportError as exc:
+        raise _needs("repair", exc) from None
+    cli_output(args.quiet)
+    for bag in args.bags:
+        r = repair_bag(bag, backup=args.backup)
+        if r["repaired"]:
+            print(f"{bag}: repaired, {r['messages']} messages from {r['chunks']} complete "
+                  f"chunks ({r['dropped_bytes']} bytes of a cut chunk dropped)")
+        else:
+            print(f"{bag}: finalized, nothing to repair")
     return 0
 
 

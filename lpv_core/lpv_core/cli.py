@@ -2,13 +2,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """The ``lpv`` command line: the core verbs and the verbs other packages plug in.
 
-lpv_core defines the ROS-free verbs (synth, simulate, montecarlo, sampling, scenarios).
+lpv_core defines the ROS-free verbs (synth, simulate, montecarlo, max-period, scenarios;
+``sampling`` is the old name of max-period).
 Other packages add verbs through the entry-point group :data:`VERB_GROUP`, as ros2cli and
 colcon grow their commands: an entry point ``name = module:register`` names a callable
 ``register(subparsers) -> handler`` that adds the subparser ``name`` and returns the
-function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run``, ``analyze`` and
-``record`` this way).  lpv_core never imports those packages; a verb whose plugin is not
-installed, or does not load, is one line naming what to install.
+function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run``, ``analyze``,
+``repair`` and ``record`` this way).  lpv_core never imports those packages; a verb whose
+plugin is not installed, or does not load, is one line naming what to install.
 
 Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
 ``--debug`` shows the traceback instead.
@@ -31,7 +32,8 @@ __all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "build_parser", "ma
 VERB_GROUP = "lpv.verbs"
 #: Verbs the project's other packages add, and the package that provides each (named in
 #: the error when it is not installed).
-PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_bringup", "record": "lpv_bringup"}
+PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_bringup", "repair": "lpv_bringup",
+                "record": "lpv_bringup"}
 _INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and `source "
                  "tools/ros_env.sh`")
 
@@ -211,7 +213,8 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
-def cmd_sampling(args) -> int:
+def cmd_max_period(args) -> int:
+    """``lpv max-period``: the largest ZOH period h of the sampled loop (sampling.json)."""
     from .analysis import sampling_check
 
     _, d, res = _analysis(args, "sampled-data check: largest control period h",
@@ -235,6 +238,74 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str) -> None:
+    """The arguments every scenario verb takes: scenario, output, design overrides."""
+    sp.add_argument("scenario",
+                    help="scenario YAML file or built-in name (e.g. paper_example)")
+    sp.add_argument("--out", default=out_default,
+                    help=f"output folder (default {out_default})")
+    sp.add_argument("--backend", choices=["clarabel", "cvxpy"],
+                    help="override design.backend: direct Clarabel conic data (the "
+                         "default) or cvxpy")
+    sp.add_argument("--objective", choices=["bound", "feasibility"],
+                    help="override the scenario's LMI objective")
+    sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
+                    help="fixed centred corner fraction (same as --corners FRACTION)")
+    sp.add_argument("--corners", help="'auto' (default: chosen for the smallest bound) or "
+                    "a fixed centred fraction of each overlap")
+    sp.add_argument("--rate-condition", choices=["pointwise", "uniform"],
+                    dest="rate_condition", help="Theorem 2 rate condition (default pointwise)")
+    sp.add_argument("--points", choices=["auto"],
+                    help="search the design points (up to --max-points) for the best bound")
+    sp.add_argument("--max-points", type=int, dest="max_points",
+                    help="budget of design.points: auto (default 8)")
+    sp.add_argument("--limit", action="append", metavar="NAME=VALUE",
+                    help="raise (or lower) an input limit, e.g. max_followers=5000 "
+                         "(repeatable; names and defaults: docs/scenario.md, Limits)")
+    sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    sp.add_argument("--solver-verbose", action="store_true", dest="solver_verbose",
+                    help="print Clarabel's iteration log of every design point")
+
+
+def _core_verbs(sub: argparse._SubParsersAction) -> None:
+    """Add the ROS-free verbs of lpv_core."""
+    s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",
+                       description="Solve Theorem 1 at every design point, interpolate (Lemma 1), "
+                       "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
+                       "DIR/report.md and DIR/gain_schedule.png.")
+    _scenario_arguments(s, "out")
+    s.add_argument("--key", dest="key_file",
+                   help="sign the schedule with this shared key file (HMAC-SHA256; a new "
+                        "random key is written if FILE is missing): agents started with "
+                        "the key accept only schedules signed with it")
+    s.set_defaults(func=cmd_synth)
+    s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
+                       description="Continuous closed loops (interpolated and switching), open "
+                       "loop and the sampled loop; write DIR/simulation.json and the figures.")
+    _scenario_arguments(s, "out")
+    s.set_defaults(func=cmd_simulate)
+    s = sub.add_parser("montecarlo", help="J over random Delta(t) draws against the bound",
+                       description="Monte Carlo over random piecewise-constant Delta(t).")
+    _scenario_arguments(s, "out")
+    s.add_argument("--draws", type=int, default=10, help="number of draws (default 10)")
+    s.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    s.add_argument("--class", dest="uclass", choices=["unit_interval", "unit_ball"],
+                   help="Delta range [0, 1] or [-1, 1] (default: the scenario's)")
+    s.add_argument("--per", choices=["spring", "edge"], help="one Delta per spring or per edge")
+    s.add_argument("--hold", type=float, help="hold time of each draw [s]")
+    s.set_defaults(func=cmd_montecarlo)
+    s = sub.add_parser("max-period", aliases=["sampling"],
+                       help="largest control period h for the sampled loop",
+                       description="Largest ZOH period h keeping the loop stable and J within "
+                       "tol of the continuous J; writes DIR/sampling.json (`lpv sampling` is "
+                       "the old name of this verb).")
+    _scenario_arguments(s, "out")
+    s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
+    s.set_defaults(func=cmd_max_period)
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=cmd_scenarios)
+
+
 def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     """The ``lpv`` parser: the core verbs, and the plugin verbs unless ``plugins`` is False.
 
@@ -253,67 +324,7 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
         "LPV systems (Cheng & Ugrinovskii): offline synthesis, reference simulation, analysis.")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
-
-    def common(sp, out_default):
-        sp.add_argument("scenario",
-                        help="scenario YAML file or built-in name (e.g. paper_example)")
-        sp.add_argument("--out", default=out_default,
-                        help=f"output folder (default {out_default})")
-        sp.add_argument("--backend", choices=["clarabel", "cvxpy"],
-                        help="override design.backend: direct Clarabel conic data (the "
-                             "default) or cvxpy")
-        sp.add_argument("--objective", choices=["bound", "feasibility"],
-                        help="override the scenario's LMI objective")
-        sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
-                        help="fixed centred corner fraction (same as --corners FRACTION)")
-        sp.add_argument("--corners", help="'auto' (default: chosen for the smallest bound) or "
-                        "a fixed centred fraction of each overlap")
-        sp.add_argument("--rate-condition", choices=["pointwise", "uniform"],
-                        dest="rate_condition", help="Theorem 2 rate condition (default pointwise)")
-        sp.add_argument("--points", choices=["auto"],
-                        help="search the design points (up to --max-points) for the best bound")
-        sp.add_argument("--max-points", type=int, dest="max_points",
-                        help="budget of design.points: auto (default 8)")
-        sp.add_argument("--limit", action="append", metavar="NAME=VALUE",
-                        help="raise (or lower) an input limit, e.g. max_followers=5000 "
-                             "(repeatable; names and defaults: docs/scenario.md, Limits)")
-        sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-        sp.add_argument("--solver-verbose", action="store_true", dest="solver_verbose",
-                        help="print Clarabel's iteration log of every design point")
-
-    s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",
-                       description="Solve Theorem 1 at every design point, interpolate (Lemma 1), "
-                       "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
-                       "DIR/report.md and DIR/gain_schedule.png.")
-    common(s, "out")
-    s.add_argument("--key", dest="key_file",
-                   help="sign the schedule with this shared key file (HMAC-SHA256; a new "
-                        "random key is written if FILE is missing): agents started with "
-                        "the key accept only schedules signed with it")
-    s.set_defaults(func=cmd_synth)
-    s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
-                       description="Continuous closed loops (interpolated and switching), open "
-                       "loop and the sampled loop; write DIR/simulation.json and the figures.")
-    common(s, "out")
-    s.set_defaults(func=cmd_simulate)
-    s = sub.add_parser("montecarlo", help="J over random Delta(t) draws against the bound",
-                       description="Monte Carlo over random piecewise-constant Delta(t).")
-    common(s, "out")
-    s.add_argument("--draws", type=int, default=10, help="number of draws (default 10)")
-    s.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    s.add_argument("--class", dest="uclass", choices=["unit_interval", "unit_ball"],
-                   help="Delta range [0, 1] or [-1, 1] (default: the scenario's)")
-    s.add_argument("--per", choices=["spring", "edge"], help="one Delta per spring or per edge")
-    s.add_argument("--hold", type=float, help="hold time of each draw [s]")
-    s.set_defaults(func=cmd_montecarlo)
-    s = sub.add_parser("sampling", help="largest control period h for the sampled loop",
-                       description="Largest ZOH period h keeping the loop stable and J within "
-                       "tol of the continuous J.")
-    common(s, "out")
-    s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
-    s.set_defaults(func=cmd_sampling)
-    s = sub.add_parser("scenarios", help="list the built-in scenarios")
-    s.set_defaults(func=cmd_scenarios)
+    _core_verbs(sub)
     unavailable = add_plugin_verbs(sub) if plugins else {}
     p.set_defaults(unavailable_verbs=unavailable)
     if unavailable:

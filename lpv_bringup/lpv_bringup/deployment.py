@@ -1,0 +1,126 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""How the followers of a live run are spread over processes (``--agents-per-process``).
+
+Every follower is its own node with only its neighbour subscriptions, whether it has a
+process of its own (``agent_node``, as ``ros2 run agent_node agent_node`` starts it) or
+shares one with others (``agent_group``: the same nodes on one executor, with one hub
+subscription per topic), as ROS 2 composition puts several nodes in one process.
+
+The default, ``auto``, fits the host (:func:`followers_per_process`): one process per
+follower only where the cores the run may use (``os.sched_getaffinity``) leave one core
+for each follower besides the plant and the recorder; otherwise the followers share as
+many processes as there are cores beyond those two.  The floor benchmark
+(bench/bench_floor.py: the same processes, topics and QoS doing no work) justifies it: on
+2 cores at 200 Hz, one process per follower costs 1.1-2.0 cores for a network that does
+nothing and misses its deadlines, while all 20 followers in one process cost 0.44-0.8
+core.  Every DDS participant costs discovery and wake-ups whether it computes or not;
+below one core per process, processes only add that cost.  docs/deployment.md has the
+options.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from . import netns
+from .errors import RunError
+from .processes import ProcessGroup, find_executable
+
+__all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores",
+           "followers_per_process", "start_agents"]
+
+#: ``--agents-per-process auto``: chosen from the host's cores.
+AUTO = "auto"
+#: Cores the rule leaves to the plant and the recorder (the gain server is idle once its
+#: schedule is latched).
+RESERVED_CORES = 2
+#: Agent processes at most: with localhost discovery Fast DDS finds about 30 participants
+#: per host (52 were measured not to match: bench/RESULTS.md).
+MAX_AGENT_PROCESSES = 20
+
+
+def usable_cores() -> int:
+    """The cores this process (and the nodes it starts, which inherit it) may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no affinity on this platform
+        return max(1, os.cpu_count() or 1)
+
+
+def followers_per_process(N: int, requested: int | str = AUTO, hosts: int = 0,
+                          cores: int | None = None) -> int:
+    """How many followers share an agent process.
+
+    The rule of ``auto`` (and of 0 without hosts): ``P = min(N, max(1, cores - 2))``
+    agent processes, ``ceil(N / P)`` followers each, i.e. one process per follower only
+    if ``cores >= N + 2`` (the plant and the recorder keep a core each), all followers in
+    one process on 2 cores; never more than :data:`MAX_AGENT_PROCESSES` processes.
+
+    Parameters
+    ----------
+    N : int
+        Number of followers.
+    requested : int or 'auto'
+        ``--agents-per-process``: an explicit count (> 0) is kept as it is.
+    hosts : int, optional
+        ``--hosts K``: with hosts, ``auto`` and 0 mean one process per follower host (0).
+    cores : int, optional
+        The cores to fit (default :func:`usable_cores`).
+
+    Returns
+    -------
+    int
+        Followers per process (0: one process per follower host).
+    """
+    if requested not in (AUTO, 0):
+        if not isinstance(requested, int) or requested < 0:
+            raise RunError(f"--agents-per-process {requested!r}: expected auto or an "
+                           "integer >= 0")
+        return requested
+    if hosts:
+        return 0
+    cores = usable_cores() if cores is None else cores
+    processes = min(N, max(1, cores - RESERVED_CORES), MAX_AGENT_PROCESSES)
+    return max(1, math.ceil(N / max(1, processes)))
+
+
+def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gains: str,
+                 executor: str, integrity: dict, reports: Path,
+                 shared_inputs: bool = False) -> None:
+    """Start one ``agent_node`` per follower, or ``agent_group`` processes of ``per_process``.
+
+    Parameters
+    ----------
+    group : ProcessGroup
+        The run's processes.
+    N, hosts, per_process : int
+        Followers, namespaced hosts (0: none) and followers per process.
+    gains : str
+        The gain mode (the nodes' ``mode`` parameter).
+    executor : str
+        Every node's executor.
+    integrity : dict
+        ``expected_hash``, ``expected_digest`` and ``key_file`` ('' without a key).
+    reports : pathlib.Path
+        Folder of the agents' end-of-run reports.
+    shared_inputs : bool, optional
+        Grouped followers share one hub subscription per topic.
+    """
+    for host, lo, hi in netns.agent_groups(N, hosts, per_process):
+        if lo == hi and per_process <= 1:  # one process per follower
+            group.start(f"agent_{lo}", "agent", "agent_node", {
+                "agent_id": lo, "mode": gains, "executor": executor,
+                "report_file": str((reports / f"agent_{lo}.json").resolve()),
+                **integrity}, host=host or 0)
+            continue
+        cmd = [str(find_executable("agent_node", "agent_group")), "--ids", f"{lo}-{hi}",
+               "--mode", gains, "--executor", executor,
+               "--expected-hash", integrity["expected_hash"],
+               "--expected-digest", integrity["expected_digest"],
+               *(["--key-file", integrity["key_file"]] if integrity["key_file"] else []),
+               "--report-dir", str(reports.resolve()),
+               *(["--shared-inputs"] if shared_inputs else [])]
+        group.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=cmd)

@@ -1,0 +1,270 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The options of one live run (:class:`RunOptions`) and the `lpv run` command line.
+
+Every default is written once, in :class:`RunOptions`; :func:`build_parser` takes its
+defaults from there and :meth:`RunOptions.from_args` builds the options from the parsed
+command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
+
+from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
+
+from .cpu_policy import DEFAULT_RT_PRIORITY, SCHEDULING
+from .deployment import AUTO, MAX_AGENT_PROCESSES
+from .errors import RunError
+from .supervisor import ON_EXIT
+
+__all__ = ["RunOptions", "build_parser", "link_from_args", "TIMINGS", "GAIN_MODES",
+           "LINK_EMULATORS"]
+
+#: ``--timing``: the plant waits for every control (exact), or runs on the wall clock.
+TIMINGS = ("lockstep", "realtime")
+#: ``--gains``: the gain schedule's two modes.
+GAIN_MODES = ("interpolated", "switching")
+#: ``--link-emulator``.
+LINK_EMULATORS = ("auto", "netem", "relay")
+
+
+@dataclass
+class RunOptions:
+    """Everything one live run is told (keyword names of :func:`~lpv_bringup.runner.run_network`).
+
+    Attributes
+    ----------
+    scenario : str
+        Scenario YAML file or built-in name.
+    out : str or Path
+        Output folder.
+    timing : str
+        ``lockstep`` or ``realtime``.
+    period, horizon : float or None
+        Control period h and horizon [s] (None: the scenario's).
+    gains : str
+        Gain mode, ``interpolated`` or ``switching`` (every node's ``mode`` parameter).
+    domain_id : int or None
+        ROS_DOMAIN_ID (None: random).
+    timeout : float
+        Lockstep wait for a missing control before the plant gives up [s].
+    start_timeout : float
+        Wait for the recorder's and the network's readiness [s].
+    run_timeout : float or None
+        Bound of the whole run [s] (None: from the horizon and the timing).
+    quiet : bool
+        No progress output.
+    analyze_bag : bool
+        Analyse the recorded bag (J_bag, figures).
+    record : bool
+        Record every topic into ``<out>/bag``.
+    agents_per_process : int or 'auto'
+        Followers per agent process (:mod:`lpv_bringup.deployment`; 0 is auto, and with
+        hosts one process per follower host).
+    executor : str
+        Every node's executor.
+    key_file : str or None
+        Shared key file: the schedule is signed and agents accept only signed schedules.
+    on_agent_exit : str
+        ``restart``, ``continue`` or ``abort`` (:mod:`lpv_bringup.supervisor`).
+    hosts : int
+        Namespaced hosts (0: none; :mod:`lpv_bringup.netns`).
+    link : dict or None
+        Faults on one follower host's link (:func:`lpv_bringup.netns.link_faults`).
+    rt_priority : int or None
+        ``SCHED_RR`` priority (None: auto, 0: off; :mod:`lpv_bringup.cpu_policy`).
+    shared_inputs : bool
+        Grouped followers share one hub subscription per topic.
+    scheduling : str
+        ``auto``, ``normal`` or ``batch``.
+    """
+
+    scenario: str
+    out: str | Path = "out"
+    timing: str = "lockstep"
+    period: float | None = None
+    horizon: float | None = None
+    gains: str = "interpolated"
+    domain_id: int | None = None
+    timeout: float = 5.0
+    start_timeout: float = 120.0
+    run_timeout: float | None = None
+    quiet: bool = False
+    analyze_bag: bool = True
+    record: bool = True
+    agents_per_process: int | str = AUTO
+    executor: str = DEFAULT_EXECUTOR
+    key_file: str | None = None
+    on_agent_exit: str = "restart"
+    hosts: int = 0
+    link: dict | None = None
+    rt_priority: int | None = None
+    shared_inputs: bool = True
+    scheduling: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("--timing", self.timing, TIMINGS),
+                                     ("--gains", self.gains, GAIN_MODES),
+                                     ("--on-agent-exit", self.on_agent_exit, ON_EXIT),
+                                     ("--scheduling", self.scheduling, SCHEDULING),
+                                     ("--executor", self.executor, EXECUTORS)):
+            if value not in allowed:
+                raise RunError(f"{name} {value!r} is not one of {', '.join(allowed)}")
+        if self.link and not self.hosts:
+            raise RunError("--link-delay/--link-loss/--link-cut need --hosts K")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> RunOptions:
+        """The options of a parsed `lpv run` command line (:func:`build_parser`)."""
+        given = vars(args)
+        kw = {f.name: given[f.name] for f in fields(cls) if f.name in given}
+        return cls(**kw, link=link_from_args(args))
+
+
+def _default(name: str):
+    """The default of the RunOptions field ``name``."""
+    f = next(f for f in fields(RunOptions) if f.name == name)
+    return None if f.default is MISSING else f.default
+
+
+def _rt_priority(text: str) -> int | None:
+    """``--rt-priority``: 'auto' (None) or an integer."""
+    if text == "auto":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto or an integer, got {text!r}") \
+            from None
+
+
+def _agents_per_process(text: str) -> int | str:
+    """``--agents-per-process``: 'auto' or an integer >= 0."""
+    if text == AUTO:
+        return AUTO
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected auto or an integer >= 0, got {text!r}")
+    return value
+
+
+def link_from_args(args: argparse.Namespace) -> dict | None:
+    """The ``link`` option from the ``--link-*`` arguments (None: no faults)."""
+    cut = getattr(args, "link_cut", None)
+    link = {"host": getattr(args, "link_host", None),
+            "delay_ms": getattr(args, "link_delay", None),
+            "loss_pct": getattr(args, "link_loss", None),
+            "emulator": getattr(args, "link_emulator", "auto")}
+    if cut:
+        at, _, dur = str(cut).partition(":")
+        link["cut_at"], link["cut_for"] = float(at), float(dur) if dur else None
+    if not (link["delay_ms"] or link["loss_pct"] or cut or link["emulator"] == "relay"):
+        return None
+    return link
+
+
+def _run_arguments(p: argparse.ArgumentParser) -> None:
+    """What is run: scenario, output, timing, period, horizon, gains."""
+    d = _default
+    p.add_argument("scenario", help="scenario YAML file or built-in name (e.g. paper_example)")
+    p.add_argument("--out", default=d("out"), help="output folder (default %(default)s)")
+    p.add_argument("--timing", choices=TIMINGS, default=d("timing"),
+                   help="plant timing mode (default %(default)s)")
+    p.add_argument("--period", type=float, default=d("period"),
+                   help="control period h [s] (default: scenario)")
+    p.add_argument("--horizon", type=float, default=d("horizon"),
+                   help="horizon [s] (default: scenario)")
+    p.add_argument("--gains", choices=GAIN_MODES, default=d("gains"),
+                   help="gain schedule mode (default %(default)s)")
+    p.add_argument("--timeout", type=float, default=d("timeout"),
+                   help="lockstep wait for a missing control before giving up [s] "
+                        "(default %(default)s)")
+    p.add_argument("--key", dest="key_file", default=d("key_file"),
+                   help="shared key file: the schedule is signed with it and agents accept "
+                        "only signed schedules (a new random key is written if FILE is "
+                        "missing)")
+    p.add_argument("-q", "--quiet", action="store_true", default=d("quiet"),
+                   help="no progress output")
+    p.add_argument("--no-record", dest="record", action="store_false", default=d("record"),
+                   help="do not record the run's topics into DIR/bag")
+
+
+def _deployment_arguments(p: argparse.ArgumentParser) -> None:
+    """How it is deployed: domain, processes, executor, CPU policy, exits."""
+    d = _default
+    p.add_argument("--domain-id", type=int, dest="domain_id", default=d("domain_id"),
+                   help="ROS_DOMAIN_ID (default: random)")
+    p.add_argument("--agents-per-process", type=_agents_per_process, metavar="K|auto",
+                   default=d("agents_per_process"), dest="agents_per_process",
+                   help="followers per agent process (default auto: one process per "
+                        "follower only if the usable cores are at least N + 2, else "
+                        "ceil(N / (cores - 2)) per process, at most "
+                        f"{MAX_AGENT_PROCESSES} processes; docs/deployment.md; with "
+                        "--hosts, auto or 0: one process per follower host)")
+    p.add_argument("--executor", choices=EXECUTORS, default=d("executor"),
+                   help="executor of every node (default %(default)s; lpv_ros.spin)")
+    p.add_argument("--own-inputs", dest="shared_inputs", action="store_false",
+                   default=d("shared_inputs"),
+                   help="grouped followers each subscribe to their inputs (default: one "
+                        "hub subscription per topic and process, agent_group "
+                        "--shared-inputs)")
+    p.add_argument("--rt-priority", type=_rt_priority, default=d("rt_priority"),
+                   metavar="PRIO",
+                   help="run plant, agents and recorder SCHED_RR at this priority (1-99) "
+                        "once the network is ready; 0: off; default auto: "
+                        f"{DEFAULT_RT_PRIORITY} in realtime where permitted, off in lockstep")
+    p.add_argument("--scheduling", choices=SCHEDULING, default=d("scheduling"),
+                   help="CPU scheduling policy of plant and agents: batch (SCHED_BATCH: "
+                        "no preemption on wakeup), normal, or auto (default: batch in "
+                        "lockstep, normal in realtime)")
+    p.add_argument("--on-agent-exit", choices=ON_EXIT, default=d("on_agent_exit"),
+                   dest="on_agent_exit",
+                   help="when a follower process or the gain server exits mid-run: restart "
+                        "it (default; it rejoins from the latched schedule), continue "
+                        "without it (realtime: the plant holds its last u), or abort")
+
+
+def _host_arguments(p: argparse.ArgumentParser) -> None:
+    """Namespaced hosts and the faults of one follower host's link."""
+    p.add_argument("--hosts", type=int, default=_default("hosts"),
+                   help="run on K network namespaces of their own (root, iproute2): gain "
+                        "server, plant, recorder on host 0, followers over hosts 1..K-1, "
+                        "UDP only, discovery SUBNET (lpv_bringup.netns)")
+    p.add_argument("--link-host", type=int, dest="link_host",
+                   help="the follower host whose link gets the faults (default K-1)")
+    p.add_argument("--link-delay", type=float, dest="link_delay", metavar="MS",
+                   help="added delay on that link, each way [ms] (tc netem, or a relay)")
+    p.add_argument("--link-loss", type=float, dest="link_loss", metavar="PCT",
+                   help="loss on that link, each way [%%]")
+    p.add_argument("--link-emulator", choices=LINK_EMULATORS, default="auto",
+                   dest="link_emulator",
+                   help="auto: tc netem where the kernel has it, else the userspace relay")
+    p.add_argument("--link-cut", dest="link_cut", metavar="AT[:FOR]",
+                   help="cut that link AT s after the plant starts stepping, restore it "
+                        "FOR s later (never without FOR)")
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The `lpv run` arguments, added to ``parser`` (default: a new ``lpv run`` parser).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser, optional
+        The parser (or subparser) to add them to.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    p = parser or argparse.ArgumentParser(
+        prog="lpv run", description="Run a scenario as a live ROS 2 node network.")
+    _run_arguments(p)
+    _deployment_arguments(p)
+    _host_arguments(p)
+    return p

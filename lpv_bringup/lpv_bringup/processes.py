@@ -1,0 +1,247 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The node processes of a live run: their commands, start, restart, sampling and stop.
+
+A node's command is what ``ros2 run PKG EXE --ros-args ...`` runs
+(``<prefix>/lib/<pkg>/<exe>``, found through the ament index).  Every process gets a
+session of its own (so a signal reaches its whole process group), its output in
+``logs/<name>.log``, and is stopped in stages: SIGINT, then SIGTERM, then SIGKILL.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lpv_core.stats import memory_mb
+
+from .cpu_policy import CpuPolicy
+from .errors import RunError
+
+__all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all",
+           "RESCHEDULE_SECONDS"]
+
+#: Seconds after a restart at which a restarted process gets the run's real-time policy
+#: (its imports and discovery done; threads it starts later inherit the policy).
+RESCHEDULE_SECONDS = 2.0
+#: Grace of each stage of :func:`stop_all` after the first (SIGTERM, SIGKILL) [s].
+STAGE_SECONDS = 2.0
+
+
+def find_executable(pkg: str, exe: str) -> Path:
+    """Resolve ``ros2 run PKG EXE`` as ros2run does: ``<prefix>/lib/<pkg>/<exe>``.
+
+    Parameters
+    ----------
+    pkg, exe : str
+        The package and its executable.
+
+    Returns
+    -------
+    pathlib.Path
+        The executable under the first entry of AMENT_PREFIX_PATH holding the package's
+        marker ``share/ament_index/resource_index/packages/<pkg>``.
+    """
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if not prefix:
+            continue
+        marker = Path(prefix, "share", "ament_index", "resource_index", "packages", pkg)
+        if marker.is_file():
+            path = Path(prefix, "lib", pkg, exe)
+            if path.is_file() and os.access(path, os.X_OK):
+                return path
+            raise RunError(f"package {pkg} found in {prefix} but it has no executable {exe}")
+    raise RunError(f"package {pkg} not found on AMENT_PREFIX_PATH: build the workspace "
+                   "(bash tools/setup.sh) and `source tools/ros_env.sh`")
+
+
+def ros_args(params: dict, node_name: str) -> list[str]:
+    """``--ros-args`` naming the node and setting ``params`` (a node's defaults left out).
+
+    Parameters
+    ----------
+    params : dict
+        Parameter name -> value (bool, number, string or list of strings).
+    node_name : str
+        The node's name (``-r __node:=``).
+
+    Returns
+    -------
+    list of str
+    """
+    out = ["--ros-args", "-r", f"__node:={node_name}"]
+    for k, v in params.items():
+        if v == "" or (isinstance(v, list) and not any(v)):
+            continue  # the node's default ('' / []): rcl cannot parse an empty override
+        if isinstance(v, bool):
+            v = "true" if v else "false"
+        elif isinstance(v, list):
+            v = "[" + ",".join(f"'{x}'" for x in v) + "]"
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+@dataclass
+class Proc:
+    """One node process and what is measured of it."""
+
+    name: str
+    kind: str
+    cmd: list
+    popen: subprocess.Popen
+    log: Path
+    env: dict = field(default_factory=dict)
+    peak_rss_mb: float = 0.0
+    cpu_seconds: float = 0.0  # CPU of the current incarnation
+    cpu_before: float = 0.0  # CPU of earlier incarnations (before restarts)
+    cpu_at_start: float | None = None  # CPU when the network was ready (start-up done)
+    rss_mb: float = 0.0  # resident set at the last sample
+    rss_at_start: float | None = None  # ... when the network was ready
+    restarts: int = 0
+    handled: bool = False  # an exit already dealt with (left down)
+    schedule_at: float | None = None  # monotonic time to apply the real-time policy
+
+    @property
+    def cpu_total(self) -> float:
+        """CPU seconds of every incarnation of this process."""
+        return self.cpu_before + self.cpu_seconds
+
+    @property
+    def alive(self) -> bool:
+        """Whether the process still runs."""
+        return self.popen.poll() is None
+
+    def sample(self) -> None:
+        """Peak RSS (VmHWM), RSS and CPU time from /proc while the process lives."""
+        pid = self.popen.pid
+        rss, hwm = memory_mb(pid)
+        if math.isfinite(hwm):
+            self.peak_rss_mb = max(self.peak_rss_mb, hwm)
+        if math.isfinite(rss):
+            self.rss_mb = rss
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            tick = os.sysconf("SC_CLK_TCK")
+            self.cpu_seconds = (int(stat[11]) + int(stat[12])) / tick
+        except (OSError, ValueError, IndexError):
+            pass
+
+    def mark_start(self) -> None:
+        """Note CPU and RSS now: the network is ready, start-up is over."""
+        self.sample()
+        self.cpu_at_start, self.rss_at_start = self.cpu_total, self.rss_mb
+
+
+class ProcessGroup:
+    """The processes of one run: start, restart, sample, apply the CPU policy, stop.
+
+    Parameters
+    ----------
+    logs : pathlib.Path
+        Folder of the processes' logs.
+    env : dict
+        Their environment.
+    exes : dict
+        Package -> its node executable (:func:`find_executable`).
+    policy : CpuPolicy
+        The run's CPU policy.
+    hosts : lpv_bringup.netns.Hosts, optional
+        The namespaced hosts of the run (None: everything on this host).
+    """
+
+    def __init__(self, logs: Path, env: dict, exes: dict, policy: CpuPolicy,
+                 hosts=None) -> None:
+        self.logs, self.env, self.exes = logs, env, exes
+        self.policy, self.hosts = policy, hosts
+        self.procs: list[Proc] = []
+        self.placement: dict[str, int] = {}
+
+    def start(self, name: str, kind: str, pkg: str, params: dict,
+              cmd: list | None = None, host: int = 0) -> Proc:
+        """Start the node ``name`` (``pkg``'s executable with ``params``, or ``cmd``)."""
+        cmd = cmd or [str(self.exes[pkg]), *ros_args(params, name)]
+        env = self.env
+        if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
+            cmd = [*self.hosts.exec_prefix(host), *cmd]
+            env = {**env, **self.hosts.env(host)}
+            self.placement[name] = host
+        log = self.logs / f"{name}.log"
+        p = Proc(name, kind, cmd, self._popen(cmd, env, log, "w", kind), log, env=env)
+        self.procs.append(p)
+        return p
+
+    def _popen(self, cmd: list, env: dict, log: Path, mode: str,
+               kind: str) -> subprocess.Popen:
+        fh = open(log, mode)  # noqa: SIM115 - closed right after the process has it
+        if mode == "a":
+            fh.write(f"\n--- restarted by lpv run at {time.strftime('%H:%M:%S')} ---\n")
+            fh.flush()
+        try:
+            return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=self.policy.preexec(kind))
+        finally:
+            fh.close()
+
+    def restart(self, p: Proc) -> None:
+        """Start a process that exited again, with the same command (its log appended)."""
+        p.sample()
+        p.cpu_before += p.cpu_seconds
+        p.cpu_seconds = 0.0
+        p.popen = self._popen(p.cmd, p.env or self.env, p.log, "a", p.kind)
+        p.restarts += 1
+        # the real-time policy once its start-up is done, as for the first start
+        p.schedule_at = time.monotonic() + RESCHEDULE_SECONDS
+
+    def network_ready(self) -> None:
+        """The network is ready: real-time policy where due, CPU and RSS marks."""
+        for p in self.procs:
+            if p.alive:
+                self.policy.make_realtime(p.popen.pid, p.kind)
+        for p in self.procs:
+            p.mark_start()
+
+    def sample(self) -> None:
+        """Sample every process; apply the policy to restarted ones once due."""
+        now = time.monotonic()
+        for p in self.procs:
+            p.sample()
+            if p.schedule_at is not None and now >= p.schedule_at:
+                p.schedule_at = None
+                if p.alive:
+                    self.policy.make_realtime(p.popen.pid, p.kind)
+
+
+def stop_all(procs: list[Proc], grace: float = 5.0) -> None:
+    """SIGINT every live process, then SIGTERM and SIGKILL stragglers.
+
+    Parameters
+    ----------
+    procs : list of Proc
+        The processes (each is its own process group).
+    grace : float, optional
+        Seconds they get to end after SIGINT; SIGTERM and SIGKILL get
+        :data:`STAGE_SECONDS` each.
+    """
+    stages = ((signal.SIGINT, grace), (signal.SIGTERM, STAGE_SECONDS),
+              (signal.SIGKILL, STAGE_SECONDS))
+    for sig, wait in stages:
+        alive = [p for p in procs if p.alive]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                os.killpg(p.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+        end = time.perf_counter() + wait
+        for p in alive:
+            try:
+                p.popen.wait(timeout=max(0.0, end - time.perf_counter()))
+            except subprocess.TimeoutExpired:
+                pass

@@ -148,10 +148,10 @@ def test_ros2_run_agent_by_hand():
     assert "Traceback" not in out
 
 
-@pytest.mark.parametrize("executor", ["waitset", "events", "single"])
+@pytest.mark.parametrize("executor", ["waitset", "single"])
 def test_grouped_agents_give_the_same_run(tmp_path, executor):
     # --agents-per-process: the same 20 agent nodes in 2 processes, same J to rounding,
-    # under the wait set (default), the EventsExecutor and the SingleThreadedExecutor
+    # under the wait set (default) and the SingleThreadedExecutor
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(tmp_path),
            "--horizon", "0.1", "--agents-per-process", "10", "--no-record", "-q",
            "--executor", executor]

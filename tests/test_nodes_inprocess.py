@@ -48,12 +48,13 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+from agent_node.agent_hub import AgentHub  # noqa: E402
 from agent_node.agent_node import AgentNode  # noqa: E402
 from gain_server.gain_server_node import GainServer  # noqa: E402
 from lpv_msgs.msg import AgentState, ControlInput, GainSchedule, SchedulingParameter  # noqa: E402
 from lpv_ros import spin  # noqa: E402
 from lpv_ros.qos import profile  # noqa: E402
-from lpv_ros.topics import SCHEDULE_QOS  # noqa: E402
+from lpv_ros.topics import SCHEDULE_QOS, hub_node_name  # noqa: E402
 from plant_sim.plant_sim_node import PlantSim  # noqa: E402
 
 PERIOD = 0.005
@@ -95,7 +96,11 @@ class Network:
         rclpy.init(context=self.ctx, domain_id=self.domain_id)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.nodes: list[Node] = []
+        self.loop = spin.WaitLoop(self.executor, lambda: [
+            src for node in list(self.nodes) for src in getattr(node, "wake_sources", list)()],
+            cold_seconds=0.01)
         self._stop = threading.Event()
+        self._turn = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -103,11 +108,13 @@ class Network:
         # as the nodes' own processes do (executor 'waitset', the default): the per-step
         # inputs in one wait set, everything else on the executor
         # (the plain test nodes here, stand-ins and fake plants, are served every 10 ms)
-        loop = spin.WaitLoop(self.executor, lambda: [
-            src for node in list(self.nodes) for src in getattr(node, "wake_sources", list)()],
-            cold_seconds=0.01)
         while not self._stop.is_set():
-            loop.turn()
+            with self._turn:
+                self.loop.turn()
+
+    def paused(self) -> threading.Lock:
+        """A context in which the loop stands still (between two turns)."""
+        return self._turn
 
     def add(self, node: Node) -> Node:
         """Spin ``node`` from now on (also while the executor runs)."""
@@ -226,17 +233,25 @@ def test_agents_subscribe_to_exactly_their_neighbours(lockstep_run, schedule_pat
             want_subs.add(f"{ns}/agent_0/state")
         want_pubs = {f"{ns}/agent_{i}/control", "/rosout", "/parameter_events"}
 
-        def graph(agent=agent, i=i):
-            # the states are read through the agent's inputs node agents_<i>_<i>_in
+        def graph(agent=agent):
+            # the states are read by the agent's own node: one node per follower
             name, ns = agent.get_name(), agent.get_namespace()
-            inputs = agent.get_subscriber_names_and_types_by_node(f"agents_{i}_{i}_in", ns)
-            return (topics(agent.get_subscriber_names_and_types_by_node(name, ns))
-                    | topics(inputs),
+            return (topics(agent.get_subscriber_names_and_types_by_node(name, ns)),
                     topics(agent.get_publisher_names_and_types_by_node(name, ns)))
 
         want = (want_subs, want_pubs)
         assert wait_until(lambda graph=graph, want=want: graph() == want, GRAPH_TIMEOUT), (
             f"agent {i}: subscriptions/publications {graph()} != {want}")
+
+
+def test_one_node_per_follower_reads_the_states(lockstep_run):
+    """The graph holds one node per follower (no helper node): each reads its own inputs."""
+    net, _plant, agents, _result, _finished = lockstep_run
+    names = {name for name, ns in agents[0].get_node_names_and_namespaces() if ns == net.ns}
+    assert names == {"gain_server", "plant_sim", *(f"agent_{i}" for i in range(1, N + 1))}
+    readers = {i.node_name for i in agents[0].get_subscriptions_info_by_topic(
+        f"{net.ns}/agent_3/state")}
+    assert readers == {"agent_3", "agent_4"}
 
 
 # ----------------------------------------------------------------------------- (c)
@@ -399,14 +414,24 @@ def agent_with_fake_plant(net: Network, schedule_path: Path, i: int = 8):
     return agent, fake, entry
 
 
+def send_served(agent: AgentNode, fake: FakePlant, step: int, **kw) -> None:
+    """Send one step and wait until the agent answered it (a control or none, if bad).
+
+    One step at a time: an agent that holds several complete steps answers the newest.
+    """
+    fake.send(step, **kw)
+    assert wait_until(lambda: agent.last_step >= step, GRAPH_TIMEOUT), agent.summary()
+
+
 def test_agent_skips_steps_with_bad_inputs(net, schedule_path, capfd):
     """NaN or wrong-length states and rho outside Gamma: logged, no control that step."""
     agent, fake, entry = agent_with_fake_plant(net, schedule_path)
-    fake.send(0)
-    fake.send(1, bad={7: [float("nan"), 0.0]})
-    fake.send(2, rho=1.5)
-    fake.send(3, bad={0: [0.0, 0.0, 0.0]})
-    fake.send(4)
+    send_served(agent, fake, 0)
+    send_served(agent, fake, 1, bad={7: [float("nan"), 0.0]})
+    send_served(agent, fake, 2, rho=1.5)
+    fake.send(3, bad={0: [0.0, 0.0, 0.0]})  # x_0 undecodable: step 3 never complete
+    assert wait_until(lambda: agent.bad_steps >= 3, GRAPH_TIMEOUT)
+    send_served(agent, fake, 4)
     assert wait_until(lambda: len(fake.controls) >= 2 and agent.bad_steps >= 3, GRAPH_TIMEOUT)
     assert [c.step for c in fake.controls] == [0, 4]
     assert agent.bad_steps == 3
@@ -424,20 +449,78 @@ def test_agent_serves_a_step_whose_inputs_come_after_its_wake_input(net, schedul
     for them in its wait set (its wake set changes) and answers once, then goes back to
     waking on x_8 alone; a step sent in the plant's order is served from one wake."""
     agent, fake, _entry = agent_with_fake_plant(net, schedule_path)
-    assert agent._inputs.wake_key == 8
+    steps = agent.inputs.steps
+    assert steps.wake_key is None and len(steps.wake_subscriptions()) == 4  # none delivered
     fake.state_pubs[8].publish(AgentState(id=8, x=[0.8, 0.0], step=0))
-    time.sleep(0.2)
-    assert fake.controls == [] and agent.last_step == -1
-    assert len(agent._inputs.wake_subscriptions()) == 4  # rho and x_0, x_7, x_8
+    assert wait_until(lambda: steps.late_states == 1, GRAPH_TIMEOUT)
+    assert fake.controls == [] and agent.last_step == -1 and steps.wake_key == 8
+    assert len(steps.wake_subscriptions()) == 4  # rho and x_0, x_7, x_8
     fake.rho_pub.publish(SchedulingParameter(rho=0.5, step=0))
     for j in (0, 7):
         fake.state_pubs[j].publish(AgentState(id=j, x=[0.1 * j, 0.0], step=0))
     assert wait_until(lambda: len(fake.controls) >= 1, GRAPH_TIMEOUT)
-    assert agent._inputs.late_states == 1 and fake.controls[0].step == 0
+    assert agent.inputs.steps.late_states == 1 and fake.controls[0].step == 0
     fake.send(1)  # in order again: served from one wake
     assert wait_until(lambda: len(fake.controls) >= 2, GRAPH_TIMEOUT)
-    assert fake.controls[1].step == 1 and agent._inputs.late_states == 1
-    assert agent._inputs.wake_subscriptions() == [agent._inputs.wake_sub]
+    assert fake.controls[1].step == 1 and agent.inputs.steps.late_states == 1
+    assert agent.inputs.steps.wake_subscriptions() == [agent.inputs.steps.wake_sub]
+
+
+def test_hub_agent_joining_late_does_not_take_the_others_wake(net, schedule_path):
+    """A reader created late in a hub does not stop the other agents' steps.
+
+    The hub is woken once a step by one input, the last the plant publishes of those it
+    reads.  Agent 2 joins a hub where agent 1 runs: its new reader of x_2 outranks every
+    input so far, but a new reader receives nothing until the plant's writer has matched
+    it (here: x_2 has no writer yet).  Had it become the wake input at once, nothing
+    would wake the hub, and agent 1 would answer only at the loop's next poll (a minute
+    away here; in a realtime run its readers' 10-sample histories overflow meanwhile and
+    steps are lost for good).  Agent 1 answers every step from its wake; agent 2 from
+    the first steps its x_2 comes, which then wakes the hub.
+    """
+    add_server(net, schedule_path)
+    hub = net.add(AgentHub(hub_node_name(1, 2), **net.kw))
+
+    def join(i: int) -> AgentNode:
+        agent = net.add(AgentNode(f"agent_{i}", hub=hub, parameter_overrides=params(
+            agent_id=i), **net.kw))
+        assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
+        return agent
+
+    first = join(1)  # pinned, no neighbours: x_0, x_1 and rho
+    fake = net.add(FakePlant(1, [0, 1], **net.kw))
+    assert wait_until(fake.matched, GRAPH_TIMEOUT)
+    for k in range(3):
+        send_served(first, fake, k)
+    second = join(2)  # x_1, x_2 and rho: x_2 outranks the hub's inputs so far
+    net.loop.defer_service(60.0)  # no poll of the hub from now on: only wakes
+    for k in range(3, 8):
+        send_served(first, fake, k)
+    assert second.controls_published == 0 and hub.inputs.steps.wake_key == 1
+    x2 = fake.create_publisher(AgentState, "agent_2/state", 10)  # the late match
+    assert wait_until(lambda: x2.get_subscription_count() >= 1, GRAPH_TIMEOUT)
+    fake.state_pubs[2] = x2
+    for k in range(8, 12):
+        send_served(first, fake, k)
+    assert wait_until(lambda: second.last_step >= 11, GRAPH_TIMEOUT), second.summary()
+    assert hub.inputs.steps.wake_key == 2 and first.controls_published == 12
+
+
+def test_agent_answers_only_the_newest_of_the_steps_it_holds(net, schedule_path):
+    """Five complete steps queued while the agent was busy: it answers step 4 alone.
+
+    A follower that fell behind takes the newest state and skips the stale steps: it
+    never answers a step older than the newest complete one it holds.
+    """
+    agent, fake, _entry = agent_with_fake_plant(net, schedule_path)
+    send_served(agent, fake, 0)
+    with net.paused():  # one participant: each publish is queued at the reader at once
+        for k in range(1, 6):
+            fake.send(k)
+    assert wait_until(lambda: agent.last_step >= 5, GRAPH_TIMEOUT), agent.summary()
+    assert wait_until(lambda: len(fake.controls) >= 2, GRAPH_TIMEOUT)
+    assert [c.step for c in fake.controls] == [0, 5]
+    assert agent.summary()["skipped_steps"] == 4 and agent.controls_published == 2
 
 
 def test_agent_answers_a_step_sent_again_with_the_same_control(net, schedule_path):
@@ -556,7 +639,7 @@ def test_agent_reports_a_stale_neighbour_once(net, schedule_path):
     """A neighbour's state that stops arriving is logged once; no control meanwhile."""
     agent, fake, entry = agent_with_fake_plant(net, schedule_path)
     for k in range(5):
-        fake.send(k)
+        send_served(agent, fake, k)
     assert wait_until(lambda: len(fake.controls) >= 5, GRAPH_TIMEOUT)
     silent = fake.state_pubs.pop(7)  # neighbour 7's state stops
     for k in range(5, 30):
@@ -567,7 +650,7 @@ def test_agent_reports_a_stale_neighbour_once(net, schedule_path):
     assert len(fake.controls) == 5  # held: the plant keeps the last u
     fake.state_pubs[7] = silent
     for k in range(30, 33):
-        fake.send(k)
+        send_served(agent, fake, k)
     assert wait_until(lambda: len(fake.controls) >= 8, GRAPH_TIMEOUT)
     again = [e for e in agent.events if e["kind"] == "stale_input"]
     assert len(again) == 1, [(e["detail"], e["wall_time"]) for e in again]

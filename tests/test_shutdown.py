@@ -41,8 +41,6 @@ def _commands(schedule: Path, tmp: Path) -> dict:
         "agent_node": [exe("agent_node", "agent_node"), "--ros-args", "-p", "agent_id:=3"],
         "agent_node_single": [exe("agent_node", "agent_node"), "--ros-args", "-p",
                               "agent_id:=3", "-p", "executor:=single"],
-        "agent_node_events": [exe("agent_node", "agent_node"), "--ros-args", "-p",
-                              "agent_id:=3", "-p", "executor:=events"],
         "agent_group": [exe("agent_node", "agent_group"), "--ids", "1-5"],
         "plant_sim": [exe("plant_sim", "plant_sim"), "--ros-args", "-p",
                       f"result_file:={tmp / 'plant.json'}"],
@@ -53,8 +51,7 @@ def _commands(schedule: Path, tmp: Path) -> dict:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("node", ["gain_server", "agent_node", "agent_node_single",
-                                  "agent_node_events", "agent_group", "plant_sim",
-                                  "recorder"])
+                                  "agent_group", "plant_sim", "recorder"])
 def test_node_stops_promptly_without_traceback(schedule, tmp_path, node, sig):
     cmd = _commands(schedule, tmp_path)[node]
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)),

@@ -4,12 +4,12 @@
 
 Each follower is the same :class:`agent_node.agent_node.AgentNode` (its own node, its own
 schedule check and control publisher), all spun by one executor.  For a contiguous range
-of ids their inputs can come through one :class:`agent_node.agent_hub.AgentHub` (node
-``agents_<lo>_<hi>``, ``--shared-inputs``): one subscription per topic for the whole
-process instead of one per agent (without it, as in one-process-per-follower; ``lpv run``
-passes it).  On a
-machine with few cores this trades process isolation for fewer deliveries and context
-switches per step (see bench/RESULTS.md); ``lpv run --agents-per-process K`` uses it.
+of ids their inputs can come through one :class:`agent_node.agent_hub.AgentHub` (the
+hidden node ``_agents_<lo>_<hi>``, ``--shared-inputs``): one subscription per topic for
+the whole process instead of one per agent (without it, as in one-process-per-follower;
+``lpv run`` passes it).  On a machine with few cores this trades process isolation for
+fewer deliveries and context switches per step (see bench/RESULTS.md);
+``lpv run --agents-per-process K`` uses it.
 """
 
 from __future__ import annotations
@@ -23,13 +23,19 @@ from rclpy.parameter import Parameter
 from agent_node.agent_hub import AgentHub
 from agent_node.agent_node import AgentNode, run_agents
 from lpv_ros import spin
-from lpv_ros.topics import hub_node_name
+from lpv_ros.topics import agent_node_name, hub_node_name
 
-__all__ = ["parse_ids", "main"]
+__all__ = ["parse_ids", "build_parser", "main"]
 
 
 def parse_ids(text: str) -> list[int]:
-    """Follower ids from ``"1-5,8,10-12"``."""
+    """Follower ids from ``"1-5,8,10-12"``.
+
+    Raises
+    ------
+    ValueError
+        Not a list of distinct ids >= 1.
+    """
     ids: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -42,10 +48,8 @@ def parse_ids(text: str) -> list[int]:
     return ids
 
 
-def main(args: list[str] | None = None) -> int:
-    """Run the followers given by ``--ids`` until SIGINT/SIGTERM."""
-    argv = sys.argv if args is None else args
-    own = rclpy.utilities.remove_ros_args(argv)[1:]
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command line of ``agent_group`` (ROS arguments removed first)."""
     ap = argparse.ArgumentParser(prog="agent_group", description=__doc__.split("\n")[0])
     ap.add_argument("--ids", required=True, help="follower ids, e.g. 1-10 or 1,3,5")
     ap.add_argument("--mode", default="interpolated", help="gain schedule mode")
@@ -56,12 +60,29 @@ def main(args: list[str] | None = None) -> int:
                     help="write agent_<i>.json reports (counts, integrity events) here")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
                     help="executor of the process (default waitset: per-step inputs in one "
-                         "rcl wait set, the rest on an EventsExecutor)")
+                         "rcl wait set, the rest on a SingleThreadedExecutor beside it)")
     ap.add_argument("--shared-inputs", dest="shared", action="store_true",
-                    help="one subscription per topic for the whole process, through the hub "
-                         "node agents_<lo>_<hi> (fewer deliveries; lpv run passes it unless "
-                         "--own-inputs)")
-    opts = ap.parse_args(own)
+                    help="one subscription per topic for the whole process, through the "
+                         "hidden hub node _agents_<lo>_<hi> (fewer deliveries; lpv run "
+                         "passes it unless --own-inputs)")
+    return ap
+
+
+def _agent(i: int, opts: argparse.Namespace, hub: AgentHub | None) -> AgentNode:
+    report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
+    return AgentNode(agent_node_name(i), hub=hub, parameter_overrides=[
+        Parameter("agent_id", value=i), Parameter("mode", value=opts.mode),
+        Parameter("expected_hash", value=opts.expected_hash),
+        Parameter("expected_digest", value=opts.expected_digest),
+        Parameter("key_file", value=opts.key_file),
+        Parameter("executor", value=opts.executor),
+        Parameter("report_file", value=report)])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the followers given by ``--ids`` until SIGINT/SIGTERM."""
+    argv = sys.argv if args is None else args
+    opts = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     try:
         ids = parse_ids(opts.ids)
     except ValueError as exc:
@@ -74,16 +95,8 @@ def main(args: list[str] | None = None) -> int:
         hub = AgentHub(hub_node_name(ids[0], ids[-1]), waitset=opts.executor == "waitset")
         nodes.append(hub)
     for i in ids:
-        report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
-        node = AgentNode(f"agent_{i}", hub=hub, parameter_overrides=[
-            Parameter("agent_id", value=i), Parameter("mode", value=opts.mode),
-            Parameter("expected_hash", value=opts.expected_hash),
-            Parameter("expected_digest", value=opts.expected_digest),
-            Parameter("key_file", value=opts.key_file),
-            Parameter("executor", value=opts.executor),
-            Parameter("report_file", value=report)])
-        nodes.append(node)
-        if node.error is not None:
+        nodes.append(_agent(i, opts, hub))
+        if nodes[-1].error is not None:
             spin.shutdown(None, nodes)
             return 1
     run_agents(nodes, stopper, opts.executor)

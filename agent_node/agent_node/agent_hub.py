@@ -1,120 +1,208 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The shared inputs of several followers in one process: one subscription per topic.
+"""The per-step inputs of the followers of a process: one subscription per topic.
 
-When ``agent_group`` hosts followers lo..hi, agents j and j+1 both read ``agent_j/state``
-and all of them read ``rho``: with a subscription per agent, every message of a step is
-delivered (and paid for: a DDS delivery and an executor dispatch, ~35 us each here) two to
-twenty times in the same process.  The hub subscribes once per topic, decodes once and
-hands the values to every attached agent (:meth:`AgentNode.state_input`,
-:meth:`AgentNode.rho_input`); the agents keep their own nodes, schedules and control
-publishers.
+An :class:`AgentInputs` subscribes once to every input topic its attached followers
+need (rho and the states x_j), takes each message once (:class:`lpv_ros.drain.StepInputs`:
+one wake a step, by the last input the plant publishes), decodes it once
+(:mod:`lpv_ros.cdr`) into one :class:`agent_node.step_buffer.StepBuffer`, and when the
+inputs at hand are stored lets every follower whose step is due answer it
+(:meth:`agent_node.agent_node.AgentNode.serve`).  A follower on its own has one on its
+own node.  When ``agent_group`` hosts followers lo..hi, agents j and j+1 both read
+``agent_j/state`` and all read ``rho``: one :class:`AgentHub` holds the inputs of all of
+them, so every message of a step is delivered (and paid for) once per process, not two
+to twenty times; the followers keep their own nodes, schedules and control publishers.
 
-The hub's node is named ``agents_<lo>_<hi>`` (:func:`lpv_ros.topics.hub_node_name`): the
-plant counts it as a reader on behalf of agents lo..hi when it checks, by node name, that
-every agent reads what it needs before step 0.
+The hub's node is hidden, ``_agents_<lo>_<hi>`` (:func:`lpv_ros.topics.hub_node_name`):
+``ros2 node list`` shows one node per follower, and the plant counts the hub as the
+reader on behalf of agents lo..hi when it checks, by node name, that every agent reads
+what it needs before step 0 (:func:`lpv_ros.topics.readers_by_agent`).
 """
 
 from __future__ import annotations
 
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
+from agent_node.step_buffer import Reader, StepBuffer
 from lpv_msgs.msg import AgentState, SchedulingParameter
 from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, state_topic
 
-__all__ = ["AgentHub"]
+__all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS"]
 
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+
+
+def _topic(key) -> str:
+    return RHO if key == RHO else state_topic(key)
+
+
+class AgentInputs:
+    """The inputs of the followers attached to it, on one node (see the module).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Owner of the subscriptions (the agent's own node, or the hub's).
+    waitset : bool
+        Inputs taken in the wait loop (the ``waitset`` executor), else a callback each.
+    """
+
+    def __init__(self, node: Node, waitset: bool = True) -> None:
+        self.node = node
+        self.buffer = StepBuffer(self, rho_key=RHO)
+        self.steps = StepInputs(node, self, waitset)
+        self._subs: dict[object, object] = {}  # input key -> subscription
+        self._decoder: StateDecoder | None = None
+
+    def attach(self, agent, n: int) -> Reader:
+        """Feed follower ``agent`` (configured: neighbours, pinning, rho range) from now on."""
+        reader = self.buffer.add_reader(agent.agent_id, agent.neighbors, agent.pinned,
+                                        agent.rho_range)
+        reader.owner = agent
+        qos = profile(DATA_QOS)
+        if self._decoder is None:
+            self._decoder = StateDecoder(n)
+        if RHO not in self._subs:
+            self._subs[RHO] = self.steps.subscribe(SchedulingParameter, RHO, qos, RHO)
+        for j in self.buffer.state_keys(reader):
+            if j not in self._subs:
+                self._subs[j] = self.steps.subscribe(AgentState, state_topic(j), qos, j)
+        return reader
+
+    @property
+    def subscriptions(self) -> list:
+        """Return the subscriptions of every input."""
+        return list(self._subs.values())
+
+    def wake_sources(self) -> list:
+        """Return the :class:`lpv_ros.spin.WakeSource` of these inputs (waitset), if any."""
+        return [self.steps] if self.steps.waitset and self._subs else []
+
+    def destroy(self) -> None:
+        """Destroy every input subscription."""
+        self.steps.destroy()
+        self._subs.clear()
+
+    # ------------------------------------------------------------ lpv_ros.drain.StepHandler
+    def input(self, key, data: bytes) -> int | None:
+        """Decode and store one input (CDR bytes); return its step (None: bad bytes)."""
+        if key == RHO:
+            try:
+                step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
+            except CdrError as exc:
+                return self._bad(key, exc)
+            self.buffer.put_rho(step, rho)
+        else:
+            try:
+                step, ident, sec, nsec, x = self._decoder.decode(data)
+            except CdrError as exc:
+                return self._bad(key, exc)
+            self.buffer.put_state(key, step, ident, sec, nsec, x)
+        return step
+
+    def _bad(self, key, exc: CdrError) -> None:
+        for r in self.buffer.readers_of(key):
+            r.owner.bad_input(_topic(key), exc)
+
+    def drained(self) -> None:
+        """Let every follower answer the step now due to it."""
+        for reader, step, values, stamp, bad in self.buffer.due():
+            reader.owner.serve(step, values, stamp, bad)
+
+    def expects(self, step: int) -> bool:
+        """Whether a follower that has not answered ``step`` needs an input still coming."""
+        return self.buffer.expects(step)
+
+    def newest(self, key) -> int:
+        """Return the newest step of input ``key`` stored (-1: none)."""
+        return self.buffer.newest(key)
+
+    # ------------------------------------------------------------ agent_node.step_buffer listener
+    def conflict(self, key, step: int) -> None:
+        """Count a refused second value at every follower reading ``key``."""
+        for r in self.buffer.readers_of(key):
+            r.owner.conflict(_topic(key), step)
+
+    def stale_step(self, key, step: int) -> None:
+        """Count an input too old to hold at every follower reading ``key``."""
+        for r in self.buffer.readers_of(key):
+            r.owner.stale += 1
+
+    def new_run(self, last_step: int) -> None:
+        """Tell every follower that the plant started a new run."""
+        for r in self.buffer.readers:
+            r.owner.log(LoggingSeverity.INFO, f"step 0 after step {last_step}: a new run")
+
+    def repeated(self, reader: Reader, step: int) -> None:
+        """Answer ``reader``'s last step again: the plant sent that step again."""
+        reader.owner.answer_again(step)
+
+    def stale_input(self, key, lag: int, seen: int, step: int) -> None:
+        """Report a lagging state to every follower reading it."""
+        for r in self.buffer.readers_of(key):
+            r.owner.stale_input(_topic(key), lag, seen, step)
+
+    def fresh_again(self, key, step: int) -> None:
+        """Report a stale state's return to every follower reading it."""
+        for r in self.buffer.readers_of(key):
+            r.owner.log(LoggingSeverity.INFO, f"{_topic(key)} is fresh again at step {step}")
+
+    # ------------------------------------------------------------ graph
+    def check_publishers(self) -> None:
+        """Report more than one publisher on an input topic to every follower reading it."""
+        for key, sub in self._subs.items():
+            if sub.get_publisher_count() > 1:
+                infos = self.node.get_publishers_info_by_topic(sub.topic_name)
+                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+                for r in self.buffer.readers_of(key):
+                    r.owner.event("multiple_publishers", sub.topic_name,
+                                  f"{len(infos)} publishers ({', '.join(names)}): a second "
+                                  "value for a step is refused")
+
+
 class AgentHub(Node):
-    """One subscription per input topic for the agents of a process (see the module).
+    """A hidden node that holds the :class:`AgentInputs` of a process's followers.
+
+    Its timer also looks, once a second, for extra publishers on the followers' schedule
+    topic and inputs (one timer per process, not one per follower).
 
     Parameters
     ----------
     node_name : str
-        ``agents_<lo>_<hi>`` for a contiguous range of follower ids.
+        ``_agents_<lo>_<hi>`` for a contiguous range of follower ids.
+    waitset : bool
+        Inputs taken in the wait loop (the ``waitset`` executor), else a callback each.
     **kwargs
         Passed to :class:`rclpy.node.Node`.
     """
 
     def __init__(self, node_name: str, waitset: bool = True, **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
-        self._waitset = waitset
-        self._inputs: StepInputs | None = None
-        self._state_readers: dict[int, list] = {}
-        self._rho_readers: list = []
-        self._subs: dict[str, object] = {}
+        # no parameters and no log of its own: 14 fewer DDS endpoints, fewer executor entities
+        super().__init__(node_name, start_parameter_services=False, enable_rosout=False,
+                         **kwargs)
+        self.inputs = AgentInputs(self, waitset)
+        self.agents: list = []
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
 
-    def attach(self, agent, required: list[int]) -> None:
-        """Feed ``agent`` the states of ``required`` and rho from now on."""
-        qos = profile(DATA_QOS)
-        if self._inputs is None:
-            self._decoder = StateDecoder(agent.n)
-            # the last input the plant publishes wakes the whole process once a step; the
-            # others come through a node no executor spins and are taken then (lpv_ros.drain)
-            self._inputs = StepInputs(self, self.get_name() + "_in", self._input,
-                                      self._complete, waitset=self._waitset)
-            self._subs[RHO] = self._inputs.subscribe(SchedulingParameter, RHO, qos, RHO)
-        for j in required:
-            readers = self._state_readers.setdefault(j, [])
-            readers.append(agent)
-            if state_topic(j) not in self._subs:
-                self._subs[state_topic(j)] = self._inputs.subscribe(
-                    AgentState, state_topic(j), qos, j)
-        self._rho_readers.append(agent)
-
-    def wake_sources(self) -> list:
-        """Return the hub's :class:`lpv_ros.spin.WakeSource` (waitset), if attached."""
-        return [self._inputs] if self._inputs is not None and self._waitset else []
-
-    def _complete(self, step: int) -> bool:
-        return all(agent.last_step >= step for agent in self._rho_readers)
-
-    def _input(self, key, data: bytes) -> int | None:
-        return self._rho(data) if key == RHO else self._state(key, data)
-
-    def _state(self, j: int, data: bytes) -> int | None:
-        readers = self._state_readers[j]
-        try:
-            step, ident, sec, nsec, x = self._decoder.decode(data)
-        except CdrError as exc:
-            for agent in readers:
-                agent.bad_input(state_topic(j), exc)
-            return None
-        for agent in readers:
-            agent.state_input(j, step, ident, sec, nsec, x)
-        return step
-
-    def _rho(self, data: bytes) -> int | None:
-        try:
-            step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
-        except CdrError as exc:
-            for agent in self._rho_readers:
-                agent.bad_input(RHO, exc)
-            return None
-        for agent in self._rho_readers:
-            agent.rho_input(step, rho)
-        return step
-
-    def destroy_node(self) -> None:
-        """Destroy the hub and its inputs node."""
-        if self._inputs is not None:
-            self._inputs.inputs.destroy()
-        super().destroy_node()
+    def adopt(self, agent) -> None:
+        """Check ``agent``'s schedule topic for extra publishers from now on."""
+        self.agents.append(agent)
 
     def _graph_callback(self) -> None:
-        """Report more than one publisher on a shared topic to every agent reading it."""
-        for topic, sub in self._subs.items():
-            if sub.get_publisher_count() > 1:
-                infos = self.get_publishers_info_by_topic(sub.topic_name)
-                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
-                readers = (self._rho_readers if topic == RHO
-                           else self._state_readers[int(topic.split("_")[1].split("/")[0])])
-                for agent in readers:
-                    agent.event("multiple_publishers", sub.topic_name,
-                                f"{len(infos)} publishers ({', '.join(names)}): a second "
-                                "value for a step is refused")
+        self.inputs.check_publishers()
+        for agent in self.agents:
+            agent.check_schedule_publishers()
+
+    def wake_sources(self) -> list:
+        """Return the hub's :class:`lpv_ros.spin.WakeSource`, once an agent is attached."""
+        return self.inputs.wake_sources()
+
+    def destroy_node(self) -> None:
+        """Destroy the inputs and the node."""
+        self.inputs.destroy()
+        super().destroy_node()

@@ -117,7 +117,7 @@ class GainServer(Node):
         self.expected_hash = declare(
             "expected_hash", "", "if set, the scenario hash the schedule must carry")
         self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
-                                     "'events' (C++ EventsExecutor) or 'single'")
+                                     "'waitset' (the default) or 'single'")
         self.key_file = declare(
             "key_file", "", "if set, the shared key: the schedule file must be signed with it")
         self.limits_text = declare(

@@ -3,14 +3,16 @@
 """Subscriptions read by *take* when the node decides, not by one executor wake each.
 
 An agent needs, per step, rho and two to four states; with a callback per message its
-process is woken three to five times a step, and on 2 cores with 22 processes each wake
-(futex, context switch, executor dispatch) costs several times the Python work of the
-step.  The plant publishes a step's inputs in a fixed order (rho, then the states by
-agent id: :func:`lpv_ros.topics.publication_rank`), so an agent is woken once a step, by
-the last of its inputs in that order, and takes the others, already queued, from a
-:class:`DrainedInputs`: a second node that no executor spins, whose subscriptions DDS
-fills in the background.  The realtime plant likewise drains every control at its tick.
-Each message's DDS receive time comes with it.
+process is woken three to five times a step, and on 2 cores each wake (futex, context
+switch, executor dispatch) costs several times the Python work of the step.  The plant
+publishes a step's inputs in a fixed order (rho, then the states by agent id:
+:func:`lpv_ros.topics.publication_rank`), so an agent is woken once a step, by the last
+of its inputs in that order, and takes the others, already queued.  Such subscriptions
+belong to the node itself, in a callback group that no executor ever runs
+(:class:`DrainedInputs`): DDS fills them in the background, the node takes them when it
+decides (``drain``, ``take``), and the ROS graph shows the node as their reader.  The
+realtime plant likewise drains every control at its tick, the recorder every topic; with
+``drain`` each message's DDS receive time comes with it.
 """
 
 from __future__ import annotations
@@ -18,45 +20,61 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Protocol
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from lpv_ros.topics import publication_rank
 
-__all__ = ["DrainedInputs", "StepInputs", "RETRY_SECONDS", "RETRY_FOR", "SWEEP_SECONDS"]
+__all__ = ["DrainedInputs", "StepHandler", "StepInputs", "RETRY_FOR"]
+
+
+class _NeverRun(CallbackGroup):
+    """A callback group no executor runs: its subscriptions are only taken by hand."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 def _never(_data) -> None:  # pragma: no cover - no executor ever calls it
     pass
 
 
+#: No default QoS-event handlers on the per-step topics (each is a waitable per wait).
+NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
 class DrainedInputs:
-    """Raw subscriptions on a node of their own that no executor spins.
+    """Raw subscriptions of a node that its executor never runs; taken by :meth:`drain`.
 
     Parameters
     ----------
     owner : rclpy.node.Node
-        The node they belong to (its context and namespace are used).
-    name : str
-        The inputs node's name (e.g. ``agents_<i>_<i>_in``: the plant counts it as agent i
-        reading, see :func:`lpv_ros.topics.readers_by_agent`).
+        The node they belong to: the ROS graph shows it as their subscriber.
     """
 
-    def __init__(self, owner: Node, name: str) -> None:
-        # no parameter services and no rosout: 14 fewer DDS endpoints per node to discover
-        self.node = Node(name, context=owner.context, namespace=owner.get_namespace(),
-                         start_parameter_services=False, enable_rosout=False)
+    def __init__(self, owner: Node) -> None:
+        self.node = owner
+        self._group = _NeverRun()
         #: per subscription: key, handle pointer (as a wait set reports it), bound take
         self._entries: list[tuple[object, int, Callable, type]] = []
-        #: no default QoS-event handlers (each would be an extra waitable per wait)
-        self.event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self._subs: list = []
 
     def subscribe(self, msg_type: type, topic: str, qos, key) -> object:
         """Subscribe (raw) to ``topic``; messages are returned with ``key`` by drain."""
         sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
-                                            event_callbacks=self.event_callbacks)
+                                            callback_group=self._group,
+                                            event_callbacks=NO_EVENTS)
         self._entries.append((key, sub.handle.pointer, sub.handle.take_message, msg_type))
+        self._subs.append(sub)
         return sub
 
     def sort(self, key: Callable[[object], object]) -> None:
@@ -81,135 +99,171 @@ class DrainedInputs:
                 n += 1
         return n
 
+    def take(self, handler: Callable[[object, bytes], object]) -> None:
+        """Take every queued message: ``handler(key, cdr_bytes)`` (no receive time)."""
+        for key, _ptr, take, msg_type in self._entries:
+            got = take(msg_type, True)
+            while got is not None:
+                handler(key, got[0])
+                got = take(msg_type, True)
+
     def destroy(self) -> None:
-        """Destroy the inputs node (and with it its subscriptions)."""
-        self.node.destroy_node()
+        """Destroy the subscriptions (the owner node stays)."""
+        for sub in self._subs:
+            self.node.destroy_subscription(sub)
+        self._subs.clear()
+        self._entries.clear()
 
 
-#: Period of the retry that takes an input that arrived after the wake input [s], and
-#: for how long.
-RETRY_SECONDS = 0.0005
+#: Longest a step whose wake input came waits for its other inputs [s].
 RETRY_FOR = 0.5
-#: Period of the slow sweep that takes a wake no executor delivered and the inputs of a
-#: still incomplete step [s] (``events``/``single``; the wait loop polls every 0.2 s).
-SWEEP_SECONDS = 0.02
+
+
+class StepHandler(Protocol):
+    """What :class:`StepInputs` feeds: one input at a time, then the end of a batch."""
+
+    def input(self, key, data: bytes) -> int | None:
+        """Store one input (CDR bytes); return its step, or None if it was refused."""
+
+    def drained(self) -> None:
+        """Every input at hand is stored: answer what is due."""
+
+    def expects(self, step: int) -> bool:
+        """Whether an input of ``step`` that is still needed may yet come."""
+
+    def newest(self, key) -> int:
+        """Return the newest step of input ``key`` stored so far (-1: none)."""
 
 
 class StepInputs:
     """One step's inputs for an agent or a hub: the last one published wakes the owner.
 
-    Every input is a drained subscription (``subscribe``, keyed; rho's key is
-    :data:`lpv_ros.topics.RHO`, a state's its agent id).  The one of highest
-    :func:`lpv_ros.topics.publication_rank` is the *wake input*: when it arrives, every
-    queued input is taken (``on_input(key, data)``, which returns the message's step or
-    None); if ``complete(step)`` is still false for the wake input's step (DDS does not
-    order across topics), the inputs are taken again as they come, for at most
-    :data:`RETRY_FOR` seconds.  The wake input changes when one of higher rank is
-    subscribed (a hub attaching another agent).
+    Every input is a subscription of ``owner`` (``subscribe``, keyed; rho's key is
+    :data:`lpv_ros.topics.RHO`, a state's its agent id).
 
-    With ``waitset`` the object is a :class:`lpv_ros.spin.WakeSource`: the wait loop
-    waits on the wake input's subscription (on all of them while a step waits).  With an
-    executor, a callback subscription of ``owner`` to the wake topic only signals the
-    wake (its data is taken from the drained subscription of the same topic), and two
-    timers do the retry (every :data:`RETRY_SECONDS`) and a sweep (every
-    :data:`SWEEP_SECONDS`: a wake the executor did not deliver, inputs of an incomplete
-    step; rclpy 7.1.6's EventsExecutor was seen, about once in 20 runs of 17 processes,
-    never to call a subscription created inside a callback).
+    With ``waitset`` (the default) they are :class:`DrainedInputs` and this object is a
+    :class:`lpv_ros.spin.WakeSource`: the wait loop waits on the *wake input*, and then
+    every queued input is taken (``handler.input``) and the batch closed
+    (``handler.drained``).  The wake input is the input of highest
+    :func:`lpv_ros.topics.publication_rank` that has delivered a message: a reader
+    created later (a hub attaching another agent) receives nothing until the remote
+    writer has matched it, so it takes over only once its first message is in (until
+    any input has delivered, every input wakes the loop).  If ``handler.expects`` the
+    wake input's step still (DDS does not order across topics), the loop waits on every
+    input until it does not, for at most :data:`RETRY_FOR` seconds.
+
+    Without it (the ``single`` executor, a baseline) each input is an ordinary callback
+    subscription: every message is handled, and its batch closed, as it comes.
     """
 
-    def __init__(self, owner: Node, name: str,
-                 on_input: Callable[[object, bytes], int | None],
-                 complete: Callable[[int], bool], waitset: bool) -> None:
-        self.inputs = DrainedInputs(owner, name)
+    def __init__(self, owner: Node, handler: StepHandler, waitset: bool = True) -> None:
         self._owner = owner
-        self._on_input, self._complete = on_input, complete
-        self._waiting: tuple[int, float] | None = None
-        self._subs: list = []
+        self._handler = handler
         self.waitset = waitset
+        self.inputs = DrainedInputs(owner)
+        self._subs: list = []
+        self._sub_of: dict = {}  # key -> subscription
+        self._rank: dict = {}  # key -> publication rank
+        self._candidates: set = set()  # keys ranked above the wake input, silent so far
+        self._waiting: tuple[int, float] | None = None
         #: steps whose other inputs were not all queued when their wake input arrived
         self.late_states = 0
         self.wake_key: object = None
         self.wake_sub = None
         self._wake_rank = -1
-        self._signal = None  # executor: the owner's callback subscription to the wake topic
-        self._woke: int | None = None
         self._wake: list = []
         self._wake_ptr = None
-        if not waitset:
-            self._retry = owner.create_timer(RETRY_SECONDS, self._retry_callback)
-            self._retry.cancel()
-            self._sweep = owner.create_timer(SWEEP_SECONDS, self._sweep_callback)
 
     def subscribe(self, msg_type: type, topic: str, qos, key) -> object:
-        """Subscribe (raw, drained) to an input; its messages come with ``key``.
+        """Subscribe (raw) to an input; its messages come with ``key``.
 
-        The input becomes the wake input if its publication rank is the highest so far.
+        With ``waitset`` the input becomes the wake input once it has delivered, if its
+        publication rank is the highest so far.
         """
+        if not self.waitset:
+            sub = self._owner.create_subscription(
+                msg_type, topic, lambda data, key=key: self._one(key, data), qos, raw=True,
+                event_callbacks=NO_EVENTS)
+            self._subs.append(sub)
+            return sub
         sub = self.inputs.subscribe(msg_type, topic, qos, key)
         self._subs.append(sub)
+        self._sub_of[key], self._rank[key] = sub, publication_rank(key)
         # taken in the reverse order of publication: the states before rho, the owner's
         # step clock (a state is judged stale against the newest rho)
         self.inputs.sort(lambda k: -publication_rank(k))
-        rank = publication_rank(key)
-        if rank > self._wake_rank:
-            self._wake_rank, self.wake_key, self.wake_sub = rank, key, sub
-            self._wake_ptr = sub.handle.pointer
-            self._wake = [sub]  # a new list: the wait loop collects its handles again
-            if not self.waitset:
-                if self._signal is not None:
-                    self._owner.destroy_subscription(self._signal)
-                self._signal = self._owner.create_subscription(
-                    msg_type, topic, self._signal_callback, qos, raw=True,
-                    event_callbacks=self.inputs.event_callbacks)
+        if self._rank[key] > self._wake_rank:
+            self._candidates.add(key)
+        if self.wake_sub is None or self._waiting is not None:
+            self._wake = list(self._subs)  # a new list: the loop collects its handles again
         return sub
 
     @property
     def subscriptions(self) -> list:
-        """Return the drained subscriptions of every input."""
+        """Return the subscriptions of every input."""
         return list(self._subs)
 
-    def _drained(self, key, data: bytes, _received_ns: int) -> None:
-        step = self._on_input(key, data)
-        if key == self.wake_key and step is not None:
-            self._woke = step if self._woke is None else max(self._woke, step)
+    def destroy(self) -> None:
+        """Destroy every input's subscription."""
+        if not self.waitset:
+            for sub in self._subs:
+                self._owner.destroy_subscription(sub)
+        self.inputs.destroy()
+        self._subs.clear()
+        self._wake = []
+
+    def _one(self, key, data: bytes) -> None:
+        self._handler.input(key, data)
+        self._handler.drained()
+
+    def _promote(self) -> None:
+        """Make the highest-ranked input that has delivered (if above it) the wake input."""
+        newest = self._handler.newest
+        delivered = [k for k in self._candidates if newest(k) >= 0]
+        if not delivered:
+            return
+        key = max(delivered, key=self._rank.__getitem__)
+        rank = self._rank[key]
+        self._wake_rank, self.wake_key, self.wake_sub = rank, key, self._sub_of[key]
+        self._wake_ptr = self.wake_sub.handle.pointer
+        self._candidates = {k for k in self._candidates if self._rank[k] > rank}
+        if self._waiting is None:
+            self._wake = [self.wake_sub]
 
     def _take_all(self) -> None:
         """Take every queued input; a step whose wake input came but not all else waits.
 
-        A waiting step ends when it is complete or after :data:`RETRY_FOR` seconds (then
-        it gets no control: its inputs are stale or lost).
+        A waiting step ends when nothing it needs may still come or after
+        :data:`RETRY_FOR` seconds (then it gets no control: its inputs are stale or lost).
         """
-        self._woke = None
-        self.inputs.drain(self._drained)
+        handler = self._handler
+        wake = self.wake_key
+        before = handler.newest(wake) if wake is not None else -1
+        self.inputs.take(handler.input)
+        if self._candidates:
+            self._promote()
+        handler.drained()
+        # the wake input's step, if it delivered in this batch
+        step = handler.newest(self.wake_key) if self.wake_key is not None else -1
+        if self.wake_key == wake and step <= before:
+            step = -1
         if self._waiting is not None:
-            step, until = self._waiting
-            if self._complete(step) or time.monotonic() > until:
+            waited, until = self._waiting
+            if not handler.expects(waited) or time.monotonic() > until:
                 self._waiting = None
-                self._wake = [self.wake_sub]
-        step = self._woke
-        if step is not None and not self._complete(step) and (
-                self._waiting is None or self._waiting[0] < step):
+                self._wake = [self.wake_sub] if self.wake_sub is not None else list(self._subs)
+        if step >= 0 and (self._waiting is None or self._waiting[0] < step) and \
+                handler.expects(step):
             self.late_states += 1
             self._waiting = (step, time.monotonic() + RETRY_FOR)
             self._wake = list(self._subs)
-            if not self.waitset:
-                self._retry.reset()
-
-    # executor path
-    def _signal_callback(self, _data: bytes) -> None:
-        self._take_all()
-
-    def _retry_callback(self) -> None:
-        self._take_all()
-        if self._waiting is None:
-            self._retry.cancel()
-
-    def _sweep_callback(self) -> None:
-        self._take_all()
 
     # lpv_ros.spin.WakeSource
     def wake_subscriptions(self) -> list:
-        """Return the wake input's subscription, and every input's while a step waits."""
+        """Return the wake input's subscription, or every input's.
+
+        Every input's: while none has delivered yet, or while a step waits.
+        """
         return self._wake
 
     def wake_timeout(self) -> float:
@@ -217,10 +271,11 @@ class StepInputs:
         return math.inf if self._waiting is None else self._waiting[1] - time.monotonic()
 
     def on_wake(self, ready: set[int] | None) -> None:
-        """Take every queued input if the wake input (or, while a step waits, any) is ready.
+        """Take every queued input if one this source waits on is ready.
 
         ``ready`` None (the loop polls): take them in any case.
         """
-        if ready is not None and self._waiting is None and self._wake_ptr not in ready:
+        if (ready is not None and self._waiting is None and self.wake_sub is not None
+                and self._wake_ptr not in ready):
             return
         self._take_all()

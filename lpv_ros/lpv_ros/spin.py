@@ -2,27 +2,20 @@
 # SPDX-License-Identifier: Apache-2.0
 """One way to run nodes: the executor, the spin loop and a clean shutdown on signals.
 
-rclpy 7.1.6 (Jazzy) ships ``rclpy.experimental.EventsExecutor``, a C++ executor that
-costs about a third of the CPU per delivery of the Python SingleThreadedExecutor.  Its
-``spin()`` busy-loops in this version (a core at 100 %, latched messages never taken,
-SIGTERM ignored), so every node here drives an executor with a loop of
-``spin_once(timeout_sec=...)`` instead, and SIGINT/SIGTERM only set a flag that ends the
-loop: no exception is raised inside a callback, a publisher waiting for
-acknowledgements or a context being shut down, so no log ends in a traceback.
+Every node drives its executor with a loop of ``spin_once(timeout_sec=...)`` (or a
+:class:`WaitLoop`), and SIGINT/SIGTERM only set a flag that ends the loop: no exception
+is raised inside a callback, a publisher waiting for acknowledgements or a context being
+shut down, so no log ends in a traceback.
 
-The per-step inputs need less than any executor: ``waitset`` (the default) blocks in
-one rcl wait set over just the subscriptions that wake a node each step (an agent's
-rho, the lockstep plant's controls; :class:`WakeSource`), on a node no executor spins
-(:mod:`lpv_ros.drain`), and hands everything else (schedules, timers, parameter
-services, graph checks) to a SingleThreadedExecutor that it services without blocking
-every :data:`COLD_SECONDS`, or blocks in while there is nothing to wake for (an agent
-before its schedule).  Measured by ``bench/bench_floor.py`` (20 processes that only take
-and publish): 171 us of CPU per agent-step in a wait set against 254 us in
-``EventsExecutor.spin_once``; lockstep 395 against 298 steps/s.  The slow side is the
-level-triggered SingleThreadedExecutor, not the EventsExecutor: a non-blocking
-``spin_once`` of the latter costs ~100 us even idle, and under it one agent in a few
-runs never took the latched schedule (an event lost; the sweeps of the ``events`` mode
-exist for the same reason).
+Two executors (:data:`EXECUTORS`).  ``waitset`` (the default) blocks in one rcl wait set
+over just the subscriptions that wake a node each step (an agent's last input, the
+lockstep plant's controls; :class:`WakeSource`), subscriptions of the node itself in a
+callback group no executor runs (:mod:`lpv_ros.drain`), and hands everything else
+(schedules, timers, parameter services, graph checks) to a SingleThreadedExecutor that
+it services without blocking every :data:`COLD_SECONDS`, or blocks in while there is
+nothing to wake for (an agent before its schedule).  ``single`` runs everything,
+every per-step message a callback, on the SingleThreadedExecutor: the plain rclpy
+baseline (``bench/bench_floor.py`` measures the least a wait set process can cost).
 """
 
 from __future__ import annotations
@@ -51,7 +44,7 @@ from rclpy.signals import SignalHandlerOptions
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
-           "init", "shutdown", "run_node", "WakeSource", "spin_waitset", "WaitLoop",
+           "init", "shutdown", "run_node", "WakeSource", "spin_waitset", "spin_loop", "WaitLoop",
            "scheduling_policy"]
 
 #: Longest a spin_once blocks, so a stop request is seen within this time [s].
@@ -63,6 +56,9 @@ SPIN_TIMEOUT = 0.1
 #: every callback ready then (one wait), at most :data:`COLD_MAX`.
 COLD_SECONDS = 0.2
 COLD_MAX = 256
+#: :func:`spin_loop` looks at the context every this many turns (a wait loop turns once
+#: a step; a shutdown context is seen within a fraction of a second at 200 Hz).
+CONTEXT_TURNS = 32
 
 
 def scheduling_policy() -> str:
@@ -82,20 +78,14 @@ def scheduling_policy() -> str:
 
 
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
-    """Return an ``events`` (C++ EventsExecutor) or ``single`` (SingleThreadedExecutor).
-
-    ``waitset`` gives the SingleThreadedExecutor that a :class:`WaitLoop` services.
+    """Return the SingleThreadedExecutor of ``kind`` (``waitset``: the slow side of a WaitLoop).
 
     Raises
     ------
     ValueError
         If ``kind`` is not one of :data:`EXECUTORS`.
     """
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    if kind in ("single", "waitset"):  # waitset: the slow side of a WaitLoop
+    if kind in EXECUTORS:
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor {kind!r} is not one of {', '.join(EXECUTORS)}")
 
@@ -214,6 +204,11 @@ class WaitLoop:
         self._wake_lists: list = []  # the sources' wake lists last seen, and ...
         self._handles: list = []  # ... the subscription handles they gave
 
+    def defer_service(self, seconds: float) -> None:
+        """Service the executor (and poll the sources) in ``seconds``, then every ``seconds``."""
+        self.cold_seconds = seconds
+        self._next_cold = time.monotonic() + seconds
+
     def service(self) -> int:
         """Run every callback of the executor that is ready now (no blocking); count them."""
         n = 0
@@ -275,9 +270,23 @@ def spin_waitset(executor: Executor, stopper: Stopper,
                  sources: Callable[[], Sequence[WakeSource]],
                  done: Callable[[], bool] = lambda: False) -> None:
     """:func:`spin_until` for the ``waitset`` executor: a :class:`WaitLoop` until stopped."""
+    spin_loop(WaitLoop(executor, sources), stopper, done)
+
+
+def spin_loop(loop: WaitLoop, stopper: Stopper,
+              done: Callable[[], bool] = lambda: False) -> None:
+    """Turn ``loop`` until a signal, ``done()``, or the context is shut down.
+
+    As :func:`spin_until`, everything allocated while setting up leaves the garbage
+    collector's generations first (``gc.freeze``).  The context (a lock) is looked at
+    every :data:`CONTEXT_TURNS` turns; a signal and ``done`` at every turn.
+    """
     gc.collect()
     gc.freeze()
-    loop = WaitLoop(executor, sources)
-    context = executor.context
-    while not stopper.stopped and not done() and context.ok():
+    context = loop.executor.context
+    turns = 0
+    while not stopper.stopped and not done():
+        if not turns % CONTEXT_TURNS and not context.ok():
+            break
+        turns += 1
         loop.turn()

@@ -25,9 +25,9 @@ __all__ = [
 
 #: Executor names accepted by every node's ``executor`` parameter and ``--executor``
 #: (:mod:`lpv_ros.spin`): ``waitset`` (per-step inputs in one rcl wait set, the rest on
-#: rclpy's C++ EventsExecutor), ``events`` (everything on the EventsExecutor),
-#: ``single`` (everything on the SingleThreadedExecutor, the baseline).
-EXECUTORS = ("waitset", "events", "single")
+#: a SingleThreadedExecutor serviced beside it), ``single`` (everything on the
+#: SingleThreadedExecutor, a callback per message: the baseline).
+EXECUTORS = ("waitset", "single")
 #: The default.
 DEFAULT_EXECUTOR = "waitset"
 
@@ -101,31 +101,23 @@ def agent_node_name(i: int) -> str:
     return f"agent_{int(i)}"
 
 
-#: Suffix of the node that holds a node's drained inputs (lpv_ros.drain).
-INPUTS_SUFFIX = "_in"
-_HUB_NODE = re.compile(r"agents_(?P<lo>\d+)_(?P<hi>\d+)(?:_in)?")
+_HUB_NODE = re.compile(r"_agents_(?P<lo>\d+)_(?P<hi>\d+)")
 
 
 def hub_node_name(lo: int, hi: int) -> str:
-    """``agents_<lo>_<hi>``: the node that reads the inputs of followers lo..hi at once.
+    """``_agents_<lo>_<hi>``: the node that reads the inputs of followers lo..hi at once.
 
-    Its states are read through a second node ``agents_<lo>_<hi>_in``
-    (:class:`lpv_ros.drain.DrainedInputs`); both stand for agents lo..hi.
+    Hidden (a leading underscore: ``ros2 node list`` shows one node per follower); it
+    stands for agents lo..hi as the reader of what it subscribes.
     """
-    return f"agents_{int(lo)}_{int(hi)}"
+    return f"_agents_{int(lo)}_{int(hi)}"
 
 
 def readers_by_agent(node_name: str) -> list[str]:
-    """Return the node names a reader stands for.
-
-    Itself; a node ``<name>_in`` (the inputs node of :class:`lpv_ros.drain.DrainedInputs`)
-    stands for ``<name>``; a hub ``agents_<lo>_<hi>`` (or its ``_in``) for agent_lo..hi.
-    """
+    """Return the node names a reader stands for: a hub's agents lo..hi, else itself."""
     m = _HUB_NODE.fullmatch(node_name)
     if m is not None:
         return [agent_node_name(i) for i in range(int(m["lo"]), int(m["hi"]) + 1)]
-    if node_name.endswith(INPUTS_SUFFIX):
-        return [node_name[: -len(INPUTS_SUFFIX)]]
     return [node_name]
 
 

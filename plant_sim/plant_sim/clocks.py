@@ -74,7 +74,7 @@ class Lockstep:
         return math.inf
 
     def admit(self, i: int, step: int, k: int) -> str:
-        """The open step's control only, once."""
+        """Admit the open step's control only, once."""
         if step != k:
             return IGNORE  # stale, or not yet published
         return DUPLICATE if self.got[i] else ACCEPT
@@ -126,7 +126,7 @@ class Realtime:
         return self.mono0 + (k + 1) * self.h
 
     def admit(self, i: int, step: int, k: int) -> str:
-        """The newest u_i of a step already published; an older one is dropped."""
+        """Admit the newest u_i of a step already published; drop an older one."""
         last = self.latest_step[i]
         if step > k or step < last:
             return IGNORE
@@ -139,7 +139,7 @@ class Realtime:
 
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
-        """The previous u over [t_k, t_k + d], the newest over [t_k + d, t_{k+1}]."""
+        """Apply the previous u over [t_k, t_k + d], the newest over [t_k + d, t_{k+1}]."""
         d = min(max(record.median_delay(k), 0.0), self.h)
         dJ = 0.0
         if d > 0:
@@ -152,7 +152,7 @@ class Realtime:
 
 
 def make_clock(timing: str, N: int, h: float, p: int) -> Lockstep | Realtime:
-    """The clock of ``timing`` ('lockstep' or 'realtime')."""
+    """Return the clock of ``timing`` ('lockstep' or 'realtime')."""
     if timing == "lockstep":
         return Lockstep(N, h)
     if timing == "realtime":

@@ -145,7 +145,7 @@ class PlantLoop:
         self.record_distances()
 
     def end_of_horizon(self) -> Ended | None:
-        """The run's end once the last step is integrated (None before)."""
+        """Return the run's end once the last step is integrated (None before)."""
         if self.k < self.steps:
             return None
         late = int(self.record.missed.sum())
@@ -166,7 +166,7 @@ class PlantLoop:
 
     # ---------------------------------------------------------------- write
     def step_message(self) -> tuple[int, float, float, list[list[float]]]:
-        """What step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N."""
+        """Return what step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N."""
         t = self.k * self.h
         rho = self.sc.rho
         return self.k, float(rho.value(t)), float(rho.derivative(t)), self.X.tolist()

@@ -218,7 +218,7 @@ class PlantSim(Node):
         if self.timing == "realtime" or self.executor_kind == "waitset":
             # every control is taken when the plant decides (realtime: at the tick, with
             # its DDS receive time; lockstep: when they wake the plant's wait loop)
-            self._inputs = DrainedInputs(self, self.get_name() + "_in")
+            self._inputs = DrainedInputs(self)
             self._control_subs = [None] + [
                 self._inputs.subscribe(ControlInput, control_topic(i), qos, i)
                 for i in range(1, N + 1)]
@@ -406,7 +406,7 @@ class PlantSim(Node):
                                    f"{ev.step - ev.first} steps")
 
     def _progress_line(self) -> str:
-        """Steps, late controls and latency p99 so far (the result's figures are exact)."""
+        """Return steps, late controls and latency p99 so far (the result's are exact)."""
         late, frac, p99 = self.record.progress(self.loop.k)
         p99 = f"{p99:.2f} ms" if math.isfinite(p99) else "n/a"
         return (f"progress: step {self.loop.k}/{self.steps}, late {late} "
@@ -575,7 +575,7 @@ def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:
 
 
 def usage() -> str:
-    """The node's parameters, one per line (``ros2 run plant_sim plant_sim --help``)."""
+    """Return the node's parameters, one per line (``... plant_sim --help``)."""
     lines = ["usage: ros2 run plant_sim plant_sim [--ros-args -p NAME:=VALUE ...]", "",
              "parameters:"]
     lines += [f"  {name} ({type(default).__name__}, default {default!r}): {text}"

@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""Before step 0: is every reader and writer the graph implies matched, by node name?
+"""Before step 0: check every reader and writer the graph implies is matched, by name.
 
 Agent i must read its own state, x_j for j in S^c_i, x_0 if pinned, and rho; every node
 of ``expected_readers`` (e.g. the recorder) must read every state topic and rho; every
@@ -59,8 +59,8 @@ class NetworkGate:
     def _readers(self, pub) -> set[str]:
         """Agent (and other) node names reading ``pub``'s topic, if all are matched.
 
-        A reader counts by its node name (a hub node ``agents_<lo>_<hi>`` for its agents),
-        and only once this writer has matched as many subscriptions as the ROS graph shows
+        A reader counts by its node name (the hidden hub ``_agents_<lo>_<hi>`` for its
+        agents), and only once this writer has matched as many subscriptions as the ROS graph shows
         (discovered is not yet matched: a message published then would be lost to it).
         """
         ns = self.node.get_namespace()

@@ -199,7 +199,7 @@ class RunRecord:
         return out
 
     def summary(self, steps_done: int, realtime: bool) -> dict:
-        """The record's part of the plant's result (see :meth:`PlantSim._summary`)."""
+        """Return the record's part of the plant's result (see ``PlantSim._summary``)."""
         self.flush()
         lat = self.latency_ms[np.isfinite(self.latency_ms)]
         p50, p99, pmax = (np.percentile(lat, [50, 99, 100]) if lat.size

@@ -449,6 +449,82 @@ def test_repair_cut_mcap_keeps_complete_chunks(runs, tmp_path):
     assert out["steps"] < len(res.t) - 1 and out["J"] < res.J  # a shorter run, gap-free
 
 
+def test_writer_records_check_out(runs, tmp_path):
+    """Messages written one by one and appended in batches (as the recorder does) make one
+    MCAP file whose records check out: every chunk's CRC, message indexes that point at
+    their messages, statistics and chunk indexes that count them."""
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    sc, rr = runs
+    res, wire = rr["interpolated"]
+    store = source_typestore()
+    w = BagWriter(tmp_path / "b", chunk_size=2048)
+    channels, times, data = w.message_buffers()
+    topics, written = {}, []
+    for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
+        if topic not in topics:
+            latched = topic == "/gain_schedule"
+            topics[topic] = w.add_topic(
+                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
+                store.hash_rihs01(typ),
+                [qos_dict(durability="transient_local" if latched else "volatile")])
+        cdr = bytes(store.serialize_cdr(rosbags_message(store, typ, f), typ))
+        if j % 3:  # the recorder's path: appended to the open chunk, committed per batch
+            channels.append(topics[topic].channel)
+            times.append(1000 + j)
+            data.append(cdr)
+            if j % 3 == 2:
+                w.commit()
+        else:
+            w.write(topics[topic], 1000 + j, cdr)
+        written.append((topic, 1000 + j, cdr))
+        if j % 100 == 99:
+            w.flush()
+    counts = w.close()
+    per_topic = {t: sum(1 for m in written if m[0] == t) for t in topics}
+    assert counts == per_topic
+    assert check_bag(tmp_path / "b") == per_topic
+    name = {t.channel: t.name for t in topics.values()}
+    indexed, chunk, in_chunk = [], None, []
+    with open(tmp_path / "b" / "b_0.mcap", "rb") as fh:
+        for r in StreamReader(fh, emit_chunks=True, validate_crcs=True).records:
+            if isinstance(r, Chunk):
+                chunk = r
+                in_chunk.append(set())
+            elif isinstance(r, MessageIndex):
+                in_chunk[-1].add(r.channel_id)
+                for t, offset in r.records:
+                    opcode, length, cid, _seq, log_time = struct.unpack_from(
+                        "<BQHIQ", chunk.data, offset)
+                    assert (opcode, cid, log_time) == (0x05, r.channel_id, t)
+                    indexed.append((name[cid], t, chunk.data[offset + 31:offset + 9 + length]))
+        fh.seek(0)
+        summary = make_reader(fh).get_summary()
+    assert sorted(indexed, key=lambda m: m[1]) == written  # each message indexed once
+    assert summary.statistics.message_count == len(written)
+    assert {name[c]: n for c, n in summary.statistics.channel_message_counts.items()} == per_topic
+    assert [set(c.message_index_offsets) for c in summary.chunk_indexes] == in_chunk
+    assert len(in_chunk) > 10
+
+
+def test_writer_refuses_a_message_of_no_topic(tmp_path):
+    """A message appended for a channel id that no topic was added for is an error."""
+    from lpv_core.errors import LPVError
+
+    w = BagWriter(tmp_path / "b")
+    channels, times, data = w.message_buffers()
+    channels.append(w.new_channel_id())
+    times.append(1)
+    data.append(b"\x00\x01\x00\x00")
+    with pytest.raises(LPVError, match="no topic"):
+        w.flush()
+    for buf in (channels, times, data):
+        buf.clear()
+    assert w.close() == {}
+
+
 # ---------------------------------------------------------------------------------------
 # the recorder process
 # ---------------------------------------------------------------------------------------

@@ -12,7 +12,8 @@ Frames the socket itself sent (PACKET_OUTGOING) are not forwarded again.  IPv4 U
 checksums are set to 0 ("no checksum", valid for UDP over IPv4): a veth hands packet
 sockets frames whose checksum the kernel has not filled in yet (checksum offload).
 Timing uses ``select`` (microsecond timeouts) and ``time.monotonic``; the added delay is
-D plus the relay's own forwarding time (tens of microseconds, measured in the README).
+D plus the relay's own forwarding time (tens of microseconds; bench/RESULTS.md, "Link
+faults across namespaced hosts").
 Prints ``ready`` once both sockets are bound; SIGTERM/SIGINT end it.
 """
 

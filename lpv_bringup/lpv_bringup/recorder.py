@@ -8,7 +8,7 @@ CDR bytes rclpy receives go to the bag untouched (nothing is deserialized), with
 of :mod:`lpv_ros.topics` (``SCHEDULE_QOS`` for the latched ``gain_schedule``, so a
 recorder started late still gets it; ``RECORD_QOS`` for the per-step topics), and writes
 them with :class:`~lpv_bringup.bag_writer.BagWriter`: a rosbag2 directory (Jazzy's
-``metadata.yaml`` version 9 and one MCAP file) whose message definitions and type hashes
+``metadata.yaml`` version 9 and MCAP files) whose message definitions and type hashes
 come from the installed ``.msg`` files (:func:`lpv_bringup.bag_types.make_typestore`).
 The QoS profiles the publishers offer (``get_publishers_info_by_topic``) are stored per
 topic, so ``gain_schedule`` replays latched.  The node is named ``recorder``
@@ -49,6 +49,16 @@ ROS parameters (all typed and read-only, read once at start):
     Written when the bag is finalized: JSON ``{"received": {topic: count}, "written":
     {topic: count}}`` with topic names relative to the node's namespace (``rho``,
     ``agent_3/state``), every subscribed topic listed; ``''``: none.
+``executor`` (string, ``waitset``)
+    Accepted as every node's (:data:`lpv_ros.topics.EXECUTORS`); the recorder takes
+    every topic itself in either case, its executor only serves the parameter services
+    (every :data:`lpv_ros.spin.COLD_SECONDS`).
+
+Cost per message: the recorder wakes every :data:`DRAIN_SECONDS` (no wake per message),
+takes every queued message of every topic and appends its channel, DDS receive time
+and CDR bytes to the open chunk (:meth:`BagRecorder.drain`: three list appends); the
+chunk's records and indexes are built once per chunk
+(:class:`~lpv_bringup.bag_writer.McapFile`).
 
 Shutdown: SIGINT or SIGTERM drains and finalizes the bag (MCAP summary and
 ``metadata.yaml``).  A bag cut by SIGKILL has no ``metadata.yaml``; every complete chunk
@@ -57,6 +67,7 @@ is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bringup.bag_repair.re
 
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import sys
@@ -80,7 +91,6 @@ from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
     GAIN_SCHEDULE,
-    INPUTS_SUFFIX,
     RECORD_QOS,
     RECORDER_NODE,
     RHO,
@@ -95,9 +105,11 @@ from .bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 __all__ = ["BagRecorder", "main"]
 
 _GRAPH_POLL_SECONDS = 0.1
-#: Seconds between two drains of the per-step topics: 10 ms holds 2 steps at 200 Hz, far
-#: below the RECORD_QOS depth of 1000 per topic.
-DRAIN_SECONDS = 0.01
+#: Seconds between two drains of every topic: 20 ms holds 4 steps at 200 Hz (20 at 1 kHz),
+#: far below the RECORD_QOS depth of 1000 per topic.  Each drain costs, besides its
+#: messages, one wake-up and one empty take per topic: 20 ms instead of 10 ms halves
+#: that (measured with bench/bench_recorder.py: main-thread CPU per step at the floor's).
+DRAIN_SECONDS = 0.02
 
 
 def _duration(d) -> dict:
@@ -158,7 +170,7 @@ class BagRecorder(Node):
             ("ready_file", "", ro("file written once subscribed")),
             ("counts_file", "", ro("JSON of received and written counts, at the end")),
             ("executor", spin.DEFAULT_EXECUTOR,
-             ro("'waitset' or 'events' (C++ EventsExecutor; the recorder drains) or 'single'")),
+             ro("accepted as every node's: the recorder drains its topics in any case")),
         ])
         (output, topics, self.num_followers, chunk_size, self.flush_period, split,
          self.drain_time, self.drain_max, self.ready_file, self.counts_file,
@@ -172,14 +184,18 @@ class BagRecorder(Node):
         self.explicit = list(topics) if topics else None
         self.discover = self.explicit is None and self.num_followers < 0
         self.typestore = make_typestore(required=True)
-        # the per-step topics are taken in batches (lpv_ros.drain); recorder_in is counted
-        # as this recorder by the plant's readiness check
-        self._inputs = DrainedInputs(self, self.get_name() + INPUTS_SUFFIX)
+        # every topic is taken in batches (lpv_ros.drain)
+        self._inputs = DrainedInputs(self)
+        #: messages taken so far (every topic)
         self.messages = 0
-        self.received: dict[str, int] = {}
         self._subs: dict[str, object] = {}
         self._types: dict[str, str] = {}
-        self._topics: dict[str, object] = {}
+        self._channel: dict[str, int] = {}  # subscribed topic -> its bag channel id
+        self._topic_of: dict[int, str] = {}
+        self._topics: dict[int, object] = {}  # channel id -> BagTopic, from its first message
+        self._unseen: set[int] = set()  # channels whose topic is not in the bag yet
+        self._late: dict[str, int] = {}  # messages taken after the bag was closed
+        self._schedules: set[int] = set()  # channels of gain_schedule topics
         self._pending: list[str] = []
         self._warned: set[str] = set()
         self._last_flush = time.monotonic()
@@ -187,6 +203,7 @@ class BagRecorder(Node):
         self._ready_state = None
         self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
                                 custom_data={"recorder": "lpv_bringup/record"})
+        self._take = self._taker()
         wanted = self.explicit or [GAIN_SCHEDULE, RHO, CLOCK]
         if self.num_followers >= 0 and self.explicit is None:
             wanted = network_topics(self.num_followers)
@@ -233,13 +250,15 @@ class BagRecorder(Node):
             return
         spec = SCHEDULE_QOS if self._relative(topic) == GAIN_SCHEDULE else RECORD_QOS
         self._types[topic] = ros_type
-        self.received[topic] = 0
-        if spec is SCHEDULE_QOS:  # read by callback: N is learnt from it
-            self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, topic=topic: self.message_callback(topic, data),
-                profile(spec), raw=True)
-        else:  # the per-step topics: taken in batches, no wake per message (lpv_ros.drain)
-            self._subs[topic] = self._inputs.subscribe(cls, topic, profile(spec), topic)
+        channel = self.writer.new_channel_id()
+        self._channel[topic] = channel
+        self._topic_of[channel] = topic
+        self._unseen.add(channel)
+        self._late[topic] = 0
+        if spec is SCHEDULE_QOS:
+            self._schedules.add(channel)  # N is learnt from it while discovering
+        # taken in batches with their DDS receive times, no wake per message (lpv_ros.drain)
+        self._subs[topic] = self._inputs.subscribe(cls, topic, profile(spec), channel)
 
     def _poll_graph(self) -> None:
         """Subscribe to what the graph now makes known.
@@ -280,6 +299,27 @@ class BagRecorder(Node):
         self.get_logger().info(f"gain schedule: N = {n}; recording all agent topics")
 
     # ------------------------------------------------------------------ writing
+    def _taker(self):
+        """The drain's handler: a message's channel, receive time and bytes into the chunk."""
+        channels, times, data = self.writer.message_buffers()
+        add_channel, add_time, add_data = channels.append, times.append, data.append
+
+        def take(channel: int, cdr: bytes, received_ns: int) -> None:
+            add_channel(channel)
+            add_time(received_ns)
+            add_data(cdr)
+
+        return take
+
+    def _count_late(self, channel: int, _cdr: bytes, _received_ns: int) -> None:
+        self._late[self._topic_of[channel]] += 1
+
+    def _add_topics(self, channels) -> None:
+        """Add the bag topic of each channel of ``channels`` that has none yet."""
+        for channel in self._unseen.intersection(channels):
+            self._unseen.discard(channel)
+            self._topics[channel] = self._bag_topic(self._topic_of[channel])
+
     def _bag_topic(self, topic: str):
         ros_type = self._types[topic]
         offered = self._offered(topic)
@@ -293,37 +333,37 @@ class BagRecorder(Node):
                 self.get_logger().warning(f"{topic}: publisher {i.node_name} has type hash "
                                           f"{theirs}, the installed definition {have}")
         msgdef, _ = self.typestore.generate_msgdef(ros_type, ros_version=2)
-        return self.writer.add_topic(topic, ros_type, msgdef, have, profiles)
+        return self.writer.add_topic(topic, ros_type, msgdef, have, profiles,
+                                     channel=self._channel[topic])
 
     def destroy_node(self) -> None:
-        """Destroy the recorder and its inputs node."""
+        """Destroy the recorder and its drained inputs."""
         self._inputs.destroy()
         super().destroy_node()
 
     def drain(self) -> int:
-        """Write every message queued on the per-step topics (stamped by DDS at receipt)."""
-        return self._inputs.drain(self.message_callback)
+        """Write every message queued on every topic, stamped by DDS at receipt.
 
-    def message_callback(self, topic: str, data: bytes, received_ns: int | None = None) -> None:
-        """Write one message's CDR bytes, stamped with the receive time.
-
-        Parameters
-        ----------
-        topic : str
-            Absolute topic name.
-        data : bytes
-            The serialized message (``raw=True``).
+        Returns
+        -------
+        int
+            Messages taken.
         """
-        self.received[topic] += 1
         if self.writer.closed:
-            return
-        bag_topic = self._topics.get(topic)
-        if bag_topic is None:
-            bag_topic = self._topics[topic] = self._bag_topic(topic)
-        self.writer.write(bag_topic, received_ns or time.time_ns(), data)
-        self.messages += 1
-        if self.discover and topic.endswith("/" + GAIN_SCHEDULE):
-            self._learn_followers(data)
+            n = self._inputs.drain(self._count_late)
+        else:
+            n = self._inputs.drain(self._take)
+            if n:
+                channels, _times, data = self.writer.message_buffers()
+                if self._unseen:  # a topic's first messages: its channel before the chunk
+                    self._add_topics(channels[-n:])
+                if self.discover:
+                    for i in range(len(channels) - n, len(channels)):
+                        if channels[i] in self._schedules and self.discover:
+                            self._learn_followers(data[i])
+                self.writer.commit()
+        self.messages += n
+        return n
 
     def flush(self) -> None:
         """Write the open chunk (if it holds a message) and flush the file."""
@@ -358,12 +398,18 @@ class BagRecorder(Node):
         -------
         dict
             ``{"received": {topic: count}, "written": {topic: count}}`` over every
-            subscribed topic.
+            subscribed topic: every message taken is written, but for those taken after
+            the bag was closed (received only) and those of the open chunk (written at
+            the next flush).
         """
         written = {t.name: t.count for t in self.writer.topics.values()}
-        return {"received": {self._relative(t): n for t, n in sorted(self.received.items())},
-                "written": {self._relative(t): written.get(t, 0)
-                            for t in sorted(self.received)}}
+        buffered = dict.fromkeys(self._late, 0)
+        for channel in self.writer.message_buffers()[0]:
+            buffered[self._topic_of[channel]] += 1
+        topics = sorted(self._late)
+        return {"received": {self._relative(t): written.get(t, 0) + buffered[t] + self._late[t]
+                             for t in topics},
+                "written": {self._relative(t): written.get(t, 0) for t in topics}}
 
     def close(self) -> dict:
         """Finalize the bag (MCAP summary, metadata.yaml) and write the counts file.
@@ -410,21 +456,32 @@ def main(args: list[str] | None = None) -> int:
         except LPVError as exc:
             print(f"record: error: {exc}", file=sys.stderr)
             return 2
-        # rclpy's C++ EventsExecutor by default (lpv_ros.spin): about a quarter of the CPU
-        # per message of the SingleThreadedExecutor, which a recorder of every topic needs
-        # the recorder drains its per-step topics itself: 'waitset' is the EventsExecutor
-        executor = spin.make_executor("events" if node.executor_kind == "waitset"
-                                      else node.executor_kind)
+        # every topic is taken by the drain, every DRAIN_SECONDS; the executor (parameter
+        # services) is served every COLD_SECONDS
+        executor = spin.make_executor(node.executor_kind)
         executor.add_node(node)
+        cold = spin.WaitLoop(executor, tuple)
+        next_cold = 0.0
+
+        def serve_cold() -> None:
+            nonlocal next_cold
+            if time.monotonic() >= next_cold:
+                next_cold = time.monotonic() + spin.COLD_SECONDS
+                cold.service()
+
+        gc.collect()
+        gc.freeze()  # what setup made is never scanned again by the collector
         while not stop.count and rclpy.ok():
-            executor.spin_once(timeout_sec=DRAIN_SECONDS)  # per-step topics: drained below
+            time.sleep(DRAIN_SECONDS)
             node.housekeeping()
+            serve_cold()
         # Drain: take what is queued or still in flight until quiet (or the bound).
         start = last_change = time.monotonic()
         seen = node.messages
         while stop.count < 2 and rclpy.ok():
-            executor.spin_once(timeout_sec=0.02)
+            time.sleep(0.02)
             node.drain()
+            serve_cold()
             now = time.monotonic()
             if node.messages != seen:
                 seen, last_change = node.messages, now

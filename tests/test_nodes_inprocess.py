@@ -622,7 +622,7 @@ def test_restarted_gain_server_is_taken_silently(net, schedule_path):
     server = add_server(net, schedule_path)
     agent = add_agent(net, 4)
     assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
-    digest = agent.digest
+    digest, received = agent.digest, agent.schedules_received
     net.executor.remove_node(server)
     net.nodes.remove(server)
     server.destroy_node()
@@ -630,7 +630,8 @@ def test_restarted_gain_server_is_taken_silently(net, schedule_path):
     assert wait_until(lambda: again.publisher.get_subscription_count() >= 1, GRAPH_TIMEOUT)
     sub = agent._schedule_sub
     assert wait_until(lambda: sub.get_publisher_count() == 1, GRAPH_TIMEOUT)
-    time.sleep(0.3)  # the latched schedule reaches the agent again
+    # the latched schedule reaches the agent again
+    assert wait_until(lambda: agent.schedules_received > received, GRAPH_TIMEOUT)
     assert agent.digest == digest and agent.schedules_refused == 0
     assert agent.events == [] and agent.error is None
 

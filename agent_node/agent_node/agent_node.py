@@ -131,6 +131,7 @@ class AgentNode(Node):
         #: Controls published, steps skipped for bad inputs, second values refused, ...
         self.controls_published = self.bad_steps = self.conflicts = self.stale = 0
         self.schedules_refused = self.stale_inputs = self.resent = 0
+        self.schedules_received = 0  # every gain_schedule message delivered, kept or not
         #: Integrity events (dicts with ``kind``, ``topic``, ``detail``), each logged once.
         self.events: list[dict] = []
         self._said: set = set()
@@ -272,6 +273,7 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ schedule
     def schedule_callback(self, msg: GainSchedule) -> None:
         """Check a gain schedule; take this agent's entry and set up the data topics."""
+        self.schedules_received += 1
         try:
             new = accept_schedule(msg, self._params, self.schedule)
         except ShapeChanged as exc:

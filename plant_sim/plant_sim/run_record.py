@@ -65,6 +65,7 @@ class RunRecord:
         self.gaps_unlisted = 0
         self._gap_open: dict[int, list[int]] = {}
         self._in_gap = np.zeros(N + 1, dtype=bool)
+        self._open: set[int] = set()  # followers in a gap now
         self._progress_k = 0
         self._progress_late = 0
         self._progress_latency = RunningQuantiles()
@@ -139,13 +140,12 @@ class RunRecord:
         follower without a fresh u for ``gap_steps`` steps opens a gap; a fresh u closes it.
         Returns the gaps opened and closed at this step, for the node to log.
         """
-        latest = latest_step[1:]
-        age = np.where(latest >= 0, k - latest, k + 1)
-        self.u_age[k] = age
-        stale = age >= self.gap_steps
+        age = self.u_age[k]
+        np.subtract(k, latest_step[1:], out=age, casting="unsafe")  # -1 (none yet): k + 1
+        changed = np.flatnonzero((age >= self.gap_steps) != self._in_gap[1:])
         events = []
-        for i in (np.nonzero(stale != self._in_gap[1:])[0] + 1).tolist():
-            if stale[i - 1]:
+        for i in (changed + 1).tolist():
+            if not self._in_gap[i]:
                 first = max(k - self.gap_steps + 1, 0)
                 gap = self._gap_open[i] = [first, k]
                 listed = self.gaps.setdefault(i, [])
@@ -154,16 +154,18 @@ class RunRecord:
                 else:
                     self.gaps_unlisted += 1
                 events.append(GapEvent(i, True, k, first))
+                self._open.add(i)
             else:
                 events.append(GapEvent(i, False, k, self._gap_open[i][0]))
-            self._in_gap[i] = stale[i - 1]
-        for i in np.nonzero(self._in_gap)[0].tolist():
+                self._open.discard(i)
+            self._in_gap[i] = not self._in_gap[i]
+        for i in self._open:
             self._gap_open[i][1] = k
         return events
 
     def in_gap(self) -> list[int]:
         """Followers in a gap now."""
-        return np.nonzero(self._in_gap)[0].tolist()
+        return sorted(self._open)
 
     def progress(self, k: int) -> tuple[int, float, float]:
         """Late controls, their fraction and the latency p99 [ms] over steps [0, k).

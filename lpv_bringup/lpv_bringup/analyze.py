@@ -92,19 +92,39 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     if not 1 <= len(bags) <= 2:
         raise LPVError("give one bag, or two (an interpolated and a switching run)")
     out = Path(out_dir)
-    repairs = []
-    if repair:
-        for b in bags:
-            r = repair_bag(b)
-            repairs.append(r)
-            if r["repaired"]:
-                _log.info(f"repaired {b}: {r['messages']} messages from {r['chunks']} complete "
-                    f"chunks ({r['dropped_bytes']} bytes of a cut chunk dropped)")
-            else:
-                _log.info(f"{b}: finalized, nothing to repair")
+    repairs = _repair_all(bags) if repair else []
     sc = None
     if scenario is not None:
         sc = load_scenario(scenario)
+    runs = _replay_all(bags, sc, namespace, uncertainty, seed, period)
+    ia, ib = _assign(runs)
+    summaries = [run_summary(*r) for r in runs]
+    result = _result(bags, summaries, ia, ib)
+    result["repairs"] = repairs
+    out.mkdir(parents=True, exist_ok=True)
+    if figures:
+        _log.info("drawing the figures")
+        result["figures"] = _figures(runs, ia, ib, out, open_loop, sc, uncertainty, seed)
+    write_json(out / "analysis.json", result)
+    return result
+
+
+def _repair_all(bags: list) -> list[dict]:
+    """Repair every bag that needs it, logging what was done; the repair reports."""
+    repairs = []
+    for b in bags:
+        r = repair_bag(b)
+        repairs.append(r)
+        if r["repaired"]:
+            _log.info(f"repaired {b}: {r['messages']} messages from {r['chunks']} complete "
+                f"chunks ({r['dropped_bytes']} bytes of a cut chunk dropped)")
+        else:
+            _log.info(f"{b}: finalized, nothing to repair")
+    return repairs
+
+
+def _replay_all(bags: list, sc, namespace, uncertainty, seed, period) -> list[tuple]:
+    """Read and reconstruct every bag; (run, result, info) each, of one scenario."""
     runs = []
     for b in bags:
         _log.info(f"reading {b}")
@@ -117,8 +137,11 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
         if h0 != h1:
             raise LPVError(f"{bags[0]} and {bags[1]} are runs of different scenarios "
                            f"({runs[0][2]['scenario']}, {runs[1][2]['scenario']})")
-    ia, ib = _assign(runs)
-    summaries = [run_summary(*r) for r in runs]
+    return runs
+
+
+def _result(bags: list, summaries: list[dict], ia: int, ib: int | None) -> dict:
+    """The figures of ``analysis.json`` from the runs' summaries (before repairs, figures)."""
     a = summaries[ia]
     result = {
         "bags": [str(b) for b in bags],
@@ -140,16 +163,11 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
         result["J_live"], result["J_live_rel_diff"] = a["J_live"], a["J_live_rel_diff"]
     labels = ["interpolated", "switching"] if ib is not None else [a["mode"]]
     result["runs"] = {lab: summaries[j] for lab, j in zip(labels, (ia, ib))}
-    result["repairs"] = repairs
-    out.mkdir(parents=True, exist_ok=True)
-    if figures:
-        _log.info("drawing the figures")
-        result["figures"] = _figures(runs, ia, ib, out, open_loop, sc, uncertainty, seed)
-    write_json(out / "analysis.json", result)
     return result
 
 
 def _figures(runs, ia, ib, out: Path, open_loop: bool, sc, uncertainty, seed) -> dict:
+    """Draw the paper's figures (and the comparison of two runs); name -> file."""
     ra = runs[ia][1]
     rb = runs[ib][1] if ib is not None else None
     ol = None

@@ -342,40 +342,78 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
     warnings: list[str] = []
     reader = open_reader(path)
     try:
-        conns = list(reader.connections)
-        messages: dict[str, int] = {}
-        qos: dict[str, list] = {}
-        for c in conns:
-            messages[c.topic] = messages.get(c.topic, 0) + int(c.msgcount)
-            profiles = getattr(c.ext, "offered_qos_profiles", None) or []
-            if profiles and c.topic not in qos:
-                qos[c.topic] = _qos_dump(profiles)
-        found: dict = {}
-        for c in conns:
-            cl = classify_topic(c.topic)
-            if cl is None:
-                continue
-            want = NETWORK_TYPES[cl[1]]
-            if c.msgtype != want:
-                warnings.append(f"{c.topic} has type {c.msgtype}, expected {want}: ignored")
-                continue
-            found.setdefault(cl, []).append(c)
-        ns = _pick_namespace(found, namespace, path)
-        chosen = {}
-        root_clock = (ns, "clock", None) not in found
-        for (cns, role, i), cs in found.items():
-            if cns == ns or (role == "clock" and cns == "" and root_clock):
-                chosen.update({c.id: (role, i) for c in cs})
-        use = [c for c in conns if c.id in chosen]
-        store, missing = _bag_typestore(use, path, warnings)
-        if missing:
-            raise LPVError(f"{path}: cannot decode type(s) {', '.join(sorted(missing))}: the bag "
-                           "stores no definition and the package is not installed")
-        states, stamps, controls, rho, schedule, t_first, t_last = _decode_messages(
-            reader, use, chosen, store, path, warnings)
+        messages, qos, ns, decoded = _read_network(reader, namespace, path, warnings)
     finally:
         reader.close()
+    states, stamps, controls, rho, schedule, t_first, t_last = decoded
     storage = "sqlite3" if any(path.glob("*.db3")) else "mcap"
+    N, n, full, partial, X = _state_arrays(states, schedule, path)
+    p, U = _control_arrays(controls, N, schedule["p"] if schedule is not None else None,
+                           path, warnings)
+    agent_u = {i: {k: row[i] for k, row in controls.items() if i in row and row[i].size == p}
+               for i in range(1, N + 1)}
+    duration = (t_last - t_first) * 1e-9 if t_first is not None else 0.0
+    return BagRun(path, storage, ns, messages, qos, duration, schedule, N, n, p,
+                  np.array(full, dtype=np.int64), np.array([stamps[k] for k in full],
+                                                           dtype=np.int64),
+                  X, U, rho, partial, warnings, agent_u)
+
+
+def _read_network(reader, namespace: str | None, path: Path, warnings: list[str]) -> tuple:
+    """Counts and QoS per topic, the network's namespace and its decoded messages."""
+    conns = list(reader.connections)
+    messages, qos = _topic_inventory(conns)
+    found = _network_connections(conns, warnings)
+    ns = _pick_namespace(found, namespace, path)
+    chosen = _chosen_connections(found, ns)
+    use = [c for c in conns if c.id in chosen]
+    store, missing = _bag_typestore(use, path, warnings)
+    if missing:
+        raise LPVError(f"{path}: cannot decode type(s) {', '.join(sorted(missing))}: the bag "
+                       "stores no definition and the package is not installed")
+    decoded = _decode_messages(reader, use, chosen, store, path, warnings)
+    return messages, qos, ns, decoded
+
+
+def _topic_inventory(conns: list) -> tuple[dict[str, int], dict[str, list]]:
+    """Message count and offered QoS profiles of every topic of the bag."""
+    messages: dict[str, int] = {}
+    qos: dict[str, list] = {}
+    for c in conns:
+        messages[c.topic] = messages.get(c.topic, 0) + int(c.msgcount)
+        profiles = getattr(c.ext, "offered_qos_profiles", None) or []
+        if profiles and c.topic not in qos:
+            qos[c.topic] = _qos_dump(profiles)
+    return messages, qos
+
+
+def _network_connections(conns: list, warnings: list[str]) -> dict:
+    """The connections of network topics of the expected type, by (namespace, role, id)."""
+    found: dict = {}
+    for c in conns:
+        cl = classify_topic(c.topic)
+        if cl is None:
+            continue
+        want = NETWORK_TYPES[cl[1]]
+        if c.msgtype != want:
+            warnings.append(f"{c.topic} has type {c.msgtype}, expected {want}: ignored")
+            continue
+        found.setdefault(cl, []).append(c)
+    return found
+
+
+def _chosen_connections(found: dict, ns: str) -> dict:
+    """Connection id -> (role, id) of the namespace's topics (and the root clock if needed)."""
+    chosen = {}
+    root_clock = (ns, "clock", None) not in found
+    for (cns, role, i), cs in found.items():
+        if cns == ns or (role == "clock" and cns == "" and root_clock):
+            chosen.update({c.id: (role, i) for c in cs})
+    return chosen
+
+
+def _state_arrays(states: dict, schedule: dict | None, path: Path) -> tuple:
+    """N, n, the complete and the partial steps, and X of the complete ones, checked."""
     ids_seen = {i for row in states.values() for i in row}
     if not ids_seen:
         raise LPVError(f"{path}: the agent_<i>/state topics hold no messages")
@@ -396,14 +434,6 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
         raise LPVError(f"{path}: states have {n} components but the schedule says n = "
                        f"{schedule['n']}")
     X = np.array([[states[k][i] for i in range(N + 1)] for k in full])
-    p, U = _control_arrays(controls, N, schedule["p"] if schedule is not None else None,
-                           path, warnings)
-    agent_u = {i: {k: row[i] for k, row in controls.items() if i in row and row[i].size == p}
-               for i in range(1, N + 1)}
-    duration = (t_last - t_first) * 1e-9 if t_first is not None else 0.0
-    return BagRun(path, storage, ns, messages, qos, duration, schedule, N, n, p,
-                  np.array(full, dtype=np.int64), np.array([stamps[k] for k in full],
-                                                           dtype=np.int64),
-                  X, U, rho, partial, warnings, agent_u)
+    return N, n, full, partial, X
 
 

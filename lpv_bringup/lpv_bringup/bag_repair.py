@@ -162,6 +162,29 @@ def repair_bag(path: str | Path, backup: bool = True) -> dict:
         does not parse.
     """
     path = Path(path)
+    files = _mcap_files(path)
+    if _reads_already(path):
+        return {"repaired": False, "bag": str(path), "messages": None}
+    scans = [scan_mcap(f) for f in files]
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.repair-", dir=path.parent))
+    new = tmp / path.name
+    try:
+        writer = BagWriter(new, custom_data={"repaired_by": "lpv analyze --repair"})
+        topics = _add_topics(writer, scans, path)
+        count = _write_messages(writer, topics, scans)
+        per_topic = writer.close()
+        kept = _retire(files, backup)
+        writer.file.replace(path / writer.file.name)
+        (new / "metadata.yaml").replace(path / "metadata.yaml")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"repaired": True, "bag": str(path), "messages": count, "per_topic": per_topic,
+            "chunks": sum(s.chunks for s in scans),
+            "dropped_bytes": sum(s.dropped_bytes for s in scans), "backup": kept}
+
+
+def _mcap_files(path: Path) -> list[Path]:
+    """The bag directory's MCAP files, sorted; an error if there is nothing to repair."""
     if not path.is_dir():
         raise LPVError(f"{path}: not a bag directory")
     files = sorted(path.glob("*.mcap"))
@@ -170,61 +193,69 @@ def repair_bag(path: str | Path, backup: bool = True) -> dict:
             raise LPVError(f"{path}: only MCAP bags can be repaired here (sqlite3 bag: use "
                            "`ros2 bag reindex` of a ROS 2 install)")
         raise LPVError(f"{path}: no .mcap file to repair")
+    return files
+
+
+def _reads_already(path: Path) -> bool:
+    """Whether the bag has a metadata.yaml and opens as it is (nothing to repair)."""
     if (path / "metadata.yaml").is_file():
         try:
             open_reader(path).close()
-            return {"repaired": False, "bag": str(path), "messages": None}
+            return True
         except LPVError:
             pass
-    scans = [scan_mcap(f) for f in files]
+    return False
+
+
+def _add_topics(writer: BagWriter, scans: list[McapScan], path: Path) -> dict:
+    """Add every scanned channel's topic to the writer; (file, channel id) -> its topic."""
+    topics = {}
+    for j, s in enumerate(scans):
+        for cid, ch in sorted(s.channels.items()):
+            schema = s.schemas.get(ch.schema_id)
+            if ch.topic in writer.topics:  # the same topic in a later file of the bag
+                topics[(j, cid)] = writer.topics[ch.topic]
+                continue
+            if schema is None:
+                continue
+            text = schema.data.decode("utf-8")
+            digest = ch.metadata.get("topic_type_hash") or ""
+            if not digest:
+                try:
+                    digest = _rihs01(schema.name, schema.encoding, text)
+                except (typesys.TypesysError, IndexError, ValueError) as exc:
+                    raise LPVError(f"{path}: topic {ch.topic}: stored definition of "
+                                   f"{schema.name} does not parse ({oneline(exc)})") from None
+            topics[(j, cid)] = writer.add_topic(
+                ch.topic, schema.name, text, digest,
+                _qos(ch.metadata.get("offered_qos_profiles", "")),
+                encoding=schema.encoding or "ros2msg",
+                serialization_format=ch.message_encoding or "cdr")
+    return topics
+
+
+def _write_messages(writer: BagWriter, topics: dict, scans: list[McapScan]) -> int:
+    """Write every recovered message of a known topic in log-time order; the count."""
     msgs = []  # (log time, (file, channel id), data): ids are per file
     for j, s in enumerate(scans):
         msgs.extend((m.log_time, (j, m.channel_id), m.data) for m in s.messages)
     msgs.sort(key=lambda m: m[0])
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.repair-", dir=path.parent))
-    new = tmp / path.name
     count = 0
-    try:
-        writer = BagWriter(new, custom_data={"repaired_by": "lpv analyze --repair"})
-        topics = {}
-        for j, s in enumerate(scans):
-            for cid, ch in sorted(s.channels.items()):
-                schema = s.schemas.get(ch.schema_id)
-                if ch.topic in writer.topics:  # the same topic in a later file of the bag
-                    topics[(j, cid)] = writer.topics[ch.topic]
-                    continue
-                if schema is None:
-                    continue
-                text = schema.data.decode("utf-8")
-                digest = ch.metadata.get("topic_type_hash") or ""
-                if not digest:
-                    try:
-                        digest = _rihs01(schema.name, schema.encoding, text)
-                    except (typesys.TypesysError, IndexError, ValueError) as exc:
-                        raise LPVError(f"{path}: topic {ch.topic}: stored definition of "
-                                       f"{schema.name} does not parse ({oneline(exc)})") from None
-                topics[(j, cid)] = writer.add_topic(
-                    ch.topic, schema.name, text, digest,
-                    _qos(ch.metadata.get("offered_qos_profiles", "")),
-                    encoding=schema.encoding or "ros2msg",
-                    serialization_format=ch.message_encoding or "cdr")
-        for t, key, data in msgs:
-            if key in topics:
-                writer.write(topics[key], t, data)
-                count += 1
-        per_topic = writer.close()
-        kept = []
-        for f in files:
-            if backup:
-                dst = f.with_name(f.name + ".truncated")
-                f.replace(dst)
-                kept.append(str(dst))
-            else:
-                f.unlink()
-        writer.file.replace(path / writer.file.name)
-        (new / "metadata.yaml").replace(path / "metadata.yaml")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return {"repaired": True, "bag": str(path), "messages": count, "per_topic": per_topic,
-            "chunks": sum(s.chunks for s in scans),
-            "dropped_bytes": sum(s.dropped_bytes for s in scans), "backup": kept}
+    for t, key, data in msgs:
+        if key in topics:
+            writer.write(topics[key], t, data)
+            count += 1
+    return count
+
+
+def _retire(files: list[Path], backup: bool) -> list[str]:
+    """Keep the cut files as ``<name>.truncated`` (or delete them); the kept names."""
+    kept = []
+    for f in files:
+        if backup:
+            dst = f.with_name(f.name + ".truncated")
+            f.replace(dst)
+            kept.append(str(dst))
+        else:
+            f.unlink()
+    return kept

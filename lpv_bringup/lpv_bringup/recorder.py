@@ -125,6 +125,11 @@ def _bag_qos(q: QoSProfile) -> dict:
                     q.avoid_ros_namespace_conventions)
 
 
+def _ro(text: str) -> ParameterDescriptor:
+    """A read-only parameter descriptor with a description."""
+    return ParameterDescriptor(description=text, read_only=True)
+
+
 def _message_class(ros_type: str) -> type:
     """Import the Python class of ``pkg/msg/Name``."""
     pkg, kind, name = ros_type.split("/")
@@ -152,32 +157,7 @@ class BagRecorder(Node):
 
     def __init__(self, node_name: str = RECORDER_NODE, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-
-        def ro(text: str) -> ParameterDescriptor:
-            return ParameterDescriptor(description=text, read_only=True)
-
-        params = self.declare_parameters("", [
-            ("output", "", ro("bag directory to create ('': rosbag2_<time>)")),
-            ("topics", Parameter.Type.STRING_ARRAY,
-             ro("topics to record (unset: the network's topics)")),
-            ("num_followers", -1, ro("N for the default topics (-1: discover)")),
-            ("chunk_size", CHUNK_SIZE, ro("bytes per MCAP chunk")),
-            ("flush_period", 0.2, ro("seconds between chunk flushes")),
-            ("max_bagfile_duration", 60.0,
-             ro("seconds per MCAP file (a new file after; 0: one file)")),
-            ("drain_time", 0.3, ro("quiet time before closing [s]")),
-            ("drain_max", 10.0, ro("longest drain on shutdown [s]")),
-            ("ready_file", "", ro("file written once subscribed")),
-            ("counts_file", "", ro("JSON of received and written counts, at the end")),
-            ("executor", spin.DEFAULT_EXECUTOR,
-             ro("accepted as every node's: the recorder drains its topics in any case")),
-        ])
-        (output, topics, self.num_followers, chunk_size, self.flush_period, split,
-         self.drain_time, self.drain_max, self.ready_file, self.counts_file,
-         self.executor_kind) = (p.value for p in params)
-        if self.executor_kind not in spin.EXECUTORS:
-            raise LPVError(f"parameter executor = {self.executor_kind!r} is not one of "
-                           f"{', '.join(spin.EXECUTORS)}")
+        output, topics, chunk_size, split = self._read_parameters()
         if not output:
             output = datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self.path = Path(output)
@@ -188,6 +168,42 @@ class BagRecorder(Node):
         self._inputs = DrainedInputs(self)
         #: messages taken so far (every topic)
         self.messages = 0
+        self._init_bookkeeping()
+        self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
+                                custom_data={"recorder": "lpv_bringup/record"})
+        self._take = self._taker()
+        self._subscribe_initial()
+        self.get_logger().info(f"recording {len(self._subs)} topics to {self.path}"
+                               + (" (discovering agent topics)" if self.discover else ""))
+
+    def _read_parameters(self) -> tuple:
+        """Declare and read the parameters; (output, topics, chunk_size, split) and attributes."""
+        params = self.declare_parameters("", [
+            ("output", "", _ro("bag directory to create ('': rosbag2_<time>)")),
+            ("topics", Parameter.Type.STRING_ARRAY,
+             _ro("topics to record (unset: the network's topics)")),
+            ("num_followers", -1, _ro("N for the default topics (-1: discover)")),
+            ("chunk_size", CHUNK_SIZE, _ro("bytes per MCAP chunk")),
+            ("flush_period", 0.2, _ro("seconds between chunk flushes")),
+            ("max_bagfile_duration", 60.0,
+             _ro("seconds per MCAP file (a new file after; 0: one file)")),
+            ("drain_time", 0.3, _ro("quiet time before closing [s]")),
+            ("drain_max", 10.0, _ro("longest drain on shutdown [s]")),
+            ("ready_file", "", _ro("file written once subscribed")),
+            ("counts_file", "", _ro("JSON of received and written counts, at the end")),
+            ("executor", spin.DEFAULT_EXECUTOR,
+             _ro("accepted as every node's: the recorder drains its topics in any case")),
+        ])
+        (output, topics, self.num_followers, chunk_size, self.flush_period, split,
+         self.drain_time, self.drain_max, self.ready_file, self.counts_file,
+         self.executor_kind) = (p.value for p in params)
+        if self.executor_kind not in spin.EXECUTORS:
+            raise LPVError(f"parameter executor = {self.executor_kind!r} is not one of "
+                           f"{', '.join(spin.EXECUTORS)}")
+        return output, topics, chunk_size, split
+
+    def _init_bookkeeping(self) -> None:
+        """The empty tables of subscriptions, channels and topics, and the timers' origins."""
         self._subs: dict[str, object] = {}
         self._types: dict[str, str] = {}
         self._channel: dict[str, int] = {}  # subscribed topic -> its bag channel id
@@ -201,17 +217,15 @@ class BagRecorder(Node):
         self._last_flush = time.monotonic()
         self._last_poll = -1.0
         self._ready_state = None
-        self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
-                                custom_data={"recorder": "lpv_bringup/record"})
-        self._take = self._taker()
+
+    def _subscribe_initial(self) -> None:
+        """Subscribe to the named (or the network's) topics and to what the graph knows."""
         wanted = self.explicit or [GAIN_SCHEDULE, RHO, CLOCK]
         if self.num_followers >= 0 and self.explicit is None:
             wanted = network_topics(self.num_followers)
         for name in wanted:
             self._want(name)
         self._poll_graph()
-        self.get_logger().info(f"recording {len(self._subs)} topics to {self.path}"
-                               + (" (discovering agent topics)" if self.discover else ""))
 
     # ------------------------------------------------------------------ subscriptions
     def _relative(self, topic: str) -> str:
@@ -460,51 +474,71 @@ def main(args: list[str] | None = None) -> int:
         # services) is served every COLD_SECONDS
         executor = spin.make_executor(node.executor_kind)
         executor.add_node(node)
-        cold = spin.WaitLoop(executor, tuple)
-        next_cold = 0.0
-
-        def serve_cold() -> None:
-            nonlocal next_cold
-            if time.monotonic() >= next_cold:
-                next_cold = time.monotonic() + spin.COLD_SECONDS
-                cold.service()
-
+        serve_cold = _cold_server(executor)
         gc.collect()
         gc.freeze()  # what setup made is never scanned again by the collector
-        while not stop.count and rclpy.ok():
-            time.sleep(DRAIN_SECONDS)
-            node.housekeeping()
-            serve_cold()
-        # Drain: take what is queued or still in flight until quiet (or the bound).
-        start = last_change = time.monotonic()
-        seen = node.messages
-        while stop.count < 2 and rclpy.ok():
-            time.sleep(0.02)
-            node.drain()
-            serve_cold()
-            now = time.monotonic()
-            if node.messages != seen:
-                seen, last_change = node.messages, now
-            if now - last_change >= node.drain_time or now - start >= node.drain_max:
-                break
+        _record(node, stop, serve_cold)
+        _drain_until_quiet(node, stop, serve_cold)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # still finalize what was recorded
         print(f"record: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = 1
     finally:
-        if node is not None:
-            counts = node.close()
-            node.get_logger().info(f"bag {node.path} closed: {sum(counts.values())} messages "
-                                   f"on {sum(1 for c in counts.values() if c)} topics")
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        _finish(node, executor, previous)
     return status
+
+
+def _cold_server(executor):
+    """A callable serving the executor's (parameter) work at most every COLD_SECONDS."""
+    cold = spin.WaitLoop(executor, tuple)
+    next_cold = 0.0
+
+    def serve_cold() -> None:
+        nonlocal next_cold
+        if time.monotonic() >= next_cold:
+            next_cold = time.monotonic() + spin.COLD_SECONDS
+            cold.service()
+
+    return serve_cold
+
+
+def _record(node: BagRecorder, stop: _Stop, serve_cold) -> None:
+    """The main loop: drain and housekeep every DRAIN_SECONDS until a signal."""
+    while not stop.count and rclpy.ok():
+        time.sleep(DRAIN_SECONDS)
+        node.housekeeping()
+        serve_cold()
+
+
+def _drain_until_quiet(node: BagRecorder, stop: _Stop, serve_cold) -> None:
+    """Take what is queued or still in flight until quiet (or the bound, or a 2nd signal)."""
+    start = last_change = time.monotonic()
+    seen = node.messages
+    while stop.count < 2 and rclpy.ok():
+        time.sleep(0.02)
+        node.drain()
+        serve_cold()
+        now = time.monotonic()
+        if node.messages != seen:
+            seen, last_change = node.messages, now
+        if now - last_change >= node.drain_time or now - start >= node.drain_max:
+            break
+
+
+def _finish(node: BagRecorder | None, executor, previous: dict) -> None:
+    """Finalize the bag, tear down the executor, node and context, restore the handlers."""
+    if node is not None:
+        counts = node.close()
+        node.get_logger().info(f"bag {node.path} closed: {sum(counts.values())} messages "
+                               f"on {sum(1 for c in counts.values() if c)} topics")
+    if executor is not None:
+        executor.shutdown()
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    for s, h in previous.items():
+        signal.signal(s, h)
 
 
 if __name__ == "__main__":

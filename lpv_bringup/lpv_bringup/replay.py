@@ -87,6 +87,38 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
         If no scenario is known, the scenario does not load, its hash differs from the
         schedule's, or the dimensions differ from the bag's.
     """
+    sc = _checked_scenario(run, scenario)
+    h = _period(run, period, sc.simulation.period)
+    delta = DeltaSchedule.for_run(sc, uncertainty, seed)
+    plant = CoupledPlant(sc, delta)
+    steps = [int(k) for k in run.state_steps]
+    # the last step the plant published (a state of it may have been lost: partial step)
+    last = max([steps[-1], *run.partial_steps])
+    U_of = _held_inputs(run, sc.p, steps[0], last)
+    J, summed, resid, held_steps = _step_costs(run, plant, U_of, steps, last, h)
+    missing = sorted(set(range(0, last)) - set(summed))
+    t = np.array(steps, dtype=float) * h
+    U = np.array([U_of[k][0] for k in steps])
+    dX = np.array([plant.rhs(tk, Xk, Uk) for tk, Xk, Uk in zip(t, run.X, U)])
+    rho_res, stamp_res = _recorded_residuals(run, sc, h)
+    sched = run.schedule
+    mode = sched["mode"] if sched is not None else "unknown"
+    res = SimResult("bag", mode, t, run.X, U, dX, float(J), h, sc.simulation.headway)
+    info = {
+        "J": float(J), "J_steps": len(summed),
+        "complete": not missing and steps[0] == 0 and not held_steps,
+        "held_steps": held_steps,
+        "missing_steps": _ranges(missing), "first_step": steps[0], "last_step": last,
+        "period": h, "sim_duration": (last - steps[0]) * h,
+        "state_residual_max": resid, "rho_residual_max": rho_res,
+        "stamp_residual_ns": stamp_res, "scenario": sc.name,
+        "scenario_hash": sc.content_hash(), "uncertainty": delta.u["model"],
+    }
+    return res, info
+
+
+def _checked_scenario(run: BagRun, scenario: Scenario | str | Path | None) -> Scenario:
+    """The run's scenario, checked against the schedule's hash and the bag's dimensions."""
     sched = run.schedule
     if scenario is None:
         if sched is None:
@@ -106,17 +138,16 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
     if (sc.N, sc.n) != (run.N, run.n) or (run.controls and sc.p != run.p):
         raise LPVError(f"{run.path}: bag has N = {run.N}, n = {run.n}, p = {run.p}; scenario "
                        f"{sc.name} has N = {sc.N}, n = {sc.n}, p = {sc.p}")
-    h = _period(run, period, sc.simulation.period)
-    delta = DeltaSchedule.for_run(sc, uncertainty, seed)
-    plant = CoupledPlant(sc, delta)
-    steps = [int(k) for k in run.state_steps]
+    return sc
+
+
+def _step_costs(run: BagRun, plant: CoupledPlant, U_of: dict, steps: list[int], last: int,
+                h: float) -> tuple[float, list[int], float, int]:
+    """J summed in step order, the steps summed, the state residual and the held steps."""
     index = {k: j for j, k in enumerate(steps)}
     J = 0.0
     summed = []
     resid = 0.0
-    # the last step the plant published (a state of it may have been lost: partial step)
-    last = max([steps[-1], *run.partial_steps])
-    U_of = _held_inputs(run, sc.p, steps[0], last)
     held_steps = 0
     for k in range(steps[0], last):
         if k not in index:
@@ -129,26 +160,15 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
         if k + 1 in index:
             scale = max(1.0, float(np.abs(run.X[index[k + 1]]).max()))
             resid = max(resid, float(np.abs(X1 - run.X[index[k + 1]]).max()) / scale)
-    missing = sorted(set(range(0, last)) - set(summed))
-    t = np.array(steps, dtype=float) * h
-    U = np.array([U_of[k][0] for k in steps])
-    dX = np.array([plant.rhs(tk, Xk, Uk) for tk, Xk, Uk in zip(t, run.X, U)])
+    return J, summed, resid, held_steps
+
+
+def _recorded_residuals(run: BagRun, sc: Scenario, h: float) -> tuple[float | None, int]:
+    """Largest deviation of the recorded rho from the scenario's, and of the stamps from k h."""
     rho_res = max((abs(r - float(sc.rho.value(k * h))) for k, (r, _rd) in run.rho.items()),
                   default=None)
     stamp_res = int(np.abs(run.stamps - np.round(run.state_steps * h * 1e9)).max())
-    mode = sched["mode"] if sched is not None else "unknown"
-    res = SimResult("bag", mode, t, run.X, U, dX, float(J), h, sc.simulation.headway)
-    info = {
-        "J": float(J), "J_steps": len(summed),
-        "complete": not missing and steps[0] == 0 and not held_steps,
-        "held_steps": held_steps,
-        "missing_steps": _ranges(missing), "first_step": steps[0], "last_step": last,
-        "period": h, "sim_duration": (last - steps[0]) * h,
-        "state_residual_max": resid, "rho_residual_max": rho_res,
-        "stamp_residual_ns": stamp_res, "scenario": sc.name,
-        "scenario_hash": sc.content_hash(), "uncertainty": delta.u["model"],
-    }
-    return res, info
+    return rho_res, stamp_res
 
 
 def _held_inputs(run: BagRun, p: int, first: int, last: int) -> dict:
@@ -212,20 +232,12 @@ def run_summary(run: BagRun, res: SimResult, info: dict) -> dict:
         and ``J_live_rel_diff``.
     """
     rd = res.rel_distance
-    ks = sorted(run.controls)
-    jumps = {}
-    for i in range(1, run.N + 1):
-        best = 0.0
-        for a, b in zip(ks[:-1], ks[1:]):
-            if b == a + 1:
-                best = max(best, float(np.abs(run.controls[b][i] - run.controls[a][i]).max()))
-        jumps[str(i)] = best
     max_u = max((float(np.abs(u[1:]).max()) for u in run.controls.values()), default=0.0)
     out = {
         "bag": str(run.path), "storage": run.storage, "namespace": run.namespace or "/",
         "mode": res.mode, "J": res.J,
         "rel_distance_min": float(rd.min()), "rel_distance_max": float(rd.max()),
-        "max_abs_u": max_u, "control_jumps": jumps,
+        "max_abs_u": max_u, "control_jumps": _control_jumps(run),
         "messages": dict(sorted(run.messages.items())), "duration": run.duration,
         "qos": run.qos, "steps": info["last_step"] - info["first_step"],
         "final_error_norm": float(np.linalg.norm(res.errors[-1])),
@@ -234,6 +246,27 @@ def run_summary(run: BagRun, res: SimResult, info: dict) -> dict:
         **{k: v for k, v in info.items() if k != "J"},
         "partial_steps": _ranges(run.partial_steps), "warnings": list(run.warnings),
     }
+    out.update(_live_j(run, res.J))
+    out["warnings"].extend(_replay_warnings(info))
+    return out
+
+
+def _control_jumps(run: BagRun) -> dict:
+    """Follower id -> largest input change between recorded consecutive steps."""
+    ks = sorted(run.controls)
+    jumps = {}
+    for i in range(1, run.N + 1):
+        best = 0.0
+        for a, b in zip(ks[:-1], ks[1:]):
+            if b == a + 1:
+                best = max(best, float(np.abs(run.controls[b][i] - run.controls[a][i]).max()))
+        jumps[str(i)] = best
+    return jumps
+
+
+def _live_j(run: BagRun, J: float) -> dict:
+    """``J_live`` and ``J_live_rel_diff`` from the ``run.json`` beside the bag, if any."""
+    out: dict = {}
     live = run.path.parent / "run.json"
     if live.is_file():
         try:
@@ -241,20 +274,26 @@ def run_summary(run: BagRun, res: SimResult, info: dict) -> dict:
             if str(rj.get("bag", "")) and Path(rj["bag"]).name == run.path.name and \
                     rj.get("J_live") is not None:
                 out["J_live"] = float(rj["J_live"])
-                out["J_live_rel_diff"] = abs(res.J - out["J_live"]) / max(abs(out["J_live"]),
-                                                                         1e-300)
+                out["J_live_rel_diff"] = abs(J - out["J_live"]) / max(abs(out["J_live"]),
+                                                                     1e-300)
         except (ValueError, OSError, TypeError):
             pass
+    return out
+
+
+def _replay_warnings(info: dict) -> list[str]:
+    """What makes the recomputed J differ from the live one, from the reconstruction info."""
+    warnings = []
     if info["state_residual_max"] > 1e-9:
-        out["warnings"].append(
+        warnings.append(
             f"recorded states differ from the plant model by up to "
             f"{info['state_residual_max']:.3g} (relative): another Delta(t) model "
             "(--uncertainty/--seed) or realtime timing? J is then not the live J")
     if info["missing_steps"] or info["first_step"]:
-        out["warnings"].append("the bag misses steps (see missing_steps): J covers only the "
-                               "recorded ones")
+        warnings.append("the bag misses steps (see missing_steps): J covers only the "
+                        "recorded ones")
     if info["held_steps"]:
-        out["warnings"].append(f"{info['held_steps']} steps lack some follower's input of that "
-                               "step (realtime timing or lost messages): the newest earlier "
-                               "input was held, so J approximates the live J")
-    return out
+        warnings.append(f"{info['held_steps']} steps lack some follower's input of that "
+                        "step (realtime timing or lost messages): the newest earlier "
+                        "input was held, so J approximates the live J")
+    return warnings

@@ -233,7 +233,11 @@ class PlantSim(Node):
         extra = {r for r in self.params["expected_readers"] if r}
         self.gate = NetworkGate(self, self._state_pubs, self._rho_pub, self._control_subs,
                                 self.sc, extra)
-        # Messages are built in place (lpv_ros.cdr) and sent as bytes.
+        # Messages are built in place (lpv_ros.cdr) and sent as bytes straight to each
+        # writer (the node outlives its writers, so rclpy's guarded wrapper is not needed).
+        self._send_states = [pub.handle.publish_raw for pub in self._state_pubs]
+        self._send_rho = self._rho_pub.handle.publish_raw
+        self._send_clock = self._clock_pub.handle.publish_raw
         self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
         self._cdec = ControlDecoder(self.p)
         self._rho_enc = RhoEncoder()
@@ -320,10 +324,10 @@ class PlantSim(Node):
         k, rho, rho_dot, X = self.loop.step_message()
         t_ns = round(k * self.h * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-        self._clock_pub.publish(self._clock_enc.encode(sec, nsec))
-        self._rho_pub.publish(self._rho_enc.encode(k, sec, nsec, rho, rho_dot))
-        for pub, enc, x in zip(self._state_pubs, self._state_enc, X):
-            pub.publish(enc.encode(k, sec, nsec, x))
+        self._send_clock(self._clock_enc.encode(sec, nsec))
+        self._send_rho(self._rho_enc.encode(k, sec, nsec, rho, rho_dot))
+        for send, enc, x in zip(self._send_states, self._state_enc, X):
+            send(enc.encode(k, sec, nsec, x))
 
     # ------------------------------------------------------------------ read
     def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:

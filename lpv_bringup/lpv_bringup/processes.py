@@ -6,15 +6,22 @@ A node's command is what ``ros2 run PKG EXE --ros-args ...`` runs
 (``<prefix>/lib/<pkg>/<exe>``, found through the ament index).  Every process gets a
 session of its own (so a signal reaches its whole process group), its output in
 ``logs/<name>.log``, and is stopped in stages: SIGINT, then SIGTERM, then SIGKILL.
+Every process also gets SIGTERM from the kernel when the runner dies (Linux
+``PR_SET_PDEATHSIG``), so that no node outlives a runner killed with SIGKILL; the PIDs of
+every incarnation are kept in ``logs/pids.json`` while the run lives.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import json
 import math
 import os
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,13 +31,54 @@ from .cpu_policy import CpuPolicy
 from .errors import RunError
 
 __all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all",
-           "RESCHEDULE_SECONDS"]
+           "child_preexec", "RESCHEDULE_SECONDS"]
 
 #: Seconds after a restart at which a restarted process gets the run's real-time policy
 #: (its imports and discovery done; threads it starts later inherit the policy).
 RESCHEDULE_SECONDS = 2.0
 #: Grace of each stage of :func:`stop_all` after the first (SIGTERM, SIGKILL) [s].
 STAGE_SECONDS = 2.0
+#: prctl(2) option: the signal a process gets when its parent (the thread that forked it)
+#: dies.
+PR_SET_PDEATHSIG = 1
+
+
+def _libc_prctl():
+    """libc's ``prctl`` (None where there is none: not Linux)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        return libc.prctl
+    except (OSError, AttributeError):
+        return None
+
+
+#: Looked up once in the runner: the child, between fork and exec, only calls it.
+_PRCTL = _libc_prctl()
+
+
+def child_preexec(then: Callable[[], None] | None = None) -> Callable[[], None]:
+    """What a node process runs between fork and exec: die with the runner, then ``then``.
+
+    The child asks the kernel for SIGTERM when its parent dies (``PR_SET_PDEATHSIG``,
+    kept across exec), then exits at once if the parent died before that request (its
+    parent is no longer the runner), then runs ``then`` (the CPU policy's switch).
+
+    Parameters
+    ----------
+    then : callable, optional
+        A further pre-exec step.
+    """
+    parent = os.getpid()  # in the runner, before the fork
+
+    def preexec() -> None:
+        if _PRCTL is not None:
+            _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+            if os.getppid() != parent:  # the runner died before the request took hold
+                os._exit(143)
+        if then is not None:
+            then()
+
+    return preexec
 
 
 def find_executable(pkg: str, exe: str) -> Path:
@@ -105,6 +153,7 @@ class Proc:
     restarts: int = 0
     handled: bool = False  # an exit already dealt with (left down)
     schedule_at: float | None = None  # monotonic time to apply the real-time policy
+    pids: list = field(default_factory=list)  # the PID of every incarnation
 
     @property
     def cpu_total(self) -> float:
@@ -172,8 +221,25 @@ class ProcessGroup:
             self.placement[name] = host
         log = self.logs / f"{name}.log"
         p = Proc(name, kind, cmd, self._popen(cmd, env, log, "w", kind), log, env=env)
+        p.pids.append(p.popen.pid)
         self.procs.append(p)
+        self._write_pids()
         return p
+
+    @property
+    def pids_file(self) -> Path:
+        """Where the PIDs of the run's processes are kept (name -> every incarnation's)."""
+        return self.logs / "pids.json"
+
+    def _write_pids(self) -> None:
+        """Rewrite :attr:`pids_file` (atomically: a reader sees a whole file)."""
+        tmp = self.pids_file.with_suffix(".json.tmp")
+        try:
+            tmp.write_text(json.dumps({"runner": os.getpid(),
+                                       "processes": {p.name: p.pids for p in self.procs}}))
+            os.replace(tmp, self.pids_file)
+        except OSError:
+            pass  # a record for whoever cleans up, not needed by the run itself
 
     def _popen(self, cmd: list, env: dict, log: Path, mode: str,
                kind: str) -> subprocess.Popen:
@@ -184,7 +250,7 @@ class ProcessGroup:
         try:
             return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
                                     stdin=subprocess.DEVNULL, start_new_session=True,
-                                    preexec_fn=self.policy.preexec(kind))
+                                    preexec_fn=child_preexec(self.policy.preexec(kind)))
         finally:
             fh.close()
 
@@ -194,7 +260,9 @@ class ProcessGroup:
         p.cpu_before += p.cpu_seconds
         p.cpu_seconds = 0.0
         p.popen = self._popen(p.cmd, p.env or self.env, p.log, "a", p.kind)
+        p.pids.append(p.popen.pid)
         p.restarts += 1
+        self._write_pids()
         # the real-time policy once its start-up is done, as for the first start
         p.schedule_at = time.monotonic() + RESCHEDULE_SECONDS
 

@@ -118,6 +118,7 @@ def _process(p: Proc, res: dict) -> dict:
     if p.kind == "plant":  # its own figure at its last step, before its end-of-run analysis
         out["rss_mb_last_step"] = res.get("rss_mb_last_step")
     out["returncode"] = p.popen.returncode
+    out["pid"], out["pids"] = p.popen.pid, list(p.pids or [p.popen.pid])
     return out
 
 
@@ -276,16 +277,21 @@ def final_line(run: dict, out: str | Path) -> str:
 
 
 def failed_report(sc, sched, failure: tuple[str, str], procs: list[Proc],
-                  process_events: list[dict], files: RunFiles, wall: float) -> dict:
-    """run.json of a run that did not get to its end (status failed or interrupted)."""
+                  process_events: list[dict], files: RunFiles, wall: float,
+                  known: dict | None = None) -> dict:
+    """run.json of a run that did not get to its end (status failed or interrupted).
+
+    Every figure known so far goes in: the plant's result if it wrote one (steps, J, late
+    controls, gaps), the agents' reports, every process's memory, CPU, PIDs and return
+    code, and ``known`` (the deployment, from the runner).
+    """
     res = read_json(files.plant_result) or {}
+    reports = agent_reports(files.agent_reports)
     return {
         "scenario": sc.name, "scenario_hash": sched.scenario_hash,
         "status": failure[0], "reason": failure[1], "steps": res.get("steps"),
         "J_live": res.get("J"), "plant_status": res.get("status"),
-        "late_controls": res.get("late_controls"), "gaps": res.get("gaps", {}),
-        "process_events": process_events,
-        "restarts": {p.name: p.restarts for p in procs if p.restarts},
-        "processes": {p.name: {"returncode": p.popen.returncode, "restarts": p.restarts}
-                      for p in procs},
-        "wall_seconds": wall, "logs": str(files.logs)}
+        "late_controls": res.get("late_controls"), **plant_record_keys(res),
+        "wall_seconds": wall, **(known or {}), **process_keys(procs, res),
+        **integrity_keys(res, reports), "process_events": process_events,
+        "logs": str(files.logs)}

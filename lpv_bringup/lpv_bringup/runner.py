@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import signal
 import sys
 import time
 from pathlib import Path
@@ -80,6 +81,40 @@ __all__ = ["RunOptions", "RunError", "run_network", "keyword_options", "run_from
 _batch = batch_preexec
 #: Grace of the recorder's SIGINT: it drains its queues and finalizes the bag [s].
 RECORDER_GRACE = 15.0
+
+
+class Terminated(KeyboardInterrupt):
+    """The runner got SIGTERM: the run ends as after Ctrl-C (nodes stopped, run.json)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _OnSigterm:
+    """SIGTERM handler of `lpv run`: raise :class:`Terminated` once.
+
+    A further SIGTERM while the nodes are being stopped is ignored, so that the staged stop
+    and run.json are not cut short (the stop is bounded; the nodes also die with the
+    runner: ``PR_SET_PDEATHSIG``).
+    """
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+
+    def __call__(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+        if self.received is None:
+            self.received = signum
+            raise Terminated(signum)
+
+
+def _interrupt_reason(exc: KeyboardInterrupt) -> str:
+    """run.json's reason of an interrupted run."""
+    if isinstance(exc, Terminated):
+        return f"interrupted ({signal.Signals(exc.signum).name})"
+    if str(exc) == "SIGTERM":  # the namespaced hosts' own SIGTERM handler (netns)
+        return "interrupted (SIGTERM)"
+    return "interrupted (Ctrl-C)"
 
 
 def run_network(scenario: str | RunOptions, out_dir: str | Path | None = None,
@@ -177,22 +212,40 @@ class _LiveRun:
         self.supervisor = Supervisor(self.group, self.files.plant_ready, o.on_agent_exit,
                                      self.say, self.say if o.timing == "realtime" else None)
         failure: tuple[str, str] | None = None
+        stopped = False
         try:
             self._start()
             self.supervisor.run(self.plant, self._limit())
+            self._stop()
+            stopped = True
+            return self._report(time.perf_counter() - self.t0)
         except RunError as exc:
             failure = ("failed", str(exc))
             raise
-        except KeyboardInterrupt:
-            failure = ("interrupted", "interrupted (Ctrl-C)")
+        except KeyboardInterrupt as exc:
+            failure = ("interrupted", _interrupt_reason(exc))
+            raise
+        except Exception as exc:  # a bug: still run.json, saying so
+            failure = ("failed", f"unexpected {type(exc).__name__}: {exc}")
             raise
         finally:
-            self._stop()
+            if not stopped:
+                self._stop()
             if failure is not None:  # run.json in every case, saying what happened
                 self._write(failed_report(self.sc, self.sched, failure, self.group.procs,
                                           self.supervisor.events, self.files,
-                                          time.perf_counter() - self.t0))
-        return self._report(time.perf_counter() - self.t0)
+                                          time.perf_counter() - self.t0,
+                                          known=self._known()))
+
+    def _known(self) -> dict:
+        """What a run that did not get to its end knows of itself beyond its processes."""
+        o = self.opts
+        out = {"timing": o.timing, "gains": o.gains, "period": self.h, "horizon": self.T}
+        try:
+            out.update(self._deployment())
+        except (KeyError, TypeError, ValueError):
+            pass  # run.json is written all the same
+        return out
 
     def _grouping(self) -> str:
         """How the followers share processes, in words."""
@@ -270,8 +323,11 @@ class _LiveRun:
         """Judge the run and write run.json."""
         f, o = self.files, self.opts
         if not f.plant_result.is_file():
-            raise RunError(f"plant_sim wrote no result (exit code "
-                           f"{self.plant.popen.returncode}); see {f.logs / 'plant_sim.log'}")
+            rc = self.plant.popen.returncode
+            how = (f"was killed by {signal.Signals(-rc).name}" if rc is not None and rc < 0
+                   else f"exited with code {rc}")
+            raise RunError(f"the plant ({PLANT_NODE}) {how} before it wrote its result; "
+                           f"see {f.logs / (PLANT_NODE + '.log')}")
         res = json.loads(f.plant_result.read_text())
         reports = agent_reports(f.agent_reports)
         run = {**figures(self.sc, self.sched, res, timing=o.timing, gains=o.gains, h=self.h,
@@ -298,8 +354,24 @@ class _LiveRun:
 
 
 def run_from_args(args) -> int:
-    """Run with parsed arguments; print the final line; exit 0 only for status done."""
-    run = run_network(RunOptions.from_args(args))
+    """Run with parsed arguments; print the final line; exit 0 only for status done.
+
+    SIGTERM ends the run as Ctrl-C does (the nodes stopped in stages, run.json with status
+    ``interrupted``); the exit code is then 143 (128 + SIGTERM).
+    """
+    handler, previous = _OnSigterm(), None
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: signals are not ours to handle
+        handler = None
+    try:
+        run = run_network(RunOptions.from_args(args))
+    except Terminated as exc:
+        print(f"lpv run: interrupted ({signal.Signals(exc.signum).name})", file=sys.stderr)
+        return 128 + exc.signum
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

@@ -1,0 +1,164 @@
+"""`lpv run` ended by a signal: run.json is written and no process of the run is left.
+
+Each test starts ``lpv run paper_example --horizon 30`` (lockstep: 6000 steps, far longer
+than a test waits) in a process group of its own, waits for the plant's ready file (every
+node started, the network up), then signals the runner or the plant.  The PIDs come from
+the runner's own record (``logs/pids.json``, and ``processes.<name>.pids`` of run.json).
+
+Time bounds are margins, not performance: the staged stop takes at most ~10 s
+(SIGINT 5 s, SIGTERM 2 s, SIGKILL 2 s), and a node killed by its dead parent's SIGTERM
+ends in well under a second on a quiet host; 10 s for the nodes to be gone and 60 s for
+the runner to finish its stop are bounds a loaded host meets.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+
+from lpv_bringup.run_files import RunFiles  # noqa: E402
+from lpv_bringup.runner import find_executable  # noqa: E402
+
+ROOT = Path(__file__).parents[1]
+#: Bound for the network to come up (22 processes on a loaded 2-core host) [s].
+READY_WITHIN = 180.0
+#: Bound for the runner to stop its nodes and write run.json (its stop takes <= ~10 s) [s].
+RUNNER_WITHIN = 60.0
+#: Bound for every process of the run to be gone once the runner has ended [s].
+GONE_WITHIN = 10.0
+
+
+@pytest.fixture(autouse=True)
+def _built():
+    try:
+        find_executable("plant_sim", "plant_sim")
+    except Exception as exc:  # noqa: BLE001 - a skip reason
+        pytest.skip(f"not built: {exc}")
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its reaper does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _wait_gone(pids: list[int], within: float = GONE_WITHIN) -> list[int]:
+    """The PIDs still alive after ``within`` s (polled; [] as soon as all are gone)."""
+    deadline = time.monotonic() + within
+    while True:
+        left = [p for p in pids if _alive(p)]
+        if not left or time.monotonic() > deadline:
+            return left
+        time.sleep(0.1)  # polling process state, not a synchronisation sleep
+
+
+class _Run:
+    """One `lpv run` in its own process group, and the PIDs of its nodes."""
+
+    def __init__(self, out: Path, record: bool = False) -> None:
+        self.files = RunFiles(out)
+        cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out",
+               str(out), "--horizon", "30", "-q", *([] if record else ["--no-record"])]
+        self.log = out.parent / f"{out.name}-runner.log"
+        with open(self.log, "w") as fh:
+            self.p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True)
+        self.pids: dict[str, list[int]] = {}
+
+    def wait_ready(self) -> None:
+        """Wait for the plant's ready file; note the PIDs the runner recorded."""
+        deadline = time.monotonic() + READY_WITHIN
+        while not self.files.plant_ready.is_file():
+            assert self.p.poll() is None, self.log.read_text()[-3000:]
+            assert time.monotonic() < deadline, "the network did not come up"
+            time.sleep(0.1)  # polling a file, not a synchronisation sleep
+        record = json.loads((self.files.logs / "pids.json").read_text())
+        assert record["runner"] == self.p.pid
+        self.pids = record["processes"]
+        assert "plant_sim" in self.pids and len(self.pids) >= 3, self.pids
+
+    def all_pids(self) -> list[int]:
+        return [pid for pids in self.pids.values() for pid in pids]
+
+    def wait_runner(self) -> int:
+        try:
+            return self.p.wait(timeout=RUNNER_WITHIN)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"lpv run still running {RUNNER_WITHIN} s after the signal")
+
+    def cleanup(self) -> None:
+        """Whatever a failed test left: the runner's group and every recorded node."""
+        for pid in [self.p.pid, *self.all_pids()]:
+            if _alive(pid):
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        if self.p.poll() is None:
+            self.p.kill()
+        self.p.wait()
+
+
+@pytest.fixture
+def live_run(tmp_path):
+    runs: list[_Run] = []
+
+    def start(record: bool = False) -> _Run:
+        r = _Run(tmp_path / "run", record=record)
+        runs.append(r)
+        r.wait_ready()
+        return r
+
+    yield start
+    for r in runs:
+        r.cleanup()
+
+
+def test_sigterm_to_the_runner_stops_the_run_as_ctrl_c_does(live_run):
+    run = live_run()
+    run.p.send_signal(signal.SIGTERM)
+    code = run.wait_runner()
+    assert code == 128 + signal.SIGTERM, run.log.read_text()[-3000:]
+    report = json.loads(run.files.run_json.read_text())
+    assert report["status"] == "interrupted"
+    assert "SIGTERM" in report["reason"]
+    # the runner's own record in run.json: every incarnation of every process, stopped
+    recorded = [pid for p in report["processes"].values() for pid in p["pids"]]
+    assert sorted(recorded) == sorted(run.all_pids())
+    assert all(p["returncode"] is not None for p in report["processes"].values())
+    assert _wait_gone(recorded) == []
+
+
+def test_sigkill_to_the_runner_takes_its_nodes_down(live_run):
+    run = live_run(record=True)  # the recorder too
+    run.p.kill()
+    run.p.wait()
+    assert _wait_gone(run.all_pids()) == [], "nodes outlived their runner"
+
+
+def test_sigkill_to_the_plant_writes_a_failed_run_json(live_run):
+    run = live_run()
+    (plant,) = run.pids["plant_sim"]
+    os.kill(plant, signal.SIGKILL)
+    code = run.wait_runner()
+    assert code == 2, run.log.read_text()[-3000:]
+    report = json.loads(run.files.run_json.read_text())
+    assert report["status"] == "failed"
+    assert "plant_sim" in report["reason"] and "SIGKILL" in report["reason"]
+    assert report["processes"]["plant_sim"]["returncode"] == -signal.SIGKILL
+    # the figures known so far: the deployment, every process's CPU and memory
+    assert report["domain_id"] is not None and report["startup_seconds"] is not None
+    assert report["processes"]["gain_server"]["cpu_seconds"] > 0
+    assert _wait_gone(run.all_pids()) == []

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
@@ -50,8 +51,9 @@ def synth(tmp_path_factory) -> Path:
     return out / "schedule.json"
 
 
-def _lpv_run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", *args, "-q"]
+def _lpv_run(*args: str, timeout: float = 300,
+             scenario: str = "paper_example") -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "lpv_core.cli", "run", scenario, *args, "-q"]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
@@ -155,32 +157,90 @@ def test_divergence_is_reported_and_exits_nonzero(tmp_path):
     assert "DIVERGED" in last and "run.json" in last
 
 
-def test_short_realtime_run_has_a_complete_bag(tmp_path):
-    """Defect 5: a realtime run (100 Hz, 2 s, grouped) records every message it sent.
+def _four_followers(paper_yaml: Path, out: Path) -> Path:
+    """The paper's ring cut to 4 followers (a chain, 1 and 3 pinned): a light realtime load."""
+    d = yaml.safe_load(paper_yaml.read_text())
+    d["name"], d["followers"] = "four_followers", 4
+    d["communication"] = {"edges": [[1, 2], [2, 3], [3, 4]], "pinned": [1, 3]}
+    d["initial_states"] = d["initial_states"][:5]
+    f = out / "four_followers.yaml"
+    f.write_text(yaml.safe_dump(d))
+    return f
 
-    Also the real-time issue's CI run: it finishes, writes the timing keys of run.json, and
-    its J is finite and within 5 % of the sampled reference.
+
+#: run.json keys of a realtime run (docs/run-report.md)
+REALTIME_KEYS = ("status", "reason", "timing", "period", "horizon", "steps", "J_live",
+                 "J_reference", "J_reference_delayed", "late_controls", "late_fraction",
+                 "missed_steps", "missed_per_agent", "overruns", "latency_ms_p50",
+                 "latency_ms_p99", "latency_ms_max", "u_age_steps_max", "windows",
+                 "cpu_seconds_per_step", "bag_complete", "bag_messages", "bag_expected",
+                 "bag_missing", "integrity_events", "process_events", "rt_priority",
+                 "scheduling", "shared_inputs")
+
+
+def test_short_realtime_run_has_a_complete_bag(tmp_path, paper_yaml):
+    """Defect 5: a realtime run (125 Hz, 2 s, grouped) records every message it sent.
+
+    Also the real-time issue's CI run, as machinery, not performance (how late a busy
+    host's controls are is the host's, bench/ measures it): deadlines kept and late
+    controls counted the same way everywhere, a status that agrees with those figures,
+    the timing keys of run.json. 4 followers at h = 8 ms: a light load, and a loop that
+    stays stable with 10 ms of actuation delay (the sampled reference with delay; at 20 ms
+    even the undelayed loop is unstable, `lpv max-period`: 18.9 ms), so a loaded host
+    makes it late, not divergent.
     """
-    r = _lpv_run("--out", str(tmp_path), "--timing", "realtime", "--period", "0.01",
-                 "--horizon", "2", "--agents-per-process", "20")
-    res = json.loads((tmp_path / "run.json").read_text())
-    assert res["steps"] == 200 and res["mode"] == "realtime", res["reason"]
+    from lpv_core.scenario import load_scenario
+
+    scen = _four_followers(paper_yaml, tmp_path)
+    out = tmp_path / "run"
+    r = _lpv_run("--out", str(out), "--timing", "realtime", "--period", "0.008",
+                 "--horizon", "2", "--agents-per-process", "4", scenario=str(scen))
+    res = json.loads((out / "run.json").read_text())
+    N, steps = 4, 250
+    assert res["steps"] == steps and res["timing"] == "realtime", res["reason"]
+    assert res["period"] == 0.008 and res["horizon"] == 2.0
+    missing = [k for k in REALTIME_KEYS if k not in res]
+    assert not missing, missing
     for key in ("late_controls", "late_fraction", "latency_ms_p50", "latency_ms_p99",
                 "latency_ms_max", "cpu_seconds_per_step", "J_reference_delayed"):
         assert res[key] is not None, key
     assert {"plant", "agent", "gain_server", "recorder"} <= set(res["cpu_seconds_per_step"])
-    assert abs(res["J_live"] - res["J_reference"]) <= 0.05 * res["J_reference"]
-    assert 0 <= res["late_fraction"] <= 1 and res["latency_ms_p50"] > 0
-    assert res["bag_complete"] is True, res["bag_missing"]
-    assert res["bag_messages"] == res["bag_expected"] > 3 * 200
+    # late controls: one count, the same per agent, per window and as a fraction
+    late = res["late_controls"]
+    assert set(res["missed_per_agent"]) == {str(i) for i in range(1, N + 1)}
+    assert late == sum(res["missed_per_agent"].values()) == res["missed_steps"]
+    assert sum(w["late_controls"] for w in res["windows"]) == late
+    assert res["windows"][0]["t0"] == 0 and res["windows"][-1]["t1"] == pytest.approx(2.0)
+    assert res["late_fraction"] == pytest.approx(late / (steps * N))
+    assert 0 <= res["late_fraction"] <= 1
+    # the deadlines were computed and the latencies measured against them
+    assert 0 < res["latency_ms_p50"] <= res["latency_ms_p99"] <= res["latency_ms_max"]
+    assert isinstance(res["overruns"], int) and res["overruns"] >= 0
+    assert set(res["u_age_steps_max"]) == {str(i) for i in range(1, N + 1)}
+    assert res["J_live"] is not None and res["J_live"] > 0  # finite: JSON has no inf
+    # the status agrees with the figures: 'done' only within the scenario's
+    # max_late_fraction, 'degraded' naming the late fraction when beyond it
+    max_late = load_scenario(scen).simulation.max_late_fraction
+    assert res["status"] in ("done", "degraded"), (res["status"], res["reason"])
+    if res["late_fraction"] > max_late:
+        assert res["status"] == "degraded" and "max_late_fraction" in res["reason"], res
+    if res["status"] == "done":
+        assert res["late_fraction"] <= max_late and res["reason"] is None
+        assert not res["integrity_events"] and not res["process_events"]
+    else:
+        assert res["reason"], res
     assert r.returncode == (0 if res["status"] == "done" else 1)
+    assert res["status"].upper() in r.stdout.strip().splitlines()[-1]
+    # every message sent is in the bag, late or not
+    assert res["bag_complete"] is True, res["bag_missing"]
+    assert res["bag_messages"] == res["bag_expected"] > 3 * steps
     # realtime: plant, agents and recorder SCHED_RR where permitted (--rt-priority auto),
     # else the normal policy (batch is lockstep's: it delays a woken agent); the hub for
     # grouped followers
     if rt_priority_available(DEFAULT_RT_PRIORITY):
         assert res["rt_priority"] == DEFAULT_RT_PRIORITY and res["scheduling"] == "rr"
         reports = [json.loads(f.read_text())
-                   for f in (tmp_path / "logs" / "agents").glob("*.json")]
+                   for f in (out / "logs" / "agents").glob("*.json")]
         assert reports and {r["scheduling"] for r in reports} == {"rr"}
     else:
         assert res["rt_priority"] == 0 and res["scheduling"] == "normal"

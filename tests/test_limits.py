@@ -1,4 +1,9 @@
-"""Bounded input: every limit refuses before the work that grows with it, in one line."""
+"""Bounded input: every limit refuses before the work that grows with it, in one line.
+
+No stopwatch here (a loaded host is slow, not unbounded): each test shows what cannot grow,
+the expensive step is never reached (it raises if called) or the sizes converted stay
+within the limit.
+"""
 
 from __future__ import annotations
 
@@ -6,19 +11,21 @@ import copy
 import json
 import shutil
 import subprocess
-import time
+import sys
+import types
 
+import numpy as np
 import pytest
 import yaml
 
 from lpv_core import cli
+from lpv_core import scenario as scenario_mod
 from lpv_core.errors import LPVError, ScenarioError
 from lpv_core.gains import load_schedule
 from lpv_core.graphs import analyse_graphs
 from lpv_core.limits import DEFAULT_LIMITS, Limits, parse_limits
-from lpv_core.scenario import load_scenario, scenario_from_dict
-
-FAST = 1.0  # seconds: every refusal here is immediate, whatever the size asked for
+from lpv_core.scenario import RhoSignal, load_scenario, scenario_from_dict
+from lpv_core.validate import _V
 
 
 def _paper(paper_yaml) -> dict:
@@ -26,17 +33,43 @@ def _paper(paper_yaml) -> dict:
 
 
 def _refused(fn, *words, error=ScenarioError):
-    """Run fn, which must raise ``error`` quickly with one line containing ``words``."""
-    t0 = time.perf_counter()
+    """Run fn, which must raise ``error`` with one line containing ``words``."""
     with pytest.raises(error) as ei:
         fn()
-    elapsed = time.perf_counter() - t0
     msg = str(ei.value)
     assert "\n" not in msg, msg
     for w in words:
         assert w in msg, (w, msg)
-    assert elapsed < FAST, (elapsed, msg)
     return ei.value
+
+
+def _never(what: str):
+    """A stand-in for an expensive step that the refusal must come before."""
+    def called(*args, **kwargs):
+        raise AssertionError(f"{what} was reached before the limit refused the input")
+    return called
+
+
+@pytest.fixture
+def no_model_work(monkeypatch):
+    """The scenario's copy and model building (work that grows with N) must not start."""
+    monkeypatch.setattr(scenario_mod, "copy", types.SimpleNamespace(
+        deepcopy=_never("copying the scenario")))
+    monkeypatch.setattr(scenario_mod, "_model", _never("building the model"))
+
+
+@pytest.fixture
+def converted(monkeypatch):
+    """Lengths of every nested list converted to an array (the work that grows)."""
+    sizes: list[int] = []
+    real = _V._floats
+
+    def floats(self, obj, key, message):
+        sizes.append(len(obj) if isinstance(obj, list) else 1)
+        return real(self, obj, key, message)
+
+    monkeypatch.setattr(_V, "_floats", floats)
+    return sizes
 
 
 # ----------------------------------------------------------------------------- the limits
@@ -56,7 +89,7 @@ def test_defaults_and_overrides():
         Limits(max_dim=-1)
 
 
-def test_million_followers_refused_before_any_work(paper_yaml):
+def test_million_followers_refused_before_any_work(paper_yaml, no_model_work):
     d = _paper(paper_yaml)
     d["followers"] = 1_000_000  # initial_states still has 21 entries
     e = _refused(lambda: scenario_from_dict(d, "big.yaml"), "followers", "1000000",
@@ -64,18 +97,19 @@ def test_million_followers_refused_before_any_work(paper_yaml):
     assert e.key == "followers"
 
 
-def test_raised_follower_limit_is_checked_before_the_initial_states(make_dict):
+def test_raised_follower_limit_is_checked_before_the_initial_states(make_dict, monkeypatch):
     d = make_dict(N=2001)
     with pytest.raises(ScenarioError, match="max_followers"):
         scenario_from_dict(d)
     sc = scenario_from_dict(d, limits=Limits(max_followers=2001))
     assert sc.N == 2001
     d["followers"] = 10 ** 12  # allowed by the limit, yet refused at once by the count check
+    monkeypatch.setattr(scenario_mod, "_model", _never("building the model"))
     _refused(lambda: scenario_from_dict(d, limits=Limits(max_followers=10 ** 13)),
              "initial_states", "N+1")
 
 
-def test_edge_lists_are_bounded(make_dict, paper_yaml):
+def test_edge_lists_are_bounded(make_dict, paper_yaml, converted):
     d = make_dict(N=5)
     _refused(lambda: scenario_from_dict(d, limits=Limits(max_edges=3)),
              "communication.edges", "max_edges = 3")
@@ -87,9 +121,10 @@ def test_edge_lists_are_bounded(make_dict, paper_yaml):
              "ring", "max_edges = 39")
     p["msd"]["springs"] = [[0, 1]] * 10 ** 6
     _refused(lambda: scenario_from_dict(p), "msd.springs", "max_edges")
+    assert max(converted, default=0) <= DEFAULT_LIMITS.max_dim, max(converted)
 
 
-def test_matrix_sizes_are_checked_before_conversion(make_dict):
+def test_matrix_sizes_are_checked_before_conversion(make_dict, converted):
     d = make_dict(N=2)
     row = [0.0] * 10
     d["model"]["B1"] = [row] * 10 ** 6  # a million rows (one shared list: cheap to build)
@@ -103,6 +138,8 @@ def test_matrix_sizes_are_checked_before_conversion(make_dict):
     d = make_dict(N=2)
     d["rho"] = {"type": "table", "t": list(range(10 ** 6)), "rho": [0.0] * 10 ** 6}
     _refused(lambda: scenario_from_dict(d), "rho.t", "max_table")
+    # nothing of the million rows (or the million-long row) reached an array
+    assert max(converted, default=0) <= DEFAULT_LIMITS.max_dim, max(converted)
 
 
 def test_long_runs_and_many_design_points_are_bounded(make_dict):
@@ -114,34 +151,46 @@ def test_long_runs_and_many_design_points_are_bounded(make_dict):
     _refused(lambda: scenario_from_dict(d), "design.count", "<= 64")
 
 
-def test_fast_cos_over_a_huge_horizon(make_dict):
+def test_fast_cos_over_a_huge_horizon(make_dict, monkeypatch):
+    """rho's range over 10^18 periods: found without sampling them (a handful of points)."""
     d = make_dict(N=2)
     d["rho"] = {"type": "cos", "omega": 1e12, "amplitude": 0.5}
     d["simulation"] = {"horizon": 1e6, "period": 1.0}
-    t0 = time.perf_counter()
+    points: list[int] = []
+    real = RhoSignal.value
+
+    def value(self, t):
+        points.append(int(np.size(t)))
+        return real(self, t)
+
+    monkeypatch.setattr(RhoSignal, "value", value)
     sc = scenario_from_dict(d)
-    assert time.perf_counter() - t0 < FAST
     assert sc.rho.range_on(1e6) == (-0.5, 0.5)
+    assert max(points, default=0) <= 8, points
 
 
 # ----------------------------------------------------------------------------- files
 
 
-def test_file_size_is_checked_before_reading(tmp_path, paper_yaml):
-    _refused(lambda: load_scenario(paper_yaml, limits=Limits(max_file_bytes=100)),
-             str(paper_yaml), "max_file_bytes = 100")
+def test_file_size_is_checked_before_reading(tmp_path, paper_yaml, monkeypatch):
     big = tmp_path / "big.yaml"
     big.write_text("name: x\ndescription: '" + "a" * (2 << 20) + "'\n")
+    # the size comes from stat: the file is never opened
+    monkeypatch.setattr(scenario_mod.Path, "open", _never("opening the file"))
+    _refused(lambda: load_scenario(paper_yaml, limits=Limits(max_file_bytes=100)),
+             str(paper_yaml), "max_file_bytes = 100")
     _refused(lambda: load_scenario(big), str(big), "scenario", "max_file_bytes")
 
 
-def test_yaml_alias_bomb_refused(tmp_path):
+def test_yaml_alias_bomb_refused(tmp_path, monkeypatch):
     lines = ["name: bomb", 'a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
     for k in range(1, 10):
         lines.append(f"a{k}: &a{k} [" + ", ".join([f"*a{k - 1}"] * 9) + "]")
     lines.append("description: *a9")
     bomb = tmp_path / "bomb.yaml"
     bomb.write_text("\n".join(lines) + "\n")
+    # refused while composing: nothing is expanded, nothing reaches the scenario checks
+    monkeypatch.setattr(scenario_mod, "scenario_from_dict", _never("checking the scenario"))
     e = _refused(lambda: load_scenario(bomb), str(bomb), "line 3", "aliases")
     assert e.key == "line 3"
 
@@ -160,10 +209,17 @@ def test_anchor_without_alias_is_fine(paper_yaml, tmp_path):
     (b"[" * 5000 + b"]" * 5000, ["malformed YAML"]),
     (b"followers: " + b"9" * 5000 + b"\n", ["malformed YAML"]),
 ])
-def test_undecodable_files_are_one_line_naming_the_file(tmp_path, capsys, content, words):
+def test_undecodable_files_are_one_line_naming_the_file(tmp_path, capsys, monkeypatch,
+                                                        content, words):
     f = tmp_path / "bad.yaml"
     f.write_bytes(content)
-    _refused(lambda: load_scenario(f), str(f), *words)
+    with monkeypatch.context() as m:
+        # refused by the decoder or the parser: the scenario checks are never reached, and
+        # text that is not UTF-8 is not even parsed
+        m.setattr(scenario_mod, "scenario_from_dict", _never("checking the scenario"))
+        if "not UTF-8" in words:
+            m.setattr(scenario_mod.yaml, "load", _never("parsing the YAML"))
+        _refused(lambda: load_scenario(f), str(f), *words)
     assert cli.main(["synth", str(f), "--out", str(tmp_path / "o"), "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"lpv: error: {f}: "), err
@@ -213,17 +269,49 @@ def test_assumption1_error_names_file_and_key(tmp_path, make_dict):
     assert "follower 1" in str(ei.value)
 
 
+def _lines_run(fn, *args) -> int:
+    """How many lines of lpv_core.graphs ``fn(*args)`` executes (a count, not a time)."""
+    from lpv_core import graphs
+
+    count = 0
+
+    def trace(frame, event, arg):
+        nonlocal count
+        if frame.f_code.co_filename != graphs.__file__:
+            return None
+        if event == "line":
+            count += 1
+        return trace
+
+    old = sys.gettrace()
+    sys.settrace(trace)
+    try:
+        fn(*args)
+    except LPVError:
+        pass
+    finally:
+        sys.settrace(old)
+    return count
+
+
 def test_assumption1_check_is_linear(make_dict):
-    """Every follower pinned, a chain of 2000: one search, not N of them."""
+    """Every follower pinned, a chain of N: one search, not N of them (twice N, twice the
+    lines executed; a search per pinned node would be four times)."""
     from lpv_core.graphs import check_assumption1
 
     N = 2000
     edges = [(k, k + 1) for k in range(1, N)]
-    t0 = time.perf_counter()
     check_assumption1(N, edges, list(range(N, 0, -1)))
     with pytest.raises(LPVError, match="does not reach follower 1"):
         check_assumption1(N, edges, list(range(N, 1, -1)))
-    assert time.perf_counter() - t0 < FAST
+
+    def work(n: int, first: int) -> int:
+        return _lines_run(check_assumption1, n, [(k, k + 1) for k in range(1, n)],
+                          list(range(n, first - 1, -1)))
+
+    for first in (1, 2):
+        small, large = work(N // 2, first), work(N, first)
+        assert large <= 2.2 * small, (first, small, large)
 
 
 # ----------------------------------------------------------------------------- schedules
@@ -283,9 +371,12 @@ def test_undecodable_schedule_files(tmp_path, content, words):
     _refused(lambda: load_schedule(f), str(f), *words, error=LPVError)
 
 
-def test_schedule_size_checked_before_reading(tmp_path, small_schedule):
+def test_schedule_size_checked_before_reading(tmp_path, small_schedule, monkeypatch):
+    from lpv_core import gains
+
     f = tmp_path / "schedule.json"
     f.write_text(json.dumps(small_schedule()))
+    monkeypatch.setattr(gains.Path, "open", _never("opening the schedule file"))
     _refused(lambda: load_schedule(f, limits=Limits(max_schedule_bytes=100)), str(f),
              "max_schedule_bytes = 100", error=LPVError)
 

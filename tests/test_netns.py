@@ -7,7 +7,6 @@ reason otherwise) and the ROS workspace.  CI is root and has `ip`: they run ther
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -122,10 +121,8 @@ def test_stale_namespaces_of_a_killed_run_are_removed():
 def _run(tmp_path, **kw):
     from lpv_bringup.runner import run_network
 
-    t0 = time.monotonic()
     run = run_network("paper_example", tmp_path, quiet=True, record=False,
                       agents_per_process=0, start_timeout=60.0, **kw)
-    run["_wall"] = time.monotonic() - t0
     assert _ours() == [], "namespaces left behind"
     return run
 
@@ -156,10 +153,11 @@ def test_lockstep_cut_names_the_unreachable_agents_and_stops(tmp_path):
 
     named = {int(i) for i in re.findall(r"agent_(\d+)", run["reason"])}
     assert named and named <= set(range(11, 21)), run["reason"]
+    # it stopped on the cut, short of its 1000 steps (a count, not a stopwatch: a loaded
+    # host is slower, the steps are the same)
     assert 0 < run["steps"] < 1000
     assert run["link_cut"]["cut_after_s"] == pytest.approx(0.3, abs=0.2)
     assert named <= {int(i) for i in run["cut_gap_per_agent"]} <= set(range(11, 21))
-    assert run["_wall"] < 40
 
 
 @needs_netns

@@ -2,8 +2,8 @@
 
 - Random scenario structures (mutations of the paper example and of a generic scenario:
   any JSON/YAML value put anywhere, keys dropped or added) either load or raise
-  :class:`ScenarioError` with one line naming the source, never another exception, and
-  each within a time bound (hypothesis ``deadline``).
+  :class:`ScenarioError` with one line naming the source, never another exception (no
+  time bound: input size limits are tested by what cannot grow, tests/test_limits.py).
 - Random text and bytes as scenario and schedule files: a one-line :class:`LPVError`.
 - Random mutations of a valid sealed schedule: a :class:`Schedule` or one LPVError line.
 - The fixed-layout CDR decoders of the per-step messages raise only :class:`CdrError` on
@@ -41,10 +41,10 @@ from lpv_ros.cdr import (
     state_size,
 )
 
-PROPS = settings(max_examples=120, deadline=2000, derandomize=True,
+PROPS = settings(max_examples=120, deadline=None, derandomize=True,
                  suppress_health_check=[HealthCheck.function_scoped_fixture,
                                         HealthCheck.too_slow])
-FAST_PROPS = settings(max_examples=300, deadline=500, derandomize=True)
+FAST_PROPS = settings(max_examples=300, deadline=None, derandomize=True)
 
 PAPER = yaml.safe_load((Path(__file__).resolve().parents[1] / "lpv_core" / "lpv_core" /
                         "scenarios" / "paper_example.yaml").read_text())

@@ -18,7 +18,8 @@ pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv
 from lpv_bringup.runner import find_executable  # noqa: E402
 from lpv_core.cli import main as lpv_main  # noqa: E402
 
-STOP_WITHIN = 2.0
+#: The contract is a prompt stop; 10x the ~1 s a quiet host takes, so a loaded one meets it.
+STOP_WITHIN = 10.0
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,7 @@ PR_SET_PDEATHSIG = 1
 
 
 def _libc_prctl():
-    """libc's ``prctl`` (None where there is none: not Linux)."""
+    """Return the C library's ``prctl`` (None where there is none: not Linux)."""
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
         return libc.prctl

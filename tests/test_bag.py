@@ -355,6 +355,15 @@ def test_scenario_hash_must_match(bags, tmp_path):
     _one_line_error(rc, se, "not the one the run's schedule was made for")
 
 
+def _add_run_topic(w: BagWriter, store, topic: str, typ: str):
+    """Add a topic of the run to ``w`` as the recorder does (gain_schedule latched)."""
+    latched = topic == "/gain_schedule"
+    return w.add_topic(topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
+                       store.hash_rihs01(typ),
+                       [qos_dict(depth=1 if latched else 1000,
+                                 durability="transient_local" if latched else "volatile")])
+
+
 def _write_run_bag(runs, bag: Path, split_seconds: float = 0.0, t0: int = 1000,
                    dt: int = 1, flush_every: int = 0) -> list:
     """The run's messages (at t0 + j dt ns) into a BagWriter of small chunks, as the
@@ -366,12 +375,7 @@ def _write_run_bag(runs, bag: Path, split_seconds: float = 0.0, t0: int = 1000,
     topics, written = {}, []
     for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
         if topic not in topics:
-            latched = topic == "/gain_schedule"
-            topics[topic] = w.add_topic(
-                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
-                store.hash_rihs01(typ),
-                [qos_dict(depth=1 if latched else 1000,
-                          durability="transient_local" if latched else "volatile")])
+            topics[topic] = _add_run_topic(w, store, topic, typ)
         data = store.serialize_cdr(rosbags_message(store, typ, f), typ)
         w.write(topics[topic], t0 + j * dt, data)
         written.append((topic, data))
@@ -465,11 +469,7 @@ def test_writer_records_check_out(runs, tmp_path):
     topics, written = {}, []
     for j, (topic, typ, f) in enumerate(run_messages(sc, res, wire)):
         if topic not in topics:
-            latched = topic == "/gain_schedule"
-            topics[topic] = w.add_topic(
-                topic, typ, store.generate_msgdef(typ, ros_version=2)[0],
-                store.hash_rihs01(typ),
-                [qos_dict(durability="transient_local" if latched else "volatile")])
+            topics[topic] = _add_run_topic(w, store, topic, typ)
         cdr = bytes(store.serialize_cdr(rosbags_message(store, typ, f), typ))
         if j % 3:  # the recorder's path: appended to the open chunk, committed per batch
             channels.append(topics[topic].channel)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import json
 import math
 import os
 import signal
@@ -25,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lpv_core.jsondata import write_json_atomic
 from lpv_core.stats import memory_mb
 
 from .cpu_policy import CpuPolicy
@@ -233,11 +233,9 @@ class ProcessGroup:
 
     def _write_pids(self) -> None:
         """Rewrite :attr:`pids_file` (atomically: a reader sees a whole file)."""
-        tmp = self.pids_file.with_suffix(".json.tmp")
         try:
-            tmp.write_text(json.dumps({"runner": os.getpid(),
-                                       "processes": {p.name: p.pids for p in self.procs}}))
-            os.replace(tmp, self.pids_file)
+            write_json_atomic(self.pids_file, {
+                "runner": os.getpid(), "processes": {p.name: p.pids for p in self.procs}})
         except OSError:
             pass  # a record for whoever cleans up, not needed by the run itself
 

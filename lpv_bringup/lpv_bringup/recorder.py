@@ -68,7 +68,6 @@ is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bringup.bag_repair.re
 from __future__ import annotations
 
 import gc
-import json
 import signal
 import sys
 import time
@@ -85,6 +84,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from lpv_core.errors import LPVError
+from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
@@ -402,7 +402,7 @@ class BagRecorder(Node):
         if state == self._ready_state:
             return
         self._ready_state = state
-        _write_json(Path(self.ready_file), {"bag": str(self.path), "topics": state[0],
+        write_json_atomic(Path(self.ready_file), {"bag": str(self.path), "topics": state[0],
                                             "matched": matched, "pending": state[2]})
 
     def counts(self) -> dict:
@@ -435,15 +435,8 @@ class BagRecorder(Node):
         """
         written = self.writer.close()
         if self.counts_file:
-            _write_json(Path(self.counts_file), self.counts())
+            write_json_atomic(Path(self.counts_file), self.counts())
         return written
-
-
-def _write_json(path: Path, data: dict) -> None:
-    """Write JSON atomically (a reader polling the file never sees half of it)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data))
-    tmp.replace(path)
 
 
 class _Stop:

@@ -17,10 +17,11 @@ SIGINT/SIGTERM end it.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
+
+from lpv_core.jsondata import write_json_atomic
 
 
 def main(argv: list | None = None) -> int:
@@ -42,9 +43,7 @@ def main(argv: list | None = None) -> int:
     seen = {"deliveries": [], "digests": [], "writers": []}
 
     def save() -> None:
-        tmp = out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(seen) + "\n")
-        tmp.replace(out)
+        write_json_atomic(out, seen)
 
     def got(msg) -> None:
         seen["deliveries"].append(time.time())

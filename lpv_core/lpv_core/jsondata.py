@@ -9,12 +9,15 @@ number that became ``null`` turns it back into NaN with :func:`nan_if_none`.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["clean", "json_number", "nan_if_none"]
+__all__ = ["clean", "json_number", "nan_if_none", "write_json_atomic"]
 
 
 def json_number(v: Any) -> float | None:
@@ -45,3 +48,16 @@ def clean(obj: Any) -> Any:
     if isinstance(obj, np.bool_):
         return bool(obj)
     return obj
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` so that a reader polling it never sees half of it.
+
+    A temporary file beside it (named by this process, so two writers cannot collide),
+    then a rename over ``path``; the parent folder is created if needed.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data) + "\n")
+    os.replace(tmp, path)

@@ -11,11 +11,10 @@ file (:func:`write_ready_file`), the signal the runner waits for.
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from pathlib import Path
 
+from lpv_core.jsondata import write_json_atomic
 from lpv_core.scenario import Scenario
 from lpv_ros.topics import agent_node_name, readers_by_agent
 
@@ -93,14 +92,10 @@ class NetworkGate:
 
 
 def write_ready_file(path: str | Path, timing: str, steps: int) -> None:
-    """Write the ready file atomically: a temporary file beside it, then a rename.
+    """Write the ready file atomically (:func:`lpv_core.jsondata.write_json_atomic`).
 
     Its content is one JSON object ``{"ready": true, "wall_time": ..., "timing": ...,
     "steps": ...}``; a reader never sees a partial file.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"ready": True, "wall_time": time.time(), "timing": timing,
-                               "steps": steps}) + "\n")
-    os.replace(tmp, path)
+    write_json_atomic(path, {"ready": True, "wall_time": time.time(), "timing": timing,
+                             "steps": steps})

@@ -150,8 +150,10 @@ def test_ros2_run_agent_by_hand():
 
 @pytest.mark.parametrize("executor", ["waitset", "single"])
 def test_grouped_agents_give_the_same_run(tmp_path, executor):
-    # --agents-per-process: the same 20 agent nodes in 2 processes, same J to rounding,
-    # under the wait set (default) and the SingleThreadedExecutor
+    # --agents-per-process: the same 20 agent nodes in 2 processes, under the wait set
+    # (default; the controls of a process computed together, lpv_core.model.ConsensusBatch)
+    # and the SingleThreadedExecutor (a callback per message): J equal to the reference in
+    # every bit, as the one-process-per-follower network
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(tmp_path),
            "--horizon", "0.1", "--agents-per-process", "10", "--no-record", "-q",
            "--executor", executor]
@@ -159,7 +161,7 @@ def test_grouped_agents_give_the_same_run(tmp_path, executor):
     assert r.returncode == 0, r.stderr[-2000:]
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["status"] == "done" and run["steps"] == 20 and run["executor"] == executor
-    assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
+    assert run["J_live"] == run["J_reference"]
     assert sorted(run["processes"]) == ["agents_1-10", "agents_11-20", "gain_server",
                                         "plant_sim"]
 
@@ -184,5 +186,5 @@ def test_fifty_followers_in_the_default_deployment(tmp_path):
     assert run["steps"] == 20 and run["agents_per_process"] == per
     assert run["agents_per_process_requested"] == "auto"
     assert sum(1 for k in run["processes"] if k.startswith("agent")) == -(-50 // per)
-    assert run["J_live"] == pytest.approx(run["J_reference"], rel=1e-9)
+    assert run["J_live"] == run["J_reference"]  # bit for bit, grouped
     assert run["startup_seconds"] is not None and run["startup_seconds"] > 0

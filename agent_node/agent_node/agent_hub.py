@@ -2,16 +2,20 @@
 # SPDX-License-Identifier: Apache-2.0
 """The per-step inputs of the followers of a process: one subscription per topic.
 
-An :class:`AgentInputs` subscribes once to every input topic its attached followers
-need (rho and the states x_j), takes each message once (:class:`lpv_ros.drain.StepInputs`:
+An :class:`AgentInputs` subscribes once to every input topic its attached followers need
+(rho and the states x_j), takes each message once (:class:`lpv_ros.drain.StepInputs`:
 one wake a step, by the last input the plant publishes), decodes it once
 (:mod:`lpv_ros.cdr`) into one :class:`agent_node.step_buffer.StepBuffer`, and when the
 inputs at hand are stored lets every follower whose step is due answer it
-(:meth:`agent_node.agent_node.AgentNode.serve`).  A follower on its own has one on its
-own node.  When ``agent_group`` hosts followers lo..hi, agents j and j+1 both read
-``agent_j/state`` and all read ``rho``: one :class:`AgentHub` holds the inputs of all of
-them, so every message of a step is delivered (and paid for) once per process, not two
-to twenty times; the followers keep their own nodes, schedules and control publishers.
+(:meth:`agent_node.agent_node.AgentNode.serve`). A follower on its own has one on its
+own node. When every follower of a process answers the same step (the usual case) their
+controls are computed together (:class:`lpv_core.model.ConsensusBatch`, bit for bit the
+per-follower protocol) and each follower publishes its own
+(:meth:`~agent_node.agent_node.AgentNode.publish_control`). When ``agent_group`` hosts
+followers lo..hi, agents j and j+1 both read ``agent_j/state`` and all read ``rho``: one
+:class:`AgentHub` holds the inputs of all of them, so every message of a step is
+delivered (and paid for) once per process, not two to twenty times; the followers keep
+their own nodes, schedules and control publishers.
 
 The hub's node is hidden, ``_agents_<lo>_<hi>`` (:func:`lpv_ros.topics.hub_node_name`):
 ``ros2 node list`` shows one node per follower, and the plant counts the hub as the
@@ -21,20 +25,25 @@ what it needs before step 0 (:func:`lpv_ros.topics.readers_by_agent`).
 
 from __future__ import annotations
 
+import numpy as np
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
 from agent_node.step_buffer import Reader, StepBuffer
+from lpv_core.model import ConsensusBatch
 from lpv_msgs.msg import AgentState, SchedulingParameter
 from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, state_topic
 
-__all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS"]
+__all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN"]
 
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Followers reading one :class:`AgentInputs` from which their controls are computed
+#: together: below it the per-follower protocol in Python floats is cheaper than numpy.
+BATCH_MIN = 4
 
 
 def _topic(key) -> str:
@@ -58,6 +67,8 @@ class AgentInputs:
         self.steps = StepInputs(node, self, waitset)
         self._subs: dict[object, object] = {}  # input key -> subscription
         self._decoder: StateDecoder | None = None
+        self._batch: ConsensusBatch | None = None
+        self._batch_known = False  # False: build it again before the next step
 
     def attach(self, agent, n: int) -> Reader:
         """Feed follower ``agent`` (configured: neighbours, pinning, rho range) from now on."""
@@ -72,7 +83,27 @@ class AgentInputs:
         for j in self.buffer.state_keys(reader):
             if j not in self._subs:
                 self._subs[j] = self.steps.subscribe(AgentState, state_topic(j), qos, j)
+        self._batch_known = False
         return reader
+
+    def tables_changed(self) -> None:
+        """A follower's gain table changed (a new schedule): compute the batch again."""
+        self._batch_known = False
+
+    def _build_batch(self) -> None:
+        """The followers' controls computed together, if there are enough and one grid."""
+        self._batch_known, self._batch = True, None
+        readers = self.buffer.readers
+        tables = [r.owner.table for r in readers]
+        if len(readers) < BATCH_MIN or any(t is None for t in tables):
+            return
+        try:  # the state columns are 1.. (column 0 is rho): rows of row[1:]
+            self._batch = ConsensusBatch(
+                tables, [r.own - 1 for r in readers],
+                [[c - 1 for c in r.neighbors] for r in readers],
+                [None if r.leader is None else r.leader - 1 for r in readers])
+        except ValueError:  # not one grid: each follower on its own
+            self._batch = None
 
     @property
     def subscriptions(self) -> list:
@@ -110,8 +141,21 @@ class AgentInputs:
             r.owner.bad_input(_topic(key), exc)
 
     def drained(self) -> None:
-        """Let every follower answer the step now due to it."""
-        for reader, step, values, stamp, bad in self.buffer.due():
+        """Let every follower answer the step now due to it (together, if they can)."""
+        due = self.buffer.due()
+        if not due:
+            return
+        if not self._batch_known:
+            self._build_batch()
+        batch = self._batch
+        if batch is not None and len(due) == batch.size:
+            step, row = due[0][1], due[0][2]
+            if all(d[1] == step and d[4] is None for d in due):
+                U = batch.controls(row[0], np.array(row[1:], dtype=float)).tolist()
+                for (reader, _step, _row, stamp, _bad), u in zip(due, U):
+                    reader.owner.publish_control(step, u, stamp)
+                return
+        for reader, step, values, stamp, bad in due:
             reader.owner.serve(step, values, stamp, bad)
 
     def expects(self, step: int) -> bool:

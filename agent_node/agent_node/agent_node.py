@@ -289,6 +289,7 @@ class AgentNode(Node):
         self.schedule = new
         if not first:
             self._reader.rho_range, self._gains = new.rho_range, new.table.K_rows
+            self.inputs.tables_changed()
             self.get_logger().info(f"gain table updated (scenario {new.scenario}, hash "
                                    f"{new.scenario_hash[:12]}, digest {new.digest[:12]})")
             return
@@ -337,22 +338,29 @@ class AgentNode(Node):
     def serve(self, step: int, values: list, stamp: tuple[int, int],
               bad: str | None) -> None:
         """Answer ``step``: u_i from its inputs (``values`` by column), unless ``bad``."""
-        served = self._served
-        self._served = served + 1
-        if not served % CPU_SAMPLE_STEPS:
-            self._sample_cpu(served)
         if bad is not None:
+            self._count_served()
             self.bad_steps += 1
             self._error_throttled("bad_step", f"step {step}: no control: {bad}")
             return
         pinned = self._pinned
-        u = consensus_control(self._gains(values[0]), values[self._own],
-                              [values[c] for c in self._nb], pinned,
-                              values[self._leader] if pinned else None)
+        self.publish_control(step, consensus_control(
+            self._gains(values[0]), values[self._own], [values[c] for c in self._nb], pinned,
+            values[self._leader] if pinned else None), stamp)
+
+    def publish_control(self, step: int, u, stamp: tuple[int, int]) -> None:
+        """Publish u_i(t_k) of ``step`` (p floats), made from the state stamped ``stamp``."""
+        self._count_served()
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         self._last_control = data = self._encode(step, sec, nsec, u, *stamp)
         self._publish(data)
         self.controls_published += 1
+
+    def _count_served(self) -> None:
+        served = self._served
+        self._served = served + 1
+        if not served % CPU_SAMPLE_STEPS:
+            self._sample_cpu(served)
 
     def _sample_cpu(self, served: int) -> None:
         """Read the process's and this thread's CPU clocks (every few steps: not free)."""

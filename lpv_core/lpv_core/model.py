@@ -9,13 +9,15 @@ rounding.  The agent node uses :func:`consensus_control`, the protocol of eq. (c
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Sequence
 
 import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["DeltaSchedule", "CoupledPlant", "consensus_control", "consensus_error"]
+__all__ = ["DeltaSchedule", "CoupledPlant", "ConsensusBatch", "consensus_control",
+           "consensus_error"]
 
 
 class DeltaSchedule:
@@ -180,6 +182,90 @@ def consensus_control(K_i: Sequence[Sequence[float]], x_i: Sequence[float],
         u.append(-acc)
     return tuple(u)
 
+
+
+class ConsensusBatch:
+    """eq. (controller) for several followers at once, bit for bit :func:`consensus_control`.
+
+    The followers of one agent process answer the same step from the same inputs: their
+    K_i(rho) are interpolated together and their brackets summed together, one numpy
+    operation per term instead of a Python loop per follower.  Every operation is the
+    elementwise IEEE operation :func:`consensus_control` and
+    :meth:`lpv_core.gaintable.GainTable.K_rows` make, in the same order: the bisection and
+    ``(1 - w) a + w b`` on the shared grid, ``z + (x_j - x_i)`` neighbour by neighbour
+    then the leader's term, ``acc + k e`` left to right, so the sampled reference (which
+    calls :func:`consensus_control`) is reproduced exactly.  A follower with fewer terms
+    than the longest is padded with ``x_i - x_i`` (+0.0: the bracket, which starts at
+    +0.0, never holds -0.0, so adding it changes nothing).
+
+    Parameters
+    ----------
+    tables : sequence of lpv_core.gaintable.GainTable
+        K_i(rho) of each follower, all on one grid (a ValueError otherwise).
+    own : sequence of int
+        Row of x_i in the state matrix, per follower.
+    neighbours : sequence of sequences of int
+        Rows of x_j, j in S^c_i, in the order the controller sums them, per follower.
+    leaders : sequence of int or None
+        Row of x_0 for a pinned follower (g_i = 1), None for g_i = 0.
+    """
+
+    def __init__(self, tables: Sequence, own: Sequence[int],
+                 neighbours: Sequence[Sequence[int]],
+                 leaders: Sequence[int | None]) -> None:
+        if not tables:
+            raise ValueError("no followers")
+        grids = {tuple(float(g) for g in np.asarray(t.grid, dtype=float)) for t in tables}
+        shapes = {(t.p, t.n) for t in tables}
+        if len(grids) != 1 or len(shapes) != 1:
+            raise ValueError("the followers' gain tables are not on one grid with one shape")
+        (self._g,), ((self.p, self.n),) = [list(g) for g in grids], shapes
+        stacked = np.stack([np.asarray(t.values, dtype=float).reshape(-1, self.p, self.n)
+                            for t in tables], axis=1)  # (grid point, follower, p, n)
+        self._T = [np.ascontiguousarray(v) for v in stacked]
+        self._own = np.asarray(own, dtype=np.intp)
+        slots = max(len(nb) for nb in neighbours)
+        terms = [[*nb, *[o] * (slots - len(nb)), o if g is None else g]
+                 for o, nb, g in zip(own, neighbours, leaders)]
+        self._terms = [np.asarray(col, dtype=np.intp) for col in zip(*terms)]
+        self.size = len(tables)
+
+    def gains(self, rho: float) -> np.ndarray:
+        """K_i(rho) of every follower, shape (followers, p, n): GainTable.K_rows's values."""
+        g, T = self._g, self._T
+        if len(g) < 2:
+            return T[0]
+        r = min(max(rho, g[0]), g[-1])
+        k = min(max(bisect_right(g, r) - 1, 0), len(g) - 2)
+        g0, g1 = g[k], g[k + 1]
+        if g1 == g0:  # a switching point: the later entry (eq. switching protocol)
+            return T[k + 1]
+        w = (r - g0) / (g1 - g0)  # Lemma 1's interpolation, sampled (eq. final gain)
+        return (1 - w) * T[k] + w * T[k + 1]
+
+    def controls(self, rho: float, X: np.ndarray) -> np.ndarray:
+        """u_i = -K_i(rho) {sum_j (x_j - x_i) + g_i (x_0 - x_i)} for every follower.
+
+        Parameters
+        ----------
+        rho : float
+            The scheduling parameter of the step.
+        X : ndarray, shape (rows, n)
+            The states the rows given at construction index.
+
+        Returns
+        -------
+        ndarray, shape (followers, p)
+        """
+        K = self.gains(rho)
+        xi = X[self._own]
+        z = np.zeros_like(xi)
+        for rows in self._terms:  # the bracket of eq. (controller), term by term
+            z = z + (X[rows] - xi)
+        acc = np.zeros((self.size, self.p))
+        for k in range(self.n):  # the row products, left to right
+            acc = acc + K[:, :, k] * z[:, None, k]
+        return -acc
 
 class CoupledPlant:
     """x_i' = A(rho(t)) x_i + B1 u_i + B2 sum_{j in N^phi_i} Delta_ij(t) C_ij (x_j - x_i).

@@ -108,3 +108,27 @@ def test_system_matrix_is_the_right_hand_side():
         b[0] = 0.0
         lhs = plant.system_matrix(t, plant.delta.key(t)) @ X.ravel() + b.ravel()
         assert np.allclose(lhs, plant.rhs(t, X, U).ravel(), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("model", ["nominal", "random"])
+def test_held_pieces_are_steps_in_turn(model):
+    """step_held (the realtime plant's and the delayed reference's split step) is step()
+    piece after piece, and step() is step_held with one piece, bit for bit."""
+    sc = load_scenario("paper_example")
+    # random: Delta jumps inside the pieces too
+    over = {"hold": 0.0013} if model == "random" else None
+    plant = CoupledPlant(sc, DeltaSchedule(sc, model=model, seed=3, overrides=over))
+    rng = np.random.default_rng(5)
+    h = 0.005
+    X = np.array(sc.x0, dtype=float)
+    for k, (U0, U1) in enumerate(zip(_inputs(sc, 60, 1), _inputs(sc, 60, 2))):
+        d = float(rng.uniform(0.0, h))
+        t = k * h
+        Xa, Ja = plant.step(t, X, U0, d)
+        Xa, Jb = plant.step(t + d, Xa, U1, h - d)
+        Xs, Js = plant.step_held(t, X, ((U0, d), (U1, h - d)))
+        assert np.allclose(Xs, Xa, rtol=1e-13, atol=0) and Js == pytest.approx(Ja + Jb, rel=1e-13)
+        X1, J1 = plant.step(t, X, U0, h)
+        X2, J2 = plant.step_held(t, X, ((U0, h),))
+        assert np.array_equal(X1, X2) and J1 == J2
+        X = Xs

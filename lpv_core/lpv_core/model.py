@@ -360,7 +360,8 @@ class CoupledPlant:
         """Integrate [t, t+h] with U held (zero-order hold): classical RK4, split at Delta jumps.
 
         Returns the state at t+h and the cost accumulated over the step (the e'Qe part
-        integrated with the state, the u'Ru part exact for the held input).
+        integrated with the state, the u'Ru part exact for the held input).  The same as
+        :meth:`step_held` with the one piece ``(U, h)``.
 
         Notes
         -----
@@ -372,27 +373,53 @@ class CoupledPlant:
         the piece in force on it (the stage at its right end included).  The plant node
         and the sampled reference both call this, so a lockstep run equals the reference.
         """
-        cuts = [t, *self.delta.breakpoints(t, t + h), t + h]
-        R = self.sc.R
-        Uf = U[1:]
-        uRu = float(((Uf @ R) * Uf).sum())
-        b = U @ self.sc.B1.T
-        b[0] = 0.0  # u_0 = 0: the leader is not controlled
-        b = b.ravel()
+        return self.step_held(t, X, ((U, h),))
+
+    def step_held(self, t: float, X: np.ndarray,
+                  pieces: Sequence[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
+        """Integrate from t through ``pieces`` in turn: (U held, for that many seconds) each.
+
+        The realtime plant's step is two pieces (the previous u until the controls
+        arrive, the new one after, :class:`plant_sim.clocks.Realtime`) and so is the
+        delayed reference (:func:`lpv_core.simulate.simulate_sampled`): both call this
+        with the same pieces.  Each piece is split at the jumps of Delta(t) and every
+        sub-interval is one RK4 step as in :meth:`step`; what the sub-intervals share is
+        computed once for all (rho at every stage time, B1 u and u'Ru of every piece),
+        numpy calls being what a step costs.
+        """
+        sc = self.sc
+        n1 = len(pieces)
+        Us = np.array([U for U, _ in pieces])  # (pieces, N+1, p)
+        B = Us @ sc.B1.T  # b = B1 u per piece, eq. (all agents dymamic)
+        B[:, 0] = 0.0  # u_0 = 0: the leader is not controlled
+        B = B.reshape(n1, -1)
+        Uf = Us[:, 1:]
+        uRu = ((Uf @ sc.R) * Uf).reshape(n1, -1).sum(axis=1).tolist()
+        subs = []  # (start, length, piece)
+        lo = t
+        for j, (_U, dur) in enumerate(pieces):
+            cuts = [lo, *self.delta.breakpoints(lo, lo + dur), lo + dur]
+            subs.extend((a, b - a, j) for a, b in zip(cuts[:-1], cuts[1:]))
+            lo += dur
+        stage_t = [(a, a + dt / 2, a + dt) for a, dt, _j in subs]
+        rho = self.sc.rho.value(np.array(stage_t)).tolist()
         x = X.ravel()
         dJ = 0.0
-        for lo, hi in zip(cuts[:-1], cuts[1:]):
-            x, dq = self._rk4_linear(lo, hi - lo, x, b)
-            dJ += dq + uRu * (hi - lo)
+        matrix = self._matrix_at
+        for (a, dt, j), (r1, r2, r3) in zip(subs, rho):
+            key = self.delta.key(a + dt / 2)
+            x, dq = self._rk4_linear(matrix(r1, key), matrix(r2, key), matrix(r3, key), dt,
+                                     x, B[j])
+            dJ += dq + uRu[j] * dt
         return x.reshape(X.shape), dJ
 
-    def _rk4_linear(self, t: float, dt: float, x: np.ndarray,
-                    b: np.ndarray) -> tuple[np.ndarray, float]:
-        """One classical RK4 step of x' = M(t) x + b over [t, t + dt], with the cost quadrature."""
-        key = self.delta.key(t + dt / 2)
+    def _rk4_linear(self, M1: np.ndarray, M2: np.ndarray, M3: np.ndarray, dt: float,
+                    x: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+        """One classical RK4 step of x' = M(t) x + b over dt, with the cost quadrature.
+
+        M1, M2, M3: M at the start, the middle and the end of the step.
+        """
         half = dt / 2
-        r1, r2, r3 = self.sc.rho.value(np.array((t, t + half, t + dt))).tolist()
-        M1, M2, M3 = (self._matrix_at(r, key) for r in (r1, r2, r3))
         k1 = M1 @ x + b
         x2 = x + half * k1
         k2 = M2 @ x2 + b

@@ -193,11 +193,9 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
             history.append(U)
             U_old, U_new = history[-lag - 2], history[-lag - 1]
             history.pop(0)
-            dJ = 0.0
-            if rest > 0:
-                X, dJ = plant.step(t, X, U_old, rest)
-            X, dJ2 = plant.step(t + rest, X, U_new, h - rest)
-            dJ += dJ2
+            # the previous u until t_k + rest, the new one after: the realtime plant's pieces
+            pieces = ((U_old, rest), (U_new, h - rest)) if rest > 0 else ((U_new, h),)
+            X, dJ = plant.step_held(t, X, pieces)
         else:
             X, dJ = plant.step(t, X, U, h)
         J += dJ

@@ -141,12 +141,10 @@ class Realtime:
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
         """Apply the previous u over [t_k, t_k + d], the newest over [t_k + d, t_{k+1}]."""
         d = min(max(record.median_delay(k), 0.0), self.h)
-        dJ = 0.0
-        if d > 0:
-            X, dJ = plant.step(t, X, self.U_applied, d)
+        pieces = [(self.U_applied, d)] if d > 0 else []
         if d < self.h:
-            X, dJ2 = plant.step(t + d, X, U, self.h - d)
-            dJ += dJ2
+            pieces.append((U, self.h - d))
+        X, dJ = plant.step_held(t, X, pieces)  # as the delayed reference integrates
         self.U_applied[:] = U
         return X, dJ
 

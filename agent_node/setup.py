@@ -16,14 +16,10 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=True,
+    # executables: plain scripts that listen for signals first (lpv_core.stop_request)
+    scripts=["scripts/agent_node", "scripts/agent_group"],
     maintainer="LPV tracking maintainers",
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Follower agent node: the consensus protocol u_i = -K_i(rho) {...}",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "agent_node = agent_node.agent_node:main",
-            "agent_group = agent_node.agent_group:main",
-        ],
-    },
 )

@@ -16,13 +16,10 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=True,
+    # executables: plain scripts that listen for signals first (lpv_core.stop_request)
+    scripts=["scripts/gain_server"],
     maintainer="LPV tracking maintainers",
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Gain server node: publishes the gain schedule of a scenario, latched",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "gain_server = gain_server.gain_server_node:main",
-        ],
-    },
 )

@@ -23,11 +23,9 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Bring-up of the live LPV tracking network",
     license="Apache-2.0",
+    # executables: plain scripts that listen for signals first (lpv_core.stop_request)
+    scripts=["scripts/run", "scripts/record"],
     entry_points={
-        "console_scripts": [
-            "run = lpv_bringup.runner:main",
-            "record = lpv_bringup.recorder:main",
-        ],
         # verbs of the `lpv` command (lpv_core.cli.VERB_GROUP): name = module:register
         "lpv.verbs": [
             "run = lpv_bringup.verbs:register_run",

@@ -25,5 +25,6 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Gain-scheduled leader-follower tracking for interconnected LPV systems: core",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["lpv = lpv_core.cli:main"]},
+    # the executable: a plain script that listens for signals first (lpv_core.stop_request)
+    scripts=["scripts/lpv"],
 )

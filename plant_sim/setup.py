@@ -16,13 +16,10 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=True,
+    # executables: plain scripts that listen for signals first (lpv_core.stop_request)
+    scripts=["scripts/plant_sim"],
     maintainer="LPV tracking maintainers",
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Plant node: coupled LPV agents, rho, states and sim clock",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "plant_sim = plant_sim.plant_sim_node:main",
-        ],
-    },
 )

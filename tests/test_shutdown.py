@@ -1,7 +1,10 @@
-"""Every node started as `ros2 run` would start it stops within 2 s of SIGINT and SIGTERM.
+"""Every node started as `ros2 run` would start it stops promptly on SIGINT and SIGTERM.
 
 Guards against the EventsExecutor's busy-looping ``spin()`` (rclpy 7.1.6) coming back:
 every node drives its executor through lpv_ros.spin, whose signal handlers only set a flag.
+A signal while a node is still starting is kept too (every executable listens on its
+first line, lpv_core.stop_request), with SIGINT inherited ignored as a background job of
+a script gets it.
 """
 
 import os
@@ -29,13 +32,16 @@ def schedule(tmp_path_factory) -> Path:
     return out / "schedule.json"
 
 
-def _commands(schedule: Path, tmp: Path) -> dict:
-    def exe(pkg, name):
-        try:
-            return str(find_executable(pkg, name))
-        except Exception as exc:  # noqa: BLE001 - a skip reason
-            pytest.skip(f"not built: {exc}")
+def exe_or_skip(pkg: str, name: str) -> str:
+    """The node executable ``ros2 run pkg name`` starts (a skip if it is not built)."""
+    try:
+        return str(find_executable(pkg, name))
+    except Exception as exc:  # noqa: BLE001 - a skip reason
+        pytest.skip(f"not built: {exc}")
 
+
+def _commands(schedule: Path, tmp: Path) -> dict:
+    exe = exe_or_skip
     return {
         "gain_server": [exe("gain_server", "gain_server"), "--ros-args", "-p",
                         f"schedule_file:={schedule}"],
@@ -82,3 +88,73 @@ def test_node_stops_promptly_without_traceback(schedule, tmp_path, node, sig):
     assert "Traceback" not in out and "RCLError" not in out, out
     assert p.returncode in (0, 1), (p.returncode, out)
     assert took < STOP_WITHIN
+
+
+def _ignore_sigint() -> None:
+    # as a background job of a non-interactive shell starts it (POSIX): SIGINT ignored
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _leftovers(marker: str) -> list[str]:
+    """Command lines of live processes naming ``marker`` (a run's folder)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if proc.name.isdigit() and int(proc.name) != os.getpid() and marker in cmd:
+            found.append(cmd)
+    return found
+
+
+EARLY = [0.1, 0.3, 0.6, 1.0]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("node", ["gain_server", "agent_node", "agent_group", "plant_sim",
+                                  "recorder", "lpv_run"])
+def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
+    """SIGINT/SIGTERM 0.1-1.0 s after start (imports, set-up) stops the node all the same.
+
+    Started as a background job of a non-interactive shell starts it, with SIGINT
+    ignored: before the executable's first line listened (lpv_core.stop_request) such a
+    SIGINT was dropped and the node ran on.  At 0.1 s the interpreter may not have reached
+    that line on a loaded host, so that case starts with SIGINT at its default (the
+    signal then ends the process before or after it listens, either way it stops).
+    """
+    for at in EARLY:
+        run_dir = tmp_path / f"{node}_{sig.name}_{at}"
+        run_dir.mkdir()
+        if node == "lpv_run":
+            cmd = [exe_or_skip("lpv_core", "lpv"), "run", "paper_example", "--horizon", "0.2",
+                   "--out", str(run_dir), "--no-record", "-q"]
+        else:
+            cmd = _commands(schedule, run_dir)[node]
+        env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        log = run_dir / "node.log"
+        with open(log, "w") as fh:
+            t0 = time.monotonic()
+            p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                 cwd=run_dir, preexec_fn=_ignore_sigint if at > 0.1 else None)
+        try:
+            time.sleep(max(0.0, at - (time.monotonic() - t0)))
+            p.send_signal(sig)
+            try:
+                p.wait(timeout=STOP_WITHIN)
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"{node} still running {STOP_WITHIN} s after {sig.name} sent "
+                            f"{at} s after its start:\n{log.read_text()[-2000:]}")
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        out = log.read_text()
+        assert "Traceback" not in out, (at, out[-3000:])
+        ok = {0, 1, 130, 143} | ({-int(sig)} if at <= 0.1 or node == "lpv_run" else set())
+        assert p.returncode in ok, (at, p.returncode, out[-2000:])
+        deadline = time.monotonic() + STOP_WITHIN  # the nodes lpv run had started die too
+        while _leftovers(str(run_dir)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _leftovers(str(run_dir)), (at, _leftovers(str(run_dir)))

@@ -87,11 +87,11 @@ class AgentInputs:
         return reader
 
     def tables_changed(self) -> None:
-        """A follower's gain table changed (a new schedule): compute the batch again."""
+        """Compute the batch again: a follower's gain table changed (a new schedule)."""
         self._batch_known = False
 
     def _build_batch(self) -> None:
-        """The followers' controls computed together, if there are enough and one grid."""
+        """Compute the followers' controls together, if there are enough on one grid."""
         self._batch_known, self._batch = True, None
         readers = self.buffer.readers
         tables = [r.owner.table for r in readers]

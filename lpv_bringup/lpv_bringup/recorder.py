@@ -83,6 +83,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
+from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
@@ -453,6 +454,8 @@ def main(args: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM, then drain, finalize the bag and exit 0."""
     stop = _Stop()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    if stop_request.requested() is not None:  # came while the executable was starting
+        stop(stop_request.requested(), None)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None

@@ -34,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from lpv_core import stop_request
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
     GAIN_SCHEDULE,
@@ -378,6 +379,7 @@ def run_from_args(args) -> int:
 
 def main(argv: list | None = None) -> int:
     """Entry point of the ``run`` executable (also reached as ``lpv run``)."""
+    stop_request.hand_over()  # the `run` executable listened while it was starting
     args = build_parser().parse_args(argv)
     try:
         return run_from_args(args)

@@ -23,6 +23,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from . import stop_request
 from .errors import LPVError
 from .progress import cli_output, logger
 
@@ -394,6 +395,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args = parser.parse_args(argv)
     try:
+        # signals handled as usual from here; one recorded while starting is delivered now
+        stop_request.hand_over()
         return args.func(args)
     except LPVError as exc:
         if args.debug:

@@ -41,6 +41,7 @@ from rclpy.executors import (
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
+from lpv_core import stop_request
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
@@ -98,9 +99,16 @@ class Stopper:
         self.signal: int | None = None
 
     def install(self) -> Stopper:
-        """Install the handlers for SIGINT and SIGTERM (main thread only)."""
+        """Install the handlers for SIGINT and SIGTERM (main thread only).
+
+        A signal the executable recorded while it was starting
+        (:mod:`lpv_core.stop_request`) is taken over: the node stops at its first look.
+        """
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handler)
+        early = stop_request.requested()
+        if early is not None:
+            self._handler(early, None)
         return self
 
     def _handler(self, signum, _frame) -> None:

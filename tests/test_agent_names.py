@@ -43,3 +43,20 @@ def test_an_agent_started_by_hand_is_named_by_its_id(argv, name):
     from agent_node.agent_node import default_node_name
 
     assert default_node_name(argv) == name
+
+
+def test_a_restarted_node_is_one_publisher_not_two():
+    """multiple_publishers counts nodes: a restarted node's lingering old writer (same
+    namespace and name) is the same node; another node, or the same name elsewhere, is not."""
+    from types import SimpleNamespace
+
+    from lpv_ros.topics import publisher_nodes
+
+    def info(ns, name):
+        return SimpleNamespace(node_namespace=ns, node_name=name)
+
+    assert publisher_nodes([info("/", "plant_sim"), info("/", "plant_sim")]) == ["/plant_sim"]
+    assert publisher_nodes([info("/", "plant_sim"), info("/", "rogue")]) == ["/plant_sim",
+                                                                             "/rogue"]
+    assert publisher_nodes([info("/h1", "agent_3"), info("/h2/", "agent_3")]) == [
+        "/h1/agent_3", "/h2/agent_3"]

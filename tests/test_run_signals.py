@@ -162,3 +162,51 @@ def test_sigkill_to_the_plant_writes_a_failed_run_json(live_run):
     assert report["domain_id"] is not None and report["startup_seconds"] is not None
     assert report["processes"]["gain_server"]["cpu_seconds"] > 0
     assert _wait_gone(run.all_pids()) == []
+
+
+def _sleeper(*args: str, ignore_term: bool = False) -> subprocess.Popen:
+    code = ("import signal, sys, time\n"
+            + ("signal.signal(signal.SIGTERM, signal.SIG_IGN)\n" if ignore_term else "")
+            + "time.sleep(120)\n")
+    return subprocess.Popen([sys.executable, "-c", code, *args])
+
+
+def test_the_next_run_ends_what_a_killed_run_left(tmp_path):
+    """clean_leftovers (the start of every lpv run): the old run's processes named in
+    logs/pids.json end, also one that ignores SIGTERM; a PID that the kernel gave to an
+    unrelated process since is left alone; a live runner refuses the folder."""
+    from lpv_bringup.errors import RunError
+    from lpv_bringup.processes import clean_leftovers
+
+    out = tmp_path / "out"
+    logs = out / "logs"
+    logs.mkdir(parents=True)
+    stubborn = _sleeper(f"report_file:={out / 'logs' / 'agent_3.json'}", ignore_term=True)
+    plain = _sleeper(f"result_file:={out / 'plant.json'}")
+    stranger = _sleeper("not-this-run")
+    try:
+        (logs / "pids.json").write_text(json.dumps({
+            "runner": 1 << 22, "processes": {"agent_3": [stubborn.pid],
+                                             "plant_sim": [plain.pid, stranger.pid]}}))
+        time.sleep(0.3)  # the sleepers are running their code (the SIGTERM ignored)
+        left = clean_leftovers(logs, out, wait=1.0)
+        assert sorted(left) == sorted([stubborn.pid, plain.pid])
+        assert stubborn.wait(GONE_WITHIN) == -signal.SIGKILL
+        assert plain.wait(GONE_WITHIN) == -signal.SIGTERM
+        assert stranger.poll() is None  # not this run's: its command line does not name out
+        runner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)",
+                                   "lpv", "run", str(out)])
+        try:
+            (logs / "pids.json").write_text(json.dumps({"runner": runner.pid,
+                                                        "processes": {}}))
+            with pytest.raises(RunError, match="another lpv run"):
+                clean_leftovers(logs, out)
+        finally:
+            runner.kill()
+            runner.wait()
+    finally:
+        for p in (stubborn, plain, stranger):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert clean_leftovers(tmp_path / "none", tmp_path) == []  # no record: nothing to do

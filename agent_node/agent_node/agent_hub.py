@@ -35,7 +35,7 @@ from lpv_msgs.msg import AgentState, SchedulingParameter
 from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
-from lpv_ros.topics import DATA_QOS, RHO, state_topic
+from lpv_ros.topics import DATA_QOS, RHO, publisher_nodes, state_topic
 
 __all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN"]
 
@@ -200,12 +200,13 @@ class AgentInputs:
     def check_publishers(self) -> None:
         """Report more than one publisher on an input topic to every follower reading it."""
         for key, sub in self._subs.items():
-            if sub.get_publisher_count() > 1:
-                infos = self.node.get_publishers_info_by_topic(sub.topic_name)
-                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+            if sub.get_publisher_count() < 2:
+                continue
+            names = publisher_nodes(self.node.get_publishers_info_by_topic(sub.topic_name))
+            if len(names) > 1:  # a restarted node's old writer is the same node
                 for r in self.buffer.readers_of(key):
                     r.owner.event("multiple_publishers", sub.topic_name,
-                                  f"{len(infos)} publishers ({', '.join(names)}): a second "
+                                  f"{len(names)} publishers ({', '.join(names)}): a second "
                                   "value for a step is refused")
 
 

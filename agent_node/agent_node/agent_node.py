@@ -36,6 +36,7 @@ from lpv_ros.topics import (
     SCHEDULE_QOS,
     agent_node_name,
     control_topic,
+    publisher_nodes,
 )
 
 __all__ = ["AgentNode", "default_node_name", "run_agents", "main"]
@@ -263,12 +264,13 @@ class AgentNode(Node):
     def check_schedule_publishers(self) -> None:
         """Report (once) more than one publisher on ``gain_schedule``."""
         sub = self._schedule_sub
-        if sub.get_publisher_count() > 1:
-            infos = self.get_publishers_info_by_topic(sub.topic_name)
-            names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+        if sub.get_publisher_count() < 2:
+            return
+        names = publisher_nodes(self.get_publishers_info_by_topic(sub.topic_name))
+        if len(names) > 1:  # a restarted gain server's old writer is the same node
             self.event("multiple_publishers", sub.topic_name,
-                       f"{len(infos)} publishers ({', '.join(names)}): a second value "
-                       "for a step is refused")
+                       f"{len(names)} publishers ({', '.join(names)}): a schedule from "
+                       "either is checked as every schedule is")
 
     # ------------------------------------------------------------------ schedule
     def schedule_callback(self, msg: GainSchedule) -> None:

@@ -8,7 +8,9 @@ session of its own (so a signal reaches its whole process group), its output in
 ``logs/<name>.log``, and is stopped in stages: SIGINT, then SIGTERM, then SIGKILL.
 Every process also gets SIGTERM from the kernel when the runner dies (Linux
 ``PR_SET_PDEATHSIG``), so that no node outlives a runner killed with SIGKILL; the PIDs of
-every incarnation are kept in ``logs/pids.json`` while the run lives.
+every incarnation are kept in ``logs/pids.json`` while the run lives, and the next run in
+the same folder ends whatever a run killed before its stop left there
+(:func:`clean_leftovers`).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from lpv_core.stats import memory_mb
 from .cpu_policy import CpuPolicy
 from .errors import RunError
 
-__all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all",
+__all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all", "clean_leftovers",
            "child_preexec", "RESCHEDULE_SECONDS"]
 
 #: Seconds after a restart at which a restarted process gets the run's real-time policy
@@ -311,3 +313,55 @@ def stop_all(procs: list[Proc], grace: float = 5.0) -> None:
                 p.popen.wait(timeout=max(0.0, end - time.perf_counter()))
             except subprocess.TimeoutExpired:
                 pass
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(
+            errors="replace")
+    except OSError:
+        return ""
+
+
+def clean_leftovers(logs: Path, out: Path, wait: float = 5.0) -> list[int]:
+    """End the node processes a killed run left in ``out``; return their PIDs.
+
+    ``logs/pids.json`` names every process a run started.  Its nodes die with their
+    runner (``PR_SET_PDEATHSIG``), but one that ignores or outlives that SIGTERM (stuck
+    in a DDS call) would disturb the next run on its domain.  A PID counts as the old
+    run's only if its command line names ``out`` (every node's parameters hold paths in
+    it), so a PID the kernel gave to another process since is left alone.  SIGTERM, then
+    SIGKILL after ``wait`` seconds.
+
+    Raises
+    ------
+    RunError
+        If the runner named in the file is alive: another ``lpv run`` uses this folder.
+    """
+    import json
+
+    try:
+        record = json.loads((logs / "pids.json").read_text())
+        runner = int(record.get("runner", 0))
+        pids = sorted({int(q) for v in record.get("processes", {}).values() for q in v})
+    except (OSError, ValueError, TypeError, AttributeError):
+        return []
+    marker = str(out.resolve())
+    if runner and runner != os.getpid() and "lpv" in _cmdline(runner) and \
+            "run" in _cmdline(runner):
+        raise RunError(f"another lpv run (pid {runner}) is using {out}: stop it or choose "
+                       "another --out")
+    left = [q for q in pids if q != os.getpid() and marker in _cmdline(q)]
+    for sig, grace in ((signal.SIGTERM, wait), (signal.SIGKILL, wait)):
+        alive = [q for q in left if marker in _cmdline(q)]
+        if not alive:
+            break
+        for q in alive:
+            try:
+                os.kill(q, sig)
+            except OSError:
+                pass
+        until = time.monotonic() + grace
+        while time.monotonic() < until and any(marker in _cmdline(q) for q in alive):
+            time.sleep(0.05)
+    return left

@@ -55,7 +55,7 @@ from .cpu_policy import (
 from .deployment import followers_per_process, start_agents, usable_cores
 from .errors import RunError
 from .options import RunOptions, build_parser
-from .processes import ProcessGroup, find_executable, stop_all
+from .processes import ProcessGroup, clean_leftovers, find_executable, stop_all
 from .readiness import wait_recorder
 from .run_files import RunFiles
 from .run_report import (
@@ -188,6 +188,10 @@ class _LiveRun:
         self.per_process = followers_per_process(self.sc.N, opts.agents_per_process,
                                                  opts.hosts, self.cores)
         exes = _executables(opts.record)
+        left = clean_leftovers(self.files.logs, self.files.out)
+        if left:
+            self.say(f"[run] ended {len(left)} node processes a killed run left in "
+                     f"{self.files.out} (pids {', '.join(map(str, left))})")
         self.files.fresh(opts.record)
         self.env = _environment(opts, self.files.logs)
         policy = CpuPolicy.resolve(opts.timing, opts.rt_priority, opts.scheduling, self.say)

@@ -121,6 +121,17 @@ def readers_by_agent(node_name: str) -> list[str]:
     return [node_name]
 
 
+def publisher_nodes(infos) -> list[str]:
+    """The distinct nodes (``namespace/name``) among a topic's publisher infos, sorted.
+
+    A node restarted after a crash comes back under its name while its old writer stays
+    in the graph until the dead participant's lease expires: one node, not a second
+    publisher (decision: ``multiple_publishers`` is reported for two *nodes*; a second
+    value for a step is refused by the step buffer whoever sends it).
+    """
+    return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
+
+
 def parse_topic(name: str) -> tuple[str, int | None, str] | None:
     """Split a (possibly namespaced, absolute) topic name of the network.
 

@@ -35,6 +35,7 @@ from lpv_ros.topics import (
     DATA_WRITER_QOS,
     RHO,
     control_topic,
+    publisher_nodes,
     state_topic,
 )
 
@@ -273,12 +274,13 @@ class PlantSim(Node):
     def _graph_callback(self) -> None:
         """Report (once per topic) a control topic with more than one publisher."""
         for sub in self._control_subs[1:]:
-            if sub.get_publisher_count() > 1 and sub.topic_name not in self._said:
+            if sub.get_publisher_count() < 2 or sub.topic_name in self._said:
+                continue
+            names = publisher_nodes(self.get_publishers_info_by_topic(sub.topic_name))
+            if len(names) > 1:  # a restarted agent's old writer is the same node
                 self._said.add(sub.topic_name)
-                infos = self.get_publishers_info_by_topic(sub.topic_name)
-                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
                 self._event("multiple_publishers", sub.topic_name,
-                            f"{len(infos)} publishers ({', '.join(names)}): a second value "
+                            f"{len(names)} publishers ({', '.join(names)}): a second value "
                             "for a step is refused")
 
     def _event(self, kind: str, topic: str, detail: str) -> None:

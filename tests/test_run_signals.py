@@ -210,3 +210,22 @@ def test_the_next_run_ends_what_a_killed_run_left(tmp_path):
                 p.kill()
                 p.wait()
     assert clean_leftovers(tmp_path / "none", tmp_path) == []  # no record: nothing to do
+
+
+def test_sigterm_through_the_namespaced_hosts_exits_143(monkeypatch, capsys):
+    """With --hosts the netns handler turns SIGTERM into KeyboardInterrupt('SIGTERM'): the
+    runner's exit code is still 128 + SIGTERM, and a Ctrl-C still 130."""
+    from lpv_bringup import runner
+
+    def interrupted(reason):
+        def run(_opts):
+            raise KeyboardInterrupt(reason)
+        return run
+
+    args = runner.build_parser().parse_args(["paper_example", "--out", "unused"])
+    monkeypatch.setattr(runner, "run_network", interrupted("SIGTERM"))
+    assert runner.run_from_args(args) == 143
+    assert "interrupted (SIGTERM)" in capsys.readouterr().err
+    monkeypatch.setattr(runner, "run_network", interrupted(""))
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_from_args(args)

@@ -374,6 +374,12 @@ def run_from_args(args) -> int:
     except Terminated as exc:
         print(f"lpv run: interrupted ({signal.Signals(exc.signum).name})", file=sys.stderr)
         return 128 + exc.signum
+    except KeyboardInterrupt as exc:
+        if str(exc) != "SIGTERM":
+            raise  # Ctrl-C: 130 (main)
+        # the namespaced hosts' own SIGTERM handler (netns) raised it: 143 as without them
+        print("lpv run: interrupted (SIGTERM)", file=sys.stderr)
+        return 128 + signal.SIGTERM
     finally:
         if handler is not None:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)

@@ -234,10 +234,13 @@ def test_a_recorder_that_exits_ends_the_run(tmp_path):
     group.start("recorder", "recorder", "", {}, cmd=[sys.executable, "-c", "pass"])
     plant = group.start("plant_sim", "plant", "", {},
                         cmd=[sys.executable, "-c", "import time; time.sleep(60)"])
+    sup = supervisor.Supervisor(group, tmp_path / "plant.ready", "restart", lambda _m: None)
     try:
         with pytest.raises(errors.RunError, match="recorder exited early with code 0"):
-            supervisor.Supervisor(group, tmp_path / "plant.ready", "restart",
-                                  lambda _m: None).run(plant, limit=120)
+            sup.run(plant, limit=120)
+        # run.json's process_events names the exit that ended the run
+        assert [(e["name"], e["code"], e["action"]) for e in sup.events] == [
+            ("recorder", 0, "ended the run")]
     finally:
         _bringup("processes").stop_all(group.procs, grace=0.0)
 

@@ -123,6 +123,8 @@ class Supervisor:
         ev = {"name": p.name, "kind": p.kind, "code": code,
               "wall_seconds": round(now - self.t0, 3)}
         if self.on_exit == "abort" or p.kind not in SURVIVABLE_KINDS:
+            ev["action"] = "ended the run"
+            self.events.append(ev)  # run.json's process_events names it (failed_report)
             raise RunError(f"{p.name} exited early with code {code} (see {p.log})")
         if self.on_exit == "restart" and p.restarts < MAX_RESTARTS:
             self.say(f"[run] {p.name} exited with code {code}: restarting it "

@@ -163,6 +163,28 @@ def test_short_key_is_refused(tmp_path):
         load_or_make_key(k)
 
 
+def test_a_key_file_is_a_bounded_regular_file(tmp_path):
+    """/dev/zero grew to gigabytes and a named pipe hung: neither is read at all now."""
+    import os
+
+    from lpv_core.integrity import MAX_KEY_BYTES, load_key
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", fifo, tmp_path):
+        with pytest.raises(LPVError, match="not a regular file"):
+            load_key(path)
+    big = tmp_path / "big"
+    big.write_bytes(b"k" * (MAX_KEY_BYTES + 1))
+    with pytest.raises(LPVError, match="larger than"):
+        load_key(big)
+    good = tmp_path / "good"
+    good.write_bytes(os.urandom(32))
+    link = tmp_path / "link"
+    link.symlink_to(good)  # a link to a key file is a key file
+    assert load_key(link) == good.read_bytes()
+
+
 def test_binary_schedule_file_is_one_line(tmp_path):
     bad = tmp_path / "schedule.json"
     bad.write_bytes(b"\xff\xfe\x00garbage")

@@ -32,6 +32,7 @@ import hashlib
 import hmac
 import json
 import os
+import stat
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -127,13 +128,22 @@ def load_key(path: str | Path) -> bytes:
     """
     path = Path(path)
     try:
-        size = path.stat().st_size
-        if size > MAX_KEY_BYTES:
-            raise LPVError(f"{path}: key file of {size} bytes is larger than "
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):  # /dev/zero, a pipe, a directory: never read
+            raise LPVError(f"{path}: the key file is not a regular file (a key is a short "
+                           "file of random bytes)")
+        if st.st_size > MAX_KEY_BYTES:
+            raise LPVError(f"{path}: key file of {st.st_size} bytes is larger than "
                            f"{MAX_KEY_BYTES} (a key is a short file of random bytes)")
-        key = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        try:  # at most one byte more than allowed, whatever the file became since
+            key = os.read(fd, MAX_KEY_BYTES + 1)
+        finally:
+            os.close(fd)
     except OSError as exc:
         raise LPVError(f"{path}: cannot read the key file ({exc.strerror})") from None
+    if len(key) > MAX_KEY_BYTES:
+        raise LPVError(f"{path}: key file larger than {MAX_KEY_BYTES} bytes")
     if len(key) < MIN_KEY_BYTES:
         raise LPVError(f"{path}: key of {len(key)} bytes is shorter than {MIN_KEY_BYTES} "
                        "(make one with `head -c 32 /dev/urandom > FILE`)")

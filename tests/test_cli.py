@@ -293,3 +293,41 @@ def test_run_network_keywords_build_the_options():
     assert runner.keyword_options("paper_example").out == "out"
     with pytest.raises(TypeError):
         runner.keyword_options("paper_example", "o", no_such_option=1)
+
+
+@pytest.mark.parametrize("entry", ["schedule.json", "report.md", "run.json",
+                                   "logs/gain_server.log", "bag"])
+def test_a_link_planted_in_the_output_folder_is_refused(tmp_path, capsys, entry):
+    """Issue: files outside OUT were overwritten through links planted in it.  lpv synth
+    and lpv run refuse such a folder in one line (exit 2) and the target is untouched."""
+    out, victim = tmp_path / "out", tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (out / entry).parent.mkdir(parents=True, exist_ok=True)
+    (out / entry).symlink_to(victim)
+    for verb in (["synth", "paper_example"], ["run", "paper_example", "--horizon", "0.1"]):
+        code = main([*verb, "--out", str(out), "-q"])
+        err = capsys.readouterr().err.strip().splitlines()
+        if verb[0] == "run" and code == 2 and "not installed" in err[-1]:
+            continue  # the core without ROS
+        assert code == 2 and "is a symbolic link" in err[-1] and entry in err[-1], err
+        assert len(err) == 1
+    assert victim.read_text() == "keep me"
+
+
+def test_atomic_writers_never_write_through_a_link(tmp_path):
+    """The writers themselves (a link planted after the check): the link is replaced by
+    the file, its target untouched, also at the temporary file's name."""
+    import os
+
+    from lpv_core.jsondata import write_json_atomic, write_text_atomic
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (tmp_path / "run.json").symlink_to(victim)
+    (tmp_path / f".report.md.{os.getpid()}.tmp").symlink_to(victim)
+    write_json_atomic(tmp_path / "run.json", {"status": "done"})
+    write_text_atomic(tmp_path / "report.md", "# report\n")
+    assert victim.read_text() == "keep me"
+    assert not (tmp_path / "run.json").is_symlink()
+    assert json.loads((tmp_path / "run.json").read_text()) == {"status": "done"}
+    assert (tmp_path / "report.md").read_text() == "# report\n"

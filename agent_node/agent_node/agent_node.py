@@ -9,7 +9,6 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
@@ -24,6 +23,7 @@ from agent_node.schedule import AcceptanceParams, AgentTable, ShapeChanged, acce
 # Only the light part of the core: no scipy or solver in an agent process.
 from lpv_core.errors import LPVError
 from lpv_core.integrity import load_key
+from lpv_core.jsondata import write_text_atomic
 from lpv_core.model import consensus_control
 from lpv_core.wire import MODES
 from lpv_msgs.msg import ControlInput, GainSchedule
@@ -460,9 +460,7 @@ class AgentNode(Node):
         if not self.report_file:
             return
         try:
-            path = Path(self.report_file)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(self.summary(), indent=1) + "\n")
+            write_text_atomic(self.report_file, json.dumps(self.summary(), indent=1) + "\n")
         except OSError as exc:
             self.get_logger().error(f"could not write report_file {self.report_file}: {exc}")
 

@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from lpv_core.errors import LPVError
+from lpv_core.jsondata import write_text_atomic
 
 __all__ = ["ROSBAG2_VERSION", "ROS_DISTRO", "CHUNK_SIZE", "BagWriter", "BagTopic",
            "McapFile", "qos_dict", "bag_metadata"]
@@ -629,7 +630,6 @@ class BagWriter:
                                 start, self._end if self._start is not None else 0,
                                 self.custom_data, per_file=self.files)
             self._finish_file(info, last)
-            tmp = self.path / "metadata.yaml.tmp"
-            tmp.write_text(_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
-            tmp.replace(self.path / "metadata.yaml")
+            write_text_atomic(self.path / "metadata.yaml",
+                              _yaml({"rosbag2_bagfile_information": info}))
         return {t.name: t.count for t in self.topics.values()}

@@ -243,7 +243,13 @@ class ProcessGroup:
 
     def _popen(self, cmd: list, env: dict, log: Path, mode: str,
                kind: str) -> subprocess.Popen:
-        fh = open(log, mode)  # noqa: SIM115 - closed right after the process has it
+        flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | (os.O_APPEND if mode == "a"
+                                                          else os.O_TRUNC)
+        try:  # never through a link planted in the output folder
+            fh = os.fdopen(os.open(log, flags, 0o644), mode)
+        except OSError as exc:
+            raise RunError(f"{log}: cannot write the node's log ({exc.strerror}; a "
+                           "symbolic link there is not followed)") from None
         if mode == "a":
             fh.write(f"\n--- restarted by lpv run at {time.strftime('%H:%M:%S')} ---\n")
             fh.flush()

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from lpv_core import stop_request
+from lpv_core.cli import refuse_links
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
     GAIN_SCHEDULE,
@@ -178,6 +179,7 @@ class _LiveRun:
         cli_output(opts.quiet)
         self.opts, self.say = opts, logger("run").info
         self.files = RunFiles(Path(opts.out))
+        refuse_links(self.files.out)  # before anything is written there
         self.files.logs.mkdir(parents=True, exist_ok=True)
         key = load_key(opts.key_file, self.say)
         self.sc, self.sched, self.sched_path = ensure_schedule(

@@ -18,6 +18,7 @@ Errors in the user's input are reported as one line ``lpv: error: ...`` with exi
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from importlib import metadata
@@ -94,11 +95,30 @@ def _start(args):
     cli_output(args.quiet)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    refuse_links(out)
     return _log.info, out, _design(args)
+
+
+def refuse_links(out: Path) -> None:
+    """Refuse an output folder with a symbolic link inside (one line, exit 2).
+
+    Raises
+    ------
+    LPVError
+        Naming the first link and where it points.
+    """
+    from .jsondata import links_in
+
+    links = links_in(out)
+    if links:
+        raise LPVError(f"{links[0]} is a symbolic link (to {os.readlink(links[0])}): lpv "
+                       f"writes only regular files in its output folder; remove it"
+                       + (f" and {len(links) - 1} more" if len(links) > 1 else ""))
 
 
 def cmd_synth(args) -> int:
     from .gains import schedule_dict
+    from .jsondata import write_text_atomic
     from .report import report_markdown, synthesis_report, write_json
 
     say, out, d = _start(args)
@@ -113,7 +133,7 @@ def cmd_synth(args) -> int:
             say(f"{args.key_file} did not exist: wrote a new random key (mode 0600)")
     write_json(out / "schedule.json", schedule_dict(d, key=key))
     write_json(out / "report.json", rep)
-    (out / "report.md").write_text(report_markdown(rep))
+    write_text_atomic(out / "report.md", report_markdown(rep))
     from .plots import schedule_figure
 
     grid, vals, _ = d.tables("interpolated")

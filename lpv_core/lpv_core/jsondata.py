@@ -50,14 +50,49 @@ def clean(obj: Any) -> Any:
     return obj
 
 
-def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` so that a reader polling it never sees half of it.
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename, never a link.
 
-    A temporary file beside it (named by this process, so two writers cannot collide),
-    then a rename over ``path``; the parent folder is created if needed.
+    The temporary file beside it (named by this process) is created exclusively and
+    without following a symbolic link (``O_EXCL | O_NOFOLLOW``), and the rename replaces
+    ``path`` itself: a link planted at either name is never written through, and a reader
+    polling ``path`` never sees half a file.  The parent folder is created if needed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data) + "\n")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW
+    try:
+        fd = os.open(tmp, flags, 0o644)
+    except FileExistsError:  # left by a process of the same pid: it is ours to replace
+        tmp.unlink()
+        fd = os.open(tmp, flags, 0o644)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` so that a reader polling it never sees half of it.
+
+    :func:`write_text_atomic`: no symbolic link is written through.
+    """
+    write_text_atomic(path, json.dumps(data) + "\n")
+
+
+def links_in(folder: str | Path, depth: int = 2) -> list[Path]:
+    """Return the symbolic links among ``folder``'s entries, ``depth`` levels down.
+
+    ``lpv synth`` and ``lpv run`` refuse an output folder holding one (decision: the
+    folder itself may be a link, to another disk; nothing inside it, so that no file
+    outside it is ever written through a link planted there).
+    """
+    folder, found = Path(folder), []
+    if depth < 1 or not folder.is_dir():
+        return found
+    for entry in sorted(folder.iterdir()):
+        if entry.is_symlink():
+            found.append(entry)
+        elif entry.is_dir():
+            found.extend(links_in(entry, depth - 1))
+    return found

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -43,7 +44,12 @@ def _new_figure(nrows: int, ncols: int = 1, height: float | None = None,
 def _save(fig: Figure, path: Path) -> str:
     """Write ``fig`` as PNG to ``path`` and release it."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, format="png")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)  # never written through a link (jsondata.write_text_atomic)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fig.savefig(fh, dpi=DPI, format="png")
+    os.replace(tmp, path)
     fig.clear()
     return str(path)
 

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .jsondata import clean
+from .jsondata import clean, write_text_atomic
 
 __all__ = ["clean", "synthesis_report", "write_json", "report_markdown"]
 
@@ -49,7 +49,7 @@ DECISIONS = [
 
 def write_json(path: str | Path, data: dict) -> None:
     """Write ``data`` as indented, strict JSON."""
-    Path(path).write_text(json.dumps(clean(data), indent=2, allow_nan=False) + "\n")
+    write_text_atomic(path, json.dumps(clean(data), indent=2, allow_nan=False) + "\n")
 
 
 def synthesis_report(design, backend: str, solve_seconds: float) -> dict:

@@ -13,6 +13,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from lpv_core.jsondata import write_text_atomic
+
 __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "DATA_WRITER_QOS", "RECORD_QOS", "CLOCK_QOS",
     "GAIN_SCHEDULE", "RHO", "CLOCK", "state_topic", "control_topic", "parse_topic",
@@ -225,6 +227,6 @@ def use_fastdds_profile(env: dict, path) -> bool:
     if PROFILES_ENV in env:
         return False
     path = Path(path)
-    path.write_text(fastdds_profile())
+    write_text_atomic(path, fastdds_profile())  # never through a link in the run's folder
     env[PROFILES_ENV] = str(path.resolve())
     return True

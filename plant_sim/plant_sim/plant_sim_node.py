@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from lpv_core.errors import LPVError
-from lpv_core.jsondata import json_number
+from lpv_core.jsondata import json_number, write_text_atomic
 from lpv_core.model import DeltaSchedule
 from lpv_core.scenario import load_scenario
 from lpv_core.stats import memory_mb
@@ -464,8 +464,7 @@ class PlantSim(Node):
         if self.params["result_file"]:
             try:
                 path = Path(self.params["result_file"])
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(json.dumps(self.result, indent=1) + "\n")
+                write_text_atomic(path, json.dumps(self.result, indent=1) + "\n")
                 line += f"; result in {path}"
             except OSError as exc:
                 self.get_logger().error(f"could not write result_file: {exc}")

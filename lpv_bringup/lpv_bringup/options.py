@@ -13,6 +13,7 @@ import argparse
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
+from lpv_core.argtypes import ROS_DOMAIN_IDS, OneLineParser, integer, link_cut, number
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 from .cpu_policy import DEFAULT_RT_PRIORITY, SCHEDULING
@@ -131,14 +132,33 @@ def _default(name: str):
 
 
 def _rt_priority(text: str) -> int | None:
-    """``--rt-priority``: 'auto' (None) or an integer."""
+    """``--rt-priority``: 'auto' (None), 0 (off) or a SCHED_RR priority 1-99."""
     if text == "auto":
         return None
     try:
-        return int(text)
+        value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected auto or an integer, got {text!r}") \
-            from None
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"expected auto, 0 (off) or a priority 1-99, got "
+                                         f"{text!r}")
+    return value
+
+
+#: Namespaced hosts of ``--hosts`` (lpv_bringup.netns: 2 .. 64; 0 is off).
+MAX_HOSTS = 64
+
+
+def _hosts(text: str) -> int:
+    """``--hosts``: 0 (off) or 2 .. MAX_HOSTS namespaced hosts."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value != 0 and not 2 <= value <= MAX_HOSTS:
+        raise argparse.ArgumentTypeError(f"expected 0 (off) or 2-{MAX_HOSTS} hosts (host 0 "
+                                         f"runs the plant, followers on 1..K-1), got {text!r}")
+    return value
 
 
 def _agents_per_process(text: str) -> int | str:
@@ -176,13 +196,16 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=d("out"), help="output folder (default %(default)s)")
     p.add_argument("--timing", choices=TIMINGS, default=d("timing"),
                    help="plant timing mode (default %(default)s)")
-    p.add_argument("--period", type=float, default=d("period"),
+    p.add_argument("--period", type=number(0.0, 60.0, lo_open=True, unit="s"),
+                   default=d("period"),
                    help="control period h [s] (default: scenario)")
-    p.add_argument("--horizon", type=float, default=d("horizon"),
+    p.add_argument("--horizon", type=number(0.0, 1e7, lo_open=True, unit="s"),
+                   default=d("horizon"),
                    help="horizon [s] (default: scenario)")
     p.add_argument("--gains", choices=GAIN_MODES, default=d("gains"),
                    help="gain schedule mode (default %(default)s)")
-    p.add_argument("--timeout", type=float, default=d("timeout"),
+    p.add_argument("--timeout", type=number(0.0, 3600.0, lo_open=True, unit="s"),
+                   default=d("timeout"),
                    help="lockstep wait for a missing control before giving up [s] "
                         "(default %(default)s)")
     p.add_argument("--key", dest="key_file", default=d("key_file"),
@@ -198,7 +221,8 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 def _deployment_arguments(p: argparse.ArgumentParser) -> None:
     """How it is deployed: domain, processes, executor, CPU policy, exits."""
     d = _default
-    p.add_argument("--domain-id", type=int, dest="domain_id", default=d("domain_id"),
+    p.add_argument("--domain-id", type=integer(*ROS_DOMAIN_IDS), dest="domain_id",
+                   default=d("domain_id"),
                    help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--agents-per-process", type=_agents_per_process, metavar="K|auto",
                    default=d("agents_per_process"), dest="agents_per_process",
@@ -232,20 +256,22 @@ def _deployment_arguments(p: argparse.ArgumentParser) -> None:
 
 def _host_arguments(p: argparse.ArgumentParser) -> None:
     """Namespaced hosts and the faults of one follower host's link."""
-    p.add_argument("--hosts", type=int, default=_default("hosts"),
+    p.add_argument("--hosts", type=_hosts, default=_default("hosts"),
                    help="run on K network namespaces of their own (root, iproute2): gain "
                         "server, plant, recorder on host 0, followers over hosts 1..K-1, "
                         "UDP only, discovery SUBNET (lpv_bringup.netns)")
-    p.add_argument("--link-host", type=int, dest="link_host",
+    p.add_argument("--link-host", type=integer(1, MAX_HOSTS - 1), dest="link_host",
                    help="the follower host whose link gets the faults (default K-1)")
-    p.add_argument("--link-delay", type=float, dest="link_delay", metavar="MS",
+    p.add_argument("--link-delay", type=number(0.0, 10_000.0, unit="ms"), dest="link_delay",
+                   metavar="MS",
                    help="added delay on that link, each way [ms] (tc netem, or a relay)")
-    p.add_argument("--link-loss", type=float, dest="link_loss", metavar="PCT",
+    p.add_argument("--link-loss", type=number(0.0, 100.0, unit="%"), dest="link_loss",
+                   metavar="PCT",
                    help="loss on that link, each way [%%]")
     p.add_argument("--link-emulator", choices=LINK_EMULATORS, default="auto",
                    dest="link_emulator",
                    help="auto: tc netem where the kernel has it, else the userspace relay")
-    p.add_argument("--link-cut", dest="link_cut", metavar="AT[:FOR]",
+    p.add_argument("--link-cut", type=link_cut, dest="link_cut", metavar="AT[:FOR]",
                    help="cut that link AT s after the plant starts stepping, restore it "
                         "FOR s later (never without FOR)")
 
@@ -262,7 +288,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     -------
     argparse.ArgumentParser
     """
-    p = parser or argparse.ArgumentParser(
+    p = parser or OneLineParser(
         prog="lpv run", description="Run a scenario as a live ROS 2 node network.")
     _run_arguments(p)
     _deployment_arguments(p)

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from lpv_core import stop_request
+from lpv_core.argtypes import check_steps
 from lpv_core.cli import refuse_links
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
@@ -186,6 +187,7 @@ class _LiveRun:
             opts.scenario, self.files.out, self.say, key=key)
         self.h = opts.period or self.sc.simulation.period
         self.T = opts.horizon or self.sc.simulation.horizon
+        check_steps(self.T, self.h)  # before any node starts
         self.cores = usable_cores()
         self.per_process = followers_per_process(self.sc.N, opts.agents_per_process,
                                                  opts.hosts, self.cores)

@@ -15,6 +15,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
+from lpv_core.argtypes import integer, number
 from lpv_core.errors import LPVError
 from lpv_core.progress import cli_output
 
@@ -65,8 +66,10 @@ def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
     s.add_argument("--namespace", help="namespace of the network's topics, if several")
     s.add_argument("--uncertainty", choices=["nominal", "constant", "random"],
                    help="Delta(t) model the plant overrode the scenario's with")
-    s.add_argument("--seed", type=int, help="seed of the random Delta(t) (with --uncertainty)")
-    s.add_argument("--period", type=float, help="control period h [s] (default: from stamps)")
+    s.add_argument("--seed", type=integer(0, 2**32 - 1),
+                   help="seed of the random Delta(t) (with --uncertainty)")
+    s.add_argument("--period", type=number(0.0, 60.0, lo_open=True, unit="s"),
+                   help="control period h [s] (default: from stamps)")
     s.add_argument("--repair", action="store_true",
                    help="first rebuild bags that were not finalized (recorder killed), as "
                         "`lpv repair` does")
@@ -139,7 +142,8 @@ def register_record(subparsers: argparse._SubParsersAction) -> Handler:
         "recorder node of lpv_bringup; SIGINT/SIGTERM drains and finalizes the bag.")
     s.add_argument("output", nargs="?", default="",
                    help="bag directory to create (default rosbag2_<time>)")
-    s.add_argument("--num-followers", type=int, default=-1, dest="num_followers",
+    s.add_argument("--num-followers", type=integer(-1, 1 << 20), default=-1,
+                   dest="num_followers",
                    help="N (default: learn it from the gain schedule)")
     s.add_argument("--ready-file", default="", dest="ready_file",
                    help="file written once the subscriptions exist")

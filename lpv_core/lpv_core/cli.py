@@ -25,6 +25,7 @@ from importlib import metadata
 from pathlib import Path
 
 from . import stop_request
+from .argtypes import OneLineParser, integer, number
 from .errors import LPVError
 from .progress import cli_output, logger
 
@@ -270,7 +271,8 @@ def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str) -> None:
                          "default) or cvxpy")
     sp.add_argument("--objective", choices=["bound", "feasibility"],
                     help="override the scenario's LMI objective")
-    sp.add_argument("--corner-fraction", type=float, dest="corner_fraction",
+    sp.add_argument("--corner-fraction", type=number(0.0, 1.0, lo_open=True),
+                    dest="corner_fraction",
                     help="fixed centred corner fraction (same as --corners FRACTION)")
     sp.add_argument("--corners", help="'auto' (default: chosen for the smallest bound) or "
                     "a fixed centred fraction of each overlap")
@@ -278,7 +280,7 @@ def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str) -> None:
                     dest="rate_condition", help="Theorem 2 rate condition (default pointwise)")
     sp.add_argument("--points", choices=["auto"],
                     help="search the design points (up to --max-points) for the best bound")
-    sp.add_argument("--max-points", type=int, dest="max_points",
+    sp.add_argument("--max-points", type=integer(1, 64), dest="max_points",
                     help="budget of design.points: auto (default 8)")
     sp.add_argument("--limit", action="append", metavar="NAME=VALUE",
                     help="raise (or lower) an input limit, e.g. max_followers=5000 "
@@ -308,12 +310,15 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("montecarlo", help="J over random Delta(t) draws against the bound",
                        description="Monte Carlo over random piecewise-constant Delta(t).")
     _scenario_arguments(s, "out")
-    s.add_argument("--draws", type=int, default=10, help="number of draws (default 10)")
-    s.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    s.add_argument("--draws", type=integer(1, 100_000), default=10,
+                   help="number of draws (default 10)")
+    s.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
+                   help="first seed (default 0)")
     s.add_argument("--class", dest="uclass", choices=["unit_interval", "unit_ball"],
                    help="Delta range [0, 1] or [-1, 1] (default: the scenario's)")
     s.add_argument("--per", choices=["spring", "edge"], help="one Delta per spring or per edge")
-    s.add_argument("--hold", type=float, help="hold time of each draw [s]")
+    s.add_argument("--hold", type=number(0.0, 1e6, lo_open=True, unit="s"),
+                   help="hold time of each draw [s]")
     s.set_defaults(func=cmd_montecarlo)
     s = sub.add_parser("max-period", aliases=["sampling"],
                        help="largest control period h for the sampled loop",
@@ -321,7 +326,8 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
                        "tol of the continuous J; writes DIR/sampling.json (`lpv sampling` is "
                        "the old name of this verb).")
     _scenario_arguments(s, "out")
-    s.add_argument("--tol", type=float, default=0.01, help="relative J tolerance (default 0.01)")
+    s.add_argument("--tol", type=number(0.0, 1.0, lo_open=True), default=0.01,
+                   help="relative J tolerance (default 0.01)")
     s.set_defaults(func=cmd_max_period)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
@@ -340,7 +346,7 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     argparse.ArgumentParser
         Its default ``unavailable_verbs`` maps the verbs that cannot run here to the reason.
     """
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="lpv", description="Gain-scheduled leader-follower tracking for interconnected "
         "LPV systems (Cheng & Ugrinovskii): offline synthesis, reference simulation, analysis.")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")

@@ -80,6 +80,26 @@ def test_gain_server_refuses_a_tampered_file(synth, tmp_path, how):
     assert "Traceback" not in r.stdout + r.stderr
 
 
+def test_gain_server_refuses_a_resealed_edit_against_the_scenario(synth, tmp_path):
+    """Issue: digests recomputed after the edit (seal_schedule) pass; with ``scenario`` set
+    (as lpv run starts it) the gain server checks the proof and publishes nothing."""
+    from lpv_core.integrity import seal_schedule
+
+    bad = json.loads(synth.read_text())
+    for a in bad["agents"]:
+        a["interpolated"]["gains"] = [g / 2 for g in a["interpolated"]["gains"]]
+    path = tmp_path / "schedule.json"
+    path.write_text(json.dumps(seal_schedule(bad)))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(170, 200)))
+    r = subprocess.run([_exe("gain_server", "gain_server"), "--ros-args", "-p",
+                        f"schedule_file:={path}", "-p", "scenario:=paper_example"],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 1
+    errors = [ln for ln in (r.stdout + r.stderr).splitlines() if "[ERROR]" in ln]
+    assert len(errors) == 1 and "not what the proof gives" in errors[0], errors
+    assert "Traceback" not in r.stdout + r.stderr
+
+
 def test_run_does_not_reuse_a_tampered_schedule(synth, tmp_path):
     """Defect 2: `lpv run` says which check failed and synthesizes again."""
     raw = json.loads(synth.read_text())

@@ -111,6 +111,17 @@ def _leftovers(marker: str) -> list[str]:
 EARLY = [0.1, 0.3, 0.6, 1.0]
 
 
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (its executable's first line ran)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except (OSError, ValueError):
+        pass
+    return False
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("node", ["gain_server", "agent_node", "agent_group", "plant_sim",
                                   "recorder", "lpv_run"])
@@ -119,9 +130,12 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
 
     Started as a background job of a non-interactive shell starts it, with SIGINT
     ignored: before the executable's first line listened (lpv_core.stop_request) such a
-    SIGINT was dropped and the node ran on.  At 0.1 s the interpreter may not have reached
-    that line on a loaded host, so that case starts with SIGINT at its default (the
-    signal then ends the process before or after it listens, either way it stops).
+    SIGINT was dropped and the node ran on.  The signal goes out at the given time, but
+    not before that first line has run (the process catches SIGINT, /proc/PID/status): a
+    loaded host may take longer than 0.3 s to start the interpreter, and what comes
+    before the first line meets the inherited disposition (docs/faults.md).  At 0.1 s
+    the process starts with SIGINT at its default and may get it while Python starts
+    (Python's own KeyboardInterrupt): it must stop, nothing more.
     """
     for at in EARLY:
         run_dir = tmp_path / f"{node}_{sig.name}_{at}"
@@ -139,6 +153,11 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
             p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
                                  cwd=run_dir, preexec_fn=_ignore_sigint if at > 0.1 else None)
         try:
+            if at > 0.1:  # the first line has run (a loaded host may take longer than `at`)
+                until = time.monotonic() + STOP_WITHIN
+                while not _catches(p.pid, signal.SIGINT) and time.monotonic() < until \
+                        and p.poll() is None:
+                    time.sleep(0.005)
             time.sleep(max(0.0, at - (time.monotonic() - t0)))
             p.send_signal(sig)
             try:
@@ -151,7 +170,8 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
                 p.kill()
                 p.wait()
         out = log.read_text()
-        assert "Traceback" not in out, (at, out[-3000:])
+        if at > 0.1:  # at 0.1 s Python may still be starting: its own KeyboardInterrupt
+            assert "Traceback" not in out, (at, out[-3000:])
         ok = {0, 1, 130, 143} | ({-int(sig)} if at <= 0.1 or node == "lpv_run" else set())
         assert p.returncode in ok, (at, p.returncode, out[-2000:])
         deadline = time.monotonic() + STOP_WITHIN  # the nodes lpv run had started die too

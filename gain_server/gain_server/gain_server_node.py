@@ -81,7 +81,9 @@ class GainServer(Node):
         ``schedule.json`` written by ``lpv synth``; empty: synthesize ``scenario``.
     ``scenario`` (str, '')
         Scenario name or YAML path.  With a schedule file, its content hash must equal
-        the schedule's ``scenario_hash``.
+        the schedule's ``scenario_hash`` and the gains must be what the schedule's proof
+        gives for it (:func:`lpv_core.proof.verify_proof`: Theorem 1's LMIs at every
+        design point, the tables, the graph, Theorem 2's figures; eigenvalues only).
     ``mode`` (str, 'interpolated')
         ``interpolated`` (Lemma 1) or ``switching``: which tables go on the wire.
     ``expected_hash`` (str, '')
@@ -111,7 +113,8 @@ class GainServer(Node):
         self.schedule_file = declare(
             "schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`")
         self.scenario = declare(
-            "scenario", "", "scenario name or YAML path (checked against the schedule's hash)")
+            "scenario", "", "scenario name or YAML path (the schedule's hash and proof are "
+            "checked against it)")
         self.mode = declare("mode", "interpolated", "gain tables to publish: "
                             "'interpolated' or 'switching'")
         self.expected_hash = declare(
@@ -166,6 +169,13 @@ class GainServer(Node):
                     f"{schedule.scenario_hash}, but scenario '{self.scenario}' has hash "
                     f"{scenario_hash}")
             raw = schedule.raw
+            if scenario_hash is not None:  # the proof decides whether the gains are right
+                from lpv_core.proof import verify_proof
+
+                checked = verify_proof(sc, raw, self.schedule_file)
+                log.info(f"gains proved against scenario '{self.scenario}' in "
+                         f"{checked['seconds']:.2f} s (max eig Pi {checked['max_eig_pi']:.2e}, "
+                         f"bound {checked['bound']:.6g})")
         else:
             # Imported here: the design stack (scipy, the conic solver) is only needed when
             # the server synthesizes.

@@ -22,6 +22,7 @@ from .gaintable import AgentSchedule, GainTable, Schedule, schedule_from_dict
 from .integrity import seal_schedule, verify_schedule_file
 from .jsondata import clean, json_number
 from .limits import DEFAULT_LIMITS, Limits
+from .proof import schedule_proof
 
 __all__ = ["GainTable", "AgentSchedule", "Schedule", "schedule_dict", "load_schedule",
            "schedule_from_dict"]
@@ -58,6 +59,7 @@ def schedule_dict(design, key: bytes | None = None) -> dict:
         "table_rel_error": tables["interpolated"][2],
         "sigma": gd.sigma, "lambda_hat": gd.lambda_hat,
         "agents": agents,
+        "proof": schedule_proof(design),  # what the gains rest on (lpv_core.proof)
     }), key)
 
 

@@ -229,3 +229,19 @@ def test_sigterm_through_the_namespaced_hosts_exits_143(monkeypatch, capsys):
     monkeypatch.setattr(runner, "run_network", interrupted(""))
     with pytest.raises(KeyboardInterrupt):
         runner.run_from_args(args)
+
+
+def test_an_exported_ros_domain_id_is_the_run_s_domain():
+    """ROS users export ROS_DOMAIN_ID once per shell: lpv run uses it (so ros2 tools in
+    that shell see the run); --domain-id wins; unset, a private random domain; a bad
+    value is one line."""
+    from lpv_bringup.errors import RunError
+    from lpv_bringup.runner import run_domain
+
+    assert run_domain(None, {"ROS_DOMAIN_ID": "42"}) == (42, "ROS_DOMAIN_ID")
+    assert run_domain(7, {"ROS_DOMAIN_ID": "42"}) == (7, "--domain-id")
+    domain, source = run_domain(None, {})
+    assert 1 <= domain <= 101 and source.startswith("random")
+    for bad in ("abc", "-1", "500"):
+        with pytest.raises(RunError, match="not a domain id"):
+            run_domain(None, {"ROS_DOMAIN_ID": bad})

@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 from lpv_core import stop_request
-from lpv_core.argtypes import check_steps
+from lpv_core.argtypes import ROS_DOMAIN_IDS, check_steps
 from lpv_core.cli import refuse_links
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
@@ -154,15 +154,42 @@ def keyword_options(scenario: str, out_dir: str | Path | None = None,
     return RunOptions(scenario, **({"out": out_dir} if out_dir is not None else {}), **kwargs)
 
 
-def _environment(opts: RunOptions, logs: Path) -> dict:
-    """The nodes' environment: a private domain, localhost discovery, the Fast DDS profile."""
+def run_domain(domain_id: int | None, environ: dict) -> tuple[int, str]:
+    """The run's ROS_DOMAIN_ID and where it comes from.
+
+    ``--domain-id`` first, then an exported ``ROS_DOMAIN_ID`` (as a ROS 2 user sets it once
+    per shell, so that ``ros2`` tools there see the run), else a private random domain
+    1-101 (two runs side by side do not meet).
+
+    Raises
+    ------
+    RunError
+        If the exported ROS_DOMAIN_ID is not a domain id 0-232.
+    """
+    if domain_id is not None:
+        return domain_id, "--domain-id"
+    text = environ.get("ROS_DOMAIN_ID", "").strip()
+    if text:
+        lo, hi = ROS_DOMAIN_IDS
+        if not (text.isdigit() and lo <= int(text) <= hi):
+            raise RunError(f"ROS_DOMAIN_ID={text!r} is not a domain id {lo}-{hi}: export "
+                           "another, unset it (a private random domain) or pass --domain-id")
+        return int(text), "ROS_DOMAIN_ID"
+    return random.randint(1, 101), "random: export ROS_DOMAIN_ID or pass --domain-id to choose"
+
+
+def _environment(opts: RunOptions, logs: Path) -> tuple[dict, str]:
+    """The nodes' environment and where its ROS_DOMAIN_ID came from (:func:`run_domain`).
+
+    Localhost discovery unless set, and the Fast DDS profile of the run.
+    """
     env = dict(os.environ)
-    domain = opts.domain_id if opts.domain_id is not None else random.randint(1, 101)
+    domain, source = run_domain(opts.domain_id, env)
     env["ROS_DOMAIN_ID"] = str(domain)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
     use_fastdds_profile(env, logs / "fastdds.xml")  # a user's own profile wins
-    return env
+    return env, source
 
 
 def _executables(record: bool) -> dict:
@@ -197,7 +224,7 @@ class _LiveRun:
             self.say(f"[run] ended {len(left)} node processes a killed run left in "
                      f"{self.files.out} (pids {', '.join(map(str, left))})")
         self.files.fresh(opts.record)
-        self.env = _environment(opts, self.files.logs)
+        self.env, self.domain_from = _environment(opts, self.files.logs)
         policy = CpuPolicy.resolve(opts.timing, opts.rt_priority, opts.scheduling, self.say)
         self.group = ProcessGroup(self.files.logs, self.env, exes, policy)
         self.integrity = {"expected_hash": self.sched.scenario_hash,
@@ -210,7 +237,8 @@ class _LiveRun:
         """Start, supervise and stop the network; return the run.json mapping."""
         o = self.opts
         self.say(f"[run] {self.sc.name}: starting gain_server, plant_sim and {self.sc.N} "
-                 f"agents (ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']}, {o.timing}, h = "
+                 f"agents (ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']} from {self.domain_from}, "
+                 f"{o.timing}, h = "
                  f"{1e3 * self.h:g} ms, {int(round(self.T / self.h))} steps, executor "
                  f"{o.executor}, {self._grouping()}, schedule digest "
                  f"{self.integrity['expected_digest'][:12]})")

@@ -35,7 +35,10 @@ from typing import Any
 import numpy as np
 
 from .errors import LPVError
-from .scenario import Scenario
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing's machinery
+if TYPE_CHECKING:  # a node imports gains, which imports this: no yaml or scipy there
+    from .scenario import Scenario
 
 __all__ = ["schedule_proof", "verify_proof", "PI_FRACTION"]
 

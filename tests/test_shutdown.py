@@ -178,3 +178,23 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
         while _leftovers(str(run_dir)) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not _leftovers(str(run_dir)), (at, _leftovers(str(run_dir)))
+
+
+@pytest.mark.parametrize("pkg, exe, table", [
+    ("plant_sim", "plant_sim", "plant_sim.plant_sim_node:PARAMETERS"),
+    ("agent_node", "agent_node", "agent_node.agent_node:_PARAMETERS"),
+    ("gain_server", "gain_server", "gain_server.gain_server_node:PARAMETERS"),
+    ("lpv_bringup", "record", "lpv_bringup.recorder:PARAMETERS")])
+def test_help_prints_the_parameters_instead_of_starting(pkg, exe, table):
+    """Issue: `ros2 run plant_sim plant_sim --help` started the plant.  Every node prints
+    every parameter it declares (the same table) and exits 0 without starting."""
+    import importlib
+
+    module, _, name = table.partition(":")
+    params = getattr(importlib.import_module(module), name)
+    r = subprocess.run([exe_or_skip(pkg, exe), "--help"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: ros2 run {pkg} {exe}") and "[INFO]" not in r.stdout
+    for pname, _default, _text in params:
+        assert f"  {pname} (" in r.stdout, (pname, r.stdout)

@@ -29,6 +29,7 @@ from lpv_core.wire import MODES
 from lpv_msgs.msg import ControlInput, GainSchedule
 from lpv_ros import spin
 from lpv_ros.cdr import ControlEncoder
+from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_WRITER_QOS,
@@ -538,6 +539,11 @@ def _wait_loop(executor, stopper: spin.Stopper, nodes: list, agents: list) -> No
 def main(args: list[str] | None = None) -> int:
     """Run one follower until SIGINT/SIGTERM; exit status 1 if its parameters are invalid."""
     argv = sys.argv if args is None else args
+    if help_requested(argv[1:]):
+        print(parameters_help("ros2 run agent_node agent_node", _PARAMETERS,
+                              "Follower i: u_i = -K_i(rho){sum_j (x_j - x_i) + g_i (x_0 - x_i)} "
+                              "(eq. controller)."))
+        return 0
     stopper = spin.init(args)
     node = AgentNode(default_node_name(argv))
     if node.error is not None:

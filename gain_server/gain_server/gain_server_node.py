@@ -20,6 +20,7 @@ from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
 from lpv_ros import spin
+from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import GAIN_SCHEDULE, SCHEDULE_QOS
 
@@ -72,6 +73,20 @@ def schedule_message(fields: dict) -> GainSchedule:
     return msg
 
 
+#: The node's ROS parameters: (name, default, description), declared read-only in order.
+PARAMETERS = (
+    ("schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`"),
+    ("scenario", "", "scenario name or YAML path (the schedule's hash and proof are "
+                     "checked against it)"),
+    ("mode", "interpolated", "gain tables to publish: 'interpolated' or 'switching'"),
+    ("expected_hash", "", "if set, the scenario hash the schedule must carry"),
+    ("executor", spin.DEFAULT_EXECUTOR, "'waitset' (the default) or 'single'"),
+    ("key_file", "", "if set, the shared key: the schedule file must be signed with it"),
+    ("limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
+                   "(e.g. max_schedule_bytes=600000000)"),
+)
+
+
 class GainServer(Node):
     """Load or synthesize a scenario's gain schedule and publish it once, latched.
 
@@ -106,26 +121,10 @@ class GainServer(Node):
     def __init__(self, node_name: str = "gain_server", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
 
-        def declare(name: str, default: str, text: str) -> str:
-            descriptor = ParameterDescriptor(description=text, read_only=True)
-            return self.declare_parameter(name, default, descriptor).value
-
-        self.schedule_file = declare(
-            "schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`")
-        self.scenario = declare(
-            "scenario", "", "scenario name or YAML path (the schedule's hash and proof are "
-            "checked against it)")
-        self.mode = declare("mode", "interpolated", "gain tables to publish: "
-                            "'interpolated' or 'switching'")
-        self.expected_hash = declare(
-            "expected_hash", "", "if set, the scenario hash the schedule must carry")
-        self.executor_kind = declare("executor", spin.DEFAULT_EXECUTOR,
-                                     "'waitset' (the default) or 'single'")
-        self.key_file = declare(
-            "key_file", "", "if set, the shared key: the schedule file must be signed with it")
-        self.limits_text = declare(
-            "limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
-            "(e.g. max_schedule_bytes=600000000)")
+        (self.schedule_file, self.scenario, self.mode, self.expected_hash,
+         self.executor_kind, self.key_file, self.limits_text) = (
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, read_only=True)).value for name, default, text in PARAMETERS)
 
         #: The one-line reason nothing was published, or None.
         self.error: str | None = None
@@ -208,6 +207,11 @@ class GainServer(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the gain server until SIGINT/SIGTERM; exit status 1 if it could not publish."""
+    argv = sys.argv[1:] if args is None else args
+    if help_requested(argv):
+        print(parameters_help("ros2 run gain_server gain_server", PARAMETERS,
+                              "Publishes the gain schedule K_i(rho) once, latched."))
+        return 0
     stopper = spin.init(args)
     node = GainServer()
     if node.error is not None:

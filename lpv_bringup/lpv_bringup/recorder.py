@@ -88,6 +88,7 @@ from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
 from lpv_ros.drain import DrainedInputs
+from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
@@ -180,21 +181,8 @@ class BagRecorder(Node):
     def _read_parameters(self) -> tuple:
         """Declare and read the parameters; (output, topics, chunk_size, split) and attributes."""
         params = self.declare_parameters("", [
-            ("output", "", _ro("bag directory to create ('': rosbag2_<time>)")),
-            ("topics", Parameter.Type.STRING_ARRAY,
-             _ro("topics to record (unset: the network's topics)")),
-            ("num_followers", -1, _ro("N for the default topics (-1: discover)")),
-            ("chunk_size", CHUNK_SIZE, _ro("bytes per MCAP chunk")),
-            ("flush_period", 0.2, _ro("seconds between chunk flushes")),
-            ("max_bagfile_duration", 60.0,
-             _ro("seconds per MCAP file (a new file after; 0: one file)")),
-            ("drain_time", 0.3, _ro("quiet time before closing [s]")),
-            ("drain_max", 10.0, _ro("longest drain on shutdown [s]")),
-            ("ready_file", "", _ro("file written once subscribed")),
-            ("counts_file", "", _ro("JSON of received and written counts, at the end")),
-            ("executor", spin.DEFAULT_EXECUTOR,
-             _ro("accepted as every node's: the recorder drains its topics in any case")),
-        ])
+            (name, Parameter.Type.STRING_ARRAY if default is None else default, _ro(text))
+            for name, default, text in PARAMETERS])
         (output, topics, self.num_followers, chunk_size, self.flush_period, split,
          self.drain_time, self.drain_max, self.ready_file, self.counts_file,
          self.executor_kind) = (p.value for p in params)
@@ -440,6 +428,23 @@ class BagRecorder(Node):
         return written
 
 
+#: The recorder's ROS parameters: (name, default, description); None: a string array, unset.
+PARAMETERS = (
+    ("output", "", "bag directory to create ('': rosbag2_<time>)"),
+    ("topics", None, "topics to record (unset: the network's topics)"),
+    ("num_followers", -1, "N for the default topics (-1: discover)"),
+    ("chunk_size", CHUNK_SIZE, "bytes per MCAP chunk"),
+    ("flush_period", 0.2, "seconds between chunk flushes"),
+    ("max_bagfile_duration", 60.0, "seconds per MCAP file (a new file after; 0: one file)"),
+    ("drain_time", 0.3, "quiet time before closing [s]"),
+    ("drain_max", 10.0, "longest drain on shutdown [s]"),
+    ("ready_file", "", "file written once subscribed"),
+    ("counts_file", "", "JSON of received and written counts, at the end"),
+    ("executor", spin.DEFAULT_EXECUTOR,
+     "accepted as every node's: the recorder drains its topics in any case"),
+)
+
+
 class _Stop:
     """SIGINT/SIGTERM flag: the first asks for a drained stop, the second for an at-once one."""
 
@@ -452,6 +457,11 @@ class _Stop:
 
 def main(args: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM, then drain, finalize the bag and exit 0."""
+    argv = sys.argv[1:] if args is None else args
+    if help_requested(argv):
+        print(parameters_help("ros2 run lpv_bringup record", PARAMETERS,
+                              "Records the network's topics into a rosbag2 bag (MCAP)."))
+        return 0
     stop = _Stop()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     if stop_request.requested() is not None:  # came while the executable was starting

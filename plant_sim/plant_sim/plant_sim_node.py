@@ -27,6 +27,7 @@ from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
 from lpv_ros.cdr import CdrError, ClockEncoder, ControlDecoder, RhoEncoder, StateEncoder
 from lpv_ros.drain import DrainedInputs
+from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
@@ -581,11 +582,8 @@ def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:
 
 def usage() -> str:
     """Return the node's parameters, one per line (``... plant_sim --help``)."""
-    lines = ["usage: ros2 run plant_sim plant_sim [--ros-args -p NAME:=VALUE ...]", "",
-             "parameters:"]
-    lines += [f"  {name} ({type(default).__name__}, default {default!r}): {text}"
-              for name, default, text in PARAMETERS]
-    return "\n".join(lines)
+    return parameters_help("ros2 run plant_sim plant_sim", PARAMETERS,
+                           "The coupled plant of the network (eq. all agents dymamic).")
 
 
 def main(args: list[str] | None = None) -> int:
@@ -595,7 +593,7 @@ def main(args: list[str] | None = None) -> int:
     the context is shut down only afterwards, so the last log lines reach /rosout.
     """
     argv = sys.argv[1:] if args is None else args
-    if "--help" in argv and "--ros-args" not in argv[:argv.index("--help")]:
+    if help_requested(argv):
         print(usage())
         return 0
     stopper = spin.init(args)

@@ -13,6 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", ["config/agent_node.yaml"]),  # --params-file
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -1,0 +1,18 @@
+# Parameters of plant_sim (every one, with its default; `ros2 run plant_sim plant_sim --help`).
+# ros2 run plant_sim plant_sim --ros-args --params-file <prefix>/share/plant_sim/config/plant_sim.yaml
+/**:
+  ros__parameters:
+    scenario: paper_example
+    timing: lockstep
+    period: 0.0
+    horizon: 0.0
+    uncertainty: ""
+    seed: 0
+    timeout: 5.0
+    start_when_matched: true
+    expected_readers: [""]
+    start_timeout: 0.0
+    result_file: plant.json
+    ready_file: ""
+    exit_on_done: true
+    executor: waitset

@@ -1,0 +1,151 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The README's `ros2 run` lines run the paper's network as written; the params files fit.
+
+Issue: the README's `ros2 run` lines did not add up to a working network.  The test takes
+the code block under "By hand with `ros2 run`" from README.md, runs its lines in a fresh
+folder on a private domain (the last one, the plant, in the foreground as a user would
+wait for it; the others in the background) and checks that the plant ran the horizon and
+exited on its own.  Each package's parameter file (``share/<pkg>/config/*.yaml``) must
+list every parameter its node declares, with a value of the declared type.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+
+from lpv_bringup.processes import find_executable  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Bounds a loaded host meets: the network up and 2400 lockstep steps [s].
+PLANT_WITHIN = 600.0
+STOP_WITHIN = 10.0
+
+
+def _readme_lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    start = text.index("**By hand with `ros2 run`**")
+    begin = text.index("```", start) + 3
+    block = text[begin:text.index("```", begin)]
+    return [ln.strip() for ln in block.splitlines() if ln.strip()]
+
+
+def _argv(line: str) -> list[str]:
+    argv = shlex.split(line)
+    if argv[0] == "lpv":
+        return [sys.executable, "-m", "lpv_core.cli", *argv[1:]]
+    if argv[0] == "ros2":
+        ros2 = shutil.which("ros2")
+        if ros2 is None:
+            pytest.skip("no ros2 command (tools/setup.sh installs the shim)")
+        return [ros2, *argv[1:]]
+    raise AssertionError(f"README line of an unknown command: {line}")
+
+
+def test_the_readme_ros2_run_lines_run_the_network(tmp_path):
+    lines = _readme_lines()
+    assert lines[0].startswith("lpv synth") and "exit_on_done:=true" in lines[-1], lines
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 160)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    r = subprocess.run(_argv(lines[0]), cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    background = []
+    try:
+        for k, line in enumerate(lines[1:-1]):
+            log = open(tmp_path / f"node_{k}.log", "w")  # noqa: SIM115 - closed below
+            background.append((subprocess.Popen(_argv(line), cwd=tmp_path, env=env,
+                                                stdout=log, stderr=subprocess.STDOUT), log))
+        plant = subprocess.run(_argv(lines[-1]), cwd=tmp_path, env=env, capture_output=True,
+                               text=True, timeout=PLANT_WITHIN)
+    finally:
+        for p, _log in background:
+            p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_WITHIN
+        for p, log in background:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            log.close()
+    logs = "".join((tmp_path / f"node_{k}.log").read_text() for k in range(len(background)))
+    assert plant.returncode == 0, plant.stdout[-3000:] + plant.stderr[-3000:]
+    result = json.loads((tmp_path / "out" / "plant.json").read_text())
+    assert result["status"] == "done" and result["steps"] > 0, result
+    assert "Traceback" not in logs + plant.stdout + plant.stderr, logs[-3000:]
+
+
+NODES = [("plant_sim", "plant_sim.yaml", "plant_sim.plant_sim_node", "PARAMETERS"),
+         ("gain_server", "gain_server.yaml", "gain_server.gain_server_node", "PARAMETERS"),
+         ("agent_node", "agent_node.yaml", "agent_node.agent_node", "_PARAMETERS"),
+         ("lpv_bringup", "record.yaml", "lpv_bringup.recorder", "PARAMETERS")]
+
+
+def _installed(pkg: str, name: str) -> Path:
+    try:
+        prefix = find_executable(pkg, {"lpv_bringup": "record", "agent_node": "agent_node"}
+                                 .get(pkg, pkg)).parents[2]
+    except Exception as exc:  # noqa: BLE001 - a skip reason
+        pytest.skip(f"not built: {exc}")
+    return prefix / "share" / pkg / "config" / name
+
+
+@pytest.mark.parametrize("pkg, name, module, table", NODES)
+def test_each_params_file_lists_every_parameter_with_its_type(pkg, name, module, table):
+    import importlib
+
+    params = getattr(importlib.import_module(module), table)
+    path = _installed(pkg, name)
+    assert path.is_file(), path
+    assert path.read_bytes() == (ROOT / pkg / "config" / name).read_bytes()
+    values = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    # an unset string array (default None) cannot be written in YAML: it is left out
+    assert sorted(values) == sorted(n for n, d, _t in params if d is not None), (pkg, values)
+    for pname, default, _text in params:
+        if default is None:
+            continue
+        want = list if isinstance(default, list) else type(default)
+        assert isinstance(values[pname], want), (pkg, pname, values[pname])
+
+
+def test_the_gain_server_runs_from_its_params_file(tmp_path):
+    """`--ros-args --params-file share/gain_server/config/gain_server.yaml`, as documented:
+    rclpy reads it, the schedule's proof is checked against `scenario`, it publishes."""
+    from lpv_core.cli import main as lpv_main
+
+    assert lpv_main(["synth", "paper_example", "--out", str(tmp_path / "out" / "paper"),
+                     "-q"]) == 0
+    path = _installed("gain_server", "gain_server.yaml")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 160)),
+               PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([str(find_executable("gain_server", "gain_server")), "--ros-args",
+                          "--params-file", str(path)], cwd=tmp_path, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out = ""
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "published the gain schedule" not in out:
+            line = p.stdout.readline()
+            if not line:
+                break
+            out += line
+    finally:
+        p.send_signal(signal.SIGINT)
+        out += p.communicate(timeout=STOP_WITHIN)[0]
+    assert "gains proved against scenario 'paper_example'" in out, out
+    assert "published the gain schedule" in out, out

@@ -149,3 +149,29 @@ def test_the_gain_server_runs_from_its_params_file(tmp_path):
         out += p.communicate(timeout=STOP_WITHIN)[0]
     assert "gains proved against scenario 'paper_example'" in out, out
     assert "published the gain schedule" in out, out
+
+
+def test_the_launch_plan_follows_the_scenario_and_declared_parameters(tmp_path):
+    """The launch file's nodes (lpv_bringup.network_plan, launch is not on PyPI): N from
+    the schedule or the scenario, the node names lpv run gives its network, and only
+    parameters the nodes declare."""
+    import importlib
+
+    import yaml as _yaml
+
+    from lpv_bringup.network_plan import network_nodes
+    from lpv_core.cli import main as lpv_main
+    from lpv_core.families import ring_chain
+
+    scenario = tmp_path / "ring_chain_7.yaml"
+    scenario.write_text(_yaml.safe_dump(ring_chain(7)))
+    assert lpv_main(["synth", str(scenario), "--out", str(tmp_path / "s"), "-q"]) == 0
+    tables = {pkg: {n for n, _d, _t in getattr(importlib.import_module(m), t)}
+              for pkg, _f, m, t in NODES}
+    for plan in (network_nodes(str(scenario)),
+                 network_nodes(str(scenario), str(tmp_path / "s" / "schedule.json"))):
+        names = [n.name for n in plan]
+        assert names == ["gain_server", "plant_sim", *(f"agent_{i}" for i in range(1, 8))]
+        for n in plan:
+            assert set(n.parameters) <= tables[n.package], (n.name, n.parameters)
+    assert len(network_nodes("paper_example")) == 2 + 20

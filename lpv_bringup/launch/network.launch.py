@@ -3,8 +3,10 @@
 """Launch the live network on a full ROS 2 install: `ros2 launch lpv_bringup network.launch.py`.
 
 Arguments: scenario (default paper_example), schedule_file (a schedule.json from
-`lpv synth`; empty = the gain server synthesizes at start), followers (N, default 20),
-timing (lockstep | realtime). With pip-only ROS (no `launch` on PyPI) use `lpv run`.
+`lpv synth`; empty = the gain server synthesizes at start), timing (lockstep | realtime),
+mode (interpolated | switching).  N follows the schedule file or the scenario
+(:func:`lpv_bringup.network_plan.network_nodes`, tested without launch).  With pip-only
+ROS (no `launch` on PyPI) use `lpv run`.
 """
 
 from launch import LaunchDescription
@@ -12,29 +14,24 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from lpv_bringup.network_plan import network_nodes
+
 
 def _nodes(context):
-    scenario = LaunchConfiguration("scenario").perform(context)
-    schedule = LaunchConfiguration("schedule_file").perform(context)
-    n = int(LaunchConfiguration("followers").perform(context))
-    timing = LaunchConfiguration("timing").perform(context)
-    nodes = [
-        Node(package="gain_server", executable="gain_server", name="gain_server",
-             parameters=[{"scenario": scenario, "schedule_file": schedule}]),
-        Node(package="plant_sim", executable="plant_sim", name="plant_sim",
-             parameters=[{"scenario": scenario, "timing": timing}]),
-    ]
-    nodes += [Node(package="agent_node", executable="agent_node", name=f"agent_{i}",
-                   parameters=[{"agent_id": i}]) for i in range(1, n + 1)]
-    return nodes
+    def arg(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+
+    plan = network_nodes(arg("scenario"), arg("schedule_file"), arg("timing"), arg("mode"))
+    return [Node(package=n.package, executable=n.executable, name=n.name,
+                 parameters=[n.parameters]) for n in plan]
 
 
 def generate_launch_description():
-    """Gain server, plant and N agents."""
+    """Gain server, plant and one agent per follower of the scenario."""
     return LaunchDescription([
         DeclareLaunchArgument("scenario", default_value="paper_example"),
         DeclareLaunchArgument("schedule_file", default_value=""),
-        DeclareLaunchArgument("followers", default_value="20"),
         DeclareLaunchArgument("timing", default_value="lockstep"),
+        DeclareLaunchArgument("mode", default_value="interpolated"),
         OpaqueFunction(function=_nodes),
     ])

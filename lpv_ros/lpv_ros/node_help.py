@@ -31,7 +31,7 @@ def _type(default) -> str:
 
 
 def parameters_help(command: str, params: Sequence[tuple], text: str = "") -> str:
-    """The ``--help`` text: usage, what the node does, then one line per parameter."""
+    """Return the ``--help`` text: usage, what the node does, one line per parameter."""
     lines = [f"usage: {command} [--ros-args -p NAME:=VALUE ... | --params-file FILE]"]
     if text:
         lines += ["", text]

@@ -124,7 +124,7 @@ def readers_by_agent(node_name: str) -> list[str]:
 
 
 def publisher_nodes(infos) -> list[str]:
-    """The distinct nodes (``namespace/name``) among a topic's publisher infos, sorted.
+    """Return the distinct nodes (``namespace/name``) among a topic's publishers, sorted.
 
     A node restarted after a crash comes back under its name while its old writer stays
     in the graph until the dead participant's lease expires: one node, not a second

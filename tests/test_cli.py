@@ -191,6 +191,9 @@ def test_final_line_says_the_timing(tmp_path):
     line = report.final_line(_run_json(timing="realtime", mode="realtime"), tmp_path)
     assert line.startswith("paper_example live (realtime, h = 5 ms, 400 steps): DONE")
     assert line.endswith(f"-> {tmp_path / 'run.json'}")
+    # a design without a Theorem 2 guarantee says so, not "bound = n/a"
+    line = report.final_line(_run_json(bound=None), tmp_path)
+    assert "bound = none (the design has no Theorem 2 guarantee)" in line
 
 
 def _write_ready(path: Path) -> str:

@@ -105,6 +105,20 @@ def test_guarantee_refused_when_q_not_below_one(design):
         cert = theorem2_certificate(design)
         assert not cert["guaranteed"] and cert["bound"] is None
         assert cert["q"] >= 1 and "q" in cert["reason"]
+        # what would give one: the hint names the rate that does (rho_dot_limit), and
+        # the report does not call the scenario's own rate admissible
+        from lpv_core.cli import no_guarantee_hint
+        from lpv_core.report import report_markdown, synthesis_report
+
+        hint = no_guarantee_hint(cert)
+        assert f"{cert['rho_dot_limit']:.4g}" in hint and "--points auto" in hint
+        rep = synthesis_report(design, "clarabel", 0.0)
+        rep.update({k: cert[k] for k in ("guaranteed", "rho_dot_max", "rho_dot_limit", "q",
+                                         "bound", "guarantee_refused_because")
+                    if k in cert})
+        rep["guaranteed"] = False
+        md = report_markdown(rep)
+        assert "none (no guarantee)" in md and "rho_dot_limit" in md
     finally:
         sc.rho = saved
 

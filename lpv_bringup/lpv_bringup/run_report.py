@@ -266,7 +266,8 @@ def final_line(run: dict, out: str | Path) -> str:
         line += f" (rel. diff {run['J_rel_diff']:.2e})"
     if run.get("J_reference_delayed") is not None:
         line += f", J_reference_delayed = {run['J_reference_delayed']:.6f}"
-    line += (f", bound = {'n/a' if b is None else f'{b:.4f}'}; late controls "
+    bound = "none (the design has no Theorem 2 guarantee)" if b is None else f"{b:.4f}"
+    line += (f", bound = {bound}; late controls "
              f"{run['late_controls']}, latency p99 "
              f"{'n/a' if lat is None else f'{lat:.3f} ms'}")
     if run.get("bag") is not None:

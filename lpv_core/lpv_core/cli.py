@@ -117,6 +117,15 @@ def refuse_links(out: Path) -> None:
                        + (f" and {len(links) - 1} more" if len(links) > 1 else ""))
 
 
+def no_guarantee_hint(cert: dict) -> str:
+    """What would give a design without a Theorem 2 guarantee one, in a clause."""
+    limit = cert.get("rho_dot_limit")
+    slower = (f"rho(t) slower than sup|rho_dot| = {limit:.4g} (q < 1 then)"
+              if limit is not None and limit > 0 else "a slower rho(t)")
+    return (f"a guarantee needs {slower}, or other design points (--points auto) or "
+            "corners (--corners auto) that make Y_rho change less between them")
+
+
 def cmd_synth(args) -> int:
     from .gains import schedule_dict
     from .jsondata import write_text_atomic
@@ -142,7 +151,8 @@ def cmd_synth(args) -> int:
     schedule_figure(grid, vals, d.points, d.corners, out / "gain_schedule.png",
                     switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
     cert = d.certificate
-    g = "guaranteed" if cert["guaranteed"] else f"NO guarantee ({cert['reason']})"
+    g = ("guaranteed" if cert["guaranteed"] else
+         f"NO guarantee ({cert['reason']}; {no_guarantee_hint(cert)})")
     print(f"{d.scenario.name}: {len(d.points)} design points solved and verified "
           f"(max eig Pi = {max(s.max_eig_pi for s in d.solutions):.3e}); eta = {cert['eta']:.4g}, "
           f"varrho = {cert['varrho']:.4g} (paper formula {cert['varrho_paper_formula']:.4g}), "

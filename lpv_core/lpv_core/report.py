@@ -197,8 +197,11 @@ def report_markdown(rep: dict) -> str:
         f"{_f(rep['q_paper_formula'], '.5g')} |",
         f"| q ({rep.get('rate_condition')} rate condition: used below) | {_f(rep['q'], '.5g')} "
         "| - |",
-        f"| admissible sup abs(rho_dot) | {_f(rep['rho_dot_max'], '.5g')} | "
+        f"| sup abs(rho_dot) certified with this q (rho_dot_max) | "
+        f"{_f(rep['rho_dot_max'], '.5g') if rep['guaranteed'] else 'none (no guarantee)'} | "
         f"{_f(rep['rho_dot_max_paper_formula'], '.5g')} |",
+        f"| largest sup abs(rho_dot) any q < 1 certifies (rho_dot_limit: rho(t) run "
+        f"faster up to it) | {_f(rep['rho_dot_limit'], '.5g')} | - |",
         f"| bound (Y at rho(0) = {rep['rho0']:+.4g}, {rep.get('rate_condition')} q) | "
         f"{_f(rep['bound'], '.6g')} | "
         f"{_f(rep['bound_paper_formula'], '.6g')} |",

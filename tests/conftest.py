@@ -17,6 +17,11 @@ if str(_PKG_ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+try:  # the built package before `lpv_bringup/test` is collected (a namespace would shadow it)
+    import lpv_bringup  # noqa: E402, F401
+except ImportError:  # the core without ROS
+    pass
+
 PAPER_YAML = _PKG_ROOT / "lpv_core" / "scenarios" / "paper_example.yaml"
 
 

@@ -40,6 +40,17 @@ def test_chain_pinned_only_at_tail_fails_naming_a_node(make_dict):
     assert "follower 1" in msg  # the tail reaches nobody; node 1 is not reached
 
 
+def test_two_pinned_trees_fail_saying_why_and_joined_pass(make_dict):
+    """docs/scenario.md's example: 1 -> 2 and 3 -> 4, both roots pinned, is two trees."""
+    with pytest.raises(GraphError) as ei:
+        check_assumption1(4, [(1, 2), (3, 4)], [1, 3])
+    msg = str(ei.value)
+    assert "pinned follower 3 reaches 2 of 4 followers, not follower 1" in msg
+    assert "follower 1 is pinned itself" in msg and "several pinned trees" in msg
+    check_assumption1(4, [(1, 2), (2, 3), (3, 4)], [1, 3])  # joined: one pinned root
+    check_assumption1(4, [(1, 2), (2, 3), (1, 4)], [1])  # the passing example
+
+
 def test_tree_with_unpinned_root_fails(make_dict):
     # 1 -> 2 -> 3 has a spanning tree, but its root 1 is not pinned
     with pytest.raises(GraphError, match="follower 1"):

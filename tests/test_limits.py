@@ -302,7 +302,7 @@ def test_assumption1_check_is_linear(make_dict):
     N = 2000
     edges = [(k, k + 1) for k in range(1, N)]
     check_assumption1(N, edges, list(range(N, 0, -1)))
-    with pytest.raises(LPVError, match="does not reach follower 1"):
+    with pytest.raises(LPVError, match="not follower 1 "):
         check_assumption1(N, edges, list(range(N, 1, -1)))
 
     def work(n: int, first: int) -> int:

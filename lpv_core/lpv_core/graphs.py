@@ -111,9 +111,15 @@ def check_assumption1(N: int, comm_edges: list[tuple[int, int]], pinned: list[in
     if len(reached) == N:
         return
     missing = min(set(range(1, N + 1)) - reached)
+    why = (f"follower {missing} is pinned itself: the graph has several pinned trees, and "
+           "an edge from one into the other joins them" if missing in set(pinned) else
+           f"no communication path leads from {candidate} to {missing}")
     raise GraphError(
-        f"Assumption 1 violated: no pinned node is the root of a spanning tree of the "
-        f"communication graph (pinned node {candidate} does not reach follower {missing})")
+        f"Assumption 1 violated: no pinned follower is the root of a spanning tree of the "
+        f"communication graph (the paper's condition for the leader's state to reach every "
+        f"follower through one pinned root; the design's Theta and sigma rest on it): the "
+        f"best candidate, pinned follower {candidate}, reaches {len(reached)} of {N} "
+        f"followers, not follower {missing} ({why})")
 
 
 def topology_constants(L: np.ndarray) -> tuple[np.ndarray, float, float, float]:

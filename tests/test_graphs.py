@@ -45,7 +45,7 @@ def test_two_pinned_trees_fail_saying_why_and_joined_pass(make_dict):
     with pytest.raises(GraphError) as ei:
         check_assumption1(4, [(1, 2), (3, 4)], [1, 3])
     msg = str(ei.value)
-    assert "pinned follower 3 reaches 2 of 4 followers, not follower 1" in msg
+    assert "pinned follower 3, reaches 2 of 4 followers, not follower 1" in msg
     assert "follower 1 is pinned itself" in msg and "several pinned trees" in msg
     check_assumption1(4, [(1, 2), (2, 3), (3, 4)], [1, 3])  # joined: one pinned root
     check_assumption1(4, [(1, 2), (2, 3), (1, 4)], [1])  # the passing example

@@ -186,6 +186,26 @@ def test_judge_names_every_reason_in_order():
     assert report.judge(_run_json(), {"status": "timeout", "reason": "x"}, 1) == ("timeout", "x")
 
 
+def test_run_md_says_what_ran_in_words_and_figures(tmp_path):
+    """run.md beside run.json: the status in a sentence, J beside the references and the
+    bound (or that there is none), timing, bag, events, the figures of the folder."""
+    md_mod = _bringup("run_markdown")
+    (tmp_path / "trajectories.png").write_bytes(b"png")
+    md = md_mod.run_markdown(_run_json(J_live=40.1, J_reference=40.1, bag="bag",
+                                       bag_messages=10, bag_expected=12,
+                                       bag_missing={"rho": 2}), tmp_path)
+    assert md.startswith("# Live run of paper_example: DONE")
+    assert "equals the sampled reference in every bit" in md and "below the bound 60" in md
+    assert "| 40.1 | 40.1 |" in md and "2 missing (rho)" in md
+    assert "![trajectories.png](trajectories.png)" in md
+    md = md_mod.run_markdown(_run_json(status="degraded", reason="12 late controls",
+                                       J_live=41.0, bound=None), tmp_path)
+    assert "**DEGRADED**: 12 late controls" in md and "no Theorem 2 guarantee" in md
+    md = md_mod.run_markdown({"scenario": "x", "status": "failed", "reason": "boom",
+                              "J_live": None}, tmp_path)
+    assert "FAILED" in md and "before a cost J could be measured" in md
+
+
 def test_final_line_says_the_timing(tmp_path):
     report = _bringup("run_report")
     line = report.final_line(_run_json(timing="realtime", mode="realtime"), tmp_path)

@@ -98,6 +98,8 @@ def test_run_completes_and_matches_reference(live_run):
     assert run["bag_complete"] is True and run["bag_missing"] == {}, run["bag_missing"]
     assert run["bag_messages"] == run["bag_expected"] > 0
     assert run["J_bag"] == pytest.approx(run["J_live"], rel=1e-12)
+    md = (out / "run.md").read_text()  # the run in words, beside run.json
+    assert md.startswith("# Live run of paper_example: DONE") and "sampled reference" in md
     assert run["integrity_events"] == [] and run["schedules_refused"] == 0
     # every process was stopped cleanly by the runner
     assert all(p["returncode"] is not None for p in run["processes"].values())

@@ -389,9 +389,13 @@ class _LiveRun:
         return run
 
     def _write(self, run: dict) -> None:
+        from lpv_core.jsondata import write_text_atomic
         from lpv_core.report import write_json
 
+        from .run_markdown import run_markdown
+
         write_json(self.files.run_json, run)
+        write_text_atomic(self.files.out / "run.md", run_markdown(run, self.files.out))
 
 
 def run_from_args(args) -> int:

@@ -1,0 +1,103 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""``OUT/run.md``: what was designed and what was run, in words and figures, from run.json.
+
+``lpv synth`` writes ``report.md`` (the design: Theorem 1 at every point, Theorem 2);
+``lpv run`` writes ``run.md`` beside ``run.json`` for every ending of a run: the status in
+a sentence, the design it ran (points, the certified bound or that there is none), the
+cost J of the live run beside the sampled references and the bound, the timing, the bag,
+integrity and processes, and the figures in the folder.  Keys: docs/run-report.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["run_markdown"]
+
+
+def _f(v, fmt: str = ".6g") -> str:
+    return "n/a" if v is None else format(v, fmt)
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None else f"{100 * v:.3f} %"
+
+
+def _verdict(run: dict) -> str:
+    J, ref, bound = run.get("J_live"), run.get("J_reference"), run.get("bound")
+    if J is None:
+        return "The run ended before a cost J could be measured."
+    words = []
+    if ref is not None:
+        if J == ref:
+            words.append("J_live equals the sampled reference in every bit (lockstep)")
+        else:
+            words.append(f"J_live is {100 * (J - ref) / ref:+.3f} % from the sampled reference")
+    delayed = run.get("J_reference_delayed")
+    if delayed is not None:
+        words.append(f"{100 * (J - delayed) / delayed:+.3f} % from the reference with the "
+                     "measured actuation delay")
+    if bound is None:
+        words.append("the design carries no Theorem 2 guarantee, so there is no bound to "
+                     "compare with")
+    else:
+        words.append(f"{'below' if J <= bound else 'ABOVE'} the bound {bound:.6g} that "
+                     "Theorem 2 guarantees")
+    text = "; ".join(words)
+    return text[0].upper() + text[1:] + "."
+
+
+def run_markdown(run: dict, out: str | Path) -> str:
+    """The text of ``run.md`` for the run.json mapping ``run`` of folder ``out``."""
+    out = Path(out)
+    timing = run.get("timing") or run.get("mode")
+    status = str(run.get("status", "unknown")).upper()
+    reason = f": {run['reason']}" if run.get("reason") else ""
+    lines = [f"# Live run of {run.get('scenario')}: {status}", ""]
+    h = run.get("period")
+    lines += [
+        f"The network ran in {timing}"
+        + (f" with h = {1e3 * h:g} ms, {run.get('steps')} steps" if h else "")
+        + (f", {run.get('agents_per_process')} followers per agent process on "
+           f"{run.get('usable_cores')} usable cores" if run.get("agents_per_process") else "")
+        + f"; status **{status}**{reason}. {_verdict(run)}", ""]
+    lines += ["## The design it ran", "",
+              f"Schedule digest `{str(run.get('schedule_digest') or '')[:12]}`"
+              f"{' (signed)' if run.get('signed') else ''}, gains {run.get('gains')}, "
+              f"scenario hash `{str(run.get('scenario_hash') or '')[:12]}` "
+              "(the design in `schedule.json`, its certificate in `report.md` when "
+              "`lpv synth` wrote one).", ""]
+    lines += ["## Cost J (eq. cost function)", "",
+              "| live | sampled reference | delayed reference | from the bag | "
+              "Theorem 2 bound |", "|---|---|---|---|---|",
+              f"| {_f(run.get('J_live'))} | {_f(run.get('J_reference'))} | "
+              f"{_f(run.get('J_reference_delayed'))} | {_f(run.get('J_bag'))} | "
+              f"{_f(run.get('bound')) if run.get('bound') is not None else 'none'} |", ""]
+    lines += ["## Timing", "",
+              "| late controls | late fraction | latency p50 / p99 / max [ms] | steps/s | "
+              "overruns |", "|---|---|---|---|---|",
+              f"| {run.get('late_controls', 'n/a')} | {_pct(run.get('late_fraction'))} | "
+              f"{_f(run.get('latency_ms_p50'), '.3f')} / {_f(run.get('latency_ms_p99'), '.3f')}"
+              f" / {_f(run.get('latency_ms_max'), '.3f')} | "
+              f"{_f(run.get('steps_per_second'), '.1f')} | {run.get('overruns', 'n/a')} |", ""]
+    if run.get("bag") is not None:
+        miss = run.get("bag_missing") or {}
+        lines += ["## Bag", "",
+                  f"`{run['bag']}`: {run.get('bag_messages')} messages of "
+                  f"{run.get('bag_expected')} expected, "
+                  + ("complete." if not miss else
+                     f"{sum(miss.values())} missing ({', '.join(sorted(miss))}).")
+                  + " Replay and analysis: docs/recording.md.", ""]
+    events, procs = run.get("integrity_events") or [], run.get("process_events") or []
+    lines += ["## Integrity and processes", "",
+              f"{len(events)} integrity events"
+              + (f" (first: {events[0].get('kind')} on {events[0].get('topic')})" if events
+                 else "") + f"; {len(procs)} process exits"
+              + (f" (first: {procs[0].get('name')}, {procs[0].get('action')})" if procs
+                 else "") + ".", ""]
+    figs = sorted(p.name for p in out.glob("*.png")) if out.is_dir() else []
+    if figs:
+        lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs] + [""]
+    lines += ["Every figure above and every key of `run.json`: docs/run-report.md.", ""]
+    return "\n".join(lines)

@@ -199,6 +199,10 @@ def test_the_next_run_ends_what_a_killed_run_left(tmp_path):
         try:
             (logs / "pids.json").write_text(json.dumps({"runner": runner.pid,
                                                         "processes": {}}))
+            until = time.monotonic() + GONE_WITHIN  # its command line is readable
+            while b"lpv" not in Path(f"/proc/{runner.pid}/cmdline").read_bytes() and \
+                    time.monotonic() < until:
+                time.sleep(0.05)
             with pytest.raises(RunError, match="another lpv run"):
                 clean_leftovers(logs, out)
         finally:

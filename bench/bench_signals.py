@@ -93,7 +93,8 @@ def main() -> int:
                     for k in range(args.repeat):
                         run = tmp / f"{name}_{sig.name}_{at}_{k}"
                         run.mkdir()
-                        cmd_k = [c.replace(str(tmp / "run"), str(run / "run")) for c in cmd]
+                        cmd_k = [c.replace(str(tmp / "run"), str(run / "run"))
+                                 .replace(str(tmp / "bag"), str(run / "bag")) for c in cmd]
                         times.append((at, stop_time(cmd_k, sig, at, run)))
                 worst = max(t for _, t in times)
                 worst_all = max(worst_all, worst)

@@ -198,6 +198,10 @@ def test_run_md_says_what_ran_in_words_and_figures(tmp_path):
     assert "equals the sampled reference in every bit" in md and "below the bound 60" in md
     assert "| 40.1 | 40.1 |" in md and "2 missing (rho)" in md
     assert "![trajectories.png](trajectories.png)" in md
+    assert "this run's horizon is not the paper's" in md  # _run_json has none
+    md = md_mod.run_markdown(_run_json(horizon=12.0, J_live=40.076, J_reference=40.076),
+                             tmp_path)
+    assert "Beside the paper (Section 4): J = 39.7982" in md and "+0.70 %" in md
     md = md_mod.run_markdown(_run_json(status="degraded", reason="12 late controls",
                                        J_live=41.0, bound=None), tmp_path)
     assert "**DEGRADED**: 12 late controls" in md and "no Theorem 2 guarantee" in md

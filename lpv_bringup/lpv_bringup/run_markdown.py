@@ -13,7 +13,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["run_markdown"]
+__all__ = ["run_markdown", "PAPER"]
+
+#: What the paper reports for its example (Section 4: J over [0, 12] s per gain mode and
+#: the Theorem 2 bound), for the run report's "beside the paper" line; the differences and
+#: their causes are in docs/reproduction.md.
+PAPER = {"paper_example": {"horizon": 12.0, "J": {"interpolated": 39.7982,
+                                                   "switching": 40.2858},
+                           "bound": 329.1316}}
 
 
 def _f(v, fmt: str = ".6g") -> str:
@@ -74,6 +81,17 @@ def run_markdown(run: dict, out: str | Path) -> str:
               f"| {_f(run.get('J_live'))} | {_f(run.get('J_reference'))} | "
               f"{_f(run.get('J_reference_delayed'))} | {_f(run.get('J_bag'))} | "
               f"{_f(run.get('bound')) if run.get('bound') is not None else 'none'} |", ""]
+    paper = PAPER.get(str(run.get("scenario")))
+    if paper is not None:
+        Jp = paper["J"].get(str(run.get("gains")))
+        same = run.get("horizon") == paper["horizon"] and run.get("J_live") is not None
+        lines += [f"Beside the paper (Section 4): J = {_f(Jp)} over [0, {paper['horizon']:g}] "
+                  f"s with the {run.get('gains')} gains and a Theorem 2 bound of "
+                  f"{paper['bound']:g}"
+                  + (f"; this run's J_live is {100 * (run['J_live'] - Jp) / Jp:+.2f} % from "
+                     "the paper's" if same and Jp else
+                     "; this run's horizon is not the paper's, so its J is not compared")
+                  + " (the differences and their causes: docs/reproduction.md).", ""]
     lines += ["## Timing", "",
               "| late controls | late fraction | latency p50 / p99 / max [ms] | steps/s | "
               "overruns |", "|---|---|---|---|---|",

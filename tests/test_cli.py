@@ -202,6 +202,10 @@ def test_run_md_says_what_ran_in_words_and_figures(tmp_path):
     md = md_mod.run_markdown(_run_json(horizon=12.0, J_live=40.076, J_reference=40.076),
                              tmp_path)
     assert "Beside the paper (Section 4): J = 39.7982" in md and "+0.70 %" in md
+    md = md_mod.run_markdown(_run_json(), tmp_path, {"design_points": [-1.0, 1.0],
+                                                     "performance_bound": 290.74,
+                                                     "rho_dot_max": 1.0})
+    assert "verified at rho = -1, +1" in md and "guarantees J <= 290.74" in md
     md = md_mod.run_markdown(_run_json(status="degraded", reason="12 late controls",
                                        J_live=41.0, bound=None), tmp_path)
     assert "**DEGRADED**: 12 late controls" in md and "no Theorem 2 guarantee" in md

@@ -55,8 +55,12 @@ def _verdict(run: dict) -> str:
     return text[0].upper() + text[1:] + "."
 
 
-def run_markdown(run: dict, out: str | Path) -> str:
-    """The text of ``run.md`` for the run.json mapping ``run`` of folder ``out``."""
+def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
+    """The text of ``run.md`` for the run.json mapping ``run`` of folder ``out``.
+
+    ``design``: ``design_points``, ``performance_bound``, ``rho_dot_max`` of the schedule
+    the run used (its certificate, :mod:`lpv_core.proof`), if known.
+    """
     out = Path(out)
     timing = run.get("timing") or run.get("mode")
     status = str(run.get("status", "unknown")).upper()
@@ -75,6 +79,13 @@ def run_markdown(run: dict, out: str | Path) -> str:
               f"scenario hash `{str(run.get('scenario_hash') or '')[:12]}` "
               "(the design in `schedule.json`, its certificate in `report.md` when "
               "`lpv synth` wrote one).", ""]
+    if design:
+        pts = ", ".join(f"{r:+.4g}" for r in design.get("design_points") or [])
+        b, rate = design.get("performance_bound"), design.get("rho_dot_max")
+        lines += [f"Theorem 1 solved and verified at rho = {pts}, interpolated by Lemma 1; "
+                  + (f"Theorem 2 guarantees J <= {b:.6g} for sup|rho_dot| <= {rate:.4g}."
+                     if b is not None and rate is not None else
+                     "no Theorem 2 guarantee (no performance bound)."), ""]
     lines += ["## Cost J (eq. cost function)", "",
               "| live | sampled reference | delayed reference | from the bag | "
               "Theorem 2 bound |", "|---|---|---|---|---|",

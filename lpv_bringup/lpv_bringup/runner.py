@@ -395,7 +395,10 @@ class _LiveRun:
         from .run_markdown import run_markdown
 
         write_json(self.files.run_json, run)
-        write_text_atomic(self.files.out / "run.md", run_markdown(run, self.files.out))
+        design = {k: getattr(self.sched, k) for k in ("design_points", "performance_bound",
+                                                       "rho_dot_max")}
+        write_text_atomic(self.files.out / "run.md",
+                          run_markdown(run, self.files.out, design))
 
 
 def run_from_args(args) -> int:

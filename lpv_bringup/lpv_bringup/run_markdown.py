@@ -98,7 +98,7 @@ def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
         same = run.get("horizon") == paper["horizon"] and run.get("J_live") is not None
         lines += [f"Beside the paper (Section 4): J = {_f(Jp)} over [0, {paper['horizon']:g}] "
                   f"s with the {run.get('gains')} gains and a Theorem 2 bound of "
-                  f"{paper['bound']:g}"
+                  f"{paper['bound']}"
                   + (f"; this run's J_live is {100 * (run['J_live'] - Jp) / Jp:+.2f} % from "
                      "the paper's" if same and Jp else
                      "; this run's horizon is not the paper's, so its J is not compared")

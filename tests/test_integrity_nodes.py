@@ -100,6 +100,38 @@ def test_gain_server_refuses_a_resealed_edit_against_the_scenario(synth, tmp_pat
     assert "Traceback" not in r.stdout + r.stderr
 
 
+def test_gain_server_publishes_a_proved_design_without_a_guarantee(tmp_path):
+    """A design with no Theorem 2 guarantee (rho three times faster than any q < 1
+    allows) has a proof all the same: the gain server checks it and publishes (its log
+    once failed formatting the missing bound, and the network never became ready)."""
+    text = (ROOT / "lpv_core" / "lpv_core" / "scenarios" / "paper_example.yaml").read_text()
+    fast = tmp_path / "fast.yaml"
+    fast.write_text(text.replace("rho: {type: cos, amplitude: 1.0, omega: 1.0}",
+                                 "rho: {type: cos, amplitude: 1.0, omega: 3.0}"))
+    assert yaml.safe_load(fast.read_text())["rho"]["omega"] == 3.0
+    assert lpv_main(["synth", str(fast), "--out", str(tmp_path / "s"), "-q"]) == 0
+    raw = json.loads((tmp_path / "s" / "schedule.json").read_text())
+    assert raw["performance_bound"] is None  # no guarantee
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(170, 200)), PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([_exe("gain_server", "gain_server"), "--ros-args", "-p",
+                          f"schedule_file:={tmp_path / 's' / 'schedule.json'}", "-p",
+                          f"scenario:={fast}"], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=env)
+    out = ""
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "published the gain schedule" not in out \
+                and "[ERROR]" not in out:
+            line = p.stdout.readline()
+            if not line:
+                break
+            out += line
+    finally:
+        p.send_signal(signal.SIGINT)
+        out += p.communicate(timeout=10)[0]
+    assert "bound none" in out and "published the gain schedule" in out, out
+
+
 def test_run_does_not_reuse_a_tampered_schedule(synth, tmp_path):
     """Defect 2: `lpv run` says which check failed and synthesizes again."""
     raw = json.loads(synth.read_text())

@@ -172,9 +172,10 @@ class GainServer(Node):
                 from lpv_core.proof import verify_proof
 
                 checked = verify_proof(sc, raw, self.schedule_file)
+                bound = checked["bound"]  # None: the design has no Theorem 2 guarantee
                 log.info(f"gains proved against scenario '{self.scenario}' in "
                          f"{checked['seconds']:.2f} s (max eig Pi {checked['max_eig_pi']:.2e}, "
-                         f"bound {checked['bound']:.6g})")
+                         f"bound {'none' if bound is None else format(bound, '.6g')})")
         else:
             # Imported here: the design stack (scipy, the conic solver) is only needed when
             # the server synthesizes.

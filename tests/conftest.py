@@ -152,3 +152,37 @@ def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         if "nodes" in item.keywords:
             item.add_marker(skip)
+
+
+def _gain_server_output(cmd: list[str], env: dict, cwd=None, within: float = 120.0,
+                        stop_within: float = 10.0) -> str:
+    """Run a gain server until it published (or logged an error), SIGINT it; its output.
+
+    Reads its output line by line until ``published the gain schedule`` or ``[ERROR]``
+    (at most ``within`` s: a bound a loaded host meets), then stops it.
+    """
+    import signal
+    import subprocess
+    import time
+
+    p = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    out = ""
+    try:
+        deadline = time.monotonic() + within
+        while time.monotonic() < deadline and "published the gain schedule" not in out \
+                and "[ERROR]" not in out:
+            line = p.stdout.readline()
+            if not line:
+                break
+            out += line
+    finally:
+        p.send_signal(signal.SIGINT)
+        out += p.communicate(timeout=stop_within)[0]
+    return out
+
+
+@pytest.fixture
+def gain_server_output():
+    """:func:`_gain_server_output`: a gain server run until it published, then stopped."""
+    return _gain_server_output

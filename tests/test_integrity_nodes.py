@@ -23,6 +23,7 @@ import yaml
 rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup.sh)")
 
+
 from lpv_bringup.readiness import plant_ready  # noqa: E402
 from lpv_bringup.run_files import RunFiles  # noqa: E402
 from lpv_bringup.runner import (  # noqa: E402
@@ -100,7 +101,8 @@ def test_gain_server_refuses_a_resealed_edit_against_the_scenario(synth, tmp_pat
     assert "Traceback" not in r.stdout + r.stderr
 
 
-def test_gain_server_publishes_a_proved_design_without_a_guarantee(tmp_path):
+def test_gain_server_publishes_a_proved_design_without_a_guarantee(tmp_path,
+                                                                   gain_server_output):
     """A design with no Theorem 2 guarantee (rho three times faster than any q < 1
     allows) has a proof all the same: the gain server checks it and publishes (its log
     once failed formatting the missing bound, and the network never became ready)."""
@@ -113,22 +115,9 @@ def test_gain_server_publishes_a_proved_design_without_a_guarantee(tmp_path):
     raw = json.loads((tmp_path / "s" / "schedule.json").read_text())
     assert raw["performance_bound"] is None  # no guarantee
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(170, 200)), PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([_exe("gain_server", "gain_server"), "--ros-args", "-p",
-                          f"schedule_file:={tmp_path / 's' / 'schedule.json'}", "-p",
-                          f"scenario:={fast}"], stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, env=env)
-    out = ""
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and "published the gain schedule" not in out \
-                and "[ERROR]" not in out:
-            line = p.stdout.readline()
-            if not line:
-                break
-            out += line
-    finally:
-        p.send_signal(signal.SIGINT)
-        out += p.communicate(timeout=10)[0]
+    out = gain_server_output([_exe("gain_server", "gain_server"), "--ros-args", "-p",
+                              f"schedule_file:={tmp_path / 's' / 'schedule.json'}", "-p",
+                              f"scenario:={fast}"], env)
     assert "bound none" in out and "published the gain schedule" in out, out
 
 

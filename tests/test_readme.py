@@ -28,6 +28,7 @@ import yaml
 
 pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
 
+
 from lpv_bringup.processes import find_executable  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,7 +124,7 @@ def test_each_params_file_lists_every_parameter_with_its_type(pkg, name, module,
         assert isinstance(values[pname], want), (pkg, pname, values[pname])
 
 
-def test_the_gain_server_runs_from_its_params_file(tmp_path):
+def test_the_gain_server_runs_from_its_params_file(tmp_path, gain_server_output):
     """`--ros-args --params-file share/gain_server/config/gain_server.yaml`, as documented:
     rclpy reads it, the schedule's proof is checked against `scenario`, it publishes."""
     from lpv_core.cli import main as lpv_main
@@ -133,20 +134,9 @@ def test_the_gain_server_runs_from_its_params_file(tmp_path):
     path = _installed("gain_server", "gain_server.yaml")
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 160)),
                PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([str(find_executable("gain_server", "gain_server")), "--ros-args",
-                          "--params-file", str(path)], cwd=tmp_path, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    out = ""
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and "published the gain schedule" not in out:
-            line = p.stdout.readline()
-            if not line:
-                break
-            out += line
-    finally:
-        p.send_signal(signal.SIGINT)
-        out += p.communicate(timeout=STOP_WITHIN)[0]
+    out = gain_server_output([str(find_executable("gain_server", "gain_server")),
+                              "--ros-args", "--params-file", str(path)], env, cwd=tmp_path,
+                             stop_within=STOP_WITHIN)
     assert "gains proved against scenario 'paper_example'" in out, out
     assert "published the gain schedule" in out, out
 

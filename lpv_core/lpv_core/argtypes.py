@@ -38,43 +38,38 @@ def _fmt(v: float) -> str:
     return f"{v:g}"
 
 
+def _ranged(name: str, convert: Callable[[str], float], rng: str,
+            inside: Callable[[float], bool]) -> Callable[[str], float]:
+    """An argparse ``type``: ``convert(text)`` if ``inside`` it, else one line naming ``rng``."""
+    what = "an integer" if name == "integer" else "a number"
+
+    def parse(text: str):
+        try:
+            v = convert(text)
+        except ValueError:
+            v = None
+        if v is None or not inside(v):
+            raise argparse.ArgumentTypeError(f"expected {what} in {rng}, got {text!r}")
+        return v
+
+    parse.__name__ = name  # argparse names the type in its messages
+    return parse
+
+
 def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
            unit: str = "") -> Callable[[str], float]:
     """A finite float in [lo, hi] (``lo_open``: (lo, hi]) as an argparse ``type``."""
     rng = (f"{'(' if lo_open else '['}{'-inf' if lo is None else _fmt(lo)}, "
            f"{'inf' if hi is None else _fmt(hi)}]{' ' + unit if unit else ''}")
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number in {rng}, got {text!r}") \
-                from None
-        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
-                or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected a number in {rng}, got {text!r}")
-        return v
-
-    parse.__name__ = "number"  # argparse names the type in its messages
-    return parse
+    return _ranged("number", float, rng, lambda v: math.isfinite(v) and (
+        lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or v <= hi))
 
 
 def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
     """An integer in [lo, hi] as an argparse ``type``."""
     rng = f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer in {rng}, got {text!r}") \
-                from None
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected an integer in {rng}, got {text!r}")
-        return v
-
-    parse.__name__ = "integer"
-    return parse
+    return _ranged("integer", int, rng,
+                   lambda v: (lo is None or v >= lo) and (hi is None or v <= hi))
 
 
 def link_cut(text: str) -> str:

@@ -8,6 +8,8 @@ holding everything the gain server, the simulator and the reports need.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import multiprocessing as mp
 import os
@@ -22,6 +24,7 @@ from scipy.optimize import minimize_scalar
 from .corners import envelope_breaks, optimise_corners, rate_envelope, window_profiles
 from .errors import InfeasibleError, LPVError
 from .graphs import GraphData, analyse_graphs
+from .joint import JointSteps, joint_search
 from .lmi import LMIData, pi_matrix
 from .pointsearch import DesignSteps, search_points
 from .progress import logger
@@ -60,6 +63,11 @@ class Design:
     timings: dict = field(default_factory=dict)
     corner_choice: dict = field(default_factory=dict)
     point_search: dict = field(default_factory=dict)
+    #: ``design.objective: theorem2``: the search record (:func:`lpv_core.joint.joint_search`)
+    #: with the per-point, joint and single-point certificates.
+    objective_search: dict = field(default_factory=dict)
+    #: The per-point design a joint design falls back to should it fail the full check.
+    alternative: Design | None = field(default=None, repr=False, compare=False)
 
     def with_corners(self, corners: list[tuple[float, float]]) -> Design:
         """The same LMI solutions interpolated with other corners (no certificate, no tables)."""
@@ -203,7 +211,8 @@ def synthesize(sc: Scenario, backend: str | None = None,
     for s, r in enumerate(switch_points(points)):
         if not (U[s][0] <= r <= U[s][1] and U[s + 1][0] <= r <= U[s + 1][1]):
             raise LPVError(f"switching point {r:.4g} lies outside U_{s + 1} or U_{s + 2}")
-    W = initial_error_gram(sc.initial_errors()) if des.objective == "bound" else None
+    W = (initial_error_gram(sc.initial_errors()) if des.objective in ("bound", "theorem2")
+         else None)
     if W is not None and not np.any(W):
         W = None
     if backend == "clarabel":
@@ -240,15 +249,43 @@ def synthesize(sc: Scenario, backend: str | None = None,
     interp = Interpolation(points, fixed, [s_.x for s_ in sols])
     d = Design(scenario=sc, graphs=gd, lmi=data, points=list(points), beta=beta, U=U,
                corners=fixed, solutions=sols, interp=interp)
-    d.corner_choice = {"mode": "fixed" if len(points) > 1 else "none (one design point)",
+    d = place_corners(d)
+    timings = {
+        "build": t_template + sum(s_.timings["build"] for s_ in sols),
+        "compile": sum(s_.timings["compile"] for s_ in sols),
+        "solve": sum(s_.timings["solve"] for s_ in sols),
+        "verify": sum(s_.timings["verify"] for s_ in sols),
+        "corners": d.corner_choice["seconds"],
+    }
+    if des.objective == "theorem2" and backend == "clarabel":
+        d = _theorem2_design(d, timings, workers)
+    elif des.objective == "theorem2":
+        raise LPVError(f"{sc.source}: design.objective: theorem2 needs design.backend: "
+                       "clarabel (the joint SDP is built on its conic template)")
+    d.timings = {"design_seconds": time.perf_counter() - t0, **timings}
+    if certify:
+        _log.info("Theorem 2 certificate (eta, varrho, q, bound) and interpolation check")
+        certify_design(d)
+    return d
+
+
+def place_corners(d: Design) -> Design:
+    """The corners as ``design.corners`` says: fixed centred fraction, or chosen (auto).
+
+    ``d.corners`` must be the fixed-fraction corners; returns the design with the corners
+    placed and ``corner_choice`` filled in (the LMIs are not re-solved).
+    """
+    des = d.scenario.design
+    fixed = [tuple(c) for c in d.corners]
+    d.corner_choice = {"mode": "fixed" if len(d.points) > 1 else "none (one design point)",
                        "fraction": des.corner_fraction,
                        "rate_condition": des.rate_condition, "seconds": 0.0,
                        "fixed_corners": [list(c) for c in fixed]}
-    if des.corners == "auto" and len(points) > 1:
+    if des.corners == "auto" and len(d.points) > 1:
         t_c = time.perf_counter()
         choice = choose_corners(d)
         choice["seconds"] = time.perf_counter() - t_c  # profiles and optimisation
-        d = d.with_corners(choice["corners"])
+        d = d.with_corners(choice["corners"])  # keeps objective_search, alternative
         d.corner_choice = {"mode": "auto", "fraction": des.corner_fraction,
                            "rate_condition": des.rate_condition,
                            "seconds": choice["seconds"], "method": choice["method"],
@@ -257,18 +294,60 @@ def synthesize(sc: Scenario, backend: str | None = None,
         _log.info(f"corners chosen for the smallest Theorem 2 bound ({des.rate_condition} "
                  f"rate condition) in {choice['seconds']:.3f} s: "
                  + ", ".join(f"[{a:+.4f}, {b:+.4f}]" for a, b in d.corners))
-    t_design = time.perf_counter() - t0
-    d.timings = {
-        "design_seconds": t_design,
-        "build": t_template + sum(s_.timings["build"] for s_ in sols),
-        "compile": sum(s_.timings["compile"] for s_ in sols),
-        "solve": sum(s_.timings["solve"] for s_ in sols),
-        "verify": sum(s_.timings["verify"] for s_ in sols),
-        "corners": d.corner_choice["seconds"],
-    }
-    if certify:
-        _log.info("Theorem 2 certificate (eta, varrho, q, bound) and interpolation check")
-        certify_design(d)
+    return d
+
+
+def _single_point_certificate(d: Design) -> dict:
+    """Theorem 2 certificate of one design point covering Gamma (Corollary 1), for comparison.
+
+    The middle of Gamma with beta from A(rho) (errata 8), objective ``bound``; memoised
+    with the LMI data (the point search asks once per candidate).
+    """
+    sc = d.scenario
+    des = sc.design
+    key = ("single_point", des.margin, des.rate_condition, sc.initial_errors().tobytes())
+    memo = d.lmi.solver_memo
+    if key in memo:
+        return memo[key]
+    t0 = time.perf_counter()
+    mid = 0.5 * (sc.gamma[0] + sc.gamma[1])
+    one = copy.copy(sc)
+    one.design = dataclasses.replace(des, objective="bound", points=(mid,), beta="auto")
+    out: dict = {"points": [mid]}
+    try:
+        d1 = synthesize(one, certify=False, points=[mid], diagnose=False,
+                        prepared=(d.graphs, d.lmi))
+        cert = theorem2_certificate(d1, check=False)
+        out.update({k: cert[k] for k in ("q", "bound", "guaranteed", "q_pointwise",
+                                         "bound_pointwise", "q_uniform", "bound_uniform")},
+                   feasible=True, beta=d1.beta[0])
+    except LPVError as exc:  # InfeasibleError included: reported, not raised
+        out.update(feasible=False, bound=None, bound_pointwise=None, bound_uniform=None,
+                   note=str(exc).split(": ", 1)[-1][:160])
+    out["seconds"] = time.perf_counter() - t0
+    memo[key] = out
+    return out
+
+
+def _theorem2_design(d_pp: Design, timings: dict, workers: int) -> Design:
+    """``design.objective: theorem2``: the joint search from the per-point design ``d_pp``.
+
+    The single-point comparison is solved beside the joint solves; ``timings`` gets the
+    search's share (``joint``).
+    """
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        single = pool.submit(_single_point_certificate, d_pp)
+        d, info = joint_search(d_pp, JointSteps(theorem2_certificate, place_corners),
+                               workers=workers)
+        info["single_point"] = single.result()
+    d.objective_search = info
+    d.alternative = d_pp if d is not d_pp else None
+    timings["joint"] = time.perf_counter() - t0
+    if d is not d_pp:
+        timings["solve"] += sum(c.get("solve_seconds", 0.0) for c in info["candidates"])
+    _log.info(f"theorem2 objective: {len(info['candidates'])} joint solves in "
+              f"{timings['joint']:.2f} s; the schedule carries the {info['carried']} design")
     return d
 
 
@@ -320,8 +399,39 @@ def certify_design(d: Design) -> dict:
             "fraction": d.corner_choice["fraction"], "corners": [list(c) for c in fixed],
             **{k: ref[k] for k in ("q", "bound", "guaranteed", "q_uniform", "bound_uniform",
                                    "q_pointwise", "bound_pointwise", "varrho")}}
+    if d.objective_search:
+        if not cert["verified"] and d.alternative is not None:
+            # the joint design failed the full check (Lemma 1 says it cannot): per-point
+            alt = d.alternative
+            d.solutions, d.interp, d.corners = alt.solutions, alt.interp, alt.corners
+            d.corner_choice, d.alternative = alt.corner_choice, None
+            d.objective_search["carried"] = "per_point"
+            d.objective_search["fallback"] = "the joint design failed the Upsilon grid check"
+            d.__dict__.pop("_table_interpolated", None)
+            d.__dict__.pop("_table_switching", None)
+            return certify_design(d)
+        cert["objectives"] = objective_comparison(d.objective_search, cert)
     d.certificate = cert
     return cert
+
+
+def objective_comparison(search: dict, cert: dict) -> dict:
+    """Per-point, joint and single-point certificates side by side, and which is carried.
+
+    The carried design's entry is its full certificate ``cert`` (Upsilon check included);
+    the others are as the search computed them (no Upsilon grid).
+    """
+    keys = ("q_pointwise", "bound_pointwise", "q_uniform", "bound_uniform", "q", "bound",
+            "guaranteed")
+    carried = search.get("carried", "per_point")
+    rows = {"per_point": dict(search.get("per_point") or {}),
+            "joint": dict(search.get("joint") or {}),
+            "single_point": dict(search.get("single_point") or {})}
+    rows[carried] = {**rows[carried], **{k: cert.get(k) for k in keys},
+                     "verified": cert.get("verified")}
+    return {"carried": carried, "rate_condition": search.get("rate_condition"),
+            **{name: {k: row.get(k) for k in keys + ("verified", "tau", "feasible")
+                      if k in row} for name, row in rows.items()}}
 
 
 def _refine_max(f: Callable[[float], float], grid: np.ndarray) -> float:

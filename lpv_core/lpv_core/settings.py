@@ -19,7 +19,11 @@ import numpy as np
 
 from .validate import _V, MAX_DESIGN_POINTS
 
-__all__ = ["DesignSettings", "SimulationSettings"]
+__all__ = ["DesignSettings", "SimulationSettings", "OBJECTIVES"]
+
+#: ``design.objective``: per point (errata 4), jointly for Theorem 2 (:mod:`lpv_core.joint`),
+#: or plain feasibility.
+OBJECTIVES = ("bound", "theorem2", "feasibility")
 
 _DESIGN_KEYS = {"points", "count", "beta", "corner_fraction", "corners", "rate_condition",
                 "max_points", "objective", "margin", "q", "switching", "table_tol", "backend"}
@@ -73,7 +77,9 @@ class DesignSettings:
             max_points=v.integer(obj.get("max_points", 8), "design.max_points", lo=1,
                                  hi=MAX_DESIGN_POINTS),
             objective=_one_of(obj.get("objective", "bound"), "design.objective",
-                              ("bound", "feasibility"), v, "expected 'bound' or 'feasibility'"),
+                              OBJECTIVES, v, "expected 'bound' (each design point's Theorem 1 "
+                              "bound), 'theorem2' (the design points solved together for "
+                              "Theorem 2's bound) or 'feasibility'"),
             switching=_one_of(obj.get("switching", "nearest"), "design.switching",
                               ("nearest",), v, "expected 'nearest'"),
             q=_q(obj.get("q"), v),

@@ -72,8 +72,9 @@ Y_FLOOR = 0.5
 #: Objective weight of the design points that do not hold rho(0) (keeps them well posed).
 OTHER_WEIGHT = 1e-3
 #: The joint SDP asks Pi_i <= -(1 + MARGIN_EXTRA) margin I, so that the solver's residual
-#: (larger for the stacked problem) leaves every verified Pi_i <= -margin I.
-MARGIN_EXTRA = 0.1
+#: (a few 1e-8 on small problems, 1e-7 seen) leaves every verified Pi_i <= -margin I; the
+#: per-point design asks -margin and accepts max eig < 0.
+MARGIN_EXTRA = 1.0
 #: Objective evaluations of the bounded scalar search over tau in (0, 1] when it runs.
 SEARCH_EVALS = 8
 
@@ -209,6 +210,10 @@ class JointSDP:
         size = self.layout.size
         xs = [z[s * self.nv: s * self.nv + size].copy() for s in range(self.M)]
         eq_duals = None
+        if equal:  # one Y to rounding: make it one Y exactly (q = 0, Corollary 1's case)
+            ybar = np.mean([x[: self._nY] for x in xs], axis=0)
+            for x in xs:
+                x[: self._nY] = ybar
         if equal and self.M > 1:
             zd = np.asarray(sol.z)[self._b_blocks.size: self._b_blocks.size
                                    + self._nY * (self.M - 1)]
@@ -303,7 +308,7 @@ def _with_Y(d: Any, Ys: list[np.ndarray]) -> Any:
 
 def first_order_test(d0: Any, lams: list[np.ndarray], p0: float, scales: np.ndarray,
                      steps: JointSteps) -> dict:
-    """d ln(bound)/d tau at tau = 0+ along delta = tau delta_hat, from the common-Y solve.
+    """Estimate d ln(bound)/d tau at tau = 0+ along delta = tau delta_hat (common-Y solve).
 
     The bound of eq. (cost function TH2) is base0 / (1 - q), so at tau = 0 (q = 0)
     d ln(bound)/d tau = d ln(base0)/d tau + dq/d tau.

@@ -186,8 +186,8 @@ def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
     Returns
     -------
     dict
-        ``seconds``, ``max_eig_pi`` (the worst over the design points), ``bound`` and
-        ``rho_dot_max`` as recomputed.
+        ``seconds``, ``max_eig_pi`` (the worst over the design points), ``bound``,
+        ``rho_dot_max`` and ``q`` (Theorem 2) as recomputed.
 
     Raises
     ------
@@ -202,4 +202,5 @@ def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
     cert = _check_certificate(d, raw, source)
     return {"seconds": time.perf_counter() - t0,
             "max_eig_pi": max(s.max_eig_pi for s in d.solutions),
-            "bound": cert.get("bound"), "rho_dot_max": cert.get("rho_dot_max")}
+            "bound": cert.get("bound"), "rho_dot_max": cert.get("rho_dot_max"),
+            "q": cert.get("q")}

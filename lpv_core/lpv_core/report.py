@@ -21,7 +21,9 @@ DECISIONS = [
     ("errata 3", "strictness", "Pi_i <= -margin I, Y >= margin I; every point re-verified in "
      "float64 (max eig of Pi_i and of the ARI)"),
     ("errata 4", "objective", "minimise lambda_hat/sigma^2 sum_i e_i(0)' Y^-1 e_i(0) via a Schur "
-     "epigraph (default), or plain feasibility"),
+     "epigraph at every design point (bound, default), or all design points in one SDP with "
+     "the rate handle -delta_s I <= Y_s - Y_{s+1} <= delta_s I searched for the smallest "
+     "certified Theorem 2 bound (theorem2, docs/theorem2-design.md), or plain feasibility"),
     ("errata 5", "varrho", "reported with and without dgamma/drho = -1/(bar rho_s - underline "
      "rho_{s+1}); only the corrected one backs a guarantee"),
     ("errata 6", "Y in the bound", "Y_{rho(0)} (eq. cost function TH2)"),
@@ -79,6 +81,8 @@ def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
         "verified": cert.get("verified"),
         "switch_points": sorted(set(sgrid[1:-1].tolist())),
         "objective": sc.design.objective, "margin": sc.design.margin, "backend": backend,
+        "objective_comparison": cert.get("objectives"),
+        "objective_search": design.objective_search or None,
         "lmi": [s.to_report() for s in design.solutions],
         "eta": cert["eta"], "varrho": cert["varrho"],
         "varrho_paper_formula": cert["varrho_paper_formula"],
@@ -153,6 +157,62 @@ def _choice_lines(rep: dict) -> list[str]:
     return lines
 
 
+_OBJECTIVE_ROWS = (("per_point", "per point (each design point's Theorem 1 bound)"),
+                   ("joint", "joint (design points solved together, Theorem 2)"),
+                   ("single_point", "single design point (Corollary 1, constant gain)"))
+
+
+def _objective_lines(rep: dict) -> list[str]:
+    """``design.objective: theorem2``: the three certificates side by side, the one carried."""
+    cmp_, search = rep.get("objective_comparison"), rep.get("objective_search") or {}
+    if not cmp_:
+        return []
+    carried = cmp_["carried"]
+    lines = [
+        "## Design objective: per-point, joint and single-point certificates",
+        "",
+        f"Objective `{rep.get('objective')}` (docs/theorem2-design.md), searched for the "
+        f"`{cmp_.get('rate_condition')}` rate condition; the schedule carries the "
+        f"**{carried.replace('_', '-')}** design.",
+        "",
+        "| design | q pointwise | bound pointwise | q uniform (eq. TH3) | bound uniform | "
+        "carried |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, label in _OBJECTIVE_ROWS:
+        row = cmp_.get(key) or {}
+        if key == "joint" and row.get("tau") is not None:
+            label += f", tau = {row['tau']:.4g}"
+        if key == "single_point" and row.get("feasible") is False:
+            label += ": infeasible"
+        lines.append(f"| {label} | {_f(row.get('q_pointwise'), '.4f')} | "
+                     f"{_f(row.get('bound_pointwise'), '.2f')} | "
+                     f"{_f(row.get('q_uniform'), '.4f')} | {_f(row.get('bound_uniform'), '.2f')}"
+                     f" | {'**yes**' if key == carried else ''} |")
+    lines.append("")
+    fo = search.get("first_order")
+    if fo:
+        lines += [
+            f"At the common Y (tau = 0): d ln(Theorem 1 part)/d tau = "
+            f"{fo['dlnp_dtau']:.4g}, dq/d tau = {fo['dq_dtau']:.4g}, so the bound "
+            + ("falls" if fo["dlnbound_dtau"] < 0 else "rises")
+            + f" as the Y_s part (d ln(bound)/d tau = {fo['dlnbound_dtau']:.4g}); "
+            + ("the handle was searched." if search.get("searched") else
+               "no search beyond it."),
+            ""]
+    cands = search.get("candidates") or []
+    if cands:
+        lines += ["| tau | status | q | bound | max norm(Y_s - Y_s+1) | a priori varrho bound "
+                  "| varrho | seconds |", "|---|---|---|---|---|---|---|---|"]
+        for c in cands:
+            lines.append(f"| {c['tau']:.4g} | {c['status']} | {_f(c.get('q'), '.4f')} | "
+                         f"{_f(c.get('bound'), '.2f')} | {_f(c.get('max_dY'), '.4g')} | "
+                         f"{_f(c.get('varrho_handle_bound'), '.4g')} | "
+                         f"{_f(c.get('varrho'), '.4g')} | {c['seconds']:.2f} |")
+        lines.append("")
+    return lines
+
+
 def report_markdown(rep: dict) -> str:
     """A readable summary of report.json."""
     lines = [
@@ -211,6 +271,7 @@ def report_markdown(rep: dict) -> str:
             f"**No guarantee claimed**: {rep['guarantee_refused_because']}."),
         "",
     ]
+    lines += _objective_lines(rep)
     lines += _choice_lines(rep)
     lines += [
         f"Design wall time (build, compile, solve, verify every point): "

@@ -10,18 +10,33 @@ fraction, with the corners chosen by the design (``design.corners: auto``, both 
 conditions) and with the design points searched (``design.points: auto``, budget 8), with
 the extra design time of each (paper example; the N = 100 ring for the corners only).
 
+Then (issue 23) the Theorem 2 design objective: per rate condition, the certified bounds
+of the per-point design (``design.objective: bound``), of the joint design
+(``design.objective: theorem2``) and of a single design point, with the design times of
+both objectives measured in the same run (``design_s``: ``design_seconds``, what
+``lpv synth`` reports; ``wall_s``: the whole ``synthesize`` with the certificate), for
+the paper example (its 4 design points, and 8 and 12 equally spaced) and the N = 100 ring.
+
 Usage: python bench/bench_synthesis.py [N ...]     (default: 20 100 1000)
+       python bench/bench_synthesis.py --theorem2 [--repeat K]   (issue 23's table only)
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import platform
+import statistics
 import sys
 import time
+from pathlib import Path
 
-from lpv_core.design import synthesize
-from lpv_core.families import ring_chain
-from lpv_core.scenario import load_scenario, scenario_from_dict
+# the checkout's core first (as the tests import it), not an older installed copy
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lpv_core"))
+
+from lpv_core.design import synthesize  # noqa: E402
+from lpv_core.families import ring_chain  # noqa: E402
+from lpv_core.scenario import load_scenario, scenario_from_dict  # noqa: E402
 
 
 def run(sc, backend: str) -> dict:
@@ -78,10 +93,76 @@ def certificates(sc, search: bool) -> list[dict]:
     return rows
 
 
+def cpu_model() -> str:
+    """The host CPU's model name as /proc/cpuinfo gives it (else platform's guess)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _timed(sc, objective: str, cond: str, **changes) -> tuple[object, float]:
+    sc = copy.copy(sc)
+    sc.design = dataclasses.replace(sc.design, objective=objective, rate_condition=cond,
+                                    **changes)
+    t0 = time.perf_counter()
+    d = synthesize(sc)
+    return d, time.perf_counter() - t0
+
+
+def theorem2_table(repeat: int = 2) -> None:
+    """Issue 23: per-point, joint and single-point certificates; both objectives' times."""
+    cases = [("paper_example", load_scenario("paper_example"), {}),
+             ("paper_example, 8 points", load_scenario("paper_example"),
+              {"points": None, "count": 8}),
+             ("paper_example, 12 points", load_scenario("paper_example"),
+              {"points": None, "count": 12}),
+             ("ring_chain_100", scenario_from_dict(ring_chain(100, 0.365), "ring_chain_100"),
+              {})]
+    print("scenario | rate condition | M | per-point bound | joint bound (tau, q) | "
+          "single-point bound | carried | verified | first-order d ln(bound)/d tau | "
+          "design_s bound -> theorem2 (ratio) | wall_s bound -> theorem2 (ratio)")
+    for name, sc, changes in cases:
+        for cond in ("pointwise", "uniform"):
+            t_b, t_t, w_b, w_t = [], [], [], []
+            for _ in range(repeat):  # interleaved, so both see the same load
+                db, wb = _timed(sc, "bound", cond, **changes)
+                dt, wt = _timed(sc, "theorem2", cond, **changes)
+                t_b.append(db.timings["design_seconds"])
+                t_t.append(dt.timings["design_seconds"])
+                w_b.append(wb)
+                w_t.append(wt)
+            c = dt.certificate
+            o = c["objectives"]
+            j = o["joint"]
+            fo = dt.objective_search.get("first_order", {}).get("dlnbound_dtau")
+            mb, mt = statistics.median(t_b), statistics.median(t_t)
+            wb_, wt_ = statistics.median(w_b), statistics.median(w_t)
+
+            def b(v):
+                return "n/a" if v is None else f"{v:.2f}"
+
+            print(f"{name} | {cond} | {len(dt.points)} | {b(o['per_point'].get('bound'))} | "
+                  f"{b(j.get('bound'))} ({j.get('tau', float('nan')):.3g}, "
+                  f"{j.get('q', float('nan')):.3g}) | {b(o['single_point'].get('bound'))} | "
+                  f"{o['carried']} | {c['verified']} | "
+                  + ("-" if fo is None else f"{fo:+.3f}")
+                  + f" | {mb:.2f} -> {mt:.2f} ({mt / mb:.2f}x) | "
+                  f"{wb_:.2f} -> {wt_:.2f} ({wt_ / wb_:.2f}x)", flush=True)
+
+
 def main(argv: list[str]) -> None:
-    sizes = [int(a) for a in argv] or [20, 100, 1000]
     print(f"# bench_synthesis  {time.strftime('%Y-%m-%d %H:%M')}  "
-          f"{platform.processor() or platform.machine()}  python {platform.python_version()}")
+          f"{cpu_model()}  python {platform.python_version()}")
+    if "--theorem2" in argv:
+        k = argv.index("--repeat") + 1 if "--repeat" in argv else None
+        theorem2_table(int(argv[k]) if k else 2)
+        return
+    sizes = [int(a) for a in argv] or [20, 100, 1000]
     hdr = ("scenario", "N", "backend", "design_s", "build_s", "compile_s", "solve_s",
            "verify_s", "ratio", "status", "max_eig_pi")
     print(" | ".join(hdr))
@@ -107,6 +188,8 @@ def main(argv: list[str]) -> None:
               + (f"{r['ratio']:.2f}x" if "ratio" in r else "-")
               + (f" | points {', '.join(f'{x:+.3f}' for x in r['points'])}"
                  if "points" in r else ""), flush=True)
+    print()
+    theorem2_table()
 
 
 if __name__ == "__main__":

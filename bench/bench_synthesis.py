@@ -18,7 +18,7 @@ both objectives measured in the same run (``design_s``: ``design_seconds``, what
 the paper example (its 4 design points, and 8 and 12 equally spaced) and the N = 100 ring.
 
 Usage: python bench/bench_synthesis.py [N ...]     (default: 20 100 1000)
-       python bench/bench_synthesis.py --theorem2 [--repeat K]   (issue 23's table only)
+       python bench/bench_synthesis.py --theorem2 [--repeat K] [--quick]   (issue 23 only)
 """
 
 from __future__ import annotations
@@ -105,17 +105,21 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def _timed(sc, objective: str, cond: str, **changes) -> tuple[object, float]:
+def _timed(sc, objective: str, cond: str, **changes) -> tuple[object, float, float]:
+    """(design, wall seconds, CPU seconds of this process, all threads)."""
     sc = copy.copy(sc)
     sc.design = dataclasses.replace(sc.design, objective=objective, rate_condition=cond,
                                     **changes)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     d = synthesize(sc)
-    return d, time.perf_counter() - t0
+    return d, time.perf_counter() - t0, time.process_time() - c0
 
 
-def theorem2_table(repeat: int = 2) -> None:
-    """Issue 23: per-point, joint and single-point certificates; both objectives' times."""
+def theorem2_table(repeat: int = 2, quick: bool = False) -> None:
+    """Issue 23: per-point, joint and single-point certificates; both objectives' times.
+
+    ``quick``: the paper example's own points and the N = 100 ring only.
+    """
     cases = [("paper_example", load_scenario("paper_example"), {}),
              ("paper_example, 8 points", load_scenario("paper_example"),
               {"points": None, "count": 8}),
@@ -123,15 +127,20 @@ def theorem2_table(repeat: int = 2) -> None:
               {"points": None, "count": 12}),
              ("ring_chain_100", scenario_from_dict(ring_chain(100, 0.365), "ring_chain_100"),
               {})]
+    if quick:
+        cases = [cases[0], cases[-1]]
     print("scenario | rate condition | M | per-point bound | joint bound (tau, q) | "
           "single-point bound | carried | verified | first-order d ln(bound)/d tau | "
-          "design_s bound -> theorem2 (ratio) | wall_s bound -> theorem2 (ratio)")
+          "design_s bound -> theorem2 (ratio) | wall_s bound -> theorem2 (ratio) | "
+          "cpu_s bound -> theorem2 (ratio)")
     for name, sc, changes in cases:
         for cond in ("pointwise", "uniform"):
-            t_b, t_t, w_b, w_t = [], [], [], []
+            t_b, t_t, w_b, w_t, c_b, c_t = [], [], [], [], [], []
             for _ in range(repeat):  # interleaved, so both see the same load
-                db, wb = _timed(sc, "bound", cond, **changes)
-                dt, wt = _timed(sc, "theorem2", cond, **changes)
+                db, wb, cb = _timed(sc, "bound", cond, **changes)
+                dt, wt, ct = _timed(sc, "theorem2", cond, **changes)
+                c_b.append(cb)
+                c_t.append(ct)
                 t_b.append(db.timings["design_seconds"])
                 t_t.append(dt.timings["design_seconds"])
                 w_b.append(wb)
@@ -142,6 +151,7 @@ def theorem2_table(repeat: int = 2) -> None:
             fo = dt.objective_search.get("first_order", {}).get("dlnbound_dtau")
             mb, mt = statistics.median(t_b), statistics.median(t_t)
             wb_, wt_ = statistics.median(w_b), statistics.median(w_t)
+            cb_, ct_ = statistics.median(c_b), statistics.median(c_t)
 
             def b(v):
                 return "n/a" if v is None else f"{v:.2f}"
@@ -152,7 +162,22 @@ def theorem2_table(repeat: int = 2) -> None:
                   f"{o['carried']} | {c['verified']} | "
                   + ("-" if fo is None else f"{fo:+.3f}")
                   + f" | {mb:.2f} -> {mt:.2f} ({mt / mb:.2f}x) | "
-                  f"{wb_:.2f} -> {wt_:.2f} ({wt_ / wb_:.2f}x)", flush=True)
+                  f"{wb_:.2f} -> {wt_:.2f} ({wt_ / wb_:.2f}x) | "
+                  f"{cb_:.2f} -> {ct_:.2f} ({ct_ / cb_:.2f}x)", flush=True)
+
+
+def scheduled_gain_probe() -> None:
+    """The paper example: what a gain that does vary with rho certifies (tau = TAU_PROBE)."""
+    from lpv_core.design import place_corners, theorem2_certificate
+    from lpv_core.joint import TAU_PROBE, JointSteps, joint_search
+
+    for cond in ("pointwise", "uniform"):
+        d, _, _ = _timed(load_scenario("paper_example"), "bound", cond)
+        _, info = joint_search(d, JointSteps(theorem2_certificate, place_corners), probe=True)
+        c = next(k for k in info["candidates"] if k["tau"] == TAU_PROBE)
+        print(f"paper_example | {cond} | joint with tau = {TAU_PROBE:g} (gain varies with "
+              f"rho, max norm(Y_s - Y_s+1) = {c['max_dY']:.4f}): q = {c['q']:.4f}, bound = "
+              f"{c['bound']:.2f}", flush=True)
 
 
 def main(argv: list[str]) -> None:
@@ -160,7 +185,8 @@ def main(argv: list[str]) -> None:
           f"{cpu_model()}  python {platform.python_version()}")
     if "--theorem2" in argv:
         k = argv.index("--repeat") + 1 if "--repeat" in argv else None
-        theorem2_table(int(argv[k]) if k else 2)
+        theorem2_table(int(argv[k]) if k else 2, quick="--quick" in argv)
+        scheduled_gain_probe()
         return
     sizes = [int(a) for a in argv] or [20, 100, 1000]
     hdr = ("scenario", "N", "backend", "design_s", "build_s", "compile_s", "solve_s",
@@ -190,6 +216,7 @@ def main(argv: list[str]) -> None:
                  if "points" in r else ""), flush=True)
     print()
     theorem2_table()
+    scheduled_gain_probe()
 
 
 if __name__ == "__main__":

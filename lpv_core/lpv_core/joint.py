@@ -146,13 +146,15 @@ class JointSDP:
 
         box, eq = [], []
         for s in range(M - 1):
+            # the rate handle -delta_s I <= Y_s - Y_{s+1} <= delta_s I (docs/theorem2-design.md)
             box.append(cone_rows([(s, -1.0), (s + 1, 1.0)]))  # delta I - (Y_s - Y_{s+1})
             box.append(cone_rows([(s, 1.0), (s + 1, -1.0)]))  # delta I + (Y_s - Y_{s+1})
             k = np.arange(nY)  # Y_s - Y_{s+1} = 0 entry by entry (delta = 0)
             eq.append(sp.csc_matrix((np.r_[np.ones(nY), -np.ones(nY)],
                                      (np.r_[k, k], np.r_[s * nv + k, (s + 1) * nv + k])),
                                     shape=(nY, M * nv)))
-        floor = [cone_rows([(s, 1.0)]) for s in range(M)]  # Y_s - y I >= 0
+        # Y_s - y I >= 0, so Y_gamma >= y I on every window (eq. definitionY)
+        floor = [cone_rows([(s, 1.0)]) for s in range(M)]
         self._A_box = sp.vstack([blocks, *box, *floor]).tocsc()
         self._A_eq = sp.vstack([blocks, *eq, *floor]).tocsc()
         b_block = tpl.b.copy()
@@ -239,7 +241,7 @@ def handle_scales(Ys: list[np.ndarray], cert: dict, condition: str) -> np.ndarra
             qs = cert["sup_rho_dot"] * win["varrho"] / cert["eta"] if cert["eta"] > 0 else 0.0
         else:
             qs = win["q_pointwise"]
-        out.append(dn / qs if qs > 1e-12 else dn)
+        out.append(dn / qs if qs > 1e-12 else dn)  # q_s proportional to the handle, eq. (Smooth 2)
     return np.asarray(out)
 
 
@@ -322,13 +324,14 @@ def first_order_test(d0: Any, lams: list[np.ndarray], p0: float, scales: np.ndar
     Non-negative: no small scheduling of Y lowers the bound (to first order); the search
     then stops at the common Y unless the per-point design is better.
     """
+    # d p*/d tau = -sum_s delta_hat_s ||Lambda_s||_* (nuclear norm: the best <Lambda_s, D_s>)
     dp = -float(sum(sc_ * np.abs(np.linalg.eigvalsh(Lm)).sum()
                     for sc_, Lm in zip(scales, lams)))
     Y0 = d0.solutions[0].Y
     dirs = []
     for sc_, Lm in zip(scales, lams):
         w, U = np.linalg.eigh(Lm)
-        dirs.append(-sc_ * (U * np.sign(w)) @ U.T)  # D_s per unit tau
+        dirs.append(-sc_ * (U * np.sign(w)) @ U.T)  # D_s = -delta_s sign(Lambda_s) per unit tau
     big = max([float(np.linalg.norm(Dd, 2)) for Dd in dirs] + [1e-300])
     eps = 1e-4 * float(np.linalg.eigvalsh(Y0).min()) / big
     Ys = [Y0]
@@ -339,6 +342,7 @@ def first_order_test(d0: Any, lams: list[np.ndarray], p0: float, scales: np.ndar
     pert = steps.place_corners(_with_Y(d0, Ys))
     q = steps.certificate(pert, check=False)["q"]
     dq = float(q) / eps if q is not None and math.isfinite(q) else math.inf
+    # bound = base0 / (1 - q), eq. (cost function TH2): at q = 0 the log-slopes add
     return {"dlnp_dtau": dp / p0 if p0 > 0 else 0.0, "dq_dtau": dq,
             "dlnbound_dtau": (dp / p0 if p0 > 0 else 0.0) + dq}
 

@@ -14,13 +14,14 @@ process layout, and the ratio is printed; ``--repeat`` alternates them.
 
 CPU is read from ``/proc/<pid>/task/*/schedstat`` (every thread of every agent process,
 nanoseconds on a CPU) over the measured steps, after ``--warmup`` steps, and printed per
-agent-step (process CPU / (steps x K)).  ``--period`` paces the stand-in as the realtime
-plant (a step every period, whether or not every control came); 0 is lockstep (the next
-step once every control of this one arrived).  ``--profile`` runs the (first) agent
-process under cProfile, ``--py-spy`` samples it with py-spy instead (less distortion)
-and prints the hottest frames.  ``--sources DIR`` also runs the agents from another
-checkout's ``agent_node`` and ``lpv_ros`` source folders (variant ``sources``), in turn
-with these (an A/B in one invocation, both against the same floor).
+agent-step (process CPU / (steps x K)), also by thread kind (main, dds.ev, dds.shm, ...).
+``--period`` paces the stand-in as the realtime plant (a step every period, whether or not
+every control came); 0 is lockstep (the next step once every control of this one arrived).
+``--profile`` runs the (first) agent process under cProfile, ``--py-spy`` samples it with
+py-spy instead (less distortion) and prints the hottest frames. ``--sources DIR`` also
+runs the agents from another checkout's ``agent_node`` and ``lpv_ros`` source folders
+(variant ``sources``), in turn with these (an A/B in one invocation, both against the same
+floor).
 
     python bench/bench_agent_step.py                          # 1 agent, 3000 steps
     python bench/bench_agent_step.py --agents 20 --group --floor --period 0.005
@@ -54,6 +55,20 @@ def process_cpu_ns(pid: int) -> int:
         except (OSError, IndexError, ValueError):  # a thread that just ended
             pass
     return total
+
+
+def thread_cpu_ns(pid: int) -> collections.Counter:
+    """Nanoseconds on a CPU of process ``pid``'s threads by kind: main, dds.ev, dds.shm, ..."""
+    out: collections.Counter = collections.Counter()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            comm = (task / "comm").read_text().strip()
+            ns = int((task / "schedstat").read_text().split()[0])
+        except (OSError, IndexError, ValueError):  # a thread that just ended
+            continue
+        kind = "main" if task.name == str(pid) else ".".join(comm.split(".")[:2])
+        out[kind] += ns
+    return out
 
 
 class StandIn:
@@ -183,7 +198,11 @@ def _stop(procs: list, spy, plant: StandIn, server_exe) -> None:
     for p in procs:
         p.send_signal(signal.SIGINT)
     for p in procs:
-        p.wait(timeout=20)
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:  # a loaded host: do not lose the figures for it
+            p.kill()
+            p.wait()
     deadline = time.monotonic() + 20
     while not plant.unmatched() and time.monotonic() < deadline:
         server_exe.spin_once(timeout_sec=0.05)
@@ -206,24 +225,37 @@ def run_variant(kind: str, args, plant: StandIn, server_exe, ids: list[int],
                 p.kill()
             raise RuntimeError(f"{kind}: agents not matched after 60 s (see {kind}.log)")
     time.sleep(0.5)
-    cpu0, spy = [], []
+    cpu0, spy, threads0 = [], [], []
 
     def measure() -> None:
         cpu0.extend(process_cpu_ns(p.pid) for p in procs)
+        threads0.extend(thread_cpu_ns(p.pid) for p in procs)
         sampler = _sampler(args, kind, procs[0].pid, out)
         if sampler:
             spy.append(subprocess.Popen(sampler, stdout=subprocess.DEVNULL,
                                         stderr=subprocess.DEVNULL))
 
-    got, rtt, wall = _drive(plant, server_exe, args, len(ids), measure)
-    cpu_ns = sum(process_cpu_ns(p.pid) - c for p, c in zip(procs, cpu0))
-    _stop(procs, spy[0] if spy else None, plant, server_exe)
+    try:
+        got, rtt, wall = _drive(plant, server_exe, args, len(ids), measure)
+        cpu_ns = sum(process_cpu_ns(p.pid) - c for p, c in zip(procs, cpu0))
+        threads: collections.Counter = collections.Counter()
+        for p, t0 in zip(procs, threads0):
+            threads.update(thread_cpu_ns(p.pid))
+            threads.subtract(t0)
+        _stop(procs, spy[0] if spy else None, plant, server_exe)
+    finally:  # never leave agents behind (they would answer the next variant's steps)
+        for p in [*procs, *spy]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     row = {"variant": kind, "agents": len(ids), "processes": len(procs),
            "steps": args.steps, "period": args.period,
            "us_per_agent_step": round(cpu_ns / 1e3 / (args.steps * len(ids)), 2),
            "ms_per_step": round(cpu_ns / 1e6 / args.steps, 4),
            "steps_per_second": round(args.steps / wall, 1),
-           "controls_received": got}
+           "controls_received": got,
+           "us_per_agent_step_by_thread": {k: round(v / 1e3 / (args.steps * len(ids)), 2)
+                                           for k, v in threads.most_common()}}
     if rtt:
         rtt.sort()
         row["round_trip_ms_p50"] = round(rtt[len(rtt) // 2] * 1e3, 3)

@@ -60,6 +60,20 @@ def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
     assert loop.record.arrived[0].all()
 
 
+def test_lockstep_awaits_the_last_to_answer_then_the_highest_missing(sc):
+    # the plant's wait set holds the awaited follower's control only (one wake a step)
+    clock = Lockstep(sc.N, 0.005)
+    assert clock.awaited(7) == 7  # the last to answer the previous step, while missing
+    for i in (7, sc.N, sc.N - 1):
+        assert not clock.taken(i, 0, 0)
+    assert clock.awaited(7) == sc.N - 2  # in: the highest id still missing
+    for i in [j for j in range(1, sc.N - 2) if j != 7]:
+        assert not clock.taken(i, 0, 0)
+    assert clock.awaited(0) == sc.N - 2 and clock.missing() == [sc.N - 2]
+    assert clock.taken(sc.N - 2, 0, 0)  # complete: every follower is missing again
+    assert clock.awaited(sc.N - 2) == sc.N - 2 and clock.awaited(99) == sc.N
+
+
 def test_lockstep_step_is_the_sampled_reference_step(sc):
     """The lockstep loop integrates exactly as CoupledPlant.step (the reference's)."""
     loop = _loop(sc, "lockstep")

@@ -279,7 +279,7 @@ def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str) -> None:
     sp.add_argument("--backend", choices=["clarabel", "cvxpy"],
                     help="override design.backend: direct Clarabel conic data (the "
                          "default) or cvxpy")
-    sp.add_argument("--objective", choices=["bound", "feasibility"],
+    sp.add_argument("--objective", choices=["bound", "theorem2", "feasibility"],  # OBJECTIVES
                     help="override the scenario's LMI objective")
     sp.add_argument("--corner-fraction", type=number(0.0, 1.0, lo_open=True),
                     dest="corner_fraction",

@@ -93,6 +93,21 @@ class Lockstep:
         """Followers whose u of the open step has not arrived."""
         return [i for i in range(1, self.N + 1) if not self.got[i]]
 
+    def awaited(self, hint: int) -> int:
+        """Return the follower whose u the plant waits for: ``hint`` while it is missing.
+
+        ``hint`` is the follower that completed the previous step (the slowest then, so
+        likely the last again); once its u is in, the highest id still missing.  The
+        plant's wait set holds that one subscription: it wakes about once a step, not
+        once per arriving control, and takes every queued control when it wakes.
+        """
+        if 1 <= hint <= self.N and not self.got[hint]:
+            return hint
+        for i in range(self.N, 0, -1):
+            if not self.got[i]:
+                return i
+        return self.N
+
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
         """Zero-order hold of U over the whole step."""

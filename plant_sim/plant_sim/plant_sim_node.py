@@ -231,7 +231,10 @@ class PlantSim(Node):
                     lambda data, i=i: self.control_callback(i, data), qos, raw=True,
                     event_callbacks=_NO_SUB_EVENTS)
                 for i in range(1, N + 1)]
-        self._wake_subs = self._control_subs[1:]
+        # lockstep: the wait set holds one control subscription, the awaited follower's
+        # (Lockstep.awaited); each list is kept, as WaitLoop caches wait sets by identity
+        self._wake_one = [None] + [[sub] for sub in self._control_subs[1:]]
+        self._last_in = N
         extra = {r for r in self.params["expected_readers"] if r}
         self.gate = NetworkGate(self, self._state_pubs, self._rho_pub, self._control_subs,
                                 self.sc, extra)
@@ -356,6 +359,7 @@ class PlantSim(Node):
             self._finish(end.status, end.reason)
             return
         if verdict == COMPLETE:
+            self._last_in = i
             self._update()
         elif verdict == CONFLICT and ("conflict", i) not in self._said:
             self._said.add(("conflict", i))
@@ -423,6 +427,10 @@ class PlantSim(Node):
         """Lockstep: send a step again after REPUBLISH_SECONDS; end the run after timeout."""
         if not self.running:
             return
+        if self._inputs is not None:  # controls queued behind the awaited one count
+            self._inputs.drain(self.control_callback)
+            if not self.running:
+                return
         k = self.loop.k
         waited = time.time_ns() * 1e-9 - self.record.pub_wall[k]
         missing = self.clock.missing()
@@ -539,19 +547,19 @@ class PlantSim(Node):
         return [self]
 
     def wake_subscriptions(self) -> list:
-        """Return the control subscriptions (lockstep, waitset), once the run has started."""
+        """Return the awaited follower's control subscription (lockstep, waitset), once running."""
         if not self.running or self.clock.realtime or self._inputs is None:
             return _NO_SUBS
-        return self._wake_subs  # the same list every call (WaitLoop caches by it)
+        return self._wake_one[self.clock.awaited(self._last_in)]
 
     def wake_timeout(self) -> float:
         """Return inf: the plant needs no call without data (its watchdog is a timer)."""
         return math.inf
 
     def on_wake(self, ready: set[int] | None) -> None:
-        """Take the controls that woke the loop (all of them when polled)."""
+        """Take every queued control (the awaited one woke the loop, or it polls)."""
         if self.running and not self.clock.realtime and self._inputs is not None:
-            self._inputs.drain(self.control_callback, ready)
+            self._inputs.drain(self.control_callback)  # all: the wait set holds one
 
 
 def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:

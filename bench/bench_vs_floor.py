@@ -89,7 +89,7 @@ def realtime_pair(seconds: float, rr: int) -> dict:
     j_rel = abs(net["J_live"] / jd - 1) if net.get("J_live") and jd else None
     meets = {
         "status done": net["status"] == "done",
-        "late <= 0.1 %": (net.get("late_fraction") or 1) <= LATE,
+        "late <= 0.1 %": net.get("late_fraction") is not None and net["late_fraction"] <= LATE,
         "J within 0.5 % of delayed ref.": j_rel is not None and j_rel <= J_REL,
         "p99 <= floor p99 + 1 ms": (net.get("p99") is not None and fl.get("p99") is not None
                                     and net["p99"] <= fl["p99"] + P99_MARGIN_MS),

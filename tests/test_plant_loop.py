@@ -145,6 +145,27 @@ def test_a_control_beyond_the_limit_ends_the_run(sc):
         loop.take(3, 0, (10 * loop.max_control,), 100.0)
 
 
+@pytest.mark.parametrize("row, value, words", [
+    (0, math.nan, "not finite"), (0, math.inf, "not finite"), (5, math.inf, "not finite"),
+    (5, -math.inf, "not finite"), (5, 1e9, "tracking error")])
+def test_a_state_that_is_not_finite_or_too_far_ends_the_run(sc, row, value, words):
+    loop = _loop(sc, "lockstep")
+    good = loop.clock.integrate
+
+    def bad(plant, t, X, U, record, k):
+        X1, dJ = good(plant, t, X, U, record, k)
+        X1 = X1.copy()
+        X1[row, 0] = value  # the leader's (row 0) or a follower's state
+        return X1, dJ
+
+    loop.clock.integrate = bad
+    k, X = loop.k, loop.X.copy()
+    with pytest.raises(Ended) as end:
+        loop.advance()
+    assert end.value.status == "diverged" and words in end.value.reason
+    assert loop.k == k and np.array_equal(loop.X, X)  # the bad state is never taken
+
+
 def test_end_of_horizon_is_degraded_when_too_many_are_late(sc):
     loop = _loop(sc, "realtime", steps=2)
     for _k in range(2):

@@ -63,7 +63,7 @@ class Lockstep:
 
     def __init__(self, N: int, h: float) -> None:
         self.N, self.h = N, h
-        self.got = np.zeros(N + 1, dtype=bool)
+        self.got = [False] * (N + 1)  # Python bools: read and set 20 times a step
         self.n_got = 0
 
     def start(self, mono0: float) -> None:
@@ -85,7 +85,7 @@ class Lockstep:
         self.n_got += 1
         if self.n_got < self.N:
             return False
-        self.got[:] = False
+        self.got = [False] * (self.N + 1)
         self.n_got = 0
         return True
 

@@ -98,7 +98,7 @@ class PlantLoop:
                                         f"{'not finite' if not finite else 'beyond'}"
                                         f" max_control = {lim:g} ({list(u)}): "
                                         "refusing to step")
-        self._u[i] = tuple(u)
+        self._u[i] = u if type(u) is tuple else tuple(u)
         self.record.control(step, i, arrival, step == k)
         return COMPLETE if self.clock.taken(i, step, k) else TAKEN
 
@@ -133,16 +133,23 @@ class PlantLoop:
         k = self.k
         self.record.flush()
         X, dJ = self.clock.integrate(self.plant, k * self.h, self.X, self.U, self.record, k)
+        # one reduction checks both: a finite max_i |x_i - x_0| <= the limit means every
+        # x_i is finite (x_0 = +-inf or NaN makes every difference NaN or infinite)
+        err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
+        if not (err <= self.max_error and math.isfinite(dJ)) or not self.N:
+            self._check_state(k, X, dJ, err)
+        self.X, self.J, self.k = X, self.J + dJ, k + 1
+        self.record_distances()
+
+    def _check_state(self, k: int, X: np.ndarray, dJ: float, err: float) -> None:
+        """Raise :class:`Ended` ('diverged') for a state that is not finite or too far off."""
         if not (np.isfinite(X).all() and math.isfinite(dJ)):
             raise Ended("diverged", f"step {k}: the state is not finite after integrating "
                                     "[t_k, t_k + h]: refusing to go on")
-        self.X, self.J, self.k = X, self.J + dJ, k + 1
-        err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
         if err > self.max_error:
             raise Ended("diverged", f"step {k + 1}: tracking error max_i |x_i - x_0| = "
                                     f"{err:.4g} beyond max_tracking_error = "
                                     f"{self.max_error:g}: the plant stops")
-        self.record_distances()
 
     def end_of_horizon(self) -> Ended | None:
         """Return the run's end once the last step is integrated (None before)."""

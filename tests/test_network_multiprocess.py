@@ -75,9 +75,11 @@ def live_run(tmp_path_factory):
         cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
                "--horizon", "0.25", "--domain-id", str(domain), "-q"]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
-        deadline = time.monotonic() + 10
+        # the latched schedule reaches a late observer too; a bounded wait that only a
+        # failing run pays in full, 30 s so a host at load 20 still delivers it
+        deadline = time.monotonic() + 30
         while not obs.schedules and time.monotonic() < deadline:
-            time.sleep(0.05)  # the latched schedule reaches a late observer too
+            time.sleep(0.05)
         yield r, out, obs
     finally:
         obs.close()

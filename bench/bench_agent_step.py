@@ -129,8 +129,10 @@ class StandIn:
 
 def _commands(kind: str, args, ids: list[int], out: Path) -> list[list[str]]:
     """The agent processes of one variant (``floor`` or ``agents``)."""
-    if kind == "floor":
+    if kind in ("floor", "lean"):
         floor = [sys.executable, str(HERE / "bench_floor.py"), "--role", "agent", "--reliable"]
+        if kind == "lean":
+            floor += ["--lean", str(out / "schedule.json")]
         groups = [ids] if args.group else [[i] for i in ids]
         return [[*floor, "--ids", ",".join(map(str, g))] for g in groups]
     if args.group:
@@ -331,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "with py-spy over the measured steps and print its hottest frames")
     ap.add_argument("--perf", action="store_true", help="sample the (first) agent process "
                     "with perf (CPU samples: Python, Fast DDS, kernel) and print a summary")
+    ap.add_argument("--lean", action="store_true",
+                    help="also run the floor's agents decoding, computing u and encoding "
+                         "(bench_floor.py --lean: what a lean step loop could reach)")
     ap.add_argument("--sources", default=None, metavar="DIR",
                     help="also run the agents from DIR/agent_node and DIR/lpv_ros (another "
                          "checkout), in turn with these")
@@ -359,7 +364,7 @@ def _network(args, out: Path) -> tuple[list[int], list[int], tuple, dict, int]:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     topics.use_fastdds_profile(env, out / "fastdds.xml")  # as lpv run
     os.environ.update(env)
-    envs = {"floor": env, "agents": env}
+    envs = {"floor": env, "agents": env, **({"lean": env} if args.lean else {})}
     if args.sources:
         src = Path(args.sources)
         envs["sources"] = dict(env, PYTHONPATH=os.pathsep.join(
@@ -398,7 +403,7 @@ def main() -> int:
     rows: dict[str, list[dict]] = collections.defaultdict(list)
     try:
         for _ in range(args.repeat):
-            for kind in [k for k in ("floor", "agents", "sources") if k in envs
+            for kind in [k for k in ("floor", "lean", "agents", "sources") if k in envs
                          and (k != "floor" or args.floor)]:
                 row = run_variant(kind, args, plant, exe, ids, readers, envs[kind], out)
                 rows[kind].append(row)
@@ -412,6 +417,8 @@ def main() -> int:
         summary["ratio"] = round(summary["agents"] / summary["floor"], 3)
         if "sources" in summary:
             summary["sources_ratio"] = round(summary["sources"] / summary["floor"], 3)
+        if "lean" in summary:
+            summary["lean_ratio"] = round(summary["lean"] / summary["floor"], 3)
     print(json.dumps({"median_us_per_agent_step": summary, "group": args.group,
                       "agents": len(ids), "period": args.period, "out": str(out)}))
     _print_profiles(args, out, list(rows), len(ids))

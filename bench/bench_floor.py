@@ -110,8 +110,11 @@ def _serialized(msg) -> bytearray:
     return bytearray(serialize_message(msg))
 
 
-def agent_main(ids: list[int], reliable: bool) -> None:
+def agent_main(ids: list[int], reliable: bool, lean: str = "") -> None:
     from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+
+    if lean:
+        return lean_agent_main(ids, reliable, lean)
 
     sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
     p = _Proc(f"agent_{ids[0]}" if len(ids) == 1 else f"agents_{ids[0]}_{ids[-1]}", reliable)
@@ -139,6 +142,69 @@ def agent_main(ids: list[int], reliable: bool) -> None:
         for pub, buf in zip(pubs, bufs):
             struct.pack_into("<Q", buf, step_off, step)
             pub.publish(bytes(buf))
+        count[0] += 1
+
+    ws = p.waitset([wake])
+    while not p.stop:
+        p.wait(ws, [wake], 100_000_000)
+        got = wake.handle.take_message(AgentState, True)
+        if got is not None:
+            serve(got[0])
+    p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
+
+
+def lean_agent_main(ids: list[int], reliable: bool, schedule_file: str) -> None:
+    """The floor's agent doing the least a real one must: decode, eq. (controller), encode.
+
+    Every input it takes is decoded (``lpv_ros.cdr``), u_i is computed from K_i(rho) of
+    ``schedule_file`` (:meth:`lpv_core.gaintable.GainTable.K_rows`,
+    :func:`lpv_core.model.consensus_control`, as the agent node) and encoded with the
+    state's stamp; no step buffer, no checks, no bookkeeping.  Beside the floor and the
+    agent node it shows what a lean per-step loop could reach at best.
+    """
+    from lpv_core.gains import load_schedule
+    from lpv_core.model import consensus_control
+    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+    from lpv_ros.cdr import ControlEncoder, StateDecoder, decode_rho
+
+    sched = load_schedule(schedule_file, verify=False)
+    sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
+    p = _Proc(f"agent_{ids[0]}" if len(ids) == 1 else f"agents_{ids[0]}_{ids[-1]}", reliable)
+    T = p.topics
+    rho = p.sub(SchedulingParameter, T.RHO)
+    keys = sorted({j for i in ids for j in nbrs[i]})
+    states = [p.sub(AgentState, T.state_topic(j)) for j in keys]
+    wake, drained = states[-1], [(rho, SchedulingParameter, None)] + [
+        (s, AgentState, j) for s, j in zip(states[:-1], keys[:-1])]
+    dec = StateDecoder(sc.n)
+    agents = []
+    for i in ids:
+        a = sched.agent(i)
+        agents.append((p.node.create_publisher(ControlInput, T.control_topic(i), p.pub_qos),
+                       ControlEncoder(i, sc.p), a.tables["interpolated"].K_rows, i,
+                       a.neighbors, a.pinned))
+    values: dict = {}
+    count = [0, None]
+
+    def serve(data: bytes) -> None:
+        if count[1] is None:
+            count[1] = _cpu()
+        for s, t, key in drained:
+            got = s.handle.take_message(t, True)
+            while got is not None:
+                if key is None:
+                    values["rho"] = decode_rho(got[0])[1]
+                else:
+                    values[key] = dec.decode(got[0])
+                got = s.handle.take_message(t, True)
+        values[keys[-1]] = dec.decode(data)
+        r = values["rho"]
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        for pub, enc, K_rows, i, nb, pinned in agents:
+            step, _id, ssec, snsec, xi = values[i]
+            u = consensus_control(K_rows(r), xi, [values[j][4] for j in nb], pinned,
+                                  values[0][4] if pinned else None)
+            pub.publish(enc.encode(step, sec, nsec, u, ssec, snsec))
         count[0] += 1
 
     ws = p.waitset([wake])
@@ -344,6 +410,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--role", choices=["agent", "plant", "recorder"])
     ap.add_argument("--ids", default="")
+    ap.add_argument("--lean", default="", metavar="SCHEDULE",
+                    help="role agent: decode, compute u from this schedule and encode "
+                         "(bench_agent_step.py --lean)")
     ap.add_argument("--reliable", action="store_true")
     ap.add_argument("--scenario", default="paper_example")
     ap.add_argument("--h", type=float, default=0.005)
@@ -365,7 +434,7 @@ def main() -> None:
     ap.add_argument("--no-recorder", dest="recorder", action="store_false")
     a = ap.parse_args()
     if a.role == "agent":
-        agent_main([int(x) for x in a.ids.split(",")], a.reliable)
+        agent_main([int(x) for x in a.ids.split(",")], a.reliable, a.lean)
     elif a.role == "recorder":
         recorder_main()
     elif a.role == "plant":

@@ -136,7 +136,7 @@ class PlantLoop:
         # one reduction checks both: a finite max_i |x_i - x_0| <= the limit means every
         # x_i is finite (x_0 = +-inf or NaN makes every difference NaN or infinite)
         err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
-        if not (err <= self.max_error and math.isfinite(dJ)) or not self.N:
+        if not (err <= self.max_error and math.isfinite(err + dJ)) or not self.N:
             self._check_state(k, X, dJ, err)
         self.X, self.J, self.k = X, self.J + dJ, k + 1
         self.record_distances()

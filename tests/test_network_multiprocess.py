@@ -19,6 +19,8 @@ lpv_msgs = pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (to
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
+from lpv_ros import topics  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -70,10 +72,17 @@ class Observer:
 def live_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("live")
     domain = random.randint(110, 160)
+    # The observer discovers as the run's participants do (lpv_ros's Fast DDS profile,
+    # which lpv run then takes as the user's), and the run is 1 s of lockstep: on the
+    # default profile (announcements every 3 s) and a 0.25 s run it missed the run's
+    # writers in 2 of 9 runs of this module on a quiet host.
+    saved = os.environ.get(topics.PROFILES_ENV)
+    if saved is None:
+        topics.use_fastdds_profile(os.environ, out.parent / f"{out.name}_fastdds.xml")
     obs = Observer(domain)
     try:
         cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
-               "--horizon", "0.25", "--domain-id", str(domain), "-q"]
+               "--horizon", "1.0", "--domain-id", str(domain), "-q"]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
         # the latched schedule reaches a late observer too; a bounded wait that only a
         # failing run pays in full, 30 s so a host at load 20 still delivers it
@@ -83,6 +92,8 @@ def live_run(tmp_path_factory):
         yield r, out, obs
     finally:
         obs.close()
+        if saved is None:
+            os.environ.pop(topics.PROFILES_ENV, None)
 
 
 def test_run_completes_and_matches_reference(live_run):
@@ -93,7 +104,7 @@ def test_run_completes_and_matches_reference(live_run):
                 "rel_distance_max", "missed_steps", "latency_ms_p50", "latency_ms_p99",
                 "wall_seconds"):
         assert key in run
-    assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 50
+    assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 200
     assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
     assert run["missed_steps"] == 0
     # defect 5 of the integrity issue: the lockstep bag is complete and gives the same J
@@ -114,7 +125,9 @@ def test_run_completes_and_matches_reference(live_run):
 
 def test_messages_crossed_processes(live_run):
     _, _, obs = live_run
-    assert obs.schedules, "the latched gain schedule did not reach an outside subscriber"
+    assert obs.schedules, ("the latched gain schedule did not reach an outside subscriber "
+                           f"(controls seen {len(obs.controls)}, spin thread alive "
+                           f"{obs.thread.is_alive()}, nodes seen {sorted(obs.node_names)})")
     sched = obs.schedules[-1]
     assert sched.scenario == "paper_example" and len(sched.agents) == 20
     assert len(obs.controls) >= 10, "agent_3's controls were not seen from outside"

@@ -73,16 +73,18 @@ def live_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("live")
     domain = random.randint(110, 160)
     # The observer discovers as the run's participants do (lpv_ros's Fast DDS profile,
-    # which lpv run then takes as the user's), and the run is 1 s of lockstep: on the
-    # default profile (announcements every 3 s) and a 0.25 s run it missed the run's
-    # writers in 2 of 9 runs of this module on a quiet host.
+    # which lpv run then takes as the user's), and the run is 4 s of lockstep (800 steps,
+    # a second or more of stepping): on the default profile and a 0.25 s run it missed
+    # the run's writers in 2 of 9 runs of this module on a quiet host, and with 1 s it
+    # still missed agent_3's controls once in the whole suite (the schedule is latched;
+    # the controls are not, so the observer must match before the steps are over).
     saved = os.environ.get(topics.PROFILES_ENV)
     if saved is None:
         topics.use_fastdds_profile(os.environ, out.parent / f"{out.name}_fastdds.xml")
     obs = Observer(domain)
     try:
         cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
-               "--horizon", "1.0", "--domain-id", str(domain), "-q"]
+               "--horizon", "4.0", "--domain-id", str(domain), "-q"]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
         # the latched schedule reaches a late observer too; a bounded wait that only a
         # failing run pays in full, 30 s so a host at load 20 still delivers it
@@ -104,7 +106,7 @@ def test_run_completes_and_matches_reference(live_run):
                 "rel_distance_max", "missed_steps", "latency_ms_p50", "latency_ms_p99",
                 "wall_seconds"):
         assert key in run
-    assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 200
+    assert run["status"] == "done" and run["mode"] == "lockstep" and run["steps"] == 800
     assert abs(run["J_live"] - run["J_reference"]) <= 1e-6 * run["J_reference"]
     assert run["missed_steps"] == 0
     # defect 5 of the integrity issue: the lockstep bag is complete and gives the same J

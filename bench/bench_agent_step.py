@@ -46,17 +46,6 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def process_cpu_ns(pid: int) -> int:
-    """Nanoseconds on a CPU of every thread of process ``pid`` so far."""
-    total = 0
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            total += int((task / "schedstat").read_text().split()[0])
-        except (OSError, IndexError, ValueError):  # a thread that just ended
-            pass
-    return total
-
-
 def thread_cpu_ns(pid: int) -> collections.Counter:
     """Nanoseconds on a CPU of process ``pid``'s threads by kind: main, dds.ev, dds.shm, ..."""
     out: collections.Counter = collections.Counter()
@@ -227,10 +216,9 @@ def run_variant(kind: str, args, plant: StandIn, server_exe, ids: list[int],
                 p.kill()
             raise RuntimeError(f"{kind}: agents not matched after 60 s (see {kind}.log)")
     time.sleep(0.5)
-    cpu0, spy, threads0 = [], [], []
+    spy, threads0 = [], []
 
     def measure() -> None:
-        cpu0.extend(process_cpu_ns(p.pid) for p in procs)
         threads0.extend(thread_cpu_ns(p.pid) for p in procs)
         sampler = _sampler(args, kind, procs[0].pid, out)
         if sampler:
@@ -239,11 +227,11 @@ def run_variant(kind: str, args, plant: StandIn, server_exe, ids: list[int],
 
     try:
         got, rtt, wall = _drive(plant, server_exe, args, len(ids), measure)
-        cpu_ns = sum(process_cpu_ns(p.pid) - c for p, c in zip(procs, cpu0))
         threads: collections.Counter = collections.Counter()
         for p, t0 in zip(procs, threads0):
             threads.update(thread_cpu_ns(p.pid))
             threads.subtract(t0)
+        cpu_ns = sum(threads.values())
         _stop(procs, spy[0] if spy else None, plant, server_exe)
     finally:  # never leave agents behind (they would answer the next variant's steps)
         for p in [*procs, *spy]:

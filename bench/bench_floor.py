@@ -111,49 +111,55 @@ def _serialized(msg) -> bytearray:
 
 
 def agent_main(ids: list[int], reliable: bool, lean: str = "") -> None:
-    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
-
-    if lean:
-        return lean_agent_main(ids, reliable, lean)
+    from lpv_msgs.msg import AgentState, SchedulingParameter
 
     sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
     p = _Proc(f"agent_{ids[0]}" if len(ids) == 1 else f"agents_{ids[0]}_{ids[-1]}", reliable)
     T = p.topics
     rho = p.sub(SchedulingParameter, T.RHO)
-    states = [p.sub(AgentState, T.state_topic(j)) for j in sorted({j for i in ids
-                                                                  for j in nbrs[i]})]
+    keys = sorted({j for i in ids for j in nbrs[i]})
+    states = [p.sub(AgentState, T.state_topic(j)) for j in keys]
     # as lpv's agents: woken by the last input the plant publishes (rho first, then the
-    # states by id: the highest id read), the others taken then
-    wake, drained = states[-1], [(rho, SchedulingParameter)] + [
-        (s, AgentState) for s in states[:-1]]
-    pubs = [p.node.create_publisher(ControlInput, T.control_topic(i), p.pub_qos)
-            for i in ids]
-    bufs = [_serialized(ControlInput(id=i, u=[0.0] * sc.p)) for i in ids]
-    step_off = len(bufs[0]) - 8 - 8  # ...step (uint64), state_stamp (8 bytes) at the end
+    # states by id: the highest id read), the others taken then (key None: rho)
+    wake, drained = states[-1], [(rho, SchedulingParameter, None)] + [
+        (s, AgentState, j) for s, j in zip(states[:-1], keys[:-1])]
+    make = _lean_serve if lean else _floor_serve
+    answer = make(p, sc, ids, drained, keys[-1], lean)
     count = [0, None]
-
-    def serve(data: bytes) -> None:
-        if count[1] is None:
-            count[1] = _cpu()
-        step = struct.unpack_from("<Q", data, len(data) - 8)[0]  # last in both types
-        for s, t in drained:
-            while s.handle.take_message(t, True) is not None:
-                pass
-        for pub, buf in zip(pubs, bufs):
-            struct.pack_into("<Q", buf, step_off, step)
-            pub.publish(bytes(buf))
-        count[0] += 1
-
     ws = p.waitset([wake])
     while not p.stop:
         p.wait(ws, [wake], 100_000_000)
         got = wake.handle.take_message(AgentState, True)
         if got is not None:
-            serve(got[0])
+            if count[1] is None:
+                count[1] = _cpu()
+            answer(got[0])
+            count[0] += 1
     p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
 
 
-def lean_agent_main(ids: list[int], reliable: bool, schedule_file: str) -> None:
+def _floor_serve(p, sc, ids: list[int], drained: list, wake_key: int, _lean: str):
+    """The floor's answer to a step: take the other inputs, publish prebuilt controls."""
+    from lpv_msgs.msg import ControlInput
+
+    pubs = [p.node.create_publisher(ControlInput, p.topics.control_topic(i), p.pub_qos)
+            for i in ids]
+    bufs = [_serialized(ControlInput(id=i, u=[0.0] * sc.p)) for i in ids]
+    step_off = len(bufs[0]) - 8 - 8  # ...step (uint64), state_stamp (8 bytes) at the end
+
+    def serve(data: bytes) -> None:
+        step = struct.unpack_from("<Q", data, len(data) - 8)[0]  # last in both types
+        for s, t, _key in drained:
+            while s.handle.take_message(t, True) is not None:
+                pass
+        for pub, buf in zip(pubs, bufs):
+            struct.pack_into("<Q", buf, step_off, step)
+            pub.publish(bytes(buf))
+
+    return serve
+
+
+def _lean_serve(p, sc, ids: list[int], drained: list, wake_key: int, schedule_file: str):
     """The floor's agent doing the least a real one must: decode, eq. (controller), encode.
 
     Every input it takes is decoded (``lpv_ros.cdr``), u_i is computed from K_i(rho) of
@@ -164,31 +170,21 @@ def lean_agent_main(ids: list[int], reliable: bool, schedule_file: str) -> None:
     """
     from lpv_core.gains import load_schedule
     from lpv_core.model import consensus_control
-    from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
+    from lpv_msgs.msg import ControlInput
     from lpv_ros.cdr import ControlEncoder, StateDecoder, decode_rho
 
     sched = load_schedule(schedule_file, verify=False)
-    sc, nbrs = _graph(os.environ.get("LPV_FLOOR_SCENARIO", "paper_example"))
-    p = _Proc(f"agent_{ids[0]}" if len(ids) == 1 else f"agents_{ids[0]}_{ids[-1]}", reliable)
-    T = p.topics
-    rho = p.sub(SchedulingParameter, T.RHO)
-    keys = sorted({j for i in ids for j in nbrs[i]})
-    states = [p.sub(AgentState, T.state_topic(j)) for j in keys]
-    wake, drained = states[-1], [(rho, SchedulingParameter, None)] + [
-        (s, AgentState, j) for s, j in zip(states[:-1], keys[:-1])]
     dec = StateDecoder(sc.n)
     agents = []
     for i in ids:
         a = sched.agent(i)
-        agents.append((p.node.create_publisher(ControlInput, T.control_topic(i), p.pub_qos),
+        agents.append((p.node.create_publisher(ControlInput, p.topics.control_topic(i),
+                                               p.pub_qos),
                        ControlEncoder(i, sc.p), a.tables["interpolated"].K_rows, i,
                        a.neighbors, a.pinned))
     values: dict = {}
-    count = [0, None]
 
     def serve(data: bytes) -> None:
-        if count[1] is None:
-            count[1] = _cpu()
         for s, t, key in drained:
             got = s.handle.take_message(t, True)
             while got is not None:
@@ -197,7 +193,7 @@ def lean_agent_main(ids: list[int], reliable: bool, schedule_file: str) -> None:
                 else:
                     values[key] = dec.decode(got[0])
                 got = s.handle.take_message(t, True)
-        values[keys[-1]] = dec.decode(data)
+        values[wake_key] = dec.decode(data)
         r = values["rho"]
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for pub, enc, K_rows, i, nb, pinned in agents:
@@ -205,15 +201,8 @@ def lean_agent_main(ids: list[int], reliable: bool, schedule_file: str) -> None:
             u = consensus_control(K_rows(r), xi, [values[j][4] for j in nb], pinned,
                                   values[0][4] if pinned else None)
             pub.publish(enc.encode(step, sec, nsec, u, ssec, snsec))
-        count[0] += 1
 
-    ws = p.waitset([wake])
-    while not p.stop:
-        p.wait(ws, [wake], 100_000_000)
-        got = wake.handle.take_message(AgentState, True)
-        if got is not None:
-            serve(got[0])
-    p.report(role="agent", steps=count[0], cpu_steps_s=_cpu() - (count[1] or _cpu()))
+    return serve
 
 
 def recorder_main() -> None:

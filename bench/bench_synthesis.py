@@ -34,6 +34,8 @@ from pathlib import Path
 # the checkout's core first (as the tests import it), not an older installed copy
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lpv_core"))
 
+from host import cpu_model  # noqa: E402
+
 from lpv_core.design import synthesize  # noqa: E402
 from lpv_core.families import ring_chain  # noqa: E402
 from lpv_core.scenario import load_scenario, scenario_from_dict  # noqa: E402
@@ -91,18 +93,6 @@ def certificates(sc, search: bool) -> list[dict]:
                      "extra_s": wall, "points": best4["points"]})
         sc.override_design(points=pts)
     return rows
-
-
-def cpu_model() -> str:
-    """The host CPU's model name as /proc/cpuinfo gives it (else platform's guess)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _timed(sc, objective: str, cond: str, **changes) -> tuple[object, float, float]:

@@ -33,6 +33,7 @@ import tempfile
 import time
 
 from bench_network import floor
+from host import cpu_model
 
 from lpv_bringup.runner import RunError, run_network
 
@@ -41,18 +42,6 @@ RATIO_LOCKSTEP = 0.8  # lockstep steps/s >= this times the floor's
 LATE = 0.001
 J_REL = 0.005
 P99_MARGIN_MS = 1.0
-
-
-def cpu_model() -> str:
-    """The host's CPU model name (/proc/cpuinfo), for every figure recorded."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def network(timing: str, horizon: float, period: float = 0.005, **kw) -> dict:

@@ -44,6 +44,8 @@ from .solver import PointSolution, initial_error_gram, solve_point, template_cac
 __all__ = ["Design", "synthesize", "theorem2_certificate"]
 
 _log = logger("design")
+#: Prefix of the attributes under which :meth:`Design.tables` keeps each mode's table.
+_TABLE_KEY = "_table_"
 
 
 @dataclass
@@ -98,7 +100,7 @@ class Design:
         Per-follower tables are the base table divided by vartheta_i, so the relative
         interpolation error is the same for every follower.
         """
-        key = f"_table_{mode}"
+        key = _TABLE_KEY + mode
         if key in self.__dict__:
             return self.__dict__[key]
         sc = self.scenario
@@ -122,6 +124,11 @@ class Design:
             out = (grid, values, self._table_error(grid, values))
         self.__dict__[key] = out
         return out
+
+    def forget_tables(self) -> None:
+        """Drop the gain tables computed so far (the solutions or corners were replaced)."""
+        for key in [k for k in self.__dict__ if k.startswith(_TABLE_KEY)]:
+            del self.__dict__[key]
 
     def _table_error(self, grid: np.ndarray, values: np.ndarray) -> float:
         """Max relative error of the linear table against the exact K on a dense check grid."""
@@ -407,8 +414,7 @@ def certify_design(d: Design) -> dict:
             d.corner_choice, d.alternative = alt.corner_choice, None
             d.objective_search["carried"] = "per_point"
             d.objective_search["fallback"] = "the joint design failed the Upsilon grid check"
-            d.__dict__.pop("_table_interpolated", None)
-            d.__dict__.pop("_table_switching", None)
+            d.forget_tables()
             return certify_design(d)
         cert["objectives"] = objective_comparison(d.objective_search, cert)
     d.certificate = cert

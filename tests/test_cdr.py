@@ -16,9 +16,12 @@ from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: 
 from lpv_ros.cdr import (  # noqa: E402
     CdrError,
     ClockEncoder,
+    ControlBlockEncoder,
     ControlDecoder,
     ControlEncoder,
     RhoEncoder,
+    StateBlockDecoder,
+    StateBlockEncoder,
     StateDecoder,
     StateEncoder,
     decode_rho,
@@ -122,3 +125,67 @@ def test_big_endian_messages_decode_alike():
     # a big-endian state read as a control of the same size: refused by its length field
     with pytest.raises(CdrError, match="values"):
         ControlDecoder(1).decode(state)
+
+
+@pytest.mark.parametrize("trial", range(10))
+def test_state_block_decodes_what_rclpy_serialized(trial):
+    n, m = RNG.randint(1, 6), RNG.randint(1, 25)
+    msgs = []
+    for _ in range(m):
+        s = AgentState(id=RNG.randint(0, 2**32 - 1), x=array.array("d", _floats(n)),
+                       step=RNG.randint(0, 2**64 - 1))
+        s.stamp.sec, s.stamp.nanosec = _stamp()
+        msgs.append(s)
+    rec = StateBlockDecoder(n).decode([serialize_message(s) for s in msgs])
+    assert rec is not None and rec.shape == (m,)
+    for r, s in zip(rec, msgs):
+        assert (int(r["step"]), int(r["id"]), int(r["sec"]), int(r["nsec"])) == \
+            (s.step, s.id, s.stamp.sec, s.stamp.nanosec)
+        np.testing.assert_array_equal(r["x"], np.asarray(s.x))
+
+
+def test_state_block_refuses_what_it_cannot_read_at_once():
+    data = serialize_message(AgentState(id=1, x=array.array("d", [1.0, 2.0]), step=3))
+    block = StateBlockDecoder(2)
+    assert block.decode([data, data]) is not None
+    lying = bytearray(data)
+    lying[4 + 12] = 5  # the length field
+    for wrong in (data[:-1], data + b"\0", b"\x00\x00" + data[2:], bytes(lying)):
+        assert block.decode([data, wrong]) is None
+    assert StateBlockDecoder(3).decode([data]) is None
+
+
+@pytest.mark.parametrize("trial", range(10))
+def test_control_block_encodes_what_the_encoder_and_rclpy_write(trial):
+    p, m = RNG.randint(1, 4), RNG.randint(1, 25)
+    ids = [RNG.randint(0, 2**32 - 1) for _ in range(m)]
+    U = np.array([_floats(p) for _ in range(m)])
+    ssec = np.array([_stamp()[0] for _ in range(m)], dtype=np.int64)
+    snsec = np.array([_stamp()[1] for _ in range(m)], dtype=np.int64)
+    step, (sec, nsec) = RNG.randint(0, 2**64 - 1), _stamp()
+    block = ControlBlockEncoder(ids, p)
+    for _ in range(2):  # the record array is reused: a second step writes over the first
+        out = block.encode(step, sec, nsec, U, ssec, snsec)
+        assert len(out) == m
+        for k, data in enumerate(out):
+            assert isinstance(data, bytes)
+            assert data == ControlEncoder(ids[k], p).encode(step, sec, nsec, U[k],
+                                                              int(ssec[k]), int(snsec[k]))
+            back = deserialize_message(data, ControlInput)
+            assert (back.id, back.step, back.state_stamp.sec) == (ids[k], step, ssec[k])
+        step, U = step // 2, -U
+
+
+@pytest.mark.parametrize("trial", range(10))
+def test_state_block_encodes_what_the_encoder_writes_and_decodes_back(trial):
+    n, m = RNG.randint(1, 6), RNG.randint(1, 25)
+    ids = list(range(m))
+    X = np.array([_floats(n) for _ in range(m)])
+    step, (sec, nsec) = RNG.randint(0, 2**64 - 1), _stamp()
+    out = StateBlockEncoder(ids, n).encode(step, sec, nsec, X)
+    assert out == [StateEncoder(i, n).encode(step, sec, nsec, X[i]) for i in ids]
+    rec = StateBlockDecoder(n).decode(out)
+    np.testing.assert_array_equal(rec["x"], X)
+    assert rec["id"].tolist() == ids and set(rec["step"].tolist()) == {step}
+    back = deserialize_message(out[-1], AgentState)
+    assert (back.id, back.step, list(back.x)) == (m - 1, step, X[-1].tolist())

@@ -25,14 +25,17 @@ what it needs before step 0 (:func:`lpv_ros.topics.readers_by_agent`).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
+from agent_node.plain_step import PlainStep
 from agent_node.step_buffer import Reader, StepBuffer
 from lpv_core.model import ConsensusBatch
 from lpv_msgs.msg import AgentState, SchedulingParameter
-from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
+from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, publisher_nodes, state_topic
@@ -68,7 +71,13 @@ class AgentInputs:
         self._subs: dict[object, object] = {}  # input key -> subscription
         self._decoder: StateDecoder | None = None
         self._batch: ConsensusBatch | None = None
-        self._batch_known = False  # False: build it again before the next step
+        self._block: ControlBlockEncoder | None = None  # the batch's controls, encoded together
+        self._own_rows: np.ndarray | None = None  # the batch's x_i rows, follower by follower
+        self._plain: PlainStep | None = None
+        self._plain_due = None  # the plain step stored at this wake, to answer
+        #: wakes whose inputs were one plain step (answered without the general path)
+        self.plain_steps = 0
+        self._batch_known = False  # False: build them again before the next step
 
     def attach(self, agent, n: int) -> Reader:
         """Feed follower ``agent`` (configured: neighbours, pinning, rho range) from now on."""
@@ -91,19 +100,31 @@ class AgentInputs:
         self._batch_known = False
 
     def _build_batch(self) -> None:
-        """Compute the followers' controls together, if there are enough on one grid."""
-        self._batch_known, self._batch = True, None
+        """Compute the followers' controls together, if there are enough on one grid.
+
+        Also the plain step's decoder (:class:`agent_node.plain_step.PlainStep`) for the
+        inputs as subscribed now (waitset only: it reads a wake's whole batch), decoding
+        into arrays where the controls are computed together.
+        """
+        self._batch_known, self._batch, self._block, self._plain = True, None, None, None
         readers = self.buffer.readers
         tables = [r.owner.table for r in readers]
-        if len(readers) < BATCH_MIN or any(t is None for t in tables):
+        if not readers or any(t is None for t in tables):
             return
-        try:  # the state columns are 1.. (column 0 is rho): rows of row[1:]
-            self._batch = ConsensusBatch(
-                tables, [r.own - 1 for r in readers],
-                [[c - 1 for c in r.neighbors] for r in readers],
-                [None if r.leader is None else r.leader - 1 for r in readers])
-        except ValueError:  # not one grid: each follower on its own
-            self._batch = None
+        if len(readers) >= BATCH_MIN:
+            try:  # the state columns are 1.. (column 0 is rho): rows of row[1:]
+                self._batch = ConsensusBatch(
+                    tables, [r.own - 1 for r in readers],
+                    [[c - 1 for c in r.neighbors] for r in readers],
+                    [None if r.leader is None else r.leader - 1 for r in readers])
+            except ValueError:  # not one grid: each follower on its own
+                self._batch = None
+        if self._batch is not None:
+            self._block = ControlBlockEncoder([r.agent_id for r in readers], self._batch.p)
+            self._own_rows = np.array([r.own - 1 for r in readers], dtype=np.intp)
+        if self.steps.waitset:
+            self._plain = PlainStep(self.buffer, self.steps.inputs.order(), self._decoder.n,
+                                    vector=self._batch is not None)
 
     @property
     def subscriptions(self) -> list:
@@ -120,6 +141,19 @@ class AgentInputs:
         self._subs.clear()
 
     # ------------------------------------------------------------ lpv_ros.drain.StepHandler
+    def inputs(self, batch: list[tuple[object, bytes]]) -> None:
+        """Store the inputs of one wake: as one plain step if it is one, else one by one."""
+        if not self._batch_known:
+            self._build_batch()
+        plain = self._plain
+        if plain is not None:
+            self._plain_due = plain.store(batch)
+            if self._plain_due is not None:
+                self.plain_steps += 1
+                return
+        for key, data in batch:
+            self.input(key, data)
+
     def input(self, key, data: bytes) -> int | None:
         """Decode and store one input (CDR bytes); return its step (None: bad bytes)."""
         if key == RHO:
@@ -142,6 +176,11 @@ class AgentInputs:
 
     def drained(self) -> None:
         """Let every follower answer the step now due to it (together, if they can)."""
+        plain = self._plain_due
+        if plain is not None:
+            self._plain_due = None
+            self._answer_plain(plain)
+            return
         due = self.buffer.due()
         if not due:
             return
@@ -157,6 +196,22 @@ class AgentInputs:
                 return
         for reader, step, values, stamp, bad in due:
             reader.owner.serve(step, values, stamp, bad)
+
+    def _answer_plain(self, plain) -> None:
+        """Every follower answers the plain step (all at once with the batch, if any)."""
+        readers, step = self.buffer.readers, plain.step
+        if self._batch is not None:
+            own = self._own_rows
+            U = self._batch.controls(plain.rho, plain.X)
+            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+            for reader, data in zip(readers, self._block.encode(
+                    step, sec, nsec, U, plain.sec[own], plain.nsec[own])):
+                reader.owner.publish_encoded(data)
+            return
+        row = [plain.rho, *plain.xs]
+        stamps = plain.stamps
+        for reader in readers:
+            reader.owner.serve(step, row, stamps[reader.own - 1], None)
 
     def expects(self, step: int) -> bool:
         """Whether a follower that has not answered ``step`` needs an input still coming."""

@@ -353,9 +353,13 @@ class AgentNode(Node):
 
     def publish_control(self, step: int, u, stamp: tuple[int, int]) -> None:
         """Publish u_i(t_k) of ``step`` (p floats), made from the state stamped ``stamp``."""
-        self._count_served()
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        self._last_control = data = self._encode(step, sec, nsec, u, *stamp)
+        self.publish_encoded(self._encode(step, sec, nsec, u, *stamp))
+
+    def publish_encoded(self, data: bytes) -> None:
+        """Publish a control of this agent already encoded (the hub encodes them together)."""
+        self._count_served()
+        self._last_control = data
         self._publish(data)
         self.controls_published += 1
 
@@ -425,6 +429,8 @@ class AgentNode(Node):
             "skipped_steps": reader.skipped if reader is not None else 0,
             "late_states": (self.inputs.steps.late_states
                             if self.inputs is not None and self.hub is None else 0),
+            # wakes of its inputs (its own, or its hub's) that were one plain step
+            "plain_steps": self.inputs.plain_steps if self.inputs is not None else 0,
             "events": self.events,
             # process and main-thread CPU seconds per served step (first to last step)
             "cpu_seconds_per_step": self._cpu_per_step(0),

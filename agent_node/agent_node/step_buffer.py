@@ -246,6 +246,40 @@ class StepBuffer:
         if step > self._newest:
             self._newest = step
 
+    def put_step(self, step: int, rho: float, xs: list, stamps: list) -> bool:
+        """Store every input of ``step`` at once, checked by the caller; False: not plain.
+
+        The plain step (:mod:`agent_node.plain_step`): ``xs`` and ``stamps`` hold a value
+        and its (sec, nsec) for every state column (1..), in column order, each id
+        checked and finite, rho inside every reader's range.  Stored as
+        :meth:`put_state` and :meth:`put_rho` store them (a re-sent step is recognised
+        as one), but only if ``step`` is newer than every input stored and no state is
+        reported stale: a backlog, a new run or a stale episode take the general path.
+        """
+        if step <= self._newest or self._stale:
+            return False
+        slot = step % self.ring
+        self._step[slot] = step
+        self._got[slot] = (1 << len(self.keys)) - 1
+        self._bad[slot] = 0
+        row = self._val[slot]
+        row[0] = rho
+        row[1:] = xs
+        self._stamp[slot][1:] = stamps
+        self._seen = [step] * len(self.keys)
+        self._newest = step
+        return True
+
+    def answered(self, step: int) -> None:
+        """Mark ``step`` answered by every reader (after :meth:`put_step`, instead of :meth:`due`).
+
+        Nothing complete lies between a reader's last answer and a plain step (every
+        complete step was due when it was stored), so no step is skipped.
+        """
+        for r in self.readers:
+            r.last_step = step
+        self.floor = self._top = step
+
     def _check_stale(self, step: int) -> None:
         """Report (once per episode) a state lagging ``stale_steps`` behind rho, and its return."""
         for c in range(1, len(self.keys)):

@@ -22,14 +22,25 @@ rosgraph_msgs/Clock     sec i4 @0, nanosec u4 @4 (encoded only: the plant's /clo
 Decoders validate the header, the total size and the array length and raise
 :class:`CdrError` (a ValueError) otherwise.  ``tests/test_cdr.py`` checks them against
 rclpy's own (de)serialization on random messages.
+
+The block codecs (:class:`StateBlockDecoder`, :class:`StateBlockEncoder`,
+:class:`ControlBlockEncoder`) read or write the messages of one step at once, one numpy
+record array over their concatenated bytes: the agents' plain step
+(:mod:`agent_node.plain_step`), where a hub takes twenty-one states and answers twenty
+controls, and the plant's states of a step; one ``struct`` call and a dozen Python
+objects per message otherwise.
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
+
+import numpy as np
 
 __all__ = ["CdrError", "StateDecoder", "decode_rho", "ControlDecoder", "StateEncoder",
-           "RhoEncoder", "ControlEncoder", "ClockEncoder", "state_size", "control_size",
+           "RhoEncoder", "ControlEncoder", "ClockEncoder", "StateBlockDecoder",
+           "StateBlockEncoder", "ControlBlockEncoder", "state_size", "control_size",
            "RHO_SIZE"]
 
 _LE = b"\x00\x01"
@@ -218,3 +229,92 @@ class ControlEncoder(_Encoder):
         self._body.pack_into(self.buf, _HDR, sec, nsec, self.ident, self.p, *u, step,
                              state_sec, state_nsec)
         return bytes(self.buf)
+
+
+#: The encapsulation header ``00 01`` (CDR little endian) read as a little-endian uint16.
+_LE_WORD = 0x0100
+
+
+def _record(vector: str, m: int, tail: list) -> np.dtype:
+    """Return the packed record of a fixed-layout message with an ``m``-vector (header in)."""
+    return np.dtype([("enc", "<u2"), ("opt", "<u2"), ("sec", "<i4"), ("nsec", "<u4"),
+                     ("id", "<u4"), ("len", "<u4"), (vector, "<f8", (m,)), *tail])
+
+
+class StateBlockDecoder:
+    """Several AgentStates with n-vectors decoded at once into one record array.
+
+    Fields ``sec``, ``nsec``, ``id``, ``len``, ``x`` (shape (messages, n)) and ``step``:
+    the layout of the table above, one record per message, in the order given.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n, self.size = n, state_size(n)
+        self.dtype = _record("x", n, [("step", "<u8")])
+        assert self.dtype.itemsize == self.size
+
+    def decode(self, datas: Sequence[bytes]) -> np.ndarray | None:
+        """Return the records of ``datas``, or None unless all are little-endian n-states.
+
+        None, not an exception: the caller then decodes them one by one
+        (:class:`StateDecoder`), which names what is wrong with which.
+        """
+        size = self.size
+        for d in datas:
+            if len(d) != size:
+                return None
+        rec = np.frombuffer(b"".join(datas), dtype=self.dtype)
+        if not ((rec["enc"] == _LE_WORD).all() and (rec["len"] == self.n).all()):
+            return None
+        return rec
+
+
+class StateBlockEncoder:
+    """The AgentStates of agents ``ids`` (n-vectors) of one step encoded at once, little endian.
+
+    As :class:`ControlBlockEncoder`: ids, lengths and the header written once, each
+    message returned as the bytes :class:`StateEncoder` writes.
+    """
+
+    def __init__(self, ids: Sequence[int], n: int) -> None:
+        self.n, self.size = n, state_size(n)
+        self.dtype = _record("x", n, [("step", "<u8")])
+        self._rec = np.zeros(len(ids), dtype=self.dtype)
+        self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, n
+        self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+
+    def encode(self, step: int, sec: int, nsec: int, X: np.ndarray) -> list[bytes]:
+        """Return the messages of step ``step`` stamped (sec, nsec): x of ids[k] = ``X[k]``."""
+        rec = self._rec
+        rec["sec"], rec["nsec"], rec["step"], rec["x"] = sec, nsec, step, X
+        raw = rec.tobytes()
+        return [raw[a:b] for a, b in self._cuts]
+
+
+class ControlBlockEncoder:
+    """The ControlInputs of followers ``ids`` (p-vectors) encoded at once, little endian.
+
+    :meth:`encode` fills one preallocated record array (ids, lengths and the header are
+    written once) and returns each follower's message as bytes, as
+    :class:`ControlEncoder` writes it.
+    """
+
+    def __init__(self, ids: Sequence[int], p: int) -> None:
+        self.p, self.size = p, control_size(p)
+        self.dtype = _record("u", p, [("step", "<u8"), ("ssec", "<i4"), ("snsec", "<u4")])
+        assert self.dtype.itemsize == self.size
+        self._rec = np.zeros(len(ids), dtype=self.dtype)
+        self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, p
+        self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+
+    def encode(self, step: int, sec: int, nsec: int, U: np.ndarray, state_sec: np.ndarray,
+               state_nsec: np.ndarray) -> list[bytes]:
+        """Return the messages of step ``step`` made at (sec, nsec): u_i = ``U[k]``.
+
+        ``state_sec``, ``state_nsec``: each follower's own state stamp, in the order of ids.
+        """
+        rec = self._rec
+        rec["sec"], rec["nsec"], rec["step"] = sec, nsec, step
+        rec["u"], rec["ssec"], rec["snsec"] = U, state_sec, state_nsec
+        raw = rec.tobytes()
+        return [raw[a:b] for a, b in self._cuts]

@@ -99,13 +99,19 @@ class DrainedInputs:
                 n += 1
         return n
 
-    def take(self, handler: Callable[[object, bytes], object]) -> None:
-        """Take every queued message: ``handler(key, cdr_bytes)`` (no receive time)."""
+    def take(self) -> list[tuple[object, bytes]]:
+        """Take every queued message: ``(key, cdr_bytes)`` in :meth:`order` (no receive time)."""
+        batch = []
         for key, _ptr, take, msg_type in self._entries:
             got = take(msg_type, True)
             while got is not None:
-                handler(key, got[0])
+                batch.append((key, got[0]))
                 got = take(msg_type, True)
+        return batch
+
+    def order(self) -> list:
+        """Return the keys in the order :meth:`take` and :meth:`drain` take them."""
+        return [entry[0] for entry in self._entries]
 
     def destroy(self) -> None:
         """Destroy the subscriptions (the owner node stays)."""
@@ -124,6 +130,9 @@ class StepHandler(Protocol):
 
     def input(self, key, data: bytes) -> int | None:
         """Store one input (CDR bytes); return its step, or None if it was refused."""
+
+    def inputs(self, batch: list[tuple[object, bytes]]) -> None:
+        """Store the inputs taken at one wake, ``(key, CDR bytes)`` in take order."""
 
     def drained(self) -> None:
         """Every input at hand is stored: answer what is due."""
@@ -239,7 +248,7 @@ class StepInputs:
         handler = self._handler
         wake = self.wake_key
         before = handler.newest(wake) if wake is not None else -1
-        self.inputs.take(handler.input)
+        handler.inputs(self.inputs.take())
         if self._candidates:
             self._promote()
         handler.drained()

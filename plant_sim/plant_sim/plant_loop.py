@@ -172,8 +172,11 @@ class PlantLoop:
             self.rd_max = max(self.rd_max, float(rd.max()) + self.headway)
 
     # ---------------------------------------------------------------- write
-    def step_message(self) -> tuple[int, float, float, list[list[float]]]:
-        """Return what step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N."""
+    def step_message(self) -> tuple[int, float, float, np.ndarray]:
+        """Return what step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N.
+
+        The states are the loop's own (N+1, n) array: read it, do not keep it.
+        """
         t = self.k * self.h
         rho = self.sc.rho
-        return self.k, float(rho.value(t)), float(rho.derivative(t)), self.X.tolist()
+        return self.k, float(rho.value(t)), float(rho.derivative(t)), self.X

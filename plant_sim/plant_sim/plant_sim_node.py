@@ -25,7 +25,7 @@ from lpv_core.scenario import load_scenario
 from lpv_core.stats import memory_mb
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
-from lpv_ros.cdr import CdrError, ClockEncoder, ControlDecoder, RhoEncoder, StateEncoder
+from lpv_ros.cdr import CdrError, ClockEncoder, ControlDecoder, RhoEncoder, StateBlockEncoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
@@ -243,7 +243,7 @@ class PlantSim(Node):
         self._send_states = [pub.handle.publish_raw for pub in self._state_pubs]
         self._send_rho = self._rho_pub.handle.publish_raw
         self._send_clock = self._clock_pub.handle.publish_raw
-        self._state_enc = [StateEncoder(i, self.n) for i in range(N + 1)]
+        self._states = StateBlockEncoder(range(N + 1), self.n)  # x_0..x_N of a step at once
         self._cdec = ControlDecoder(self.p)
         self._rho_enc = RhoEncoder()
         self._clock_enc = ClockEncoder()
@@ -332,8 +332,8 @@ class PlantSim(Node):
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         self._send_clock(self._clock_enc.encode(sec, nsec))
         self._send_rho(self._rho_enc.encode(k, sec, nsec, rho, rho_dot))
-        for send, enc, x in zip(self._send_states, self._state_enc, X):
-            send(enc.encode(k, sec, nsec, x))
+        for send, data in zip(self._send_states, self._states.encode(k, sec, nsec, X)):
+            send(data)
 
     # ------------------------------------------------------------------ read
     def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:

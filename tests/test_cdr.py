@@ -16,6 +16,7 @@ from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: 
 from lpv_ros.cdr import (  # noqa: E402
     CdrError,
     ClockEncoder,
+    ControlBlockDecoder,
     ControlBlockEncoder,
     ControlDecoder,
     ControlEncoder,
@@ -189,3 +190,24 @@ def test_state_block_encodes_what_the_encoder_writes_and_decodes_back(trial):
     assert rec["id"].tolist() == ids and set(rec["step"].tolist()) == {step}
     back = deserialize_message(out[-1], AgentState)
     assert (back.id, back.step, list(back.x)) == (m - 1, step, X[-1].tolist())
+
+
+@pytest.mark.parametrize("trial", range(10))
+def test_control_block_decodes_what_rclpy_serialized(trial):
+    p, m = RNG.randint(1, 4), RNG.randint(1, 25)
+    msgs = []
+    for _ in range(m):
+        c = ControlInput(id=RNG.randint(0, 2**32 - 1), u=array.array("d", _floats(p)),
+                         step=RNG.randint(0, 2**64 - 1))
+        c.stamp.sec, c.stamp.nanosec = _stamp()
+        c.state_stamp.sec, c.state_stamp.nanosec = _stamp()
+        msgs.append(c)
+    datas = [serialize_message(c) for c in msgs]
+    rec = ControlBlockDecoder(p).decode(datas)
+    for r, data in zip(rec, datas):
+        step, ident, u, ssec, snsec = ControlDecoder(p).decode(data)
+        assert (int(r["step"]), int(r["id"]), int(r["ssec"]), int(r["snsec"])) == \
+            (step, ident, ssec, snsec)
+        np.testing.assert_array_equal(r["u"], np.asarray(u))
+    state = serialize_message(AgentState(id=1, x=array.array("d", [1.0]), step=3))
+    assert ControlBlockDecoder(p).decode(datas + [state]) is None  # not a control

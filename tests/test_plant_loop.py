@@ -209,3 +209,60 @@ def test_a_late_control_counts_late_and_still_acts(sc):
     assert loop.U[1, 0] == 0.125
     loop.close_step()
     assert loop.record.missed[1].all()  # nothing of step 1 came
+
+
+def _loop_state(loop: PlantLoop) -> tuple:
+    clock = loop.clock
+    got = list(clock.got) if hasattr(clock, "got") else clock.latest_step.tolist()
+    rec = loop.record
+    def seen(a):  # NaN (nothing arrived) compares equal to itself here
+        return np.nan_to_num(np.asarray(a, dtype=float), nan=-1.0).tolist()
+
+    return (loop.k, list(loop._u), got, getattr(clock, "n_got", None), loop.conflicts,
+            seen(rec._lat_row), list(rec._arr_row), seen(rec.latency_ms), rec.arrived.tolist())
+
+
+@pytest.mark.parametrize("timing", ["lockstep", "realtime"])
+def test_a_plain_batch_is_taken_as_its_controls_one_by_one(sc, timing):
+    rng = np.random.default_rng(7)
+    plain, single = _loop(sc, timing), _loop(sc, timing)
+    for k in range(3):
+        for part in (list(range(1, 8)), list(range(8, sc.N + 1))):  # two wakes a step
+            U = rng.uniform(-2, 2, size=(len(part), sc.p))
+            arrivals = [100.0 + k * 0.005 + 0.001 * j for j in range(len(part))]
+            verdicts = [single.take(i, k, tuple(u), a)
+                        for i, u, a in zip(part, U.tolist(), arrivals)]
+            got = plain.take_plain(part, np.full(len(part), k, dtype=np.uint64), U, arrivals)
+            assert got == verdicts[-1] and got in (TAKEN, COMPLETE)
+            assert _loop_state(plain) == _loop_state(single)
+        if timing == "realtime":
+            plain.close_step()
+            single.close_step()
+        _advance(plain)
+        _advance(single)
+        assert (plain.X == single.X).all() and plain.J == single.J  # bit for bit
+
+
+@pytest.mark.parametrize("timing", ["lockstep", "realtime"])
+def test_a_batch_that_is_not_plain_is_not_taken_at_all(sc, timing):
+    loop = _loop(sc, timing)
+    ids = list(range(1, 6))
+    U = np.full((5, sc.p), 0.5)
+    k0 = np.zeros(5, dtype=np.uint64)
+    assert loop.take(2, 0, (0.5,), 100.0) == TAKEN  # u_2 of step 0 is in already
+    before = _loop_state(loop)
+    big = U.copy()
+    big[3, 0] = 10 * loop.max_control
+    nan = U.copy()
+    nan[0, 0] = math.nan
+    for why, args in {
+        "a control already taken": (ids, k0, U),
+        "one follower twice": ([1, 1, 3, 4, 5], k0, U),
+        "a step not open": ([1, 3, 4, 5, 6], np.array([0, 0, 1, 0, 0], dtype=np.uint64), U),
+        "beyond max_control": ([1, 3, 4, 5, 6], k0, big),
+        "not finite": ([1, 3, 4, 5, 6], k0, nan),
+    }.items():
+        assert loop.take_plain(*args, [100.001] * 5) is None, why
+        assert _loop_state(loop) == before, why
+    with pytest.raises(Ended, match="beyond max_control"):  # the single path still judges
+        loop.take(4, 0, (10 * loop.max_control,), 100.0)

@@ -40,8 +40,8 @@ import numpy as np
 
 __all__ = ["CdrError", "StateDecoder", "decode_rho", "ControlDecoder", "StateEncoder",
            "RhoEncoder", "ControlEncoder", "ClockEncoder", "StateBlockDecoder",
-           "StateBlockEncoder", "ControlBlockEncoder", "state_size", "control_size",
-           "RHO_SIZE"]
+           "StateBlockEncoder", "ControlBlockDecoder", "ControlBlockEncoder", "state_size",
+           "control_size", "RHO_SIZE"]
 
 _LE = b"\x00\x01"
 _BE = b"\x00\x00"
@@ -241,7 +241,35 @@ def _record(vector: str, m: int, tail: list) -> np.dtype:
                      ("id", "<u4"), ("len", "<u4"), (vector, "<f8", (m,)), *tail])
 
 
-class StateBlockDecoder:
+def _control_record(p: int) -> np.dtype:
+    """Return the packed record of a ControlInput with a p-vector."""
+    return _record("u", p, [("step", "<u8"), ("ssec", "<i4"), ("snsec", "<u4")])
+
+
+class _BlockDecoder:
+    """Several fixed-layout messages of one type decoded at once into one record array."""
+
+    def __init__(self, dtype: np.dtype, m: int) -> None:
+        self.dtype, self.size, self.m = dtype, dtype.itemsize, m
+
+    def decode(self, datas: Sequence[bytes]) -> np.ndarray | None:
+        """Return the records of ``datas``, or None unless every one is little endian and right.
+
+        None, not an exception: the caller then decodes them one by one
+        (:class:`StateDecoder`, :class:`ControlDecoder`), which names what is wrong
+        with which.
+        """
+        size = self.size
+        for d in datas:
+            if len(d) != size:
+                return None
+        rec = np.frombuffer(b"".join(datas), dtype=self.dtype)
+        if not ((rec["enc"] == _LE_WORD).all() and (rec["len"] == self.m).all()):
+            return None
+        return rec
+
+
+class StateBlockDecoder(_BlockDecoder):
     """Several AgentStates with n-vectors decoded at once into one record array.
 
     Fields ``sec``, ``nsec``, ``id``, ``len``, ``x`` (shape (messages, n)) and ``step``:
@@ -249,24 +277,20 @@ class StateBlockDecoder:
     """
 
     def __init__(self, n: int) -> None:
-        self.n, self.size = n, state_size(n)
-        self.dtype = _record("x", n, [("step", "<u8")])
-        assert self.dtype.itemsize == self.size
+        super().__init__(_record("x", n, [("step", "<u8")]), n)
+        self.n = n
 
-    def decode(self, datas: Sequence[bytes]) -> np.ndarray | None:
-        """Return the records of ``datas``, or None unless all are little-endian n-states.
 
-        None, not an exception: the caller then decodes them one by one
-        (:class:`StateDecoder`), which names what is wrong with which.
-        """
-        size = self.size
-        for d in datas:
-            if len(d) != size:
-                return None
-        rec = np.frombuffer(b"".join(datas), dtype=self.dtype)
-        if not ((rec["enc"] == _LE_WORD).all() and (rec["len"] == self.n).all()):
-            return None
-        return rec
+class ControlBlockDecoder(_BlockDecoder):
+    """Several ControlInputs with p-vectors decoded at once into one record array.
+
+    Fields ``sec``, ``nsec``, ``id``, ``len``, ``u`` (shape (messages, p)), ``step``,
+    ``ssec`` and ``snsec`` (the state stamp), one record per message.
+    """
+
+    def __init__(self, p: int) -> None:
+        super().__init__(_control_record(p), p)
+        self.p = p
 
 
 class StateBlockEncoder:
@@ -301,8 +325,7 @@ class ControlBlockEncoder:
 
     def __init__(self, ids: Sequence[int], p: int) -> None:
         self.p, self.size = p, control_size(p)
-        self.dtype = _record("u", p, [("step", "<u8"), ("ssec", "<i4"), ("snsec", "<u4")])
-        assert self.dtype.itemsize == self.size
+        self.dtype = _control_record(p)
         self._rec = np.zeros(len(ids), dtype=self.dtype)
         self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, p
         self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]

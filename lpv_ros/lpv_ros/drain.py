@@ -99,6 +99,16 @@ class DrainedInputs:
                 n += 1
         return n
 
+    def take_received(self) -> list[tuple[object, bytes, int]]:
+        """Take every queued message: ``(key, cdr_bytes, received_ns)`` in :meth:`order`."""
+        batch = []
+        for key, _ptr, take, msg_type in self._entries:  # a plant: 20 per wake
+            got = take(msg_type, True)
+            while got is not None:
+                batch.append((key, got[0], got[1]["received_timestamp"]))
+                got = take(msg_type, True)
+        return batch
+
     def take(self) -> list[tuple[object, bytes]]:
         """Take every queued message: ``(key, cdr_bytes)`` in :meth:`order` (no receive time)."""
         batch = []

@@ -46,6 +46,12 @@ class Clock(Protocol):
     def taken(self, i: int, step: int, k: int) -> bool:
         """u_i of ``step`` was accepted; return True when step k is complete."""
 
+    def admit_all(self, ids: list[int], k: int) -> bool:
+        """Whether :meth:`admit` would accept each u_i, i in ``ids``, of the open step k."""
+
+    def taken_all(self, ids: list[int], k: int) -> bool:
+        """:meth:`taken` for each u_i, i in ``ids``, of step k; True when step k is complete."""
+
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
         """Integrate [t_k, t_k + h] with the controls as they act; the state and dJ."""
@@ -83,6 +89,23 @@ class Lockstep:
         """Count u_i; complete when all N are in (the count starts again)."""
         self.got[i] = True
         self.n_got += 1
+        if self.n_got < self.N:
+            return False
+        self.got = [False] * (self.N + 1)
+        self.n_got = 0
+        return True
+
+    def admit_all(self, ids: list[int], k: int) -> bool:
+        """Whether every follower of ``ids`` (each once) is still missing from step k."""
+        got = self.got
+        return len(set(ids)) == len(ids) and not any(got[i] for i in ids)
+
+    def taken_all(self, ids: list[int], k: int) -> bool:
+        """Count every u_i of ``ids``; complete when all N are in (the count starts again)."""
+        got = self.got
+        for i in ids:
+            got[i] = True
+        self.n_got += len(ids)
         if self.n_got < self.N:
             return False
         self.got = [False] * (self.N + 1)
@@ -150,6 +173,15 @@ class Realtime:
     def taken(self, i: int, step: int, k: int) -> bool:
         """Remember the newest step of u_i; a realtime step completes at its deadline."""
         self.latest_step[i] = step
+        return False
+
+    def admit_all(self, ids: list[int], k: int) -> bool:
+        """Whether every u_i of ``ids`` (each once) of the open step k is newer than the last."""
+        return len(set(ids)) == len(ids) and bool((self.latest_step[ids] < k).all())
+
+    def taken_all(self, ids: list[int], k: int) -> bool:
+        """Remember step k as the newest of every u_i of ``ids``; never complete."""
+        self.latest_step[ids] = k
         return False
 
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,

@@ -102,6 +102,28 @@ class PlantLoop:
         self.record.control(step, i, arrival, step == k)
         return COMPLETE if self.clock.taken(i, step, k) else TAKEN
 
+    def take_plain(self, ids: list[int], steps: np.ndarray, U: np.ndarray,
+                   arrivals: Sequence[float]) -> str | None:
+        """Offer a plain batch at once: u_i of the open step for every i of ``ids``, each new.
+
+        ``steps`` and ``U`` (rows of p) are the batch's, as decoded together
+        (:class:`lpv_ros.cdr.ControlBlockDecoder`); ``arrivals`` their wall times.  Taken
+        as :meth:`take` takes each in turn (the same u, record and clock), if every one
+        would be accepted and lies within ``simulation.max_control``.  Otherwise nothing
+        is taken and None returned: the caller offers them one by one (:meth:`take`
+        judges, counts and raises).  Returns TAKEN or COMPLETE as :meth:`take` returns
+        for the batch's last control.
+        """
+        k = self.k
+        if not ((steps == k).all() and self.clock.admit_all(ids, k)
+                and (np.abs(U) <= self.max_control).all()):  # false for NaN too
+            return None
+        u_all, control = self._u, self.record.control
+        for i, u, a in zip(ids, U.tolist(), arrivals):
+            u_all[i] = tuple(u)
+            control(k, i, a, True)
+        return COMPLETE if self.clock.taken_all(ids, k) else TAKEN
+
     def close_step(self) -> list[GapEvent]:
         """Realtime, at the deadline: what has not arrived is late; ages and gaps.
 

@@ -25,7 +25,14 @@ from lpv_core.scenario import load_scenario
 from lpv_core.stats import memory_mb
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros import spin
-from lpv_ros.cdr import CdrError, ClockEncoder, ControlDecoder, RhoEncoder, StateBlockEncoder
+from lpv_ros.cdr import (
+    CdrError,
+    ClockEncoder,
+    ControlBlockDecoder,
+    ControlDecoder,
+    RhoEncoder,
+    StateBlockEncoder,
+)
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
@@ -49,6 +56,8 @@ __all__ = ["PlantSim", "TIMINGS", "main"]
 _UNCERTAINTY_MODELS = ("nominal", "constant", "random")
 #: Seconds between two progress lines while waiting for the network (and while running).
 WAIT_LOG_SECONDS = 2.0
+#: Controls of one wake from which they are decoded and taken together (numpy pays off).
+PLAIN_MIN = 4
 PROGRESS_SECONDS = 1.0
 WAIT_POLL_SECONDS = 0.05
 #: Lockstep: seconds without every control of a step before the step is sent again (an
@@ -199,6 +208,7 @@ class PlantSim(Node):
         self.clock = self.loop.clock
         self.record = self.loop.record
         self.rejected = 0
+        self.plain_batches = 0
         self.published_steps = 0
         self.republished = 0  # lockstep: steps sent again while waiting for controls
         self._republished_at = 0.0
@@ -245,6 +255,7 @@ class PlantSim(Node):
         self._send_clock = self._clock_pub.handle.publish_raw
         self._states = StateBlockEncoder(range(N + 1), self.n)  # x_0..x_N of a step at once
         self._cdec = ControlDecoder(self.p)
+        self._cblock = ControlBlockDecoder(self.p)  # a wake's controls at once
         self._rho_enc = RhoEncoder()
         self._clock_enc = ClockEncoder()
         self.get_logger().info(
@@ -366,6 +377,30 @@ class PlantSim(Node):
             self._event("conflicting_value", control_topic(i),
                         f"a second, different control for step {step} was refused")
 
+    def _take_controls(self) -> None:
+        """Take every queued control: a plain batch at once, else one by one.
+
+        Plain: at least :data:`PLAIN_MIN` controls, all well formed with the ids of their
+        topics, all of the open step, each new and within the limits
+        (:meth:`PlantLoop.take_plain`); anything else goes through
+        :meth:`control_callback` one by one, which judges and reports it.
+        """
+        batch = self._inputs.take_received()
+        if len(batch) >= PLAIN_MIN and self.running:
+            rec = self._cblock.decode([b[1] for b in batch])
+            ids = [b[0] for b in batch]
+            if rec is not None and rec["id"].tolist() == ids:
+                verdict = self.loop.take_plain(ids, rec["step"], rec["u"],
+                                               [b[2] * 1e-9 for b in batch])
+                if verdict is not None:
+                    self.plain_batches += 1
+                    if verdict == COMPLETE:
+                        self._last_in = ids[-1]
+                        self._update()
+                    return
+        for i, data, received_ns in batch:
+            self.control_callback(i, data, received_ns)
+
     def _reject(self, i: int, why: str) -> None:
         self.rejected += 1
         self.get_logger().warning(
@@ -393,7 +428,7 @@ class PlantSim(Node):
         """Realtime: close step k at its deadline with the controls that have arrived."""
         if not self.running:
             return
-        self._inputs.drain(self.control_callback)
+        self._take_controls()
         if not self.running:
             return  # a control beyond the limits ended the run
         for ev in self.loop.close_step():
@@ -428,7 +463,7 @@ class PlantSim(Node):
         if not self.running:
             return
         if self._inputs is not None:  # controls queued behind the awaited one count
-            self._inputs.drain(self.control_callback)
+            self._take_controls()
             if not self.running:
                 return
         k = self.loop.k
@@ -520,6 +555,8 @@ class PlantSim(Node):
             "overruns": loop.overruns,
             "on_missing_control": loop.on_missing,
             "controls_rejected": self.rejected,
+            # wakes whose controls were taken as one plain batch (PlantLoop.take_plain)
+            "plain_batches": self.plain_batches,
             "conflicts": loop.conflicts,
             "events": self.events,
             "published_steps": self.published_steps,
@@ -559,7 +596,7 @@ class PlantSim(Node):
     def on_wake(self, ready: set[int] | None) -> None:
         """Take every queued control (the awaited one woke the loop, or it polls)."""
         if self.running and not self.clock.realtime and self._inputs is not None:
-            self._inputs.drain(self.control_callback)  # all: the wait set holds one
+            self._take_controls()  # all: the wait set holds one
 
 
 def run(node: PlantSim, executor, stopper: spin.Stopper) -> None:

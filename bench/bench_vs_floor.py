@@ -33,7 +33,7 @@ import tempfile
 import time
 
 from bench_network import floor
-from host import cpu_model
+from host import Steal, cpu_model
 
 from lpv_bringup.runner import RunError, run_network
 
@@ -69,8 +69,9 @@ def _ratio(a, b) -> float | None:
 
 def realtime_pair(seconds: float, rr: int) -> dict:
     """The grouped floor, then the default deployment, realtime 200 Hz with the recorder."""
-    fl = floor(["--group", "--rr", str(rr)] if rr else ["--group"], seconds)
-    net = network("realtime", seconds)
+    with Steal() as steal:
+        fl = floor(["--group", "--rr", str(rr)] if rr else ["--group"], seconds)
+        net = network("realtime", seconds)
     cpu_f, cpu_n = fl.get("cpu_ms_per_step", {}), net.get("cpu_ms_per_step", {})
     ratios = {k: _ratio(cpu_n.get(k), cpu_f.get(k)) for k in ("plant", "agent", "recorder")}
     ratios["total"] = _ratio(sum(cpu_n.values()), sum(cpu_f.values()))
@@ -86,18 +87,19 @@ def realtime_pair(seconds: float, rr: int) -> dict:
            for k, v in ratios.items()},
     }
     return {"kind": "realtime", "floor": fl, "network": net, "cpu_ratio": ratios,
-            "J_rel_delayed": j_rel, "meets": meets}
+            "J_rel_delayed": j_rel, "meets": meets, "steal": steal.fraction}
 
 
 def lockstep_pair(seconds: float, grouped: bool) -> dict:
     """The floor, then the network, in lockstep (SCHED_BATCH as lpv run), no recorder."""
-    fl = floor(["--lockstep", "--batch"] + (["--group"] if grouped else []), 10.0)
-    net = network("lockstep", seconds, record=False,
-                  agents_per_process=20 if grouped else 1)
+    with Steal() as steal:
+        fl = floor(["--lockstep", "--batch"] + (["--group"] if grouped else []), 10.0)
+        net = network("lockstep", seconds, record=False,
+                      agents_per_process=20 if grouped else 1)
     ratio = _ratio(net.get("steps_per_s"), fl.get("steps_per_s"))
     exact = net.get("J_live") is not None and net["J_live"] == net["J_reference"]
     return {"kind": "lockstep", "grouped": grouped, "floor": fl, "network": net,
-            "steps_ratio": ratio,
+            "steps_ratio": ratio, "steal": steal.fraction,
             "meets": {"steps/s >= 0.8x floor": ratio is not None and ratio >= RATIO_LOCKSTEP,
                       "J_live = J_reference": exact}}
 
@@ -145,8 +147,9 @@ def show(row: dict) -> None:
               f"{'=' if row['meets']['J_live = J_reference'] else '!='} J_reference | "
               f"ratio {_fmt(row['steps_ratio'])} |", flush=True)
     failed = [k for k, ok in row["meets"].items() if not ok]
-    print(f"|   | targets | {'all met' if not failed else 'missed: ' + '; '.join(failed)} |",
-          flush=True)
+    steal = row.get("steal")
+    print(f"|   | targets | {'all met' if not failed else 'missed: ' + '; '.join(failed)} | "
+          f"host steal {_fmt(None if steal is None else 100 * steal, '.1f')} % |", flush=True)
 
 
 def main() -> None:

@@ -128,15 +128,20 @@ def test_big_endian_messages_decode_alike():
         ControlDecoder(1).decode(state)
 
 
+def _random(msg_type, vector: str, m: int):
+    """A message of ``msg_type`` with random id, step, stamps and an m-vector ``vector``."""
+    msg = msg_type(id=RNG.randint(0, 2**32 - 1), step=RNG.randint(0, 2**64 - 1))
+    setattr(msg, vector, array.array("d", _floats(m)))
+    msg.stamp.sec, msg.stamp.nanosec = _stamp()
+    if hasattr(msg, "state_stamp"):
+        msg.state_stamp.sec, msg.state_stamp.nanosec = _stamp()
+    return msg
+
+
 @pytest.mark.parametrize("trial", range(10))
 def test_state_block_decodes_what_rclpy_serialized(trial):
     n, m = RNG.randint(1, 6), RNG.randint(1, 25)
-    msgs = []
-    for _ in range(m):
-        s = AgentState(id=RNG.randint(0, 2**32 - 1), x=array.array("d", _floats(n)),
-                       step=RNG.randint(0, 2**64 - 1))
-        s.stamp.sec, s.stamp.nanosec = _stamp()
-        msgs.append(s)
+    msgs = [_random(AgentState, "x", n) for _ in range(m)]
     rec = StateBlockDecoder(n).decode([serialize_message(s) for s in msgs])
     assert rec is not None and rec.shape == (m,)
     for r, s in zip(rec, msgs):
@@ -195,13 +200,7 @@ def test_state_block_encodes_what_the_encoder_writes_and_decodes_back(trial):
 @pytest.mark.parametrize("trial", range(10))
 def test_control_block_decodes_what_rclpy_serialized(trial):
     p, m = RNG.randint(1, 4), RNG.randint(1, 25)
-    msgs = []
-    for _ in range(m):
-        c = ControlInput(id=RNG.randint(0, 2**32 - 1), u=array.array("d", _floats(p)),
-                         step=RNG.randint(0, 2**64 - 1))
-        c.stamp.sec, c.stamp.nanosec = _stamp()
-        c.state_stamp.sec, c.state_stamp.nanosec = _stamp()
-        msgs.append(c)
+    msgs = [_random(ControlInput, "u", p) for _ in range(m)]
     datas = [serialize_message(c) for c in msgs]
     rec = ControlBlockDecoder(p).decode(datas)
     for r, data in zip(rec, datas):

@@ -210,3 +210,23 @@ def test_control_block_decodes_what_rclpy_serialized(trial):
         np.testing.assert_array_equal(r["u"], np.asarray(u))
     state = serialize_message(AgentState(id=1, x=array.array("d", [1.0]), step=3))
     assert ControlBlockDecoder(p).decode(datas + [state]) is None  # not a control
+
+
+def test_state_block_decode_step_checks_header_ids_lengths_and_step_at_once():
+    ids, n, step = [20, 19, 7, 0], 2, 2**40 + 3
+    block = StateBlockDecoder(n)
+    block.expect(ids)
+    X = np.array([_floats(n) for _ in ids])
+    good = [StateEncoder(i, n).encode(step, 5, 6, x) for i, x in zip(ids, X)]
+    rec = block.decode_step(good, step)
+    np.testing.assert_array_equal(rec["x"], X)
+    assert block.decode_step(good, step + 1) is None  # another step
+    assert block.decode_step(good[:-1], step) is None  # one missing
+    swapped = [good[1], good[0], *good[2:]]
+    assert block.decode_step(swapped, step) is None  # ids out of the expected order
+    lying, big = bytearray(good[2]), bytearray(good[2])
+    lying[4 + 12] = 3  # the length field
+    big[:2] = b"\x00\x00"  # big endian
+    for wrong in (bytes(lying), bytes(big), good[2][:-1]):
+        assert block.decode_step([*good[:2], wrong, good[3]], step) is None
+    assert block.decode_step(good, step) is not None  # the template is not spent

@@ -115,13 +115,14 @@ def test_plain_steps_store_and_answer_what_the_general_path_does(vector, seed):
         due = general(ref_buf, batch)
         assert [(r.agent_id, s, bad) for r, s, _v, _st, bad in due] == \
             [(i, step, None) for i, _nb, _p in graph]
+        xs, stamps = got.values()
         for r, _s, values, stamp, _bad in due:
             assert got.rho == values[0]
-            assert got.xs == values[1:]  # tuples, by column
-            assert got.stamps[r.own - 1] == stamp
+            assert xs == values[1:]  # tuples, by column
+            assert stamps[r.own - 1] == stamp
         if vector:
             np.testing.assert_array_equal(got.X, np.array(values[1:]))
-            assert list(zip(got.sec.tolist(), got.nsec.tolist())) == got.stamps
+            assert list(zip(got.sec.tolist(), got.nsec.tolist())) == stamps
         assert state_of(plain_buf) == state_of(ref_buf)
     assert plain_calls.calls == ref_calls.calls == []
 
@@ -190,18 +191,35 @@ def test_a_step_not_newer_than_the_stored_ones_is_not_plain():
     assert plain.store(messages(plain.order, 7, rng)) is not None
 
 
-def test_a_plain_step_sent_again_is_a_repeat_and_a_changed_value_a_conflict():
+@pytest.mark.parametrize("vector", [False, True])
+def test_a_plain_step_sent_again_is_a_repeat_and_a_changed_value_a_conflict(vector):
     graph = network(6, 8)
     buf, calls = buffer_of(graph)
-    plain = PlainStep(buf, take_order(buf), N_STATE)
+    plain = PlainStep(buf, take_order(buf), N_STATE, vector=vector)
     batch = messages(plain.order, 9, random.Random(2))
     assert plain.store(batch) is not None
     assert general(buf, batch) == []  # the same step again: answered already
-    assert [c[0] for c in calls.calls] == ["repeated"] * len(graph)
+    assert [c[0] for c in calls.calls] == ["repeated"] * len(graph)  # no conflict
     calls.calls.clear()
     key = plain.order[0]
     buf.put_state(key, 9, key, 0, 0, (123.0, 0.0))
     assert calls.calls == [("conflict", key, 9)]
+
+
+def test_a_reader_added_after_a_plain_step_is_answered_from_its_values():
+    graph = [(1, [2], True), (2, [1], False)]
+    buf, _calls = buffer_of(graph)
+    ref, _ref_calls = buffer_of(graph)
+    plain = PlainStep(buf, take_order(buf), N_STATE, vector=True)
+    batch = messages(plain.order, 5, random.Random(9))
+    assert plain.store(batch) is not None  # its state tuples are deferred
+    general(ref, batch)
+    again = buf.add_reader(1, [2], True, GAMMA)  # a new reader of columns all held
+    ref.add_reader(1, [2], True, GAMMA)
+    [(r, step, values, stamp, bad)] = buf.due()
+    [(_r, _step, ref_values, ref_stamp, _bad)] = ref.due()
+    assert (r, step, bad) == (again, 5, None)
+    assert values == ref_values and stamp == ref_stamp
 
 
 def test_a_stale_episode_takes_the_general_path_until_it_is_reported_over():

@@ -358,7 +358,10 @@ class AgentNode(Node):
 
     def publish_encoded(self, data: bytes) -> None:
         """Publish a control of this agent already encoded (the hub encodes them together)."""
-        self._count_served()
+        served = self._served  # _count_served, inline: twenty calls a step in a hub
+        self._served = served + 1
+        if not served % CPU_SAMPLE_STEPS:
+            self._sample_cpu(served)
         self._last_control = data
         self._publish(data)
         self.controls_published += 1

@@ -34,7 +34,9 @@ class Plain:
     """One plain step as stored: its step, rho, states and stamps by column (1..).
 
     ``X`` is the (columns, n) array of the states (None when decoded one by one),
-    ``sec`` and ``nsec`` the stamps' arrays by column (None likewise).
+    ``sec`` and ``nsec`` the stamps' arrays by column (None likewise).  :meth:`values`
+    gives the states as tuples and the stamps as (sec, nsec) pairs, made from the
+    arrays only when asked (the buffer asks only if the step comes again).
     """
 
     __slots__ = ("step", "rho", "xs", "stamps", "X", "sec", "nsec")
@@ -42,6 +44,13 @@ class Plain:
     def __init__(self, step, rho, xs, stamps, X=None, sec=None, nsec=None) -> None:
         self.step, self.rho, self.xs, self.stamps = step, rho, xs, stamps
         self.X, self.sec, self.nsec = X, sec, nsec
+
+    def values(self) -> tuple[list, list]:
+        """Return ``(xs, stamps)``: the state tuples and stamp pairs by column."""
+        if self.xs is None:
+            self.xs = list(map(tuple, self.X.tolist()))
+            self.stamps = list(zip(self.sec.tolist(), self.nsec.tolist()))
+        return self.xs, self.stamps
 
 
 class PlainStep:
@@ -79,6 +88,8 @@ class PlainStep:
                               dtype=np.intp)
         self._perm_list = self._perm.tolist()
         self._block = StateBlockDecoder(n) if vector else None
+        if self._block is not None:
+            self._block.expect(states)
         self._one = StateDecoder(n)
         ranges = [r.rho_range for r in buffer.readers]
         self._lo = max((lo for lo, _ in ranges), default=-math.inf)
@@ -100,23 +111,22 @@ class PlainStep:
             return None
         plain = self._vector(step, rho, datas) if self._block is not None \
             else self._scalar(step, rho, datas)
-        if plain is None or not self.buffer.put_step(step, rho, plain.xs, plain.stamps):
+        if plain is None or not self.buffer.put_step(step, rho, plain.values if plain.xs is None
+                                                     else (plain.xs, plain.stamps)):
             return None
         self.buffer.answered(step)
         return plain
 
     def _vector(self, step: int, rho: float, datas: list[bytes]) -> Plain | None:
         """Decode the states as one record array (many states: a hub)."""
-        rec = self._block.decode(datas)
-        if rec is None or not ((rec["step"] == step).all() and (rec["id"] == self._ids).all()):
+        rec = self._block.decode_step(datas, step)  # header, ids, lengths and step checked
+        if rec is None:
             return None
         perm = self._perm
         X = rec["x"][perm]
         if not np.isfinite(X).all():
             return None
-        sec, nsec = rec["sec"][perm], rec["nsec"][perm]
-        return Plain(step, rho, list(map(tuple, X.tolist())),
-                     list(zip(sec.tolist(), nsec.tolist())), X, sec, nsec)
+        return Plain(step, rho, None, None, X, rec["sec"][perm], rec["nsec"][perm])
 
     def _scalar(self, step: int, rho: float, datas: list[bytes]) -> Plain | None:
         """Decode the states one ``struct`` call each (a follower on its own)."""

@@ -126,6 +126,7 @@ class StepBuffer:
         self._val: list[list] = [[None] for _ in range(ring)]  # rho, then x_j tuples
         self._stamp: list[list] = [[None] for _ in range(ring)]  # (sec, nsec) of x_j
         self._why: list[list] = [[None] for _ in range(ring)]
+        self._later: list = [None] * ring  # a plain step's values, made when first needed
         self._seen = [-1]  # newest step of each column
         self._stale: set[int] = set()
         self._newest = -1  # newest step stored
@@ -184,6 +185,7 @@ class StepBuffer:
             for r in self.readers:
                 r.last_step = -1
             self._step = [-1] * self.ring
+            self._later = [None] * self.ring
             self._newest = self.floor = self._top = -1
         elif self._step[slot] == step:
             return True
@@ -192,6 +194,7 @@ class StepBuffer:
             return False
         self._step[slot] = step
         self._got[slot] = self._bad[slot] = 0
+        self._later[slot] = None
         return True
 
     def put_state(self, j: int, step: int, ident: int, sec: int, nsec: int,
@@ -204,6 +207,8 @@ class StepBuffer:
         got = self._got[slot]
         bit = 1 << c
         if got & bit:
+            if self._later[slot] is not None:  # a plain step's, deferred: made now
+                self._fill(slot)
             if self._val[slot][c] != x:
                 self._listener.conflict(j, step)
             return
@@ -246,12 +251,13 @@ class StepBuffer:
         if step > self._newest:
             self._newest = step
 
-    def put_step(self, step: int, rho: float, xs: list, stamps: list) -> bool:
+    def put_step(self, step: int, rho: float, values) -> bool:
         """Store every input of ``step`` at once, checked by the caller; False: not plain.
 
-        The plain step (:mod:`agent_node.plain_step`): ``xs`` and ``stamps`` hold a value
-        and its (sec, nsec) for every state column (1..), in column order, each id
-        checked and finite, rho inside every reader's range.  Stored as
+        The plain step (:mod:`agent_node.plain_step`): ``values`` is ``(xs, stamps)``, or
+        a function returning them when first needed (only a re-sent step needs them):
+        a value and its (sec, nsec) for every state column (1..), in column order, each
+        id checked and finite, rho inside every reader's range.  Stored as
         :meth:`put_state` and :meth:`put_rho` store them (a re-sent step is recognised
         as one), but only if ``step`` is newer than every input stored and no state is
         reported stale: a backlog, a new run or a stale episode take the general path.
@@ -262,13 +268,23 @@ class StepBuffer:
         self._step[slot] = step
         self._got[slot] = (1 << len(self.keys)) - 1
         self._bad[slot] = 0
-        row = self._val[slot]
-        row[0] = rho
-        row[1:] = xs
-        self._stamp[slot][1:] = stamps
+        self._val[slot][0] = rho
+        if callable(values):
+            self._later[slot] = values
+        else:
+            self._later[slot] = None
+            self._fill(slot, values)
         self._seen = [step] * len(self.keys)
         self._newest = step
         return True
+
+    def _fill(self, slot: int, values=None) -> None:
+        """Write the states and stamps of a plain step into its slot (made now if deferred)."""
+        if values is None:
+            values, self._later[slot] = self._later[slot](), None
+        xs, stamps = values
+        self._val[slot][1:] = xs
+        self._stamp[slot][1:] = stamps
 
     def answered(self, step: int) -> None:
         """Mark ``step`` answered by every reader (after :meth:`put_step`, instead of :meth:`due`).
@@ -317,6 +333,8 @@ class StepBuffer:
                         r.skipped += self._complete_between(r, last, s)
                     r.last_step = last = s
                     slot = s % ring
+                    if self._later[slot] is not None:  # a plain step (a reader added since)
+                        self._fill(slot)
                     row = val[slot]
                     rlo, rhi = r.rho_range
                     why = (self._why_bad(r, slot) if bad[slot] & mask or not rlo <= row[0] <= rhi

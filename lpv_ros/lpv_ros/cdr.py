@@ -279,6 +279,33 @@ class StateBlockDecoder(_BlockDecoder):
     def __init__(self, n: int) -> None:
         super().__init__(_record("x", n, [("step", "<u8")]), n)
         self.n = n
+        self._ids: np.ndarray | None = None
+
+    def expect(self, ids: Sequence[int]) -> None:
+        """Let :meth:`decode_step` expect these ids, message by message."""
+        m, size = len(ids), self.size
+        # the bytes that are fixed once ids and the step are: the header's first two, id,
+        # len and step (sec and nsec are the plant's stamp, x is the state)
+        self._cols = np.r_[0:2, 12:20, size - 8:size]
+        tmpl = np.zeros(m, dtype=self.dtype)
+        tmpl["enc"], tmpl["id"], tmpl["len"] = _LE_WORD, ids, self.n
+        self._tmpl = tmpl.view(np.uint8).reshape(m, size)[:, self._cols].copy()
+        self._ids = np.asarray(ids)
+
+    def decode_step(self, datas: Sequence[bytes], step: int) -> np.ndarray | None:
+        """:meth:`decode`, and None unless message k is of ``step`` with the k-th id expected."""
+        size, tmpl = self.size, self._tmpl
+        if len(datas) != len(tmpl):
+            return None
+        for d in datas:
+            if len(d) != size:
+                return None
+        raw = b"".join(datas)
+        tmpl[:, -8:] = np.frombuffer(step.to_bytes(8, "little"), dtype=np.uint8)
+        got = np.frombuffer(raw, dtype=np.uint8).reshape(len(datas), size)[:, self._cols]
+        if not (got == tmpl).all():
+            return None
+        return np.frombuffer(raw, dtype=self.dtype)
 
 
 class ControlBlockDecoder(_BlockDecoder):

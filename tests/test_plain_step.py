@@ -220,6 +220,15 @@ def test_a_reader_added_after_a_plain_step_is_answered_from_its_values():
     [(_r, _step, ref_values, ref_stamp, _bad)] = ref.due()
     assert (r, step, bad) == (again, 5, None)
     assert values == ref_values and stamp == ref_stamp
+    # a reader with a column of its own, after a deferred step: the slot keeps its width
+    batch = messages(plain.order, 6, random.Random(3))
+    assert plain.store(batch) is not None
+    buf.add_reader(3, [2], False, GAMMA)  # x_3: a new column
+    buf.put_state(2, 6, 2, 0, 0, (99.0, 0.0))  # a conflict makes the deferred values now
+    for slot_row in (buf._val[6], buf._stamp[6]):
+        assert len(slot_row) == len(buf.keys)
+    buf.put_state(3, 6 + 64, 3, 0, 0, (0.3, 0.0))  # the slot reused, the new column written
+    assert buf._val[6][buf.column[3]] == (0.3, 0.0)
 
 
 def test_a_stale_episode_takes_the_general_path_until_it_is_reported_over():

@@ -283,8 +283,9 @@ class StepBuffer:
         if values is None:
             values, self._later[slot] = self._later[slot](), None
         xs, stamps = values
-        self._val[slot][1:] = xs
-        self._stamp[slot][1:] = stamps
+        end = len(xs) + 1  # the columns at the time of the step (a reader may add more)
+        self._val[slot][1:end] = xs
+        self._stamp[slot][1:end] = stamps
 
     def answered(self, step: int) -> None:
         """Mark ``step`` answered by every reader (after :meth:`put_step`, instead of :meth:`due`).

@@ -80,9 +80,7 @@ class PlainStep:
             raise ValueError("the take order must hold every input of the buffer once")
         self._rho_at = self.order.index(rho_key)
         states = [k for k in self.order if k != rho_key]
-        #: the id each state of the batch must carry, in take order
-        self._ids = np.array(states, dtype=np.uint32)
-        self._id_list = states
+        self._id_list = states  # the id each state of the batch must carry, in take order
         # take order -> column order (column c is row c - 1 of X)
         self._perm = np.array(sorted(range(len(states)), key=lambda r: buffer.column[states[r]]),
                               dtype=np.intp)

@@ -190,28 +190,30 @@ class AgentInputs:
         if batch is not None and len(due) == batch.size:
             step, row = due[0][1], due[0][2]
             if all(d[1] == step and d[4] is None for d in due):
-                U = batch.controls(row[0], np.array(row[1:], dtype=float)).tolist()
-                for (reader, _step, _row, stamp, _bad), u in zip(due, U):
-                    reader.owner.publish_control(step, u, stamp)
+                U = batch.controls(row[0], np.array(row[1:], dtype=float))
+                self._publish_together(step, U, [d[3][0] for d in due], [d[3][1] for d in due])
                 return
         for reader, step, values, stamp, bad in due:
             reader.owner.serve(step, values, stamp, bad)
 
     def _answer_plain(self, plain) -> None:
         """Every follower answers the plain step (all at once with the batch, if any)."""
-        readers, step = self.buffer.readers, plain.step
         if self._batch is not None:
             own = self._own_rows
-            U = self._batch.controls(plain.rho, plain.X)
-            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-            for reader, data in zip(readers, self._block.encode(
-                    step, sec, nsec, U, plain.sec[own], plain.nsec[own])):
-                reader.owner.publish_encoded(data)
+            self._publish_together(plain.step, self._batch.controls(plain.rho, plain.X),
+                                   plain.sec[own], plain.nsec[own])
             return
-        row = [plain.rho, *plain.xs]
-        stamps = plain.stamps
-        for reader in readers:
-            reader.owner.serve(step, row, stamps[reader.own - 1], None)
+        xs, stamps = plain.values()
+        row = [plain.rho, *xs]
+        for reader in self.buffer.readers:
+            reader.owner.serve(plain.step, row, stamps[reader.own - 1], None)
+
+    def _publish_together(self, step: int, U: np.ndarray, state_sec, state_nsec) -> None:
+        """Every follower publishes its row of ``U`` (the batch's), encoded together."""
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        for reader, data in zip(self.buffer.readers, self._block.encode(
+                step, sec, nsec, U, state_sec, state_nsec)):
+            reader.owner.publish_encoded(data)
 
     def expects(self, step: int) -> bool:
         """Whether a follower that has not answered ``step`` needs an input still coming."""

@@ -36,7 +36,8 @@ class Plain:
     ``X`` is the (columns, n) array of the states (None when decoded one by one),
     ``sec`` and ``nsec`` the stamps' arrays by column (None likewise).  :meth:`values`
     gives the states as tuples and the stamps as (sec, nsec) pairs, made from the
-    arrays only when asked (the buffer asks only if the step comes again).
+    arrays only when asked (the buffer asks only if the step comes again or a reader
+    added later needs it).
     """
 
     __slots__ = ("step", "rho", "xs", "stamps", "X", "sec", "nsec")
@@ -109,8 +110,7 @@ class PlainStep:
             return None
         plain = self._vector(step, rho, datas) if self._block is not None \
             else self._scalar(step, rho, datas)
-        if plain is None or not self.buffer.put_step(step, rho, plain.values if plain.xs is None
-                                                     else (plain.xs, plain.stamps)):
+        if plain is None or not self.buffer.put_step(step, rho, plain.values):
             return None
         self.buffer.answered(step)
         return plain

@@ -23,7 +23,7 @@ step again), and a state lagging rho by more than ``stale_steps`` (and fresh aga
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 __all__ = ["RING", "STALE_STEPS", "Reader", "BufferListener", "StepBuffer"]
@@ -251,13 +251,13 @@ class StepBuffer:
         if step > self._newest:
             self._newest = step
 
-    def put_step(self, step: int, rho: float, values) -> bool:
+    def put_step(self, step: int, rho: float, values: Callable[[], tuple[list, list]]) -> bool:
         """Store every input of ``step`` at once, checked by the caller; False: not plain.
 
-        The plain step (:mod:`agent_node.plain_step`): ``values`` is ``(xs, stamps)``, or
-        a function returning them when first needed (only a re-sent step needs them):
-        a value and its (sec, nsec) for every state column (1..), in column order, each
-        id checked and finite, rho inside every reader's range.  Stored as
+        The plain step (:mod:`agent_node.plain_step`): ``values()`` returns
+        ``(xs, stamps)``, called only when first needed (a re-sent step, a reader added
+        later): a value and its (sec, nsec) for every state column (1..), in column
+        order, each id checked and finite, rho inside every reader's range.  Stored as
         :meth:`put_state` and :meth:`put_rho` store them (a re-sent step is recognised
         as one), but only if ``step`` is newer than every input stored and no state is
         reported stale: a backlog, a new run or a stale episode take the general path.
@@ -269,20 +269,14 @@ class StepBuffer:
         self._got[slot] = (1 << len(self.keys)) - 1
         self._bad[slot] = 0
         self._val[slot][0] = rho
-        if callable(values):
-            self._later[slot] = values
-        else:
-            self._later[slot] = None
-            self._fill(slot, values)
+        self._later[slot] = values
         self._seen = [step] * len(self.keys)
         self._newest = step
         return True
 
-    def _fill(self, slot: int, values=None) -> None:
-        """Write the states and stamps of a plain step into its slot (made now if deferred)."""
-        if values is None:
-            values, self._later[slot] = self._later[slot](), None
-        xs, stamps = values
+    def _fill(self, slot: int) -> None:
+        """Write the deferred states and stamps of a plain step into its slot."""
+        (xs, stamps), self._later[slot] = self._later[slot](), None
         end = len(xs) + 1  # the columns at the time of the step (a reader may add more)
         self._val[slot][1:end] = xs
         self._stamp[slot][1:end] = stamps

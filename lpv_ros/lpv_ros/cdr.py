@@ -241,6 +241,11 @@ def _record(vector: str, m: int, tail: list) -> np.dtype:
                      ("id", "<u4"), ("len", "<u4"), (vector, "<f8", (m,)), *tail])
 
 
+def _state_record(n: int) -> np.dtype:
+    """Return the packed record of an AgentState with an n-vector."""
+    return _record("x", n, [("step", "<u8")])
+
+
 def _control_record(p: int) -> np.dtype:
     """Return the packed record of a ControlInput with a p-vector."""
     return _record("u", p, [("step", "<u8"), ("ssec", "<i4"), ("snsec", "<u4")])
@@ -252,6 +257,14 @@ class _BlockDecoder:
     def __init__(self, dtype: np.dtype, m: int) -> None:
         self.dtype, self.size, self.m = dtype, dtype.itemsize, m
 
+    def _joined(self, datas: Sequence[bytes]) -> bytes | None:
+        """Return the messages' bytes end to end, None unless each has the record's size."""
+        size = self.size
+        for d in datas:
+            if len(d) != size:
+                return None
+        return b"".join(datas)
+
     def decode(self, datas: Sequence[bytes]) -> np.ndarray | None:
         """Return the records of ``datas``, or None unless every one is little endian and right.
 
@@ -259,11 +272,10 @@ class _BlockDecoder:
         (:class:`StateDecoder`, :class:`ControlDecoder`), which names what is wrong
         with which.
         """
-        size = self.size
-        for d in datas:
-            if len(d) != size:
-                return None
-        rec = np.frombuffer(b"".join(datas), dtype=self.dtype)
+        raw = self._joined(datas)
+        if raw is None:
+            return None
+        rec = np.frombuffer(raw, dtype=self.dtype)
         if not ((rec["enc"] == _LE_WORD).all() and (rec["len"] == self.m).all()):
             return None
         return rec
@@ -277,9 +289,8 @@ class StateBlockDecoder(_BlockDecoder):
     """
 
     def __init__(self, n: int) -> None:
-        super().__init__(_record("x", n, [("step", "<u8")]), n)
+        super().__init__(_state_record(n), n)
         self.n = n
-        self._ids: np.ndarray | None = None
 
     def expect(self, ids: Sequence[int]) -> None:
         """Let :meth:`decode_step` expect these ids, message by message."""
@@ -290,19 +301,15 @@ class StateBlockDecoder(_BlockDecoder):
         tmpl = np.zeros(m, dtype=self.dtype)
         tmpl["enc"], tmpl["id"], tmpl["len"] = _LE_WORD, ids, self.n
         self._tmpl = tmpl.view(np.uint8).reshape(m, size)[:, self._cols].copy()
-        self._ids = np.asarray(ids)
 
     def decode_step(self, datas: Sequence[bytes], step: int) -> np.ndarray | None:
         """:meth:`decode`, and None unless message k is of ``step`` with the k-th id expected."""
-        size, tmpl = self.size, self._tmpl
-        if len(datas) != len(tmpl):
+        tmpl = self._tmpl
+        raw = self._joined(datas) if len(datas) == len(tmpl) else None
+        if raw is None:
             return None
-        for d in datas:
-            if len(d) != size:
-                return None
-        raw = b"".join(datas)
         tmpl[:, -8:] = np.frombuffer(step.to_bytes(8, "little"), dtype=np.uint8)
-        got = np.frombuffer(raw, dtype=np.uint8).reshape(len(datas), size)[:, self._cols]
+        got = np.frombuffer(raw, dtype=np.uint8).reshape(len(datas), self.size)[:, self._cols]
         if not (got == tmpl).all():
             return None
         return np.frombuffer(raw, dtype=self.dtype)
@@ -320,51 +327,58 @@ class ControlBlockDecoder(_BlockDecoder):
         self.p = p
 
 
-class StateBlockEncoder:
+class _BlockEncoder:
+    """The messages of agents ``ids`` of one step written into one preallocated record array.
+
+    The header, ids and vector lengths are written once; :meth:`_messages` returns each
+    agent's message as the bytes the one-message encoder writes.
+    """
+
+    def __init__(self, dtype: np.dtype, ids: Sequence[int], m: int) -> None:
+        self.dtype, self.size = dtype, dtype.itemsize
+        self._rec = np.zeros(len(ids), dtype=dtype)
+        self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, m
+        self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+
+    def _messages(self) -> list[bytes]:
+        raw = self._rec.tobytes()
+        return [raw[a:b] for a, b in self._cuts]
+
+
+class StateBlockEncoder(_BlockEncoder):
     """The AgentStates of agents ``ids`` (n-vectors) of one step encoded at once, little endian.
 
-    As :class:`ControlBlockEncoder`: ids, lengths and the header written once, each
-    message returned as the bytes :class:`StateEncoder` writes.
+    Each message is the bytes :class:`StateEncoder` writes.
     """
 
     def __init__(self, ids: Sequence[int], n: int) -> None:
-        self.n, self.size = n, state_size(n)
-        self.dtype = _record("x", n, [("step", "<u8")])
-        self._rec = np.zeros(len(ids), dtype=self.dtype)
-        self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, n
-        self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+        super().__init__(_state_record(n), ids, n)
+        self.n = n
 
     def encode(self, step: int, sec: int, nsec: int, X: np.ndarray) -> list[bytes]:
         """Return the messages of step ``step`` stamped (sec, nsec): x of ids[k] = ``X[k]``."""
         rec = self._rec
         rec["sec"], rec["nsec"], rec["step"], rec["x"] = sec, nsec, step, X
-        raw = rec.tobytes()
-        return [raw[a:b] for a, b in self._cuts]
+        return self._messages()
 
 
-class ControlBlockEncoder:
+class ControlBlockEncoder(_BlockEncoder):
     """The ControlInputs of followers ``ids`` (p-vectors) encoded at once, little endian.
 
-    :meth:`encode` fills one preallocated record array (ids, lengths and the header are
-    written once) and returns each follower's message as bytes, as
-    :class:`ControlEncoder` writes it.
+    Each message is the bytes :class:`ControlEncoder` writes.
     """
 
     def __init__(self, ids: Sequence[int], p: int) -> None:
-        self.p, self.size = p, control_size(p)
-        self.dtype = _control_record(p)
-        self._rec = np.zeros(len(ids), dtype=self.dtype)
-        self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, p
-        self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+        super().__init__(_control_record(p), ids, p)
+        self.p = p
 
-    def encode(self, step: int, sec: int, nsec: int, U: np.ndarray, state_sec: np.ndarray,
-               state_nsec: np.ndarray) -> list[bytes]:
+    def encode(self, step: int, sec: int, nsec: int, U, state_sec, state_nsec) -> list[bytes]:
         """Return the messages of step ``step`` made at (sec, nsec): u_i = ``U[k]``.
 
-        ``state_sec``, ``state_nsec``: each follower's own state stamp, in the order of ids.
+        ``state_sec``, ``state_nsec``: each follower's own state stamp, in the order of
+        ids (arrays or sequences).
         """
         rec = self._rec
         rec["sec"], rec["nsec"], rec["step"] = sec, nsec, step
         rec["u"], rec["ssec"], rec["snsec"] = U, state_sec, state_nsec
-        raw = rec.tobytes()
-        return [raw[a:b] for a, b in self._cuts]
+        return self._messages()

@@ -99,23 +99,18 @@ class DrainedInputs:
                 n += 1
         return n
 
-    def take_received(self) -> list[tuple[object, bytes, int]]:
-        """Take every queued message: ``(key, cdr_bytes, received_ns)`` in :meth:`order`."""
+    def take(self, received: bool = False) -> list[tuple]:
+        """Take every queued message: ``(key, cdr_bytes)`` in :meth:`order`.
+
+        ``received``: ``(key, cdr_bytes, received_ns)``, with each message's DDS receive
+        time (system clock).
+        """
         batch = []
         for key, _ptr, take, msg_type in self._entries:  # a plant: 20 per wake
             got = take(msg_type, True)
             while got is not None:
-                batch.append((key, got[0], got[1]["received_timestamp"]))
-                got = take(msg_type, True)
-        return batch
-
-    def take(self) -> list[tuple[object, bytes]]:
-        """Take every queued message: ``(key, cdr_bytes)`` in :meth:`order` (no receive time)."""
-        batch = []
-        for key, _ptr, take, msg_type in self._entries:
-            got = take(msg_type, True)
-            while got is not None:
-                batch.append((key, got[0]))
+                batch.append((key, got[0], got[1]["received_timestamp"]) if received
+                             else (key, got[0]))
                 got = take(msg_type, True)
         return batch
 

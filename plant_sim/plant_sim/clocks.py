@@ -88,12 +88,7 @@ class Lockstep:
     def taken(self, i: int, step: int, k: int) -> bool:
         """Count u_i; complete when all N are in (the count starts again)."""
         self.got[i] = True
-        self.n_got += 1
-        if self.n_got < self.N:
-            return False
-        self.got = [False] * (self.N + 1)
-        self.n_got = 0
-        return True
+        return self._counted(1)
 
     def admit_all(self, ids: list[int], k: int) -> bool:
         """Whether every follower of ``ids`` (each once) is still missing from step k."""
@@ -105,7 +100,11 @@ class Lockstep:
         got = self.got
         for i in ids:
             got[i] = True
-        self.n_got += len(ids)
+        return self._counted(len(ids))
+
+    def _counted(self, taken: int) -> bool:
+        """Add ``taken`` controls to the step's count; True (and start again) when complete."""
+        self.n_got += taken
         if self.n_got < self.N:
             return False
         self.got = [False] * (self.N + 1)

@@ -385,7 +385,7 @@ class PlantSim(Node):
         (:meth:`PlantLoop.take_plain`); anything else goes through
         :meth:`control_callback` one by one, which judges and reports it.
         """
-        batch = self._inputs.take_received()
+        batch = self._inputs.take(received=True)
         if len(batch) >= PLAIN_MIN and self.running:
             rec = self._cblock.decode([b[1] for b in batch])
             ids = [b[0] for b in batch]

@@ -37,6 +37,9 @@ from lpv_bringup.bag_writer import BagWriter, qos_dict  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 MSG_SRC = ROOT / "lpv_msgs" / "msg"
 HORIZON = 0.2
+#: Bound of a wait for the recorder (matching its publishers, flushing a chunk): reached
+#: only if it hangs, whatever the host's load; no speed target (speed is in bench/).
+HANG_GUARD = 120.0
 
 
 # ---------------------------------------------------------------------------------------
@@ -618,7 +621,7 @@ class FakeNetwork:
         self.pubs = {t: node.create_publisher(cls[c], t, q) for t, c, q in topics}
         self.sent: dict[str, list[bytes]] = {t: [] for t in self.pubs}
 
-    def wait_matched(self, proc, ready: Path, timeout: float = 30.0) -> None:
+    def wait_matched(self, proc, ready: Path, timeout: float = HANG_GUARD) -> None:
         """Poll until both ends matched on every topic (no fixed sleeps).
 
         The publishers must see the recorder's subscriptions and the recorder must report
@@ -771,7 +774,7 @@ def test_recorder_sigkill_is_repairable(ros, runs, tmp_path):
         for topic, typ, f in msgs[1:]:
             net.publish(topic, typ, f)
         mcap = bag / f"{bag.name}_0.mcap"
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + HANG_GUARD
         while _flushed(mcap) < len(msgs):
             assert proc.poll() is None and time.monotonic() < deadline, "not flushed"
             time.sleep(0.05)  # polling the file for the recorder's periodic flush

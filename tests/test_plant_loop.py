@@ -40,6 +40,7 @@ def _advance(loop: PlantLoop) -> None:
     """Integrate the open step and publish the next, as the node does."""
     loop.advance()
     loop.record.published(loop.k, 100.0 + loop.k * 0.005)
+    loop.settle()
 
 
 def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
@@ -74,16 +75,42 @@ def test_lockstep_awaits_the_last_to_answer_then_the_highest_missing(sc):
     assert clock.awaited(sc.N - 2) == sc.N - 2 and clock.awaited(99) == sc.N
 
 
-def test_lockstep_step_is_the_sampled_reference_step(sc):
-    """The lockstep loop integrates exactly as CoupledPlant.step (the reference's)."""
+@pytest.mark.parametrize("prepared", [False, True])
+def test_lockstep_step_is_the_sampled_reference_step(sc, prepared):
+    """The lockstep loop integrates exactly as CoupledPlant.step (the reference's), with
+    the step's operators built before its controls came (settle, as the node) or not."""
     loop = _loop(sc, "lockstep")
+    ref = CoupledPlant(sc, DeltaSchedule(sc))
+    X, J = np.array(sc.x0, float), 0.0
+    for k in range(3):
+        if prepared:
+            loop.settle()
+            assert loop.clock._held is not None and loop.clock._held.X is loop.X
+        U = np.zeros((sc.N + 1, sc.p))
+        for i in range(1, sc.N + 1):
+            U[i] = 0.01 * i * (k + 1)
+            loop.take(i, k, tuple(U[i]), 100.001 + k * 0.005)
+        loop.advance()
+        assert loop.clock._held is None  # used once (or never built)
+        X, dJ = ref.step(k * 0.005, X, U, 0.005)
+        J += dJ
+        assert np.array_equal(loop.X, X) and loop.J == J and loop.k == k + 1
+        loop.record.published(loop.k, 100.0 + loop.k * 0.005)
+
+
+def test_lockstep_does_not_apply_a_step_prepared_from_another_state(sc):
+    """A prepared step is applied only to the (t, X) it was built from."""
+    loop = _loop(sc, "lockstep")
+    loop.settle()
+    loop.X = loop.X + 1.0  # e.g. a state set again after it was prepared
     U = np.zeros((sc.N + 1, sc.p))
     for i in range(1, sc.N + 1):
-        U[i] = 0.01 * i
+        U[i] = 0.02 * i
         loop.take(i, 0, tuple(U[i]), 100.001)
+    X0 = loop.X.copy()
     loop.advance()
-    X, dJ = CoupledPlant(sc, DeltaSchedule(sc)).step(0.0, np.array(sc.x0, float), U, 0.005)
-    assert np.array_equal(loop.X, X) and loop.J == dJ and loop.k == 1
+    X, dJ = CoupledPlant(sc, DeltaSchedule(sc)).step(0.0, X0, U, 0.005)
+    assert np.array_equal(loop.X, X) and loop.J == dJ
 
 
 def test_realtime_takes_the_newest_and_drops_older_steps(sc):
@@ -110,9 +137,11 @@ def test_realtime_applies_u_from_the_median_arrival(sc):
     plant = CoupledPlant(sc, DeltaSchedule(sc))
     X0 = np.array(sc.x0, float)
     d = loop.record.median_delay(0)
+    X, J = plant.step_held(0.0, X0, ((np.zeros_like(U), d), (U, 0.005 - d)))
+    assert np.array_equal(loop.X, X) and loop.J == J  # the delayed reference's step
     Xa, Ja = plant.step(0.0, X0, np.zeros_like(U), d)
     Xb, Jb = plant.step(d, Xa, U, 0.005 - d)
-    assert np.array_equal(loop.X, Xb) and loop.J == Ja + Jb
+    assert np.allclose(loop.X, Xb, rtol=1e-13) and loop.J == pytest.approx(Ja + Jb, rel=1e-13)
     assert not loop.record.missed[0].any()
 
 

@@ -113,7 +113,7 @@ def test_system_matrix_is_the_right_hand_side():
 @pytest.mark.parametrize("model", ["nominal", "random"])
 def test_held_pieces_are_steps_in_turn(model):
     """step_held (the realtime plant's and the delayed reference's split step) is step()
-    piece after piece, and step() is step_held with one piece, bit for bit."""
+    piece after piece, and step() is step_held with one piece, both to rounding."""
     sc = load_scenario("paper_example")
     # random: Delta jumps inside the pieces too
     over = {"hold": 0.0013} if model == "random" else None
@@ -130,5 +130,7 @@ def test_held_pieces_are_steps_in_turn(model):
         assert np.allclose(Xs, Xa, rtol=1e-13, atol=0) and Js == pytest.approx(Ja + Jb, rel=1e-13)
         X1, J1 = plant.step(t, X, U0, h)
         X2, J2 = plant.step_held(t, X, ((U0, h),))
-        assert np.array_equal(X1, X2) and J1 == J2
+        # the operator form (step) and the stagewise form (step_held): one RK4, to rounding
+        assert np.allclose(X1, X2, rtol=1e-13, atol=1e-13 * np.abs(X2).max())
+        assert J1 == pytest.approx(J2, rel=1e-13)
         X = Xs

@@ -16,8 +16,8 @@ import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["DeltaSchedule", "CoupledPlant", "ConsensusBatch", "consensus_control",
-           "consensus_error"]
+__all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch",
+           "consensus_control", "consensus_error"]
 
 
 class DeltaSchedule:
@@ -300,6 +300,15 @@ class CoupledPlant:
         self._rk4_weights = np.array([1.0, 2.0, 2.0, 1.0])
         self._base: np.ndarray | None = None
         self._base_key: int | None = None
+        # The held step (held) runs on Z = [x | dx/du], (N+1) n by 1 + N p: Bz = [0 | B]
+        # puts b = B1 u_i of each follower into its u columns (eq. all agents dymamic,
+        # u_0 = 0); R_blk = I_N (x) R gives the u'Ru of eq. (cost function).
+        m = sc.N * sc.p
+        self._Bz = np.zeros((N1 * n, 1 + m))
+        for i in range(1, sc.N + 1):
+            self._Bz[i * n:(i + 1) * n, 1 + (i - 1) * sc.p:1 + i * sc.p] = sc.B1
+        self._R_blk = np.kron(np.eye(sc.N), sc.R)
+        self._w6 = self._rk4_weights[:, None, None] / 6.0
 
     def coupling_matrix(self, t: float) -> np.ndarray:
         """The linear map X -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
@@ -361,19 +370,65 @@ class CoupledPlant:
 
         Returns the state at t+h and the cost accumulated over the step (the e'Qe part
         integrated with the state, the u'Ru part exact for the held input).  The same as
-        :meth:`step_held` with the one piece ``(U, h)``.
+        ``self.held(t, X, h).apply(U)``: the lockstep plant builds the :class:`HeldStep`
+        while it waits for the controls and applies them when they are in; the sampled
+        reference calls this.  Both run the same operations, so a lockstep run equals
+        the reference bit for bit.
+        """
+        return self.held(t, X, h).apply(U)
+
+    def held(self, t: float, X: np.ndarray, h: float) -> HeldStep:
+        """The step [t, t+h] from X as a map of the input held over it (:class:`HeldStep`).
 
         Notes
         -----
         On each sub-interval [a, b] between jumps of Delta(t), the right-hand side of
         eq. (all agents dymamic) is linear, x' = M(t) x + b with b = B1 u held: RK4 takes
         M at a, (a+b)/2 and b (:meth:`system_matrix`, rho(t) exact at each stage) and the
-        sub-interval's own piece of Delta, on the flattened state, with the cost's stage
-        values x_s' W x_s in one product.  Decision: at a jump the whole sub-interval uses
-        the piece in force on it (the stage at its right end included).  The plant node
-        and the sampled reference both call this, so a lockstep run equals the reference.
+        sub-interval's own piece of Delta.  Decision: at a jump the whole sub-interval
+        uses the piece in force on it (the stage at its right end included).  RK4 is
+        linear in (x, u): each stage state is x_s = v_s + G_s u, and the step is run on
+        Z = [v | G] at once (the u-independent part v and the sensitivity G together),
+        with the cost's stage values x_s' W x_s as the quadratic form sum_s w_s Z_s' W Z_s
+        in [1, u].  Algebraically the classical RK4 of :meth:`step_held`, stage by stage
+        (equal to rounding, tests/test_plant_step.py).
         """
-        return self.step_held(t, X, ((U, h),))
+        subs, rho = self._subintervals(t, ((None, h),))
+        Z = np.zeros_like(self._Bz)
+        Z[:, 0] = X.ravel()
+        H = np.zeros((Z.shape[1], Z.shape[1]))
+        matrix, Bz, W, w6 = self._matrix_at, self._Bz, self._W, self._w6
+        for (a, dt, _j), (r1, r2, r3) in zip(subs, rho):
+            key = self.delta.key(a + dt / 2)
+            M1, M2, M3 = matrix(r1, key), matrix(r2, key), matrix(r3, key)
+            half = dt / 2
+            K1 = M1 @ Z + Bz
+            Z2 = Z + half * K1
+            K2 = M2 @ Z2 + Bz
+            Z3 = Z + half * K2
+            K3 = M2 @ Z3 + Bz
+            Z4 = Z + dt * K3
+            K4 = M3 @ Z4 + Bz
+            S = np.array((Z, Z2, Z3, Z4))
+            H += dt * (w6 * (S.transpose(0, 2, 1) @ (W @ S))).sum(axis=0)
+            Z = Z + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
+        H[1:, 1:] += h * self._R_blk  # u'Ru, exact for the held u
+        return HeldStep(t, X, Z, H)
+
+    def _subintervals(self, t: float, pieces) -> tuple[list, list]:
+        """Return the sub-intervals of ``pieces`` from t and rho at their stage times.
+
+        Each piece is cut at the jumps of Delta(t) into (start, length, piece index);
+        rho is taken at each one's three RK4 stage times in one call.
+        """
+        subs = []  # (start, length, piece)
+        lo = t
+        for j, (_U, dur) in enumerate(pieces):
+            cuts = [lo, *self.delta.breakpoints(lo, lo + dur), lo + dur]
+            subs.extend((a, b - a, j) for a, b in zip(cuts[:-1], cuts[1:]))
+            lo += dur
+        stage_t = [(a, a + dt / 2, a + dt) for a, dt, _j in subs]
+        return subs, self.sc.rho.value(np.array(stage_t)).tolist()
 
     def step_held(self, t: float, X: np.ndarray,
                   pieces: Sequence[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
@@ -383,9 +438,10 @@ class CoupledPlant:
         arrive, the new one after, :class:`plant_sim.clocks.Realtime`) and so is the
         delayed reference (:func:`lpv_core.simulate.simulate_sampled`): both call this
         with the same pieces.  Each piece is split at the jumps of Delta(t) and every
-        sub-interval is one RK4 step as in :meth:`step`; what the sub-intervals share is
-        computed once for all (rho at every stage time, B1 u and u'Ru of every piece),
-        numpy calls being what a step costs.
+        sub-interval is one classical RK4 step stage by stage (the Notes of :meth:`held`,
+        on the state alone: the realtime plant knows its pieces only at the tick); what
+        the sub-intervals share is computed once for all (rho at every stage time, B1 u
+        and u'Ru of every piece), numpy calls being what a step costs.
         """
         sc = self.sc
         n1 = len(pieces)
@@ -395,14 +451,7 @@ class CoupledPlant:
         B = B.reshape(n1, -1)
         Uf = Us[:, 1:]
         uRu = ((Uf @ sc.R) * Uf).reshape(n1, -1).sum(axis=1).tolist()
-        subs = []  # (start, length, piece)
-        lo = t
-        for j, (_U, dur) in enumerate(pieces):
-            cuts = [lo, *self.delta.breakpoints(lo, lo + dur), lo + dur]
-            subs.extend((a, b - a, j) for a, b in zip(cuts[:-1], cuts[1:]))
-            lo += dur
-        stage_t = [(a, a + dt / 2, a + dt) for a, dt, _j in subs]
-        rho = self.sc.rho.value(np.array(stage_t)).tolist()
+        subs, rho = self._subintervals(t, pieces)
         x = X.ravel()
         dJ = 0.0
         matrix = self._matrix_at
@@ -431,3 +480,34 @@ class CoupledPlant:
         c = ((S @ self._W) * S).sum(axis=1)  # x_s' W x_s = sum_i e_i' Q e_i at each stage
         return (x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
                 dt / 6 * float(self._rk4_weights @ c))
+
+
+class HeldStep:
+    """One step of :class:`CoupledPlant` from a known state, as a map of the held input.
+
+    Built by :meth:`CoupledPlant.held` before the step's controls are known (the lockstep
+    plant builds it while it waits for them); :meth:`apply` is then two small products.
+
+    Attributes
+    ----------
+    t : float
+        Start of the step.
+    X : ndarray, shape (N+1, n)
+        The state it starts from (the very array: :class:`plant_sim.clocks.Lockstep`
+        checks it is the one it integrates).
+    """
+
+    __slots__ = ("t", "X", "_Z", "_H")
+
+    def __init__(self, t: float, X: np.ndarray, Z: np.ndarray, H: np.ndarray) -> None:
+        self.t, self.X, self._Z, self._H = t, X, Z, H
+
+    def apply(self, U: np.ndarray) -> tuple[np.ndarray, float]:
+        """The state at t+h and the step's cost (eq. cost function) with U (N+1, p) held.
+
+        Row 0 of U (the leader's) is ignored: u_0 = 0 (eq. leader dymamic).
+        """
+        z = np.empty(self._Z.shape[1])
+        z[0] = 1.0
+        z[1:] = U[1:].ravel()
+        return (self._Z @ z).reshape(self.X.shape), float(z @ (self._H @ z))

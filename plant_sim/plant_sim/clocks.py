@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from lpv_core.model import CoupledPlant
+from lpv_core.model import CoupledPlant, HeldStep
 
 from .run_record import RunRecord
 
@@ -56,6 +56,9 @@ class Clock(Protocol):
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
         """Integrate [t_k, t_k + h] with the controls as they act; the state and dJ."""
 
+    def prepare(self, plant: CoupledPlant, t: float, X: np.ndarray) -> None:
+        """Do what the step from (t, X) can do before its controls are in (or nothing)."""
+
 
 class Lockstep:
     """Step k+1 goes out once every follower's u of step k is in; u held over [t_k, t_{k+1}].
@@ -71,6 +74,7 @@ class Lockstep:
         self.N, self.h = N, h
         self.got = [False] * (N + 1)  # Python bools: read and set 20 times a step
         self.n_got = 0
+        self._held: HeldStep | None = None  # the open step, prepared (prepare)
 
     def start(self, mono0: float) -> None:
         """Nothing is due at a time in lockstep."""
@@ -130,10 +134,26 @@ class Lockstep:
                 return i
         return self.N
 
+    def prepare(self, plant: CoupledPlant, t: float, X: np.ndarray) -> None:
+        """Build the step from (t, X) as a map of its controls while they are computed.
+
+        :meth:`CoupledPlant.held`: the step's RK4 operators need only t and X, so the
+        plant builds them while it waits; when the last control is in, integrating is
+        :meth:`~lpv_core.model.HeldStep.apply` (two small products).
+        """
+        self._held = plant.held(t, X, self.h)
+
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
-        """Zero-order hold of U over the whole step."""
-        return plant.step(t, X, U, self.h)
+        """Zero-order hold of U over the whole step: :meth:`CoupledPlant.step`'s operations.
+
+        With the step prepared from this very (t, X), its operators; else built now.
+        Either way the same operations as the sampled reference's, bit for bit.
+        """
+        held, self._held = self._held, None
+        if held is None or held.t != t or held.X is not X:
+            held = plant.held(t, X, self.h)
+        return held.apply(U)
 
 
 class Realtime:
@@ -193,6 +213,9 @@ class Realtime:
         X, dJ = plant.step_held(t, X, pieces)  # as the delayed reference integrates
         self.U_applied[:] = U
         return X, dJ
+
+    def prepare(self, plant: CoupledPlant, t: float, X: np.ndarray) -> None:
+        """Nothing: the step's pieces are known only at its tick."""
 
 
 def make_clock(timing: str, N: int, h: float, p: int) -> Lockstep | Realtime:

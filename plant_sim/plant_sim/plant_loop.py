@@ -161,7 +161,16 @@ class PlantLoop:
         if not (err <= self.max_error and math.isfinite(err + dJ)) or not self.N:
             self._check_state(k, X, dJ, err)
         self.X, self.J, self.k = X, self.J + dJ, k + 1
+
+    def settle(self) -> None:
+        """Do what the step just published need not wait for, while its controls come.
+
+        The relative distances of Fig. 7 and what the next integration can do before its
+        controls are in (:meth:`plant_sim.clocks.Lockstep.prepare`).
+        """
         self.record_distances()
+        if self.k < self.steps:
+            self.clock.prepare(self.plant, self.k * self.h, self.X)
 
     def _check_state(self, k: int, X: np.ndarray, dJ: float, err: float) -> None:
         """Raise :class:`Ended` ('diverged') for a state that is not finite or too far off."""

@@ -318,6 +318,7 @@ class PlantSim(Node):
         self.clock.start(self._mono0)
         self._next_progress = self._mono0 + PROGRESS_SECONDS
         self._publish_step()
+        self.loop.settle()
         if not self.clock.realtime:
             self._timer = self.create_timer(min(0.1, self.timeout / 4), self._watchdog_callback)
 
@@ -416,6 +417,7 @@ class PlantSim(Node):
             self._finish(end.status, end.reason)
             return
         self._publish_step()  # the final state too, for observers
+        self.loop.settle()
         end = self.loop.end_of_horizon()
         if end is not None:
             self._finish(end.status, end.reason)

@@ -17,6 +17,7 @@ allow a Python network.
     python bench/bench_floor.py --lockstep            # steps/s
     python bench/bench_floor.py --lockstep --batch    # ... SCHED_BATCH, as lpv run
     python bench/bench_floor.py --no-recorder --h 0.001
+    python bench/bench_floor.py --group --rr 10 --lean-plant   # + the plant's physics
 
 Prints one JSON line per run: late fraction, latency p50/p99/max [ms] (plant's publish
 of the states to the DDS arrival of each control), steps/s, CPU ms per step per kind.
@@ -233,7 +234,50 @@ def recorder_main() -> None:
     p.report(role="recorder", messages=n, cpu_steps_s=_cpu() - (cpu0 or _cpu()))
 
 
-def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None:
+class _LeanPhysics:
+    """The plant's physics and nothing else: the least a real plant must add to its floor.
+
+    Each control's u is decoded into the step's U; integrating is lpv_core's step
+    (lockstep: u held, :meth:`CoupledPlant.step`; realtime: the previous u until the
+    median arrival, the new one after, :meth:`CoupledPlant.step_held`, as lpv's plant);
+    the states go out encoded at once (:class:`lpv_ros.cdr.StateBlockEncoder`).  No
+    checks, no records, no limits: what is left between this and lpv's plant is ours.
+    """
+
+    def __init__(self, sc, h: float) -> None:
+        from lpv_core.model import CoupledPlant, DeltaSchedule
+        from lpv_ros.cdr import StateBlockEncoder
+
+        self.h, self.p = h, sc.p
+        self.plant = CoupledPlant(sc, DeltaSchedule(sc))
+        self.X = np.array(sc.x0, dtype=float)
+        self.U = np.zeros((sc.N + 1, sc.p))
+        self.U_prev = self.U.copy()
+        self._u = struct.Struct(f"<{sc.p}d")
+        self._enc = StateBlockEncoder(range(sc.N + 1), sc.n)
+
+    def take(self, i: int, data: bytes) -> None:
+        self.U[i] = self._u.unpack_from(data, 20)  # header 4, sec, nsec, id, len: 16
+
+    def integrate(self, k: int, latencies) -> None:
+        t = k * self.h
+        if latencies is None:
+            self.X, _ = self.plant.step(t, self.X, self.U, self.h)
+            return
+        arrived = latencies[np.isfinite(latencies)]
+        d = min(max(float(np.median(arrived)) if arrived.size else 0.0, 0.0), self.h)
+        pieces = ([(self.U_prev, d)] if d > 0 else []) + ([(self.U, self.h - d)]
+                                                          if d < self.h else [])
+        self.X, _ = self.plant.step_held(t, self.X, pieces)
+        self.U_prev[:] = self.U
+
+    def encode(self, k: int) -> list[bytes]:
+        t_ns = round(k * self.h * 1e9)
+        return self._enc.encode(k, t_ns // 1_000_000_000, t_ns % 1_000_000_000, self.X)
+
+
+def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool,
+               lean: bool = False) -> None:
     from rosgraph_msgs.msg import Clock
 
     from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
@@ -273,12 +317,18 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
     on_time = np.zeros((steps + 1, N), bool)
     ws = p.waitset(ctrl)
 
+    physics = _LeanPhysics(sc, h) if lean else None
+
     def publish(k: int) -> None:
         pub_wall[k] = time.time_ns() * 1e-9
         struct.pack_into("<i", cbuf, 4, k)  # the clock, rho, then the states by id (as lpv)
         clock_pub.publish(bytes(cbuf))
         struct.pack_into("<Q", rbuf, len(rbuf) - 8, k)
         rho_pub.publish(bytes(rbuf))
+        if physics is not None:  # the states integrated, encoded at once
+            for pub, data in zip(state_pubs, physics.encode(k)):
+                pub.publish(data)
+            return
         for pub, buf in zip(state_pubs, sbufs):
             struct.pack_into("<Q", buf, len(buf) - 8, k)
             pub.publish(bytes(buf))
@@ -295,6 +345,8 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
                 if k <= steps:
                     lat[k, i] = info["received_timestamp"] * 1e-9 - pub_wall[k]
                     on_time[k, i] = k >= deadline_step - 1
+                if physics is not None:
+                    physics.take(i + 1, data)
                 n += 1
         return n
 
@@ -310,12 +362,16 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool) -> None
                 if time.monotonic() - sent > 1.0:  # as lpv's plant: a control lost to a
                     publish(k)  # reader that matched late; the agents answer it again
                     sent = time.monotonic()
+            if physics is not None:
+                physics.integrate(k, None)
     else:
         for k in range(steps):
             delay = t0 + k * h - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             drain(k)
+            if physics is not None and k:  # step k-1 with its controls as they came
+                physics.integrate(k - 1, lat[k - 1])
             publish(k)
         time.sleep(max(0.0, t0 + steps * h - time.monotonic()))
         drain(steps)
@@ -354,7 +410,8 @@ def _run_floor(a: argparse.Namespace, sc, env: dict) -> dict:
                                       stdout=subprocess.PIPE, text=True))
     plant = subprocess.Popen(me + ["--role", "plant", "--h", str(a.h), "--seconds",
                                    str(a.seconds)] + (["--lockstep"] if a.lockstep else [])
-                             + (["--recorder"] if a.recorder else []),
+                             + (["--recorder"] if a.recorder else [])
+                             + (["--lean-plant"] if a.lean_plant else []),
                              env=env, stdout=subprocess.PIPE, text=True)
     out = {}
     reports = []
@@ -381,6 +438,7 @@ def _run_floor(a: argparse.Namespace, sc, env: dict) -> dict:
            "batch": a.batch,
            "executor": a.executor,
            "agents_per_process": sc.N if a.group else 1, "recorder": a.recorder,
+           "lean_plant": a.lean_plant,
            "readers": "best_effort" if a.best_effort else "reliable",
            **{k: out.get(k) for k in ("steps_per_s", "late", "late_fraction", "p50", "p99",
                                       "max", "error")},
@@ -402,6 +460,9 @@ def main() -> None:
     ap.add_argument("--lean", default="", metavar="SCHEDULE",
                     help="role agent: decode, compute u from this schedule and encode "
                          "(bench_agent_step.py --lean)")
+    ap.add_argument("--lean-plant", action="store_true",
+                    help="the plant also does its physics: decodes u, integrates with "
+                         "lpv_core's step, encodes the states (what a plant must add)")
     ap.add_argument("--reliable", action="store_true")
     ap.add_argument("--scenario", default="paper_example")
     ap.add_argument("--h", type=float, default=0.005)
@@ -427,7 +488,7 @@ def main() -> None:
     elif a.role == "recorder":
         recorder_main()
     elif a.role == "plant":
-        plant_main(a.h, a.seconds, a.lockstep, bool(a.recorder))
+        plant_main(a.h, a.seconds, a.lockstep, bool(a.recorder), a.lean_plant)
     else:
         a.recorder = (not a.lockstep) if a.recorder is None else a.recorder
         print(json.dumps(coordinate(a)), flush=True)

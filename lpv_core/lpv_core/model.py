@@ -400,18 +400,8 @@ class CoupledPlant:
         matrix, Bz, W, w6 = self._matrix_at, self._Bz, self._W, self._w6
         for (a, dt, _j), (r1, r2, r3) in zip(subs, rho):
             key = self.delta.key(a + dt / 2)
-            M1, M2, M3 = matrix(r1, key), matrix(r2, key), matrix(r3, key)
-            half = dt / 2
-            K1 = M1 @ Z + Bz
-            Z2 = Z + half * K1
-            K2 = M2 @ Z2 + Bz
-            Z3 = Z + half * K2
-            K3 = M2 @ Z3 + Bz
-            Z4 = Z + dt * K3
-            K4 = M3 @ Z4 + Bz
-            S = np.array((Z, Z2, Z3, Z4))
+            S, Z = _rk4_stages(matrix(r1, key), matrix(r2, key), matrix(r3, key), dt, Z, Bz)
             H += dt * (w6 * (S.transpose(0, 2, 1) @ (W @ S))).sum(axis=0)
-            Z = Z + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
         H[1:, 1:] += h * self._R_blk  # u'Ru, exact for the held u
         return HeldStep(t, X, Z, H)
 
@@ -468,18 +458,27 @@ class CoupledPlant:
 
         M1, M2, M3: M at the start, the middle and the end of the step.
         """
-        half = dt / 2
-        k1 = M1 @ x + b
-        x2 = x + half * k1
-        k2 = M2 @ x2 + b
-        x3 = x + half * k2
-        k3 = M2 @ x3 + b
-        x4 = x + dt * k3
-        k4 = M3 @ x4 + b
-        S = np.array((x, x2, x3, x4))
+        S, x_end = _rk4_stages(M1, M2, M3, dt, x, b)
         c = ((S @ self._W) * S).sum(axis=1)  # x_s' W x_s = sum_i e_i' Q e_i at each stage
-        return (x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
-                dt / 6 * float(self._rk4_weights @ c))
+        return x_end, dt / 6 * float(self._rk4_weights @ c)
+
+
+def _rk4_stages(M1: np.ndarray, M2: np.ndarray, M3: np.ndarray, dt: float, z: np.ndarray,
+                b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One classical RK4 step of z' = M(t) z + b over dt: the four stage states and the end.
+
+    M1, M2, M3: M at the start, the middle and the end of the step; z and b are a state
+    and its input term, or (:meth:`CoupledPlant.held`) their columns side by side.
+    """
+    half = dt / 2
+    k1 = M1 @ z + b
+    z2 = z + half * k1
+    k2 = M2 @ z2 + b
+    z3 = z + half * k2
+    k3 = M2 @ z3 + b
+    z4 = z + dt * k3
+    k4 = M3 @ z4 + b
+    return np.array((z, z2, z3, z4)), z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 class HeldStep:

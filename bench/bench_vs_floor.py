@@ -18,6 +18,7 @@ Usage (after ``source tools/ros_env.sh``)::
 
     python bench/bench_vs_floor.py                   # 20 s realtime, 4 s lockstep, 2 pairs
     python bench/bench_vs_floor.py --realtime 10 --repeat 1 --json out.json
+    python bench/bench_vs_floor.py --lean       # + the floor with the plant's physics
 """
 
 from __future__ import annotations
@@ -67,10 +68,16 @@ def _ratio(a, b) -> float | None:
     return a / b if a is not None and b else None
 
 
-def realtime_pair(seconds: float, rr: int) -> dict:
-    """The grouped floor, then the default deployment, realtime 200 Hz with the recorder."""
+def realtime_pair(seconds: float, rr: int, lean: bool = False) -> dict:
+    """The grouped floor, then the default deployment, realtime 200 Hz with the recorder.
+
+    ``lean``: between them also the floor whose plant does its physics
+    (``bench_floor.py --lean-plant``): what the plant's work alone costs.
+    """
+    args = ["--group", "--rr", str(rr)] if rr else ["--group"]
     with Steal() as steal:
-        fl = floor(["--group", "--rr", str(rr)] if rr else ["--group"], seconds)
+        fl = floor(args, seconds)
+        lean_fl = floor(args + ["--lean-plant"], seconds) if lean else None
         net = network("realtime", seconds)
     cpu_f, cpu_n = fl.get("cpu_ms_per_step", {}), net.get("cpu_ms_per_step", {})
     ratios = {k: _ratio(cpu_n.get(k), cpu_f.get(k)) for k in ("plant", "agent", "recorder")}
@@ -86,8 +93,13 @@ def realtime_pair(seconds: float, rr: int) -> dict:
         **{f"CPU {k} <= 1.25x floor": v is not None and v <= RATIO_CPU
            for k, v in ratios.items()},
     }
-    return {"kind": "realtime", "floor": fl, "network": net, "cpu_ratio": ratios,
-            "J_rel_delayed": j_rel, "meets": meets, "steal": steal.fraction}
+    row = {"kind": "realtime", "floor": fl, "network": net, "cpu_ratio": ratios,
+           "J_rel_delayed": j_rel, "meets": meets, "steal": steal.fraction}
+    if lean_fl is not None:
+        row["lean_floor"] = lean_fl
+        row["lean_plant_ratio"] = _ratio(lean_fl.get("cpu_ms_per_step", {}).get("plant"),
+                                         cpu_f.get("plant"))
+    return row
 
 
 def lockstep_pair(seconds: float, grouped: bool) -> dict:
@@ -146,6 +158,12 @@ def show(row: dict) -> None:
               f"{_fmt(net.get('steps_per_s'), '.0f')} steps/s, J_live "
               f"{'=' if row['meets']['J_live = J_reference'] else '!='} J_reference | "
               f"ratio {_fmt(row['steps_ratio'])} |", flush=True)
+    if "lean_floor" in row:
+        lf = row["lean_floor"]
+        print(f"|   | floor with the plant's physics (--lean-plant) | "
+              f"{_fmt(100 * (lf.get('late_fraction') or 0), '.3f')} % late, p99 "
+              f"{_fmt(lf.get('p99'))} ms, CPU {lf.get('cpu_ms_per_step')} | plant "
+              f"{_fmt(row['lean_plant_ratio'])}x the floor's: the physics alone |", flush=True)
     failed = [k for k, ok in row["meets"].items() if not ok]
     steal = row.get("steal")
     print(f"|   | targets | {'all met' if not failed else 'missed: ' + '; '.join(failed)} | "
@@ -163,6 +181,9 @@ def main() -> None:
     ap.add_argument("--no-lockstep", action="store_true")
     ap.add_argument("--busy", action="store_true",
                     help="also one realtime run with a busy loop beside it")
+    ap.add_argument("--lean", action="store_true",
+                    help="also the floor whose plant does its physics in each realtime pair "
+                         "(bench_floor.py --lean-plant: what the plant's work alone costs)")
     ap.add_argument("--json", help="also write every row to this file")
     a = ap.parse_args()
     print(f"# bench_vs_floor  {time.strftime('%Y-%m-%d %H:%M')}  {cpu_model()}  "
@@ -170,7 +191,7 @@ def main() -> None:
           flush=True)
     rows = []
     for _ in range(a.repeat):
-        rows.append(realtime_pair(a.realtime, a.rr))
+        rows.append(realtime_pair(a.realtime, a.rr, a.lean))
         show(rows[-1])
         if not a.no_lockstep:
             for grouped in (False, True):

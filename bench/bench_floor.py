@@ -248,7 +248,7 @@ class _LeanPhysics:
         from lpv_core.model import CoupledPlant, DeltaSchedule
         from lpv_ros.cdr import StateBlockEncoder
 
-        self.h, self.p = h, sc.p
+        self.h = h
         self.plant = CoupledPlant(sc, DeltaSchedule(sc))
         self.X = np.array(sc.x0, dtype=float)
         self.U = np.zeros((sc.N + 1, sc.p))

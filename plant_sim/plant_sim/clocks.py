@@ -147,12 +147,13 @@ class Lockstep:
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
         """Zero-order hold of U over the whole step: :meth:`CoupledPlant.step`'s operations.
 
-        With the step prepared from this very (t, X), its operators; else built now.
-        Either way the same operations as the sampled reference's, bit for bit.
+        With the step prepared from this very (t, X), its operators; else
+        :meth:`CoupledPlant.step` now.  Either way the same operations as the sampled
+        reference's, bit for bit.
         """
         held, self._held = self._held, None
         if held is None or held.t != t or held.X is not X:
-            held = plant.held(t, X, self.h)
+            return plant.step(t, X, U, self.h)
         return held.apply(U)
 
 

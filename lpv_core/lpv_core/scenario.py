@@ -13,9 +13,13 @@ simulation horizon.  The schema is documented in ``docs/scenario.md``; ``paper_e
 from __future__ import annotations
 
 import copy
+import errno
 import hashlib
 import json
 import math
+import os
+import stat
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -578,34 +582,34 @@ def load_scenario(spec: str | Path, limits: Limits | None = None) -> Scenario:
         A YAML file, or the name of a built-in scenario.
     limits : Limits, optional
         Size limits (default :data:`lpv_core.limits.DEFAULT_LIMITS`): the file size is
-        checked before the file is read, the rest before the work that grows with them.
+        checked before the file is read, each list's length while the YAML is parsed, the
+        rest before the work that grows with them.
 
     Raises
     ------
     ScenarioError
-        If the file is missing, unreadable, too large, not UTF-8, not valid YAML, uses a
-        YAML alias, or fails validation; always one line naming the file.
+        If the file is missing, not a regular file, unreadable, too large, not UTF-8, not
+        valid YAML, uses a YAML alias or a key twice, holds a list longer than the limits
+        allow, or fails validation; always one line naming the file.
     """
     limits = limits or DEFAULT_LIMITS
     spec = str(spec)
-    path = Path(spec)
-    if not path.is_file() and not spec.endswith((".yaml", ".yml")) and "/" not in spec:
-        res = _SCENARIO_DIR / f"{spec}.yaml"
-        if not res.is_file():
-            raise ScenarioError(spec, "scenario", "no such file and no built-in "
-                                f"scenario of that name (built-in: "
-                                f"{', '.join(builtin_scenarios())})")
-        path = res
-    elif not path.is_file():
-        raise ScenarioError(spec, "scenario", "file not found")
+    path = _scenario_path(spec)
     source = spec
     text = _read_text(path, source, limits.max_file_bytes)
     try:
-        data = yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader subclass
-    except _AliasRefused as exc:
-        raise ScenarioError(source, f"line {exc.problem_mark.line + 1}",
-                            "YAML aliases (*name) are not allowed in a scenario: write the "
-                            "value out") from None
+        # first the events alone (libyaml's parser when present): aliases, nesting and
+        # list lengths are refused before any node is built
+        _EventGuard(source, limits).check(yaml.parse(text, Loader=_FAST_LOADER))
+        data = yaml.load(text, Loader=_ScenarioLoader)  # noqa: S506 - a SafeLoader subclass
+    except ScenarioError:
+        raise
+    except _DuplicateKey as exc:
+        lines = f"on lines {exc.first + 1} and {exc.second + 1}" if exc.first != exc.second \
+            else f"twice on line {exc.first + 1}"
+        raise ScenarioError(source, f"line {exc.second + 1}",
+                            f"duplicate key {_short(exc.key)} {lines} (a key may appear once; "
+                            "YAML would keep only the last)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "yaml"
@@ -619,22 +623,76 @@ def load_scenario(spec: str | Path, limits: Limits | None = None) -> Scenario:
     return scenario_from_dict(data, source, limits)
 
 
+def _scenario_path(spec: str) -> Path:
+    """The file ``spec`` names, or the built-in scenario of that name (nothing is opened)."""
+    path = Path(spec)
+    try:
+        regular = stat.S_ISREG(os.stat(path).st_mode)
+        missing = False
+    except OSError as exc:
+        regular, missing = False, exc.errno == errno.ENOENT
+    if not regular and not spec.endswith((".yaml", ".yml")) and "/" not in spec:
+        res = _SCENARIO_DIR / f"{spec}.yaml"
+        if res.is_file():
+            return res
+        if missing:
+            raise ScenarioError(spec, "scenario", "no such file and no built-in "
+                                f"scenario of that name (built-in: "
+                                f"{', '.join(builtin_scenarios())})")
+    return path  # anything else is reported by _read_text, with its own reason
+
+
+#: What a scenario file that is not a regular file is, by its stat mode.
+_FILE_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+               (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def _os_error(source: str, exc: OSError) -> ScenarioError:
+    """One line for a file that cannot be stat'ed or opened, by its reason."""
+    reasons = {errno.ENOENT: "file not found",
+               errno.ENOTDIR: "file not found (a part of its path is not a directory)",
+               errno.ELOOP: "symlink loop (too many levels of symbolic links)",
+               errno.EACCES: "cannot read the file: permission denied",
+               errno.EPERM: "cannot read the file: permission denied"}
+    message = reasons.get(exc.errno or 0)
+    if message is None:
+        message = f"cannot read the file ({exc.strerror or type(exc).__name__})"
+    return ScenarioError(source, "scenario", message)
+
+
 def _read_text(path: Path, source: str, max_bytes: int) -> str:
-    """The file's text: its size checked before reading, UTF-8 decoded, one-line errors."""
+    """The file's text: its kind and size checked before reading, UTF-8 decoded, one-line errors.
+
+    Only a regular file is opened, and with ``O_NONBLOCK``, so that a FIFO swapped in
+    after the check cannot block the open either; the kind is checked again on the open file.
+    """
     def too_large(size: int | str) -> ScenarioError:
         return ScenarioError(source, "scenario", f"file of {size} bytes exceeds the limit "
                              f"max_file_bytes = {max_bytes} (allow more with --limit "
                              "max_file_bytes=N)")
 
+    def not_regular(mode: int) -> ScenarioError:
+        if stat.S_ISDIR(mode):
+            return ScenarioError(source, "scenario", "is a directory: a scenario is a YAML "
+                                 "text file")
+        kind = next((name for test, name in _FILE_KINDS if test(mode)), "a special file")
+        return ScenarioError(source, "scenario", f"not a regular file ({kind}): a scenario "
+                             "is a YAML text file")
+
     try:
-        size = path.stat().st_size
-        if size > max_bytes:
-            raise too_large(size)
-        with path.open("rb") as fh:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise not_regular(st.st_mode)
+        if st.st_size > max_bytes:
+            raise too_large(st.st_size)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        with os.fdopen(fd, "rb") as fh:
+            mode = os.fstat(fh.fileno()).st_mode
+            if not stat.S_ISREG(mode):  # replaced between the check and the open
+                raise not_regular(mode)
             data = fh.read(max_bytes + 1)  # the file may grow between stat and read
     except OSError as exc:
-        raise ScenarioError(source, "scenario", f"cannot read the file "
-                            f"({exc.strerror or type(exc).__name__})") from None
+        raise _os_error(source, exc) from None
     if len(data) > max_bytes:
         raise too_large(f"more than {max_bytes}")
     try:
@@ -644,19 +702,186 @@ def _read_text(path: Path, source: str, max_bytes: int) -> str:
                             f"at offset {exc.start}): a scenario is a YAML text file") from None
 
 
-class _AliasRefused(yaml.composer.ComposerError):
-    """A YAML alias in a scenario (refused: aliases expand a small file into a huge one)."""
+#: Deepest nesting of collections in a scenario file (a valid one needs 6: coupling.edges[k].C).
+MAX_NESTING = 32
+
+# the lists a scenario may hold, by their place ("*" is any index): the limit, its cap, what
+# (initial_states is left to the generic cap: `followers` beyond max_followers is the error)
+_EDGES = ("max_edges", lambda lim: lim.max_edges, "a list of more than {cap} entries")
+_LIST_LIMITS: dict[tuple, tuple[str, Callable[[Limits], int], str]] = {
+    ("coupling", "edges"): _EDGES,
+    ("communication", "edges"): _EDGES,
+    ("communication", "pinned"): _EDGES,
+    ("msd", "springs"): ("max_edges", lambda lim: lim.max_edges // 2,
+                         "a list of more than {cap} springs (two coupling edges each)"),
+    ("rho", "t"): ("max_table", lambda lim: lim.max_table, "a list of more than {cap} entries"),
+    ("rho", "rho"): ("max_table", lambda lim: lim.max_table, "a list of more than {cap} entries"),
+    ("msd", "kbar"): ("max_terms", lambda lim: lim.max_terms, "a list of more than {cap} entries"),
+    ("initial_states", "*"): ("max_dim", lambda lim: lim.max_dim,
+                              "a list of more than {cap} entries"),
+}
+for _m in (("model", "B1"), ("model", "B2"), ("cost", "Q"), ("cost", "R"),
+           ("coupling", "edges", "*", "C")):
+    _LIST_LIMITS[_m] = ("max_dim", lambda lim: lim.max_dim, "a matrix of more than {cap} rows")
+    _LIST_LIMITS[(*_m, "*")] = ("max_dim", lambda lim: lim.max_dim,
+                                "a matrix row of more than {cap} entries")
 
 
-class _NoAliasLoader(yaml.SafeLoader):
-    """PyYAML's SafeLoader that refuses aliases (``*name``) while composing.
+class _Open:
+    """A collection being parsed: its place, its entries so far and the most it may hold."""
 
-    Anchors alone are harmless; an alias is how a few hundred bytes become gigabytes
-    ("billion laughs"), and a scenario never needs one.
+    __slots__ = ("parent", "at", "place", "is_map", "count", "cap", "limit", "words", "key")
+
+    def __init__(self, parent: _Open | None, at: Any, place: tuple, is_map: bool) -> None:
+        self.parent, self.at, self.place, self.is_map = parent, at, place, is_map
+        self.count = 0
+        self.cap, self.limit, self.words = 0, "", ""
+        self.key: Any = None  # a mapping's last key: the place of the value that follows
+
+    def key_path(self) -> str:
+        """Its place in the scenario's key notation, e.g. ``coupling.edges[3].C``."""
+        parts, node = [], self
+        while node is not None and node.parent is not None:
+            parts.append(f"[{node.at}]" if isinstance(node.at, int) else f".{node.at}")
+            node = node.parent
+        return "".join(reversed(parts)).lstrip(".")
+
+
+class _EventGuard:
+    """Checks the YAML event stream before any node is composed; refuses at the first excess.
+
+    An alias, nesting deeper than :data:`MAX_NESTING`, or a collection with more entries
+    than the limits allow at its place (``coupling.edges`` at most ``max_edges``, a matrix
+    at most ``max_dim`` rows, any other collection at most the largest list limit) stops
+    the parse at that entry, so the cost of a refusal does not grow with the rest of the
+    file.  ``nodes`` counts the nodes seen.
     """
 
-    def compose_node(self, parent, index):  # noqa: D102 - PyYAML's Composer API
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise _AliasRefused(None, None, f"alias *{event.anchor}", event.start_mark)
-        return super().compose_node(parent, index)
+    def __init__(self, source: str, limits: Limits) -> None:
+        self.source = source
+        self.limits = limits
+        self.nodes = 0
+        self.stack: list[_Open] = []
+        biggest = {"max_edges": limits.max_edges, "max_table": limits.max_table,
+                   "max_followers": limits.max_followers + 1}
+        self.any_limit = max(biggest, key=biggest.__getitem__)
+        self.any_cap = biggest[self.any_limit]
+
+    def _open(self, parent: _Open | None, at: Any, is_map: bool) -> _Open:
+        """A new collection at key or index ``at`` of ``parent``, with its cap."""
+        place = () if parent is None else \
+            (*parent.place, "*" if isinstance(at, int) else at)
+        entry = _Open(parent, at, place, is_map)
+        known = None if is_map else _LIST_LIMITS.get(place)
+        if known is None:
+            entry.cap, entry.limit = self.any_cap, self.any_limit
+        else:
+            entry.limit, cap, entry.words = known
+            entry.cap = cap(self.limits)
+        return entry
+
+    def _over(self, entry: _Open, line: int) -> ScenarioError:
+        key = entry.key_path()
+        name = entry.limit
+        allow = (f"exceeds the limit {name} = {getattr(self.limits, name)} (allow more with "
+                 f"--limit {name}=N)")
+        if entry.words:
+            return ScenarioError(self.source, key, f"{entry.words.format(cap=entry.cap)} {allow}")
+        what = "mapping" if entry.is_map else "list"
+        return ScenarioError(self.source, key or f"line {line + 1}",
+                             f"a {what} of more than {entry.cap} entries {allow}, the most any "
+                             "list of a scenario may hold")
+
+    def check(self, events: Iterable[yaml.Event]) -> None:
+        """Check the events in order; raise :class:`ScenarioError` at the first excess.
+
+        One tight loop (a scalar costs a count and a comparison): this pass is what every
+        refusal above costs, at most the entries up to the excess.
+        """
+        stack = self.stack
+        scalar, seq_start, map_start = yaml.ScalarEvent, yaml.SequenceStartEvent, \
+            yaml.MappingStartEvent
+        ends = (yaml.SequenceEndEvent, yaml.MappingEndEvent)
+        nodes = self.nodes
+        try:
+            for event in events:
+                kind = type(event)
+                if kind in ends:
+                    stack.pop()
+                    continue
+                if kind is not scalar and kind is not seq_start and kind is not map_start:
+                    if kind is yaml.AliasEvent:
+                        raise ScenarioError(self.source, f"line {event.start_mark.line + 1}",
+                                            "YAML aliases (*name) are not allowed in a "
+                                            "scenario: write the value out")
+                    continue  # stream and document events
+                nodes += 1
+                top, at = None, None
+                if stack:
+                    top = stack[-1]
+                    index = top.count
+                    top.count = index + 1
+                    if top.is_map:
+                        if index % 2 == 0:  # a key: it names the place of the value after it
+                            top.key = event.value if kind is scalar else None
+                            if index // 2 >= top.cap:
+                                raise self._over(top, event.start_mark.line)
+                        if kind is scalar:
+                            continue
+                        at = top.key if index % 2 else None
+                    else:
+                        if index >= top.cap:
+                            raise self._over(top, event.start_mark.line)
+                        if kind is scalar:
+                            continue
+                        at = index
+                if kind is not scalar:  # a collection opens
+                    if len(stack) >= MAX_NESTING:
+                        raise ScenarioError(self.source, f"line {event.start_mark.line + 1}",
+                                            f"malformed YAML: nested more than {MAX_NESTING} "
+                                            "deep (a scenario needs 6)")
+                    stack.append(self._open(top, at, kind is map_start))
+        finally:
+            self.nodes = nodes
+
+
+class _DuplicateKey(yaml.constructor.ConstructorError):
+    """A mapping key given twice (YAML itself keeps the last silently)."""
+
+    def __init__(self, key: Any, first: int, second: int) -> None:
+        super().__init__(None, None, f"duplicate key {key!r}")
+        self.key, self.first, self.second = key, first, second
+
+
+class _UniqueKeys:
+    """Constructor mix-in: a mapping's explicit keys must be distinct (any depth)."""
+
+    def construct_mapping(self, node, deep=False):  # noqa: D102 - PyYAML's Constructor API
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # '<<': merged keys may be overridden, as YAML intends
+                key = self.construct_object(key_node, deep=True)  # cached for the real pass
+                try:
+                    first = seen.setdefault(key, key_node)
+                except TypeError:
+                    continue  # unhashable: PyYAML's own error follows
+                if first is not key_node:
+                    raise _DuplicateKey(key, first.start_mark.line, key_node.start_mark.line)
+        return super().construct_mapping(node, deep=deep)
+
+
+class _NoAliasLoader(_UniqueKeys, yaml.SafeLoader):
+    """PyYAML's SafeLoader refusing duplicate keys (:class:`_EventGuard` refuses aliases)."""
+
+
+if getattr(yaml, "__with_libyaml__", False):
+    class _CScenarioLoader(_UniqueKeys, yaml.CSafeLoader):
+        """libyaml's SafeLoader refusing duplicate keys (a few times faster than PyYAML's)."""
+
+    _FAST_LOADER: type = yaml.CSafeLoader
+    _ScenarioLoader: type = _CScenarioLoader
+else:  # pragma: no cover - PyYAML built without libyaml
+    _FAST_LOADER = yaml.SafeLoader
+    _ScenarioLoader = _NoAliasLoader

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lpv_core.argtypes import check_out_dir
 from lpv_core.errors import LPVError
 from lpv_core.model import DeltaSchedule
 from lpv_core.plots import comparison_figure, paper_figures
@@ -91,7 +92,7 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     """
     if not 1 <= len(bags) <= 2:
         raise LPVError("give one bag, or two (an interpolated and a switching run)")
-    out = Path(out_dir)
+    out = check_out_dir(out_dir)  # a file, or under one: one line before any bag is read
     repairs = _repair_all(bags) if repair else []
     sc = None
     if scenario is not None:

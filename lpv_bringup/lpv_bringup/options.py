@@ -4,16 +4,33 @@
 
 Every default is written once, in :class:`RunOptions`; :func:`build_parser` takes its
 defaults from there and :meth:`RunOptions.from_args` builds the options from the parsed
-command line.
+command line.  A RunOptions is checked whole when it is made (:meth:`RunOptions.validate`):
+the output folder, the key file, the scenario (read, not solved), the period and horizon
+against each other and the limits, the followers per process against N, so a bad input is
+one line before the schedule is synthesized and before any node starts.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
-from lpv_core.argtypes import ROS_DOMAIN_IDS, OneLineParser, integer, link_cut, number
+from lpv_core.argtypes import (
+    MAX_HORIZON,
+    ROS_DOMAIN_IDS,
+    OneLineParser,
+    check_key_file,
+    check_out_dir,
+    check_period,
+    check_steps,
+    integer,
+    link_cut,
+    number,
+    period_seconds,
+)
+from lpv_core.errors import LPVError
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 from .cpu_policy import DEFAULT_RT_PRIORITY, SCHEDULING
@@ -63,8 +80,8 @@ class RunOptions:
     record : bool
         Record every topic into ``<out>/bag``.
     agents_per_process : int or 'auto'
-        Followers per agent process (:mod:`lpv_bringup.deployment`; 0 is auto, and with
-        hosts one process per follower host).
+        Followers per agent process, 1..N (:mod:`lpv_bringup.deployment`; 0, accepted here
+        but not on the command line, is auto).
     executor : str
         Every node's executor.
     key_file : str or None
@@ -116,6 +133,55 @@ class RunOptions:
                 raise RunError(f"{name} {value!r} is not one of {', '.join(allowed)}")
         if self.link and not self.hosts:
             raise RunError("--link-delay/--link-loss/--link-cut need --hosts K")
+        self.validate()
+
+    def validate(self) -> int:
+        """Check every option against the others and the scenario; return the run's steps.
+
+        Cheap and side-effect free: the scenario is read and checked, not solved, and
+        nothing is created (the output folder and a missing key file are only checked to
+        be makeable).  :meth:`__post_init__` calls it, so every way of starting a run
+        (``lpv run``, the ``run`` executable, :func:`~lpv_bringup.runner.run_network`)
+        refuses a bad input before the schedule is synthesized.
+
+        Raises
+        ------
+        RunError, LPVError
+            One line naming the option and why.
+        """
+        from lpv_core.scenario import load_scenario
+
+        for name, value in (("--timeout", self.timeout), ("--start-timeout", self.start_timeout),
+                            ("--run-timeout", self.run_timeout), ("--horizon", self.horizon)):
+            if value is not None and not _positive(value, MAX_HORIZON):
+                raise RunError(f"{name} {value!r}: expected a number in (0, "
+                               f"{MAX_HORIZON:g}] s")
+        if self.period is not None:
+            check_period(self.period)
+        _check_choice("--domain-id", self.domain_id, range(ROS_DOMAIN_IDS[0],
+                                                           ROS_DOMAIN_IDS[1] + 1), none=True)
+        _check_choice("--hosts", self.hosts, [0, *range(2, MAX_HOSTS + 1)])
+        _check_choice("--rt-priority", self.rt_priority, range(100), none=True)
+        host = (self.link or {}).get("host")
+        if host is not None and not (isinstance(host, int) and 0 < host < self.hosts):
+            raise RunError(f"--link-host {host!r}: choose a follower host 1..{self.hosts - 1}")
+        check_out_dir(self.out)
+        if self.key_file:
+            check_key_file(self.key_file)
+        sc = load_scenario(self.scenario)
+        per = self.agents_per_process
+        if per != AUTO and (isinstance(per, bool) or not isinstance(per, int)
+                            or not 0 <= per <= sc.N):
+            raise RunError(f"--agents-per-process {per!r}: expected auto or 1..{sc.N} (the "
+                           f"scenario {sc.name} has N = {sc.N} followers)")
+        h = self.period or sc.simulation.period
+        T = self.horizon or sc.simulation.horizon
+        try:
+            return check_steps(T, h)
+        except LPVError as exc:  # say where each came from: the scenario's or given
+            raise RunError(f"{exc} (period from {'--period' if self.period else 'the scenario'}"
+                           f", horizon from {'--horizon' if self.horizon else 'the scenario'})"
+                           ) from None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RunOptions:
@@ -123,6 +189,20 @@ class RunOptions:
         given = vars(args)
         kw = {f.name: given[f.name] for f in fields(cls) if f.name in given}
         return cls(**kw, link=link_from_args(args))
+
+
+def _positive(value, hi: float) -> bool:
+    """``value`` is a real number in (0, hi]."""
+    return (not isinstance(value, bool) and isinstance(value, (int, float))
+            and math.isfinite(value) and 0 < value <= hi)
+
+
+def _check_choice(name: str, value, allowed, none: bool = False) -> None:
+    """Refuse ``value`` unless it is one of ``allowed`` integers (or None, with ``none``)."""
+    if value is None and none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value not in allowed:
+        raise RunError(f"{name} {value!r} is out of range")
 
 
 def _default(name: str):
@@ -162,15 +242,16 @@ def _hosts(text: str) -> int:
 
 
 def _agents_per_process(text: str) -> int | str:
-    """``--agents-per-process``: 'auto' or an integer >= 0."""
+    """``--agents-per-process``: 'auto' or an integer >= 1 (at most N: RunOptions.validate)."""
     if text == AUTO:
         return AUTO
     try:
         value = int(text)
     except ValueError:
         value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected auto or an integer >= 0, got {text!r}")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected auto or a number of followers >= 1, got "
+                                         f"{text!r}")
     return value
 
 
@@ -196,10 +277,11 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=d("out"), help="output folder (default %(default)s)")
     p.add_argument("--timing", choices=TIMINGS, default=d("timing"),
                    help="plant timing mode (default %(default)s)")
-    p.add_argument("--period", type=number(0.0, 60.0, lo_open=True, unit="s"),
+    p.add_argument("--period", type=period_seconds,
                    default=d("period"),
-                   help="control period h [s] (default: scenario)")
-    p.add_argument("--horizon", type=number(0.0, 1e7, lo_open=True, unit="s"),
+                   help="control period h [s], at least 1e-05 and at most the horizon "
+                        "(default: scenario)")
+    p.add_argument("--horizon", type=number(0.0, MAX_HORIZON, lo_open=True, unit="s"),
                    default=d("horizon"),
                    help="horizon [s] (default: scenario)")
     p.add_argument("--gains", choices=GAIN_MODES, default=d("gains"),
@@ -230,7 +312,7 @@ def _deployment_arguments(p: argparse.ArgumentParser) -> None:
                         "follower only if the usable cores are at least N + 2, else "
                         "ceil(N / (cores - 2)) per process, at most "
                         f"{MAX_AGENT_PROCESSES} processes; docs/deployment.md; with "
-                        "--hosts, auto or 0: one process per follower host)")
+                        "--hosts, auto: one process per follower host); at most N")
     p.add_argument("--executor", choices=EXECUTORS, default=d("executor"),
                    help="executor of every node (default %(default)s; lpv_ros.spin)")
     p.add_argument("--own-inputs", dest="shared_inputs", action="store_false",

@@ -15,7 +15,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
-from lpv_core.argtypes import integer, number
+from lpv_core.argtypes import check_out_dir, integer, period_seconds
 from lpv_core.errors import LPVError
 from lpv_core.progress import cli_output
 
@@ -68,7 +68,7 @@ def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
                    help="Delta(t) model the plant overrode the scenario's with")
     s.add_argument("--seed", type=integer(0, 2**32 - 1),
                    help="seed of the random Delta(t) (with --uncertainty)")
-    s.add_argument("--period", type=number(0.0, 60.0, lo_open=True, unit="s"),
+    s.add_argument("--period", type=period_seconds,
                    help="control period h [s] (default: from stamps)")
     s.add_argument("--repair", action="store_true",
                    help="first rebuild bags that were not finalized (recorder killed), as "
@@ -82,6 +82,7 @@ def register_analyze(subparsers: argparse._SubParsersAction) -> Handler:
 
 
 def _analyze(args: argparse.Namespace) -> int:
+    check_out_dir(args.out)  # before the bag libraries are imported and a bag is read
     try:
         from .analyze import analyze
     except ImportError as exc:

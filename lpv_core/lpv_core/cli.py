@@ -25,7 +25,7 @@ from importlib import metadata
 from pathlib import Path
 
 from . import stop_request
-from .argtypes import OneLineParser, integer, number
+from .argtypes import OneLineParser, check_key_file, check_out_dir, integer, number
 from .errors import LPVError
 from .progress import cli_output, logger
 
@@ -75,8 +75,8 @@ def _overrides(args) -> dict:
     return changes
 
 
-def _design(args):
-    from .design import synthesize
+def _scenario(args):
+    """The scenario of a scenario verb with its design overrides (read and checked, no solve)."""
     from .limits import DEFAULT_LIMITS
     from .scenario import load_scenario
 
@@ -85,6 +85,13 @@ def _design(args):
     changes = _overrides(args)
     if changes:
         sc.override_design(**changes)
+    return sc
+
+
+def _design(args, sc=None):
+    from .design import synthesize
+
+    sc = _scenario(args) if sc is None else sc
     _log.info(f"scenario {sc.name} ({sc.source}): N = {sc.N} followers, "
               f"{len(sc.coupling)} coupling edges, {len(sc.comm_edges)} communication edges, "
               f"pinned {sc.pinned}")
@@ -92,12 +99,19 @@ def _design(args):
 
 
 def _start(args):
-    """Progress output, the (created) output folder and the design of a scenario verb."""
+    """Progress output, the (created) output folder and the design of a scenario verb.
+
+    Every input is checked before the folder is made and the first point is solved: the
+    output folder, the scenario, its overrides and limits, and the key (``args.key``, set
+    here: the key of an existing ``--key`` file, else None).
+    """
     cli_output(args.quiet)
-    out = Path(args.out)
+    out = check_out_dir(args.out)
+    sc = _scenario(args)
+    args.key = check_key_file(args.key_file) if getattr(args, "key_file", None) else None
+    refuse_links(out)  # before anything is written there
     out.mkdir(parents=True, exist_ok=True)
-    refuse_links(out)
-    return _log.info, out, _design(args)
+    return _log.info, out, _design(args, sc)
 
 
 def refuse_links(out: Path) -> None:
@@ -134,8 +148,8 @@ def cmd_synth(args) -> int:
     say, out, d = _start(args)
     rep = synthesis_report(d, d.scenario.design.backend, d.timings["design_seconds"])
     say("writing gain tables")
-    key = None
-    if getattr(args, "key_file", None):
+    key = args.key  # checked before the solve; a missing key file is made only now
+    if args.key_file and key is None:
         from .integrity import load_or_make_key
 
         key, created = load_or_make_key(args.key_file)
@@ -173,11 +187,11 @@ def _num(v) -> str:
 
 
 def cmd_simulate(args) -> int:
-    from .plots import paper_figures
     from .report import write_json
     from .simulate import open_loop, simulate_continuous, simulate_sampled, summary, tables_of
 
     say, out, d = _start(args)
+    from .plots import paper_figures  # after the checks: matplotlib writes its cache in HOME
     sc = d.scenario
     t0 = time.perf_counter()
     say(f"continuous closed loop, interpolated gains, [0, {sc.simulation.horizon:g}] s")

@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--expected-hash", default="", help="scenario hash to accept only")
     ap.add_argument("--expected-digest", default="", help="schedule digest to accept only")
     ap.add_argument("--key-file", default="", help="shared key: signed schedules only")
+    ap.add_argument("--allow-unproven-gains", dest="allow_unproven", action="store_true",
+                    help="act on a schedule that carries no proof of its gains (gives up the "
+                         "check that they are Theorem 1's)")
     ap.add_argument("--report-dir", default="",
                     help="write agent_<i>.json reports (counts, integrity events) here")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
@@ -76,6 +79,7 @@ def _agent(i: int, opts: argparse.Namespace, hub: AgentHub | None) -> AgentNode:
         Parameter("expected_digest", value=opts.expected_digest),
         Parameter("key_file", value=opts.key_file),
         Parameter("executor", value=opts.executor),
+        Parameter("allow_unproven_gains", value=bool(opts.allow_unproven)),
         Parameter("report_file", value=report)])
 
 

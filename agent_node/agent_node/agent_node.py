@@ -63,6 +63,8 @@ _PARAMETERS = (
     ("report_file", "", "JSON summary written at shutdown"),
     ("executor", spin.DEFAULT_EXECUTOR, "'waitset' (per-step inputs in a wait set) or "
                                         "'single' (a callback per message)"),
+    ("allow_unproven_gains", False, "act on a schedule that carries no proof of its gains "
+                                    "(gives up the check that they are Theorem 1's)"),
 )
 
 
@@ -162,7 +164,7 @@ class AgentNode(Node):
         values = [self.declare_parameter(name, default, ParameterDescriptor(
             description=text, read_only=True)).value for name, default, text in _PARAMETERS]
         (agent_id, self.mode, self.expected_hash, self.expected_digest, self.key_file,
-         self.report_file, self.executor_kind) = values
+         self.report_file, self.executor_kind, self.allow_unproven) = values
         self.agent_id = int(agent_id)
 
     def _check_parameters(self) -> str | None:
@@ -181,7 +183,8 @@ class AgentNode(Node):
             except LPVError as exc:
                 return str(exc)
         self._params = AcceptanceParams(self.agent_id, self.mode, self.expected_hash,
-                                        self.expected_digest, self._key)
+                                        self.expected_digest, self._key,
+                                        bool(self.allow_unproven))
         return None
 
     # ------------------------------------------------------------------ schedule fields
@@ -293,15 +296,20 @@ class AgentNode(Node):
         if not first:
             self._reader.rho_range, self._gains = new.rho_range, new.table.K_rows
             self.inputs.tables_changed()
-            self.get_logger().info(f"gain table updated (scenario {new.scenario}, hash "
-                                   f"{new.scenario_hash[:12]}, digest {new.digest[:12]})")
+            # never silently: a second schedule mid-run is an integrity event
+            self.event("schedule_changed", GAIN_SCHEDULE,
+                       f"gain table updated mid-run (scenario {new.scenario}, hash "
+                       f"{new.scenario_hash[:12]}, digest {new.digest[:12]}, proof "
+                       f"{'checked' if new.proof_checked else 'NOT checked'})",
+                       key=("schedule_changed", new.digest))
             return
         self.error = None
         self._connect()
         self.configured = True
         self.get_logger().info(
             f"agent {self.agent_id}: scenario {new.scenario} (hash {new.scenario_hash[:12]}, "
-            f"digest {new.digest[:12]}{', signed' if self._key else ''}), mode {new.mode}, "
+            f"digest {new.digest[:12]}{', signed' if self._key else ''}, "
+            f"{'proof checked' if new.proof_checked else 'proof NOT checked'}), mode {new.mode}, "
             f"neighbours {new.neighbors}, pinned {new.pinned}, "
             f"{new.table.grid.size} grid points")
 
@@ -425,6 +433,7 @@ class AgentNode(Node):
         return {
             "agent_id": self.agent_id, "error": self.error, "configured": self.configured,
             "scenario_hash": self.scenario_hash, "digest": self.digest,
+            "proof_checked": bool(self.schedule and self.schedule.proof_checked),
             "controls_published": self.controls_published, "last_step": self.last_step,
             "bad_steps": self.bad_steps, "conflicts": self.conflicts, "stale": self.stale,
             "schedules_refused": self.schedules_refused, "stale_inputs": self.stale_inputs,

@@ -10,6 +10,7 @@ again, or raises :class:`~lpv_core.errors.LPVError` naming the refusal.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 from lpv_core.errors import LPVError
@@ -21,7 +22,7 @@ __all__ = ["AcceptanceParams", "AgentTable", "ShapeChanged", "accept_schedule"]
 
 
 class ShapeChanged(LPVError):
-    """A valid schedule that changes the agent's neighbours, pinning or dimensions."""
+    """A valid schedule that changes the agent's neighbours, pinning, dimensions or design."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ class AcceptanceParams:
         If set, the scenario hash / digest the schedule must carry.
     key : bytes or None
         If set, only schedules signed with it are accepted.
+    allow_unproven : bool
+        Accept a schedule that carries no proof (its gains unchecked, said in the
+        agent's report); a proof that is there and fails is refused whatever this says.
     """
 
     agent_id: int
@@ -45,6 +49,7 @@ class AcceptanceParams:
     expected_hash: str = ""
     expected_digest: str = ""
     key: bytes | None = None
+    allow_unproven: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,6 +66,7 @@ class AgentTable:
     pinned: bool
     table: GainTable
     rho_range: tuple[float, float]
+    proof_checked: bool = False
 
     def same_shape(self, other: AgentTable) -> bool:
         """Whether ``other`` keeps the neighbours, pinning and dimensions of this one."""
@@ -68,10 +74,45 @@ class AgentTable:
                 == (other.neighbors, other.pinned, other.n, other.p))
 
 
+#: Proof checks of this process by (digest, sha256 of the proof text): the result's
+#: error text, or '' for a proof that holds.  The followers of a process share one check.
+_PROVED: dict[tuple[str, str], str] = {}
+
+
+def _proved(fields: dict, digest: str, params: AcceptanceParams) -> bool:
+    """Check the schedule's gains against the proof it carries; False if it carries none.
+
+    Raises
+    ------
+    LPVError
+        The proof fails, or there is none and ``params.allow_unproven`` is not set.
+    """
+    from lpv_core.proof import ProofUnavailable, verify_wire_proof
+
+    text = fields.get("proof", "")
+    key = (digest, hashlib.sha256(text.encode()).hexdigest())
+    if key not in _PROVED:
+        try:
+            verify_wire_proof(fields, text, f"schedule of scenario {fields['scenario']}")
+        except ProofUnavailable as exc:
+            _PROVED[key] = f"{exc} (set allow_unproven_gains:=true to act on unchecked gains)"
+        except LPVError as exc:
+            _PROVED[key] = str(exc)
+        else:
+            _PROVED[key] = ""
+    reason = _PROVED[key]
+    if not reason:
+        return True
+    if not text and params.allow_unproven:
+        return False
+    raise LPVError(reason)
+
+
 def _verified(msg, params: AcceptanceParams) -> AgentTable:
-    """Check digest, signature, hash, mode and this agent's entry; decode the entry."""
+    """Check digest, signature, hash, mode, the proof and this agent's entry; decode it."""
     i = params.agent_id
-    digest = verify_wire(fields_from_message(msg), msg.digest, msg.signature,
+    fields = fields_from_message(msg)
+    digest = verify_wire(fields, msg.digest, msg.signature,
                          key=params.key, expected_hash=params.expected_hash,
                          expected_digest=params.expected_digest)
     if params.mode and msg.mode != params.mode:
@@ -88,9 +129,11 @@ def _verified(msg, params: AcceptanceParams) -> AgentTable:
                                             entry.gains, msg.n, msg.p, msg.num_followers)
     except LPVError as exc:
         raise LPVError(f"schedule for scenario {msg.scenario}: {exc}") from None
+    proof_checked = _proved(fields, digest, params)  # last: the cheap checks refuse first
     return AgentTable(digest=digest, scenario=msg.scenario, scenario_hash=msg.scenario_hash,
                       mode=msg.mode, n=int(msg.n), p=int(msg.p), neighbors=nb,
-                      pinned=pinned, table=table, rho_range=(msg.rho_min, msg.rho_max))
+                      pinned=pinned, table=table, rho_range=(msg.rho_min, msg.rho_max),
+                      proof_checked=proof_checked)
 
 
 def accept_schedule(msg, params: AcceptanceParams,
@@ -115,7 +158,7 @@ def accept_schedule(msg, params: AcceptanceParams,
     ------
     ShapeChanged
         A valid schedule that changes the neighbours, pinning or dimensions of
-        ``current`` (the agent must be restarted to follow it).
+        ``current``, or its scenario hash (the agent must be restarted to follow it).
     LPVError
         Bad digest or signature, hash, digest or mode mismatch, unknown agent id, or a
         malformed entry.
@@ -128,4 +171,9 @@ def accept_schedule(msg, params: AcceptanceParams,
     if not current.same_shape(new):
         raise ShapeChanged("it changes this agent's neighbours, pinning or dimensions "
                            "(restart the agent to follow it)")
+    if new.scenario_hash != current.scenario_hash:
+        # decision: a schedule of another design is never taken mid-run, proved or not
+        raise ShapeChanged(f"a schedule of another design (scenario {new.scenario}, hash "
+                           f"{new.scenario_hash[:12]}) while holding hash "
+                           f"{current.scenario_hash[:12]} (restart the agent to follow it)")
     return new

@@ -9,3 +9,4 @@
     key_file: ""
     report_file: ""
     executor: waitset
+    allow_unproven_gains: false

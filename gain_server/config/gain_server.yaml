@@ -9,3 +9,4 @@
     executor: waitset
     key_file: ""
     limits: ""
+    allow_unproven_gains: false

@@ -59,6 +59,7 @@ def schedule_message(fields: dict) -> GainSchedule:
     msg.table_rel_error = float(fields["table_rel_error"])
     msg.digest = fields["digest"]
     msg.signature = fields["signature"]
+    msg.proof = fields.get("proof", "")
     agents = []
     for a in fields["agents"]:
         entry = AgentGains()
@@ -84,6 +85,9 @@ PARAMETERS = (
     ("key_file", "", "if set, the shared key: the schedule file must be signed with it"),
     ("limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
                    "(e.g. max_schedule_bytes=600000000)"),
+    ("allow_unproven_gains", False, "publish a schedule whose proof cannot be checked (no "
+                                    "proof or no scenario in it): gives up the check that "
+                                    "the gains are what Theorem 1 proves"),
 )
 
 
@@ -96,9 +100,10 @@ class GainServer(Node):
         ``schedule.json`` written by ``lpv synth``; empty: synthesize ``scenario``.
     ``scenario`` (str, '')
         Scenario name or YAML path.  With a schedule file, its content hash must equal
-        the schedule's ``scenario_hash`` and the gains must be what the schedule's proof
-        gives for it (:func:`lpv_core.proof.verify_proof`: Theorem 1's LMIs at every
-        design point, the tables, the graph, Theorem 2's figures; eigenvalues only).
+        the schedule's ``scenario_hash``.  Whether given or not, the gains must be what
+        the schedule's proof gives for its scenario (this one, else the one the schedule
+        carries; :func:`lpv_core.proof.verify_schedule`: Theorem 1's LMIs at every design
+        point, the tables, the graph, Gamma, Theorem 2's figures; eigenvalues only).
     ``mode`` (str, 'interpolated')
         ``interpolated`` (Lemma 1) or ``switching``: which tables go on the wire.
     ``expected_hash`` (str, '')
@@ -108,6 +113,10 @@ class GainServer(Node):
     ``limits`` (str, '')
         Input limits other than the defaults, ``NAME=VALUE`` comma-separated (e.g.
         ``max_schedule_bytes=600000000,max_followers=5000``; :mod:`lpv_core.limits`).
+    ``allow_unproven_gains`` (bool, False)
+        Publish a schedule whose proof cannot be checked (an older file with no proof or
+        no scenario), logged as a warning.  A proof that is there and fails is refused
+        whatever this says.
 
     The constructor takes the node's name and passes every other keyword argument
     (``context``, ``parameter_overrides``, ...) to :class:`rclpy.node.Node`.
@@ -122,12 +131,14 @@ class GainServer(Node):
         super().__init__(node_name, **kwargs)
 
         (self.schedule_file, self.scenario, self.mode, self.expected_hash,
-         self.executor_kind, self.key_file, self.limits_text) = (
+         self.executor_kind, self.key_file, self.limits_text, self.allow_unproven) = (
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, read_only=True)).value for name, default, text in PARAMETERS)
 
         #: The one-line reason nothing was published, or None.
         self.error: str | None = None
+        #: Whether the published gains were checked against their proof.
+        self.proof_checked = False
         #: The published message (None until published).
         self.schedule_msg: GainSchedule | None = None
         self.publisher = self.create_publisher(GainSchedule, GAIN_SCHEDULE,
@@ -168,14 +179,7 @@ class GainServer(Node):
                     f"{schedule.scenario_hash}, but scenario '{self.scenario}' has hash "
                     f"{scenario_hash}")
             raw = schedule.raw
-            if scenario_hash is not None:  # the proof decides whether the gains are right
-                from lpv_core.proof import verify_proof
-
-                checked = verify_proof(sc, raw, self.schedule_file)
-                bound = checked["bound"]  # None: the design has no Theorem 2 guarantee
-                log.info(f"gains proved against scenario '{self.scenario}' in "
-                         f"{checked['seconds']:.2f} s (max eig Pi {checked['max_eig_pi']:.2e}, "
-                         f"bound {'none' if bound is None else format(bound, '.6g')})")
+            self._check_proof(raw, sc if self.scenario else None, limits)
         else:
             # Imported here: the design stack (scipy, the conic solver) is only needed when
             # the server synthesizes.
@@ -188,11 +192,34 @@ class GainServer(Node):
             with forwarded(lambda text: log.info(f"synthesis: {text}")):
                 design = synthesize(sc)
             raw = schedule_dict(design, key=key)
+            self.proof_checked = True  # solved and verified here, in float64
             log.info(f"synthesis done in {time.perf_counter() - t0:.2f} s")
         if self.expected_hash and self.expected_hash != raw["scenario_hash"]:
             raise LPVError(f"the schedule's scenario hash {raw['scenario_hash']} does not "
                            f"match expected_hash {self.expected_hash}")
         return schedule_to_wire(raw, self.mode)
+
+    def _check_proof(self, raw: dict, sc, limits) -> None:
+        """The proof decides whether the gains are right, on every path (lpv_core.proof)."""
+        from lpv_core.proof import ProofUnavailable, verify_schedule
+
+        log = self.get_logger()
+        try:
+            checked = verify_schedule(raw, self.schedule_file, scenario=sc, limits=limits)
+        except ProofUnavailable as exc:
+            if not self.allow_unproven:
+                raise LPVError(f"{exc}: refusing to publish gains whose proof cannot be "
+                               "checked (synthesize again with `lpv synth`, or set "
+                               "allow_unproven_gains:=true to publish them unchecked)") from None
+            log.warning(f"{exc}: publishing it with the proof NOT checked "
+                        "(allow_unproven_gains is true)")
+            return
+        bound = checked["bound"]  # None: the design has no Theorem 2 guarantee
+        self.proof_checked = True
+        log.info(f"gains proved against scenario '{checked['scenario']}' (hash "
+                 f"{checked['scenario_hash'][:12]}{'' if sc is not None else ', carried'}) in "
+                 f"{checked['seconds']:.2f} s (max eig Pi {checked['max_eig_pi']:.2e}, "
+                 f"bound {'none' if bound is None else format(bound, '.6g')})")
 
     def _publish(self, fields: dict) -> None:
         msg = schedule_message(fields)
@@ -202,7 +229,9 @@ class GainServer(Node):
         self.get_logger().info(
             f"published the gain schedule of scenario '{msg.scenario}' "
             f"(hash {msg.scenario_hash[:12]}, digest {msg.digest[:12]}"
-            f"{', signed' if msg.signature else ''}, {len(msg.agents)} agents, mode {msg.mode}, "
+            f"{', signed' if msg.signature else ''}, "
+            f"{'proof checked' if self.proof_checked else 'proof NOT checked'}, "
+            f"{len(msg.agents)} agents, mode {msg.mode}, "
             f"table error {msg.table_rel_error:.2e}) on {self.publisher.topic_name}, latched")
 
 

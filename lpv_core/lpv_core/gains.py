@@ -60,6 +60,9 @@ def schedule_dict(design, key: bytes | None = None) -> dict:
         "sigma": gd.sigma, "lambda_hat": gd.lambda_hat,
         "agents": agents,
         "proof": schedule_proof(design),  # what the gains rest on (lpv_core.proof)
+        # the effective scenario, so the proof is checked with no other file (every path:
+        # gain server, lpv run, the agents through the message's proof field)
+        "effective_scenario": sc.to_mapping(),
     }), key)
 
 

@@ -28,6 +28,7 @@ the proof decides whether it is right.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
@@ -38,9 +39,11 @@ from .errors import LPVError
 
 TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing's machinery
 if TYPE_CHECKING:  # a node imports gains, which imports this: no yaml or scipy there
+    from .limits import Limits
     from .scenario import Scenario
 
-__all__ = ["schedule_proof", "verify_proof", "PI_FRACTION"]
+__all__ = ["schedule_proof", "verify_proof", "verify_schedule", "verify_wire_proof",
+           "wire_proof", "carried_scenario", "ProofUnavailable", "PI_FRACTION"]
 
 #: Pi_i must be <= -PI_FRACTION * margin at every design point (see the module).
 PI_FRACTION = 0.5
@@ -49,6 +52,12 @@ PI_FRACTION = 0.5
 TABLE_RTOL = 1e-9
 #: Relative agreement of the recomputed Theorem 2 figures with the schedule's.
 CERT_RTOL = 1e-6
+#: Format tag of the proof a GainSchedule carries (:func:`wire_proof`).
+WIRE_FORMAT = "lpv-proof/1"
+
+
+class ProofUnavailable(LPVError):
+    """A schedule that carries nothing its proof can be checked against (or no proof)."""
 
 
 def schedule_proof(design) -> dict:
@@ -94,7 +103,10 @@ def _rebuild(sc: Scenario, proof: Any, source: str):
     xs = proof["x"] if isinstance(proof["x"], list) else []
     if len(xs) != M:
         raise LPVError(f"{source}: proof: expected {M} decision vectors, got {len(xs)}")
-    margin = float(proof.get("margin", sc.design.margin))
+    margin = float(sc.design.margin)  # the scenario's (hash-checked), never the proof's own
+    if not _close(proof.get("margin", margin), margin, 0.0):
+        raise LPVError(f"{source}: proof: margin {proof.get('margin')!r} is not the scenario's "
+                       f"design.margin {margin:g}")
     sols = []
     for s, (r, b) in enumerate(zip(pts.tolist(), beta.tolist())):
         x = _vector(xs[s], data.layout.size, f"x at design point {s + 1}", source)
@@ -124,60 +136,109 @@ def _same(a: Any, b: np.ndarray, rtol: float) -> bool:
         float(np.abs(a - b).max(initial=0.0)) <= rtol * scale
 
 
-def _check_agents(d, raw: dict, source: str) -> None:
+def _check_entries(d, mode: str, agents: Any, source: str) -> None:
+    """Every follower entry of one mode (wire form) is what the proof gives."""
     gd = d.graphs
-    tables = {mode: d.tables(mode) for mode in ("interpolated", "switching")}
-    agents = raw.get("agents")
+    grid, values, _err = d.tables(mode)
     if not isinstance(agents, list) or len(agents) != d.scenario.N:
         raise LPVError(f"{source}: proof: the schedule must carry all {d.scenario.N} followers")
+    seen = set()
     for ent in agents:
         i = ent.get("id") if isinstance(ent, dict) else None
-        if not isinstance(i, int) or not 1 <= i <= d.scenario.N:
+        if not isinstance(i, int) or isinstance(i, bool) or not 1 <= i <= d.scenario.N \
+                or i in seen:
             raise LPVError(f"{source}: proof: a follower entry without a valid id")
-        if list(ent.get("neighbors", [])) != list(gd.S_c[i]) or \
+        seen.add(i)
+        if [int(j) for j in ent.get("neighbors", [])] != list(gd.S_c[i]) or \
                 bool(ent.get("pinned")) != bool(gd.g[i]):
-            raise LPVError(f"{source}: follower {i}: neighbours {ent.get('neighbors')} / pinned "
-                           f"{ent.get('pinned')} are not the scenario's communication graph "
-                           f"({list(gd.S_c[i])} / {bool(gd.g[i])})")
+            raise LPVError(f"{source}: follower {i}: neighbours {list(ent.get('neighbors'))} / "
+                           f"pinned {ent.get('pinned')} are not the scenario's communication "
+                           f"graph ({list(gd.S_c[i])} / {bool(gd.g[i])})")
         if not _same(ent.get("vartheta"), np.asarray(float(gd.vartheta[i])), TABLE_RTOL):
             raise LPVError(f"{source}: follower {i}: vartheta is not the scenario's")
-        for mode, (grid, values, _err) in tables.items():
-            tab = ent.get(mode) if isinstance(ent.get(mode), dict) else {}
-            if not _same(tab.get("rho_grid"), grid, 0.0):
-                raise LPVError(f"{source}: follower {i}: the {mode} table's rho grid is not the "
-                               "one the proof gives")
-            if not _same(tab.get("gains"), (values / gd.vartheta[i]).ravel(), TABLE_RTOL):
-                raise LPVError(f"{source}: follower {i}: the {mode} gains are not what the "
-                               "proof gives (K_i = -(vartheta_i sigma)^-1 R^-1 B1' Y^-1, eq. "
-                               "final gain)")
+        if not _same(ent.get("rho_grid"), grid, 0.0):
+            raise LPVError(f"{source}: follower {i}: the {mode} table's rho grid is not the "
+                           "one the proof gives")
+        if not _same(ent.get("gains"), (values / gd.vartheta[i]).ravel(), TABLE_RTOL):
+            raise LPVError(f"{source}: follower {i}: the {mode} gains are not what the "
+                           "proof gives (K_i = -(vartheta_i sigma)^-1 R^-1 B1' Y^-1, eq. "
+                           "final gain)")
 
 
-def _check_certificate(d, raw: dict, source: str) -> dict:
-    from .design import theorem2_certificate
+def _close(a: Any, b: Any, rtol: float) -> bool:
+    """Equal to ``rtol`` (relative), or both NaN/None: a figure recomputed from the proof."""
+    def num(x):
+        try:
+            return math.nan if x is None else float(x)
+        except (TypeError, ValueError):
+            return None
+    a, b = num(a), num(b)
+    if a is None or b is None:
+        return False
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= rtol * max(abs(a), abs(b), 1e-300)
 
-    cert = theorem2_certificate(d, check=False)
-    for key, got in (("performance_bound", cert.get("bound")),
-                     ("rho_dot_max", cert.get("rho_dot_max") if cert.get("guaranteed")
-                      else None)):
-        claimed = raw.get(key)
-        if got is None or claimed is None or not math.isfinite(float(got)):
-            ok = claimed is None or got is None or not math.isfinite(float(got))
-        else:
-            ok = isinstance(claimed, (int, float)) and \
-                abs(float(claimed) - float(got)) <= CERT_RTOL * max(abs(float(got)), 1e-300)
-        if not ok:
-            raise LPVError(f"{source}: the schedule's {key} {claimed!r} is not what Theorem 2 "
-                           f"gives for its proof ({got!r})")
-    return cert
+
+def _check_wire(d, cert: dict, fields: dict, source: str) -> None:
+    """One mode of a schedule as it goes on the wire against the proof (every field acted on).
+
+    The header (scenario, dimensions, Gamma, design and corner points, the certified rate
+    and bound of the interpolated mode, NaN for switching, the table error) and every
+    follower entry: an edited gamma, corner, bound or gain, re-sealed, fails here.
+    """
+    sc = d.scenario
+    mode = fields.get("mode")
+    if mode not in ("interpolated", "switching"):
+        raise LPVError(f"{source}: proof: unknown mode {mode!r}")
+    expect = {"scenario": sc.name, "scenario_hash": sc.content_hash(), "n": sc.n, "p": sc.p,
+              "num_followers": sc.N}
+    for key, want in expect.items():
+        if fields.get(key) != want:
+            raise LPVError(f"{source}: {key} {fields.get(key)!r} is not the proved "
+                           f"scenario's ({want!r})")
+    for key, want in (("rho_min", sc.gamma[0]), ("rho_max", sc.gamma[1])):
+        if not _close(fields.get(key), want, 0.0):
+            raise LPVError(f"{source}: {key} {fields.get(key)!r} is not the scenario's Gamma "
+                           f"[{sc.gamma[0]:g}, {sc.gamma[1]:g}] that the gains were proved on")
+    if not _same(fields.get("design_points"), np.asarray(d.points), 0.0):
+        raise LPVError(f"{source}: design_points are not the proof's")
+    corners = np.asarray([c for pair in d.corners for c in pair], dtype=float)
+    if not _same(fields.get("corner_points"), corners, 0.0):
+        raise LPVError(f"{source}: corner_points are not the proof's")
+    interpolated = mode == "interpolated"
+    rate = cert.get("rho_dot_max") if cert.get("guaranteed") and interpolated else None
+    bound = cert.get("bound") if interpolated else None
+    for key, got in (("performance_bound", bound), ("rho_dot_max", rate)):
+        if not _close(fields.get(key), got, CERT_RTOL):
+            raise LPVError(f"{source}: the schedule's {key} {fields.get(key)!r} is not what "
+                           f"Theorem 2 gives for its proof ({got!r}, {mode} mode)")
+    err = d.tables("interpolated")[2] if interpolated else 0.0
+    if not _close(fields.get("table_rel_error"), err, CERT_RTOL) and \
+            not (abs(float(fields.get("table_rel_error") or 0.0) - err) <= 1e-15):
+        raise LPVError(f"{source}: table_rel_error {fields.get('table_rel_error')!r} is not "
+                       f"the proof's ({err!r})")
+    _check_entries(d, mode, fields.get("agents"), source)
+
+
+def _result(d, cert: dict, t0: float) -> dict:
+    return {"seconds": time.perf_counter() - t0,
+            "max_eig_pi": max(s.max_eig_pi for s in d.solutions),
+            "bound": cert.get("bound"), "rho_dot_max": cert.get("rho_dot_max"),
+            "q": cert.get("q"), "scenario": d.scenario.name,
+            "scenario_hash": d.scenario.content_hash()}
 
 
 def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
     """Check a schedule mapping against its proof and the scenario (see the module).
 
+    Both modes are checked as they would go on the wire (:func:`lpv_core.wire.schedule_to_wire`):
+    every field an agent or the plant acts on.
+
     Parameters
     ----------
     sc : Scenario
-        The scenario the schedule claims (its hash is checked by the caller).
+        The scenario the schedule claims (its hash is checked here too).
     raw : dict
         The schedule file's mapping.
     source : str
@@ -187,20 +248,148 @@ def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
     -------
     dict
         ``seconds``, ``max_eig_pi`` (the worst over the design points), ``bound``,
-        ``rho_dot_max`` and ``q`` (Theorem 2) as recomputed.
+        ``rho_dot_max`` and ``q`` (Theorem 2) as recomputed, ``scenario`` and
+        ``scenario_hash``.
 
     Raises
     ------
     LPVError
         One line naming what failed.
     """
+    from .design import theorem2_certificate
+    from .wire import MODES, schedule_to_wire
+
     t0 = time.perf_counter()
     d = _rebuild(sc, raw.get("proof"), source)
-    if not _same(raw.get("design_points"), np.asarray(d.points), 0.0):
-        raise LPVError(f"{source}: design_points are not the proof's")
-    _check_agents(d, raw, source)
-    cert = _check_certificate(d, raw, source)
-    return {"seconds": time.perf_counter() - t0,
-            "max_eig_pi": max(s.max_eig_pi for s in d.solutions),
-            "bound": cert.get("bound"), "rho_dot_max": cert.get("rho_dot_max"),
-            "q": cert.get("q")}
+    cert = theorem2_certificate(d, check=False)
+    for mode in MODES:
+        _check_wire(d, cert, schedule_to_wire(raw, mode), source)
+    return _result(d, cert, t0)
+
+
+def carried_scenario(mapping: Any, scenario_hash: str, source: str,
+                     limits: Limits | None = None) -> Scenario:
+    """The effective scenario a schedule carries, loaded and checked against its hash.
+
+    Raises
+    ------
+    ProofUnavailable
+        If the schedule carries no scenario (an older lpv wrote it, or it was stripped).
+    LPVError
+        If the carried scenario is not valid, or its hash is not ``scenario_hash``.
+    """
+    from .scenario import scenario_from_dict
+
+    if not isinstance(mapping, dict):
+        raise ProofUnavailable(f"{source}: the schedule carries no scenario to check its proof "
+                               "against (written by an older lpv, or stripped)")
+    sc = scenario_from_dict(mapping, f"{source}: its scenario", limits)
+    got = sc.content_hash()
+    if got != scenario_hash:
+        raise LPVError(f"{source}: the scenario it carries has hash {got[:12]}..., not the "
+                       f"schedule's scenario_hash {str(scenario_hash)[:12]}...")
+    return sc
+
+
+def verify_schedule(raw: dict, source: str, scenario: Scenario | None = None,
+                    limits: Limits | None = None) -> dict:
+    """The proof check of a schedule file on every path (gain server, ``lpv run``).
+
+    Parameters
+    ----------
+    raw : dict
+        The schedule mapping (digests already checked by the caller).
+    source : str
+        Named in the error.
+    scenario : Scenario, optional
+        The scenario to check against; by default the one the schedule carries
+        (``effective_scenario``, :meth:`lpv_core.scenario.Scenario.to_mapping`).
+    limits : Limits, optional
+        Input limits for loading the carried scenario.
+
+    Returns
+    -------
+    dict
+        As :func:`verify_proof`.
+
+    Raises
+    ------
+    ProofUnavailable
+        If there is nothing to check the proof against, or no proof.
+    LPVError
+        If the proof does not hold, or a field is not what it gives.
+    """
+    want = raw.get("scenario_hash")
+    if scenario is None:
+        scenario = carried_scenario(raw.get("effective_scenario"), want, source, limits)
+    elif scenario.content_hash() != want:
+        raise LPVError(f"{source}: computed for scenario hash {str(want)[:12]}..., but "
+                       f"scenario '{scenario.name}' has hash {scenario.content_hash()[:12]}...")
+    if not isinstance(raw.get("proof"), dict):
+        raise ProofUnavailable(f"{source}: the schedule carries no proof of its gains (written "
+                               "by an older lpv, or stripped)")
+    return verify_proof(scenario, raw, source)
+
+
+def wire_proof(raw: dict) -> str:
+    """The ``GainSchedule.proof`` text of a schedule mapping ('' if it carries none).
+
+    Canonical JSON of the carried scenario and the proof: what an agent needs to check
+    the gains it receives with no file (:func:`verify_wire_proof`).  The digest does not
+    cover it: it is checked against the fields the digest covers.
+    """
+    proof, scenario = raw.get("proof"), raw.get("effective_scenario")
+    if not isinstance(proof, dict) or not isinstance(scenario, dict):
+        return ""
+    return json.dumps({"format": WIRE_FORMAT, "scenario": scenario, "proof": proof},
+                      sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def verify_wire_proof(fields: dict, text: str, source: str = "schedule",
+                      limits: Limits | None = None) -> dict:
+    """Check one received mode of a schedule (its fields) against the proof it carries.
+
+    Parameters
+    ----------
+    fields : dict
+        The message's fields (:func:`lpv_core.wire.fields_from_message`).
+    text : str
+        The message's ``proof`` (:func:`wire_proof`).
+    source : str
+        Named in the error.
+    limits : Limits, optional
+        Input limits (the text's size against ``max_schedule_bytes``, the scenario's).
+
+    Returns
+    -------
+    dict
+        As :func:`verify_proof`.
+
+    Raises
+    ------
+    ProofUnavailable
+        If the message carries no proof.
+    LPVError
+        If the proof does not hold for the carried scenario, or a field is not what it gives.
+    """
+    from .design import theorem2_certificate
+    from .limits import DEFAULT_LIMITS
+
+    t0 = time.perf_counter()
+    if not text:
+        raise ProofUnavailable(f"{source} carries no proof of its gains")
+    cap = (limits or DEFAULT_LIMITS).max_schedule_bytes
+    if len(text) > cap:
+        raise LPVError(f"{source}: a proof of {len(text)} bytes exceeds max_schedule_bytes = "
+                       f"{cap}")
+    try:
+        obj = json.loads(text)
+    except (ValueError, RecursionError):
+        raise LPVError(f"{source}: its proof is not valid JSON") from None
+    if not isinstance(obj, dict) or obj.get("format") != WIRE_FORMAT:
+        raise LPVError(f"{source}: its proof is not of format {WIRE_FORMAT}")
+    sc = carried_scenario(obj.get("scenario"), fields.get("scenario_hash"), source, limits)
+    d = _rebuild(sc, obj.get("proof"), source)
+    cert = theorem2_certificate(d, check=False)
+    _check_wire(d, cert, fields, source)
+    return _result(d, cert, t0)

@@ -224,6 +224,34 @@ class Scenario:
             "simulation": self.simulation.to_dict(),
         }
 
+    def to_mapping(self) -> dict:
+        """The effective configuration as a scenario mapping: loads back to the same hash.
+
+        The generic ``model`` form (a ``msd`` helper expanded), every default and override
+        written out, plain JSON data: what a schedule and a bag carry so that they can be
+        verified, analysed and replayed with no other file
+        (``scenario_from_dict(sc.to_mapping()).content_hash() == sc.content_hash()``).
+        """
+        def arr(a):
+            return np.asarray(a, dtype=float).tolist()
+
+        unc = dict(self.uncertainty)
+        return {
+            "name": self.name, "description": self.description, "followers": self.N,
+            "model": {"A": [arr(a) for a in self.A_coeffs], "B1": arr(self.B1),
+                      "B2": arr(self.B2)},
+            "coupling": {"edges": [{"from": e.src, "to": e.dst, "C": arr(e.C),
+                                    "group": e.group} for e in self.coupling]},
+            "communication": {"edges": [[int(j), int(i)] for j, i in self.comm_edges],
+                              "pinned": [int(i) for i in self.pinned]},
+            "gamma": [float(g) for g in self.gamma],
+            "rho": {"type": self.rho.kind, **copy.deepcopy(self.rho.params)},
+            "uncertainty": unc, "cost": {"Q": arr(self.Q), "R": arr(self.R)},
+            "initial_states": arr(self.x0),
+            "design": {k: val for k, val in self.design.to_dict().items() if val is not None},
+            "simulation": self.simulation.to_dict(),
+        }
+
     def content_hash(self) -> str:
         """sha256 of the canonical JSON of :meth:`effective_config` (the ``scenario_hash``).
 

@@ -18,6 +18,7 @@ import numpy as np
 from .errors import LPVError
 from .gaintable import GainTable, schedule_from_dict
 from .jsondata import nan_if_none
+from .proof import wire_proof
 
 __all__ = ["MODES", "schedule_to_wire", "agent_from_wire", "fields_from_message"]
 
@@ -47,7 +48,9 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         in ascending id order with ``id``, ``neighbors``, ``pinned``, ``vartheta``,
         ``rho_grid`` and ``gains``, row-major p*n per grid point, flat), ``digest`` and
         ``signature`` (the stored digest and signature of this mode, '' if none: see
-        :mod:`lpv_core.integrity`), all plain Python numbers, strings and lists.
+        :mod:`lpv_core.integrity`), ``proof`` (the carried scenario and proof as JSON
+        text, '' if none: :func:`lpv_core.proof.wire_proof`), all plain Python numbers,
+        strings and lists.
 
     Raises
     ------
@@ -99,6 +102,7 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         "agents": agents,
         "digest": str((raw.get("digests") or {}).get(mode, "")),
         "signature": str((raw.get("signatures") or {}).get(mode, "")),
+        "proof": wire_proof(raw),
     }
 
 
@@ -188,6 +192,7 @@ def fields_from_message(msg) -> dict:
         "scenario", "scenario_hash", "n", "p", "num_followers", "rho_min", "rho_max",
         "mode", "rho_dot_max", "performance_bound", "table_rel_error", "digest",
         "signature")}
+    fields["proof"] = str(getattr(msg, "proof", ""))
     fields["design_points"] = list(msg.design_points)
     fields["corner_points"] = list(msg.corner_points)
     fields["agents"] = [{"id": a.id, "neighbors": list(a.neighbors), "pinned": a.pinned,

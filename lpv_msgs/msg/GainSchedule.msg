@@ -61,3 +61,10 @@ string digest
 # empty if the schedule is not signed. Agents holding the key accept only signed
 # schedules whose signature matches.
 string signature
+
+# The scenario the gains were designed for and their proof (Theorem 1's LMI decision
+# vectors at every design point), canonical JSON of format "lpv-proof/1"
+# (lpv_core.proof.wire_proof); empty if the schedule carries none. Agents check the
+# fields above against it (lpv_core.proof.verify_wire_proof) before they act on a gain.
+# Not covered by `digest`: it is checked against what the digest covers.
+string proof

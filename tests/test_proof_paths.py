@@ -249,3 +249,54 @@ def test_the_gain_server_refuses_an_unprovable_schedule_unless_told(raw, tmp_pat
         p.terminate()
         p.communicate(timeout=30)
     assert any("proof NOT checked" in ln and "published" in ln for ln in lines), lines
+
+
+def _lpv_run(*args: str) -> subprocess.CompletedProcess:
+    import sys
+    from pathlib import Path
+
+    cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--horizon", "0.1",
+           "--no-record", "--domain-id", str(random.randint(110, 160)), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          cwd=Path(__file__).resolve().parents[1])
+
+
+@pytest.mark.nodes
+def test_lpv_run_checks_the_proof_of_a_given_schedule(raw, tmp_path):
+    pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+    halved = tmp_path / "halved.json"
+    halved.write_text(json.dumps(_resealed(raw, _halve)))
+    r = _lpv_run("--out", str(tmp_path / "bad"), "--schedule", str(halved), "-q")
+    assert r.returncode == 2 and "not what the proof gives" in r.stderr, r.stderr
+    assert not (tmp_path / "bad" / "run.json").exists()
+    # an older schedule without its scenario: refused unless told, then run and said
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(_resealed(raw, lambda b: (b.pop("effective_scenario"),
+                                                         b.pop("proof")))))
+    r = _lpv_run("--out", str(tmp_path / "old"), "--schedule", str(old), "-q")
+    assert r.returncode == 2 and "--allow-unproven-gains" in r.stderr, r.stderr
+    out = tmp_path / "unproven"
+    r = _lpv_run("--out", str(out), "--schedule", str(old), "--allow-unproven-gains")
+    assert r.returncode == 0, r.stderr[-2000:]
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "done" and run["proof_checked"] is False
+    assert "proof not checked" in (out / "run.md").read_text()
+    assert "proof not checked" in r.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.nodes
+def test_lpv_run_uses_a_given_schedule_and_reuses_it_unsolved(raw, tmp_path):
+    pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+    given = tmp_path / "given.json"
+    given.write_text(json.dumps(raw))
+    out = tmp_path / "run"
+    r = _lpv_run("--out", str(out), "--schedule", str(given))
+    assert r.returncode == 0, r.stderr[-2000:]
+    said = r.stdout + r.stderr
+    assert "using --schedule" in said and "synthesizing" not in said, said
+    run = json.loads((out / "run.json").read_text())
+    assert run["proof_checked"] is True and run["J_live"] == run["J_reference"]
+    assert json.loads((out / "schedule.json").read_text())["file_digest"] == raw["file_digest"]
+    r = _lpv_run("--out", str(out))  # OUT/schedule.json of this design: reused, proved
+    said = r.stdout + r.stderr
+    assert r.returncode == 0 and "reusing" in said and "synthesizing" not in said, said

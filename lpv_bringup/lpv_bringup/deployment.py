@@ -103,24 +103,30 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
     executor : str
         Every node's executor.
     integrity : dict
-        ``expected_hash``, ``expected_digest`` and ``key_file`` ('' without a key).
+        ``expected_hash``, ``expected_digest``, ``key_file`` ('' without a key) and,
+        optionally, ``allow_unproven_gains`` (True only for ``--allow-unproven-gains``).
     reports : pathlib.Path
         Folder of the agents' end-of-run reports.
     shared_inputs : bool, optional
         Grouped followers share one hub subscription per topic.
     """
+    unproven = bool(integrity.get("allow_unproven_gains"))
+    params = {k: v for k, v in integrity.items() if k != "allow_unproven_gains"}
+    if unproven:
+        params["allow_unproven_gains"] = True
     for host, lo, hi in netns.agent_groups(N, hosts, per_process):
         if lo == hi and per_process <= 1:  # one process per follower
             group.start(f"agent_{lo}", "agent", "agent_node", {
                 "agent_id": lo, "mode": gains, "executor": executor,
                 "report_file": str((reports / f"agent_{lo}.json").resolve()),
-                **integrity}, host=host or 0)
+                **params}, host=host or 0)
             continue
         cmd = [str(find_executable("agent_node", "agent_group")), "--ids", f"{lo}-{hi}",
                "--mode", gains, "--executor", executor,
                "--expected-hash", integrity["expected_hash"],
                "--expected-digest", integrity["expected_digest"],
                *(["--key-file", integrity["key_file"]] if integrity["key_file"] else []),
+               *(["--allow-unproven-gains"] if unproven else []),
                "--report-dir", str(reports.resolve()),
                *(["--shared-inputs"] if shared_inputs else [])]
         group.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=cmd)

@@ -84,6 +84,12 @@ class RunOptions:
         but not on the command line, is auto).
     executor : str
         Every node's executor.
+    schedule : str or None
+        ``--schedule FILE``: run this schedule.json (checked: digests, scenario hash,
+        proof) instead of reusing ``OUT/schedule.json`` or synthesizing.
+    allow_unproven_gains : bool
+        Run a schedule whose proof cannot be checked; the run report says "proof not
+        checked".
     key_file : str or None
         Shared key file: the schedule is signed and agents accept only signed schedules.
     on_agent_exit : str
@@ -116,6 +122,8 @@ class RunOptions:
     agents_per_process: int | str = AUTO
     executor: str = DEFAULT_EXECUTOR
     key_file: str | None = None
+    schedule: str | None = None
+    allow_unproven_gains: bool = False
     on_agent_exit: str = "restart"
     hosts: int = 0
     link: dict | None = None
@@ -168,6 +176,9 @@ class RunOptions:
         check_out_dir(self.out)
         if self.key_file:
             check_key_file(self.key_file)
+        if self.schedule is not None and not Path(self.schedule).is_file():
+            raise RunError(f"--schedule {self.schedule}: no such file (a schedule.json of "
+                           "`lpv synth`)")
         sc = load_scenario(self.scenario)
         per = self.agents_per_process
         if per != AUTO and (isinstance(per, bool) or not isinstance(per, int)
@@ -294,6 +305,13 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
                    help="shared key file: the schedule is signed with it and agents accept "
                         "only signed schedules (a new random key is written if FILE is "
                         "missing)")
+    p.add_argument("--schedule", default=d("schedule"), metavar="FILE",
+                   help="run this schedule.json (digests, scenario hash and proof checked) "
+                        "instead of reusing OUT/schedule.json or synthesizing")
+    p.add_argument("--allow-unproven-gains", action="store_true",
+                   default=d("allow_unproven_gains"),
+                   help="run a schedule whose proof cannot be checked (an older file): gives "
+                        "up the check that the gains are Theorem 1's; the report says so")
     p.add_argument("-q", "--quiet", action="store_true", default=d("quiet"),
                    help="no progress output")
     p.add_argument("--no-record", dest="record", action="store_false", default=d("record"),

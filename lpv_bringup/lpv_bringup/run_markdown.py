@@ -78,7 +78,11 @@ def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
               f"{' (signed)' if run.get('signed') else ''}, gains {run.get('gains')}, "
               f"scenario hash `{str(run.get('scenario_hash') or '')[:12]}` "
               "(the design in `schedule.json`, its certificate in `report.md` when "
-              "`lpv synth` wrote one).", ""]
+              "`lpv synth` wrote one); "
+              + ("its gains were checked against their proof before any node acted on them."
+                 if run.get("proof_checked", True) else
+                 "**proof not checked**: the gains ran without the check that they are "
+                 "Theorem 1's (`--allow-unproven-gains`)."), ""]
     if design:
         pts = ", ".join(f"{r:+.4g}" for r in design.get("design_points") or [])
         b, rate = design.get("performance_bound"), design.get("rho_dot_max")

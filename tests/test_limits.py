@@ -177,6 +177,7 @@ def test_file_size_is_checked_before_reading(tmp_path, paper_yaml, monkeypatch):
     big.write_text("name: x\ndescription: '" + "a" * (2 << 20) + "'\n")
     # the size comes from stat: the file is never opened
     monkeypatch.setattr(scenario_mod.Path, "open", _never("opening the file"))
+    monkeypatch.setattr(scenario_mod.os, "open", _never("opening the file"))
     _refused(lambda: load_scenario(paper_yaml, limits=Limits(max_file_bytes=100)),
              str(paper_yaml), "max_file_bytes = 100")
     _refused(lambda: load_scenario(big), str(big), "scenario", "max_file_bytes")

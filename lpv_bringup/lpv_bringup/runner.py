@@ -28,14 +28,13 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import sys
 import time
 from pathlib import Path
 
 from lpv_core import stop_request
-from lpv_core.argtypes import ROS_DOMAIN_IDS, check_steps
+from lpv_core.argtypes import check_steps
 from lpv_core.cli import refuse_links
 from lpv_core.progress import cli_output, logger
 from lpv_ros.topics import (
@@ -55,6 +54,7 @@ from .cpu_policy import (
     set_policy,
 )
 from .deployment import followers_per_process, start_agents, usable_cores
+from .domain import run_domain
 from .errors import RunError
 from .options import RunOptions, build_parser
 from .processes import ProcessGroup, clean_leftovers, find_executable, stop_all
@@ -152,30 +152,6 @@ def keyword_options(scenario: str, out_dir: str | Path | None = None,
     if "mode" in kwargs:  # the gain mode's earlier keyword
         kwargs.setdefault("gains", kwargs.pop("mode"))
     return RunOptions(scenario, **({"out": out_dir} if out_dir is not None else {}), **kwargs)
-
-
-def run_domain(domain_id: int | None, environ: dict) -> tuple[int, str]:
-    """The run's ROS_DOMAIN_ID and where it comes from.
-
-    ``--domain-id`` first, then an exported ``ROS_DOMAIN_ID`` (as a ROS 2 user sets it once
-    per shell, so that ``ros2`` tools there see the run), else a private random domain
-    1-101 (two runs side by side do not meet).
-
-    Raises
-    ------
-    RunError
-        If the exported ROS_DOMAIN_ID is not a domain id 0-232.
-    """
-    if domain_id is not None:
-        return domain_id, "--domain-id"
-    text = environ.get("ROS_DOMAIN_ID", "").strip()
-    if text:
-        lo, hi = ROS_DOMAIN_IDS
-        if not (text.isdigit() and lo <= int(text) <= hi):
-            raise RunError(f"ROS_DOMAIN_ID={text!r} is not a domain id {lo}-{hi}: export "
-                           "another, unset it (a private random domain) or pass --domain-id")
-        return int(text), "ROS_DOMAIN_ID"
-    return random.randint(1, 101), "random: export ROS_DOMAIN_ID or pass --domain-id to choose"
 
 
 def _environment(opts: RunOptions, logs: Path) -> tuple[dict, str]:

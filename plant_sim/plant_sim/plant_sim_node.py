@@ -43,13 +43,12 @@ from lpv_ros.topics import (
     DATA_WRITER_QOS,
     RHO,
     control_topic,
-    publisher_nodes,
     state_topic,
 )
 
 from .clocks import TIMINGS
 from .plant_loop import COMPLETE, CONFLICT, Ended, PlantLoop
-from .readiness import NetworkGate, write_ready_file
+from .readiness import ForeignWatch, NetworkGate, write_ready_file
 
 __all__ = ["PlantSim", "TIMINGS", "main"]
 
@@ -64,7 +63,8 @@ WAIT_POLL_SECONDS = 0.05
 #: agent that answered it already sends its control again: it may have been lost to a
 #: reader that matched late).
 REPUBLISH_SECONDS = 1.0
-#: Seconds between two looks at the ROS graph for extra publishers of a control topic.
+#: Seconds between two looks at the ROS graph for foreign writers on the run's topics
+#: (also looked at just before step 0 and at the end).
 GRAPH_CHECK_SECONDS = 1.0
 _NO_SUBS: list = []  # wake_subscriptions before the run: one list object, never mutated
 
@@ -133,7 +133,9 @@ class PlantSim(Node):
     The run ends with :attr:`status` one of 'done', 'degraded' (realtime: more late
     controls than the scenario's ``simulation.max_late_fraction``), 'diverged' (a
     non-finite state, control or cost, or a state or control beyond the scenario's
-    ``max_tracking_error`` / ``max_control``: the plant stops stepping), 'timeout' or
+    ``max_tracking_error`` / ``max_control``: the plant stops stepping), 'timeout',
+    'failed' (a foreign network's writer on the run's topics, :class:`ForeignWatch`:
+    before step 0, at a look every :data:`GRAPH_CHECK_SECONDS` or at the end) or
     'interrupted' (:meth:`stop`); then :attr:`result` holds the summary written to
     ``result_file`` and :attr:`done` is True.  :attr:`loop` holds the state and the run
     record (:class:`plant_sim.run_record.RunRecord`).
@@ -150,8 +152,8 @@ class PlantSim(Node):
         self.exit_on_done = values["exit_on_done"]
         #: One-line configuration error (the node then does nothing), or None.
         self.error: str | None = None
-        #: None while running or waiting; then 'done', 'degraded', 'diverged', 'timeout'
-        #: or 'interrupted'.
+        #: None while running or waiting; then 'done', 'degraded', 'diverged', 'timeout',
+        #: 'failed' (a foreign network) or 'interrupted'.
         self.status: str | None = None
         self.reason: str | None = None
         self.result: dict | None = None
@@ -248,6 +250,8 @@ class PlantSim(Node):
         extra = {r for r in self.params["expected_readers"] if r}
         self.gate = NetworkGate(self, self._state_pubs, self._rho_pub, self._control_subs,
                                 self.sc, extra)
+        self.foreign = ForeignWatch(self, [self._rho_pub, self._clock_pub, *self._state_pubs],
+                                    self._control_subs, Clock)
         # Messages are built in place (lpv_ros.cdr) and sent as bytes straight to each
         # writer (the node outlives its writers, so rclpy's guarded wrapper is not needed).
         self._send_states = [pub.handle.publish_raw for pub in self._state_pubs]
@@ -287,16 +291,33 @@ class PlantSim(Node):
             self.get_logger().info(f"waiting for the network: {shown}")
 
     def _graph_callback(self) -> None:
-        """Report (once per topic) a control topic with more than one publisher."""
-        for sub in self._control_subs[1:]:
-            if sub.get_publisher_count() < 2 or sub.topic_name in self._said:
-                continue
-            names = publisher_nodes(self.get_publishers_info_by_topic(sub.topic_name))
-            if len(names) > 1:  # a restarted agent's old writer is the same node
-                self._said.add(sub.topic_name)
-                self._event("multiple_publishers", sub.topic_name,
-                            f"{len(names)} publishers ({', '.join(names)}): a second value "
-                            "for a step is refused")
+        """End the run 'failed' on a foreign writer of the run's topics (ForeignWatch)."""
+        if self.status is None and self._foreign_found():
+            self._finish("failed", self._foreign_reason())
+
+    def _foreign_found(self) -> bool:
+        """Look at the graph for foreign writers; record each new one as an event."""
+        domain = self.context.get_domain_id()
+        for f in self.foreign.check():
+            self._event("foreign_publisher", f.topic,
+                        f"{f.words()}: another network on ROS_DOMAIN_ID={domain}")
+        return bool(self.foreign.found)
+
+    def _shared_words(self) -> str:
+        """The control topics of more than one participant, in words (ForeignWatch.shared)."""
+        shared, domain = self.foreign.shared(), self.context.get_domain_id()
+        return (f"{len(shared)} control topics ({', '.join(shared[:3])}"
+                f"{', ...' if len(shared) > 3 else ''}) were written by more than one "
+                f"participant under the agents' names: perhaps a foreign network on "
+                f"ROS_DOMAIN_ID={domain} (or a restarted agent's old writer)")
+
+    def _foreign_reason(self) -> str:
+        """The reason of a run that met a foreign network (docs/faults.md)."""
+        found, domain = self.foreign.found, self.context.get_domain_id()
+        more = f" and {len(found) - 1} more writers" if len(found) > 1 else ""
+        return (f"a foreign network on ROS_DOMAIN_ID={domain}: {found[0].words()}{more}; "
+                "its messages would mix with the run's: give each network its own domain "
+                "(lpv run without --domain-id and ROS_DOMAIN_ID picks a free one)")
 
     def _event(self, kind: str, topic: str, detail: str) -> None:
         self.events.append({"kind": kind, "topic": topic, "detail": detail,
@@ -306,6 +327,9 @@ class PlantSim(Node):
     def _start(self) -> None:
         self.destroy_timer(self._wait_timer)
         self._wait_timer = None
+        if self._foreign_found():  # not a step with another network's inputs
+            self._finish("failed", self._foreign_reason())
+            return
         self.started = self.running = True
         if self.params["ready_file"]:
             try:
@@ -498,6 +522,13 @@ class PlantSim(Node):
             return
         self._wall_end = time.perf_counter()
         self._rss_last_step = memory_mb()[0]  # before the summary's temporaries
+        if status not in ("failed", "interrupted") and self._foreign_found():
+            # a foreign network met since the last look: its inputs may have been stepped on
+            reason = self._foreign_reason() + (f"; the plant's own end: {status}: {reason}"
+                                               if reason else "")
+            status = "failed"
+        elif status in ("timeout", "diverged") and self.foreign.shared():
+            reason = f"{reason}; {self._shared_words()}"
         self.status, self.reason, self.running = status, reason, False
         for timer in (self._timer, self._wait_timer):
             if timer is not None:
@@ -649,7 +680,7 @@ def main(args: list[str] | None = None) -> int:
         spin.shutdown(None, [node])
         return 1
     spin.run_node(stopper, node, lambda executor, st: run(node, executor, st))
-    if node.exit_on_done or node.status in ("timeout", "diverged", "degraded"):
+    if node.exit_on_done or node.status in ("timeout", "diverged", "degraded", "failed"):
         return 0 if node.status == "done" else 1
     return 0
 

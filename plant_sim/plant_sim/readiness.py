@@ -6,19 +6,23 @@ Agent i must read its own state, x_j for j in S^c_i, x_0 if pinned, and rho; eve
 of ``expected_readers`` (e.g. the recorder) must read every state topic and rho; every
 control topic must have agent_i as a writer.  Another reader (a hand-started recorder)
 never stands in for a missing agent.  When the network is ready, the plant says so in a
-file (:func:`write_ready_file`), the signal the runner waits for.
+file (:func:`write_ready_file`), the signal the runner waits for.  Before and during the
+run, :class:`ForeignWatch` looks for writers on the run's per-step topics that are not the
+run's: another network on the same ROS domain.
 """
 
 from __future__ import annotations
 
 import time
+import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 from lpv_core.jsondata import write_json_atomic
 from lpv_core.scenario import Scenario
 from lpv_ros.topics import agent_node_name, readers_by_agent
 
-__all__ = ["NetworkGate", "needed_readers", "write_ready_file"]
+__all__ = ["NetworkGate", "ForeignWatch", "Foreign", "needed_readers", "write_ready_file"]
 
 
 def needed_readers(sc: Scenario, extra: set[str]) -> tuple[list[set[str]], set[str]]:
@@ -89,6 +93,107 @@ class NetworkGate:
         if silent:
             gaps.append(f"no control writer from {_names(silent)}")
         return gaps
+
+
+def participant(gid) -> str:
+    """The RTPS participant of an endpoint gid: its GUID prefix (12 bytes), in hex."""
+    return bytes(gid)[:12].hex()
+
+
+@dataclass(frozen=True)
+class Foreign:
+    """A writer on one of the run's topics that is not the run's."""
+
+    topic: str
+    node: str  # namespace/name
+    participant: str  # GUID prefix, hex
+
+    def words(self) -> str:
+        """``NODE (participant P) publishes TOPIC``."""
+        return f"{self.node} (participant {self.participant}) publishes {self.topic}"
+
+
+class ForeignWatch:
+    """Writers on the run's per-step topics that are not the run's, from the ROS graph.
+
+    ``rho``, ``clock`` and every ``agent_<i>/state`` have one writer in a run, the plant:
+    a writer of another RTPS participant (the GUID prefix of its gid) is foreign, whatever
+    its node name (another network's plant is also ``plant_sim``).  ``agent_<i>/control``
+    has agent_i as its writer (its process may restart, and a dead process's writer stays
+    in the graph until its lease runs out, under the same name): a writer under another
+    node name or namespace is foreign.  A check costs one publisher count per topic and
+    the writers' list of each control topic and of a plant topic with more writers than
+    its own.
+
+    Another network's agent under the same name cannot be told from a restarted agent:
+    :meth:`shared` lists the control topics written by more than one participant under
+    the agent's name over the run (with the agents of a network that has left, a plant
+    starts: both networks' nodes have the same names), which the plant names in the
+    reason of a run that did not end well.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The plant node.
+    own_pubs : list
+        The plant's writers (rho, clock, the states).
+    control_subs : list
+        The plant's readers of u_1..u_N (index 1..N; index 0 unused).
+    probe_type : type
+        A message type for the one-off writer by which the plant learns its participant.
+    """
+
+    def __init__(self, node, own_pubs: list, control_subs: list, probe_type: type) -> None:
+        self.node = node
+        self.own_topics = [p.topic_name for p in own_pubs]
+        self.controls = [(s.topic_name, agent_node_name(i))
+                         for i, s in enumerate(control_subs) if s is not None]
+        self.ns = node.get_namespace()
+        self.own = self._own_participant(probe_type)
+        self.found: list[Foreign] = []
+        self._seen: set[tuple[str, str, str]] = set()
+        #: control topic -> participants that wrote it under the agent's own name
+        self.writers: dict[str, set[str]] = {t: set() for t, _ in self.controls}
+
+    def _own_participant(self, probe_type: type) -> str | None:
+        """This node's participant, from a writer on a topic of its own (then destroyed)."""
+        pub = self.node.create_publisher(probe_type, f"_lpv_self_{uuid.uuid4().hex}", 1)
+        try:  # the graph holds a local writer as soon as it is created
+            infos = self.node.get_publishers_info_by_topic(pub.topic_name)
+        finally:
+            self.node.destroy_publisher(pub)
+        return participant(infos[0].endpoint_gid) if infos else None
+
+    def check(self) -> list[Foreign]:
+        """Look at the graph once; return the foreign writers not reported before."""
+        new = []
+        node = self.node
+        if self.own is not None:
+            for topic in self.own_topics:
+                if node.count_publishers(topic) > 1:
+                    new += [Foreign(topic, _node(i), participant(i.endpoint_gid))
+                            for i in node.get_publishers_info_by_topic(topic)
+                            if participant(i.endpoint_gid) != self.own]
+        for topic, agent in self.controls:
+            if node.count_publishers(topic) < 1:
+                continue
+            for i in node.get_publishers_info_by_topic(topic):
+                if (i.node_namespace, i.node_name) == (self.ns, agent):
+                    self.writers[topic].add(participant(i.endpoint_gid))
+                else:
+                    new.append(Foreign(topic, _node(i), participant(i.endpoint_gid)))
+        fresh = [f for f in new if (f.topic, f.node, f.participant) not in self._seen]
+        self._seen.update((f.topic, f.node, f.participant) for f in fresh)
+        self.found += fresh
+        return fresh
+
+    def shared(self) -> list[str]:
+        """Control topics written by more than one participant under the agent's name."""
+        return [t for t, _ in self.controls if len(self.writers[t]) > 1]
+
+
+def _node(info) -> str:
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 def write_ready_file(path: str | Path, timing: str, steps: int) -> None:

@@ -153,7 +153,7 @@ def test_sigkill_to_the_plant_writes_a_failed_run_json(live_run):
     (plant,) = run.pids["plant_sim"]
     os.kill(plant, signal.SIGKILL)
     code = run.wait_runner()
-    assert code == 2, run.log.read_text()[-3000:]
+    assert code == 1, run.log.read_text()[-3000:]  # a failed run, not bad input (2)
     report = json.loads(run.files.run_json.read_text())
     assert report["status"] == "failed"
     assert "plant_sim" in report["reason"] and "SIGKILL" in report["reason"]
@@ -176,7 +176,7 @@ def test_the_next_run_ends_what_a_killed_run_left(tmp_path):
     logs/pids.json end, also one that ignores SIGTERM; a PID that the kernel gave to an
     unrelated process since is left alone; a live runner refuses the folder."""
     from lpv_bringup.errors import RunError
-    from lpv_bringup.processes import clean_leftovers
+    from lpv_bringup.processes import clean_leftovers, start_time
 
     out = tmp_path / "out"
     logs = out / "logs"
@@ -185,15 +185,17 @@ def test_the_next_run_ends_what_a_killed_run_left(tmp_path):
     plain = _sleeper(f"result_file:={out / 'plant.json'}")
     stranger = _sleeper("not-this-run")
     try:
-        (logs / "pids.json").write_text(json.dumps({
-            "runner": 1 << 22, "processes": {"agent_3": [stubborn.pid],
-                                             "plant_sim": [plain.pid, stranger.pid]}}))
         time.sleep(0.3)  # the sleepers are running their code (the SIGTERM ignored)
+        (logs / "pids.json").write_text(json.dumps({  # the stranger: a PID reused since
+            "runner": 1 << 22, "processes": {"agent_3": [stubborn.pid],
+                                             "plant_sim": [plain.pid, stranger.pid]},
+            "start_times": {str(p.pid): start_time(p.pid) - (p is stranger)
+                            for p in (stubborn, plain, stranger)}}))
         left = clean_leftovers(logs, out, wait=1.0)
         assert sorted(left) == sorted([stubborn.pid, plain.pid])
         assert stubborn.wait(GONE_WITHIN) == -signal.SIGKILL
         assert plain.wait(GONE_WITHIN) == -signal.SIGTERM
-        assert stranger.poll() is None  # not this run's: its command line does not name out
+        assert stranger.poll() is None  # not this run's: another start time
         runner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)",
                                    "lpv", "run", str(out)])
         try:

@@ -8,9 +8,10 @@ session of its own (so a signal reaches its whole process group), its output in
 ``logs/<name>.log``, and is stopped in stages: SIGINT, then SIGTERM, then SIGKILL.
 Every process also gets SIGTERM from the kernel when the runner dies (Linux
 ``PR_SET_PDEATHSIG``), so that no node outlives a runner killed with SIGKILL; the PIDs of
-every incarnation are kept in ``logs/pids.json`` while the run lives, and the next run in
-the same folder ends whatever a run killed before its stop left there
-(:func:`clean_leftovers`).
+every incarnation, with their start times (``/proc/PID/stat`` field 22), are kept in
+``logs/pids.json`` while the run lives, and the next run in the same folder ends whatever
+a run killed before its stop left there (:func:`clean_leftovers`): exactly those processes,
+a PID and its start time naming one process for the machine's uptime.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from .cpu_policy import CpuPolicy
 from .errors import RunError
 
 __all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all", "clean_leftovers",
-           "child_preexec", "RESCHEDULE_SECONDS"]
+           "child_preexec", "start_time", "RESCHEDULE_SECONDS"]
 
 #: Seconds after a restart at which a restarted process gets the run's real-time policy
 #: (its imports and discovery done; threads it starts later inherit the policy).
@@ -81,6 +82,44 @@ def child_preexec(then: Callable[[], None] | None = None) -> Callable[[], None]:
             then()
 
     return preexec
+
+
+def _stat(pid: int) -> list[str] | None:
+    """The fields of ``/proc/PID/stat`` after the command's name (field 3 on), or None."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def start_time(pid: int) -> int | None:
+    """When process ``pid`` started, in clock ticks since boot (None: no such process).
+
+    With the PID it names one process: the kernel gives a PID again only to a process
+    started later.  A zombie keeps its start time until it is reaped.
+
+    Parameters
+    ----------
+    pid : int
+        The process.
+
+    Returns
+    -------
+    int or None
+        ``/proc/PID/stat`` field 22 (``starttime``).
+    """
+    fields = _stat(pid)
+    try:
+        return int(fields[19]) if fields is not None else None
+    except (IndexError, ValueError):
+        return None
+
+
+def _running(pid: int, started: int) -> bool:
+    """Whether the process ``pid`` that started at ``started`` still runs (not a zombie)."""
+    fields = _stat(pid)
+    return (fields is not None and len(fields) > 19 and fields[0] not in ("Z", "X")
+            and fields[19] == str(started))
 
 
 def find_executable(pkg: str, exe: str) -> Path:
@@ -156,6 +195,13 @@ class Proc:
     handled: bool = False  # an exit already dealt with (left down)
     schedule_at: float | None = None  # monotonic time to apply the real-time policy
     pids: list = field(default_factory=list)  # the PID of every incarnation
+    started: dict = field(default_factory=dict)  # PID -> its start time (start_time)
+
+    def note_pid(self) -> None:
+        """Record the current incarnation's PID and start time."""
+        pid = self.popen.pid
+        self.pids.append(pid)
+        self.started[pid] = start_time(pid)
 
     @property
     def cpu_total(self) -> float:
@@ -223,7 +269,7 @@ class ProcessGroup:
             self.placement[name] = host
         log = self.logs / f"{name}.log"
         p = Proc(name, kind, cmd, self._popen(cmd, env, log, "w", kind), log, env=env)
-        p.pids.append(p.popen.pid)
+        p.note_pid()
         self.procs.append(p)
         self._write_pids()
         return p
@@ -234,10 +280,16 @@ class ProcessGroup:
         return self.logs / "pids.json"
 
     def _write_pids(self) -> None:
-        """Rewrite :attr:`pids_file` (atomically: a reader sees a whole file)."""
+        """Rewrite :attr:`pids_file` (atomically: a reader sees a whole file).
+
+        ``runner`` and ``processes`` (name -> PIDs) name the processes, ``runner_start`` and
+        ``start_times`` (PID -> start time) tell them from later ones with the same PID.
+        """
+        starts = {str(q): t for p in self.procs for q, t in p.started.items() if t is not None}
         try:
             write_json_atomic(self.pids_file, {
-                "runner": os.getpid(), "processes": {p.name: p.pids for p in self.procs}})
+                "runner": os.getpid(), "runner_start": start_time(os.getpid()),
+                "processes": {p.name: p.pids for p in self.procs}, "start_times": starts})
         except OSError:
             pass  # a record for whoever cleans up, not needed by the run itself
 
@@ -266,7 +318,7 @@ class ProcessGroup:
         p.cpu_before += p.cpu_seconds
         p.cpu_seconds = 0.0
         p.popen = self._popen(p.cmd, p.env or self.env, p.log, "a", p.kind)
-        p.pids.append(p.popen.pid)
+        p.note_pid()
         p.restarts += 1
         self._write_pids()
         # the real-time policy once its start-up is done, as for the first start
@@ -329,15 +381,53 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
+def _another_runner(record: dict) -> int | None:
+    """The PID of the live ``lpv run`` a pids.json names (None: it is gone, or it is us)."""
+    runner = int(record.get("runner") or 0)
+    if not runner or runner == os.getpid():
+        return None
+    started = record.get("runner_start")
+    if started is not None:
+        return runner if _running(runner, int(started)) else None
+    cmd = _cmdline(runner)  # a record without start times: the runner's command line
+    return runner if "lpv" in cmd and "run" in cmd else None
+
+
+def _signal(pid: int, sig: int) -> None:
+    """Signal ``pid``'s process group if it leads one (every node does), else ``pid``."""
+    try:
+        if os.getpgid(pid) == pid:
+            os.killpg(pid, sig)
+        else:
+            os.kill(pid, sig)
+    except OSError:
+        pass
+
+
 def clean_leftovers(logs: Path, out: Path, wait: float = 5.0) -> list[int]:
     """End the node processes a killed run left in ``out``; return their PIDs.
 
-    ``logs/pids.json`` names every process a run started.  Its nodes die with their
-    runner (``PR_SET_PDEATHSIG``), but one that ignores or outlives that SIGTERM (stuck
-    in a DDS call) would disturb the next run on its domain.  A PID counts as the old
-    run's only if its command line names ``out`` (every node's parameters hold paths in
-    it), so a PID the kernel gave to another process since is left alone.  SIGTERM, then
-    SIGKILL after ``wait`` seconds.
+    ``logs/pids.json`` names every process a run started, each PID with its start time.
+    Its nodes die with their runner (``PR_SET_PDEATHSIG``), but one that ignores or
+    outlives that SIGTERM (stuck in a DDS call) would disturb the next run on its domain.
+    A PID counts as the old run's only if the process of that PID started at the recorded
+    time, so a PID the kernel gave to another process since is left alone (whatever its
+    command line says), and so is a PID recorded without a start time.  Its process group
+    gets SIGTERM, then SIGKILL after ``wait`` seconds.
+
+    Parameters
+    ----------
+    logs : pathlib.Path
+        The run's logs folder (``pids.json``).
+    out : pathlib.Path
+        The run's folder (named in the error).
+    wait : float, optional
+        Seconds each signal gets.
+
+    Returns
+    -------
+    list of int
+        The PIDs that were the old run's and still ran.
 
     Raises
     ------
@@ -348,26 +438,22 @@ def clean_leftovers(logs: Path, out: Path, wait: float = 5.0) -> list[int]:
 
     try:
         record = json.loads((logs / "pids.json").read_text())
-        runner = int(record.get("runner", 0))
         pids = sorted({int(q) for v in record.get("processes", {}).values() for q in v})
+        starts = {int(q): int(t) for q, t in (record.get("start_times") or {}).items()}
+        runner = _another_runner(record)
     except (OSError, ValueError, TypeError, AttributeError):
         return []
-    marker = str(out.resolve())
-    if runner and runner != os.getpid() and "lpv" in _cmdline(runner) and \
-            "run" in _cmdline(runner):
+    if runner is not None:
         raise RunError(f"another lpv run (pid {runner}) is using {out}: stop it or choose "
                        "another --out")
-    left = [q for q in pids if q != os.getpid() and marker in _cmdline(q)]
+    left = [q for q in pids if q != os.getpid() and q in starts and _running(q, starts[q])]
     for sig, grace in ((signal.SIGTERM, wait), (signal.SIGKILL, wait)):
-        alive = [q for q in left if marker in _cmdline(q)]
+        alive = [q for q in left if _running(q, starts[q])]
         if not alive:
             break
         for q in alive:
-            try:
-                os.kill(q, sig)
-            except OSError:
-                pass
+            _signal(q, sig)
         until = time.monotonic() + grace
-        while time.monotonic() < until and any(marker in _cmdline(q) for q in alive):
-            time.sleep(0.05)
+        while time.monotonic() < until and any(_running(q, starts[q]) for q in alive):
+            time.sleep(0.05)  # polling the processes' state, not a synchronisation sleep
     return left

@@ -18,6 +18,7 @@ from lpv_ros.topics import CLOCK, GAIN_SCHEDULE, PLANT_NODE, RHO, control_topic,
 from .processes import Proc
 from .readiness import read_json, relative_topic
 from .run_files import RunFiles
+from .supervisor import exit_words
 
 __all__ = ["EXIT_STATUS", "reference", "references", "agent_reports", "cpu_per_step",
            "bag_check", "figures", "process_keys", "integrity_keys", "plant_record_keys",
@@ -202,7 +203,7 @@ def _degradations(run: dict) -> list[str]:
     if run.get("process_events"):
         ev = run["process_events"][0]
         why.append(f"{len(run['process_events'])} process exits, first: {ev['name']} "
-                   f"exited with code {ev['code']} at {ev['wall_seconds']:.1f} s "
+                   f"{exit_words(ev['code'])} at {ev['wall_seconds']:.1f} s "
                    f"({ev['action']}); gaps per agent in run.json")
     if run.get("bag") is not None and run.get("bag_complete") is False:
         missing = run.get("bag_missing") or {}
@@ -238,7 +239,7 @@ def judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]:
     """
     status, reason = res.get("status") or "failed", res.get("reason")
     if status == "done" and plant_rc not in (0, None):
-        return "failed", f"plant_sim exited with code {plant_rc}"
+        return "failed", f"plant_sim {exit_words(plant_rc)}"
     J = run.get("J_live")
     if status in ("done", "degraded") and (J is None or not math.isfinite(J)):
         return "diverged", "J_live is not finite"

@@ -12,6 +12,7 @@ every process's CPU and RSS are marked, so that the per-step figures exclude sta
 
 from __future__ import annotations
 
+import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +21,8 @@ from .errors import RunError
 from .processes import Proc, ProcessGroup
 from .readiness import plant_ready
 
-__all__ = ["ON_EXIT", "MAX_RESTARTS", "PROGRESS_SECONDS", "Supervisor", "ProgressEcho"]
+__all__ = ["ON_EXIT", "MAX_RESTARTS", "PROGRESS_SECONDS", "Supervisor", "ProgressEcho",
+           "exit_words", "signal_name"]
 
 #: What `lpv run` does when a follower process (or the gain server) exits mid-run.
 ON_EXIT = ("restart", "continue", "abort")
@@ -33,6 +35,22 @@ PROGRESS_SECONDS = 2.0
 #: Poll interval of the supervision loop, and of CPU sampling [s].
 POLL_SECONDS = 0.05
 SAMPLE_SECONDS = 0.5
+
+
+def signal_name(code: int | None) -> str | None:
+    """The signal that ended a process of return code ``code`` (None: it exited)."""
+    if code is None or code >= 0:
+        return None
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+def exit_words(code: int | None) -> str:
+    """How a process ended: ``exited with code -9 (killed by SIGKILL)``, ``... code 1``."""
+    sig = signal_name(code)
+    return f"exited with code {code}" + (f" (killed by {sig})" if sig else "")
 
 
 class ProgressEcho:
@@ -74,15 +92,18 @@ class Supervisor:
         Progress output.
     progress : callable, optional
         Where the plant's progress lines go (None: not echoed).
+    check : callable, optional
+        Called every poll: raises a stop request that is due (the runner's).
     """
 
     def __init__(self, group: ProcessGroup, ready_file: Path, on_exit: str,
                  say: Callable[[str], None],
-                 progress: Callable[[str], None] | None = None) -> None:
+                 progress: Callable[[str], None] | None = None,
+                 check: Callable[[], None] | None = None) -> None:
         if on_exit not in ON_EXIT:
             raise RunError(f"--on-agent-exit {on_exit!r} is not one of {', '.join(ON_EXIT)}")
         self.group, self.ready_file, self.on_exit = group, ready_file, on_exit
-        self.say, self.progress = say, progress
+        self.say, self.progress, self.check = say, progress, check
         self.events: list[dict] = []  # process exits and what was done (run.json)
         self.ready: dict | None = None  # the plant's ready mapping once it appeared
         self.t0 = time.perf_counter()
@@ -92,6 +113,8 @@ class Supervisor:
         echo = ProgressEcho(plant.log, self.progress) if self.progress else None
         last_sample = 0.0
         while plant.alive:
+            if self.check is not None:
+                self.check()
             now = time.perf_counter()
             if now - self.t0 > limit:
                 raise RunError(f"the run did not finish within {limit:.0f} s "
@@ -108,6 +131,26 @@ class Supervisor:
             time.sleep(POLL_SECONDS)  # process supervision poll, not a synchronisation sleep
         if self.ready is None:  # a run shorter than one poll: its start time, no marks
             self.ready = plant_ready(self.ready_file)
+        if plant.popen.returncode is not None and plant.popen.returncode < 0:
+            self.plant_exit(plant)  # killed: no verdict of its own, the event says so
+
+    def _event(self, p: Proc, now: float, action: str) -> dict:
+        """run.json's record of ``p``'s exit (``signal`` too when a signal killed it)."""
+        code = p.popen.returncode
+        ev = {"name": p.name, "kind": p.kind, "code": code,
+              "wall_seconds": round(now - self.t0, 3), "action": action}
+        if code is not None and code < 0:
+            ev["signal"] = signal_name(code)
+        return ev
+
+    def plant_exit(self, plant: Proc) -> dict:
+        """Record that the plant ended the run (once); return the event."""
+        for ev in self.events:
+            if ev["name"] == plant.name and ev["action"] == "ended the run":
+                return ev
+        ev = self._event(plant, time.perf_counter(), "ended the run")
+        self.events.append(ev)
+        return ev
 
     def _watch_ready(self) -> None:
         """Once the plant's ready file appears: real-time policy, CPU and RSS marks."""
@@ -119,20 +162,19 @@ class Supervisor:
 
     def _exited(self, p: Proc, now: float) -> None:
         """Restart ``p``, leave it down or end the run, as the policy says."""
-        code = p.popen.returncode
-        ev = {"name": p.name, "kind": p.kind, "code": code,
-              "wall_seconds": round(now - self.t0, 3)}
+        how = exit_words(p.popen.returncode)
         if self.on_exit == "abort" or p.kind not in SURVIVABLE_KINDS:
-            ev["action"] = "ended the run"
-            self.events.append(ev)  # run.json's process_events names it (failed_report)
-            raise RunError(f"{p.name} exited early with code {code} (see {p.log})")
+            # run.json's process_events names it (failed_report)
+            self.events.append(self._event(p, now, "ended the run"))
+            how = how.replace("exited", "exited early", 1)
+            raise RunError(f"{p.name} {how} (see {p.log})")
         if self.on_exit == "restart" and p.restarts < MAX_RESTARTS:
-            self.say(f"[run] {p.name} exited with code {code}: restarting it "
+            self.say(f"[run] {p.name} {how}: restarting it "
                      f"({p.restarts + 1}/{MAX_RESTARTS})")
+            ev = self._event(p, now, "restarted")
             self.group.restart(p)
-            ev["action"] = "restarted"
         else:
-            self.say(f"[run] {p.name} exited with code {code}: the run goes on without it")
+            self.say(f"[run] {p.name} {how}: the run goes on without it")
             p.handled = True
-            ev["action"] = "left down"
+            ev = self._event(p, now, "left down")
         self.events.append(ev)

@@ -31,6 +31,7 @@ import os
 import signal
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from lpv_core import stop_request
@@ -74,9 +75,10 @@ from .run_report import (
     process_keys,
 )
 from .schedule import ensure_schedule, load_key
-from .supervisor import Supervisor
+from .supervisor import Supervisor, exit_words
 
-__all__ = ["RunOptions", "RunError", "run_network", "keyword_options", "run_from_args",
+__all__ = ["RunOptions", "RunError", "RunFailed", "run_network", "keyword_options",
+           "run_from_args",
            "main", "build_parser", "final_line", "find_executable", "ensure_schedule",
            "EXIT_STATUS", "DEFAULT_RT_PRIORITY", "rt_priority_available", "set_policy"]
 
@@ -94,21 +96,78 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
-class _OnSigterm:
-    """SIGTERM handler of `lpv run`: raise :class:`Terminated` once.
+class RunFailed(RunError):
+    """The run started and failed (run.json says ``failed``): exit 1, not bad input's 2."""
 
-    A further SIGTERM while the nodes are being stopped is ignored, so that the staged stop
-    and run.json are not cut short (the stop is bounded; the nodes also die with the
-    runner: ``PR_SET_PDEATHSIG``).
+
+class _OnStop:
+    """SIGINT and SIGTERM handler of `lpv run`: raise the stop, never lose it.
+
+    SIGTERM raises :class:`Terminated`, SIGINT KeyboardInterrupt.  Inside an import the
+    handler only records the signal, which comes again once the import is done
+    (:func:`lpv_core.stop_request.deliver_after_import`): an exception thrown into an
+    extension module's initialisation would be lost or become an ImportError.  Once the
+    run is stopping (:meth:`holding`, the staged stop) a signal is recorded only, so that
+    the stop and run.json are not cut short (the stop is bounded; the nodes also die with
+    the runner: ``PR_SET_PDEATHSIG``).  A recorded request that no exception carried to
+    the runner (one a library swallowed) is raised by :meth:`check`.
     """
 
     def __init__(self) -> None:
-        self.received: int | None = None
+        self.received: int | None = None  # the first stop signal
+        self.stopping = False  # the runner is stopping: record only
 
-    def __call__(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+    def __call__(self, signum, frame) -> None:
         if self.received is None:
             self.received = signum
-            raise Terminated(signum)
+        if self.stopping:
+            return
+        if stop_request.in_import(frame):
+            stop_request.deliver_after_import(signum)
+            return
+        self.raise_stop()
+
+    def raise_stop(self) -> None:
+        """Raise the recorded stop (SIGTERM: Terminated, SIGINT: KeyboardInterrupt)."""
+        raise _stop_of(self.received)
+
+    def check(self) -> None:
+        """Raise a stop that was requested, unless the run is already stopping."""
+        if self.received is not None and not self.stopping:
+            self.raise_stop()
+
+    @contextmanager
+    def holding(self):
+        """Record stop signals only inside; raise one that came meanwhile after it."""
+        before, self.stopping = self.stopping, True
+        try:
+            yield
+        finally:
+            self.stopping = before
+        self.check()
+
+
+#: The handler of the `lpv run` in progress (run_from_args); an in-process run_network
+#: gets one that is not installed (it never records anything).
+_current: _OnStop | None = None
+
+
+def _stop_of(signum: int) -> KeyboardInterrupt:
+    """The exception a stop signal raises in the runner."""
+    return Terminated(signum) if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _keep_matplotlib(logs: Path) -> bool:
+    """Point matplotlib's config and cache at ``logs/matplotlib`` unless the user chose.
+
+    A run writes nothing outside its folder: the runner's own figures (the bag analysis)
+    build matplotlib's font cache there, not in ``~/.cache/matplotlib``.  Returns whether
+    MPLCONFIGDIR was set here (the runner removes it again at the end).
+    """
+    if "MPLCONFIGDIR" in os.environ:
+        return False
+    os.environ["MPLCONFIGDIR"] = str((logs / "matplotlib").resolve())
+    return True
 
 
 def _interrupt_reason(exc: KeyboardInterrupt) -> str:
@@ -157,12 +216,16 @@ def keyword_options(scenario: str, out_dir: str | Path | None = None,
 def _environment(opts: RunOptions, logs: Path) -> tuple[dict, str]:
     """The nodes' environment and where its ROS_DOMAIN_ID came from (:func:`run_domain`).
 
-    Localhost discovery unless set, and the Fast DDS profile of the run.
+    Localhost discovery unless set, the Fast DDS profile of the run, and the nodes' own
+    files in ``logs`` unless the user chose elsewhere (ROS's logs in ``logs/ros``, not
+    ``~/.ros/log``; matplotlib's cache in ``logs/matplotlib``, not ``~/.cache``).
     """
     env = dict(os.environ)
     domain, source = run_domain(opts.domain_id, env)
     env["ROS_DOMAIN_ID"] = str(domain)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_LOG_DIR", str((logs / "ros").resolve()))
+    env.setdefault("MPLCONFIGDIR", str((logs / "matplotlib").resolve()))
     env["PYTHONUNBUFFERED"] = "1"
     use_fastdds_profile(env, logs / "fastdds.xml")  # a user's own profile wins
     return env, source
@@ -182,6 +245,7 @@ class _LiveRun:
     def __init__(self, opts: RunOptions) -> None:
         cli_output(opts.quiet)
         self.opts, self.say = opts, logger("run").info
+        self.guard = _current or _OnStop()
         self.files = RunFiles(Path(opts.out))
         refuse_links(self.files.out)  # before anything is written there
         self.files.logs.mkdir(parents=True, exist_ok=True)
@@ -227,27 +291,38 @@ class _LiveRun:
                                                        say=self.say).create()
         self.t0, self.wall0 = time.perf_counter(), time.time()
         self.supervisor = Supervisor(self.group, self.files.plant_ready, o.on_agent_exit,
-                                     self.say, self.say if o.timing == "realtime" else None)
+                                     self.say, self.say if o.timing == "realtime" else None,
+                                     check=self.guard.check)
         failure: tuple[str, str] | None = None
         stopped = False
+        mpl_set = _keep_matplotlib(self.files.logs)
         try:
             self._start()
             self.supervisor.run(self.plant, self._limit())
-            self._stop()
-            stopped = True
+            with self.guard.holding():  # a stop request meanwhile is raised after the stop
+                self._stop()
+                stopped = True
             return self._report(time.perf_counter() - self.t0)
-        except RunError as exc:
-            failure = ("failed", str(exc))
-            raise
         except KeyboardInterrupt as exc:
+            self.guard.stopping = True
             failure = ("interrupted", _interrupt_reason(exc))
             raise
-        except Exception as exc:  # a bug: still run.json, saying so
-            failure = ("failed", f"unexpected {type(exc).__name__}: {exc}")
+        except Exception as exc:
+            self.guard.stopping = True
+            if self.guard.received is not None:  # e.g. an import the signal broke: the stop
+                failure = ("interrupted", _interrupt_reason(_stop_of(self.guard.received)))
+                raise _stop_of(self.guard.received) from exc
+            if isinstance(exc, RunError):  # the run started: a failed run (exit 1)
+                failure = ("failed", str(exc))
+                raise RunFailed(str(exc)) from exc
+            failure = ("failed", f"unexpected {type(exc).__name__}: {exc}")  # a bug
             raise
         finally:
+            self.guard.stopping = True  # run.json is written whatever comes now
             if not stopped:
                 self._stop()
+            if mpl_set:
+                os.environ.pop("MPLCONFIGDIR", None)
             if failure is not None:  # run.json in every case, saying what happened
                 self._write(failed_report(self.sc, self.sched, failure, self.group.procs,
                                           self.supervisor.events, self.files,
@@ -340,11 +415,9 @@ class _LiveRun:
         """Judge the run and write run.json."""
         f, o = self.files, self.opts
         if not f.plant_result.is_file():
-            rc = self.plant.popen.returncode
-            how = (f"was killed by {signal.Signals(-rc).name}" if rc is not None and rc < 0
-                   else f"exited with code {rc}")
-            raise RunError(f"the plant ({PLANT_NODE}) {how} before it wrote its result; "
-                           f"see {f.logs / (PLANT_NODE + '.log')}")
+            ev = self.supervisor.plant_exit(self.plant)  # process_events names it
+            raise RunError(f"the plant ({PLANT_NODE}) {exit_words(ev['code'])} before it "
+                           f"wrote its result; see {f.logs / (PLANT_NODE + '.log')}")
         res = json.loads(f.plant_result.read_text())
         reports = agent_reports(f.agent_reports)
         run = {**figures(self.sc, self.sched, res, timing=o.timing, gains=o.gains, h=self.h,
@@ -361,6 +434,7 @@ class _LiveRun:
             run.update(netns.run_keys(self.topo, self.fault, res, self.h,
                                       self.group.placement, self.say))
         run["status"], run["reason"] = judge(run, res, self.plant.popen.returncode)
+        self.guard.check()  # a stop requested meanwhile (one a library swallowed)
         self._write(run)
         return run
 
@@ -380,14 +454,20 @@ class _LiveRun:
 def run_from_args(args) -> int:
     """Run with parsed arguments; print the final line; exit 0 only for status done.
 
-    SIGTERM ends the run as Ctrl-C does (the nodes stopped in stages, run.json with status
-    ``interrupted``); the exit code is then 143 (128 + SIGTERM).
+    SIGINT and SIGTERM end the run in stages (the nodes stopped, run.json with status
+    ``interrupted``), at any moment: one that comes while a module is imported is honoured
+    once the import is done (:class:`_OnStop`).  The exit code is then 130 (Ctrl-C,
+    KeyboardInterrupt raised for the caller) or 143 (128 + SIGTERM).  A run that started
+    and failed returns 1 (run.json ``failed``); bad input raises RunError (exit 2).
     """
-    handler, previous = _OnSigterm(), None
+    global _current
+    handler, previous = _OnStop(), {}
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
     except ValueError:  # not the main thread: signals are not ours to handle
         handler = None
+    _current = handler
     try:
         run = run_network(RunOptions.from_args(args))
     except Terminated as exc:
@@ -399,9 +479,13 @@ def run_from_args(args) -> int:
         # the namespaced hosts' own SIGTERM handler (netns) raised it: 143 as without them
         print("lpv run: interrupted (SIGTERM)", file=sys.stderr)
         return 128 + signal.SIGTERM
+    except RunFailed as exc:
+        print(f"lpv run: FAILED: {exc} -> {Path(args.out) / 'run.json'}", file=sys.stderr)
+        return 1
     finally:
-        if handler is not None:
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+        _current = None
+        for sig, old in previous.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
     print(final_line(run, args.out))
     return EXIT_STATUS.get(run["status"], 1)
 

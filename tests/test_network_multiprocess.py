@@ -27,8 +27,37 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.nodes
 
 
+#: Hang guard of the waits of this module [s]: a bound only a hung run or network reaches
+#: (each wait ends on its event; nothing here waits for a time to pass).
+HANG_SECONDS = 120.0
+#: Poll interval of those waits [s] (as the runner's own: process supervision, not timing).
+POLL_SECONDS = 0.05
+#: ``--timeout`` of the short lockstep runs [s]: the plant's wait for a step's controls as a
+#: hang guard (the default 5 s is a wall-clock bound a starved agent process can exceed;
+#: a control that never comes still ends the run with status 'timeout').
+LOCKSTEP_HANG = "120"
+#: Nodes of the run the outside observer must see in its graph.
+SEEN_NODES = frozenset({"gain_server", "agent_3", "agent_20"})
+
+
+def wait_for(predicate, timeout: float, alive=None) -> bool:
+    """True once ``predicate()`` holds; False after ``timeout`` s or once ``alive()`` fails."""
+    deadline = time.monotonic() + timeout
+    gate = threading.Event()
+    while not predicate():
+        if time.monotonic() > deadline or (alive is not None and not alive()):
+            return False
+        gate.wait(POLL_SECONDS)
+    return True
+
+
 class Observer:
-    """An outside rclpy client on the run's domain: latched schedule, one control topic."""
+    """An outside rclpy client on the run's domain: the latched schedule and the graph.
+
+    Its Fast DDS profile is whichever this process loaded first (Fast DDS reads
+    FASTRTPS_DEFAULT_PROFILES_FILE once, at the first participant: an earlier in-process
+    test decides it); that changes only how soon it matches, which nothing here relies on.
+    """
 
     def __init__(self, domain_id: int) -> None:
         self.ctx = rclpy.Context()
@@ -36,11 +65,9 @@ class Observer:
         self.node = rclpy.create_node("observer", context=self.ctx)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.schedules, self.controls, self.node_names = [], [], set()
+        self.schedules, self.node_names = [], set()
         self.node.create_subscription(lpv_msgs.GainSchedule, "gain_schedule",
                                       self.schedules.append, latched)
-        self.node.create_subscription(lpv_msgs.ControlInput, "agent_3/control",
-                                      self.controls.append, 10)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.stop = threading.Event()
@@ -51,6 +78,10 @@ class Observer:
         while not self.stop.is_set():
             self.executor.spin_once(timeout_sec=0.05)
             self.node_names.update(self.node.get_node_names())
+
+    def complete(self) -> bool:
+        """True once the schedule arrived and every node of :data:`SEEN_NODES` was seen."""
+        return bool(self.schedules) and SEEN_NODES <= self.node_names
 
     def close(self) -> None:
         """Stop the spin thread, then tear down; never blocks the test session.
@@ -68,38 +99,78 @@ class Observer:
         rclpy.shutdown(context=self.ctx)
 
 
+def agent_processes_started(logs: Path) -> int:
+    """How many agent processes the runner has started (its ``pids.json``)."""
+    from lpv_bringup.readiness import read_json
+
+    record = read_json(logs / "pids.json") or {}
+    return sum(1 for name in record.get("processes", {}) if name.startswith("agent"))
+
+
+def recorder_matched(logs: Path, topics_needed: set[str]) -> bool:
+    """True once the recorder's ready file says it matched every topic of ``topics_needed``."""
+    from lpv_bringup.readiness import read_json, relative_topic
+
+    state = read_json(logs / "recorder.ready")
+    return state is not None and topics_needed <= {relative_topic(t)
+                                                   for t in state.get("matched", [])}
+
+
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
+    """A recorded 4 s lockstep run of the paper example, seen from outside meanwhile.
+
+    Once the runner has started the gain server and the agents, it is held (SIGSTOP to the
+    runner alone: the nodes run on in sessions of their own) until the outside observer
+    has the latched schedule and has seen the nodes of :data:`SEEN_NODES`, and the
+    recorder has matched what the runner waits for before it starts the plant; then it
+    goes on.  A held runner stops no node, so what the observer sees no longer races the
+    run's end (the run once ended before the observer matched, on a loaded host), and the
+    runner's own start-up wait is over the moment it resumes.  Every wait ends on its
+    event, bounded by :data:`HANG_SECONDS`.  agent_3's controls are checked in the bag:
+    the recorder is a reader the plant waits for before step 0, so it has every one.
+    """
+    from lpv_bringup.deployment import followers_per_process, usable_cores
+
     out = tmp_path_factory.mktemp("live")
+    logs = out / "logs"
     domain = random.randint(110, 160)
-    # The observer discovers as the run's participants do (lpv_ros's Fast DDS profile,
-    # which lpv run then takes as the user's), and the run is 4 s of lockstep (800 steps,
-    # a second or more of stepping): on the default profile and a 0.25 s run it missed
-    # the run's writers in 2 of 9 runs of this module on a quiet host, and with 1 s it
-    # still missed agent_3's controls once in the whole suite (the schedule is latched;
-    # the controls are not, so the observer must match before the steps are over).
-    saved = os.environ.get(topics.PROFILES_ENV)
-    if saved is None:
-        topics.use_fastdds_profile(os.environ, out.parent / f"{out.name}_fastdds.xml")
+    agent_procs = -(-20 // followers_per_process(20, "auto", 0, usable_cores()))
+    needed = {topics.GAIN_SCHEDULE, *(topics.control_topic(i) for i in range(1, 21))}
     obs = Observer(domain)
+    held = False
     try:
         cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
                "--horizon", "4.0", "--domain-id", str(domain), "-q"]
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
-        # the latched schedule reaches a late observer too; a bounded wait that only a
-        # failing run pays in full, 30 s so a host at load 20 still delivers it
-        deadline = time.monotonic() + 30
-        while not obs.schedules and time.monotonic() < deadline:
-            time.sleep(0.05)
-        yield r, out, obs
+        # output to files: a held runner must not find a pipe of ours full when it resumes
+        with open(out.parent / f"{out.name}.stdout", "w+") as so, \
+                open(out.parent / f"{out.name}.stderr", "w+") as se:
+            p = subprocess.Popen(cmd, stdout=so, stderr=se, text=True, cwd=ROOT)
+            try:
+                if wait_for(lambda: agent_processes_started(logs) >= agent_procs,
+                            HANG_SECONDS, alive=lambda: p.poll() is None):
+                    os.kill(p.pid, signal.SIGSTOP)
+                    held = True
+                    wait_for(lambda: obs.complete() and recorder_matched(logs, needed),
+                             HANG_SECONDS)
+            finally:
+                if held:
+                    os.kill(p.pid, signal.SIGCONT)
+                try:
+                    p.wait(timeout=600)
+                except subprocess.TimeoutExpired:
+                    p.send_signal(signal.SIGINT)  # the runner stops its nodes, then exits
+                    p.wait(timeout=60)
+            so.seek(0)
+            se.seek(0)
+            r = subprocess.CompletedProcess(cmd, p.returncode, so.read(), se.read())
+        yield r, out, obs, held
     finally:
         obs.close()
-        if saved is None:
-            os.environ.pop(topics.PROFILES_ENV, None)
 
 
 def test_run_completes_and_matches_reference(live_run):
-    r, out, _ = live_run
+    r, out, _, _ = live_run
     assert r.returncode == 0, r.stderr[-2000:]
     run = json.loads((out / "run.json").read_text())
     for key in ("mode", "period", "steps", "J_live", "J_reference", "rel_distance_min",
@@ -126,18 +197,30 @@ def test_run_completes_and_matches_reference(live_run):
 
 
 def test_messages_crossed_processes(live_run):
-    _, _, obs = live_run
+    import numpy as np
+
+    from lpv_bringup.bag_reader import read_bag
+
+    r, out, obs, held = live_run
+    assert held, ("the runner was never held: it ended, or did not start its agents within "
+                  f"{HANG_SECONDS:g} s: {r.stderr[-2000:]}")
+    # into this process: the latched schedule from the gain server's process, and the
+    # run's nodes in the observer's graph (the runner was held until both were there)
     assert obs.schedules, ("the latched gain schedule did not reach an outside subscriber "
-                           f"(controls seen {len(obs.controls)}, spin thread alive "
+                           f"within {HANG_SECONDS:g} s (spin thread alive "
                            f"{obs.thread.is_alive()}, nodes seen {sorted(obs.node_names)})")
     sched = obs.schedules[-1]
     assert sched.scenario == "paper_example" and len(sched.agents) == 20
-    assert len(obs.controls) >= 10, "agent_3's controls were not seen from outside"
-    assert all(c.id == 3 for c in obs.controls)
-    seen = {n for n in obs.node_names}
-    # (the plant lives for well under a second here: its controls arrived, which is what
-    # this test checks; the long-lived nodes must be in the observer's graph)
-    assert {"gain_server", "agent_3", "agent_20"} <= seen
+    assert SEEN_NODES <= obs.node_names, sorted(obs.node_names)
+    # from the agents' process into the recorder's: agent_3's control of every step, as
+    # the plant's process got them (J_live equals the reference: the other test)
+    run = json.loads((out / "run.json").read_text())
+    bag = read_bag(out / "bag")
+    u3 = bag.agent_controls[3]
+    assert set(range(run["steps"])) <= set(u3), "agent_3's controls are missing from the bag"
+    assert all(u.shape == (bag.p,) and np.isfinite(u).all() for u in u3.values())
+    assert any(np.any(u != 0.0) for u in u3.values())  # computed, not a placeholder
+    assert not [w for w in bag.warnings if "agent_3/control" in w], bag.warnings
 
 
 def test_ros2_run_agent_by_hand():
@@ -175,7 +258,7 @@ def test_grouped_agents_give_the_same_run(tmp_path, executor):
     # every bit, as the one-process-per-follower network
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(tmp_path),
            "--horizon", "0.1", "--agents-per-process", "10", "--no-record", "-q",
-           "--executor", executor]
+           "--executor", executor, "--timeout", LOCKSTEP_HANG]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert r.returncode == 0, r.stderr[-2000:]
     run = json.loads((tmp_path / "run.json").read_text())
@@ -197,7 +280,8 @@ def test_fifty_followers_in_the_default_deployment(tmp_path):
     scenario = tmp_path / "ring_chain_50.yaml"
     scenario.write_text(yaml.safe_dump(ring_chain(50)))
     cmd = [sys.executable, "-m", "lpv_core.cli", "run", str(scenario), "--out",
-           str(tmp_path / "run"), "--horizon", "0.1", "--no-record", "-q"]
+           str(tmp_path / "run"), "--horizon", "0.1", "--no-record", "-q",
+           "--timeout", LOCKSTEP_HANG]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["status"] == "done", (run["reason"], r.stderr[-2000:])

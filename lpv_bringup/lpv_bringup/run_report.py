@@ -275,6 +275,8 @@ def final_line(run: dict, out: str | Path) -> str:
         miss = run.get("bag_missing")
         line += (f"; bag {run.get('bag_messages')} messages, "
                  f"{'complete' if not miss else f'{sum(miss.values())} missing'}")
+    if not run.get("proof_checked", True):
+        line += "; proof not checked"
     return line + f"; {run['wall_seconds']:.1f} s -> {Path(out) / 'run.json'}"
 
 

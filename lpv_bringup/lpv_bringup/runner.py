@@ -74,7 +74,7 @@ from .run_report import (
     plant_record_keys,
     process_keys,
 )
-from .schedule import ensure_schedule, load_key
+from .schedule import ensure_schedule, load_key, prepare_schedule
 from .supervisor import Supervisor, exit_words
 
 __all__ = ["RunOptions", "RunError", "RunFailed", "run_network", "keyword_options",
@@ -250,8 +250,11 @@ class _LiveRun:
         refuse_links(self.files.out)  # before anything is written there
         self.files.logs.mkdir(parents=True, exist_ok=True)
         key = load_key(opts.key_file, self.say)
-        self.sc, self.sched, self.sched_path = ensure_schedule(
-            opts.scenario, self.files.out, self.say, key=key)
+        chosen = prepare_schedule(opts.scenario, self.files.out, self.say, key=key,
+                                  schedule_file=opts.schedule,
+                                  allow_unproven=opts.allow_unproven_gains)
+        self.sc, self.sched, self.sched_path = chosen.scenario, chosen.schedule, chosen.path
+        self.proof_checked = chosen.proof_checked
         self.h = opts.period or self.sc.simulation.period
         self.T = opts.horizon or self.sc.simulation.horizon
         check_steps(self.T, self.h)  # before any node starts
@@ -270,7 +273,7 @@ class _LiveRun:
         self.integrity = {"expected_hash": self.sched.scenario_hash,
                           "expected_digest": self.sched.raw["digests"][opts.gains],
                           "key_file": str(Path(opts.key_file).resolve()) if opts.key_file
-                          else ""}
+                          else "", "allow_unproven_gains": not self.proof_checked}
         self.topo = self.fault = self.rec = self.plant = self.supervisor = None
 
     def run(self) -> dict:
@@ -363,7 +366,8 @@ class _LiveRun:
         self.group.start("gain_server", "gain_server", "gain_server", {
             "schedule_file": str(self.sched_path.resolve()), "scenario": o.scenario,
             "mode": o.gains, "expected_hash": self.sched.scenario_hash,
-            "key_file": self.integrity["key_file"], "executor": o.executor})
+            "key_file": self.integrity["key_file"], "executor": o.executor,
+            "allow_unproven_gains": not self.proof_checked})
         start_agents(self.group, self.sc.N, o.hosts, self.per_process, o.gains, o.executor,
                      self.integrity, f.agent_reports, o.shared_inputs)
         if self.topo is not None and o.link:
@@ -425,7 +429,10 @@ class _LiveRun:
                "wall_seconds": wall, **self._deployment(), **process_keys(self.group.procs, res),
                **integrity_keys(res, reports), "process_events": self.supervisor.events,
                **plant_record_keys(res), "logs": str(f.logs),
-               "bag": str(f.bag) if self.rec is not None else None}
+               "bag": str(f.bag) if self.rec is not None else None,
+               # the runner's check, and every agent's own (lpv_core.proof)
+               "proof_checked": self.proof_checked and all(
+                   r.get("proof_checked", False) for r in reports.values())}
         if self.rec is not None:
             run.update(bag_check(f, res, reports, self.sc.N))
             if o.analyze_bag and (f.bag / "metadata.yaml").is_file():

@@ -24,10 +24,14 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-from . import stop_request
-from .argtypes import OneLineParser, check_key_file, check_out_dir, integer, number
-from .errors import LPVError
-from .progress import cli_output, logger
+from .threads import hold_blas
+
+hold_blas()  # `python -m lpv_core.cli` too: before anything below loads numpy
+
+from . import stop_request  # noqa: E402
+from .argtypes import OneLineParser, check_key_file, check_out_dir, integer, number  # noqa: E402
+from .errors import LPVError  # noqa: E402
+from .progress import cli_output, logger  # noqa: E402
 
 __all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "build_parser", "main"]
 

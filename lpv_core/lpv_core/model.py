@@ -267,11 +267,22 @@ class ConsensusBatch:
             acc = acc + K[:, :, k] * z[:, None, k]
         return -acc
 
+#: Flattened state sizes (N+1) n up to this keep the coupling as a dense matrix: a dense
+#: mat-vec of this size costs less than scipy.sparse's per-call overhead (measured,
+#: bench/RESULTS.md "The linear step"); above it the coupling is a CSR matrix.
+DENSE_COUPLING_MAX = 96
+
+
 class CoupledPlant:
     """x_i' = A(rho(t)) x_i + B1 u_i + B2 sum_{j in N^phi_i} Delta_ij(t) C_ij (x_j - x_i).
 
     eq. (all agents dymamic) for i = 0..N with u_0 = 0 (the leader is uncontrolled,
     eq. leader dymamic).  States are arrays of shape (N+1, n), inputs (N+1, p).
+
+    Every step costs O(N + E) (N followers, E coupling edges): A(rho) acts agent by agent
+    (I_{N+1} (x) A(rho) is never formed), the coupling is the edge list's operator
+    (:meth:`coupling_matrix`, sparse above :data:`DENSE_COUPLING_MAX`), and the cost's
+    e'Qe is summed agent by agent.  No (N+1) n square matrix is built per step.
     """
 
     def __init__(self, sc: Scenario, delta: DeltaSchedule | None = None) -> None:
@@ -284,49 +295,46 @@ class CoupledPlant:
         for k, e in enumerate(sc.coupling):
             self.C[k, : e.C.shape[0]] = e.C
         self.Qe = sc.Q
-        self._G: np.ndarray | None = None
+        self._G = None
         self._G_key: int | None = None
-        # The step's precomputed operators on the row-major flattened X (length (N+1) n):
-        # I_{N+1} (x) A_k for every coefficient of A(rho) = sum_k rho^k A_k, and the weight W
-        # with x' W x = sum_i (x_0 - x_i)' Q (x_0 - x_i), the e'Qe part of eq. (cost function).
-        N1, n = sc.N + 1, sc.n
-        eye = np.eye(N1)
-        self._KA = [np.kron(eye, Ak) for Ak in sc.A_coeffs]
-        D = np.zeros((sc.N * n, N1 * n))  # e = D x, e_i = x_0 - x_i
-        for i in range(sc.N):
-            D[i * n:(i + 1) * n, :n] = np.eye(n)
-            D[i * n:(i + 1) * n, (i + 1) * n:(i + 2) * n] = -np.eye(n)
-        self._W = D.T @ np.kron(np.eye(sc.N), sc.Q) @ D
+        self._dense = (sc.N + 1) * sc.n <= DENSE_COUPLING_MAX
         self._rk4_weights = np.array([1.0, 2.0, 2.0, 1.0])
-        self._base: np.ndarray | None = None
-        self._base_key: int | None = None
-        # The held step (held) runs on Z = [x | dx/du], (N+1) n by 1 + N p: Bz = [0 | B]
-        # puts b = B1 u_i of each follower into its u columns (eq. all agents dymamic,
-        # u_0 = 0); R_blk = I_N (x) R gives the u'Ru of eq. (cost function).
-        m = sc.N * sc.p
-        self._Bz = np.zeros((N1 * n, 1 + m))
-        for i in range(1, sc.N + 1):
-            self._Bz[i * n:(i + 1) * n, 1 + (i - 1) * sc.p:1 + i * sc.p] = sc.B1
-        self._R_blk = np.kron(np.eye(sc.N), sc.R)
-        self._w6 = self._rk4_weights[:, None, None] / 6.0
+        self._B1T = np.ascontiguousarray(sc.B1.T)
 
-    def coupling_matrix(self, t: float) -> np.ndarray:
-        """The linear map X -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
+    def coupling_matrix(self, t: float):
+        """The linear map x -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
 
-        Built once per piece of Delta(t) (cached), so a step costs a few small mat-vecs.
+        Built once per piece of Delta(t) (cached) from the edge list: a CSR matrix with
+        2 E blocks of n x n (a dense array for small networks, :data:`DENSE_COUPLING_MAX`);
+        either supports ``G @ x``.
         """
         key = self.delta.key(t)
         if self._G_key == key and self._G is not None:
             return self._G
         sc = self.sc
         N1, n = sc.N + 1, sc.n
-        G = np.zeros((N1 * n, N1 * n))
+        size = N1 * n
         if self.src.size:
             D = self.delta.at(t)
             blocks = sc.B2 @ np.einsum("emq,eqn->emn", D, self.C)  # B2 Delta_ij C_ij, (E, n, n)
-            for e, (j, i) in enumerate(zip(self.src, self.dst)):
-                G[i * n:(i + 1) * n, j * n:(j + 1) * n] += blocks[e]
-                G[i * n:(i + 1) * n, i * n:(i + 1) * n] -= blocks[e]
+            r = np.arange(n)
+            # block (i, j) += B_e and block (i, i) -= B_e for every edge e = (j -> i)
+            rows = (self.dst[:, None, None] * n + r[None, :, None]) + 0 * r[None, None, :]
+            cols_j = (self.src[:, None, None] * n + r[None, None, :]) + 0 * r[None, :, None]
+            cols_i = (self.dst[:, None, None] * n + r[None, None, :]) + 0 * r[None, :, None]
+            rr = np.concatenate([rows.ravel(), rows.ravel()])
+            cc = np.concatenate([cols_j.ravel(), cols_i.ravel()])
+            vv = np.concatenate([blocks.ravel(), -blocks.ravel()])
+        else:
+            rr = cc = np.zeros(0, dtype=int)
+            vv = np.zeros(0)
+        if self._dense:
+            G = np.zeros((size, size))
+            np.add.at(G, (rr, cc), vv)
+        else:
+            from scipy.sparse import coo_matrix
+
+            G = coo_matrix((vv, (rr, cc)), shape=(size, size)).tocsr()  # duplicates summed
         self._G, self._G_key = G, key
         return G
 
@@ -346,24 +354,32 @@ class CoupledPlant:
                      + np.einsum("ip,pq,iq->", U[1:], self.sc.R, U[1:]))
 
     def system_matrix(self, t: float, key: int) -> np.ndarray:
-        """M(t) = I_{N+1} (x) A(rho(t)) + G: x' = M(t) x + b on the flattened state.
+        """M(t) = I_{N+1} (x) A(rho(t)) + G as a dense matrix: x' = M(t) x + b.
 
-        eq. (all agents dymamic) with the coupling of piece ``key`` of Delta(t) (a piece is
-        constant on a step's sub-interval, :meth:`step`).
+        eq. (all agents dymamic) with the coupling of piece ``key`` of Delta(t).  For
+        checks on small networks only: a step never forms it (:meth:`_operator`).
         """
-        return self._matrix_at(float(self.sc.rho.value(t)), key)
+        A, G = self._operator(float(self.sc.rho.value(t)), key)
+        dense = G.toarray() if hasattr(G, "toarray") else np.asarray(G)
+        return np.kron(np.eye(self.sc.N + 1), A) + dense
 
-    def _matrix_at(self, rho: float, key: int) -> np.ndarray:
-        if self._base_key != key:  # G + I (x) A_0, once per piece of Delta(t)
-            t = key * self.delta.hold if self.delta.u["model"] == "random" else 0.0
-            self._base = self.coupling_matrix(t) + self._KA[0]
-            self._base_key = key
-        M = self._base
-        power = 1.0
-        for KA in self._KA[1:]:
-            power *= rho
-            M = M + power * KA
-        return M
+    def _operator(self, rho: float, key: int) -> tuple[np.ndarray, object]:
+        """(A(rho), G) of x' = (I (x) A(rho)) x + G x for piece ``key`` of Delta(t)."""
+        t = key * self.delta.hold if self.delta.u["model"] == "random" else 0.0
+        return self.sc.A(rho), self.coupling_matrix(t)
+
+    def _stage_cost(self, S: np.ndarray) -> np.ndarray:
+        """sum_i e_i' Q e_i, e_i = x_0 - x_i, at each stage state (rows of S, flattened X)."""
+        n = self.sc.n
+        X = S.reshape(S.shape[0], -1, n)
+        E = X[:, :1, :] - X[:, 1:, :]
+        return np.einsum("sin,nm,sim->s", E, self.Qe, E)
+
+    def _input_term(self, U: np.ndarray) -> np.ndarray:
+        """b = B1 u_i per agent, flattened, u_0 = 0 (eq. all agents dymamic)."""
+        b = U @ self._B1T
+        b[0] = 0.0  # u_0 = 0: the leader is not controlled
+        return b.ravel()
 
     def step(self, t: float, X: np.ndarray, U: np.ndarray, h: float) -> tuple[np.ndarray, float]:
         """Integrate [t, t+h] with U held (zero-order hold): classical RK4, split at Delta jumps.
@@ -384,26 +400,27 @@ class CoupledPlant:
         -----
         On each sub-interval [a, b] between jumps of Delta(t), the right-hand side of
         eq. (all agents dymamic) is linear, x' = M(t) x + b with b = B1 u held: RK4 takes
-        M at a, (a+b)/2 and b (:meth:`system_matrix`, rho(t) exact at each stage) and the
-        sub-interval's own piece of Delta.  Decision: at a jump the whole sub-interval
-        uses the piece in force on it (the stage at its right end included).  RK4 is
-        linear in (x, u): each stage state is x_s = v_s + G_s u, and the step is run on
-        Z = [v | G] at once (the u-independent part v and the sensitivity G together),
-        with the cost's stage values x_s' W x_s as the quadratic form sum_s w_s Z_s' W Z_s
-        in [1, u].  Algebraically the classical RK4 of :meth:`step_held`, stage by stage
-        (equal to rounding, tests/test_plant_step.py).
+        M at a, (a+b)/2 and b (rho(t) exact at each stage) and the sub-interval's own
+        piece of Delta.  Decision: at a jump the whole sub-interval uses the piece in force
+        on it (the stage at its right end included).  RK4 is linear in (x, u): every stage
+        state is x_s = v_s + w_s, v_s from X with no input and w_s from a zero state with
+        the input.  This runs the v part now (what needs only t and X: the lockstep plant
+        does it while the agents compute) and :meth:`HeldStep.apply` the w part and the
+        cost's stage values; both are O(N + E).  Algebraically the classical RK4 of
+        :meth:`step_held`, stage by stage (equal to rounding, tests/test_plant_step.py).
         """
         subs, rho = self._subintervals(t, ((None, h),))
-        Z = np.zeros_like(self._Bz)
-        Z[:, 0] = X.ravel()
-        H = np.zeros((Z.shape[1], Z.shape[1]))
-        matrix, Bz, W, w6 = self._matrix_at, self._Bz, self._W, self._w6
+        ops = []
+        v = X.ravel()
+        stages = []
         for (a, dt, _j), (r1, r2, r3) in zip(subs, rho):
             key = self.delta.key(a + dt / 2)
-            S, Z = _rk4_stages(matrix(r1, key), matrix(r2, key), matrix(r3, key), dt, Z, Bz)
-            H += dt * (w6 * (S.transpose(0, 2, 1) @ (W @ S))).sum(axis=0)
-        H[1:, 1:] += h * self._R_blk  # u'Ru, exact for the held u
-        return HeldStep(t, X, Z, H)
+            A1, G = self._operator(r1, key)
+            op = (A1, self.sc.A(r2), self.sc.A(r3), G, dt)
+            S, v = _rk4_stages(op, v, None)
+            ops.append(op)
+            stages.append(S)
+        return HeldStep(self, t, X, h, ops, stages, v)
 
     def _subintervals(self, t: float, pieces) -> tuple[list, list]:
         """Return the sub-intervals of ``pieces`` from t and rho at their stage times.
@@ -429,55 +446,54 @@ class CoupledPlant:
         delayed reference (:func:`lpv_core.simulate.simulate_sampled`): both call this
         with the same pieces.  Each piece is split at the jumps of Delta(t) and every
         sub-interval is one classical RK4 step stage by stage (the Notes of :meth:`held`,
-        on the state alone: the realtime plant knows its pieces only at the tick); what
-        the sub-intervals share is computed once for all (rho at every stage time, B1 u
-        and u'Ru of every piece), numpy calls being what a step costs.
+        on the state alone: the realtime plant knows its pieces only at the tick), O(N + E)
+        each.
         """
         sc = self.sc
-        n1 = len(pieces)
-        Us = np.array([U for U, _ in pieces])  # (pieces, N+1, p)
-        B = Us @ sc.B1.T  # b = B1 u per piece, eq. (all agents dymamic)
-        B[:, 0] = 0.0  # u_0 = 0: the leader is not controlled
-        B = B.reshape(n1, -1)
-        Uf = Us[:, 1:]
-        uRu = ((Uf @ sc.R) * Uf).reshape(n1, -1).sum(axis=1).tolist()
+        R = sc.R
+        B = [self._input_term(U) for U, _ in pieces]
+        uRu = [float(((U[1:] @ R) * U[1:]).sum()) for U, _ in pieces]
         subs, rho = self._subintervals(t, pieces)
         x = X.ravel()
         dJ = 0.0
-        matrix = self._matrix_at
+        w = self._rk4_weights
         for (a, dt, j), (r1, r2, r3) in zip(subs, rho):
             key = self.delta.key(a + dt / 2)
-            x, dq = self._rk4_linear(matrix(r1, key), matrix(r2, key), matrix(r3, key), dt,
-                                     x, B[j])
-            dJ += dq + uRu[j] * dt
+            A1, G = self._operator(r1, key)
+            S, x = _rk4_stages((A1, sc.A(r2), sc.A(r3), G, dt), x, B[j])
+            dJ += dt / 6 * float(w @ self._stage_cost(S)) + uRu[j] * dt
         return x.reshape(X.shape), dJ
 
-    def _rk4_linear(self, M1: np.ndarray, M2: np.ndarray, M3: np.ndarray, dt: float,
-                    x: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
-        """One classical RK4 step of x' = M(t) x + b over dt, with the cost quadrature.
 
-        M1, M2, M3: M at the start, the middle and the end of the step.
-        """
-        S, x_end = _rk4_stages(M1, M2, M3, dt, x, b)
-        c = ((S @ self._W) * S).sum(axis=1)  # x_s' W x_s = sum_i e_i' Q e_i at each stage
-        return x_end, dt / 6 * float(self._rk4_weights @ c)
+def _apply_op(A: np.ndarray, G, z: np.ndarray, n: int) -> np.ndarray:
+    """M z = (I (x) A) z + G z on a flattened state, O(N + E): A agent by agent."""
+    return (z.reshape(-1, n) @ A.T).ravel() + G @ z
 
 
-def _rk4_stages(M1: np.ndarray, M2: np.ndarray, M3: np.ndarray, dt: float, z: np.ndarray,
-                b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _rk4_stages(op: tuple, z: np.ndarray, b: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """One classical RK4 step of z' = M(t) z + b over dt: the four stage states and the end.
 
-    M1, M2, M3: M at the start, the middle and the end of the step; z and b are a state
-    and its input term, or (:meth:`CoupledPlant.held`) their columns side by side.
+    ``op`` = (A1, A2, A3, G, dt): A(rho) at the start, the middle and the end of the
+    step, the coupling G of its piece of Delta(t).  ``b`` None is b = 0.
     """
+    A1, A2, A3, G, dt = op
+    n = A1.shape[0]
     half = dt / 2
-    k1 = M1 @ z + b
+    k1 = _apply_op(A1, G, z, n)
+    if b is not None:
+        k1 = k1 + b
     z2 = z + half * k1
-    k2 = M2 @ z2 + b
+    k2 = _apply_op(A2, G, z2, n)
+    if b is not None:
+        k2 = k2 + b
     z3 = z + half * k2
-    k3 = M2 @ z3 + b
+    k3 = _apply_op(A2, G, z3, n)
+    if b is not None:
+        k3 = k3 + b
     z4 = z + dt * k3
-    k4 = M3 @ z4 + b
+    k4 = _apply_op(A3, G, z4, n)
+    if b is not None:
+        k4 = k4 + b
     return np.array((z, z2, z3, z4)), z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
@@ -485,7 +501,8 @@ class HeldStep:
     """One step of :class:`CoupledPlant` from a known state, as a map of the held input.
 
     Built by :meth:`CoupledPlant.held` before the step's controls are known (the lockstep
-    plant builds it while it waits for them); :meth:`apply` is then two small products.
+    plant builds it while it waits for them): the input-free part of every RK4 stage.
+    :meth:`apply` adds the input's part (RK4 from a zero state, O(N + E)) and the cost.
 
     Attributes
     ----------
@@ -496,17 +513,26 @@ class HeldStep:
         checks it is the one it integrates).
     """
 
-    __slots__ = ("t", "X", "_Z", "_H")
+    __slots__ = ("t", "X", "_plant", "_h", "_ops", "_stages", "_v")
 
-    def __init__(self, t: float, X: np.ndarray, Z: np.ndarray, H: np.ndarray) -> None:
-        self.t, self.X, self._Z, self._H = t, X, Z, H
+    def __init__(self, plant: CoupledPlant, t: float, X: np.ndarray, h: float, ops: list,
+                 stages: list, v: np.ndarray) -> None:
+        self.t, self.X, self._plant, self._h = t, X, plant, h
+        self._ops, self._stages, self._v = ops, stages, v
 
     def apply(self, U: np.ndarray) -> tuple[np.ndarray, float]:
         """The state at t+h and the step's cost (eq. cost function) with U (N+1, p) held.
 
         Row 0 of U (the leader's) is ignored: u_0 = 0 (eq. leader dymamic).
         """
-        z = np.empty(self._Z.shape[1])
-        z[0] = 1.0
-        z[1:] = U[1:].ravel()
-        return (self._Z @ z).reshape(self.X.shape), float(z @ (self._H @ z))
+        plant = self._plant
+        b = plant._input_term(U)
+        w = np.zeros_like(self._v)
+        weights = plant._rk4_weights
+        dJ = 0.0
+        for op, V in zip(self._ops, self._stages):
+            W, w = _rk4_stages(op, w, b)
+            dJ += op[4] / 6 * float(weights @ plant._stage_cost(V + W))
+        Uf = U[1:]
+        dJ += self._h * float(((Uf @ plant.sc.R) * Uf).sum())  # u'Ru, exact for the held u
+        return (self._v + w).reshape(self.X.shape), dJ

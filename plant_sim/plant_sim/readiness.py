@@ -154,6 +154,10 @@ class ForeignWatch:
         self._seen: set[tuple[str, str, str]] = set()
         #: control topic -> participants that wrote it under the agent's own name
         self.writers: dict[str, set[str]] = {t: set() for t, _ in self.controls}
+        #: control topic -> its writer count when its writers were last all decided: the
+        #: list is read again only when the count changes (N graph queries a second
+        #: otherwise, at N = 1000 a plant's whole second)
+        self._decided: dict[str, int] = {}
 
     def _own_participant(self, probe_type: type) -> str | None:
         """This node's participant, from a writer on a topic of its own (then destroyed)."""
@@ -175,13 +179,19 @@ class ForeignWatch:
                             for i in node.get_publishers_info_by_topic(topic)
                             if participant(i.endpoint_gid) != self.own]
         for topic, agent in self.controls:
-            if node.count_publishers(topic) < 1:
+            count = node.count_publishers(topic)
+            if count < 1 or self._decided.get(topic) == count:
                 continue
+            decided = True
             for i in node.get_publishers_info_by_topic(topic):
-                if (i.node_namespace, i.node_name) == (self.ns, agent):
+                if _unknown(i):  # its node's name not discovered yet: not foreign, not known
+                    decided = False
+                elif (i.node_namespace, i.node_name) == (self.ns, agent):
                     self.writers[topic].add(participant(i.endpoint_gid))
                 else:
                     new.append(Foreign(topic, _node(i), participant(i.endpoint_gid)))
+            if decided:
+                self._decided[topic] = count
         fresh = [f for f in new if (f.topic, f.node, f.participant) not in self._seen]
         self._seen.update((f.topic, f.node, f.participant) for f in fresh)
         self.found += fresh
@@ -190,6 +200,12 @@ class ForeignWatch:
     def shared(self) -> list[str]:
         """Control topics written by more than one participant under the agent's name."""
         return [t for t, _ in self.controls if len(self.writers[t]) > 1]
+
+
+def _unknown(info) -> bool:
+    """The graph has the writer but not yet its node's name (rmw's placeholder names)."""
+    return info.node_name == "_NODE_NAME_UNKNOWN_" or \
+        info.node_namespace == "_NODE_NAMESPACE_UNKNOWN_"
 
 
 def _node(info) -> str:

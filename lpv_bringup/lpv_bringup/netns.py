@@ -48,6 +48,7 @@ import threading
 import time
 from pathlib import Path
 
+from lpv_core import stop_request
 from lpv_ros.topics import fastdds_profile
 
 from .readiness import plant_ready
@@ -257,8 +258,10 @@ class Hosts:
     def create(self) -> Hosts:
         """Create the bridge namespace, the K hosts and their links."""
         cleanup_stale(self.say)
-        if threading.current_thread() is threading.main_thread():
-            # SIGTERM (e.g. a CI timeout) unwinds like Ctrl-C, so destroy() runs
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+            # SIGTERM (e.g. a CI timeout) unwinds like Ctrl-C, so destroy() runs; a handler
+            # already there (lpv run's, which never loses a stop) is kept
             self._old_handler = signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
         try:
             self._create()
@@ -401,7 +404,10 @@ class Hosts:
                 "events": list(self.events)}
 
 
-def _sigterm_to_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
+def _sigterm_to_interrupt(signum, frame):
+    if stop_request.in_import(frame):  # raised into an import it would be lost: later
+        stop_request.deliver_after_import(signum)
+        return
     raise KeyboardInterrupt("SIGTERM")
 
 

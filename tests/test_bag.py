@@ -123,7 +123,8 @@ def rosbags_message(store, typ: str, f: dict):
                       corner_points=np.array(w["corner_points"]), mode=w["mode"],
                       rho_dot_max=w["rho_dot_max"], performance_bound=w["performance_bound"],
                       table_rel_error=w["table_rel_error"], agents=agents,
-                      digest=w["digest"], signature=w["signature"])
+                      digest=w["digest"], signature=w["signature"],
+                      proof=w.get("proof", ""))
     if typ == "rosgraph_msgs/msg/Clock":
         return T[typ](clock=stamp(f["stamp"]))
     fields = {k: (stamp(v) if k.endswith("stamp") else v) for k, v in f.items()}

@@ -180,3 +180,21 @@ def test_two_hundred_followers_in_lockstep_equal_the_reference(tmp_path):
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["status"] == "done", (run.get("reason"), r.stderr[-2000:])
     assert run["steps"] == 10 and run["J_live"] == run["J_reference"]
+
+
+def test_the_sampled_reference_computes_all_followers_at_once_bit_for_bit(monkeypatch):
+    """simulate_sampled's ConsensusBatch (O(N) numpy a step) is consensus_control's loop."""
+    from lpv_core import simulate
+    from lpv_core.design import synthesize
+
+    sc = scenario_from_dict(ring_chain(12), "ring_chain_12")
+    tabs, nb, pin = simulate.tables_of(synthesize(sc))
+    batch = simulate.simulate_sampled(sc, tabs, nb, pin, horizon=0.5, delay=0.0017)
+
+    def refuse(*_a, **_k):
+        raise ValueError("one follower at a time")
+
+    monkeypatch.setattr(simulate, "ConsensusBatch", refuse)
+    loop = simulate.simulate_sampled(sc, tabs, nb, pin, horizon=0.5, delay=0.0017)
+    assert batch.J == loop.J and np.array_equal(batch.X, loop.X)
+    assert np.array_equal(batch.U, loop.U)

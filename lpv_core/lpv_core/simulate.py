@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .gains import GainTable
-from .model import CoupledPlant, DeltaSchedule, consensus_control
+from .model import ConsensusBatch, CoupledPlant, DeltaSchedule, consensus_control
 from .scenario import Scenario
 
 __all__ = ["SimResult", "simulate_continuous", "simulate_sampled", "open_loop",
@@ -177,14 +177,23 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
     if rest > h * (1 - 1e-9):  # rounding of divmod: a whole number of periods
         lag, rest = lag + 1, 0.0
     history = [np.zeros((sc.N + 1, sc.p))] * (lag + 1)  # U_{k-lag-1} .. U_{k-1}
+    ids = list(range(1, sc.N + 1))
+    try:  # every follower at once, bit for bit consensus_control (O(N) numpy, not Python)
+        batch = ConsensusBatch([tables[i] for i in ids], ids, [list(neighbors[i]) for i in ids],
+                               [0 if pinned[i] else None for i in ids])
+    except ValueError:  # tables on different grids: one follower at a time
+        batch = None
     for k in range(steps):
         t = k * h
         rho = float(sc.rho.value(t))
         U = np.zeros((sc.N + 1, sc.p))
-        x = X.tolist()  # Python floats, as the agents decode them from the plant's states
-        for i in range(1, sc.N + 1):
-            U[i] = consensus_control(tables[i].K_rows(rho), x[i], [x[j] for j in neighbors[i]],
-                                     pinned[i], x[0])
+        if batch is not None:
+            U[1:] = batch.controls(rho, X)
+        else:
+            x = X.tolist()  # Python floats, as the agents decode them from the plant's states
+            for i in ids:
+                U[i] = consensus_control(tables[i].K_rows(rho), x[i],
+                                         [x[j] for j in neighbors[i]], pinned[i], x[0])
         if k % record_every == 0:
             ts.append(t)
             Xs.append(X)

@@ -71,9 +71,21 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _agent(i: int, opts: argparse.Namespace, hub: AgentHub | None) -> AgentNode:
+#: What a grouped follower's node leaves out (every one is DDS endpoints per node, and the
+#: ROS graph message of a participant grows with its endpoints, so creating them costs
+#: quadratically in the followers of a process: 200 default nodes took 13 s alone, 25 s
+#: in a run): the parameter services (12 endpoints; its parameters are read-only and in
+#: its report) and the type description service (2).  Its log lines still go to the
+#: process's log, and to /rosout through the process's own logger (rosout: 1 each).
+LEAN_NODE = {"start_parameter_services": False}
+LEAN_OVERRIDES = [Parameter("start_type_description_service", value=False)]
+
+
+def _agent(i: int, opts: argparse.Namespace, hub: AgentHub | None, **node_kw) -> AgentNode:
     report = f"{opts.report_dir}/agent_{i}.json" if opts.report_dir else ""
-    return AgentNode(agent_node_name(i), hub=hub, parameter_overrides=[
+    lean = LEAN_NODE if hub is not None else {}
+    return AgentNode(agent_node_name(i), hub=hub, **lean, **node_kw, parameter_overrides=[
+        *(LEAN_OVERRIDES if hub is not None else []),
         Parameter("agent_id", value=i), Parameter("mode", value=opts.mode),
         Parameter("expected_hash", value=opts.expected_hash),
         Parameter("expected_digest", value=opts.expected_digest),

@@ -34,11 +34,18 @@ from rclpy.node import Node
 from agent_node.plain_step import PlainStep
 from agent_node.step_buffer import Reader, StepBuffer
 from lpv_core.model import ConsensusBatch
-from lpv_msgs.msg import AgentState, SchedulingParameter
+from lpv_msgs.msg import AgentState, GainSchedule, SchedulingParameter
 from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
-from lpv_ros.topics import DATA_QOS, RHO, publisher_nodes, state_topic
+from lpv_ros.topics import (
+    DATA_QOS,
+    GAIN_SCHEDULE,
+    RHO,
+    SCHEDULE_QOS,
+    publisher_nodes,
+    state_topic,
+)
 
 __all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN"]
 
@@ -270,8 +277,13 @@ class AgentInputs:
 class AgentHub(Node):
     """A hidden node that holds the :class:`AgentInputs` of a process's followers.
 
-    Its timer also looks, once a second, for extra publishers on the followers' schedule
-    topic and inputs (one timer per process, not one per follower).
+    It also holds the process's one ``gain_schedule`` subscription
+    (:meth:`schedule_subscription`): the latched schedule (its size grows with N) is
+    delivered, stored and deserialized once per process and handed to every follower's
+    ``schedule_callback``, not once per follower (at N = 1000, a thousand readers each
+    holding a copy of a message that lists a thousand agents).  Its timer looks, once a
+    second, for extra publishers on the schedule topic and the inputs (one timer per
+    process, not one per follower).
 
     Parameters
     ----------
@@ -289,15 +301,39 @@ class AgentHub(Node):
                          **kwargs)
         self.inputs = AgentInputs(self, waitset)
         self.agents: list = []
+        self._schedule_sub = None
+        self._last_schedule: GainSchedule | None = None  # the newest, for a late follower
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
 
+    def schedule_subscription(self):
+        """Return the process's ``gain_schedule`` subscription (created on first use).
+
+        Every schedule it receives goes to the ``schedule_callback`` of each adopted
+        follower (:meth:`adopt`), in the order adopted.
+        """
+        if self._schedule_sub is None:
+            self._schedule_sub = self.create_subscription(
+                GainSchedule, GAIN_SCHEDULE, self._schedule_callback, profile(SCHEDULE_QOS))
+        return self._schedule_sub
+
+    def _schedule_callback(self, msg: GainSchedule) -> None:
+        self._last_schedule = msg
+        for agent in self.agents:
+            agent.schedule_callback(msg)
+
     def adopt(self, agent) -> None:
-        """Check ``agent``'s schedule topic for extra publishers from now on."""
+        """Hand ``agent`` every schedule; check its schedule topic for extra publishers.
+
+        A follower adopted after the latched schedule came gets that one at once (the
+        subscription's sample went to the followers adopted then).
+        """
         self.agents.append(agent)
+        if self._last_schedule is not None and agent._schedule_sub is self._schedule_sub:
+            agent.schedule_callback(self._last_schedule)
 
     def _graph_callback(self) -> None:
         self.inputs.check_publishers()
-        for agent in self.agents:
+        for agent in self.agents:  # a publisher count each; the list only for two or more
             agent.check_schedule_publishers()
 
     def wake_sources(self) -> list:

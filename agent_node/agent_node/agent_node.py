@@ -150,8 +150,10 @@ class AgentNode(Node):
         if reason is not None:
             self._fail(reason)
             return
-        self._schedule_sub = self.create_subscription(
-            GainSchedule, GAIN_SCHEDULE, self.schedule_callback, profile(SCHEDULE_QOS))
+        # grouped: the hub's one subscription for the process hands every schedule on
+        self._schedule_sub = hub.schedule_subscription() if hub is not None else \
+            self.create_subscription(GainSchedule, GAIN_SCHEDULE, self.schedule_callback,
+                                     profile(SCHEDULE_QOS))
         if hub is None:
             self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
         else:

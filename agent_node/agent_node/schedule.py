@@ -108,13 +108,29 @@ def _proved(fields: dict, digest: str, params: AcceptanceParams) -> bool:
     raise LPVError(reason)
 
 
-def _verified(msg, params: AcceptanceParams) -> AgentTable:
-    """Check digest, signature, hash, mode, the proof and this agent's entry; decode it."""
-    i = params.agent_id
+#: The last message this process verified, its requirements and (fields, digest): the
+#: followers of a hub get the same message object, so the whole schedule (its size grows
+#: with N) is converted and its digest and signature checked once, not once per follower.
+_LAST_VERIFIED: list = [None, None, None]
+
+
+def _checked_fields(msg, params: AcceptanceParams) -> tuple[dict, str]:
+    """The message's fields and digest, verified (once per message object and key)."""
+    need = (params.key, params.expected_hash, params.expected_digest)
+    if _LAST_VERIFIED[0] is msg and _LAST_VERIFIED[1] == need:
+        return _LAST_VERIFIED[2]
     fields = fields_from_message(msg)
     digest = verify_wire(fields, msg.digest, msg.signature,
                          key=params.key, expected_hash=params.expected_hash,
                          expected_digest=params.expected_digest)
+    _LAST_VERIFIED[:] = [msg, need, (fields, digest)]  # holds msg: its id is not reused
+    return fields, digest
+
+
+def _verified(msg, params: AcceptanceParams) -> AgentTable:
+    """Check digest, signature, hash, mode, the proof and this agent's entry; decode it."""
+    i = params.agent_id
+    fields, digest = _checked_fields(msg, params)
     if params.mode and msg.mode != params.mode:
         raise LPVError(f"schedule mode is {msg.mode!r}, this agent is set to mode "
                        f"{params.mode!r}")

@@ -129,6 +129,8 @@ def process_keys(procs: list[Proc], res: dict) -> dict:
     return {"processes": {p.name: _process(p, res) for p in procs},
             "cpu_seconds_per_step": cpu_per_step(procs, res.get("steps")),
             "agent_peak_rss_mb_max": max((p.peak_rss_mb for p in agents), default=None),
+            # what the run asks of the host's memory at most (each process at its peak)
+            "peak_rss_mb_total": round(sum(p.peak_rss_mb for p in procs), 1),
             "restarts": {p.name: p.restarts for p in procs if p.restarts}}
 
 

@@ -8,6 +8,9 @@ An agent (or agent group) or the gain server that exits mid-run is restarted
 (``abort``).  Any other process exiting (the recorder: the bag would be incomplete) ends
 the run.  When the plant's ready file appears the run's real-time policy is applied and
 every process's CPU and RSS are marked, so that the per-step figures exclude start-up.
+Every process's memory (``/proc/PID/status``: VmRSS, and VmHWM, its peak) is read every
+:data:`SAMPLE_SECONDS`, the plant's at every poll (it exits by itself; the others are
+read once more by the runner just before it stops them).
 """
 
 from __future__ import annotations
@@ -126,6 +129,8 @@ class Supervisor:
             if now - last_sample > SAMPLE_SECONDS:
                 self.group.sample()
                 last_sample = now
+            else:  # the plant ends on its own: its peak (VmHWM) read within a poll of it
+                plant.sample()
             if echo is not None and self.ready is not None:
                 echo.poll()
             time.sleep(POLL_SECONDS)  # process supervision poll, not a synchronisation sleep

@@ -42,6 +42,17 @@ def _names(ids) -> str:
 class NetworkGate:
     """What the plant's network still lacks before step 0, from the node's ROS graph.
 
+    A look at the graph by topic (the readers or writers of one topic, with their node
+    names) costs time in the number of endpoints of the whole graph (rmw's graph cache
+    is searched entity by entity): one per topic at every poll is quadratic in N (at
+    N = 1000, 2000 looks at some 6000 endpoints every 50 ms kept the plant's core busy
+    while the agents started on the same cores).  So each endpoint's matched count (the
+    plant's own writer or reader: no graph search) is read at every poll, and its
+    topic's graph is looked at again only when that count changed since the last look,
+    or when that look did not settle it (a reader discovered but not matched yet, or
+    its node's name not known yet).  A poll of a network that is complete and unchanged
+    costs 2N + 2 matched counts.
+
     Parameters
     ----------
     node : rclpy.node.Node
@@ -58,20 +69,56 @@ class NetworkGate:
         self.node, self.state_pubs, self.rho_pub = node, state_pubs, rho_pub
         self.control_subs, self.N = control_subs, sc.N
         self.readers_needed, self.rho_readers_needed = needed_readers(sc, extra)
+        #: endpoint -> (matched count, node names) of its last look that settled it
+        self._seen: dict[object, tuple[int, frozenset[str]]] = {}
+        #: looks at the graph so far (each one a search of the whole graph)
+        self.graph_looks = 0
 
-    def _readers(self, pub) -> set[str]:
+    def _names(self, endpoint, count: int, infos_of,
+               all_matched: bool = True) -> frozenset[str] | None:
+        """Node names at the other end of ``endpoint`` (None: not settled yet).
+
+        ``count`` is its matched count now; ``infos_of(topic)`` the graph's endpoints of
+        the topic's other side.  Settled: the graph shows every matched endpoint (it may
+        learn of one after DDS matched it) with its node's name and, with
+        ``all_matched``, every endpoint the graph shows is matched.
+        """
+        seen = self._seen.get(endpoint)
+        if seen is not None and seen[0] == count:
+            return seen[1]
+        self.graph_looks += 1
+        ns = self.node.get_namespace()
+        infos = [i for i in infos_of(endpoint.topic_name) if i.node_namespace == ns]
+        if len(infos) < count or (all_matched and count < len(infos)) or \
+                any(_unknown(i) for i in infos):
+            self._seen.pop(endpoint, None)  # graph and matching disagree yet: look again
+            return None
+        names = frozenset(name for i in infos for name in readers_by_agent(i.node_name))
+        self._seen[endpoint] = (count, names)
+        return names
+
+    def _readers(self, pub) -> frozenset[str]:
         """Agent (and other) node names reading ``pub``'s topic, if all are matched.
 
         A reader counts by its node name (the hidden hub ``_agents_<lo>_<hi>`` for its
-        agents), and only once this writer has matched as many subscriptions as the ROS graph shows
-        (discovered is not yet matched: a message published then would be lost to it).
+        agents), and only once this writer has matched as many subscriptions as the ROS
+        graph shows (discovered is not yet matched: a message published then would be
+        lost to it).
         """
-        ns = self.node.get_namespace()
-        infos = [i for i in self.node.get_subscriptions_info_by_topic(pub.topic_name)
-                 if i.node_namespace == ns]
-        if pub.get_subscription_count() < len(infos):
-            return set()
-        return {name for i in infos for name in readers_by_agent(i.node_name)}
+        names = self._names(pub, pub.get_subscription_count(),
+                            self.node.get_subscriptions_info_by_topic)
+        return frozenset() if names is None else names
+
+    def _writes(self, i: int) -> bool:
+        """Whether agent_i is a matched writer of ``agent_<i>/control`` (by node name)."""
+        sub = self.control_subs[i]
+        count = sub.get_publisher_count()
+        if count < 1:
+            return False
+        # as before: a writer in the graph need not be matched yet (the name decides)
+        names = self._names(sub, count, self.node.get_publishers_info_by_topic,
+                            all_matched=False)
+        return names is not None and agent_node_name(i) in names
 
     def gaps(self) -> list[str]:
         """List what the network still lacks before step 0 (empty when ready)."""
@@ -84,12 +131,7 @@ class NetworkGate:
         if missing:
             gaps.append(f"rho lacks {len(missing)} readers ({', '.join(sorted(missing)[:4])}"
                         f"{', ...' if len(missing) > 4 else ''})")
-        ns = self.node.get_namespace()
-        silent = [i for i in range(1, self.N + 1)
-                  if self.control_subs[i].get_publisher_count() < 1
-                  or agent_node_name(i) not in {
-                      w.node_name for w in self.node.get_publishers_info_by_topic(
-                          self.control_subs[i].topic_name) if w.node_namespace == ns}]
+        silent = [i for i in range(1, self.N + 1) if not self._writes(i)]
         if silent:
             gaps.append(f"no control writer from {_names(silent)}")
         return gaps

@@ -118,7 +118,7 @@ def test_guarantee_refused_when_q_not_below_one(design):
                     if k in cert})
         rep["guaranteed"] = False
         md = report_markdown(rep)
-        assert "none (no guarantee)" in md and "rho_dot_limit" in md
+        assert f"none (q = {cert['q']:.4g} >= 1: no guarantee)" in md and "rho_dot_limit" in md
     finally:
         sc.rho = saved
 

@@ -11,6 +11,7 @@ integrity and processes, and the figures in the folder.  Keys: docs/run-report.m
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 __all__ = ["run_markdown", "PAPER"]
@@ -23,26 +24,46 @@ PAPER = {"paper_example": {"horizon": 12.0, "J": {"interpolated": 39.7982,
                            "bound": 329.1316}}
 
 
+def _finite(v) -> float | None:
+    """A number a sentence may carry: None for a missing, NaN or infinite value.
+
+    A schedule read back holds NaN where schedule.json has null (no bound, no rate limit:
+    :func:`lpv_core.jsondata.nan_if_none`); no sentence of run.md prints either.
+    """
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
 def _f(v, fmt: str = ".6g") -> str:
-    return "n/a" if v is None else format(v, fmt)
+    if v is None:
+        return "n/a"
+    return "not finite" if _finite(v) is None else format(v, fmt)
 
 
 def _pct(v) -> str:
-    return "n/a" if v is None else f"{100 * v:.3f} %"
+    return "n/a" if _finite(v) is None else f"{100 * v:.3f} %"
 
 
 def _verdict(run: dict) -> str:
-    J, ref, bound = run.get("J_live"), run.get("J_reference"), run.get("bound")
+    J, ref, bound = run.get("J_live"), _finite(run.get("J_reference")), _finite(run.get("bound"))
     if J is None:
         return "The run ended before a cost J could be measured."
+    if _finite(J) is None:  # a diverged run: no percentage, no comparison with the bound
+        return ("J_live is not finite (the state or the cost diverged), so it is compared "
+                "with neither the references nor a bound.")
     words = []
-    if ref is not None:
+    if ref:
         if J == ref:
             words.append("J_live equals the sampled reference in every bit (lockstep)")
         else:
             words.append(f"J_live is {100 * (J - ref) / ref:+.3f} % from the sampled reference")
-    delayed = run.get("J_reference_delayed")
-    if delayed is not None:
+    delayed = _finite(run.get("J_reference_delayed"))
+    if delayed:
         words.append(f"{100 * (J - delayed) / delayed:+.3f} % from the reference with the "
                      "measured actuation delay")
     if bound is None:
@@ -50,9 +71,33 @@ def _verdict(run: dict) -> str:
                      "compare with")
     else:
         words.append(f"{'below' if J <= bound else 'ABOVE'} the bound {bound:.6g} that "
-                     "Theorem 2 guarantees")
+                     "Theorem 2 guarantees for the design")
+        status = str(run.get("status", "done"))
+        if status != "done":  # the bound is the design's; say this run did not end cleanly
+            why = f" ({run['reason']})" if run.get("reason") else ""
+            words.append(f"the run ended {status}{why}, and the bound covers the design's "
+                         "closed loop only where the run held it")
     text = "; ".join(words)
     return text[0].upper() + text[1:] + "."
+
+
+def _design_sentence(design: dict) -> str:
+    """The design a run used in a sentence: Theorem 1's points, Theorem 2's bound if any.
+
+    ``performance_bound`` is finite only for a guaranteed design (eq. cost function TH2);
+    ``rho_dot_max`` (eq. condition TH3) is then finite, or absent when no rate condition
+    applies (a single design point or one Y for all: constant gains, Corollary 1).
+    """
+    pts = ", ".join(f"{r:+.4g}" for r in design.get("design_points") or [])
+    b, rate = _finite(design.get("performance_bound")), _finite(design.get("rho_dot_max"))
+    text = f"Theorem 1 solved and verified at rho = {pts}, interpolated by Lemma 1; "
+    if b is None:
+        return text + ("the design carries no Theorem 2 guarantee (no performance bound; "
+                       "`lpv synth` says what would give one).")
+    if rate is None:
+        return text + (f"Theorem 2 guarantees J <= {b:.6g} for any rho(t) in Gamma (no "
+                       "rate condition: the gains do not change with rho).")
+    return text + f"Theorem 2 guarantees J <= {b:.6g} for sup|rho_dot| <= {rate:.4g}."
 
 
 def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
@@ -84,22 +129,18 @@ def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
                  "**proof not checked**: the gains ran without the check that they are "
                  "Theorem 1's (`--allow-unproven-gains`)."), ""]
     if design:
-        pts = ", ".join(f"{r:+.4g}" for r in design.get("design_points") or [])
-        b, rate = design.get("performance_bound"), design.get("rho_dot_max")
-        lines += [f"Theorem 1 solved and verified at rho = {pts}, interpolated by Lemma 1; "
-                  + (f"Theorem 2 guarantees J <= {b:.6g} for sup|rho_dot| <= {rate:.4g}."
-                     if b is not None and rate is not None else
-                     "no Theorem 2 guarantee (no performance bound)."), ""]
+        lines += [_design_sentence(design), ""]
     lines += ["## Cost J (eq. cost function)", "",
               "| live | sampled reference | delayed reference | from the bag | "
               "Theorem 2 bound |", "|---|---|---|---|---|",
               f"| {_f(run.get('J_live'))} | {_f(run.get('J_reference'))} | "
               f"{_f(run.get('J_reference_delayed'))} | {_f(run.get('J_bag'))} | "
-              f"{_f(run.get('bound')) if run.get('bound') is not None else 'none'} |", ""]
+              f"{_f(run.get('bound')) if _finite(run.get('bound')) is not None else 'none'} |",
+              ""]
     paper = PAPER.get(str(run.get("scenario")))
     if paper is not None:
         Jp = paper["J"].get(str(run.get("gains")))
-        same = run.get("horizon") == paper["horizon"] and run.get("J_live") is not None
+        same = run.get("horizon") == paper["horizon"] and _finite(run.get("J_live")) is not None
         lines += [f"Beside the paper (Section 4): J = {_f(Jp)} over [0, {paper['horizon']:g}] "
                   f"s with the {run.get('gains')} gains and a Theorem 2 bound of "
                   f"{paper['bound']}"

@@ -285,7 +285,7 @@ class _LiveRun:
                  f"{1e3 * self.h:g} ms, {int(round(self.T / self.h))} steps, executor "
                  f"{o.executor}, {self._grouping()}, schedule digest "
                  f"{self.integrity['expected_digest'][:12]})")
-        if self.sched.performance_bound is None:
+        if self.sched.raw.get("performance_bound") is None:  # null: Schedule holds NaN
             self.say("[run] this design carries no Theorem 2 guarantee (no performance bound): "
                      "the run is compared with the sampled reference only (`lpv synth` says "
                      "what would give one)")

@@ -43,7 +43,8 @@ if TYPE_CHECKING:  # a node imports gains, which imports this: no yaml or scipy 
     from .scenario import Scenario
 
 __all__ = ["schedule_proof", "verify_proof", "verify_schedule", "verify_wire_proof",
-           "wire_proof", "carried_scenario", "ProofUnavailable", "PI_FRACTION"]
+           "wire_proof", "carried_scenario", "proved_design", "ProofUnavailable",
+           "PI_FRACTION"]
 
 #: Pi_i must be <= -PI_FRACTION * margin at every design point (see the module).
 PI_FRACTION = 0.5
@@ -210,6 +211,8 @@ def _check_wire(d, cert: dict, fields: dict, source: str) -> None:
     rate = cert.get("rho_dot_max") if cert.get("guaranteed") and interpolated else None
     bound = cert.get("bound") if interpolated else None
     for key, got in (("performance_bound", bound), ("rho_dot_max", rate)):
+        if got is not None and not math.isfinite(got):
+            got = None  # no rate limit (one design point, Corollary 1): null in the file
         if not _close(fields.get(key), got, CERT_RTOL):
             raise LPVError(f"{source}: the schedule's {key} {fields.get(key)!r} is not what "
                            f"Theorem 2 gives for its proof ({got!r}, {mode} mode)")
@@ -256,15 +259,21 @@ def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
     LPVError
         One line naming what failed.
     """
+    t0 = time.perf_counter()
+    d, cert = _verified_design(sc, raw, source)
+    return _result(d, cert, t0)
+
+
+def _verified_design(sc: Scenario, raw: dict, source: str) -> tuple:
+    """The Design the proof describes and its Theorem 2 certificate, both modes checked."""
     from .design import theorem2_certificate
     from .wire import MODES, schedule_to_wire
 
-    t0 = time.perf_counter()
     d = _rebuild(sc, raw.get("proof"), source)
     cert = theorem2_certificate(d, check=False)
     for mode in MODES:
         _check_wire(d, cert, schedule_to_wire(raw, mode), source)
-    return _result(d, cert, t0)
+    return d, cert
 
 
 def carried_scenario(mapping: Any, scenario_hash: str, source: str,
@@ -319,6 +328,12 @@ def verify_schedule(raw: dict, source: str, scenario: Scenario | None = None,
     LPVError
         If the proof does not hold, or a field is not what it gives.
     """
+    return verify_proof(_claimed_scenario(raw, source, scenario, limits), raw, source)
+
+
+def _claimed_scenario(raw: dict, source: str, scenario: Scenario | None,
+                      limits: Limits | None) -> Scenario:
+    """The scenario a schedule is checked against: given (hash-checked) or carried."""
     want = raw.get("scenario_hash")
     if scenario is None:
         scenario = carried_scenario(raw.get("effective_scenario"), want, source, limits)
@@ -328,7 +343,45 @@ def verify_schedule(raw: dict, source: str, scenario: Scenario | None = None,
     if not isinstance(raw.get("proof"), dict):
         raise ProofUnavailable(f"{source}: the schedule carries no proof of its gains (written "
                                "by an older lpv, or stripped)")
-    return verify_proof(scenario, raw, source)
+    return scenario
+
+
+def proved_design(raw: dict, source: str, scenario: Scenario | None = None,
+                  limits: Limits | None = None) -> tuple:
+    """The design a schedule's proof describes, checked as :func:`verify_schedule`: no solve.
+
+    What ``lpv simulate --schedule FILE`` simulates: the LMI solutions, corners and
+    interpolation of the proof (the gains the schedule's tables sample), with the Theorem 2
+    certificate recomputed from them.
+
+    Parameters
+    ----------
+    raw : dict
+        The schedule mapping (digests already checked by the caller).
+    source : str
+        Named in the error.
+    scenario : Scenario, optional
+        The scenario to check against; by default the one the schedule carries.
+    limits : Limits, optional
+        Input limits for loading the carried scenario.
+
+    Returns
+    -------
+    design : lpv_core.design.Design
+        With ``certificate`` set (Theorem 2, ``check=False``: no Upsilon grid).
+    result : dict
+        As :func:`verify_proof`.
+
+    Raises
+    ------
+    ProofUnavailable, LPVError
+        As :func:`verify_schedule`.
+    """
+    t0 = time.perf_counter()
+    sc = _claimed_scenario(raw, source, scenario, limits)
+    d, cert = _verified_design(sc, raw, source)
+    d.certificate = cert
+    return d, _result(d, cert, t0)
 
 
 def wire_proof(raw: dict) -> str:

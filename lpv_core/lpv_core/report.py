@@ -91,6 +91,7 @@ def synthesis_report(design, backend: str, solve_seconds: float) -> dict:
         "q": cert["q"], "q_paper_formula": cert["q_paper_formula"],
         "rho_dot_max": cert["rho_dot_max"],
         "rho_dot_max_paper_formula": cert["rho_dot_max_paper_formula"],
+        "guaranteed_paper_formula": cert.get("guaranteed_paper_formula"),
         "guaranteed": cert["guaranteed"], "guarantee_refused_because": cert["reason"] or None,
         "bound": cert["bound"], "bound_paper_formula": cert["bound_paper_formula"],
         "rho0": cert["rho0"], "bound_thm1_at_rho0": cert["bound_thm1_at_rho0"],
@@ -107,8 +108,27 @@ def _f(v: Any, fmt: str = ".6g") -> str:
     if v is None:
         return "n/a"
     if isinstance(v, float) and not math.isfinite(v):
-        return "inf" if v > 0 else "n/a"
+        return "no limit" if v > 0 else "n/a"  # +inf: a rate no condition restricts
     return format(v, fmt)
+
+
+def _certified_rate(rep: dict, paper: bool) -> str:
+    """The cell "sup abs(rho_dot) certified with this q": a rate only where q < 1.
+
+    With q >= 1 (eq. condition TH3 fails) nothing is certified: the cell says so with q,
+    never the rate the formula returns for that q.
+    """
+    if paper:
+        q, ok = rep.get("q_paper_formula"), rep.get("guaranteed_paper_formula")
+        if ok is None:  # a report.json written before the key: q alone decides
+            ok = q is not None and q < 1
+        value = rep.get("rho_dot_max_paper_formula")
+    else:
+        q, ok, value = rep.get("q"), rep.get("guaranteed"), rep.get("rho_dot_max")
+    if ok:
+        return _f(value, ".5g")
+    return f"none (q = {_f(q, '.4g')} >= 1: no guarantee)" if q is not None and q >= 1 \
+        else "none (no guarantee)"
 
 
 def _choice_lines(rep: dict) -> list[str]:
@@ -258,8 +278,7 @@ def report_markdown(rep: dict) -> str:
         f"| q ({rep.get('rate_condition')} rate condition: used below) | {_f(rep['q'], '.5g')} "
         "| - |",
         f"| sup abs(rho_dot) certified with this q (rho_dot_max) | "
-        f"{_f(rep['rho_dot_max'], '.5g') if rep['guaranteed'] else 'none (no guarantee)'} | "
-        f"{_f(rep['rho_dot_max_paper_formula'], '.5g')} |",
+        f"{_certified_rate(rep, paper=False)} | {_certified_rate(rep, paper=True)} |",
         f"| largest sup abs(rho_dot) any q < 1 certifies (rho_dot_limit: rho(t) run "
         f"faster up to it) | {_f(rep['rho_dot_limit'], '.5g')} | - |",
         f"| bound (Y at rho(0) = {rep['rho0']:+.4g}, {rep.get('rate_condition')} q) | "

@@ -25,7 +25,7 @@ from lpv_core.simulate import open_loop as simulate_open_loop
 
 from .bag_reader import read_bag
 from .bag_repair import repair_bag
-from .replay import reconstruct, run_summary
+from .replay import reconstruct, run_summary, scenario_of
 
 __all__ = ["analyze", "COMPARISON_FILE"]
 
@@ -59,7 +59,8 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     out_dir : str or Path
         Output folder (created).
     scenario : str or Path, optional
-        Scenario name or YAML file; default: the gain schedule's scenario.
+        Scenario name or YAML file; default: the one the bag carries (its gain schedule's
+        proof, its metadata), hash-checked (:func:`lpv_bringup.replay.scenario_of`).
     namespace : str, optional
         Namespace of the network's topics when a bag holds several.
     uncertainty, seed : optional
@@ -153,6 +154,7 @@ def _result(bags: list, summaries: list[dict], ia: int, ib: int | None) -> dict:
         "messages": a["messages"], "duration": a["duration"], "period": a["period"],
         "steps": a["steps"], "complete": a["complete"],
         "state_residual_max": a["state_residual_max"],
+        "proof_checked": all(s["proof_checked"] for s in summaries),
     }
     if ib is not None:
         result["J_switching"] = summaries[ib]["J"]
@@ -173,8 +175,8 @@ def _figures(runs, ia, ib, out: Path, open_loop: bool, sc, uncertainty, seed) ->
     rb = runs[ib][1] if ib is not None else None
     ol = None
     if open_loop:
-        if sc is None:  # reconstruct() loaded it by the schedule's name already
-            sc = load_scenario(runs[ia][0].schedule["scenario"])
+        if sc is None:  # the bag's own (reconstruct() resolved it the same way)
+            sc = scenario_of(runs[ia][0])
         delta = DeltaSchedule.for_run(sc, uncertainty, seed)
         horizon = float(ra.t[-1])
         if horizon > 0:

@@ -136,6 +136,12 @@ class BagRun:
         Follower id -> {step k: u_i}, every input recorded (also of incomplete steps).
     warnings : list of str
         Anything odd found while reading.
+    schedule_wire : dict or None
+        The last gain schedule's every field (:func:`lpv_core.wire.fields_from_message`,
+        plain Python data: the tables and ``proof``), to check it against its proof.
+    custom_data : dict
+        The bag's ``metadata.yaml`` ``custom_data`` (the recorder stores the scenario the
+        run's schedule carries there: :data:`SCENARIO_KEYS`).
     """
 
     path: Path
@@ -156,6 +162,8 @@ class BagRun:
     partial_steps: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     agent_controls: dict = field(default_factory=dict)
+    schedule_wire: dict | None = None
+    custom_data: dict = field(default_factory=dict)
 
 
 def _qos_dump(profiles) -> list[dict]:
@@ -253,6 +261,23 @@ def _schedule_fields(msg) -> dict:
     return schedule
 
 
+def _wire_fields(msg) -> dict:
+    """Every field of a GainSchedule as plain Python data (what the proof check reads)."""
+    from lpv_core.wire import fields_from_message
+
+    fields = fields_from_message(msg)
+    for k in ("n", "p", "num_followers"):
+        fields[k] = int(fields[k])
+    fields["design_points"] = [float(v) for v in fields["design_points"]]
+    fields["corner_points"] = [float(v) for v in fields["corner_points"]]
+    fields["agents"] = [{"id": int(a["id"]), "neighbors": [int(j) for j in a["neighbors"]],
+                         "pinned": bool(a["pinned"]), "vartheta": float(a["vartheta"]),
+                         "rho_grid": np.asarray(a["rho_grid"], dtype=float).tolist(),
+                         "gains": np.asarray(a["gains"], dtype=float).tolist()}
+                        for a in fields["agents"]]
+    return fields
+
+
 def _decode_messages(reader, use: list, chosen: dict, store, path: Path,
                      warnings: list[str]) -> tuple:
     """Every state, control, rho and the schedule of the chosen connections, by step."""
@@ -260,7 +285,7 @@ def _decode_messages(reader, use: list, chosen: dict, store, path: Path,
     stamps: dict[int, int] = {}
     controls: dict[int, dict[int, np.ndarray]] = {}
     rho: dict[int, tuple[float, float]] = {}
-    schedule = None
+    schedule = wire = None
     t_first = t_last = None
     for c, t, raw in reader.messages(connections=use):
         t_first = t if t_first is None else min(t_first, t)
@@ -289,8 +314,8 @@ def _decode_messages(reader, use: list, chosen: dict, store, path: Path,
         elif role == "rho":
             rho.setdefault(int(msg.step), (float(msg.rho), float(msg.rho_dot)))
         elif role == "gain_schedule":
-            schedule = _schedule_fields(msg)
-    return states, stamps, controls, rho, schedule, t_first, t_last
+            schedule, wire = _schedule_fields(msg), _wire_fields(msg)
+    return states, stamps, controls, rho, (schedule, wire), t_first, t_last
 
 
 def _control_arrays(controls: dict, N: int, p: int | None, path: Path,
@@ -345,7 +370,7 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
         messages, qos, ns, decoded = _read_network(reader, namespace, path, warnings)
     finally:
         reader.close()
-    states, stamps, controls, rho, schedule, t_first, t_last = decoded
+    states, stamps, controls, rho, (schedule, wire), t_first, t_last = decoded
     storage = "sqlite3" if any(path.glob("*.db3")) else "mcap"
     N, n, full, partial, X = _state_arrays(states, schedule, path)
     p, U = _control_arrays(controls, N, schedule["p"] if schedule is not None else None,
@@ -356,7 +381,19 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagRun:
     return BagRun(path, storage, ns, messages, qos, duration, schedule, N, n, p,
                   np.array(full, dtype=np.int64), np.array([stamps[k] for k in full],
                                                            dtype=np.int64),
-                  X, U, rho, partial, warnings, agent_u)
+                  X, U, rho, partial, warnings, agent_u, wire, _custom_data(path))
+
+
+def _custom_data(path: Path) -> dict:
+    """``custom_data`` of the bag's metadata.yaml (string pairs; empty if it has none)."""
+    import yaml
+
+    try:
+        info = yaml.safe_load((path / "metadata.yaml").read_text()) or {}
+        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}  # the reader opened it: a file without custom data, not an error here
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
 
 def _read_network(reader, namespace: str | None, path: Path, warnings: list[str]) -> tuple:

@@ -18,8 +18,15 @@ from rosbags.typesys.store import Typestore
 
 from lpv_core.errors import LPVError
 
-__all__ = ["MSG_PACKAGE", "NETWORK_TYPES", "msg_dir", "add_msg_types", "make_typestore",
-           "types_from_definition", "oneline"]
+__all__ = ["MSG_PACKAGE", "NETWORK_TYPES", "SCENARIO_KEYS", "msg_dir", "add_msg_types",
+           "make_typestore", "types_from_definition", "oneline"]
+
+#: ``custom_data`` keys of a run bag's ``metadata.yaml`` (written by the recorder from the
+#: gain schedule): the scenario's name, its hash and its effective configuration as
+#: canonical JSON (:meth:`lpv_core.scenario.Scenario.to_mapping`), so that a bag is
+#: analysed and replayed with no scenario file.
+SCENARIO_KEYS = {"name": "lpv.scenario", "hash": "lpv.scenario_hash",
+                 "scenario": "lpv.effective_scenario"}
 
 #: The interface package of the network.
 MSG_PACKAGE = "lpv_msgs"

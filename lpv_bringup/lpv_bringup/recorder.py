@@ -101,7 +101,7 @@ from lpv_ros.topics import (
     parse_topic,
 )
 
-from .bag_types import NETWORK_TYPES, make_typestore
+from .bag_types import NETWORK_TYPES, SCENARIO_KEYS, make_typestore
 from .bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 
 __all__ = ["BagRecorder", "main"]
@@ -201,6 +201,7 @@ class BagRecorder(Node):
         self._unseen: set[int] = set()  # channels whose topic is not in the bag yet
         self._late: dict[str, int] = {}  # messages taken after the bag was closed
         self._schedules: set[int] = set()  # channels of gain_schedule topics
+        self._schedule_seen = b""  # the last gain schedule read (its scenario is in custom_data)
         self._pending: list[str] = []
         self._warned: set[str] = set()
         self._last_flush = time.monotonic()
@@ -259,7 +260,7 @@ class BagRecorder(Node):
         self._unseen.add(channel)
         self._late[topic] = 0
         if spec is SCHEDULE_QOS:
-            self._schedules.add(channel)  # N is learnt from it while discovering
+            self._schedules.add(channel)  # read: its scenario to the metadata, N if discovering
         # taken in batches with their DDS receive times, no wake per message (lpv_ros.drain)
         self._subs[topic] = self._inputs.subscribe(cls, topic, profile(spec), channel)
 
@@ -284,17 +285,27 @@ class BagRecorder(Node):
                 if parsed is not None and not parsed[0] and parsed[1] is not None:
                     self._want(topic)
 
-    def _learn_followers(self, data: bytes) -> None:
-        """Read N from the gain schedule (the only message ever deserialized)."""
+    def _read_schedule(self, data: bytes) -> None:
+        """A gain schedule (the only message ever deserialized): its scenario into the
+        bag's metadata, and N from it while discovering."""
         from rclpy.serialization import deserialize_message
 
         from lpv_msgs.msg import GainSchedule
 
+        if data == self._schedule_seen:  # latched: the same message again
+            return
+        self._schedule_seen = data
         try:
-            n = int(deserialize_message(data, GainSchedule).num_followers)
+            msg = deserialize_message(data, GainSchedule)
         except Exception as exc:  # a foreign schedule: keep discovering from the graph
             self.get_logger().warning(f"gain_schedule does not decode ({exc})")
             return
+        self.writer.custom_data.update(scenario_metadata(msg))
+        if self.discover:
+            self._learn_followers(int(msg.num_followers))
+
+    def _learn_followers(self, n: int) -> None:
+        """Subscribe every topic of a network of N followers."""
         self.num_followers = n
         for name in network_topics(n):
             self._want(name)
@@ -360,10 +371,10 @@ class BagRecorder(Node):
                 channels, _times, data = self.writer.message_buffers()
                 if self._unseen:  # a topic's first messages: its channel before the chunk
                     self._add_topics(channels[-n:])
-                if self.discover:
+                if self._schedules:
                     for i in range(len(channels) - n, len(channels)):
-                        if channels[i] in self._schedules and self.discover:
-                            self._learn_followers(data[i])
+                        if channels[i] in self._schedules:
+                            self._read_schedule(data[i])
                 self.writer.commit()
         self.messages += n
         return n
@@ -443,6 +454,33 @@ PARAMETERS = (
     ("executor", spin.DEFAULT_EXECUTOR,
      "accepted as every node's: the recorder drains its topics in any case"),
 )
+
+
+def scenario_metadata(msg) -> dict:
+    """The bag's ``custom_data`` of a GainSchedule: the scenario its proof carries.
+
+    Parameters
+    ----------
+    msg : lpv_msgs.msg.GainSchedule
+        A received schedule.
+
+    Returns
+    -------
+    dict
+        :data:`~lpv_bringup.bag_types.SCENARIO_KEYS` -> string: name and hash always, the
+        effective scenario (canonical JSON) when the proof carries one.
+    """
+    import json
+
+    out = {SCENARIO_KEYS["name"]: str(msg.scenario), SCENARIO_KEYS["hash"]: str(msg.scenario_hash)}
+    try:
+        carried = json.loads(msg.proof).get("scenario") if msg.proof else None
+    except (ValueError, AttributeError, RecursionError):
+        carried = None  # not ours to judge here: the analysis checks the proof
+    if isinstance(carried, dict):
+        out[SCENARIO_KEYS["scenario"]] = json.dumps(carried, sort_keys=True,
+                                                    separators=(",", ":"))
+    return out
 
 
 class _Stop:

@@ -23,7 +23,8 @@ from lpv_core.simulate import SimResult
 
 from .bag_reader import BagRun
 
-__all__ = ["reconstruct", "run_summary"]
+__all__ = ["reconstruct", "run_summary", "carried_scenario", "check_proof",
+           "scenario_of"]
 
 
 def _period(run: BagRun, period: float | None, nominal: float) -> float:
@@ -58,8 +59,8 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
     run : BagRun
         From :func:`read_bag`.
     scenario : Scenario or str or Path, optional
-        The scenario (object, built-in name or YAML path); default: the gain schedule's
-        scenario name.  Its content hash must match the schedule's.
+        The scenario (object, built-in name or YAML path); default: the one the bag
+        carries (:func:`scenario_of`).  Its content hash must match the schedule's.
     uncertainty : str, optional
         Delta(t) model the plant was run with when it overrode the scenario's
         ('nominal', 'constant' or 'random'), as the plant's ``uncertainty`` parameter.
@@ -78,16 +79,18 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
         and every follower's input of that step), ``missing_steps`` (without all states),
         ``held_steps`` (some input held from an earlier step, as a realtime plant does:
         J is then approximate), ``first_step``, ``last_step``, ``period``,
-        ``state_residual_max``, ``rho_residual_max``, ``stamp_residual_ns``, ``scenario``
-        and ``scenario_hash``.
+        ``state_residual_max``, ``rho_residual_max``, ``stamp_residual_ns``, ``scenario``,
+        ``scenario_hash`` and ``proof_checked`` (the recorded schedule held against the
+        proof it carries, :func:`check_proof`).
 
     Raises
     ------
     LPVError
         If no scenario is known, the scenario does not load, its hash differs from the
-        schedule's, or the dimensions differ from the bag's.
+        schedule's, the dimensions differ from the bag's, or the schedule's proof fails.
     """
-    sc = _checked_scenario(run, scenario)
+    sc = scenario_of(run, scenario)
+    proof = check_proof(run)
     h = _period(run, period, sc.simulation.period)
     delta = DeltaSchedule.for_run(sc, uncertainty, seed)
     plant = CoupledPlant(sc, delta)
@@ -113,22 +116,101 @@ def reconstruct(run: BagRun, scenario: Scenario | str | Path | None = None,
         "state_residual_max": resid, "rho_residual_max": rho_res,
         "stamp_residual_ns": stamp_res, "scenario": sc.name,
         "scenario_hash": sc.content_hash(), "uncertainty": delta.u["model"],
+        "proof_checked": proof is not None,
     }
     return res, info
 
 
-def _checked_scenario(run: BagRun, scenario: Scenario | str | Path | None) -> Scenario:
-    """The run's scenario, checked against the schedule's hash and the bag's dimensions."""
+def check_proof(run: BagRun) -> dict | None:
+    """Check the recorded gain schedule against the proof it carries (no solve).
+
+    Returns
+    -------
+    dict or None
+        :func:`lpv_core.proof.verify_wire_proof`'s result; None if the bag has no schedule
+        or its schedule carries no proof (``proof_checked`` false in the analysis).
+
+    Raises
+    ------
+    LPVError
+        A proof that does not hold, or a field that is not what it gives (one line).
+    """
+    from lpv_core.proof import verify_wire_proof
+
+    wire = run.schedule_wire
+    if not wire or not wire.get("proof"):
+        return None
+    return verify_wire_proof(wire, wire["proof"], f"{run.path}: its gain_schedule")
+
+
+def carried_scenario(run: BagRun) -> tuple[Scenario | None, str]:
+    """The scenario the bag carries, hash-checked, and where it came from.
+
+    First the one the gain schedule's proof carries (``GainSchedule.proof``), then the one
+    the recorder stored in the bag's metadata (:data:`~lpv_bringup.bag_types.SCENARIO_KEYS`).
+
+    Returns
+    -------
+    scenario : Scenario or None
+        None if the bag carries none (an older recorder or schedule).
+    source : str
+        ``'gain_schedule'``, ``'metadata'`` or ``''``.
+
+    Raises
+    ------
+    LPVError
+        A carried scenario that is not valid, or whose hash is not the schedule's (one line).
+    """
+    from lpv_core.proof import carried_scenario as load_carried
+
+    from .bag_types import SCENARIO_KEYS
+
+    wire = run.schedule_wire or {}
+    want = wire.get("scenario_hash") or run.custom_data.get(SCENARIO_KEYS["hash"], "")
+    found = []
+    if wire.get("proof"):
+        try:
+            found.append((json.loads(wire["proof"]).get("scenario"), "gain_schedule"))
+        except (ValueError, AttributeError, RecursionError):
+            raise LPVError(f"{run.path}: the gain schedule's proof is not valid JSON") from None
+    text = run.custom_data.get(SCENARIO_KEYS["scenario"])
+    if text:
+        try:
+            found.append((json.loads(text), "metadata"))
+        except (ValueError, RecursionError):
+            raise LPVError(f"{run.path}: metadata.yaml: {SCENARIO_KEYS['scenario']} is not "
+                           "valid JSON") from None
+    names = {"gain_schedule": "its gain_schedule", "metadata": "metadata.yaml"}
+    for mapping, source in found:
+        if isinstance(mapping, dict):
+            return load_carried(mapping, want, f"{run.path} ({names[source]})"), source
+    return None, ""
+
+
+def scenario_of(run: BagRun, scenario: Scenario | str | Path | None = None) -> Scenario:
+    """The run's scenario, checked against the schedule's hash and the bag's dimensions.
+
+    ``scenario`` if given; else the one the bag carries (:func:`carried_scenario`); else,
+    for a bag of an older recorder, the built-in scenario of the schedule's name.
+
+    Raises
+    ------
+    LPVError
+        One line: no scenario known, a hash or dimension that does not match.
+    """
     sched = run.schedule
     if scenario is None:
-        if sched is None:
+        sc, _source = carried_scenario(run)
+        if sc is None and sched is None:
             raise LPVError(f"{run.path}: the bag has no gain_schedule message: name the "
                            "scenario with --scenario")
-        try:
-            sc = load_scenario(sched["scenario"])
-        except LPVError as exc:
-            raise LPVError(f"{run.path}: the schedule's scenario {sched['scenario']!r} does "
-                           f"not load ({exc}): pass its YAML file with --scenario") from None
+        if sc is None:  # a bag of an older recorder: the built-in scenario of that name
+            try:
+                sc = load_scenario(sched["scenario"])
+            except LPVError as exc:
+                raise LPVError(f"{run.path}: the schedule's scenario {sched['scenario']!r} "
+                               f"does not load ({exc}) and the bag carries none: pass its "
+                               "YAML file with --scenario") from None
     else:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if sched is not None and sc.content_hash() != sched["scenario_hash"]:

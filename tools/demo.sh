@@ -9,15 +9,19 @@ bash "$root/tools/setup.sh"
 out="${1:-$root/out/paper_example}"
 # shellcheck disable=SC1091
 source "$root/tools/ros_env.sh"
+# Design once: the LMIs are solved by `lpv synth` only; every later step takes its
+# schedule.json, whose proof it checks (no solve).
 lpv synth paper_example --out "$out"
-lpv simulate paper_example --out "$out"
+schedule="$out/schedule.json"
+lpv simulate --schedule "$schedule" --out "$out"
 # The live network twice, in the default deployment (--agents-per-process auto: as many
 # followers per process as the cores allow, docs/deployment.md): lockstep, which computes
 # exactly the sampled reference, then 10 s in real time at 1/h, judged against the
 # reference with the measured actuation delay.
-lpv run paper_example --out "$out/live"
+lpv run paper_example --schedule "$schedule" --out "$out/live"
 rc=0
-lpv run paper_example --timing realtime --horizon 10 --out "$out/live_realtime" || rc=$?
+lpv run paper_example --schedule "$schedule" --timing realtime --horizon 10 \
+  --out "$out/live_realtime" || rc=$?
 python - "$out" <<'PY'
 import json, sys
 from pathlib import Path

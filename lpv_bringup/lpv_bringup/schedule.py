@@ -136,9 +136,9 @@ def prepare_schedule(scenario: str, out: Path, say: Callable[[str], None],
                     "lpv wrote it): re-synthesizing")
             else:  # digests match: the proof decides whether the gains are right
                 checked = _proved(sc, sched, path)
-                say(f"[run] reusing {path}: its scenario hash matches this design's "
-                    f"({want[:12]}), digests match, gains proved in "
-                    f"{checked['seconds']:.2f} s (no synthesis)")
+                say(f"[run] reusing {path} (hash {want[:12]}, proof checked): its scenario "
+                    f"hash is this design's, digests match, gains proved in "
+                    f"{checked['seconds']:.2f} s, no synthesis")
                 return RunSchedule(sc, sched, path, True)
     from lpv_core.design import synthesize
 

@@ -190,11 +190,42 @@ def _num(v) -> str:
     return "n/a" if v is None else f"{v:.4f}"
 
 
+def _scheduled_design(args):
+    """``lpv simulate --schedule FILE``: the design the schedule's proof gives, checked.
+
+    The scenario is the one given (its hash must be the schedule's) or the one the
+    schedule carries; the gains are held against their proof (:func:`lpv_core.proof.
+    proved_design`); nothing is solved.
+    """
+    from .gains import load_schedule
+    from .proof import proved_design
+
+    cli_output(args.quiet)
+    out = check_out_dir(args.out)
+    if _overrides(args):
+        raise LPVError("--schedule FILE fixes the design: drop the design options "
+                       "(--corners, --points, --objective, ...) or synthesize anew")
+    sc = _scenario(args) if args.scenario else None
+    sched = load_schedule(args.schedule)  # digests first: one line for a damaged file
+    d, checked = proved_design(sched.raw, args.schedule, scenario=sc)
+    refuse_links(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _log.info(f"using --schedule {args.schedule} (scenario {d.scenario.name}, hash "
+              f"{d.scenario.content_hash()[:12]}, proof checked in {checked['seconds']:.2f} s, "
+              "no synthesis)")
+    return _log.info, out, d
+
+
 def cmd_simulate(args) -> int:
     from .report import write_json
     from .simulate import open_loop, simulate_continuous, simulate_sampled, summary, tables_of
 
-    say, out, d = _start(args)
+    if args.schedule:
+        say, out, d = _scheduled_design(args)
+    elif args.scenario:
+        say, out, d = _start(args)
+    else:
+        raise LPVError("give a scenario (a YAML file or a built-in name) or --schedule FILE")
     from .plots import paper_figures  # after the checks: matplotlib writes its cache in HOME
     sc = d.scenario
     t0 = time.perf_counter()
@@ -220,6 +251,7 @@ def cmd_simulate(args) -> int:
         "max_abs_u_interpolated": sa["max_abs_u"], "max_abs_u_switching": sb["max_abs_u"],
         "final_error_norm": sa["final_error_norm"],
         "sim_seconds": time.perf_counter() - t0,
+        "schedule": str(args.schedule) if args.schedule else None,
     }
     write_json(out / "simulation.json", res)
     say("drawing the paper's figures")
@@ -288,10 +320,12 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str) -> None:
+def _scenario_arguments(sp: argparse.ArgumentParser, out_default: str,
+                        optional: bool = False) -> None:
     """The arguments every scenario verb takes: scenario, output, design overrides."""
-    sp.add_argument("scenario",
-                    help="scenario YAML file or built-in name (e.g. paper_example)")
+    sp.add_argument("scenario", nargs="?" if optional else None,
+                    help="scenario YAML file or built-in name (e.g. paper_example)"
+                    + ("; with --schedule: default the schedule's own" if optional else ""))
     sp.add_argument("--out", default=out_default,
                     help=f"output folder (default {out_default})")
     sp.add_argument("--backend", choices=["clarabel", "cvxpy"],
@@ -332,8 +366,14 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_synth)
     s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
                        description="Continuous closed loops (interpolated and switching), open "
-                       "loop and the sampled loop; write DIR/simulation.json and the figures.")
-    _scenario_arguments(s, "out")
+                       "loop and the sampled loop; write DIR/simulation.json and the figures. "
+                       "With --schedule FILE the gains of that schedule.json are simulated "
+                       "(its proof checked, no synthesis; the scenario it carries unless one "
+                       "is given).")
+    _scenario_arguments(s, "out", optional=True)
+    s.add_argument("--schedule", metavar="FILE",
+                   help="simulate this schedule.json of `lpv synth` (digests, scenario hash "
+                        "and proof checked) instead of synthesizing")
     s.set_defaults(func=cmd_simulate)
     s = sub.add_parser("montecarlo", help="J over random Delta(t) draws against the bound",
                        description="Monte Carlo over random piecewise-constant Delta(t).")

@@ -57,7 +57,7 @@ def test_the_three_designs_are_what_the_tests_need(designs):
     d, sched = designs["none"]
     assert not d.certificate["guaranteed"] and d.certificate["q"] >= 1
     assert d.certificate["bound"] is None
-    assert min(s.max_eig_pi for s in d.solutions) < -d.scenario.design.margin / 2
+    assert max(s.max_eig_pi for s in d.solutions) < -d.scenario.design.margin / 2
     assert sched.raw["performance_bound"] is None  # and NaN in the Schedule
     d, _ = designs["constant"]
     assert d.certificate["guaranteed"] and d.certificate["rho_dot_max"] == float("inf")

@@ -135,13 +135,119 @@ def refuse_links(out: Path) -> None:
                        + (f" and {len(links) - 1} more" if len(links) > 1 else ""))
 
 
-def no_guarantee_hint(cert: dict) -> str:
-    """What would give a design without a Theorem 2 guarantee one, in a clause."""
+#: What ``lpv synth --try-harder`` tries, in order, when the scenario's own design gives no
+#: Theorem 2 guarantee: (the options as typed, the design settings they change).  Each is a
+#: design choice that can change q of eq. (condition TH3) without changing the problem:
+#: the design points (decision 14), then the joint objective (errata 4,
+#: docs/theorem2-design.md), then both.  A slower rho(t) changes the problem: hint only.
+TRY_HARDER = (("--points auto", {"points": "auto"}),
+              ("--objective theorem2", {"objective": "theorem2"}),
+              ("--points auto --objective theorem2", {"points": "auto",
+                                                       "objective": "theorem2"}))
+
+
+def _in_effect(settings, changes: dict) -> bool:
+    """Whether every setting of ``changes`` already has that value in ``settings``."""
+    return settings is not None and all(getattr(settings, k) == v for k, v in changes.items())
+
+
+def guarantee_hints(cert: dict, settings=None) -> list[str]:
+    """What could give a design without a Theorem 2 guarantee one, most promising first.
+
+    Only what is not in effect already is named: the design options of
+    :data:`TRY_HARDER` (the design points searched, the joint objective), the proof's
+    rate condition if the uniform one is used, corners chosen if fixed, then a slower
+    rho(t) (the largest sup abs(rho_dot) with q < 1, eq. condition TH3).
+
+    Parameters
+    ----------
+    cert : dict
+        The design's certificate (``Design.certificate``).
+    settings : DesignSettings, optional
+        The design settings in effect; None names every option.
+
+    Returns
+    -------
+    list of str
+        One clause per hint.
+    """
+    from .validate import MAX_DESIGN_POINTS
+
+    hints = []
+    for typed, changes in TRY_HARDER[:2]:
+        if not _in_effect(settings, changes):
+            hints.append(typed)
+    if settings is not None and settings.points == "auto" \
+            and settings.max_points < MAX_DESIGN_POINTS:
+        hints.append(f"a larger --max-points (now {settings.max_points})")
+    if settings is None or settings.rate_condition != "pointwise":
+        hints.append("--rate-condition pointwise (the proof's rate condition along rho(t))")
+    if settings is None or settings.corners != "auto":
+        hints.append("--corners auto")
     limit = cert.get("rho_dot_limit")
-    slower = (f"rho(t) slower than sup|rho_dot| = {limit:.4g} (q < 1 then)"
-              if limit is not None and limit > 0 else "a slower rho(t)")
-    return (f"a guarantee needs {slower}, or other design points (--points auto) or "
-            "corners (--corners auto) that make Y_rho change less between them")
+    hints.append(f"rho(t) slower than sup|rho_dot| = {limit:.4g}, where q < 1"
+                 if limit is not None and 0 < limit < float("inf") else "a slower rho(t)")
+    return hints
+
+
+def no_guarantee_hint(cert: dict, settings=None) -> str:
+    """What could give a design without a Theorem 2 guarantee one, in a clause.
+
+    Parameters
+    ----------
+    cert : dict
+        The design's certificate.
+    settings : DesignSettings, optional
+        The design settings in effect: options already in effect are not named.
+
+    Returns
+    -------
+    str
+        ``"a guarantee may come from A, B or C"``, and where ``--try-harder`` has an
+        option left to try, that it tries them in order.
+    """
+    hints = guarantee_hints(cert, settings)
+    text = "a guarantee may come from " + (
+        hints[0] if len(hints) == 1 else ", ".join(hints[:-1]) + " or " + hints[-1])
+    if any(not _in_effect(settings, ch) for _, ch in TRY_HARDER):
+        text += "; --try-harder tries the design options in order"
+    return text
+
+
+def _try_harder(args, d, say):
+    """The first guaranteed design of :data:`TRY_HARDER`, or ``d``; and what was tried.
+
+    Returns
+    -------
+    (Design, dict)
+        The design kept, and ``{"default": ..., "attempts": [...], "took": typed or
+        None}`` for report.json and schedule.json (how the schedule was made).
+    """
+    from .design import synthesize
+
+    def outcome(dd):
+        c = dd.certificate
+        return {"guaranteed": bool(c["guaranteed"]), "q": c["q"], "bound": c["bound"],
+                "design_points": list(dd.points)}
+
+    made = {"default": outcome(d), "attempts": [], "took": None}
+    for typed, changes in TRY_HARDER:
+        if _in_effect(d.scenario.design, changes):
+            continue  # already what the default design did
+        sc = _scenario(args)
+        sc.override_design(**changes)
+        say(f"try-harder: {typed}")
+        try:
+            dd = synthesize(sc, solver_verbose=getattr(args, "solver_verbose", False))
+        except LPVError as exc:  # e.g. Theorem 1 infeasible at a point it chose
+            made["attempts"].append({"options": typed, "guaranteed": False,
+                                     "error": str(exc)})
+            continue
+        made["attempts"].append({"options": typed, **outcome(dd)})
+        if dd.certificate["guaranteed"]:
+            made["took"] = typed
+            return dd, made
+    return d, made
 
 
 def cmd_synth(args) -> int:
@@ -150,7 +256,12 @@ def cmd_synth(args) -> int:
     from .report import report_markdown, synthesis_report, write_json
 
     say, out, d = _start(args)
+    made = None
+    if args.try_harder and not d.certificate["guaranteed"]:
+        d, made = _try_harder(args, d, say)
     rep = synthesis_report(d, d.scenario.design.backend, d.timings["design_seconds"])
+    if made is not None:
+        rep["try_harder"] = made
     say("writing gain tables")
     key = args.key  # checked before the solve; a missing key file is made only now
     if args.key_file and key is None:
@@ -159,7 +270,12 @@ def cmd_synth(args) -> int:
         key, created = load_or_make_key(args.key_file)
         if created:
             say(f"{args.key_file} did not exist: wrote a new random key (mode 0600)")
-    write_json(out / "schedule.json", schedule_dict(d, key=key))
+    sched = schedule_dict(d, key=key)
+    if made is not None:  # how it was made, under the file digest (and signature)
+        from .integrity import seal_schedule
+
+        sched = seal_schedule({**sched, "try_harder": made}, key)
+    write_json(out / "schedule.json", sched)
     write_json(out / "report.json", rep)
     write_text_atomic(out / "report.md", report_markdown(rep))
     from .plots import schedule_figure
@@ -170,7 +286,15 @@ def cmd_synth(args) -> int:
                     switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
     cert = d.certificate
     g = ("guaranteed" if cert["guaranteed"] else
-         f"NO guarantee ({cert['reason']}; {no_guarantee_hint(cert)})")
+         f"NO guarantee ({cert['reason']}; {no_guarantee_hint(cert, d.scenario.design)})")
+    if made is not None:
+        tried = "; ".join(f"{a['options']}: " + ("guaranteed" if a["guaranteed"] else
+                                                  a.get("error") or f"q = {a['q']:.4g}")
+                          for a in made["attempts"])
+        print(f"try-harder: the scenario's design has no guarantee (q = "
+              f"{made['default']['q']:.4g}); tried {tried or 'nothing left to try'}; "
+              + (f"took {made['took']}" if made["took"] else
+                 "none is guaranteed: kept the scenario's design"))
     print(f"{d.scenario.name}: {len(d.points)} design points solved and verified "
           f"(max eig Pi = {max(s.max_eig_pi for s in d.solutions):.3e}); eta = {cert['eta']:.4g}, "
           f"varrho = {cert['varrho']:.4g} (paper formula {cert['varrho_paper_formula']:.4g}), "
@@ -359,6 +483,10 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
                        "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
                        "DIR/report.md and DIR/gain_schedule.png.")
     _scenario_arguments(s, "out")
+    s.add_argument("--try-harder", action="store_true", dest="try_harder",
+                   help="if the design has no Theorem 2 guarantee, try --points auto, "
+                        "then --objective theorem2, then both, and keep the first "
+                        "guaranteed design (report.json and schedule.json: try_harder)")
     s.add_argument("--key", dest="key_file",
                    help="sign the schedule with this shared key file (HMAC-SHA256; a new "
                         "random key is written if FILE is missing): agents started with "

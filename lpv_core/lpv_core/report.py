@@ -233,6 +233,25 @@ def _objective_lines(rep: dict) -> list[str]:
     return lines
 
 
+def _try_harder_lines(rep: dict) -> list[str]:
+    """``lpv synth --try-harder``: the scenario's design, what was tried, what was kept."""
+    made = rep.get("try_harder")
+    if not made:
+        return []
+    lines = ["## How this design was made (`--try-harder`)", "",
+             f"The scenario's own design had no Theorem 2 guarantee (q = "
+             f"{_f(made['default']['q'], '.4g')} >= 1); "
+             + (f"kept the first guaranteed one: **{made['took']}**." if made.get("took")
+                else "no option tried gave one, so this is the scenario's design."), "",
+             "| options | guaranteed | q | bound | design points |", "|---|---|---|---|---|"]
+    for a in made["attempts"]:
+        pts = ", ".join(f"{r:+.3f}" for r in a.get("design_points") or [])
+        lines.append(f"| `{a['options']}` | {'yes' if a['guaranteed'] else 'no'} | "
+                     f"{_f(a.get('q'), '.4g')} | {_f(a.get('bound'), '.2f')} | "
+                     f"{pts or a.get('error', '')} |")
+    return lines + [""]
+
+
 def report_markdown(rep: dict) -> str:
     """A readable summary of report.json."""
     lines = [
@@ -290,6 +309,7 @@ def report_markdown(rep: dict) -> str:
             f"**No guarantee claimed**: {rep['guarantee_refused_because']}."),
         "",
     ]
+    lines += _try_harder_lines(rep)
     lines += _objective_lines(rep)
     lines += _choice_lines(rep)
     lines += [

@@ -436,11 +436,14 @@ def cmd_max_period(args) -> int:
 
 
 def cmd_scenarios(args) -> int:
-    from .scenario import builtin_scenarios, load_scenario
+    """``lpv scenarios``: the built-in scenarios, then the families of any size (NAME:N)."""
+    from .scenario import builtin_scenarios, load_scenario, scenario_families
 
     for name in builtin_scenarios():
         sc = load_scenario(name)
         print(f"{name}: {sc.description or sc.name} (N = {sc.N})")
+    for name, (desc, example) in scenario_families().items():
+        print(f"{name}:N: {desc} (any N, e.g. {name}:{example})")
     return 0
 
 
@@ -525,7 +528,9 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--tol", type=number(0.0, 1.0, lo_open=True), default=0.01,
                    help="relative J tolerance (default 0.01)")
     s.set_defaults(func=cmd_max_period)
-    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s = sub.add_parser("scenarios", help="list the built-in scenarios and families (NAME:N)",
+                       description="The built-in scenarios, usable by name, and the "
+                       "families of any size, usable as NAME:N (docs/scenario.md).")
     s.set_defaults(func=cmd_scenarios)
 
 

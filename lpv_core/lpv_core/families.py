@@ -1,10 +1,17 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""Scenario families of any size, for benchmarks and scale tests (as plain mappings)."""
+"""Scenario families of any size, for benchmarks, scale tests and ``NAME:N`` on the CLI.
+
+Every family in :data:`FAMILIES` is a built-in scenario of any size N: ``ring_chain:50``
+is :func:`ring_chain` with N = 50 wherever a scenario is named (``lpv synth ring_chain:50``,
+``load_scenario("ring_chain:50")``); ``lpv scenarios`` lists them (docs/scenario.md).
+"""
 
 from __future__ import annotations
 
-__all__ = ["ring_chain"]
+from collections.abc import Callable
+
+__all__ = ["ring_chain", "FAMILIES", "family_of"]
 
 
 def ring_chain(N: int, omega: float = 1.0) -> dict:
@@ -32,3 +39,20 @@ def ring_chain(N: int, omega: float = 1.0) -> dict:
                            for i in range(N + 1)],
         "design": {"points": [-1.0, -1 / 3, 1 / 3, 1.0]},
     }
+
+
+#: Family name -> (the function of N giving the scenario mapping, a one-line description,
+#: the N ``lpv scenarios`` shows as an example).
+FAMILIES: dict[str, tuple[Callable[[int], dict], str, int]] = {
+    "ring_chain": (ring_chain, "the paper's agents on a ring of N + 1 masses, communication "
+                   "chain 1 -> ... -> N, every 5th follower pinned, rho(t) = cos t", 50),
+}
+
+
+def family_of(spec: str) -> tuple[str, str] | None:
+    """``("ring_chain", "50")`` for a spec ``"ring_chain:50"``; None if it names no family.
+
+    The size is returned as written: the caller checks it (an integer within the limits).
+    """
+    name, sep, size = spec.partition(":")
+    return (name, size) if sep and name in FAMILIES else None

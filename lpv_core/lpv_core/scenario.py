@@ -39,6 +39,7 @@ __all__ = [
     "load_scenario",
     "scenario_from_dict",
     "builtin_scenarios",
+    "scenario_families",
     "expand_msd",
     "DesignSettings",
     "SimulationSettings",
@@ -597,8 +598,42 @@ def _rho_signal(obj: Any, v: _V) -> RhoSignal:
 
 
 def builtin_scenarios() -> list[str]:
-    """Names of the scenarios shipped with lpv_core (usable by name)."""
+    """Names of the scenarios shipped with lpv_core (usable by name).
+
+    The YAML files of ``lpv_core/scenarios``; the families of any size
+    (:data:`lpv_core.families.FAMILIES`, named ``FAMILY:N``) are
+    :func:`scenario_families`.
+    """
     return sorted(p.stem for p in _SCENARIO_DIR.glob("*.yaml"))
+
+
+def scenario_families() -> dict[str, tuple[str, int]]:
+    """Built-in families of any size: name -> (description, an example N).
+
+    ``load_scenario(f"{name}:{N}")`` loads the family's scenario with N followers.
+    """
+    from .families import FAMILIES
+
+    return {name: (desc, n) for name, (_, desc, n) in sorted(FAMILIES.items())}
+
+
+def _family_scenario(spec: str, name: str, size: str, limits: Limits) -> Scenario:
+    """The scenario ``NAME:N`` of a family, N checked before anything of size N is built."""
+    from .families import FAMILIES
+
+    try:
+        N = int(size)
+    except ValueError:
+        N = 0
+    if N < 1 or size.strip() != size:
+        raise ScenarioError(spec, "scenario", f"{name}:N needs a number of followers N >= 1 "
+                            f"after the colon (e.g. {name}:{FAMILIES[name][2]}), got "
+                            f"{_short(size)}")
+    if N > limits.max_followers:
+        raise ScenarioError(spec, "followers", f"{N} exceeds the limit max_followers = "
+                            f"{limits.max_followers} (allow more with --limit "
+                            "max_followers=N)")
+    return scenario_from_dict(FAMILIES[name][0](N), spec, limits)
 
 
 def load_scenario(spec: str | Path, limits: Limits | None = None) -> Scenario:
@@ -607,7 +642,9 @@ def load_scenario(spec: str | Path, limits: Limits | None = None) -> Scenario:
     Parameters
     ----------
     spec : str or Path
-        A YAML file, or the name of a built-in scenario.
+        A YAML file, the name of a built-in scenario (:func:`builtin_scenarios`), or a
+        family of any size as ``FAMILY:N`` (:func:`scenario_families`, e.g.
+        ``ring_chain:50``).
     limits : Limits, optional
         Size limits (default :data:`lpv_core.limits.DEFAULT_LIMITS`): the file size is
         checked before the file is read, each list's length while the YAML is parsed, the
@@ -622,6 +659,11 @@ def load_scenario(spec: str | Path, limits: Limits | None = None) -> Scenario:
     """
     limits = limits or DEFAULT_LIMITS
     spec = str(spec)
+    from .families import family_of
+
+    fam = family_of(spec) if not os.path.exists(spec) else None  # a file of that name wins
+    if fam is not None:
+        return _family_scenario(spec, *fam, limits)
     path = _scenario_path(spec)
     source = spec
     text = _read_text(path, source, limits.max_file_bytes)
@@ -666,7 +708,8 @@ def _scenario_path(spec: str) -> Path:
         if missing:
             raise ScenarioError(spec, "scenario", "no such file and no built-in "
                                 f"scenario of that name (built-in: "
-                                f"{', '.join(builtin_scenarios())})")
+                                f"{', '.join(builtin_scenarios())}; families: "
+                                f"{', '.join(f'{f}:N' for f in scenario_families())})")
     return path  # anything else is reported by _read_text, with its own reason
 
 

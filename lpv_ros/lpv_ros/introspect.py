@@ -13,9 +13,10 @@ wheels) runs this module with the venv's interpreter for these verbs:
 
 Their output is ros2cli's (Jazzy): the same lines, the same YAML of a message (each one
 ended by a ``---`` line), the same rate lines. Each verb first spins a hidden node
-(``_ros2cli_<pid>``) until the graph is stable, as ros2cli's daemon-less mode does for
-its ``--spin-time``; ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE apply as for any
-rclpy node.
+(``_ros2cli_<pid>``) until the graph is stable (:meth:`Graph._discover`), where ros2cli
+without its daemon spins a fixed ``--spin-time``; ROS_DOMAIN_ID and
+ROS_AUTOMATIC_DISCOVERY_RANGE apply as for any rclpy node. docs/deployment.md describes
+the verbs for users.
 
 Exit status: 0 on success; 1 with one line on stderr for bad input (unknown topic, invalid
 type, a ROS error); 2 for a usage error; 130 after SIGINT (Ctrl-C) and 143 after SIGTERM

@@ -169,3 +169,42 @@ def test_template_cache_is_the_solvers_and_travels_with_the_data() -> None:
     copy = pickle.loads(pickle.dumps(data))  # as a forked design worker receives it
     tpl2, seconds2 = template_cache(copy).get(copy, None, 1e-6, [sc.A(0.0)])
     assert seconds2 == 0.0 and tpl2.free == tpl.free and tpl2.nvar == tpl.nvar
+
+
+def test_api_page_runs_as_a_doctest(tmp_path: Path, monkeypatch) -> None:
+    """docs/api.md's notebook steps (another Delta, one follower, J of a slice) run as
+    written; the figure it saves lands in the working folder."""
+    import doctest
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLCONFIGDIR", str(tmp_path / "mpl"))
+    result = doctest.testfile(str(ROOT / "docs" / "api.md"), module_relative=False,
+                              optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE,
+                              verbose=False, report=True)
+    assert result.attempted >= 10 and result.failed == 0
+    assert (tmp_path / "follower_2.png").stat().st_size > 0
+
+
+def test_cost_over_slices_add_up_to_J() -> None:
+    """cost_over of eq. (cost function): the whole run is J, slices add up, an empty one is 0."""
+    sc = lpv_core.load_scenario("small_ring")
+    d = lpv_core.synthesize(sc)
+    res = lpv_core.simulate_sampled(sc, *lpv_core.tables_of(d))
+    whole = lpv_core.cost_over(res, sc)
+    assert whole == pytest.approx(res.J, rel=0.01)
+    parts = [lpv_core.cost_over(res, sc, a, b) for a, b in ((0, 1), (1, 4), (4, 6))]
+    assert sum(parts) == pytest.approx(whole, rel=1e-9) and min(parts) > 0
+    assert lpv_core.cost_over(res, sc, 2.0, 2.0) == 0.0
+
+
+def test_a_different_delta_changes_the_run_not_the_design() -> None:
+    """delta= of every simulation: a constant Delta moves J, the nominal one is the default."""
+    sc = lpv_core.load_scenario("small_ring")
+    d = lpv_core.synthesize(sc)
+    tabs = lpv_core.tables_of(d)
+    nominal = lpv_core.DeltaSchedule(sc, model="nominal")
+    J0 = lpv_core.simulate_sampled(sc, *tabs, delta=nominal).J
+    J1 = lpv_core.simulate_sampled(sc, *tabs, delta=lpv_core.DeltaSchedule(
+        sc, model="constant", value=0.0)).J
+    assert J0 != J1 and max(J0, J1) <= d.certificate["bound"]
+    assert lpv_core.DeltaSchedule is import_module("lpv_core.model").DeltaSchedule

@@ -13,13 +13,16 @@ with the bound Theorem 2 guarantees (eq. cost function TH2)::
 
 Exported here (each from the module in brackets):
 
-* scenarios [scenario]: :func:`load_scenario` (a built-in name or a YAML file),
-  :func:`scenario_from_dict`, :func:`builtin_scenarios`, :class:`Scenario`;
+* scenarios [scenario]: :func:`load_scenario` (a built-in name, ``FAMILY:N`` or a YAML
+  file), :func:`scenario_from_dict`, :func:`builtin_scenarios`,
+  :func:`scenario_families`, :class:`Scenario`;
 * the design [design]: :func:`synthesize` (Theorem 1 at every design point, the Lemma 1
   interpolation, the Theorem 2 certificate in ``Design.certificate``), :class:`Design`;
 * simulation [simulate]: :func:`simulate_continuous` (exact gains),
   :func:`simulate_sampled` (gain tables, zero-order hold, as the agents run),
-  :func:`tables_of`, :func:`open_loop`, :func:`summary`, :class:`SimResult`;
+  :func:`tables_of`, :func:`open_loop`, :func:`summary`, :class:`SimResult` (t, X, U
+  and their shapes), :func:`cost_over` (J of a slice of time), :class:`DeltaSchedule`
+  (a Delta(t) other than the scenario's, the ``delta=`` of every simulation);
 * schedules [gains]: :func:`schedule_dict` (a design as the sealed ``schedule.json``
   mapping), :func:`load_schedule` (read and verify one; ``Schedule.tables_of`` feeds
   :func:`simulate_sampled`), :class:`Schedule`, :class:`GainTable`;
@@ -38,9 +41,17 @@ if TYPE_CHECKING:  # what a type checker sees; at run time __getattr__ loads the
     from .design import Design, synthesize
     from .errors import LPVError
     from .gains import GainTable, Schedule, load_schedule, schedule_dict
-    from .scenario import Scenario, builtin_scenarios, load_scenario, scenario_from_dict
+    from .scenario import (
+        Scenario,
+        builtin_scenarios,
+        load_scenario,
+        scenario_families,
+        scenario_from_dict,
+    )
     from .simulate import (
+        DeltaSchedule,
         SimResult,
+        cost_over,
         open_loop,
         simulate_continuous,
         simulate_sampled,
@@ -51,21 +62,21 @@ if TYPE_CHECKING:  # what a type checker sees; at run time __getattr__ loads the
 #: Exported name -> the module of lpv_core that defines it (the same names as __all__).
 _EXPORTS = {
     "load_scenario": "scenario", "scenario_from_dict": "scenario",
-    "builtin_scenarios": "scenario", "Scenario": "scenario",
+    "builtin_scenarios": "scenario", "scenario_families": "scenario", "Scenario": "scenario",
     "synthesize": "design", "Design": "design",
     "simulate_continuous": "simulate", "simulate_sampled": "simulate",
     "tables_of": "simulate", "open_loop": "simulate", "summary": "simulate",
-    "SimResult": "simulate",
+    "SimResult": "simulate", "cost_over": "simulate", "DeltaSchedule": "simulate",
     "schedule_dict": "gains", "load_schedule": "gains", "Schedule": "gains",
     "GainTable": "gains",
     "LPVError": "errors",
 }
 
 __all__ = [
-    "load_scenario", "scenario_from_dict", "builtin_scenarios", "Scenario",
+    "load_scenario", "scenario_from_dict", "builtin_scenarios", "scenario_families", "Scenario",
     "synthesize", "Design",
     "simulate_continuous", "simulate_sampled", "tables_of", "open_loop", "summary",
-    "SimResult",
+    "SimResult", "cost_over", "DeltaSchedule",
     "schedule_dict", "load_schedule", "Schedule", "GainTable",
     "LPVError",
 ]

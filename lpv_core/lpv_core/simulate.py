@@ -27,12 +27,41 @@ from .model import ConsensusBatch, CoupledPlant, DeltaSchedule, consensus_contro
 from .scenario import Scenario
 
 __all__ = ["SimResult", "simulate_continuous", "simulate_sampled", "open_loop",
-           "controls_from", "summary", "tables_of", "crossing_times"]
+           "controls_from", "summary", "cost_over", "tables_of", "crossing_times",
+           "DeltaSchedule"]
 
 
 @dataclass
 class SimResult:
-    """Trajectories on an output grid and the cost."""
+    """Trajectories on an output grid and the cost of one closed (or open) loop run.
+
+    Row k of every array is time ``t[k]``; axis 1 is the agent, 0 the leader and 1..N the
+    followers (follower i is ``X[:, i]``).  For the mass-spring-damper helper (n = 2,
+    p = 1) a state is (alpha_i [m], alpha_i_dot [m/s]) and u_i is a force [N].
+
+    Attributes
+    ----------
+    kind : str
+        ``"continuous"``, ``"sampled"`` or ``"open_loop"``.
+    mode : str
+        The gains: ``"interpolated"``, ``"switching"`` (``"none"`` for the open loop).
+    t : ndarray, shape (T,)
+        Output times [s]: every ``out_dt`` (continuous), every period h (sampled).
+    X : ndarray, shape (T, N+1, n)
+        States x_i(t) of eq. (all agents dymamic).
+    U : ndarray, shape (T, N+1, p)
+        Controls u_i(t) of eq. (controller) (sampled: the value held from t[k]); row 0,
+        the leader's, is zero.
+    dX : ndarray, shape (T, N+1, n)
+        State derivatives (accelerations [m/s^2] in column 1 for the MSD).
+    J : float
+        The cost of eq. (cost function) over [0, horizon] (inf if the loop diverged, NaN
+        for the open loop); :func:`cost_over` gives it over a slice of time.
+    period : float or None
+        The sampling period h [s] of a sampled run.
+    headway : float
+        delta_x [m], the desired spacing in :attr:`rel_distance`.
+    """
 
     kind: str
     mode: str
@@ -46,7 +75,7 @@ class SimResult:
 
     @property
     def rel_distance(self) -> np.ndarray:
-        """alpha_i - alpha_{i-1} + h for i = 1..N (first state component as position)."""
+        """alpha_i - alpha_{i-1} + delta_x for i = 1..N, shape (T, N) (state component 0)."""
         pos = self.X[:, :, 0]
         return pos[:, 1:] - pos[:, :-1] + self.headway
 
@@ -94,7 +123,22 @@ def _finish(kind, mode, plant, sc, K_of, ts, Xs, J, S_c, g, period=None) -> SimR
 def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule | None = None,
                         horizon: float | None = None, out_dt: float = 0.01,
                         rtol: float = 1e-8, atol: float = 1e-10) -> SimResult:
-    """Continuous-time closed loop with exact gains; J by integrating the cost with the state."""
+    """Continuous-time closed loop with exact gains; J by integrating the cost with the state.
+
+    Parameters
+    ----------
+    design : Design
+        The design (:func:`lpv_core.design.synthesize`).
+    mode : str
+        ``"interpolated"`` (Lemma 1, eq. final gain) or ``"switching"``.
+    delta : DeltaSchedule, optional
+        Delta(t) of the run (default: the scenario's ``uncertainty``), e.g.
+        ``DeltaSchedule(sc, model="random", seed=3)`` or ``model="constant", value=0.5``.
+    horizon : float, optional
+        [s] (default the scenario's).
+    out_dt : float
+        Output grid step [s] of the :class:`SimResult`.
+    """
     sc = design.scenario
     gd = design.graphs
     plant = CoupledPlant(sc, delta)
@@ -152,10 +196,16 @@ def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,
 
     Parameters
     ----------
+    sc : Scenario
+        The scenario.
     tables : dict
         follower id -> :class:`GainTable` of K_i.
     neighbors, pinned : dict
         follower id -> S^c_i and g_i (as carried by the gain schedule).
+    period, horizon : float, optional
+        h and the horizon [s] (default the scenario's).
+    delta : DeltaSchedule, optional
+        Delta(t) of the run (default: the scenario's ``uncertainty``).
     delay : float
         Actuation delay d >= 0 [s]: u(t_k), computed from the states sampled at t_k, acts
         from t_k + d until t_{k+1} + d (the previous input, zero before the first, holds
@@ -240,6 +290,37 @@ def open_loop(sc: Scenario, delta: DeltaSchedule | None = None, horizon: float |
     Xs = sol.y.T.reshape(-1, N1, n)
     return _finish("open_loop", "none", plant, sc, None, sol.t, Xs, float("nan"),
                    [], np.zeros(N1))
+
+
+def cost_over(res: SimResult, sc: Scenario, t0: float = 0.0, t1: float | None = None) -> float:
+    """The cost of eq. (cost function) of a run over the slice [t0, t1] of its output grid.
+
+    The integrand sum_i (e_i' Q e_i + u_i' R u_i), e_i = x_0 - x_i, at every output time
+    in [t0, t1], integrated by the trapezoidal rule: a quadrature on the grid of ``res``
+    (within a fraction of a percent of ``res.J`` over the whole horizon at the default
+    grids), not the integral ``res.J`` is.
+
+    Parameters
+    ----------
+    res : SimResult
+        A run of the scenario ``sc``.
+    sc : Scenario
+        Its scenario (Q and R).
+    t0, t1 : float, optional
+        The slice [s] (default: the whole run).
+
+    Returns
+    -------
+    float
+        J over the slice; 0 if it holds fewer than two output times.
+    """
+    plant = CoupledPlant(sc)
+    t1 = float(res.t[-1]) if t1 is None else t1
+    k = np.nonzero((res.t >= t0 - 1e-12) & (res.t <= t1 + 1e-12))[0]
+    if k.size < 2:
+        return 0.0
+    f = np.array([plant.running_cost(res.X[j], res.U[j]) for j in k])
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(res.t[k])))
 
 
 def summary(res: SimResult) -> dict:

@@ -21,6 +21,10 @@ try:  # the built package before `lpv_bringup/test` is collected (a namespace wo
     import lpv_bringup  # noqa: E402, F401
 except ImportError:  # the core without ROS
     pass
+try:  # the same for `lpv_live/test`
+    import lpv_live  # noqa: E402, F401
+except ImportError:  # not built
+    pass
 
 PAPER_YAML = _PKG_ROOT / "lpv_core" / "scenarios" / "paper_example.yaml"
 

@@ -45,6 +45,8 @@ __all__ = ["RunOptions", "build_parser", "link_from_args", "TIMINGS", "GAIN_MODE
 TIMINGS = ("lockstep", "realtime")
 #: ``--gains``: the gain schedule's two modes.
 GAIN_MODES = ("interpolated", "switching")
+#: ``--live`` without a port: Foxglove's default WebSocket port.
+LIVE_PORT = 8765
 #: ``--link-emulator``.
 LINK_EMULATORS = ("auto", "netem", "relay")
 
@@ -104,6 +106,11 @@ class RunOptions:
         Grouped followers share one hub subscription per topic.
     scheduling : str
         ``auto``, ``normal`` or ``batch``.
+    live : int or None
+        ``--live [PORT]``: the live view's WebSocket port (0: a free one; None: no live
+        view; docs/live-view.md).
+    live_host : str
+        The address the live view binds (``0.0.0.0``: reachable from other machines).
     """
 
     scenario: str
@@ -130,6 +137,8 @@ class RunOptions:
     rt_priority: int | None = None
     shared_inputs: bool = True
     scheduling: str = "auto"
+    live: int | None = None
+    live_host: str = "127.0.0.1"
 
     def __post_init__(self) -> None:
         for name, value, allowed in (("--timing", self.timing, TIMINGS),
@@ -170,6 +179,9 @@ class RunOptions:
                                                            ROS_DOMAIN_IDS[1] + 1), none=True)
         _check_choice("--hosts", self.hosts, [0, *range(2, MAX_HOSTS + 1)])
         _check_choice("--rt-priority", self.rt_priority, range(100), none=True)
+        _check_choice("--live", self.live, range(65536), none=True)
+        if not isinstance(self.live_host, str) or not self.live_host.strip():
+            raise RunError(f"--live-host {self.live_host!r}: expected an address to bind")
         host = (self.link or {}).get("host")
         if host is not None and not (isinstance(host, int) and 0 < host < self.hosts):
             raise RunError(f"--link-host {host!r}: choose a follower host 1..{self.hosts - 1}")
@@ -316,6 +328,13 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
                    help="no progress output")
     p.add_argument("--no-record", dest="record", action="store_false", default=d("record"),
                    help="do not record the run's topics into DIR/bag")
+    p.add_argument("--live", nargs="?", const=LIVE_PORT, default=d("live"),
+                   type=integer(0, 65535), metavar="PORT",
+                   help=f"serve the run to Foxglove on ws://HOST:PORT (default port "
+                        f"{LIVE_PORT}; 0: a free one; docs/live-view.md)")
+    p.add_argument("--live-host", default=d("live_host"), dest="live_host", metavar="HOST",
+                   help="address the live view binds (default %(default)s; 0.0.0.0: "
+                        "reachable from other machines)")
 
 
 def _deployment_arguments(p: argparse.ArgumentParser) -> None:

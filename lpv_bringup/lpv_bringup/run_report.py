@@ -199,12 +199,18 @@ def analyze_bag(bag: Path, out: Path, scenario: str, say: Callable[[str], None])
         return {"J_bag": None}
 
 
+def _exits(run: dict) -> list[dict]:
+    """The run's process exits that count against it (the live view's does not)."""
+    return [ev for ev in run.get("process_events") or [] if ev.get("kind") != "live_view"]
+
+
 def _degradations(run: dict) -> list[str]:
     """Why a run that reached its horizon is not clean (empty: it is)."""
     why = []
-    if run.get("process_events"):
-        ev = run["process_events"][0]
-        why.append(f"{len(run['process_events'])} process exits, first: {ev['name']} "
+    exits = _exits(run)
+    if exits:
+        ev = exits[0]
+        why.append(f"{len(exits)} process exits, first: {ev['name']} "
                    f"{exit_words(ev['code'])} at {ev['wall_seconds']:.1f} s "
                    f"({ev['action']}); gaps per agent in run.json")
     if run.get("bag") is not None and run.get("bag_complete") is False:
@@ -249,7 +255,7 @@ def judge(run: dict, res: dict, plant_rc: int | None) -> tuple[str, str | None]:
         return status, reason
     why = _degradations(run)
     if status == "degraded" and reason:  # the plant's own reason, after process exits
-        why.insert(1 if run.get("process_events") else 0, reason)
+        why.insert(1 if _exits(run) else 0, reason)
     return ("degraded", "; ".join(why)) if why else ("done", None)
 
 

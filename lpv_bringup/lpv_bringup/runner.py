@@ -46,7 +46,7 @@ from lpv_ros.topics import (
     use_fastdds_profile,
 )
 
-from . import netns
+from . import live, netns
 from .cpu_policy import (
     DEFAULT_RT_PRIORITY,
     CpuPolicy,
@@ -275,6 +275,7 @@ class _LiveRun:
                           "key_file": str(Path(opts.key_file).resolve()) if opts.key_file
                           else "", "allow_unproven_gains": not self.proof_checked}
         self.topo = self.fault = self.rec = self.plant = self.supervisor = None
+        self.live: live.LiveProcess | None = None
 
     def run(self) -> dict:
         """Start, supervise and stop the network; return the run.json mapping."""
@@ -358,6 +359,9 @@ class _LiveRun:
     def _start(self) -> None:
         """Recorder, gain server, followers, link faults, then the plant."""
         o, f = self.opts, self.files
+        if o.live is not None:  # its imports and server while the others start
+            self.live = live.LiveProcess(self.group, f.logs, self.say)
+            self.live.start(o, self.sc.N, self.h, self.T)
         if o.record:  # first, so it is subscribed before anything is published
             self.rec = self.group.start(RECORDER_NODE, "recorder", "lpv_bringup", {
                 "output": str(f.bag.resolve()), "num_followers": self.sc.N,
@@ -375,6 +379,8 @@ class _LiveRun:
         if self.rec is not None:
             wait_recorder(self.rec, f.recorder_ready, o.start_timeout, (
                 GAIN_SCHEDULE, *(control_topic(i) for i in range(1, self.sc.N + 1))))
+        if self.live is not None:
+            self.live.wait(min(o.start_timeout, live.START_SECONDS))
         self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
         if self.fault is not None:
             self.fault.start()
@@ -387,8 +393,11 @@ class _LiveRun:
                 "ready_file": str(f.plant_ready.resolve()),
                 "exit_on_done": True, "start_timeout": float(o.start_timeout),
                 "executor": o.executor,
-                # the recorder must be subscribed (by name) before step 0: nothing is lost
-                "expected_readers": [RECORDER_NODE] if self.rec is not None else []}
+                # the recorder must be subscribed (by name) before step 0: nothing is lost;
+                # the live view too in lockstep (a whole run can take a second), never
+                # in realtime (lpv_bringup.live)
+                "expected_readers": ([RECORDER_NODE] if self.rec is not None else [])
+                + (live.expected(self.live, o.timing))}
 
     def _stop(self) -> None:
         """Stop every node (the recorder last: it drains and finalizes the bag), the hosts."""
@@ -433,6 +442,8 @@ class _LiveRun:
                # the runner's check, and every agent's own (lpv_core.proof)
                "proof_checked": self.proof_checked and all(
                    r.get("proof_checked", False) for r in reports.values())}
+        if self.live is not None:
+            run["live_view"] = self.live.report()
         if self.rec is not None:
             run.update(bag_check(f, res, reports, self.sc.N))
             if o.analyze_bag and (f.bag / "metadata.yaml").is_file():

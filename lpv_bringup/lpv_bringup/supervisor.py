@@ -33,6 +33,9 @@ ON_EXIT = ("restart", "continue", "abort")
 MAX_RESTARTS = 5
 #: Process kinds whose exit the run survives (the others end it).
 SURVIVABLE_KINDS = ("agent", "gain_server")
+#: Process kinds the run does not depend on: an exit is recorded and left down, whatever
+#: ``--on-agent-exit`` says (the live view, lpv_bringup.live).
+OPTIONAL_KINDS = ("live_view",)
 #: Seconds between two progress lines of a realtime run.
 PROGRESS_SECONDS = 2.0
 #: Poll interval of the supervision loop, and of CPU sampling [s].
@@ -168,6 +171,11 @@ class Supervisor:
     def _exited(self, p: Proc, now: float) -> None:
         """Restart ``p``, leave it down or end the run, as the policy says."""
         how = exit_words(p.popen.returncode)
+        if p.kind in OPTIONAL_KINDS:  # the control loop never depended on it
+            self.say(f"[run] {p.name} {how}: the run goes on without it")
+            p.handled = True
+            self.events.append(self._event(p, now, "left down"))
+            return
         if self.on_exit == "abort" or p.kind not in SURVIVABLE_KINDS:
             # run.json's process_events names it (failed_report)
             self.events.append(self._event(p, now, "ended the run"))

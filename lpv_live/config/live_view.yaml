@@ -1,0 +1,18 @@
+# Parameters of live_view (every one, with its default; `ros2 run lpv_live live_view --help`).
+# ros2 run lpv_live live_view --ros-args --params-file <prefix>/share/lpv_live/config/live_view.yaml
+/**:
+  ros__parameters:
+    port: 8765
+    host: 127.0.0.1
+    topics: ["*"]
+    num_followers: -1
+    scenario: ""
+    timing: lockstep
+    period: 0.0
+    horizon: 0.0
+    uncertainty: ""
+    seed: 0
+    reference: true
+    backlog: 1024
+    ready_file: ""
+    summary_file: ""

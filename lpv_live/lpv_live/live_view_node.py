@@ -1,0 +1,470 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The live view: the network's topics and derived channels on a Foxglove WebSocket.
+
+Run it as ``ros2 run lpv_live live_view --ros-args -p port:=8765`` (``lpv run --live``
+starts it), then open ``ws://HOST:PORT`` in Foxglove (docs/live-view.md).  It only
+subscribes: it publishes nothing on the network's topics, so the plant's foreign-writer
+watch never sees it, and it runs in its own process at normal priority, never in the
+run's real-time policy.
+
+Every topic of the graph (or those named by ``topics``) becomes a channel carrying the
+CDR bytes DDS delivered (``raw=True`` subscriptions: nothing is deserialized and encoded
+again), with the topic's ``ros2msg`` definition as its schema.  The derived channels
+``/lpv/tracking_error``, ``/lpv/cost`` and ``/lpv/timing`` (:mod:`lpv_live.derived`) and
+the view's own state ``/lpv/live_view`` are JSON.
+
+QoS: the per-step topics are read best effort (depth :data:`LIVE_QOS`): a best-effort
+reader costs a reliable writer no acknowledgements and no resends, so the plant's
+writers spend nothing on the view beyond the send; a sample the view loses (it is
+starved of CPU for longer than its queue) is counted (``dds_lost``) and the derived
+channels say so.  ``gain_schedule`` is read latched (reliable, transient local), as every
+node reads it.
+
+ROS parameters (typed, read-only, read once at start): :data:`PARAMETERS`
+(``--help``).  The main loop takes every queued message every :data:`DRAIN_SECONDS`
+(no wake per message) and hands it to the server, which never blocks: a client that
+cannot keep up loses its oldest messages (:mod:`lpv_live.server`).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import gc
+import signal
+import socket
+import sys
+import threading
+import time
+from importlib import import_module
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from lpv_core import stop_request
+from lpv_core.errors import LPVError
+from lpv_core.jsondata import write_json_atomic
+from lpv_ros.cdr import CdrError, ControlDecoder, StateDecoder, decode_rho
+from lpv_ros.drain import DrainedInputs
+from lpv_ros.node_help import help_requested, parameters_help
+from lpv_ros.qos import profile
+from lpv_ros.topics import (
+    CLOCK,
+    GAIN_SCHEDULE,
+    RHO,
+    SCHEDULE_QOS,
+    QosSpec,
+    network_topics,
+    parse_topic,
+)
+
+from .derived import (
+    COST_SCHEMA,
+    LIVE_VIEW_SCHEMA,
+    TIMING_SCHEMA,
+    TRACKING_SCHEMA,
+    Derived,
+    reference_costs,
+)
+from .server import LiveServer
+
+__all__ = ["LiveView", "PARAMETERS", "LIVE_QOS", "main"]
+
+#: The view's readers of every topic but ``gain_schedule``: best effort (no cost to a
+#: reliable writer), volatile, 1000 samples (5 s at 200 Hz, 0.5 s at 2 kHz lockstep).
+LIVE_QOS = QosSpec(depth=1000, reliable=False, transient_local=False)
+#: Seconds between two drains of every topic (4 steps at 200 Hz).
+DRAIN_SECONDS = 0.02
+#: Seconds between two looks at the graph for new topics.
+GRAPH_SECONDS = 0.5
+#: Seconds between two ``/lpv/live_view`` messages.
+STATUS_SECONDS = 1.0
+#: Topics never forwarded: ROS's own.
+_SKIP = ("/rosout", "/parameter_events")
+#: The derived channels (JSON) and their schemas.
+DERIVED = {"/lpv/tracking_error": TRACKING_SCHEMA, "/lpv/cost": COST_SCHEMA,
+           "/lpv/timing": TIMING_SCHEMA}
+
+#: The node's ROS parameters: (name, default, description).
+PARAMETERS = (
+    ("port", 8765, "WebSocket port; 0: a free one (the log and ready_file say which)"),
+    ("host", "127.0.0.1", "address to bind: 127.0.0.1 this host only, 0.0.0.0 every "
+                          "interface"),
+    ("topics", ["*"], "topics to forward: names or patterns relative to the namespace "
+                      "('*': every topic of the graph)"),
+    ("num_followers", -1, "N: subscribe to the network's topics at once (-1: as they "
+                          "appear in the graph)"),
+    ("scenario", "", "scenario (built-in name or YAML) of the derived channels; '': the "
+                     "gain schedule's"),
+    ("timing", "lockstep", "the plant's timing: late controls are judged in realtime only"),
+    ("period", 0.0, "control period h [s]; 0: the scenario's"),
+    ("horizon", 0.0, "horizon [s]; 0: the scenario's"),
+    ("uncertainty", "", "the plant's Delta(t) model ('': the scenario's)"),
+    ("seed", 0, "seed of the plant's random Delta(t) (with uncertainty)"),
+    ("reference", True, "compute the sampled reference's J(t) once the schedule is in"),
+    ("backlog", 1024, "messages kept per client; a full outbox drops its oldest"),
+    ("ready_file", "", "JSON {url, port, host, topics} written once subscribed"),
+    ("summary_file", "", "JSON summary written at the end"),
+)
+
+
+def _ro(text: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=True)
+
+
+def _message_class(ros_type: str) -> type:
+    pkg, kind, name = ros_type.split("/")
+    return getattr(import_module(f"{pkg}.{kind}"), name)
+
+
+class LiveView(Node):
+    """Forward the network's topics to a Foxglove WebSocket and derive J, errors, timing.
+
+    See the module docstring for what it does and :data:`PARAMETERS` for its parameters.
+
+    Parameters
+    ----------
+    node_name : str, optional
+        The node's name (default ``live_view``).
+    **kwargs
+        Passed to :class:`rclpy.node.Node`.
+
+    Raises
+    ------
+    LPVError
+        A parameter out of range, or the scenario does not load.
+    """
+
+    def __init__(self, node_name: str = "live_view", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        p = {name: self.declare_parameter(name, default, _ro(text)).value
+             for name, default, text in PARAMETERS}
+        self.params = p
+        if not 0 <= p["port"] <= 65535:
+            raise LPVError(f"parameter port = {p['port']} is not a port 0..65535")
+        if p["timing"] not in ("lockstep", "realtime"):
+            raise LPVError(f"parameter timing = {p['timing']!r} is not lockstep or realtime")
+        from lpv_bringup.bag_types import make_typestore
+
+        self.typestore = make_typestore()
+        self.patterns = [t for t in p["topics"] if t] or ["*"]
+        self.inputs = DrainedInputs(self)
+        #: subscribed topic -> (take, msg type, channel, topic kind, decode state)
+        self._subs: dict[str, list] = {}
+        self._refused: set[str] = set()
+        self.forwarded = 0
+        self.dds_lost = 0
+        self._last_step: dict[str, int] = {}
+        self.derived: Derived | None = None
+        self.scenario = None
+        self._decoders: tuple | None = None
+        self._schedule_seen = False
+        self._status_next = 0.0
+        self._graph_next = 0.0
+        self._ready_written = False
+        if p["scenario"]:
+            self._set_scenario(p["scenario"])
+        self.server = LiveServer(p["host"], p["port"], p["backlog"])
+        self.url = self.server.url(_shown_host(p["host"]))
+        for topic, schema in DERIVED.items():
+            self.server.json_channel(topic, schema)
+        self.status_channel = self.server.json_channel("/lpv/live_view", LIVE_VIEW_SCHEMA)
+        self.get_logger().info(f"live view: {self.url} (Foxglove: open a connection, "
+                               "Foxglove WebSocket)")
+        names = [GAIN_SCHEDULE, RHO, CLOCK]
+        if p["num_followers"] >= 0:
+            names = network_topics(p["num_followers"])
+        for name in names:
+            self._want(self.resolve_topic_name(name), None)
+        self.poll_graph()
+
+    # ------------------------------------------------------------------ scenario
+    def _set_scenario(self, name: str, expected_hash: str | None = None) -> bool:
+        """Load the scenario of the derived channels (once); False if it does not fit."""
+        from lpv_core.model import DeltaSchedule
+        from lpv_core.scenario import load_scenario
+
+        if self.scenario is not None:
+            return True
+        try:
+            sc = load_scenario(name)
+        except LPVError as exc:
+            self.get_logger().warning(f"scenario {name!r} does not load ({exc}): no derived "
+                                      "channels")
+            return False
+        if expected_hash and sc.content_hash() != expected_hash:
+            self.get_logger().warning(f"scenario {sc.name} is not the schedule's (hash): no "
+                                      "derived channels; pass its file as `scenario`")
+            return False
+        p = self.params
+        h = p["period"] or sc.simulation.period
+        T = p["horizon"] or sc.simulation.horizon
+        self.scenario, self.h, self.T = sc, float(h), float(T)
+        self.delta = DeltaSchedule.for_run(sc, p["uncertainty"] or None, p["seed"])
+        self.derived = Derived(sc, h, int(round(T / h)), self.delta,
+                               realtime=p["timing"] == "realtime")
+        self._decoders = (StateDecoder(sc.n), ControlDecoder(sc.p))
+        return True
+
+    def _schedule(self, data: bytes) -> None:
+        """Take the gain schedule: N, the scenario, the bound and the reference's J(t)."""
+        from rclpy.serialization import deserialize_message
+
+        from lpv_msgs.msg import GainSchedule
+
+        try:
+            msg = deserialize_message(data, GainSchedule)
+        except Exception as exc:  # noqa: BLE001 - a foreign schedule: forwarded, not used
+            self.get_logger().warning(f"gain_schedule does not decode ({exc})")
+            return
+        if self._schedule_seen:
+            return
+        self._schedule_seen = True
+        for name in network_topics(int(msg.num_followers)):
+            self._want(self.resolve_topic_name(name), None)
+        if not self._set_scenario(self.params["scenario"] or msg.scenario, msg.scenario_hash):
+            return
+        self.derived.bound = float(msg.performance_bound)
+        if self.derived.bound != self.derived.bound:  # NaN: no certified bound
+            self.derived.bound = None
+        if self.params["reference"]:
+            threading.Thread(target=self._reference, args=(msg,), daemon=True,
+                             name="reference").start()
+
+    def _reference(self, msg) -> None:
+        """Compute the sampled reference's J(t) from the schedule's own tables (a thread)."""
+        from lpv_core.wire import agent_from_wire
+
+        sc = self.scenario
+        try:
+            tables, nb, pn = {}, {}, {}
+            for a in msg.agents:
+                nb[a.id], pn[a.id], tables[a.id] = agent_from_wire(
+                    a.id, list(a.neighbors), a.pinned, list(a.rho_grid), list(a.gains),
+                    sc.n, sc.p, sc.N)
+            J = reference_costs(sc, tables, nb, pn, self.h, self.T, msg.mode, self.delta)
+        except Exception as exc:  # noqa: BLE001 - the view goes on without it
+            self.get_logger().warning(f"no reference J(t): {type(exc).__name__}: {exc}")
+            return
+        self.derived.reference = J
+        self.get_logger().info(f"reference J(T) = {J[-1]:.6g}")
+
+    # ------------------------------------------------------------------ subscriptions
+    def _relative(self, topic: str) -> str:
+        ns = self.get_namespace().rstrip("/")
+        return topic[len(ns) + 1:] if topic.startswith(ns + "/") else topic.lstrip("/")
+
+    def _forwarded(self, topic: str) -> bool:
+        """Whether ``topic`` (absolute) is one the view forwards."""
+        if topic in _SKIP or any(part.startswith("_") for part in topic.split("/")):
+            return False  # ROS's own and hidden topics (the plant's probe writer)
+        rel = self._relative(topic)
+        return any(fnmatch.fnmatchcase(rel, pat) or fnmatch.fnmatchcase(topic, pat)
+                   for pat in self.patterns)
+
+    def _want(self, topic: str, ros_type: str | None) -> None:
+        """Subscribe to ``topic`` (type from the network's, else ``ros_type``)."""
+        if topic in self._subs or topic in self._refused or not self._forwarded(topic):
+            return
+        parsed = parse_topic(self._relative(topic))
+        kind = parsed[2] if parsed is not None and not parsed[0] else None
+        if kind is not None:
+            from lpv_bringup.bag_types import NETWORK_TYPES
+
+            ros_type = NETWORK_TYPES[kind]
+        if ros_type is None:
+            return
+        try:
+            cls = _message_class(ros_type)
+            definition, _ = self.typestore.generate_msgdef(ros_type, ros_version=2)
+        except Exception as exc:  # noqa: BLE001 - a type this host cannot read: skipped
+            self._refused.add(topic)
+            self.get_logger().warning(f"{topic}: type {ros_type} not forwarded ({exc})")
+            return
+        latched = kind == "gain_schedule"
+        spec = SCHEDULE_QOS if latched else LIVE_QOS
+        channel = self.server.ros_channel(topic, ros_type, definition, latched)
+        sub = self.inputs.subscribe(cls, topic, profile(spec), topic)
+        agent = parsed[1] if kind in ("state", "control") else None
+        self._subs[topic] = [sub.handle.take_message, cls, channel, kind, agent]
+
+    def poll_graph(self) -> None:
+        """Subscribe to the topics that appeared in the graph (e.g. ``/diagnostics``)."""
+        self._graph_next = time.monotonic() + GRAPH_SECONDS
+        for topic, types in self.get_topic_names_and_types():
+            if types and topic not in self._subs:
+                self._want(topic, types[0])
+        if not self._ready_written and self.params["ready_file"] and (
+                self.params["num_followers"] < 0 or len(self._subs) >= len(
+                    network_topics(self.params["num_followers"]))):
+            self._ready_written = True
+            write_json_atomic(Path(self.params["ready_file"]), {
+                "url": self.url, "port": self.server.port, "host": self.params["host"],
+                "topics": sorted(self._subs)})
+
+    # ------------------------------------------------------------------ the loop
+    def drain(self) -> int:
+        """Forward every queued message and feed the derived channels; return how many."""
+        n = 0
+        for topic, (take, cls, channel, kind, agent) in list(self._subs.items()):
+            while True:
+                got = take(cls, True)
+                if got is None:
+                    break
+                data, info = got[0], got[1]
+                received = info["received_timestamp"]
+                n += 1
+                if kind == "gain_schedule":
+                    self.server.log_latched(channel, data, received)
+                    self._schedule(data)
+                    continue
+                if channel.has_sinks():  # no client on it: nothing to hand over
+                    channel.log(data, log_time=received)
+                    self.forwarded += 1
+                if kind in ("state", "control", "rho"):
+                    self._derive(topic, kind, agent, data, info["source_timestamp"], received)
+        if n and self.derived is not None:  # every queue taken: judge the missing inputs
+            self._send(self.derived.settle(), time.time_ns())
+        return n
+
+    def _derive(self, topic: str, kind: str, agent, data: bytes, source: int,
+                received: int) -> None:
+        """Decode a per-step message, count what the reader lost, update the derived."""
+        try:
+            if kind == "rho":
+                step = decode_rho(data)[0]
+            elif self._decoders is None:
+                return
+            elif kind == "state":
+                step, i, _s, _ns, x = self._decoders[0].decode(data)
+            else:
+                step, i, x, _s, _ns = self._decoders[1].decode(data)
+        except CdrError:
+            return
+        last = self._last_step.get(topic)
+        if last is not None and step > last + 1:
+            self.dds_lost += step - last - 1
+        if last is None or step > last:
+            self._last_step[topic] = step
+        d = self.derived
+        if d is None:
+            return
+        if kind == "rho":
+            out = d.rho(step, source)
+        elif kind == "state":
+            out = d.state(i, step, x, source)
+        else:
+            out = d.control(i, step, x, source)
+        self._send(out, received)
+
+    def _send(self, out: list, log_time: int) -> None:
+        """Hand derived messages to their channels (encoded only for a subscribed one)."""
+        for name, msg in out:
+            ch = self.server.channels[name]
+            if ch.has_sinks():
+                ch.log(self.server.json_bytes(msg), log_time=log_time)
+
+    def housekeeping(self) -> None:
+        """Drain, look at the graph, send the view's own state: the loop's periodic work."""
+        self.drain()
+        now = time.monotonic()
+        if now >= self._graph_next:
+            self.poll_graph()
+        if now >= self._status_next:
+            self._status_next = now + STATUS_SECONDS
+            self.status_channel.log(self.server.json_bytes(self.state()))
+
+    def state(self) -> dict:
+        """Return the view's state: clients, forwarded and lost messages, slow clients, J."""
+        d = self.derived
+        return {**self.server.state(), "forwarded": self.forwarded, "dds_lost": self.dds_lost,
+                "topics": len(self._subs), "url": self.url,
+                "J": None if d is None else d.J,
+                "steps_summed": 0 if d is None else d.next_step}
+
+    def close(self) -> dict:
+        """Stop the server; write and return the summary."""
+        summary = self.state()
+        self.server.stop()
+        if self.params["summary_file"]:
+            write_json_atomic(Path(self.params["summary_file"]), summary)
+        return summary
+
+    def destroy_node(self) -> None:
+        """Destroy the view's subscriptions and the node."""
+        self.inputs.destroy()
+        super().destroy_node()
+
+
+def _shown_host(host: str) -> str:
+    """Return the host a client connects to: this machine's name for a wildcard bind."""
+    return socket.gethostname() if host in ("0.0.0.0", "::", "") else host
+
+
+class _Stop:
+    """SIGINT/SIGTERM: stop the loop."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, signum, frame) -> None:
+        self.count += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    """Serve until SIGINT/SIGTERM; exit 0 (2 for a bad parameter)."""
+    argv = sys.argv[1:] if args is None else args
+    if help_requested(argv):
+        print(parameters_help("ros2 run lpv_live live_view", PARAMETERS,
+                              "Serves the network's topics and derived channels to "
+                              "Foxglove over a WebSocket (docs/live-view.md)."))
+        return 0
+    stop = _Stop()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    if stop_request.requested() is not None:  # came while the executable was starting
+        stop(stop_request.requested(), None)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = executor = None
+    status = 0
+    try:
+        try:
+            node = LiveView()
+        except (LPVError, RuntimeError) as exc:  # RuntimeError: the port is taken
+            print(f"live_view: error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()  # the parameter services, every 0.2 s
+        executor.add_node(node)
+        gc.collect()
+        gc.freeze()
+        next_cold = 0.0
+        while not stop.count and rclpy.ok():
+            time.sleep(DRAIN_SECONDS)
+            node.housekeeping()
+            if time.monotonic() >= next_cold:
+                next_cold = time.monotonic() + 0.2
+                executor.spin_once(timeout_sec=0.0)
+        node.drain()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            s = node.close()
+            node.get_logger().info(
+                f"live view closed: {s['forwarded']} messages forwarded to "
+                f"{s['clients_seen']} clients, {s['slow_clients']} slow clients (their "
+                f"oldest messages dropped), {s['dds_lost']} per-step messages lost by DDS")
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+        for s_, h in previous.items():
+            signal.signal(s_, h)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,377 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The live view (lpv_live): its derived channels, `lpv run --live`, a headless client.
+
+The derived channels are checked without ROS on a sampled run of a small scenario; then a
+lockstep run of the paper example with ``--live 0`` is watched by a headless WebSocket
+client (the ``websockets`` package) speaking Foxglove's protocol: the advertised
+channels and their schemas, /agent_1/state decoded with the project's CDR decoder against
+the bag of the same run, the latched gain schedule, and /lpv/cost up to the run's J.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Bound of every wait on the run or the client: reached only if something hangs (the
+#: host's load makes a wait longer, never a failure).
+HANG_SECONDS = 120.0
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+# ---------------------------------------------------------------------------------------
+# the derived channels, without ROS
+# ---------------------------------------------------------------------------------------
+@pytest.fixture
+def sampled(tmp_path, make_dict):
+    """A small scenario, constant gains and its sampled run with every step recorded."""
+    from lpv_core.gaintable import GainTable
+    from lpv_core.scenario import load_scenario
+    from lpv_core.simulate import simulate_sampled
+
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(make_dict(N=3, n=2)))
+    sc = load_scenario(path)
+    K = np.array([[0.4, 0.2]])
+    tables = {i: GainTable(np.array([-1.0, 1.0]), np.vstack([K.ravel()] * 2), 1, 2)
+              for i in range(1, 4)}
+    nb = {1: [], 2: [1], 3: [2]}
+    pn = {1: True, 2: False, 3: False}
+    h, T = 0.01, 1.0
+    res = simulate_sampled(sc, tables, nb, pn, period=h, horizon=T, record_every=1)
+    return sc, tables, nb, pn, h, T, res
+
+
+def _feed(d, res, steps, drop=()):
+    """Every message of a sampled run, in a shuffled order per step; the outputs."""
+    out = []
+    rng = random.Random(3)
+    N = res.X.shape[1] - 1
+    for k in range(steps + 1):
+        msgs = [("rho", 0)] + [("x", i) for i in range(N + 1)]
+        msgs += [("u", i) for i in range(1, N + 1)] if k < steps else []
+        rng.shuffle(msgs)
+        for kind, i in msgs:
+            if (kind, i, k) in drop:
+                continue
+            if kind == "rho":
+                out += d.rho(k, 1_000_000 * k)
+            elif kind == "x":
+                out += d.state(i, k, res.X[k][i], 1_000_000 * k)
+            else:
+                out += d.control(i, k, res.U[k][i], 1_000_000 * k + 500_000)
+        out += d.settle()
+    return out
+
+
+def test_derived_cost_is_the_sampled_j(sampled):
+    """J(t) summed from x_k and u_k ends at the sampled run's J, bit for bit, in order."""
+    from lpv_live.derived import Derived, reference_costs
+
+    sc, tables, nb, pn, h, T, res = sampled
+    steps = int(round(T / h))
+    ref = reference_costs(sc, tables, nb, pn, h, T, "interpolated")
+    assert ref[-1] == res.J and np.all(np.diff(ref) >= 0)
+    d = Derived(sc, h, steps, bound=12.5, reference=ref)
+    out = _feed(d, res, steps)
+    cost = [m for name, m in out if name == "/lpv/cost"]
+    assert [m["step"] for m in cost] == list(range(steps))
+    assert cost[-1]["J"] == res.J and cost[-1]["complete"] and cost[-1]["bound"] == 12.5
+    assert all(m["J_reference"] == ref[m["step"] + 1] for m in cost)
+    err = [m for name, m in out if name == "/lpv/tracking_error"]
+    assert len(err) == steps + 1
+    X = res.X[7]
+    assert err[7]["error"] == pytest.approx(np.linalg.norm(X[1:] - X[0], axis=1).tolist())
+    assert err[7]["distance"] == pytest.approx((X[1:, 0] - X[:-1, 0] + 1.0).tolist())
+    timing = [m for name, m in out if name == "/lpv/timing"]
+    assert timing[3]["latency_ms"] == pytest.approx([0.5] * 3)
+    assert timing[-1]["late_controls"] == 0  # lockstep: never judged late
+
+
+def test_derived_holds_a_missing_control_and_skips_a_missing_state(sampled):
+    """A lost u is held from the step before, a lost state skips its step: both said."""
+    from lpv_live.derived import WINDOW, Derived
+
+    sc, _t, _n, _p, h, T, res = sampled
+    steps = int(round(T / h))
+    d = Derived(sc, h, steps, realtime=True)
+    out = _feed(d, res, steps, drop={("u", 2, 5), ("x", 1, 9)})
+    cost = [m for name, m in out if name == "/lpv/cost"]
+    assert steps - WINDOW > 9  # both decided within the run
+    assert [m["step"] for m in cost] == [k for k in range(steps) if k != 9]
+    assert cost[-1]["held"] == 1 and cost[-1]["skipped"] == 1 and not cost[-1]["complete"]
+    assert cost[-1]["J"] != res.J
+    timing = {m["step"]: m for name, m in out if name == "/lpv/timing"}
+    assert timing[5]["missing"] == 1 and timing[5]["late"] == 1  # realtime: late as well
+    assert timing[5]["u_age_steps"][1] >= 1
+
+
+def test_json_of_a_diverged_run_has_no_nan():
+    """Non-finite numbers go out as null (JSON has no inf or NaN)."""
+    from lpv_live.server import LiveServer
+
+    data = LiveServer.json_bytes({"J": float("inf"), "e": [1.0, float("nan")]})
+    assert json.loads(data) == {"J": None, "e": [1.0, None]}
+
+
+# ---------------------------------------------------------------------------------------
+# lpv run --live
+# ---------------------------------------------------------------------------------------
+def test_live_option_parses():
+    """``--live`` alone is port 8765, ``--live 0`` a free port; a bad port is refused."""
+    from lpv_bringup.errors import RunError
+    from lpv_bringup.options import RunOptions, build_parser
+
+    p = build_parser()
+    assert p.parse_args(["paper_example"]).live is None
+    assert p.parse_args(["paper_example", "--live"]).live == 8765
+    args = p.parse_args(["paper_example", "--live", "0", "--live-host", "0.0.0.0"])
+    assert (args.live, args.live_host) == (0, "0.0.0.0")
+    with pytest.raises(SystemExit):
+        p.parse_args(["paper_example", "--live", "70000"])
+    with pytest.raises(RunError):
+        RunOptions("paper_example", live=70000)
+
+
+def _live_built() -> bool:
+    return any(Path(pre, "lib", "lpv_live", "live_view").is_file()
+               for pre in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if pre)
+
+
+def wait_for(predicate, timeout: float, alive=None) -> bool:
+    """True once ``predicate()`` holds; False after ``timeout`` s or once ``alive()`` fails."""
+    deadline = time.monotonic() + timeout
+    gate = threading.Event()
+    while not predicate():
+        if time.monotonic() > deadline or (alive is not None and not alive()):
+            return False
+        gate.wait(0.05)
+    return True
+
+
+class Client:
+    """A headless Foxglove WebSocket client: channels, subscriptions, messages by topic."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.ws = None
+        self.channels: dict[str, dict] = {}
+        self.sub_topic: dict[int, str] = {}
+        self.messages: dict[str, list[tuple[int, bytes]]] = {}
+        self.lock = threading.Lock()
+        self.opened = threading.Event()
+        self.closed = threading.Event()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+        assert self.opened.wait(HANG_SECONDS) and self.ws is not None, "no connection"
+
+    def _read(self) -> None:
+        from websockets.sync.client import connect
+
+        try:
+            with connect(self.url, subprotocols=SUBPROTOCOLS, max_size=None,
+                         open_timeout=HANG_SECONDS) as ws:
+                self.ws = ws
+                self.opened.set()
+                self._frames(ws)
+        except Exception:  # noqa: BLE001 - refused or gone: the waits say so
+            pass
+        finally:
+            self.opened.set()
+            self.closed.set()
+
+    def _frames(self, ws) -> None:
+        try:
+            for frame in ws:
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg.get("op") == "advertise":
+                        with self.lock:
+                            self.channels.update({c["topic"]: c for c in msg["channels"]})
+                    continue
+                if frame[0] != 1:  # 1: message data (subscription id, log time, payload)
+                    continue
+                sub, log_time = struct.unpack_from("<IQ", frame, 1)
+                with self.lock:
+                    topic = self.sub_topic.get(sub)
+                    self.messages.setdefault(topic, []).append((log_time, frame[13:]))
+        except Exception:  # noqa: BLE001 - the server went away: the run is over
+            pass
+        finally:
+            self.closed.set()
+
+    def subscribe(self, topics: list[str]) -> None:
+        """Subscribe to the advertised channels of ``topics``."""
+        subs = []
+        with self.lock:
+            for k, topic in enumerate(topics, start=len(self.sub_topic) + 1):
+                self.sub_topic[k] = topic
+                subs.append({"id": k, "channelId": self.channels[topic]["id"]})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def received(self, topic: str) -> list[tuple[int, bytes]]:
+        """The messages of ``topic`` so far: (log time, payload)."""
+        with self.lock:
+            return list(self.messages.get(topic, []))
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.ws.close()
+        self.thread.join(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def watched_run(tmp_path_factory):
+    """A lockstep run of the paper example with ``--live 0``, watched by a :class:`Client`.
+
+    Once the runner has started the live view and the agents it is held (SIGSTOP to the
+    runner alone: the nodes run on), the client connects to the URL of the view's ready
+    file, subscribes, and waits for the view to report the subscriptions on
+    /lpv/live_view; then the runner goes on and starts the plant, which in lockstep waits
+    for the view's readers before step 0.  So the client has every message of the run.
+    """
+    if not _live_built():
+        pytest.skip("lpv_live is not built (tools/setup_ros.sh)")
+    pytest.importorskip("websockets", reason="websockets is not installed (requirements)")
+    out = tmp_path_factory.mktemp("live_view")
+    logs = out / "logs"
+    domain = random.randint(161, 200)
+    cmd = [sys.executable, "-m", "lpv_core.cli", "run", "paper_example", "--out", str(out),
+           "--horizon", "0.5", "--live", "0", "--domain-id", str(domain), "--timeout", "120"]
+    client = None
+    with open(out.parent / f"{out.name}.stdout", "w+") as so:
+        p = subprocess.Popen(cmd, stdout=so, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+        held = False
+        try:
+            from lpv_bringup.readiness import read_json
+
+            def started() -> bool:
+                procs = (read_json(logs / "pids.json") or {}).get("processes", {})
+                return "live_view" in procs and any(n.startswith("agent") for n in procs)
+
+            assert wait_for(started, HANG_SECONDS, alive=lambda: p.poll() is None)
+            os.kill(p.pid, signal.SIGSTOP)
+            held = True
+            assert wait_for(lambda: read_json(logs / "live_view.ready") is not None,
+                            HANG_SECONDS), "the live view never got ready"
+            url = read_json(logs / "live_view.ready")["url"]
+            client = Client(url)
+            wanted = ["/agent_1/state", "/lpv/cost", "/lpv/live_view", "/gain_schedule"]
+            assert wait_for(lambda: set(wanted) <= set(client.channels), HANG_SECONDS)
+            client.subscribe(wanted)
+
+            def subscribed() -> bool:  # the view's own report of the subscriptions
+                got = client.received("/lpv/live_view")
+                return bool(got) and json.loads(got[-1][1])["subscriptions"] >= len(wanted)
+
+            assert wait_for(subscribed, HANG_SECONDS), "the view never saw the subscriptions"
+        finally:
+            if held:
+                os.kill(p.pid, signal.SIGCONT)
+            try:
+                p.wait(timeout=600)
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGINT)
+                p.wait(timeout=60)
+        if client is not None:
+            client.closed.wait(HANG_SECONDS)  # the view stops with the run
+            client.close()
+        so.seek(0)
+        output = so.read()
+    yield p.returncode, output, out, client, url
+
+
+def test_run_prints_the_url_and_reports_the_view(watched_run):
+    """The run is done; its first lines print the URL; run.json names the view's kind."""
+    rc, output, out, _client, url = watched_run
+    assert rc == 0, output
+    lines = output.splitlines()
+    at = next(k for k, line in enumerate(lines) if "live view: ws://" in line)
+    assert url in lines[at] and at < next(k for k, line in enumerate(lines)
+                                          if "computing the sampled reference" in line)
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "done" and run["live_view"]["url"] == url
+    assert run["cpu_seconds_per_step"]["live_view"]["processes"] == 1
+    assert run["process_events"] == [] and run["integrity_events"] == []
+    summary = run["live_view"]["summary"]
+    assert summary["clients_seen"] == 1 and summary["dds_lost"] == 0
+
+
+def test_channels_and_schemas(watched_run):
+    """Every topic of the network is advertised as CDR with its ros2msg schema."""
+    _rc, _o, _out, client, _u = watched_run
+    ch = client.channels
+    for i in range(21):
+        assert f"/agent_{i}/state" in ch
+    for i in range(1, 21):
+        c = ch[f"/agent_{i}/control"]
+        assert (c["encoding"], c["schemaEncoding"]) == ("cdr", "ros2msg")
+        assert c["schemaName"] == "lpv_msgs/msg/ControlInput"
+    s = ch["/agent_1/state"]
+    assert (s["encoding"], s["schemaEncoding"], s["schemaName"]) == (
+        "cdr", "ros2msg", "lpv_msgs/msg/AgentState")
+    assert "float64[] x" in s["schema"] and "MSG: builtin_interfaces/Time" in s["schema"]
+    assert ch["/rho"]["schemaName"] == "lpv_msgs/msg/SchedulingParameter"
+    assert ch["/clock"]["schemaName"] == "rosgraph_msgs/msg/Clock"
+    assert ch["/gain_schedule"]["schemaName"] == "lpv_msgs/msg/GainSchedule"
+    for topic in ("/lpv/tracking_error", "/lpv/cost", "/lpv/timing", "/lpv/live_view"):
+        assert (ch[topic]["encoding"], ch[topic]["schemaEncoding"]) == ("json", "jsonschema")
+    assert {"J", "bound", "J_reference"} <= set(json.loads(ch["/lpv/cost"]["schema"])[
+        "properties"])
+
+
+def test_agent_state_is_the_bag_s(watched_run):
+    """/agent_1/state, decoded by lpv_ros.cdr, is the recorded trajectory at every step."""
+    from lpv_bringup.bag_reader import read_bag
+    from lpv_ros.cdr import StateDecoder
+
+    _rc, _o, out, client, _u = watched_run
+    bag = read_bag(out / "bag")
+    index = {int(k): j for j, k in enumerate(bag.state_steps)}
+    got = [StateDecoder(2).decode(data) for _t, data in client.received("/agent_1/state")]
+    assert sorted(step for step, *_ in got) == list(range(101))
+    for step, ident, _sec, _nsec, x in got:
+        assert ident == 1
+        assert list(x) == bag.X[index[step]][1].tolist()
+
+
+def test_latched_schedule_reaches_a_late_subscriber(watched_run):
+    """The client subscribed after the schedule went out, and still has it."""
+    from rclpy.serialization import deserialize_message
+
+    from lpv_msgs.msg import GainSchedule
+
+    _rc, _o, _out, client, _u = watched_run
+    got = client.received("/gain_schedule")
+    assert got
+    msg = deserialize_message(got[0][1], GainSchedule)
+    assert msg.scenario == "paper_example" and msg.num_followers == 20
+
+
+def test_cost_rises_to_the_run_s_j(watched_run):
+    """/lpv/cost is non-decreasing, below the bound, and ends at J_live within rounding."""
+    _rc, _o, out, client, _u = watched_run
+    run = json.loads((out / "run.json").read_text())
+    cost = [json.loads(data) for _t, data in client.received("/lpv/cost")]
+    assert [m["step"] for m in cost] == list(range(run["steps"]))
+    J = [m["J"] for m in cost]
+    assert all(b >= a for a, b in zip(J, J[1:]))
+    assert J[-1] == pytest.approx(run["J_live"], rel=1e-9)
+    assert cost[-1]["complete"] and cost[-1]["bound"] == pytest.approx(run["bound"])
+    assert J[-1] <= cost[-1]["bound"]
+    ref = cost[-1]["J_reference"]
+    assert ref is None or ref == pytest.approx(run["J_reference"], rel=1e-9)

@@ -5,9 +5,12 @@
 Issue: the README's `ros2 run` lines did not add up to a working network.  The test takes
 the code block under "By hand with `ros2 run`" from README.md, runs its lines in a fresh
 folder on a private domain (the last one, the plant, in the foreground as a user would
-wait for it; the others in the background) and checks that the plant ran the horizon and
-exited on its own.  Each package's parameter file (``share/<pkg>/config/*.yaml``) must
-list every parameter its node declares, with a value of the declared type.
+wait for it; the others in the background, the recorder first, up before the next line)
+and checks that the plant ran the horizon and exited on its own, and that the recorder
+started first has every step in its bag (issue 33).  The README's compare sequence (two
+`lpv run` lines, then `lpv analyze` of both bags) runs as written with a short horizon.
+Each package's parameter file (``share/<pkg>/config/*.yaml``) must list every parameter
+its node declares, with a value of the declared type.
 """
 
 from __future__ import annotations
@@ -37,16 +40,21 @@ PLANT_WITHIN = 600.0
 STOP_WITHIN = 10.0
 
 
-def _readme_lines() -> list[str]:
+#: Bound of a wait for a recorder to come up (only reached if it hangs) [s].
+RECORDER_WITHIN = 120.0
+
+
+def _readme_lines(marker: str = "**By hand with `ros2 run`**") -> list[str]:
+    """The lines of the README's first code block after ``marker``."""
     text = (ROOT / "README.md").read_text()
-    start = text.index("**By hand with `ros2 run`**")
+    start = text.index(marker)
     begin = text.index("```", start) + 3
     block = text[begin:text.index("```", begin)]
     return [ln.strip() for ln in block.splitlines() if ln.strip()]
 
 
 def _argv(line: str) -> list[str]:
-    argv = shlex.split(line)
+    argv = shlex.split(line, comments=True)
     if argv[0] == "lpv":
         return [sys.executable, "-m", "lpv_core.cli", *argv[1:]]
     if argv[0] == "ros2":
@@ -71,6 +79,8 @@ def test_the_readme_ros2_run_lines_run_the_network(tmp_path):
             log = open(tmp_path / f"node_{k}.log", "w")  # noqa: SIM115 - closed below
             background.append((subprocess.Popen(_argv(line), cwd=tmp_path, env=env,
                                                 stdout=log, stderr=subprocess.STDOUT), log))
+            if line.startswith("lpv record"):  # started first: up before the network
+                _wait_for_text(tmp_path / f"node_{k}.log", "recording ", background[-1][0])
         plant = subprocess.run(_argv(lines[-1]), cwd=tmp_path, env=env, capture_output=True,
                                text=True, timeout=PLANT_WITHIN)
     finally:
@@ -89,6 +99,49 @@ def test_the_readme_ros2_run_lines_run_the_network(tmp_path):
     result = json.loads((tmp_path / "out" / "plant.json").read_text())
     assert result["status"] == "done" and result["steps"] > 0, result
     assert "Traceback" not in logs + plant.stdout + plant.stderr, logs[-3000:]
+    # the recorder started first has every step (no expected_readers on the plant's line)
+    bag = [ln for ln in lines if ln.startswith("lpv record")]
+    assert bag and "expected_readers" not in lines[-1], lines
+    out = shlex.split(bag[0], comments=True)[2]
+    r = subprocess.run(_argv(f"lpv analyze {out} --out out/analysis --no-figures -q"),
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "INCOMPLETE" not in r.stdout, r.stdout + r.stderr
+    ana = json.loads((tmp_path / "out" / "analysis" / "analysis.json").read_text())
+    assert ana["complete"] and ana["steps"] == result["steps"], ana
+    assert ana["proof_checked"] and ana["incomplete_reason"] is None
+    assert "recorder in the graph" in plant.stdout + plant.stderr  # the gate waited for it
+
+
+def _wait_for_text(log: Path, text: str, proc: subprocess.Popen) -> None:
+    """Until ``text`` is in ``log`` (the process up); fail if it exits or hangs."""
+    deadline = time.monotonic() + RECORDER_WITHIN
+    while text not in log.read_text():
+        assert proc.poll() is None, log.read_text()[-3000:]
+        assert time.monotonic() < deadline, f"no {text!r} in {log}: " + log.read_text()[-3000:]
+        time.sleep(0.1)
+
+
+def test_the_readme_compare_lines_make_the_bags_they_compare(tmp_path):
+    """`lpv synth` of "Using it", the two `lpv run` lines and the compare line, as written
+    (the runs with a short horizon): both bags exist and are compared."""
+    using = [ln.split()[1:] for ln in _readme_lines("## Using it")]
+    synth = next(" ".join(["lpv", *a]) for a in using if a[:1] == ["synth"])
+    capture = _readme_lines("**Capturing runs.**")
+    compare = next(ln for ln in capture if ln.startswith("lpv analyze out/interp/bag"))
+    runs = capture[capture.index(compare) - 2:capture.index(compare)]
+    assert [r.split()[:2] for r in runs] == [["lpv", "run"]] * 2, capture
+    assert "--gains switching" in runs[1] and "--gains" not in runs[0], runs
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.pop("ROS_DOMAIN_ID", None)  # each run picks a private domain
+    for line in [synth, *(f"{r} --horizon 0.5" for r in runs), compare]:
+        r = subprocess.run(_argv(line), cwd=tmp_path, env=env, capture_output=True,
+                           text=True, timeout=PLANT_WITHIN)
+        assert r.returncode == 0, (line, r.stdout[-3000:], r.stderr[-3000:])
+    ana = json.loads((tmp_path / "out" / "compare" / "analysis.json").read_text())
+    assert ana["complete"] and "J_switching" in ana, ana
+    assert ana["runs"]["interpolated"]["mode"] == "interpolated"
+    assert ana["runs"]["switching"]["mode"] == "switching"
+    assert (tmp_path / "out" / "compare" / "comparison.png").is_file()
 
 
 NODES = [("plant_sim", "plant_sim.yaml", "plant_sim.plant_sim_node", "PARAMETERS"),

@@ -155,6 +155,7 @@ def _result(bags: list, summaries: list[dict], ia: int, ib: int | None) -> dict:
         "steps": a["steps"], "complete": a["complete"],
         "state_residual_max": a["state_residual_max"],
         "proof_checked": all(s["proof_checked"] for s in summaries),
+        "incomplete_reason": a["incomplete_reason"],
     }
     if ib is not None:
         result["J_switching"] = summaries[ib]["J"]

@@ -24,7 +24,7 @@ from lpv_core.simulate import SimResult
 from .bag_reader import BagRun
 
 __all__ = ["reconstruct", "run_summary", "carried_scenario", "check_proof",
-           "scenario_of"]
+           "scenario_of", "incomplete_reason"]
 
 
 def _period(run: BagRun, period: float | None, nominal: float) -> float:
@@ -326,6 +326,7 @@ def run_summary(run: BagRun, res: SimResult, info: dict) -> dict:
         "schedule": None if run.schedule is None else {
             k: v for k, v in run.schedule.items() if k != "agents"},
         **{k: v for k, v in info.items() if k != "J"},
+        "incomplete_reason": incomplete_reason(info),
         "partial_steps": _ranges(run.partial_steps), "warnings": list(run.warnings),
     }
     out.update(_live_j(run, res.J))
@@ -361,6 +362,47 @@ def _live_j(run: BagRun, J: float) -> dict:
         except (ValueError, OSError, TypeError):
             pass
     return out
+
+
+def _span(r) -> str:
+    return f"{r[0]}-{r[1]}" if isinstance(r, list) else str(r)
+
+
+def incomplete_reason(info: dict) -> str | None:
+    """Which steps a replay lacks and why, in words (None for a complete run).
+
+    Parameters
+    ----------
+    info : dict
+        From :func:`reconstruct`.
+
+    Returns
+    -------
+    str or None
+        E.g. ``steps 0-41 of 0-2399 missing: the recording began after the run's first
+        steps (...)``; every cause found, joined by ``; ``.
+    """
+    if info["complete"]:
+        return None
+    why = []
+    ranges = list(info["missing_steps"])
+    last = info["last_step"]
+    head = ranges and (ranges[0] == 0 or (isinstance(ranges[0], list) and ranges[0][0] == 0))
+    if head:
+        first = ranges.pop(0)
+        why.append(f"steps {_span(first)} of 0-{last} missing: the recording began after "
+                   "the run's first steps (start the recorder before the network: a plant "
+                   "waits for a recorder it sees in the graph, or pass the plant "
+                   "expected_readers:=\"[recorder]\")")
+    if ranges:
+        shown = ", ".join(_span(r) for r in ranges[:6]) + (", ..." if len(ranges) > 6 else "")
+        why.append(f"steps {shown} of 0-{last} missing: some agent's state of those steps "
+                   "is not in the bag (messages lost: see the bag's counts)")
+    if info["held_steps"]:
+        why.append(f"{info['held_steps']} steps lack some follower's input of that step "
+                   "(realtime timing or lost controls): the newest earlier input was held, "
+                   "so J approximates the live J")
+    return "; ".join(why) or "the bag misses steps (see missing_steps)"
 
 
 def _replay_warnings(info: dict) -> list[str]:

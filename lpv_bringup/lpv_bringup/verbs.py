@@ -101,6 +101,9 @@ def _analyze(args: argparse.Namespace) -> int:
           f"J = {res['J']:.6f}{live}{sw}; relative distance in "
           f"[{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m, max |u| = "
           f"{res['max_abs_u']:.4g} -> {Path(args.out) / 'analysis.json'}")
+    for label, run in res["runs"].items():  # which steps are missing, and why
+        if run.get("incomplete_reason"):
+            print(f"INCOMPLETE ({label}, {run['bag']}): {run['incomplete_reason']}")
     return 0
 
 

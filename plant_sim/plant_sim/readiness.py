@@ -5,8 +5,11 @@
 Agent i must read its own state, x_j for j in S^c_i, x_0 if pinned, and rho; every node
 of ``expected_readers`` (e.g. the recorder) must read every state topic and rho; every
 control topic must have agent_i as a writer.  Another reader (a hand-started recorder)
-never stands in for a missing agent.  When the network is ready, the plant says so in a
-file (:func:`write_ready_file`), the signal the runner waits for.  Before and during the
+never stands in for a missing agent.  A node of ``JOIN_WHEN_PRESENT`` (the recorder) that
+is in the graph before step 0 joins ``expected_readers`` by itself: a recorder started
+before a hand-run network records it from step 0 with no parameter.  When the network is
+ready, the plant says so in a file (:func:`write_ready_file`), the signal the runner waits
+for.  Before and during the
 run, :class:`ForeignWatch` looks for writers on the run's per-step topics that are not the
 run's: another network on the same ROS domain.
 """
@@ -20,9 +23,14 @@ from pathlib import Path
 
 from lpv_core.jsondata import write_json_atomic
 from lpv_core.scenario import Scenario
-from lpv_ros.topics import agent_node_name, readers_by_agent
+from lpv_ros.topics import RECORDER_NODE, agent_node_name, readers_by_agent
 
-__all__ = ["NetworkGate", "ForeignWatch", "Foreign", "needed_readers", "write_ready_file"]
+__all__ = ["NetworkGate", "ForeignWatch", "Foreign", "needed_readers", "write_ready_file",
+           "JOIN_WHEN_PRESENT"]
+
+#: Node names that, once in the plant's graph (same namespace) before step 0, must read
+#: every state topic and rho like ``expected_readers``: a recorder started first.
+JOIN_WHEN_PRESENT = frozenset({RECORDER_NODE})
 
 
 def needed_readers(sc: Scenario, extra: set[str]) -> tuple[list[set[str]], set[str]]:
@@ -62,13 +70,18 @@ class NetworkGate:
     sc : Scenario
     extra : set of str
         Node names that must read every state topic and rho besides the agents.
+    join : set of str, optional
+        Node names that join ``extra`` once the graph shows them (default
+        :data:`JOIN_WHEN_PRESENT`): checked at every poll until they have joined.
     """
 
     def __init__(self, node, state_pubs: list, rho_pub, control_subs: list, sc: Scenario,
-                 extra: set[str]) -> None:
+                 extra: set[str], join: frozenset[str] = JOIN_WHEN_PRESENT) -> None:
         self.node, self.state_pubs, self.rho_pub = node, state_pubs, rho_pub
-        self.control_subs, self.N = control_subs, sc.N
-        self.readers_needed, self.rho_readers_needed = needed_readers(sc, extra)
+        self.control_subs, self.N, self.sc = control_subs, sc.N, sc
+        self.extra = set(extra)
+        self._join = set(join) - self.extra
+        self.readers_needed, self.rho_readers_needed = needed_readers(sc, self.extra)
         #: endpoint -> (matched count, node names) of its last look that settled it
         self._seen: dict[object, tuple[int, frozenset[str]]] = {}
         #: looks at the graph so far (each one a search of the whole graph)
@@ -120,8 +133,26 @@ class NetworkGate:
                             all_matched=False)
         return names is not None and agent_node_name(i) in names
 
+    def _join_present(self) -> None:
+        """Readers of :data:`JOIN_WHEN_PRESENT` in the graph join the needed readers."""
+        names_of = getattr(self.node, "get_node_names_and_namespaces", None)
+        if not self._join or names_of is None:
+            return
+        ns = self.node.get_namespace()
+        present = {name for name, space in names_of() if space == ns} & self._join
+        if not present:
+            return
+        self._join -= present
+        self.extra |= present
+        self.readers_needed, self.rho_readers_needed = needed_readers(self.sc, self.extra)
+        log = getattr(self.node, "get_logger", None)
+        if log is not None:
+            log().info(f"{', '.join(sorted(present))} in the graph: step 0 waits until it "
+                       "reads every state topic and rho (it records the run from step 0)")
+
     def gaps(self) -> list[str]:
         """List what the network still lacks before step 0 (empty when ready)."""
+        self._join_present()
         gaps = []
         for i, (pub, need) in enumerate(zip(self.state_pubs, self.readers_needed)):
             missing = need - self._readers(pub)

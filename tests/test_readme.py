@@ -160,7 +160,9 @@ def _installed(pkg: str, name: str) -> Path:
 
 
 @pytest.mark.parametrize("pkg, name, module, table", NODES)
-def test_each_params_file_lists_every_parameter_with_its_type(pkg, name, module, table):
+def test_each_params_file_holds_every_parameter_with_its_default(pkg, name, module, table):
+    """The installed file is the node's declared defaults, every one (issue 33: a file of
+    other values made a hand run write plant.json where it was started)."""
     import importlib
 
     params = getattr(importlib.import_module(module), table)
@@ -175,11 +177,13 @@ def test_each_params_file_lists_every_parameter_with_its_type(pkg, name, module,
             continue
         want = list if isinstance(default, list) else type(default)
         assert isinstance(values[pname], want), (pkg, pname, values[pname])
+        assert values[pname] == default, (pkg, pname, values[pname], default)
 
 
 def test_the_gain_server_runs_from_its_params_file(tmp_path, gain_server_output):
-    """`--ros-args --params-file share/gain_server/config/gain_server.yaml`, as documented:
-    rclpy reads it, the schedule's proof is checked against `scenario`, it publishes."""
+    """`--ros-args --params-file share/gain_server/config/gain_server.yaml -p
+    schedule_file:=...`, as documented: rclpy reads it, the schedule's proof is checked
+    against the scenario it carries, it publishes."""
     from lpv_core.cli import main as lpv_main
 
     assert lpv_main(["synth", "paper_example", "--out", str(tmp_path / "out" / "paper"),
@@ -188,7 +192,8 @@ def test_the_gain_server_runs_from_its_params_file(tmp_path, gain_server_output)
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 160)),
                PYTHONUNBUFFERED="1")
     out = gain_server_output([str(find_executable("gain_server", "gain_server")),
-                              "--ros-args", "--params-file", str(path)], env, cwd=tmp_path,
+                              "--ros-args", "--params-file", str(path), "-p",
+                              "schedule_file:=out/paper/schedule.json"], env, cwd=tmp_path,
                              stop_within=STOP_WITHIN)
     assert "gains proved against scenario 'paper_example'" in out, out
     assert "published the gain schedule" in out, out

@@ -1,9 +1,10 @@
 # Parameters of gain_server (every one, with its default; `ros2 run gain_server gain_server --help`).
-# With `scenario` set the schedule's proof is checked against it before it is published.
+# Add what differs after the file, e.g. `-p schedule_file:=out/paper/schedule.json` (the
+# README's line); the proof is checked against `scenario` if set, else the one it carries.
 /**:
   ros__parameters:
-    schedule_file: out/paper/schedule.json
-    scenario: paper_example
+    schedule_file: ""
+    scenario: ""
     mode: interpolated
     expected_hash: ""
     executor: waitset

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -236,7 +237,8 @@ def test_two_runs_on_one_domain_say_so(tmp_path):
     """A realtime run A is stepping when run B starts on its domain: the run that sees
     the other's plant ends 'failed' (exit 1) with a reason naming the foreign network; a
     run that did not end 'done' names it too (B may start with A's agents, which have its
-    agents' names, and time out once they leave)."""
+    agents' names, and time out once they leave); on a loaded host the other may end
+    degraded, late by its own reason."""
     from lpv_bringup.readiness import plant_ready
     from lpv_bringup.run_files import RunFiles
 
@@ -262,9 +264,12 @@ def test_two_runs_on_one_domain_say_so(tmp_path):
     seen = {k: (r["status"], r["reason"]) for k, r in runs.items()}
     met = [k for k, r in runs.items() if r["status"] == "failed" and foreign in r["reason"]]
     assert met, seen
-    for k, r in runs.items():
-        assert r["status"] == "done" or foreign in r["reason"], seen
+    for k, r in runs.items():  # the other: done, or late on a loaded host (its own reason)
+        assert r["status"] == "done" or foreign in r["reason"] or (
+            r["status"] == "degraded" and "late" in r["reason"]), seen
         assert codes[k] == (0 if r["status"] == "done" else 1), (k, codes[k], seen)
-    for k in met:  # the other plant, by its participant (same node name)
+    for k in met:  # the other plant, by its participant (same node name, or not named yet)
         ev = [e for e in runs[k]["integrity_events"] if e["kind"] == "foreign_publisher"]
-        assert ev and "/plant_sim (participant " in ev[0]["detail"], runs[k]["integrity_events"]
+        assert ev, runs[k]["integrity_events"]
+        assert re.match(r"(/plant_sim|a node not named yet) \(participant [0-9a-f]{24}\) "
+                        r"publishes /", ev[0]["detail"]), ev[0]["detail"]

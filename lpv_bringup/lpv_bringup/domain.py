@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The run's ROS_DOMAIN_ID: the user's choice, else a private domain nobody on this host uses.
+r"""The run's ROS_DOMAIN_ID: the user's choice, else a private domain nobody on this host uses.
 
 How a free domain is told (decision): by the ports of the RTPS participants, not by a
 discovery probe.  Every participant of domain d on this host binds its unicast locators
@@ -23,7 +23,7 @@ SUBNET): the plant reports a foreign publisher on the run's topics then
 
 Two runners that pick at the same instant would both find a domain free before either
 has a participant: the picker also holds an abstract Unix socket named after the domain
-(``\\0lpv-tracking-domain-<d>``; nothing on disk, released when the process ends) and
+(``\0lpv-tracking-domain-<d>``; nothing on disk, released when the process ends) and
 skips a domain whose name another runner holds.
 """
 

@@ -47,8 +47,11 @@ def load_key(key_file: str | None, say: Callable[[str], None]) -> bytes | None:
 
 @dataclass(frozen=True)
 class RunSchedule:
-    """The schedule a run publishes: its scenario, the loaded file, where it is, whether
-    its gains were checked against their proof (False only with ``allow_unproven``)."""
+    """The schedule a run publishes.
+
+    Its scenario, the loaded file, where it is, whether its gains were checked against
+    their proof (False only with ``allow_unproven``).
+    """
 
     scenario: Any
     schedule: Any

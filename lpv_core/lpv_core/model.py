@@ -376,7 +376,7 @@ class CoupledPlant:
         return np.einsum("sin,nm,sim->s", E, self.Qe, E)
 
     def _input_term(self, U: np.ndarray) -> np.ndarray:
-        """b = B1 u_i per agent, flattened, u_0 = 0 (eq. all agents dymamic)."""
+        """Input term b = B1 u_i per agent, flattened, u_0 = 0 (eq. all agents dymamic)."""
         b = U @ self._B1T
         b[0] = 0.0  # u_0 = 0: the leader is not controlled
         return b.ravel()

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .errors import LPVError
+from .wire import WIRE_FORMAT, wire_proof  # the GainSchedule.proof text (re-exported)
 
 TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing's machinery
 if TYPE_CHECKING:  # a node imports gains, which imports this: no yaml or scipy there
@@ -53,8 +54,6 @@ PI_FRACTION = 0.5
 TABLE_RTOL = 1e-9
 #: Relative agreement of the recomputed Theorem 2 figures with the schedule's.
 CERT_RTOL = 1e-6
-#: Format tag of the proof a GainSchedule carries (:func:`wire_proof`).
-WIRE_FORMAT = "lpv-proof/1"
 
 
 class ProofUnavailable(LPVError):
@@ -382,20 +381,6 @@ def proved_design(raw: dict, source: str, scenario: Scenario | None = None,
     d, cert = _verified_design(sc, raw, source)
     d.certificate = cert
     return d, _result(d, cert, t0)
-
-
-def wire_proof(raw: dict) -> str:
-    """The ``GainSchedule.proof`` text of a schedule mapping ('' if it carries none).
-
-    Canonical JSON of the carried scenario and the proof: what an agent needs to check
-    the gains it receives with no file (:func:`verify_wire_proof`).  The digest does not
-    cover it: it is checked against the fields the digest covers.
-    """
-    proof, scenario = raw.get("proof"), raw.get("effective_scenario")
-    if not isinstance(proof, dict) or not isinstance(scenario, dict):
-        return ""
-    return json.dumps({"format": WIRE_FORMAT, "scenario": scenario, "proof": proof},
-                      sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def verify_wire_proof(fields: dict, text: str, source: str = "schedule",

@@ -11,6 +11,7 @@ conversion is tested without ROS and both ends share one validation.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,9 +19,12 @@ import numpy as np
 from .errors import LPVError
 from .gaintable import GainTable, schedule_from_dict
 from .jsondata import nan_if_none
-from .proof import wire_proof
 
-__all__ = ["MODES", "schedule_to_wire", "agent_from_wire", "fields_from_message"]
+__all__ = ["MODES", "WIRE_FORMAT", "schedule_to_wire", "agent_from_wire", "fields_from_message",
+           "wire_proof"]
+
+#: Format tag of the proof a GainSchedule carries (:func:`wire_proof`).
+WIRE_FORMAT = "lpv-proof/1"
 
 #: The two gain-scheduling modes a schedule carries tables for.
 MODES = ("interpolated", "switching")
@@ -49,7 +53,7 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         ``rho_grid`` and ``gains``, row-major p*n per grid point, flat), ``digest`` and
         ``signature`` (the stored digest and signature of this mode, '' if none: see
         :mod:`lpv_core.integrity`), ``proof`` (the carried scenario and proof as JSON
-        text, '' if none: :func:`lpv_core.proof.wire_proof`), all plain Python numbers,
+        text, '' if none: :func:`wire_proof`), all plain Python numbers,
         strings and lists.
 
     Raises
@@ -199,3 +203,17 @@ def fields_from_message(msg) -> dict:
                          "vartheta": a.vartheta, "rho_grid": a.rho_grid, "gains": a.gains}
                         for a in msg.agents]
     return fields
+
+
+def wire_proof(raw: dict) -> str:
+    """The ``GainSchedule.proof`` text of a schedule mapping ('' if it carries none).
+
+    Canonical JSON of the carried scenario and the proof: what an agent needs to check
+    the gains it receives with no file (:func:`verify_wire_proof`).  The digest does not
+    cover it: it is checked against the fields the digest covers.
+    """
+    proof, scenario = raw.get("proof"), raw.get("effective_scenario")
+    if not isinstance(proof, dict) or not isinstance(scenario, dict):
+        return ""
+    return json.dumps({"format": WIRE_FORMAT, "scenario": scenario, "proof": proof},
+                      sort_keys=True, separators=(",", ":"), allow_nan=False)

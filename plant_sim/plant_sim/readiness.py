@@ -233,7 +233,7 @@ class ForeignWatch:
         self._decided: dict[str, int] = {}
 
     def _own_participant(self, probe_type: type) -> str | None:
-        """This node's participant, from a writer on a topic of its own (then destroyed)."""
+        """Find the node's participant, from a writer on a topic of its own (then destroyed)."""
         pub = self.node.create_publisher(probe_type, f"_lpv_self_{uuid.uuid4().hex}", 1)
         try:  # the graph holds a local writer as soon as it is created
             infos = self.node.get_publishers_info_by_topic(pub.topic_name)
@@ -282,6 +282,10 @@ def _unknown(info) -> bool:
 
 
 def _node(info) -> str:
+    # a plant topic's foreign writer is told by its participant at once, its name may
+    # come later: the detail says so rather than wait (the run must not take its data)
+    if _unknown(info):
+        return "a node not named yet"
     return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 

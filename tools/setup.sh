@@ -1,22 +1,28 @@
 #!/usr/bin/env bash
 # One-time (idempotent) set-up: a project venv at .venv with the pinned core dependencies
 # and lpv_core installed in editable mode. A second run only checks a stamp and returns.
+# Quiet: one line per stage here, pip's and colcon's output in log/setup.log (its path and
+# last lines are printed if a stage fails), the outcome last.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
 py="${PYTHON:-python3}"
+# shellcheck source=tools/setup_log.sh
+source "$root/tools/setup_log.sh"
+setup_log_init "$root"
 
 if [ ! -x "$venv/bin/python" ]; then
-  echo "[setup] creating venv $venv"
-  "$py" -m venv "$venv"
+  echo "[setup] creating venv .venv"
+  quiet "$py" -m venv "$venv"
 fi
 stamp="$venv/.lpv-core-stamp"
 want="$(cat "$root/requirements/core.txt" "$root/lpv_core/setup.py" | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  echo "[setup] installing pinned core dependencies (requirements/core.txt)"
-  "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements/core.txt"
-  echo "[setup] installing lpv_core (editable)"
-  "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$root/lpv_core"
+  echo "[setup] installing the pinned core dependencies and lpv_core (editable)"
+  quiet "$venv/bin/python" -m pip install -q --disable-pip-version-check \
+    -r "$root/requirements/core.txt"
+  quiet "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps \
+    -e "$root/lpv_core"
   echo "$want" > "$stamp"
 else
   echo "[setup] core venv up to date"
@@ -28,3 +34,4 @@ fi
 if [ "${LPV_SKIP_ROS:-0}" != "1" ]; then
   bash "$root/tools/setup_ros.sh" "$venv"
 fi
+echo "[setup] ready (tools' output in $LPV_SETUP_LOG)"

@@ -14,13 +14,16 @@
 #
 # Where a real ROS 2 is present (already sourced, or /opt/ros/jazzy/setup.bash exists),
 # steps 1-3 are skipped and the workspace is built against that installation.
+#
+# Quiet: one line per stage; pip's and colcon's own output goes to $LPV_SETUP_LOG
+# (default log/setup.log), whose path and last lines are printed if a stage fails.
 set -euo pipefail
 
 log() { printf '[setup_ros] %s\n' "$*"; }
 die() { printf '[setup_ros] error: %s\n' "$*" >&2; exit 1; }
 
 if [[ $# -lt 1 || $1 == -h || $1 == --help ]]; then
-  sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
+  sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
   [[ $# -ge 1 ]] && exit 0
   exit 2
 fi
@@ -32,6 +35,9 @@ ws="$repo_root/ros_ws"
 req="$repo_root/requirements/ros-jazzy.txt"
 constraints="$repo_root/requirements/ros-jazzy-constraints.txt"
 shim_marker='lpv-ros2-shim'
+# shellcheck source=tools/setup_log.sh
+source "$script_dir/setup_log.sh"
+setup_log_init "$repo_root"
 # Top-level folders that are colcon packages, in dependency order (only the existing ones
 # are linked into ros_ws/src).
 packages=(lpv_msgs lpv_core lpv_ros gain_server agent_node plant_sim lpv_bringup lpv_live)
@@ -99,8 +105,8 @@ print(sys.implementation.name, "%d.%d" % sys.version_info[:2], platform.machine(
   else
     log "installing ROS 2 Jazzy wheels into $venv ..."
     t0=$SECONDS
-    # -q: pip's progress bars are long; errors still reach stderr.
-    python -m pip install -q -c "$constraints" -r "$req"
+    # -q: pip's progress bars are long; its warnings and errors go to the log
+    quiet python -m pip install -q --disable-pip-version-check -c "$constraints" -r "$req"
     printf '%s\n' "$want" >"$stamp"
     log "pip install done in $((SECONDS - t0)) s"
   fi
@@ -110,7 +116,7 @@ print(sys.implementation.name, "%d.%d" % sys.version_info[:2], platform.machine(
   # Python and numpy include folders (/opt/python/cp311-cp311/...). CMake rejects imported
   # targets with non-existent include paths, so point them at this venv's. Files are only
   # rewritten when they change, so a warm run does not make CMake reconfigure.
-  python - "$venv" <<'PY'
+  quiet python - "$venv" <<'PY'
 import glob
 import os
 import re
@@ -152,6 +158,7 @@ if left:
 print(f"[setup_ros] include paths: {len(files)} export files checked, {changed} rewritten, "
       "none left pointing to /opt/python")
 PY
+  log "include paths of the interface wheels checked"
 
   # --- 3. the ros2 run shim -----------------------------------------------------------
   # Never shadow a real ros2: install only if every ros2 on PATH (if any) is our own shim.
@@ -205,10 +212,8 @@ for pkg in "${packages[@]}"; do
   fi
 done
 (( ${#linked[@]} )) || die "no package folders found in $repo_root"
-log "workspace packages: ${linked[*]}"
-
-log "colcon build in ros_ws ..."
+log "colcon build of ${#linked[@]} packages in ros_ws (${linked[*]}) ..."
 t0=$SECONDS
 cd "$ws"
-colcon build ${colcon_extra[@]+"${colcon_extra[@]}"}
+quiet colcon build ${colcon_extra[@]+"${colcon_extra[@]}"}
 log "colcon build done in $((SECONDS - t0)) s; use it with: source tools/ros_env.sh"

@@ -463,6 +463,10 @@ class _LiveRun:
         from .run_markdown import run_markdown
 
         write_json(self.files.run_json, run)
+        if run.get("timing") == "realtime":  # latency, late controls, u age (run.json)
+            from lpv_core.plots import timing_figure
+
+            timing_figure(run, self.files.out / "timing.png")
         design = {k: getattr(self.sched, k) for k in ("design_points", "performance_bound",
                                                        "rho_dot_max")}
         write_text_atomic(self.files.out / "run.md",

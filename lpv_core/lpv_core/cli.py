@@ -278,12 +278,15 @@ def cmd_synth(args) -> int:
     write_json(out / "schedule.json", sched)
     write_json(out / "report.json", rep)
     write_text_atomic(out / "report.md", report_markdown(rep))
-    from .plots import schedule_figure
+    from .plots import rho_delta_figure, schedule_figure
 
     grid, vals, _ = d.tables("interpolated")
     sgrid, svals, _ = d.tables("switching")
     schedule_figure(grid, vals, d.points, d.corners, out / "gain_schedule.png",
-                    switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n))
+                    switching=(sgrid, svals), shape=(d.scenario.p, d.scenario.n),
+                    followers={i: float(d.graphs.vartheta[i])
+                               for i in range(1, d.scenario.N + 1)})
+    rho_delta_figure(d.scenario, out / "rho_delta.png", design_points=d.points)
     cert = d.certificate
     g = ("guaranteed" if cert["guaranteed"] else
          f"NO guarantee ({cert['reason']}; {no_guarantee_hint(cert, d.scenario.design)})")
@@ -484,7 +487,7 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("synth", help="design the gain schedule: schedule.json, report.json/.md",
                        description="Solve Theorem 1 at every design point, interpolate (Lemma 1), "
                        "certify (Theorem 2); write DIR/schedule.json, DIR/report.json, "
-                       "DIR/report.md and DIR/gain_schedule.png.")
+                       "DIR/report.md, DIR/gain_schedule.png and DIR/rho_delta.png.")
     _scenario_arguments(s, "out")
     s.add_argument("--try-harder", action="store_true", dest="try_harder",
                    help="if the design has no Theorem 2 guarantee, try --points auto, "

@@ -8,8 +8,12 @@
 * :func:`comparison_figure`: control signals and accelerations of two runs side by side.
 * :func:`monte_carlo_figure`: histogram of the cost J over random draws against the
   Theorem 2 bound.
-* :func:`schedule_figure`: the entries of the gain K(rho) against rho with the design and
-  corner points, optionally with the switching gain overlaid.
+* :func:`schedule_figure`: every follower's gain entries K_i[r,c](rho) against rho with
+  the design and corner points, optionally with the switching gains overlaid.
+* :func:`rho_delta_figure`: rho(t) in Gamma and Delta(t) of every spring or edge.
+* :func:`timing_figure`: a realtime run's latency, late controls and u age (run.json).
+
+Symbols: h is the sampling period; the headway (the desired spacing) is delta_x.
 
 Conventions: agent 0 is the leader.  State component 0 is drawn as the "position" and
 component 1 (if any) as the "velocity"; the acceleration panels show the derivative of
@@ -54,7 +58,7 @@ from .plot_style import (
 from .simulate import SimResult
 
 __all__ = ["paper_figures", "comparison_figure", "monte_carlo_figure", "schedule_figure",
-           "FIGURE_FILES"]
+           "rho_delta_figure", "timing_figure", "FIGURE_FILES"]
 
 #: figure key -> file name written by :func:`paper_figures` (paper label in the comment).
 FIGURE_FILES: dict[str, str] = {
@@ -102,12 +106,13 @@ def _fig_trajectories(res: SimResult, path: Path, prefix: str) -> str:
 def _fig_relative_distances(res: SimResult, path: Path, prefix: str) -> str:
     D = res.rel_distance
     n, N = res.X.shape[2], D.shape[1]
-    h = float(res.headway)
+    dx = float(res.headway)  # delta_x: h names the sampling period alone
     fig, axes = _new_figure(1, height=4.6)
     ax = axes[0, 0]
     _plot_followers(ax, res.t, D)
-    ax.axhline(h, color="0.25", ls="--", lw=1.2, zorder=4)
-    extra = [Line2D([], [], color="0.25", ls="--", lw=1.2, label=f"headway h = {h:g}")]
+    ax.axhline(dx, color="0.25", ls="--", lw=1.2, zorder=4)
+    extra = [Line2D([], [], color="0.25", ls="--", lw=1.2,
+                    label=rf"headway $\Delta x$ = {dx:g}")]
     finite = np.isfinite(D)
     if finite.any():
         Dm = np.where(finite, D, np.nan)
@@ -123,9 +128,9 @@ def _fig_relative_distances(res: SimResult, path: Path, prefix: str) -> str:
                                       f"t = {res.t[k]:.3g} s)"))
     ax.margins(y=0.08)
     if _is_msd(n):
-        ax.set_ylabel(r"$\alpha_i - \alpha_{i-1} + h$ [m]")
+        ax.set_ylabel(r"$\alpha_i - \alpha_{i-1} + \Delta x$ [m]")
     else:
-        ax.set_ylabel(r"$x_{i,1} - x_{i-1,1} + h$")
+        ax.set_ylabel(r"$x_{i,1} - x_{i-1,1} + \Delta x$")
     ax.set_xlabel("time t [s]")
     _finish_axes(ax, res.t)
     _agent_key(fig, [ax], N, leader=False, extra=extra)
@@ -241,14 +246,18 @@ def comparison_figure(a: SimResult, b: SimResult, out_path: str | Path,
 
 def monte_carlo_figure(J_values: Sequence[float], bound: float | None,
                        out_path: str | Path) -> str:
-    """Histogram of the cost J over random draws with the Theorem 2 bound.
+    """Histogram of the cost J over random draws, scaled to the draws, and the bound.
+
+    The x-axis spans the draws (bars of a visible width however close they are); the
+    Theorem 2 bound is a red line when it lies near them, else an arrow at the right edge
+    with its value and how far it is (the bound is often far above every draw).
 
     Parameters
     ----------
     J_values : sequence of float
         J of each draw; non-finite values (diverged runs) are counted in the title.
     bound : float or None
-        Guaranteed bound on J (vertical line labelled "Theorem 2 bound"); omitted if None.
+        Guaranteed bound on J (eq. cost function TH2); omitted if None.
     out_path : str or Path
         PNG file to write.
 
@@ -261,21 +270,39 @@ def monte_carlo_figure(J_values: Sequence[float], bound: float | None,
     good = J[np.isfinite(J)]
     fig, axes = _new_figure(1, height=4.4)
     ax = axes[0, 0]
+    finite_bound = bound is not None and np.isfinite(bound)
     if good.size:
-        bins = min(40, max(5, int(np.ceil(np.sqrt(good.size)))))
         lo, hi = float(good.min()), float(good.max())
-        if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-            lo, hi = lo - 0.5 * max(abs(lo) * 1e-3, 1e-9), hi + 0.5 * max(abs(hi) * 1e-3, 1e-9)
-        ax.hist(good, bins=bins, range=(lo, hi), color="tab:blue", alpha=0.75,
+        span = hi - lo
+        pad = max(0.15 * span, 1e-3 * max(abs(hi), 1e-9))  # a visible width for one value
+        bins = min(40, max(5, int(np.ceil(np.sqrt(good.size)))))
+        rng = (lo, hi) if span > 0 else (lo - pad / 2, hi + pad / 2)
+        bins = bins if span > 0 else 1  # equal values: one bar half the axis wide
+        ax.hist(good, bins=bins, range=rng, color="tab:blue", alpha=0.8,
                 edgecolor="white", label=f"J of {good.size} draws")
-        ax.axvline(float(good.max()), color="tab:blue", ls=":", lw=1.3,
-                   label=f"max J = {good.max():.4g}")
+        ax.axvline(hi, color="tab:blue", ls=":", lw=1.3, label=f"max J = {hi:.4g}")
+        xlim = [lo - pad, hi + pad]
+        near = finite_bound and lo - 3 * pad <= bound <= hi + 3 * pad
+        if near:  # the bound on the same scale as the draws
+            xlim = [min(xlim[0], bound - pad), max(xlim[1], bound + pad)]
+        ax.set_xlim(*xlim)
     else:
+        near = finite_bound
         ax.text(0.5, 0.5, "no finite J values", transform=ax.transAxes, ha="center",
                 va="center")
-    if bound is not None and np.isfinite(bound):
+    if finite_bound and near:
         ax.axvline(float(bound), color="tab:red", ls="--", lw=2.0,
                    label=f"Theorem 2 bound = {bound:.4g}")
+    elif finite_bound:  # far from the draws: an arrow off the right (or left) edge
+        right = bound > good.max()
+        ratio = f"{bound / good.max():.3g} x max J" if right and good.max() > 0 else "off scale"
+        ax.annotate(f"Theorem 2 bound = {bound:.4g}\n({ratio}, off scale)",
+                    xy=(1.0 if right else 0.0, 0.82), xycoords="axes fraction",
+                    xytext=(0.97 if right else 0.03, 0.82), textcoords="axes fraction",
+                    ha="right" if right else "left", va="center", color="tab:red",
+                    arrowprops={"arrowstyle": "->", "color": "tab:red"})
+        ax.plot([], [], color="tab:red", ls="--", lw=2.0,
+                label=f"Theorem 2 bound = {bound:.4g} (off scale)")
     elif bound is not None:
         ax.text(0.99, 0.97, f"Theorem 2 bound = {bound}", transform=ax.transAxes,
                 ha="right", va="top", color="tab:red")
@@ -290,30 +317,66 @@ def monte_carlo_figure(J_values: Sequence[float], bound: float | None,
     return _save(fig, Path(out_path))
 
 
+#: At most this many followers' gains are drawn; more are chosen evenly by vartheta_i.
+MAX_GAIN_FOLLOWERS = 6
+
+
+def _gain_followers(followers: dict | None) -> list[tuple[list[int], float]]:
+    """The followers whose K_i = K(rho) / vartheta_i are drawn: (ids, vartheta) per curve.
+
+    Followers with the same vartheta_i have the same gain and share one curve; of more
+    distinct gains than :data:`MAX_GAIN_FOLLOWERS`, the smallest, the largest and evenly
+    spaced ones between are drawn.
+    """
+    if not followers:
+        return [([], 1.0)]
+    groups: dict[float, list[int]] = {}
+    for i, v in sorted(followers.items()):
+        groups.setdefault(round(float(v), 12), []).append(int(i))
+    keys = sorted(groups)
+    if len(keys) > MAX_GAIN_FOLLOWERS:
+        pick = np.unique(np.linspace(0, len(keys) - 1, MAX_GAIN_FOLLOWERS).round().astype(int))
+        keys = [keys[k] for k in pick]
+    return [(groups[k], k) for k in keys]
+
+
+def _ids(ids: list[int]) -> str:
+    return ", ".join(str(i) for i in ids) if len(ids) <= 4 else \
+        f"{ids[0]}, {ids[1]}, ..., {ids[-1]} ({len(ids)} followers)"
+
+
 def schedule_figure(rho_grid: Sequence[float] | np.ndarray, K_values: np.ndarray,
                     design_points: Sequence[float],
                     corners: Sequence[tuple[float, float]], out_path: str | Path,
                     switching: tuple[np.ndarray, np.ndarray] | None = None,
-                    shape: tuple[int, int] | None = None) -> str:
-    """The entries of the gain K(rho) against rho.
+                    shape: tuple[int, int] | None = None,
+                    followers: dict[int, float] | None = None) -> str:
+    """Every follower's gain entries K_i[r, c](rho) against rho, one panel per entry.
+
+    K_i = K(rho) / vartheta_i (eq. final gain): the followers' gains differ by their
+    vartheta_i, so each drawn follower is a curve of its own colour, named ``K_i[r,c]``
+    with i the follower and [r, c] the entry.  The interpolation windows are a band at
+    the bottom of each panel (and dashed corner lines), never a shade over the curves.
 
     Parameters
     ----------
     rho_grid : array_like, shape (L,)
         Scheduling parameter values.
     K_values : ndarray, shape (L, p*n)
-        Row-major K(rho) at each grid value (as in the gain tables).
+        Row-major K(rho) at each grid value (the gain tables before 1 / vartheta_i).
     design_points : sequence of float
         rho at which the LMIs were solved (solid vertical lines, markers on the curves).
     corners : sequence of (float, float)
-        Interpolation windows [under, bar] (dashed vertical lines, shaded).
+        Interpolation windows [under, bar] (the band at the axis and dashed lines).
     out_path : str or Path
         PNG file to write.
     switching : (grid, values) or None, optional
         Switching gain table (repeated grid entries encode the jumps), drawn dashed.
     shape : (int, int) or None, optional
-        (p, n) to label entries K[r, c]; by default entries are numbered 1..p*n
-        (and labelled K[1, c] when there are at most two).
+        (p, n) to name entries [r, c]; by default entries are numbered 1..p*n.
+    followers : dict of int to float, optional
+        Follower id -> vartheta_i; at most :data:`MAX_GAIN_FOLLOWERS` distinct gains are
+        drawn (:func:`_gain_followers`).  None draws K(rho) itself, named ``K[r,c]``.
 
     Returns
     -------
@@ -328,56 +391,180 @@ def schedule_figure(rho_grid: Sequence[float] | np.ndarray, K_values: np.ndarray
     if shape is None and m <= 2:
         shape = (1, m)
 
-    def name(j: int) -> str:
+    def entry(j: int) -> str:
         if shape is not None and shape[0] * shape[1] == m:
             r, c = divmod(j, shape[1])
-            return f"$K_{{{r + 1}{c + 1}}}$"
-        return f"K entry {j + 1}"
+            return f"[{r + 1},{c + 1}]"
+        return f"[{j + 1}]"
 
+    curves = _gain_followers(followers)
     per_axis = m <= 6
-    fig, axes = _new_figure(m if per_axis else 1, height=None if per_axis else 5.0)
-    colors = ["tab:blue"] * m if per_axis else _follower_colors(m)
+    entries = list(range(m)) if per_axis else [0]
+    fig, axes = _new_figure(len(entries), height=None if per_axis else 5.0)
+    colors = _follower_colors(len(curves)) if len(curves) > 1 else ["tab:blue"]
     sw = None
     if switching is not None:
         sg = np.asarray(switching[0], dtype=float).ravel()
         sw = (sg, np.asarray(switching[1], dtype=float).reshape(len(sg), -1))
     dp = np.asarray(list(design_points), dtype=float)
-    for j in range(m):
-        ax = axes[j, 0] if per_axis else axes[0, 0]
-        ax.plot(rho, K[:, j], color=colors[j], lw=1.8, label=None if per_axis else name(j))
-        if dp.size:
-            ax.plot(dp, np.interp(dp, rho, K[:, j]), "o", color=colors[j], ms=6, mec="black",
-                    mew=0.8, zorder=5, clip_on=False)
-        if sw is not None:
-            ax.plot(sw[0], sw[1][:, j], color="tab:orange" if per_axis else colors[j],
-                    ls="--", lw=1.5, zorder=4)
-        if per_axis:
-            ax.set_ylabel(name(j))
+    sub = "i" if followers else ""
+    for row, j in enumerate(entries):
+        ax = axes[row, 0]
+        for (ids, theta), color in zip(curves, colors):
+            y = K[:, j] / theta
+            name = f"$K_{{{_ids(ids)}}}${entry(j)}" if ids else f"$K${entry(j)}"
+            ax.plot(rho, y, color=color, lw=1.8, label=name, zorder=3)
+            if dp.size:
+                ax.plot(dp, np.interp(dp, rho, y), "o", color=color, ms=5, mec="black",
+                        mew=0.7, zorder=5, clip_on=False)
+            if sw is not None:
+                ax.plot(sw[0], sw[1][:, j] / theta, color=color, ls="--", lw=1.1, zorder=4,
+                        alpha=0.8)
+        ax.set_ylabel(f"$K_{{{sub}}}${entry(j)}" if sub else f"$K${entry(j)}")
+        if len(curves) > 1:
+            ax.legend(loc="best", fontsize="x-small", ncols=min(3, len(curves)))
     for ax in axes[:, 0]:
         for r in dp:
             ax.axvline(r, color="0.2", lw=1.0, zorder=1)
-        for lo, hi in corners:
-            ax.axvspan(lo, hi, color="0.85", alpha=0.5, zorder=0, lw=0)
+        for lo, hi in corners:  # a band at the axis: it hides no curve
+            ax.axvspan(lo, hi, ymin=0.0, ymax=0.04, color="tab:olive", alpha=0.6, lw=0,
+                       zorder=2)
             for c in (lo, hi):
-                ax.axvline(c, color="0.45", ls="--", lw=0.9, zorder=1)
+                ax.axvline(c, color="0.6", ls="--", lw=0.8, zorder=1)
         ax.set_xlim(float(rho[0]), float(rho[-1]))
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel(r"scheduling parameter $\rho$")
-    if not per_axis:
-        axes[0, 0].set_ylabel("K entries")
     handles = [
-        Line2D([], [], color="tab:blue" if per_axis else "0.3", lw=1.8,
-               label=r"interpolated $K(\rho)$"),
+        Line2D([], [], color="0.3", lw=1.8,
+               label=(r"interpolated $K_i(\rho) = K(\rho) / \vartheta_i$" if followers
+                      else r"interpolated $K(\rho)$")),
         Line2D([], [], color="0.2", lw=1.0, marker="o", mfc="0.6", mec="black",
                label="design points"),
-        Line2D([], [], color="0.45", ls="--", lw=0.9,
-               label="corner points (interpolation windows shaded)"),
+        Line2D([], [], color="tab:olive", lw=6, alpha=0.6,
+               label="interpolation windows (corners dashed)"),
     ]
     if sw is not None:
-        handles.append(Line2D([], [], color="tab:orange" if per_axis else "0.3", ls="--",
-                              lw=1.5, label="switching gains"))
-    if not per_axis:
-        axes[0, 0].legend(loc="best", fontsize="small", ncols=2)
+        handles.append(Line2D([], [], color="0.3", ls="--", lw=1.1, label="switching gains"))
     _bottom_legend(fig, handles)
-    fig.suptitle(r"Gain schedule $K(\rho)$")
+    shown = sum(len(ids) for ids, _ in curves)
+    fig.suptitle(r"Gain schedule $K_i(\rho)$ of " + (
+        f"{shown} followers ({len(curves)} distinct gains)" if followers else "the design")
+        + ("" if per_axis else f", entry {entry(0)} of {m}"))
+    return _save(fig, Path(out_path))
+
+
+def rho_delta_figure(sc, out_path: str | Path, delta=None, horizon: float | None = None,
+                     design_points: Sequence[float] = ()) -> str:
+    """rho(t) in Gamma (top) and Delta(t) of every spring or edge (bottom) over a run.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario: rho(t) (Section 2.3) and its Gamma, the uncertainty model.
+    out_path : str or Path
+        PNG file to write.
+    delta : DeltaSchedule, optional
+        Delta(t) (eq. nb) to draw; default the scenario's.
+    horizon : float, optional
+        [s] (default the scenario's).
+    design_points : sequence of float, optional
+        Drawn as dotted levels on the rho panel.
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    from .model import DeltaSchedule
+
+    delta = delta or DeltaSchedule(sc)
+    T = horizon or sc.simulation.horizon
+    t = np.linspace(0.0, T, 2001)
+    fig, axes = _new_figure(2, height=6.0)
+    ax = axes[0, 0]
+    ax.axhspan(sc.gamma[0], sc.gamma[1], color="0.92", zorder=0, lw=0)
+    ax.plot(t, np.asarray(sc.rho.value(t), dtype=float), color="tab:blue", lw=1.8,
+            label=r"$\rho(t)$")
+    for r in design_points:
+        ax.axhline(r, color="0.4", ls=":", lw=0.9)
+    ax.set_ylabel(r"$\rho(t)$")
+    ax.set_title(rf"scheduling parameter, sup $|\dot\rho|$ = {sc.rho.sup_rate():.3g}; "
+                 rf"$\Gamma$ = [{sc.gamma[0]:g}, {sc.gamma[1]:g}] shaded", fontsize="small")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlim(0.0, T)
+    ax = axes[1, 0]
+    cuts = np.unique(np.concatenate([t, delta.breakpoints(0.0, T)]))
+    # the norm of each key's Delta: one curve per spring (per: spring) or edge
+    D = np.array([np.linalg.norm(delta.at(tt), axis=(1, 2)) for tt in cuts])
+    first = {k: int(np.nonzero(delta.key_index == k)[0][0]) for k in range(delta.n_keys)}
+    colors = _follower_colors(max(len(first), 1))
+    for e, color in zip(first.values(), colors):
+        ax.step(cuts, D[:, e], where="post", color=color, lw=1.2)
+    ax.set_ylabel(r"$\|\Delta_{ij}(t)\|$")
+    ax.set_xlabel("time t [s]")
+    u = delta.u
+    ax.set_title(f"uncertainty: {u['model']}, class {u['class']}, one Delta per {u['per']}"
+                 f" ({len(first)} curves)", fontsize="small")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlim(0.0, T)
+    ax.grid(True, alpha=0.3)
+    fig.suptitle(rf"$\rho(t)$ and $\Delta(t)$ of {sc.name}")
+    return _save(fig, Path(out_path))
+
+
+def timing_figure(run: dict, out_path: str | Path) -> str | None:
+    """A realtime run's timing from run.json: latency per window, late controls and u age.
+
+    Panels: ``latency_ms_p50`` / ``latency_ms_p99`` of every window (``windows``) against
+    its start and the period h; ``missed_per_agent`` (late controls per follower);
+    ``u_age_steps_max`` (largest age of the held u per follower, in steps).
+
+    Parameters
+    ----------
+    run : dict
+        The run.json mapping (docs/run-report.md).
+    out_path : str or Path
+        PNG file to write.
+
+    Returns
+    -------
+    str or None
+        The path written; None if the run holds none of these figures.
+    """
+    windows = [w for w in run.get("windows") or [] if w.get("latency_ms_p50") is not None]
+    late = {int(k): v for k, v in (run.get("missed_per_agent") or {}).items()}
+    age = {int(k): v for k, v in (run.get("u_age_steps_max") or {}).items()}
+    if not (windows or late or age):
+        return None
+    fig, axes = _new_figure(3, height=8.0, sharex=False)
+    ax = axes[0, 0]
+    h_ms = 1e3 * float(run.get("period") or 0.0)
+    if windows:
+        t0 = [float(w["t0"]) for w in windows]
+        ax.plot(t0, [w["latency_ms_p50"] for w in windows], "o-", color="tab:blue",
+                label="p50")
+        ax.plot(t0, [w.get("latency_ms_p99") for w in windows], "s-", color="tab:red",
+                label="p99")
+        if h_ms:
+            ax.axhline(h_ms, color="0.3", ls="--", lw=1.0, label=f"period h = {h_ms:g} ms")
+        ax.legend(loc="best", fontsize="small")
+    ax.set_xlabel("window start [s]")
+    ax.set_ylabel("latency [ms]")
+    ax.set_title("arrival of u after the plant's step", fontsize="small")
+    for ax, data, label, what in ((axes[1, 0], late, "late controls", "late controls"),
+                                  (axes[2, 0], age, "u age max [steps]", "largest u age")):
+        ids = sorted(data)
+        ax.bar(ids, [data[i] for i in ids], color="tab:orange" if data is late else
+               "tab:purple")
+        ax.set_ylabel(label)
+        ax.set_xlabel("follower i")
+        most = sum(data.values()) if data is late else max(data.values(), default=0)
+        ax.set_title(f"{what} per follower ({'total' if data is late else 'max'} {most})"
+                     if data else f"{what}: none recorded", fontsize="small")
+    for ax in axes[:, 0]:
+        ax.grid(True, alpha=0.3)
+    frac = run.get("late_fraction")
+    fig.suptitle(f"Timing of the realtime run of {run.get('scenario')}: "
+                 f"{run.get('late_controls', 0)} late controls"
+                 + (f" ({100 * frac:.3f} %)" if frac is not None else ""))
     return _save(fig, Path(out_path))

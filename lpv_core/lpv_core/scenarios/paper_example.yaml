@@ -53,4 +53,4 @@ design:
 simulation:
   horizon: 12.0          # J over [0, 12] s (errata 12)
   period: 0.005          # control period h [s] of the sampled/live loop
-  headway: 1.0           # h = 1 m in alpha_i - alpha_{i-1} + h
+  headway: 1.0           # delta_x = 1 m in alpha_i - alpha_{i-1} + delta_x (h is the period)

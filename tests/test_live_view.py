@@ -147,6 +147,19 @@ def test_live_option_parses():
         RunOptions("paper_example", live=70000)
 
 
+def test_a_live_view_exit_costs_the_run_nothing():
+    """A live view that exited is in process_events but the run stays done."""
+    from lpv_bringup.run_report import judge
+
+    ev = {"name": "live_view", "kind": "live_view", "code": 1, "wall_seconds": 1.0,
+          "action": "left down"}
+    run = {"J_live": 1.0, "bag": None, "integrity_events": [], "process_events": [ev]}
+    assert judge(run, {"status": "done"}, 0) == ("done", None)
+    run["process_events"].append({**ev, "name": "agents_1_20", "kind": "agent"})
+    status, reason = judge(run, {"status": "done"}, 0)
+    assert status == "degraded" and reason.startswith("1 process exits, first: agents_1_20")
+
+
 def _live_built() -> bool:
     return any(Path(pre, "lib", "lpv_live", "live_view").is_file()
                for pre in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if pre)
@@ -375,3 +388,21 @@ def test_cost_rises_to_the_run_s_j(watched_run):
     assert J[-1] <= cost[-1]["bound"]
     ref = cost[-1]["J_reference"]
     assert ref is None or ref == pytest.approx(run["J_reference"], rel=1e-9)
+
+
+def test_layout_names_what_the_view_serves(watched_run):
+    """Every path of docs/foxglove-layout.json is an advertised channel and its field."""
+    _rc, _o, _out, client, _u = watched_run
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
+    paths += [cfg["topicPath"] for cfg in layout["configById"].values() if "topicPath" in cfg]
+    assert len(paths) > 10
+    for path in paths:
+        topic, _, field = path.partition(".")
+        assert topic in client.channels, path
+        schema = client.channels[topic]["schema"]
+        name = field.split("[")[0]
+        if client.channels[topic]["encoding"] == "json" and name:
+            assert name in json.loads(schema)["properties"], path
+        elif name:
+            assert f" {name}" in schema, path

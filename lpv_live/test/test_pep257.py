@@ -12,7 +12,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1]
 # The numpy convention already drops the rules that contradict numpydoc (D203, D212, D213,
 # D413, ...); magic methods and __init__ are documented on their class.
-IGNORE = "D105,D107"
+IGNORE = "D105,D107,D401"  # noun-phrase summaries ("The ...") are numpydoc style
 
 
 def ruff_executable() -> str:

@@ -10,6 +10,7 @@
   <exec_depend>lpv_core</exec_depend>
   <exec_depend>lpv_ros</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>gain_server</exec_depend>
   <exec_depend>agent_node</exec_depend>
   <exec_depend>plant_sim</exec_depend>

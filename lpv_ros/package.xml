@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
 
   <!-- the linter tests in test/ run ruff (flake8 and pydocstyle rules), not ament_flake8 -->
   <test_depend>ruff</test_depend>

@@ -11,6 +11,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
   <exec_depend>lpv_core</exec_depend>
   <exec_depend>lpv_ros</exec_depend>

@@ -7,6 +7,7 @@ tests run without installing anything.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path
 
@@ -17,14 +18,14 @@ if str(_PKG_ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-try:  # the built package before `lpv_bringup/test` is collected (a namespace would shadow it)
-    import lpv_bringup  # noqa: E402, F401
-except ImportError:  # the core without ROS
-    pass
-try:  # the same for `lpv_live/test`
-    import lpv_live  # noqa: E402, F401
-except ImportError:  # not built
-    pass
+# The built packages before their `<pkg>/test` folders are collected: pytest puts the
+# checkout on sys.path, where each top-level folder would shadow its package as an empty
+# namespace (and `plant_sim.plant_loop` would not be found).
+for _name in ("lpv_ros", "gain_server", "agent_node", "plant_sim", "lpv_bringup", "lpv_live"):
+    try:
+        importlib.import_module(_name)
+    except ImportError:  # the core without ROS, or a package not built
+        pass
 
 PAPER_YAML = _PKG_ROOT / "lpv_core" / "scenarios" / "paper_example.yaml"
 

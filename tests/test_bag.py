@@ -730,7 +730,8 @@ def test_recorder_sigint_keeps_everything(ros, runs, tmp_path):
     in_bag = check_bag(bag)
     counts = json.loads(counts_file.read_text())
     assert set(counts) == {"received", "written"}
-    assert set(counts["written"]) == {t.lstrip("/") for t in net.pubs}  # relative names
+    # relative names; /diagnostics is subscribed beside the network's topics
+    assert set(counts["written"]) == {t.lstrip("/") for t in net.pubs} | {"diagnostics"}
     assert counts["received"] == counts["written"]
     assert {t: n for t, n in counts["written"].items() if n} == {
         t.lstrip("/"): n for t, n in in_bag.items()}

@@ -29,18 +29,21 @@ from lpv_core.wire import MODES
 from lpv_msgs.msg import ControlInput, GainSchedule
 from lpv_ros import spin
 from lpv_ros.cdr import ControlEncoder
+from lpv_ros.diagnostics import AgentStats, agent_status, hardware_id, restarts_known
+from lpv_ros.diagnostics_publisher import DiagnosticsPublisher
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_WRITER_QOS,
     GAIN_SCHEDULE,
+    RHO,
     SCHEDULE_QOS,
     agent_node_name,
     control_topic,
     publisher_nodes,
 )
 
-__all__ = ["AgentNode", "default_node_name", "run_agents", "main"]
+__all__ = ["AgentNode", "default_node_name", "run_agents", "process_diagnostics", "main"]
 
 #: Seconds between two error lines about bad inputs.
 ERROR_THROTTLE_SECONDS = 2.0
@@ -452,6 +455,27 @@ class AgentNode(Node):
             "scheduling": spin.scheduling_policy(),
         }
 
+    def diagnostics_stats(self, now: float, hw: str, restarts: int | None) -> AgentStats:
+        """Return the follower's figures at monotonic time ``now``, for ``agent_<i>: controller``.
+
+        Attribute reads only (lpv_ros.diagnostics): the achieved period is the wall time
+        per step answered since the previous call; ``hw`` and ``restarts`` are the
+        process's.
+        """
+        last, sched, reader = self.last_step, self.schedule, self._reader
+        prev = getattr(self, "_diag_prev", None)
+        self._diag_prev = (now, last)
+        period = ((now - prev[0]) / (last - prev[1]) if prev is not None and last > prev[1]
+                  else math.nan)
+        return AgentStats(
+            self.get_name(), hw, self.configured, self.error,
+            sched.digest if sched else "", sched.bound if sched else math.nan,
+            sched.mode if sched else "", bool(sched and sched.proof_checked), last,
+            self.controls_published, period, reader.skipped if reader is not None else 0,
+            self.inputs.newest(RHO) if self.inputs is not None else -1, self.stale_inputs,
+            self.bad_steps, self.conflicts, self.schedules_refused, self.resent,
+            len(self.events), restarts)
+
     def _cpu_per_step(self, which: int) -> float | None:
         if self._cpu_first is None:
             return None
@@ -516,10 +540,29 @@ def default_node_name(argv: list[str]) -> str:
     return name
 
 
+def process_diagnostics(nodes: list) -> DiagnosticsPublisher | None:
+    """The process's one ``/diagnostics`` writer: a status per follower of ``nodes``.
+
+    On the followers' hub if they share one, else on the first follower: one DDS endpoint
+    and one timer per process, however many followers it hosts.
+    """
+    agents = [n for n in nodes if isinstance(n, AgentNode)]
+    if not agents:
+        return None
+    hw, restarts = hardware_id(), restarts_known()
+
+    def statuses() -> list:
+        now = time.monotonic()
+        return [agent_status(a.diagnostics_stats(now, hw, restarts)) for a in agents]
+
+    return DiagnosticsPublisher(agents[0].hub or agents[0], statuses)
+
+
 def run_agents(nodes: list, stopper: spin.Stopper, kind: str) -> None:
     """Spin the agents (and a hub) with one executor until a signal; write their reports."""
     executor = spin.make_executor(kind)
     agents = [n for n in nodes if isinstance(n, AgentNode)]
+    process_diagnostics(nodes)  # its timer lives as long as its node
     try:
         for node in nodes:
             executor.add_node(node)

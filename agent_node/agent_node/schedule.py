@@ -11,6 +11,7 @@ again, or raises :class:`~lpv_core.errors.LPVError` naming the refusal.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 
 from lpv_core.errors import LPVError
@@ -67,6 +68,7 @@ class AgentTable:
     table: GainTable
     rho_range: tuple[float, float]
     proof_checked: bool = False
+    bound: float = math.nan  # the certified performance bound (Theorem 2); NaN: none
 
     def same_shape(self, other: AgentTable) -> bool:
         """Whether ``other`` keeps the neighbours, pinning and dimensions of this one."""
@@ -149,7 +151,8 @@ def _verified(msg, params: AcceptanceParams) -> AgentTable:
     return AgentTable(digest=digest, scenario=msg.scenario, scenario_hash=msg.scenario_hash,
                       mode=msg.mode, n=int(msg.n), p=int(msg.p), neighbors=nb,
                       pinned=pinned, table=table, rho_range=(msg.rho_min, msg.rho_max),
-                      proof_checked=proof_checked)
+                      proof_checked=proof_checked,
+                      bound=float(fields.get("performance_bound", math.nan)))
 
 
 def accept_schedule(msg, params: AcceptanceParams,

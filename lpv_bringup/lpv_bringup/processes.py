@@ -29,6 +29,7 @@ from pathlib import Path
 
 from lpv_core.jsondata import write_json_atomic
 from lpv_core.stats import memory_mb
+from lpv_ros.diagnostics import RESTARTS_ENV
 
 from .cpu_policy import CpuPolicy
 from .errors import RunError
@@ -317,7 +318,9 @@ class ProcessGroup:
         p.sample()
         p.cpu_before += p.cpu_seconds
         p.cpu_seconds = 0.0
-        p.popen = self._popen(p.cmd, p.env or self.env, p.log, "a", p.kind)
+        # the node's /diagnostics say how often it was restarted (lpv_ros.diagnostics)
+        env = {**(p.env or self.env), RESTARTS_ENV: str(p.restarts + 1)}
+        p.popen = self._popen(p.cmd, env, p.log, "a", p.kind)
         p.note_pid()
         p.restarts += 1
         self._write_pids()

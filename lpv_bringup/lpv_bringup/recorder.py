@@ -21,7 +21,7 @@ ROS parameters (all typed and read-only, read once at start):
     directory (as ``ros2 bag record``).  It must not exist yet.
 ``topics`` (string array, unset)
     Topics to record (relative names resolve in the node's namespace).  Unset: the
-    network's topics (:func:`lpv_ros.topics.network_topics`).
+    network's topics (:func:`lpv_ros.topics.network_topics`) and ``/diagnostics``.
 ``num_followers`` (int, -1)
     N for the default topics.  -1: learn it from the gain schedule and from the topics
     that appear in the graph (subscribing as they are discovered).
@@ -92,6 +92,8 @@ from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     CLOCK,
+    DIAGNOSTICS,
+    DIAGNOSTICS_TYPE,
     GAIN_SCHEDULE,
     RECORD_QOS,
     RECORDER_NODE,
@@ -215,6 +217,8 @@ class BagRecorder(Node):
             wanted = network_topics(self.num_followers)
         for name in wanted:
             self._want(name)
+        if self.explicit is None:  # every node process's 1 Hz DiagnosticArray, beside them
+            self._subscribe(self.resolve_topic_name(DIAGNOSTICS), DIAGNOSTICS_TYPE)
         self._poll_graph()
 
     # ------------------------------------------------------------------ subscriptions

@@ -13,7 +13,15 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from lpv_ros.topics import CLOCK, GAIN_SCHEDULE, PLANT_NODE, RHO, control_topic, state_topic
+from lpv_ros.topics import (
+    CLOCK,
+    DIAGNOSTICS,
+    GAIN_SCHEDULE,
+    PLANT_NODE,
+    RHO,
+    control_topic,
+    state_topic,
+)
 
 from .processes import Proc
 from .readiness import read_json, relative_topic
@@ -179,11 +187,17 @@ def bag_check(files: RunFiles, res: dict, reports: dict[int, dict], N: int) -> d
     received = _received(files)
     if received is None:
         return {"bag_messages": None, "bag_missing": None, "bag_complete": False}
+    # /diagnostics are recorded beside the network's topics, not counted with them: no
+    # node counts what it sent there, and a lost status does not make a run degraded
+    diagnostics = {t: int(v) for t, v in received.items()
+                   if t in (DIAGNOSTICS, DIAGNOSTICS.lstrip("/"))}
+    received = {t: v for t, v in received.items() if t not in diagnostics}
     missing = {t: n - int(received.get(t, 0)) for t, n in expected.items()
                if n - int(received.get(t, 0)) > 0}
     return {"bag_messages": int(sum(int(v) for v in received.values())),
             "bag_expected": int(sum(expected.values())),
-            "bag_missing": missing, "bag_complete": not missing}
+            "bag_missing": missing, "bag_complete": not missing,
+            "bag_diagnostics": sum(diagnostics.values())}
 
 
 def analyze_bag(bag: Path, out: Path, scenario: str, say: Callable[[str], None]) -> dict:

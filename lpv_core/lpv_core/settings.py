@@ -19,7 +19,7 @@ import numpy as np
 
 from .validate import _V, MAX_DESIGN_POINTS
 
-__all__ = ["DesignSettings", "SimulationSettings", "OBJECTIVES"]
+__all__ = ["DesignSettings", "SimulationSettings", "OBJECTIVES", "late_over_limit"]
 
 #: ``design.objective``: per point (errata 4), jointly for Theorem 2 (:mod:`lpv_core.joint`),
 #: or plain feasibility.
@@ -115,6 +115,29 @@ class DesignSettings:
     def to_dict(self) -> dict:
         """Plain JSON data (lists for tuples), as the scenario hash covers it."""
         return _plain(dataclasses.asdict(self))
+
+
+def late_over_limit(late: int, controls: int, max_late_fraction: float) -> bool:
+    """Whether ``late`` of ``controls`` controls exceed ``simulation.max_late_fraction``.
+
+    The one test of too many late controls: the plant ends a realtime run ``degraded`` by
+    it, and the nodes' ``/diagnostics`` say WARN by it (:mod:`lpv_ros.diagnostics`).
+
+    Parameters
+    ----------
+    late : int
+        Controls late so far.
+    controls : int
+        Controls due so far (steps x followers); 0 counts as 1.
+    max_late_fraction : float
+        The scenario's ``simulation.max_late_fraction``.
+
+    Returns
+    -------
+    bool
+        True if the fraction late is above the limit.
+    """
+    return late / max(1, controls) > max_late_fraction
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ __all__ = [
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
     "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile",
-    "EXECUTORS", "DEFAULT_EXECUTOR",
+    "EXECUTORS", "DEFAULT_EXECUTOR", "DIAGNOSTICS", "DIAGNOSTICS_QOS", "DIAGNOSTICS_TYPE",
 ]
 
 #: Executor names accepted by every node's ``executor`` parameter and ``--executor``
@@ -62,9 +62,16 @@ RECORD_QOS = QosSpec(depth=1000, reliable=True, transient_local=False)
 #: ``clock``: reliable, volatile; depth 100 as the other writers (only the recorder reads).
 CLOCK_QOS = QosSpec(depth=100, reliable=True, transient_local=False)
 
+#: ``/diagnostics`` (absolute, as diagnostic_updater and ros2_control publish it): every
+#: node process's DiagnosticArray at 1 Hz (:mod:`lpv_ros.diagnostics`); reliable, volatile,
+#: depth 10 as diagnostic_updater's.  Not a topic of the network: no readiness waits for it.
+DIAGNOSTICS_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
+
 GAIN_SCHEDULE = "gain_schedule"
 RHO = "rho"
 CLOCK = "clock"
+DIAGNOSTICS = "/diagnostics"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 
 #: Node names the runner gives the processes (and the nodes take by default).
 PLANT_NODE = "plant_sim"

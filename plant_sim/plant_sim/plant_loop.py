@@ -17,6 +17,7 @@ import numpy as np
 
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import Scenario
+from lpv_core.settings import late_over_limit
 
 from .clocks import ACCEPT, IGNORE, make_clock
 from .run_record import GapEvent, RunRecord
@@ -188,7 +189,8 @@ class PlantLoop:
             return None
         late = int(self.record.missed.sum())
         frac = late / max(1, self.steps * self.N)
-        if self.clock.realtime and frac > self.max_late_fraction:
+        if self.clock.realtime and late_over_limit(late, self.steps * self.N,
+                                                   self.max_late_fraction):
             return Ended("degraded", f"{late} of {self.steps * self.N} controls late "
                                      f"({100 * frac:.3f} % > max_late_fraction "
                                      f"{100 * self.max_late_fraction:g} %)")

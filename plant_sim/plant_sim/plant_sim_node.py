@@ -33,6 +33,8 @@ from lpv_ros.cdr import (
     RhoEncoder,
     StateBlockEncoder,
 )
+from lpv_ros.diagnostics import PlantStats, hardware_id, plant_status, restarts_known
+from lpv_ros.diagnostics_publisher import DiagnosticsPublisher
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
@@ -172,6 +174,8 @@ class PlantSim(Node):
             self.get_logger().error(f"plant not started: {self.error}")
             return
         self._create_endpoints()
+        # /diagnostics at 1 Hz, and once more at the end of the run (_finish)
+        self.diagnostics = DiagnosticsPublisher(self, self.diagnostics_statuses)
         self._wait_timer = self.create_timer(WAIT_POLL_SECONDS, self._wait_callback)
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
         self._last_wait_log = -math.inf
@@ -546,6 +550,7 @@ class PlantSim(Node):
             except OSError as exc:
                 self.get_logger().error(f"could not write result_file: {exc}")
         self.get_logger().info(line)
+        self.diagnostics.publish()  # the run's verdict, before an exit_on_done plant exits
         if self.exit_on_done and status in ("done", "degraded"):
             self._flush_last_step()
         self.done = True
@@ -563,7 +568,8 @@ class PlantSim(Node):
     def _flush_last_step(self) -> None:
         """Wait (2 s at most) until every reader acknowledged the last step's messages."""
         until = time.monotonic() + 2.0
-        for pub in [*self._state_pubs, self._rho_pub, self._clock_pub]:
+        diagnostics = [self.diagnostics.publisher] if self.diagnostics.publisher else []
+        for pub in [*self._state_pubs, self._rho_pub, self._clock_pub, *diagnostics]:
             left = until - time.monotonic()
             if left <= 0:
                 break
@@ -604,6 +610,42 @@ class PlantSim(Node):
             "timeout_step_published": json_number(getattr(self, "_timeout_step_wall",
                                                           math.nan)),
         }
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics_stats(self) -> PlantStats:
+        """The run's figures now, for the status ``plant_sim: loop`` (lpv_ros.diagnostics).
+
+        Reads the loop and its record (late controls and latency by
+        :meth:`~plant_sim.run_record.RunRecord.progress`, the steps since the last call
+        for the achieved period, jitter and u age); the exact figures once the run ended.
+        """
+        loop, rec, k = self.loop, self.record, self.loop.k
+        k0 = getattr(self, "_diag_k", 0)
+        self._diag_k = k
+        state = self.status or ("running" if self.running else "waiting")
+        late, _frac, p99 = rec.progress(k) if k >= 1 else (0, 0.0, math.nan)
+        if self.result is not None:
+            late = self.result["late_controls"]
+            p99 = self.result["latency_ms_p99"]
+        if not hasattr(self, "_diag_fixed"):  # what does not change over the run
+            self._diag_fixed = (hardware_id(), restarts_known(), self.sc.content_hash())
+        hw, restarts, scenario_hash = self._diag_fixed
+        walls = rec.pub_wall[k0:k + 1].tolist()  # the steps published since the last call
+        age = int(rec.u_age[k0:k].max()) if self.clock.realtime and k > k0 else 0
+        return PlantStats(
+            node=self.get_name(), hardware_id=hw, timing=self.timing, state=state,
+            step=k, steps=self.steps, period=self.h,
+            step_walls=[w for w in walls if w == w], late_controls=late,
+            controls=k * self.N, max_late_fraction=loop.max_late_fraction,
+            latency_ms_p99=math.nan if p99 is None else p99, u_age_steps_max=age,
+            gaps=sum(map(len, rec.gaps.values())) + rec.gaps_unlisted,
+            gaps_open=len(rec.in_gap()), overruns=loop.overruns,
+            republished=self.republished, J=loop.J, scenario_hash=scenario_hash,
+            events=len(self.events), reason=self.reason, restarts=restarts)
+
+    def diagnostics_statuses(self) -> list:
+        """The plant's one status for its DiagnosticArray."""
+        return [plant_status(self.diagnostics_stats())]
 
     def destroy_node(self) -> None:
         """Destroy the node and its inputs."""

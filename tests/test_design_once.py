@@ -186,3 +186,88 @@ def test_a_schedule_without_proof_cannot_be_simulated(synthesized, tmp_path):
     with pytest.raises(ProofUnavailable):
         proved_design(raw, "stripped.json")
     assert issubclass(ProofUnavailable, LPVError)
+
+
+# ----------------------------------------------------------- lpv run --schedule FILE
+def _run_options(**kw):
+    options = pytest.importorskip("lpv_bringup.options",
+                                  reason="lpv_bringup is not installed")
+    return options.RunOptions(**kw)
+
+
+def test_run_options_take_the_scenario_a_schedule_carries(synthesized, tmp_path):
+    """No scenario argument: the schedule's own (its YAML gone) decides N and the steps."""
+    d, _ref = synthesized
+    opts = _run_options(schedule=str(d / "s" / "schedule.json"), out=tmp_path / "o")
+    assert opts.scenario is None and opts.validate() == 50  # ring6: 0.5 s at h = 10 ms
+    from lpv_bringup.schedule import schedule_scenario
+
+    sc, sched = schedule_scenario(d / "s" / "schedule.json")
+    assert sc.name == "ring6" and sc.content_hash() == sched.scenario_hash
+
+
+def test_lpv_run_refuses_a_scenario_that_is_not_the_schedules(synthesized, tmp_path,
+                                                             capsys):
+    """An explicit scenario of another hash: one line, exit 2, nothing written."""
+    pytest.importorskip("lpv_bringup.options", reason="lpv_bringup is not installed")
+    d, _ref = synthesized
+    out = tmp_path / "o"
+    assert lpv_main(["run", "paper_example", "--schedule", str(d / "s" / "schedule.json"),
+                     "--out", str(out)]) == 2
+    line = _one_line(capsys, "made for scenario 'ring6'", "not this run's paper_example",
+                     "drop the scenario argument")
+    assert "Traceback" not in line and not out.exists()
+
+
+def test_lpv_run_needs_a_scenario_or_a_schedule(tmp_path, capsys):
+    pytest.importorskip("lpv_bringup.options", reason="lpv_bringup is not installed")
+    assert lpv_main(["run", "--out", str(tmp_path / "o")]) == 2
+    _one_line(capsys, "give a scenario", "--schedule FILE")
+
+
+def test_run_of_an_older_schedule_without_its_scenario_asks_for_one(synthesized, tmp_path,
+                                                                   capsys):
+    """A schedule that carries no scenario cannot be run without naming it."""
+    pytest.importorskip("lpv_bringup.options", reason="lpv_bringup is not installed")
+    d, _ref = synthesized
+    raw = json.loads((d / "s" / "schedule.json").read_text())
+    raw.pop("effective_scenario")
+    old = _resealed(raw, tmp_path / "old.json")
+    assert lpv_main(["run", "--schedule", str(old), "--out", str(tmp_path / "o")]) == 2
+    _one_line(capsys, "carries no scenario", "lpv run SCENARIO --schedule")
+
+
+def test_the_scenario_file_a_run_writes_loads_to_the_schedules_hash(synthesized, tmp_path):
+    """OUT/scenario.yaml, what the nodes of such a run load, is the carried scenario."""
+    pytest.importorskip("lpv_bringup.schedule", reason="lpv_bringup is not installed")
+    from lpv_bringup.schedule import schedule_scenario, write_scenario
+    from lpv_core.scenario import load_scenario
+
+    sc, sched = schedule_scenario(synthesized[0] / "s" / "schedule.json")
+    path = write_scenario(sc, tmp_path / "scenario.yaml")
+    assert load_scenario(path).content_hash() == sched.scenario_hash
+    assert (tmp_path / "scenario.yaml").read_text().startswith("# The effective scenario")
+
+
+@pytest.mark.nodes
+def test_lpv_run_of_a_moved_schedule_runs_its_own_scenario(synthesized, tmp_path):
+    """`lpv run --schedule FILE --out DIR`, no scenario argument, no scenario file: done."""
+    pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed in this venv")
+    import subprocess
+    import sys
+
+    d, _ref = synthesized
+    moved = tmp_path / "elsewhere" / "schedule.json"
+    moved.parent.mkdir()
+    moved.write_text((d / "s" / "schedule.json").read_text())
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "lpv_core.cli", "run", "--schedule", str(moved),
+                        "--out", str(out)], capture_output=True, text=True, timeout=600,
+                       cwd=tmp_path)
+    said = r.stdout + r.stderr
+    assert r.returncode == 0, said[-3000:]
+    assert "the schedule's own scenario ring6" in said and "synthesizing" not in said, said
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "done" and run["scenario"] == "ring6" and run["proof_checked"]
+    assert run["J_live"] == run["J_reference"] and run["J_bag"] is not None
+    assert (out / "scenario.yaml").is_file()

@@ -56,12 +56,17 @@ class LiveProcess:
         self.proc: Proc | None = None
         self.ready: dict | None = None
 
-    def start(self, opts, N: int, h: float, T: float) -> Proc:
-        """Start the view with the run's scenario, timing, period and horizon."""
+    def start(self, opts, N: int, h: float, T: float, scenario: str | None = None) -> Proc:
+        """Start the view with the run's scenario, timing, period and horizon.
+
+        ``scenario``: what the nodes load (default ``opts.scenario``; the runner passes the
+        file of a schedule's own scenario when none was given).
+        """
         for f in (self.ready_file, self.summary_file):
             f.unlink(missing_ok=True)  # a previous run's
         params = {"port": int(opts.live), "host": opts.live_host, "num_followers": int(N),
-                  "scenario": str(opts.scenario), "timing": opts.timing, "period": float(h),
+                  "scenario": str(scenario or opts.scenario or ""), "timing": opts.timing,
+                  "period": float(h),
                   "horizon": float(T), "ready_file": str(self.ready_file.resolve()),
                   "summary_file": str(self.summary_file.resolve())}
         cmd = [str(find_executable("lpv_live", "live_view")), *ros_args(params, LIVE_NODE)]

@@ -57,8 +57,9 @@ class RunOptions:
 
     Attributes
     ----------
-    scenario : str
-        Scenario YAML file or built-in name.
+    scenario : str or None
+        Scenario YAML file or built-in name; None with ``schedule``: the scenario the
+        schedule carries.
     out : str or Path
         Output folder.
     timing : str
@@ -88,7 +89,8 @@ class RunOptions:
         Every node's executor.
     schedule : str or None
         ``--schedule FILE``: run this schedule.json (checked: digests, scenario hash,
-        proof) instead of reusing ``OUT/schedule.json`` or synthesizing.
+        proof) instead of reusing ``OUT/schedule.json`` or synthesizing; it carries its
+        scenario, so ``scenario`` may be None (given, it must be the schedule's).
     allow_unproven_gains : bool
         Run a schedule whose proof cannot be checked; the run report says "proof not
         checked".
@@ -113,7 +115,7 @@ class RunOptions:
         The address the live view binds (``0.0.0.0``: reachable from other machines).
     """
 
-    scenario: str
+    scenario: str | None = None
     out: str | Path = "out"
     timing: str = "lockstep"
     period: float | None = None
@@ -191,7 +193,15 @@ class RunOptions:
         if self.schedule is not None and not Path(self.schedule).is_file():
             raise RunError(f"--schedule {self.schedule}: no such file (a schedule.json of "
                            "`lpv synth`)")
-        sc = load_scenario(self.scenario)
+        if self.schedule is not None:  # the schedule's own scenario, or the given one if
+            from .schedule import schedule_scenario  # it is the schedule's (hash)
+
+            sc, _ = schedule_scenario(self.schedule, self.scenario)
+        elif self.scenario is None:
+            raise RunError("give a scenario (a YAML file or a built-in name) or --schedule "
+                           "FILE (a schedule.json carries its scenario)")
+        else:
+            sc = load_scenario(self.scenario)
         per = self.agents_per_process
         if per != AUTO and (isinstance(per, bool) or not isinstance(per, int)
                             or not 0 <= per <= sc.N):
@@ -296,7 +306,9 @@ def link_from_args(args: argparse.Namespace) -> dict | None:
 def _run_arguments(p: argparse.ArgumentParser) -> None:
     """What is run: scenario, output, timing, period, horizon, gains."""
     d = _default
-    p.add_argument("scenario", help="scenario YAML file or built-in name (e.g. paper_example)")
+    p.add_argument("scenario", nargs="?", default=d("scenario"),
+                   help="scenario YAML file or built-in name (e.g. paper_example); with "
+                        "--schedule FILE: default the schedule's own")
     p.add_argument("--out", default=d("out"), help="output folder (default %(default)s)")
     p.add_argument("--timing", choices=TIMINGS, default=d("timing"),
                    help="plant timing mode (default %(default)s)")
@@ -319,7 +331,8 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
                         "missing)")
     p.add_argument("--schedule", default=d("schedule"), metavar="FILE",
                    help="run this schedule.json (digests, scenario hash and proof checked) "
-                        "instead of reusing OUT/schedule.json or synthesizing")
+                        "instead of reusing OUT/schedule.json or synthesizing; it carries "
+                        "its scenario (written to OUT/scenario.yaml for the nodes)")
     p.add_argument("--allow-unproven-gains", action="store_true",
                    default=d("allow_unproven_gains"),
                    help="run a schedule whose proof cannot be checked (an older file): gives "

@@ -74,7 +74,7 @@ from .run_report import (
     plant_record_keys,
     process_keys,
 )
-from .schedule import ensure_schedule, load_key, prepare_schedule
+from .schedule import ensure_schedule, load_key, prepare_schedule, write_scenario
 from .supervisor import Supervisor, exit_words
 
 __all__ = ["RunOptions", "RunError", "RunFailed", "run_network", "keyword_options",
@@ -255,6 +255,9 @@ class _LiveRun:
                                   allow_unproven=opts.allow_unproven_gains)
         self.sc, self.sched, self.sched_path = chosen.scenario, chosen.schedule, chosen.path
         self.proof_checked = chosen.proof_checked
+        # what the nodes load: the scenario given, else the one the schedule carries
+        self.scenario_spec = opts.scenario or str(
+            write_scenario(self.sc, self.files.out / "scenario.yaml").resolve())
         self.h = opts.period or self.sc.simulation.period
         self.T = opts.horizon or self.sc.simulation.horizon
         check_steps(self.T, self.h)  # before any node starts
@@ -361,14 +364,14 @@ class _LiveRun:
         o, f = self.opts, self.files
         if o.live is not None:  # its imports and server while the others start
             self.live = live.LiveProcess(self.group, f.logs, self.say)
-            self.live.start(o, self.sc.N, self.h, self.T)
+            self.live.start(o, self.sc.N, self.h, self.T, self.scenario_spec)
         if o.record:  # first, so it is subscribed before anything is published
             self.rec = self.group.start(RECORDER_NODE, "recorder", "lpv_bringup", {
                 "output": str(f.bag.resolve()), "num_followers": self.sc.N,
                 "ready_file": str(f.recorder_ready.resolve()),
                 "counts_file": str(f.recorder_counts.resolve()), "executor": o.executor})
         self.group.start("gain_server", "gain_server", "gain_server", {
-            "schedule_file": str(self.sched_path.resolve()), "scenario": o.scenario,
+            "schedule_file": str(self.sched_path.resolve()), "scenario": self.scenario_spec,
             "mode": o.gains, "expected_hash": self.sched.scenario_hash,
             "key_file": self.integrity["key_file"], "executor": o.executor,
             "allow_unproven_gains": not self.proof_checked})
@@ -387,7 +390,7 @@ class _LiveRun:
 
     def _plant_params(self) -> dict:
         o, f = self.opts, self.files
-        return {"scenario": o.scenario, "timing": o.timing, "period": float(self.h),
+        return {"scenario": self.scenario_spec, "timing": o.timing, "period": float(self.h),
                 "horizon": float(self.T), "timeout": float(o.timeout),
                 "result_file": str(f.plant_result.resolve()),
                 "ready_file": str(f.plant_ready.resolve()),
@@ -447,7 +450,7 @@ class _LiveRun:
         if self.rec is not None:
             run.update(bag_check(f, res, reports, self.sc.N))
             if o.analyze_bag and (f.bag / "metadata.yaml").is_file():
-                run.update(analyze_bag(f.bag, f.out, o.scenario, self.say))
+                run.update(analyze_bag(f.bag, f.out, self.scenario_spec, self.say))
         if self.topo is not None:  # hosts, placement, link faults, the gap of every agent
             run.update(netns.run_keys(self.topo, self.fault, res, self.h,
                                       self.group.placement, self.say))

@@ -18,7 +18,8 @@ from lpv_core.errors import LPVError
 
 from .errors import RunError
 
-__all__ = ["load_key", "ensure_schedule", "prepare_schedule", "RunSchedule"]
+__all__ = ["load_key", "ensure_schedule", "prepare_schedule", "schedule_scenario",
+           "write_scenario", "RunSchedule"]
 
 
 def load_key(key_file: str | None, say: Callable[[str], None]) -> bytes | None:
@@ -59,6 +60,86 @@ class RunSchedule:
     proof_checked: bool
 
 
+def schedule_scenario(schedule_file: str | Path, scenario: str | None = None,
+                      key: bytes | None = None) -> tuple:
+    """The scenario a ``--schedule FILE`` run runs, and the loaded schedule; nothing solved.
+
+    The given ``scenario`` must be the one the schedule was designed for (its hash, so
+    also its design options); without one it is the effective scenario the schedule
+    carries (:func:`lpv_core.proof.carried_scenario`, hash-checked), so ``lpv run
+    --schedule FILE`` needs no scenario file.  Cheap (the file's digests, one scenario
+    load): :meth:`~lpv_bringup.options.RunOptions.validate` calls it before anything is
+    written.
+
+    Parameters
+    ----------
+    schedule_file : str or Path
+        A schedule.json of ``lpv synth``.
+    scenario : str, optional
+        Scenario YAML file or built-in name (None: the schedule's own).
+    key : bytes, optional
+        The shared key its signatures are checked against.
+
+    Returns
+    -------
+    (Scenario, Schedule)
+
+    Raises
+    ------
+    RunError
+        One line: a damaged file, a scenario of another hash, or no scenario to run (an
+        older schedule carries none and none was given).
+    """
+    from lpv_core.gains import load_schedule
+    from lpv_core.proof import ProofUnavailable, carried_scenario
+    from lpv_core.scenario import load_scenario
+
+    try:
+        sched = load_schedule(schedule_file, key=key)
+    except LPVError as exc:
+        raise RunError(f"--schedule: {exc}") from None
+    if scenario is not None:
+        sc = load_scenario(scenario)
+        if sched.scenario_hash != sc.content_hash():
+            raise RunError(f"--schedule {schedule_file}: made for scenario "
+                           f"'{sched.scenario}' (hash {sched.scenario_hash[:12]}), not this "
+                           f"run's {sc.name} (hash {sc.content_hash()[:12]}: another scenario "
+                           "or other design options; drop the scenario argument to run the "
+                           "schedule's own)")
+        return sc, sched
+    try:
+        sc = carried_scenario(sched.raw.get("effective_scenario"), sched.scenario_hash,
+                              str(schedule_file))
+    except ProofUnavailable:
+        raise RunError(f"--schedule {schedule_file}: the schedule carries no scenario (an "
+                       f"older lpv wrote it): name it, `lpv run SCENARIO --schedule "
+                       f"{schedule_file}`") from None
+    except LPVError as exc:
+        raise RunError(str(exc)) from None
+    return sc, sched
+
+
+def write_scenario(sc, path: Path) -> Path:
+    """Write ``sc``'s effective configuration as a scenario YAML that loads to its hash.
+
+    What the nodes of a ``--schedule FILE`` run load (their ``scenario`` parameter) when
+    no scenario was given: the one the schedule carries, written into the run folder.
+    """
+    import yaml
+
+    from lpv_core.jsondata import write_text_atomic
+    from lpv_core.scenario import load_scenario
+
+    head = (f"# The effective scenario of {sc.name} (hash {sc.content_hash()[:12]}), as the "
+            "run's schedule.json carries it:\n# written by `lpv run --schedule FILE` for "
+            "its nodes; `lpv synth` of this file designs the same schedule.\n")
+    write_text_atomic(path, head + yaml.safe_dump(sc.to_mapping(), sort_keys=False))
+    if load_scenario(path).content_hash() != sc.content_hash():  # never a file of another
+        raise RunError(f"{path}: the written scenario does not load to hash "
+                       f"{sc.content_hash()[:12]}")
+    return path
+
+
 def ensure_schedule(scenario: str, out: Path, say: Callable[[str], None],
                     key: bytes | None = None) -> tuple:
     """``(scenario, schedule, path)`` of :func:`prepare_schedule` (reuse or synthesize)."""
@@ -66,7 +147,7 @@ def ensure_schedule(scenario: str, out: Path, say: Callable[[str], None],
     return got.scenario, got.schedule, got.path
 
 
-def prepare_schedule(scenario: str, out: Path, say: Callable[[str], None],
+def prepare_schedule(scenario: str | None, out: Path, say: Callable[[str], None],
                      key: bytes | None = None, schedule_file: str | None = None,
                      allow_unproven: bool = False) -> RunSchedule:
     """The scenario and a schedule of exactly the design this run would make, proved.
@@ -79,8 +160,9 @@ def prepare_schedule(scenario: str, out: Path, say: Callable[[str], None],
 
     Parameters
     ----------
-    scenario : str
-        Scenario YAML file or built-in name.
+    scenario : str or None
+        Scenario YAML file or built-in name; None only with ``schedule_file``: the
+        scenario the schedule carries (:func:`schedule_scenario`).
     out : pathlib.Path
         The run's output folder.
     say : callable
@@ -103,27 +185,23 @@ def prepare_schedule(scenario: str, out: Path, say: Callable[[str], None],
     from lpv_core.report import write_json
     from lpv_core.scenario import load_scenario
 
-    sc = load_scenario(scenario)
-    want = sc.content_hash()
     path = Path(out) / "schedule.json"
     if schedule_file:
-        try:
-            sched = load_schedule(schedule_file, key=key)
-        except LPVError as exc:
-            raise RunError(f"--schedule: {exc}") from None
-        if sched.scenario_hash != want:
-            raise RunError(f"--schedule {schedule_file}: made for scenario "
-                           f"'{sched.scenario}' (hash {sched.scenario_hash[:12]}), not this "
-                           f"run's {sc.name} (hash {want[:12]}: another scenario or other "
-                           "design options)")
+        sc, sched = schedule_scenario(schedule_file, scenario, key=key)
+        want = sc.content_hash()
         checked = _proved(sc, sched, schedule_file, allow_unproven)
         if Path(schedule_file).resolve() != path.resolve():
             write_json(path, sched.raw)
             sched = load_schedule(path, key=key)
-        say(f"[run] using --schedule {schedule_file} (scenario hash {want[:12]}, digests "
-            "match, " + (f"gains proved in {checked['seconds']:.2f} s)" if checked else
-                         "proof NOT checked: --allow-unproven-gains)"))
+        whose = "" if scenario is not None else f"the schedule's own scenario {sc.name}, "
+        say(f"[run] using --schedule {schedule_file} ({whose}scenario hash {want[:12]}, "
+            "digests match, " + (f"gains proved in {checked['seconds']:.2f} s)" if checked
+                                 else "proof NOT checked: --allow-unproven-gains)"))
         return RunSchedule(sc, sched, path, checked is not None)
+    if scenario is None:
+        raise RunError("give a scenario (a YAML file or a built-in name) or --schedule FILE")
+    sc = load_scenario(scenario)
+    want = sc.content_hash()
     if path.is_file():
         try:
             sched = load_schedule(path, key=key)

@@ -123,3 +123,30 @@ def test_headway_is_delta_x_and_h_the_period(design, drawn, tmp_path):
     assert r"\Delta x" in ax.get_ylabel() and "+ h" not in ax.get_ylabel()
     texts = [t.get_text() for t in drawn[-1].legends[0].get_texts()]
     assert any("headway" in t and r"\Delta x" in t for t in texts)
+
+
+def test_simulate_draws_rho_and_delta_as_synth_does(drawn, monkeypatch, tmp_path):
+    """`lpv simulate` writes rho_delta.png with the function `lpv synth` uses (no copy)."""
+    from lpv_core.cli import main
+
+    calls = []
+    original = plots.rho_delta_figure
+
+    def spy(sc, path, **kw):
+        calls.append((sc.name, path.name, kw))
+        return original(sc, path, **kw)
+
+    monkeypatch.setattr(plots, "rho_delta_figure", spy)
+    assert main(["synth", "small_ring", "--out", str(tmp_path / "s"), "-q"]) == 0
+    assert main(["simulate", "--schedule", str(tmp_path / "s" / "schedule.json"),
+                 "--out", str(tmp_path / "o"), "-q"]) == 0
+    assert [c[:2] for c in calls] == [("small_ring", "rho_delta.png")] * 2
+    assert calls[0][2] == calls[1][2]  # the same design points drawn
+    assert (tmp_path / "o" / "rho_delta.png").is_file()
+    import json
+
+    sim = json.loads((tmp_path / "o" / "simulation.json").read_text())
+    assert sim["figures"]["rho_delta"] == "rho_delta.png"
+    top, bottom = next(f for f in reversed(drawn)
+                       if f.axes[0].get_ylabel() == r"$\rho(t)$").axes
+    assert bottom.get_xlabel() == "time t [s]" and len(bottom.get_lines()) > 0

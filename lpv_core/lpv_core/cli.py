@@ -353,7 +353,8 @@ def cmd_simulate(args) -> int:
         say, out, d = _start(args)
     else:
         raise LPVError("give a scenario (a YAML file or a built-in name) or --schedule FILE")
-    from .plots import paper_figures  # after the checks: matplotlib writes its cache in HOME
+    # after the checks: matplotlib writes its cache in HOME
+    from .plots import paper_figures, rho_delta_figure
     sc = d.scenario
     t0 = time.perf_counter()
     say(f"continuous closed loop, interpolated gains, [0, {sc.simulation.horizon:g}] s")
@@ -383,6 +384,9 @@ def cmd_simulate(args) -> int:
     write_json(out / "simulation.json", res)
     say("drawing the paper's figures")
     figs = paper_figures(a, b, o, out, title_prefix=f"{sc.name}: ")
+    # rho(t) in Gamma and the Delta(t) the loops ran with, as `lpv synth` draws it
+    rho_delta_figure(sc, out / "rho_delta.png", design_points=d.points)
+    figs["rho_delta"] = "rho_delta.png"
     res["figures"] = figs
     write_json(out / "simulation.json", res)
     print(f"{sc.name}: J_interpolated = {sa['J']:.4f}, J_switching = {sb['J']:.4f}, "
@@ -500,7 +504,8 @@ def _core_verbs(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_synth)
     s = sub.add_parser("simulate", help="reference simulation and the paper's figures",
                        description="Continuous closed loops (interpolated and switching), open "
-                       "loop and the sampled loop; write DIR/simulation.json and the figures. "
+                       "loop and the sampled loop; write DIR/simulation.json, the paper's "
+                       "figures and DIR/rho_delta.png (rho(t) in Gamma, Delta(t) per spring). "
                        "With --schedule FILE the gains of that schedule.json are simulated "
                        "(its proof checked, no synthesis; the scenario it carries unless one "
                        "is given).")

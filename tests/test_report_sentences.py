@@ -152,3 +152,39 @@ def test_report_md_certifies_a_rate_only_where_q_is_below_one(designs, kind):
         assert f"q = {cert['q_paper_formula']:.4g} >= 1" in paper
     if kind == "none":
         assert "**No guarantee claimed**" in md and "Guarantee holds" not in md
+
+
+#: run.json of a realtime run as the plant's record gives it (no design needed).
+_REALTIME = {"scenario": "small_ring", "status": "done", "timing": "realtime",
+             "gains": "interpolated", "period": 0.005, "steps": 18000, "J_live": 37.7,
+             "J_reference": 37.6, "bound": 37.8, "late_controls": 7,
+             "late_fraction": 0.0001, "latency_ms_p50": 0.4, "latency_ms_p99": 2.1,
+             "latency_ms_max": 3.0, "steps_per_second": 200.0, "overruns": 0,
+             "windows": [{"t0": 0.0, "t1": 60.0, "late_controls": 3, "late_fraction": 1e-4,
+                          "latency_ms_p50": 0.4, "latency_ms_p99": 2.1},
+                         {"t0": 60.0, "t1": 90.0, "late_controls": 4,
+                          "late_fraction": 1e-4, "latency_ms_p50": 0.5,
+                          "latency_ms_p99": 3.0}],
+             "missed_per_agent": {"1": 2, "2": 0, "3": 5, "4": 0},
+             "u_age_steps_max": {"1": 2, "2": 1, "3": 4, "4": 1}}
+
+
+def test_run_md_of_a_realtime_run_names_its_timing_figure(tmp_path):
+    """timing.png, drawn beside run.json for a realtime run, is named in run.md's prose."""
+    from lpv_core.plots import timing_figure
+
+    md_mod = _bringup("run_markdown")
+    timing_figure(_REALTIME, tmp_path / "timing.png")  # as runner._write draws it
+    md = md_mod.run_markdown(_REALTIME, tmp_path)
+    prose = [ln for ln in _sentences(md) if "timing.png" in ln]
+    assert len(prose) == 1 and "latency" in prose[0] and "u age" in prose[0], prose
+    assert md.index(prose[0]) > md.index("## Timing")  # in the Timing section
+    assert "![timing.png](timing.png)" in md  # and shown with the figures
+    for line in _sentences(md):
+        assert not _NOT_A_NUMBER.search(line), line
+    # a lockstep run names no timing figure, even with a stale one in its folder
+    md = md_mod.run_markdown({**_REALTIME, "timing": "lockstep"}, tmp_path)
+    assert not any("timing.png" in ln and "draws" in ln for ln in _sentences(md))
+    # nor a realtime run whose figure is not there
+    md = md_mod.run_markdown(_REALTIME, tmp_path / "elsewhere")
+    assert "timing.png" not in md

@@ -155,6 +155,10 @@ def run_markdown(run: dict, out: str | Path, design: dict | None = None) -> str:
               f"{_f(run.get('latency_ms_p50'), '.3f')} / {_f(run.get('latency_ms_p99'), '.3f')}"
               f" / {_f(run.get('latency_ms_max'), '.3f')} | "
               f"{_f(run.get('steps_per_second'), '.1f')} | {run.get('overruns', 'n/a')} |", ""]
+    if timing == "realtime" and (out / "timing.png").is_file():
+        lines += ["`timing.png` draws this realtime run's timing from run.json: the latency "
+                  "of u after the plant's step (p50 and p99 per window, against the period "
+                  "h), the late controls and the largest u age per follower.", ""]
     if run.get("bag") is not None:
         miss = run.get("bag_missing") or {}
         lines += ["## Bag", "",

@@ -362,3 +362,65 @@ def test_atomic_writers_never_write_through_a_link(tmp_path):
     assert not (tmp_path / "run.json").is_symlink()
     assert json.loads((tmp_path / "run.json").read_text()) == {"status": "done"}
     assert (tmp_path / "report.md").read_text() == "# report\n"
+
+
+#: a claim a printed line must not make: a number that is not one, a bound "n/a"
+_NOT_A_CLAIM = ("nan", "n/a", "inf")
+
+
+def _printed(capsys) -> list[str]:
+    lines = capsys.readouterr().out.strip().splitlines()
+    for ln in lines:
+        words = ln.lower().replace("(", " ").replace(")", " ").replace(";", " ").split()
+        assert not set(words) & set(_NOT_A_CLAIM), ln
+    return lines
+
+
+def test_synth_lines_state_the_bound_or_that_there_is_none(synth_dir, tmp_path, capsys):
+    """Both summary lines of `lpv synth`: the bound where Theorem 2 gives one, else why not."""
+    assert main(["synth", "paper_example", "--out", str(tmp_path / "g"), "-q"]) == 0
+    first, second = _printed(capsys)
+    rep = json.loads((tmp_path / "g" / "report.json").read_text())
+    assert f"bound = {rep['bound']:.4f} [guaranteed]" in first
+    ff = rep["fixed_fraction"]
+    assert second == (f"corners auto (pointwise rate condition): bound {rep['bound']:.4f} "
+                      f"(uniform eq. TH3: {rep['bound_uniform']:.4f}); fixed fraction 0.9 "
+                      f"would give {ff['bound']:.4f} (uniform: {ff['bound_uniform']:.4f})")
+    # no guarantee (Theorem 1 holds, q >> 1): no bound claimed, the reason and the q's said
+    assert main(["synth", "small_ring", "--objective", "feasibility", "--out",
+                 str(tmp_path / "n"), "-q"]) == 0
+    first, second = _printed(capsys)
+    rep = json.loads((tmp_path / "n" / "report.json").read_text())
+    assert rep["bound"] is None and rep["q"] >= 1
+    assert f"q = {rep['q']:.4g}, no Theorem 2 guarantee (sup|rho_dot|" in first
+    assert "bound" not in first.split("no Theorem 2 guarantee")[0]
+    assert second.startswith("corners auto (pointwise rate condition): no Theorem 2 "
+                             f"guarantee (q = {rep['q']:.4g}; uniform eq. TH3: q = "
+                             f"{rep['q_uniform']:.4g})")
+    assert second.endswith("a guarantee needs q < 1") and "bound" not in second
+
+
+def test_corners_line_names_a_missing_bound_beside_a_known_one():
+    """The pointwise bound holds, the uniform one does not: each said as it is."""
+    from lpv_core.cli import _corners_line
+
+    cert = {"rate_condition": "pointwise", "bound": 290.74071, "q": 0.63,
+            "bound_uniform": None, "q_uniform": 1.25}
+    ff = {"fraction": 0.9, "bound": 363.89, "q": 0.7, "bound_uniform": float("nan"),
+          "q_uniform": 0.99}  # no bound although q < 1 (e.g. a chosen q): no q claim
+    line = _corners_line("auto", cert, ff)
+    assert line == ("corners auto (pointwise rate condition): bound 290.7407 (uniform eq. "
+                    "TH3: no Theorem 2 guarantee (q = 1.25 >= 1)); fixed fraction 0.9 would "
+                    "give 363.8900 (uniform: no Theorem 2 guarantee)")
+
+
+def test_simulate_and_montecarlo_lines_of_a_design_without_a_bound(tmp_path, capsys):
+    assert main(["simulate", "small_ring", "--objective", "feasibility", "--out",
+                 str(tmp_path / "s"), "-q"]) == 0
+    (line,) = _printed(capsys)
+    assert "no Theorem 2 guarantee" in line and "bound" not in line
+    assert main(["montecarlo", "small_ring", "--objective", "feasibility", "--draws", "2",
+                 "--out", str(tmp_path / "m"), "-q"]) == 0
+    (line,) = _printed(capsys)
+    assert "no Theorem 2 guarantee, so no bound to compare with" in line
+    assert "all below" not in line

@@ -57,7 +57,7 @@ def test_hints_are_ranked_points_objective_rate():
 def test_default_design_says_no_guarantee_without_naming_what_is_in_effect(tmp_path, capsys):
     assert main(["synth", str(RING6), "--out", str(tmp_path), "-q"]) == 0
     line = capsys.readouterr().out.splitlines()[0]
-    assert "NO guarantee" in line and "--corners auto" not in line
+    assert "no Theorem 2 guarantee" in line and "--corners auto" not in line
     assert "--points auto" in line and "--try-harder" in line
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["guaranteed"] is False and rep["q"] >= 1 and "try_harder" not in rep

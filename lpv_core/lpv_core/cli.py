@@ -18,6 +18,7 @@ Errors in the user's input are reported as one line ``lpv: error: ...`` with exi
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -288,8 +289,12 @@ def cmd_synth(args) -> int:
                                for i in range(1, d.scenario.N + 1)})
     rho_delta_figure(d.scenario, out / "rho_delta.png", design_points=d.points)
     cert = d.certificate
-    g = ("guaranteed" if cert["guaranteed"] else
-         f"NO guarantee ({cert['reason']}; {no_guarantee_hint(cert, d.scenario.design)})")
+    if cert["guaranteed"] and _finite(cert["bound"]) is not None:
+        g = f"bound = {cert['bound']:.4f} [guaranteed]"
+    else:  # no bound: the sentence says why and what may give one, never "n/a"
+        why = "; ".join(w for w in (cert.get("reason"),
+                                    no_guarantee_hint(cert, d.scenario.design)) if w)
+        g = f"no Theorem 2 guarantee ({why})"
     if made is not None:
         tried = "; ".join(f"{a['options']}: " + ("guaranteed" if a["guaranteed"] else
                                                   a.get("error") or f"q = {a['q']:.4g}")
@@ -299,22 +304,64 @@ def cmd_synth(args) -> int:
               + (f"took {made['took']}" if made["took"] else
                  "none is guaranteed: kept the scenario's design"))
     print(f"{d.scenario.name}: {len(d.points)} design points solved and verified "
-          f"(max eig Pi = {max(s.max_eig_pi for s in d.solutions):.3e}); eta = {cert['eta']:.4g}, "
-          f"varrho = {cert['varrho']:.4g} (paper formula {cert['varrho_paper_formula']:.4g}), "
-          f"q = {cert['q']:.4g}, bound = "
-          f"{'n/a' if cert['bound'] is None else format(cert['bound'], '.4f')} "
-          f"[{g}]; design {d.timings['design_seconds']:.2f} s -> {out}/schedule.json, report.json")
+          f"(max eig Pi = {max(s.max_eig_pi for s in d.solutions):.3e}); eta = "
+          f"{_g(cert['eta'])}, varrho = {_g(cert['varrho'])} (paper formula "
+          f"{_g(cert['varrho_paper_formula'])}), q = {_g(cert['q'])}, {g}; design "
+          f"{d.timings['design_seconds']:.2f} s -> {out}/schedule.json, report.json")
     ff = cert.get("fixed_fraction")
     if ff:
-        print(f"corners {d.corner_choice['mode']} ({cert['rate_condition']} rate condition): "
-              f"bound {_num(cert['bound'])} (uniform eq. TH3: {_num(cert['bound_uniform'])}); "
-              f"fixed fraction {ff['fraction']:g} would give {_num(ff['bound'])} "
-              f"(uniform: {_num(ff['bound_uniform'])})")
+        print(_corners_line(d.corner_choice["mode"], cert, ff))
     return 0
 
 
-def _num(v) -> str:
-    return "n/a" if v is None else f"{v:.4f}"
+def _finite(v) -> float | None:
+    """``v`` as a float if it is a finite number, else None (a missing bound, NaN, inf)."""
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _g(v, fmt: str = ".4g") -> str:
+    """A number for a printed line: never 'nan' or 'inf'."""
+    x = _finite(v)
+    return "not finite" if x is None else format(x, fmt)
+
+
+def _bound_words(bound, q) -> str:
+    """A Theorem 2 bound, or that there is none and, where it says why, its q >= 1."""
+    b = _finite(bound)
+    if b is not None:
+        return f"{b:.4f}"
+    qq = _finite(q)
+    return "no Theorem 2 guarantee" + (f" (q = {qq:.4g} >= 1)" if qq is not None and qq >= 1
+                                       else "")
+
+
+def _corners_line(mode: str, cert: dict, ff: dict) -> str:
+    """``lpv synth``'s second line: the bound of the corners chosen beside the alternatives.
+
+    The carried design's bound under its rate condition and the uniform one (eq.
+    condition TH3), and those of the fixed-fraction corners; where none is guaranteed the
+    line says so once, with the q of each (a guarantee needs q < 1), never "n/a".
+    """
+    head = f"corners {mode} ({cert['rate_condition']} rate condition): "
+    rows = [(cert.get("bound"), cert.get("q")), (cert.get("bound_uniform"),
+                                                  cert.get("q_uniform")),
+            (ff.get("bound"), ff.get("q")), (ff.get("bound_uniform"), ff.get("q_uniform"))]
+    frac = f"fixed fraction {ff['fraction']:g}"
+    if all(_finite(b) is None for b, _ in rows):
+        q = [_g(q) for _, q in rows]
+        return (head + f"no Theorem 2 guarantee (q = {q[0]}; uniform eq. TH3: q = {q[1]}); "
+                f"{frac}: none either (q = {q[2]}; uniform: q = {q[3]}); a guarantee needs "
+                "q < 1")
+    w = [_bound_words(b, q) for b, q in rows]
+    first = f"bound {w[0]}" if _finite(rows[0][0]) is not None else w[0]
+    return (head + f"{first} (uniform eq. TH3: {w[1]}); {frac} would give {w[2]} "
+            f"(uniform: {w[3]})")
 
 
 def _scheduled_design(args):
@@ -390,8 +437,9 @@ def cmd_simulate(args) -> int:
     res["figures"] = figs
     write_json(out / "simulation.json", res)
     print(f"{sc.name}: J_interpolated = {sa['J']:.4f}, J_switching = {sb['J']:.4f}, "
-          f"J_sampled(h={1e3 * sc.simulation.period:g} ms) = {ss['J']:.4f}, bound = "
-          f"{'n/a' if bound is None else f'{bound:.4f}'}; relative distance in "
+          f"J_sampled(h={1e3 * sc.simulation.period:g} ms) = {ss['J']:.4f}, "
+          f"{'no Theorem 2 guarantee' if _finite(bound) is None else f'bound = {bound:.4f}'}"
+          f"; relative distance in "
           f"[{sa['rel_distance_min']:.4f}, {sa['rel_distance_max']:.4f}] m "
           f"-> {out}/simulation.json")
     return 0
@@ -419,9 +467,10 @@ def cmd_montecarlo(args) -> int:
 
     monte_carlo_figure(res["J"], res["bound"], out / "montecarlo.png")
     b = res["bound"]
+    versus = ("no Theorem 2 guarantee, so no bound to compare with" if _finite(b) is None
+              else f"bound {b:.4f} ({'all below' if res['all_below_bound'] else 'NOT all below'})")
     print(f"{d.scenario.name}: J in [{res['J_min']:.4f}, {res['J_max']:.4f}] over {args.draws} "
-          f"draws; bound {'n/a' if b is None else f'{b:.4f}'} "
-          f"({'all below' if res['all_below_bound'] else 'NOT all below / no bound'}); "
+          f"draws; {versus}; "
           f"relative distance in [{res['rel_distance_min']:.4f}, {res['rel_distance_max']:.4f}] m")
     return 0
 

@@ -454,8 +454,8 @@ def joint_search(d_pp: Any, steps: JointSteps, workers: int = 2,
         c["seconds"] = time.perf_counter() - t
         cands[tau] = c
         _log.info(f"theorem2 objective: tau = {tau:.4f}: " + (
-            f"q = {c['q']:.4f}, bound = "
-            + ("n/a" if c["bound"] is None else f"{c['bound']:.4f}")
+            f"q = {c['q']:.4f}, "
+            + ("no Theorem 2 guarantee" if c["bound"] is None else f"bound = {c['bound']:.4f}")
             if c["feasible"] else f"{res.status} {c.get('note', '')}")
             + f" ({c['seconds']:.2f} s)")
         return c

@@ -163,8 +163,9 @@ def search_points(sc: Scenario, steps: DesignSteps, backend: str = "clarabel",
         c["seconds"] = time.perf_counter() - t
         cands.append(c)
         _log.info(f"point search [{len(cands)}] M = {M}, warp = {warp:+.3f}: "
-                 + (f"q = {c['q']:.4f}, bound = "
-                    + ("n/a" if c["bound"] is None else f"{c['bound']:.4f}")
+                 + (f"q = {c['q']:.4f}, "
+                    + ("no Theorem 2 guarantee" if c["bound"] is None
+                       else f"bound = {c['bound']:.4f}")
                     if c["feasible"] else f"infeasible ({c['note'][:80]})"))
         return c["bound"] if c["bound"] is not None else math.inf
 

@@ -251,6 +251,25 @@ def _try_harder(args, d, say):
     return d, made
 
 
+def _check_own_proof(d, sched: dict, say) -> None:
+    """The schedule about to be written, held against its proof as every reader will.
+
+    The synthesis keeps a design point only by the proof's own test
+    (:func:`lpv_core.proof.lmi_certified`), so this passes; it is the last word before
+    anything is written: ``lpv synth`` never writes a schedule that
+    :func:`lpv_core.proof.verify_proof` (the gain server, ``lpv run``, the agents) refuses.
+    """
+    from .proof import verify_proof
+
+    try:
+        got = verify_proof(d.scenario, sched, "the synthesized schedule")
+    except LPVError as exc:
+        raise LPVError(f"{exc}; the design does not pass its own proof check: nothing "
+                       "written") from None
+    say(f"schedule checked against its proof as its readers will (max eig Pi = "
+        f"{got['max_eig_pi']:.3e}, {got['seconds']:.2f} s)")
+
+
 def cmd_synth(args) -> int:
     from .gains import schedule_dict
     from .jsondata import write_text_atomic
@@ -276,6 +295,7 @@ def cmd_synth(args) -> int:
         from .integrity import seal_schedule
 
         sched = seal_schedule({**sched, "try_harder": made}, key)
+    _check_own_proof(d, sched, say)
     write_json(out / "schedule.json", sched)
     write_json(out / "report.json", rep)
     write_text_atomic(out / "report.md", report_markdown(rep))

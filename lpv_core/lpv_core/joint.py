@@ -46,8 +46,10 @@ from scipy.optimize import minimize_scalar
 
 from .lmi import LMIData
 from .progress import logger
+from .proof import PI_FRACTION, lmi_certified
 from .schedule import Interpolation
 from .solver import (
+    MARGIN_EXTRA,
     PointSolution,
     _gap_tolerance,
     _svec_index,
@@ -71,10 +73,10 @@ TAU_PROBE = 0.01
 Y_FLOOR = 0.5
 #: Objective weight of the design points that do not hold rho(0) (keeps them well posed).
 OTHER_WEIGHT = 1e-3
-#: The joint SDP asks Pi_i <= -(1 + MARGIN_EXTRA) margin I, so that the solver's residual
-#: (a few 1e-8 on small problems, 1e-7 seen) leaves every verified Pi_i <= -margin I; the
-#: per-point design asks -margin and accepts max eig < 0.
-MARGIN_EXTRA = 1.0
+# MARGIN_EXTRA (lpv_core.solver): the joint SDP asks Pi_i <= -(1 + MARGIN_EXTRA) margin I,
+# so that the solver's residual (a few 1e-8 on small problems, 1e-7 seen) leaves every
+# verified Pi_i <= -margin I; a joint point is kept by the proof's own test
+# (lpv_core.proof.lmi_certified, Pi_i <= -margin/2), as a per-point one is.
 #: Objective evaluations of the bounded scalar search over tau in (0, 1] when it runs.
 SEARCH_EVALS = 8
 
@@ -157,13 +159,7 @@ class JointSDP:
         floor = [cone_rows([(s, 1.0)]) for s in range(M)]
         self._A_box = sp.vstack([blocks, *box, *floor]).tocsc()
         self._A_eq = sp.vstack([blocks, *eq, *floor]).tocsc()
-        b_block = tpl.b.copy()
-        # the first N cones of the template are the -Pi_i - margin I blocks (solver.py)
-        off = tpl.neq
-        for size in tpl.sizes[:data.gd.N]:
-            r_, c_, _ = _svec_index(size)
-            b_block[off: off + r_.size] -= MARGIN_EXTRA * margin * (r_ == c_)
-            off += r_.size
+        b_block = tpl.rhs(MARGIN_EXTRA * margin)  # the -Pi_i - 2 margin I blocks
         self._b_blocks = np.concatenate([b_block] * M)
         self._ln, self._nY = ln, nY
         w = np.asarray(weights, dtype=float)
@@ -419,9 +415,11 @@ def joint_search(d_pp: Any, steps: JointSteps, workers: int = 2,
             for r, b, x, A in zip(d_pp.points, d_pp.beta, res.xs, A_points):
                 worst, node, ari, gap = verify_point(data, x, A, b)
                 Y = data.layout.Y(x)
-                if not (worst < 0 and ari < 0 and np.linalg.eigvalsh(Y).min() > 0):
+                if not lmi_certified(worst, ari, float(np.linalg.eigvalsh(Y).min()),
+                                     sc.design.margin):
                     c["note"] = (f"fails verification at rho = {r:.4g}: max eig Pi_{node} = "
-                                 f"{worst:.3e}")
+                                 f"{worst:.3e} (the proof needs <= "
+                                 f"-{PI_FRACTION * sc.design.margin:g})")
                     break
                 bound1 = d_pp.graphs.lambda_hat / d_pp.graphs.sigma ** 2 * float(
                     np.trace(np.linalg.solve(Y, W)))  # eq. (cost function TH1)
@@ -430,7 +428,8 @@ def joint_search(d_pp: Any, steps: JointSteps, workers: int = 2,
                     else "optimal_inaccurate_verified (joint)", x=x, Y=Y, max_eig_pi=worst,
                     max_eig_ari=ari, schur_mismatch=gap, bound_thm1=bound1,
                     timings={"build": 0.0, "compile": 0.0, "solve": res.solve_seconds / M,
-                             "verify": 0.0}, iterations=res.iterations, max_eig_node=node))
+                             "verify": 0.0}, iterations=res.iterations, max_eig_node=node,
+                    solve_margin=(1.0 + MARGIN_EXTRA) * sc.design.margin))
         if len(sols) == M:
             fixed = [tuple(cp) for cp in d_pp.corner_choice.get("fixed_corners",
                                                                  d_pp.corners)]

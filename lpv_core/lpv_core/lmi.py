@@ -33,7 +33,7 @@ Pi_i <= -margin I, and every returned point is re-verified in float64 (errata 3)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -97,8 +97,7 @@ class VarLayout:
         """Y from x: x[:nY] are the upper-triangle entries, row by row."""
         n = self.n
         Y = np.zeros((n, n))
-        iu = np.triu_indices(n)
-        Y[iu] = x[: self.nY]
+        Y[_triu(n)] = x[: self.nY]
         return Y + np.triu(Y, 1).T
 
     def local(self, gd: GraphData, i: int) -> list[int]:
@@ -113,6 +112,12 @@ class VarLayout:
             idx.append(self.a0[i])
         idx += list(self.b0.values())
         return sorted(set(idx))
+
+
+@lru_cache(maxsize=8)
+def _triu(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """np.triu_indices(n), once per n (Y is rebuilt for every rho of a table check)."""
+    return np.triu_indices(n)
 
 
 @dataclass

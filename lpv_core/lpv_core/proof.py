@@ -10,9 +10,11 @@ LMI decision vector x_s of Theorem 1 (Y_s and the multipliers).  :func:`verify_p
 re-checks it with the scenario's own matrices and graphs, in float64, eigenvalues only:
 
 1. every Pi_i(x_s; A(rho_s), beta_s) of eq. (LMI Dircted) and every Riccati form is
-   negative definite, Pi_i <= -margin/2 (decision: the design's margin, less half for
-   the solver's tolerance; the design itself accepts a point at max eig < 0) and
-   Y_s > 0;
+   negative definite, Pi_i <= -margin/2 and Y_s > 0 (:func:`lmi_certified`; decision:
+   the design's margin, less half for the solver's residual.  The synthesis accepts a
+   point by this same test, so ``lpv synth`` never writes a schedule this check
+   refuses: a solver point short of it is solved again with twice the margin, and a
+   design point still short of it is infeasible, see :func:`lpv_core.solver.solve_point`);
 2. the communication graph the schedule carries (S^c_i, g_i, vartheta_i) is the
    scenario's;
 3. every follower's table, both modes, equals the table the proof gives
@@ -45,10 +47,37 @@ if TYPE_CHECKING:  # a node imports gains, which imports this: no yaml or scipy 
 
 __all__ = ["schedule_proof", "verify_proof", "verify_schedule", "verify_wire_proof",
            "wire_proof", "carried_scenario", "proved_design", "ProofUnavailable",
-           "PI_FRACTION"]
+           "PI_FRACTION", "lmi_certified"]
 
 #: Pi_i must be <= -PI_FRACTION * margin at every design point (see the module).
 PI_FRACTION = 0.5
+
+
+def lmi_certified(max_eig_pi: float, max_eig_ari: float, min_eig_y: float,
+                  margin: float) -> bool:
+    """Whether a point's LMIs of Theorem 1 hold with the margin the proof asks.
+
+    The one acceptance test of a design point: the synthesis (:mod:`lpv_core.solver`,
+    :mod:`lpv_core.joint`) and the proof check (:func:`verify_proof`) both use it, so a
+    point the synthesis keeps is a point the proof accepts.
+
+    Parameters
+    ----------
+    max_eig_pi : float
+        Largest eigenvalue of Pi_i over the nodes (eq. LMI Dircted).
+    max_eig_ari : float
+        Largest eigenvalue of the Riccati forms (the Schur complements of Pi_i).
+    min_eig_y : float
+        Smallest eigenvalue of Y_s.
+    margin : float
+        The scenario's ``design.margin``.
+
+    Returns
+    -------
+    bool
+        ``max_eig_pi <= -PI_FRACTION * margin``, ``max_eig_ari < 0`` and ``min_eig_y > 0``.
+    """
+    return bool(max_eig_pi <= -PI_FRACTION * margin and max_eig_ari < 0 and min_eig_y > 0)
 #: Relative agreement of a table entry with the proof's (float64 rounding of the same
 #: formula evaluated twice).
 TABLE_RTOL = 1e-9
@@ -112,7 +141,7 @@ def _rebuild(sc: Scenario, proof: Any, source: str):
         x = _vector(xs[s], data.layout.size, f"x at design point {s + 1}", source)
         worst, node, ari, gap = verify_point(data, x, sc.A(r), b)
         Y = data.layout.Y(x)
-        if not (worst <= -PI_FRACTION * margin and ari < 0 and np.linalg.eigvalsh(Y).min() > 0):
+        if not lmi_certified(worst, ari, float(np.linalg.eigvalsh(Y).min()), margin):
             raise LPVError(f"{source}: proof: at design point rho = {r:.6g} the LMI of node "
                            f"{node} does not hold (max eig Pi_{node} = {worst:.3e}, Riccati "
                            f"{ari:.3e}; Theorem 1 needs Pi_i <= -{PI_FRACTION * margin:g})")

@@ -21,7 +21,15 @@ Two backends share the coefficients of :func:`lmi.affine_coefficients`:
 * ``cvxpy``: the same LMIs written with cvxpy (symmetric by construction) and solved
   by Clarabel through cvxpy; the reference the tests compare against.
 
-Every returned point is verified independently in float64 (:func:`verify_point`).
+Every returned point is verified independently in float64 (:func:`verify_point`) and
+kept only if it passes the proof's own test (:func:`lpv_core.proof.lmi_certified`,
+Pi_i <= -margin/2): the solver's residual can leave a point asked for Pi_i <= -margin
+I at max eig -3e-8 (tests/test_synth_proof.py), which the proof a schedule carries
+would refuse.  Decision: such a point is solved once more asking
+(1 + MARGIN_EXTRA) margin, as the joint SDP always does (:mod:`lpv_core.joint`); if that
+point is still short of the proof's margin the design point is infeasible, in one line.
+Asking the larger margin only on a retry keeps every other design (and its bound) as it
+was.
 """
 
 from __future__ import annotations
@@ -34,11 +42,16 @@ import scipy.sparse as sp
 
 from .errors import InfeasibleError
 from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
+from .proof import PI_FRACTION, lmi_certified
 
 __all__ = ["PointSolution", "TemplateCache", "template_cache", "solve_point", "verify_point",
-           "initial_error_gram"]
+           "initial_error_gram", "MARGIN_EXTRA"]
 
 _SQRT2 = np.sqrt(2.0)
+#: A point short of the proof's margin is solved again asking Pi_i <= -(1 + MARGIN_EXTRA)
+#: margin I (and the joint SDP always asks that): the solver's residual (a few 1e-8 on
+#: small problems, ~1e-6 seen near the feasibility edge) then leaves Pi_i <= -margin/2.
+MARGIN_EXTRA = 1.0
 
 
 @dataclass
@@ -57,6 +70,8 @@ class PointSolution:
     timings: dict = field(default_factory=dict)
     iterations: int = 0
     max_eig_node: int = 0
+    #: The margin the kept point was solved with (the design's, or more on a retry).
+    solve_margin: float = float("nan")
 
     def to_report(self) -> dict:
         """The per-design-point entry of report.json."""
@@ -65,7 +80,7 @@ class PointSolution:
             "max_eig_pi": self.max_eig_pi, "max_eig_pi_node": self.max_eig_node,
             "max_eig_ari": self.max_eig_ari, "schur_mismatch": self.schur_mismatch,
             "bound_thm1": self.bound_thm1, "iterations": self.iterations,
-            "Y": self.Y.tolist(), "timings": self.timings,
+            "solve_margin": self.solve_margin, "Y": self.Y.tolist(), "timings": self.timings,
         }
 
 
@@ -193,6 +208,7 @@ class ConicTemplate:
         self.t_index = L.size + self.nS if t_slack else None
         base = L.size + self.nS + (1 if t_slack else 0)
         N = data.gd.N
+        self.nodes = N  # the first N PSD cones are the -Pi_i - margin I blocks
         shared = list(range(L.nY)) + sorted(L.b0.values())
         lift = lift and N > 1
         nvar = base + (len(shared) * N if lift else 0)
@@ -307,6 +323,22 @@ class ConicTemplate:
         self.extra = extra_rows
         self.q = q
 
+    def rhs(self, extra_margin: float = 0.0) -> np.ndarray:
+        """b with every node cone asking -Pi_i - (margin + extra_margin) I >= 0.
+
+        The margin enters b only (on the diagonal of the first ``nodes`` cones), so a
+        larger margin needs no new template.
+        """
+        if not extra_margin:
+            return self.b
+        b = self.b.copy()
+        off = self.neq
+        for size in self.sizes[:self.nodes]:
+            r_, c_, _ = _svec_index(size)
+            b[off: off + r_.size] -= extra_margin * (r_ == c_)
+            off += r_.size
+        return b
+
     def supports(self, A_rho: np.ndarray) -> bool:
         """True if A(rho) differs from the reference only in the template's free entries."""
         diff = np.argwhere(np.asarray(A_rho) != self.A_ref)
@@ -321,9 +353,13 @@ class ConicTemplate:
                 M = M + d * G
         return sp.vstack([self.Aeq, M, *self.extra]).tocsc()
 
-    def solve(self, A_rho: np.ndarray, beta: float,
-              verbose: bool = False) -> tuple[str, np.ndarray, dict, int]:
-        """Solve at a design point: (status, x, timings, iterations); ``verbose``: solver log."""
+    def solve(self, A_rho: np.ndarray, beta: float, verbose: bool = False,
+              extra_margin: float = 0.0) -> tuple[str, np.ndarray, dict, int]:
+        """Solve at a design point: (status, x, timings, iterations).
+
+        ``verbose``: the solver's log; ``extra_margin``: ask Pi_i <= -(margin +
+        extra_margin) I (:meth:`rhs`).
+        """
         import clarabel
 
         t0 = time.perf_counter()
@@ -337,7 +373,8 @@ class ConicTemplate:
         tol = _gap_tolerance(len(self.sizes))
         settings.tol_gap_abs = settings.tol_gap_rel = tol
         P = sp.csc_matrix((self.nvar, self.nvar))
-        solver = clarabel.DefaultSolver(P, self.q, Amat, self.b, cones, settings)
+        solver = clarabel.DefaultSolver(P, self.q, Amat, self.rhs(extra_margin), cones,
+                                        settings)
         t1 = time.perf_counter()
         sol = solver.solve()
         t2 = time.perf_counter()
@@ -481,7 +518,9 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     lambda_hat, sigma : float
         Constants of eq. (sigma.lambdahat) for the bound of eq. (cost function TH1).
     margin : float
-        Strictness margin: Pi_i <= -margin I and Y >= margin I.
+        Strictness margin: Pi_i <= -margin I and Y >= margin I are asked; a point is kept
+        at Pi_i <= -PI_FRACTION margin (the proof's test, :func:`lpv_core.proof.
+        lmi_certified`), solved once more with (1 + MARGIN_EXTRA) margin if short of it.
     backend : {'clarabel', 'cvxpy'}
     diagnose : bool
         On infeasibility, find the most violated node and the largest feasible beta.
@@ -492,16 +531,71 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     ------
     InfeasibleError
         Naming the design point, the node whose LMI is most violated and, where cheap,
-        the largest beta for which the LMIs are feasible there.
+        the largest beta for which the LMIs are feasible there; also when the point the
+        solver gives misses the proof's margin after the retry.
     """
+    status, x, timings, iters = _backend_solve(data, A_rho, beta, W, margin, backend,
+                                               verbose, 0.0)
+    if status not in ("Solved", "AlmostSolved"):
+        raise _infeasible(data, A_rho, beta, rho, margin, status, diagnose)
+    t1 = time.perf_counter()
+    x = x[: data.layout.size]
+    worst, node, worst_ari, gap = verify_point(data, x, A_rho, beta)
+    Y = data.layout.Y(x)
+    timings["verify"] = time.perf_counter() - t1
+    used = margin
+    if worst < 0 and not lmi_certified(worst, worst_ari, float(np.linalg.eigvalsh(Y).min()),
+                                       margin):
+        # negative definite but short of the proof's margin (the solver's residual): ask
+        # for more once, so that the point kept is one the proof accepts (module docstring)
+        used = (1.0 + MARGIN_EXTRA) * margin
+        st2, x2, tm2, it2 = _backend_solve(data, A_rho, beta, W, margin, backend, verbose,
+                                           used - margin)
+        for k in ("build", "compile", "solve"):
+            timings[k] = timings.get(k, 0.0) + tm2.get(k, 0.0)
+        iters += it2
+        if st2 in ("Solved", "AlmostSolved"):
+            t1 = time.perf_counter()
+            x2 = x2[: data.layout.size]
+            w2, n2, a2, g2 = verify_point(data, x2, A_rho, beta)
+            timings["verify"] += time.perf_counter() - t1
+            if w2 < worst:
+                status, x, worst, node, worst_ari, gap = st2, x2, w2, n2, a2, g2
+                Y = data.layout.Y(x)
+    if not lmi_certified(worst, worst_ari, float(np.linalg.eigvalsh(Y).min()), margin):
+        # near the feasibility edge the solver may stop on a point that fails the float64
+        # check, or passes it short of the proof's margin even when asked for twice the
+        # margin: no certificate the schedule's proof would accept, so this design point
+        # counts as infeasible
+        why = ("fails verification" if worst >= 0 else
+               f"misses the proof's margin (Pi_i <= -{PI_FRACTION * margin:g}; asked "
+               f"{used:g})")
+        raise _infeasible(data, A_rho, beta, rho, margin,
+                          f"{status}, but its point {why}: max eig Pi_{node} = {worst:.3e}",
+                          diagnose)
+    if W is not None:
+        bound = lambda_hat / sigma ** 2 * float(np.trace(np.linalg.solve(Y, W)))
+    else:
+        bound = float("nan")
+    return PointSolution(rho=rho, beta=beta, status="optimal" if status == "Solved"
+                         else "optimal_inaccurate_verified", x=x, Y=Y, max_eig_pi=worst,
+                         max_eig_ari=worst_ari, schur_mismatch=gap, bound_thm1=bound,
+                         timings=timings, iterations=iters, max_eig_node=node,
+                         solve_margin=used)
+
+
+def _backend_solve(data: LMIData, A_rho: np.ndarray, beta: float, W: np.ndarray | None,
+                   margin: float, backend: str, verbose: bool,
+                   extra: float) -> tuple[str, np.ndarray, dict, int]:
+    """One solve asking Pi_i <= -(margin + extra) I: (status, x, timings, iterations)."""
     t0 = time.perf_counter()
     if backend == "clarabel":
         # the template is built once per scenario: its build counts at its first use only
         tpl, t_build = template_cache(data).get(data, W, margin, [A_rho])
-        status, x, timings, iters = tpl.solve(A_rho, beta, verbose)
+        status, x, timings, iters = tpl.solve(A_rho, beta, verbose, extra_margin=extra)
         timings["build"] = t_build
     elif backend == "cvxpy":
-        terms = _problem_terms(data, A_rho, beta, margin)
+        terms = _problem_terms(data, A_rho, beta, margin + extra)
         t_build = time.perf_counter() - t0
         try:
             status, x, timings, iters = _solve_cvxpy(data, terms, W, margin, verbose)
@@ -512,27 +606,7 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
         timings["build"] = t_build
     else:
         raise ValueError(f"unknown backend {backend!r} (expected 'clarabel' or 'cvxpy')")
-    if status not in ("Solved", "AlmostSolved"):
-        raise _infeasible(data, A_rho, beta, rho, margin, status, diagnose)
-    t1 = time.perf_counter()
-    x = x[: data.layout.size]
-    worst, node, worst_ari, gap = verify_point(data, x, A_rho, beta)
-    Y = data.layout.Y(x)
-    timings["verify"] = time.perf_counter() - t1
-    if not (worst < 0 and worst_ari < 0 and np.linalg.eigvalsh(Y).min() > 0):
-        # near the feasibility edge the solver may stop on a point that fails the float64
-        # check: no certificate, so this design point counts as infeasible
-        raise _infeasible(data, A_rho, beta, rho, margin,
-                          f"{status}, but its point fails verification: max eig Pi_{node} = "
-                          f"{worst:.3e}", diagnose)
-    if W is not None:
-        bound = lambda_hat / sigma ** 2 * float(np.trace(np.linalg.solve(Y, W)))
-    else:
-        bound = float("nan")
-    return PointSolution(rho=rho, beta=beta, status="optimal" if status == "Solved"
-                         else "optimal_inaccurate_verified", x=x, Y=Y, max_eig_pi=worst,
-                         max_eig_ari=worst_ari, schur_mismatch=gap, bound_thm1=bound,
-                         timings=timings, iterations=iters, max_eig_node=node)
+    return status, x, timings, iters
 
 
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float

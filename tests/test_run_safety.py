@@ -7,7 +7,8 @@
 - A stale ``logs/pids.json`` kills only the processes it names with their start times.
 - A run whose plant or recorder is killed mid-run fails with exit 1 (not bad input's 2),
   and run.json's ``process_events`` names the process and the signal.
-- A run writes nothing in HOME (ROS's logs and matplotlib's cache stay in OUT/logs).
+- A run writes nothing in HOME (ROS's logs and matplotlib's cache stay in OUT/logs), nor
+  do ``lpv synth``, ``lpv simulate`` and ``lpv analyze`` (matplotlib's in their OUT/logs).
 
 Waits are bounds a loaded host meets, not performance figures.
 """
@@ -241,15 +242,27 @@ def test_a_node_killed_mid_run_is_a_failed_run_exit_1(tmp_path, victim):
     assert ev["action"] == "ended the run"
 
 
-def test_a_run_writes_nothing_in_home(tmp_path):
-    """ROS's logs in OUT/logs/ros, matplotlib's cache in OUT/logs/matplotlib (the bag's
-    figures are drawn by the runner)."""
-    _built()
+def _empty_home(tmp_path: Path) -> tuple[Path, dict]:
+    """An empty HOME and an environment with no XDG_*, ROS log or matplotlib folder set."""
     home = tmp_path / "home"
     home.mkdir()
     env = {k: v for k, v in os.environ.items()
            if not k.startswith("XDG_") and k not in ("ROS_LOG_DIR", "ROS_HOME", "MPLCONFIGDIR")}
     env["HOME"] = str(home)
+    return home, env
+
+
+def _verb(env: dict, *args: str) -> None:
+    p = subprocess.run([*_lpv(), *args, "-q"], capture_output=True, text=True, cwd=ROOT,
+                       env=env, timeout=WITHIN, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, (args, p.stdout[-2000:], p.stderr[-2000:])
+
+
+def test_a_run_writes_nothing_in_home(tmp_path):
+    """ROS's logs in OUT/logs/ros, matplotlib's cache in OUT/logs/matplotlib (the bag's
+    figures are drawn by the runner); `lpv analyze` of the bag keeps its own in its OUT."""
+    _built()
+    home, env = _empty_home(tmp_path)
     out = tmp_path / "run"
     p, log = _spawn(out, "--horizon", "0.2", env=env)
     code = _finish(p)
@@ -257,6 +270,27 @@ def test_a_run_writes_nothing_in_home(tmp_path):
     assert list(home.rglob("*")) == []
     assert list((out / "logs" / "ros").glob("*.log"))
     assert (out / "run.json").is_file() and (out / "logs" / "matplotlib").is_dir()
+    analysis = tmp_path / "analysis"
+    _verb(env, "analyze", str(out / "bag"), "--out", str(analysis))
+    assert list(home.rglob("*")) == []
+    assert (analysis / "analysis.json").is_file()
+    assert (analysis / "logs" / "matplotlib").is_dir()
+
+
+def test_the_core_verbs_write_nothing_in_home(tmp_path):
+    """`lpv synth` and `lpv simulate` draw their figures with matplotlib's config and cache
+    in OUT/logs/matplotlib (no ROS needed); a user's own MPLCONFIGDIR is kept."""
+    home, env = _empty_home(tmp_path)
+    synth, sim = tmp_path / "synth", tmp_path / "sim"
+    _verb(env, "synth", "small_ring", "--out", str(synth))
+    assert list(home.rglob("*")) == []
+    assert (synth / "gain_schedule.png").is_file() and (synth / "logs" / "matplotlib").is_dir()
+    mine = tmp_path / "mine"
+    _verb({**env, "MPLCONFIGDIR": str(mine)}, "simulate", "--schedule",
+          str(synth / "schedule.json"), "--out", str(sim))
+    assert list(home.rglob("*")) == []
+    assert mine.is_dir() and not (sim / "logs").exists()
+    assert (sim / "simulation.json").is_file()
 
 
 # ------------------------------------------------------------------ stale pids.json
@@ -327,3 +361,16 @@ def test_a_live_runner_of_the_folder_refuses_it_and_a_reused_pid_does_not(tmp_pa
     finally:
         runner.kill()
         runner.wait()
+
+
+def test_a_verb_in_process_leaves_mplconfigdir_as_it_found_it(tmp_path, monkeypatch):
+    """`lpv_core.cli.main` sets MPLCONFIGDIR for the verb only: a later verb or a child
+    process of the same Python never inherits another verb's folder."""
+    from lpv_core.cli import main
+
+    monkeypatch.delenv("MPLCONFIGDIR", raising=False)
+    assert main(["synth", "ring_chain:2", "--out", str(tmp_path / "a"), "-q"]) == 0
+    assert "MPLCONFIGDIR" not in os.environ
+    monkeypatch.setenv("MPLCONFIGDIR", str(tmp_path / "mine"))
+    assert main(["synth", "ring_chain:2", "--out", str(tmp_path / "b"), "-q"]) == 0
+    assert os.environ["MPLCONFIGDIR"] == str(tmp_path / "mine")

@@ -47,6 +47,30 @@ _INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and 
 
 
 _log = logger("cli")
+#: Verbs that may draw into their ``--out`` folder, and so load matplotlib (``lpv run``'s
+#: runner keeps its own, and its nodes', in OUT/logs/matplotlib already).
+_DRAWING_VERBS = frozenset({"synth", "simulate", "montecarlo", "max-period", "sampling",
+                            "analyze"})
+
+
+def _keep_matplotlib(verb: str | None, args: argparse.Namespace) -> bool:
+    """Point matplotlib's config and cache at ``OUT/logs/matplotlib`` unless the user chose.
+
+    matplotlib reads ``MPLCONFIGDIR`` when it is first imported (after every input check,
+    so nothing is made for a refused OUT) and would otherwise build its font cache in
+    ``~/.cache/matplotlib``: a verb's folder holds everything it wrote, as a run's does.
+    A user's own ``MPLCONFIGDIR`` is kept.
+
+    Returns
+    -------
+    bool
+        Whether it was set here (:func:`main` removes it again when the verb returns).
+    """
+    out = getattr(args, "out", None)
+    if verb not in _DRAWING_VERBS or not out or "MPLCONFIGDIR" in os.environ:
+        return False
+    os.environ["MPLCONFIGDIR"] = str((Path(out) / "logs" / "matplotlib").resolve())
+    return True
 
 
 def _overrides(args) -> dict:
@@ -420,7 +444,7 @@ def cmd_simulate(args) -> int:
         say, out, d = _start(args)
     else:
         raise LPVError("give a scenario (a YAML file or a built-in name) or --schedule FILE")
-    # after the checks: matplotlib writes its cache in HOME
+    # after the checks: matplotlib makes its cache folder
     from .plots import paper_figures, rho_delta_figure
     sc = d.scenario
     t0 = time.perf_counter()
@@ -698,6 +722,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lpv: error: {unavailable[verb]}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    mpl_set = _keep_matplotlib(verb, args)
     try:
         # signals handled as usual from here; one recorded while starting is delivered now
         stop_request.hand_over()
@@ -716,6 +741,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lpv: error: unexpected {type(exc).__name__}: {exc} (re-run with --debug for "
               "the traceback)", file=sys.stderr)
         return 1
+    finally:
+        if mpl_set:
+            os.environ.pop("MPLCONFIGDIR", None)
 
 
 if __name__ == "__main__":

@@ -208,3 +208,20 @@ def test_a_different_delta_changes_the_run_not_the_design() -> None:
         sc, model="constant", value=0.0)).J
     assert J0 != J1 and max(J0, J1) <= d.certificate["bound"]
     assert lpv_core.DeltaSchedule is import_module("lpv_core.model").DeltaSchedule
+
+
+def test_the_readme_shows_the_example_and_names_what_is_exported() -> None:
+    """README's Python API block is the docstring's; its next-steps sentence holds."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    assert "```python\n" + "\n".join(example()) + "\n```" in readme
+    section = readme[readme.index("### Python API"):readme.index("## Reproducing the paper")]
+    for name in re.findall(r"lpv\.(\w+)\(", section):
+        assert name in lpv_core.__all__, name
+    delta = re.search(r"`delta=(lpv\.DeltaSchedule\([^`]*\))`", section.replace("\n", " "))
+    assert delta is not None, section
+    sc = lpv_core.load_scenario("small_ring")
+    made = eval(delta.group(1), {"lpv": lpv_core, "sc": sc})  # noqa: S307 - the README's
+    assert isinstance(made, lpv_core.DeltaSchedule)
+    assert "docs/api.md" in section

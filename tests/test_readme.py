@@ -144,6 +144,48 @@ def test_the_readme_compare_lines_make_the_bags_they_compare(tmp_path):
     assert (tmp_path / "out" / "compare" / "comparison.png").is_file()
 
 
+def test_the_readme_scenario_lines_run_as_written(tmp_path):
+    """The built-in scenarios and families of "Using it" (cheap: seconds each), as written.
+
+    ``lpv scenarios`` lists them; ``small_ring`` is guaranteed; ``ring_chain:50`` is not by
+    default and says so, with ``--try-harder`` among what may give one, as the README
+    says.
+    """
+    using = _readme_lines("## Using it")
+    cheap = [ln for ln in using if " scenarios" in ln.split("#")[0]
+             or any(w in ln for w in ("synth small_ring", "synth ring_chain:"))]
+    assert len(cheap) == 3, using
+    readme = (ROOT / "README.md").read_text()
+    assert "`ring_chain:50` has no Theorem 2 guarantee by default" in readme
+    printed = {}
+    for line in cheap:
+        argv = shlex.split(line, comments=True)
+        assert argv[0] == ".venv/bin/lpv", line
+        r = subprocess.run([sys.executable, "-m", "lpv_core.cli", *argv[1:]], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=PLANT_WITHIN)
+        assert r.returncode == 0, (line, r.stderr[-3000:])
+        printed[argv[1] if argv[1] == "scenarios" else argv[2]] = r.stdout
+    assert "small_ring:" in printed["scenarios"] and "ring_chain:N:" in printed["scenarios"]
+    assert "[guaranteed]" in printed["small_ring"].splitlines()[0]
+    first = printed["ring_chain:50"].splitlines()[0]
+    assert "no Theorem 2 guarantee" in first and "--try-harder" in first, first
+    for out in ("out/small", "out/rc50"):
+        assert (tmp_path / out / "schedule.json").is_file()
+        assert (tmp_path / out / "rho_delta.png").is_file()
+
+
+def test_the_readme_links_and_named_files_exist():
+    """Every relative link of the README, and every docs/ file it names, is in the tree."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    links = re.findall(r"\]\(([^)#:]+)\)", text)
+    named = re.findall(r"\b(docs/[\w./-]+\.(?:md|json))", text)
+    assert "docs/foxglove-layout.json" in named and "docs/live-view.md" in links
+    for rel in set(links) | set(named):
+        assert (ROOT / rel).exists(), rel
+
+
 NODES = [("plant_sim", "plant_sim.yaml", "plant_sim.plant_sim_node", "PARAMETERS"),
          ("gain_server", "gain_server.yaml", "gain_server.gain_server_node", "PARAMETERS"),
          ("agent_node", "agent_node.yaml", "agent_node.agent_node", "_PARAMETERS"),

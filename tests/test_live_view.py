@@ -56,41 +56,44 @@ def sampled(tmp_path, make_dict):
     return sc, tables, nb, pn, h, T, res
 
 
-def _feed(d, res, steps, drop=()):
-    """Every message of a sampled run, in a shuffled order per step; the outputs."""
+def _feed(d, res, steps, drop=(), per_call=1):
+    """Every message of a sampled run, ``per_call`` steps per feed, shuffled; the outputs."""
     out = []
-    rng = random.Random(3)
+    rng = np.random.default_rng(3)
     N = res.X.shape[1] - 1
-    for k in range(steps + 1):
-        msgs = [("rho", 0)] + [("x", i) for i in range(N + 1)]
-        msgs += [("u", i) for i in range(1, N + 1)] if k < steps else []
-        rng.shuffle(msgs)
-        for kind, i in msgs:
-            if (kind, i, k) in drop:
-                continue
-            if kind == "rho":
-                out += d.rho(k, 1_000_000 * k)
-            elif kind == "x":
-                out += d.state(i, k, res.X[k][i], 1_000_000 * k)
-            else:
-                out += d.control(i, k, res.U[k][i], 1_000_000 * k + 500_000)
-        out += d.settle()
+    for k0 in range(0, steps + 1, per_call):
+        rho, st, co = [], [], []
+        for k in range(k0, min(steps + 1, k0 + per_call)):
+            if ("rho", 0, k) not in drop:
+                rho.append((k, 1_000_000 * k))
+            st += [(k, i) for i in range(N + 1) if ("x", i, k) not in drop]
+            if k < steps:
+                co += [(k, i) for i in range(1, N + 1) if ("u", i, k) not in drop]
+        st = [st[j] for j in rng.permutation(len(st))]
+        co = [co[j] for j in rng.permutation(len(co))]
+        ks, ids = (np.array([a[j] for a in st], dtype=int) for j in (0, 1))
+        cks, cids = (np.array([a[j] for a in co], dtype=int) for j in (0, 1))
+        d.feed(rho=(np.array([k for k, _ in rho]), np.array([t for _, t in rho])),
+               states=(ks, ids, res.X[ks, ids]),
+               controls=(cks, cids, res.U[cks, cids], 1_000_000 * cks + 500_000))
+        out += d.advance(settle=True)
     return out
 
 
 def test_derived_cost_is_the_sampled_j(sampled):
-    """J(t) summed from x_k and u_k ends at the sampled run's J, bit for bit, in order."""
+    """J(t) summed from x_k and u_k, all steps of a drain at once, ends at the sampled J."""
     from lpv_live.derived import Derived, reference_costs
 
     sc, tables, nb, pn, h, T, res = sampled
     steps = int(round(T / h))
     ref = reference_costs(sc, tables, nb, pn, h, T, "interpolated")
-    assert ref[-1] == res.J and np.all(np.diff(ref) >= 0)
+    assert ref[-1] == pytest.approx(res.J, rel=1e-12) and np.all(np.diff(ref) >= 0)
     d = Derived(sc, h, steps, bound=12.5, reference=ref)
     out = _feed(d, res, steps)
     cost = [m for name, m in out if name == "/lpv/cost"]
     assert [m["step"] for m in cost] == list(range(steps))
-    assert cost[-1]["J"] == res.J and cost[-1]["complete"] and cost[-1]["bound"] == 12.5
+    assert cost[-1]["J"] == pytest.approx(res.J, rel=1e-12)
+    assert cost[-1]["complete"] and cost[-1]["bound"] == 12.5
     assert all(m["J_reference"] == ref[m["step"] + 1] for m in cost)
     err = [m for name, m in out if name == "/lpv/tracking_error"]
     assert len(err) == steps + 1
@@ -100,6 +103,60 @@ def test_derived_cost_is_the_sampled_j(sampled):
     timing = [m for name, m in out if name == "/lpv/timing"]
     assert timing[3]["latency_ms"] == pytest.approx([0.5] * 3)
     assert timing[-1]["late_controls"] == 0  # lockstep: never judged late
+
+
+def test_batch_step_is_the_plant_s_step(sampled):
+    """BatchStep integrates many steps at once as CoupledPlant.step, one at a time.
+
+    With a random Delta(t) too: the steps in which it jumps are the plant's own.
+    """
+    from lpv_core.model import CoupledPlant, DeltaSchedule
+    from lpv_live.stepcost import BatchStep
+
+    sc, *_ = sampled
+    rng = np.random.default_rng(5)
+    for delta in (None, DeltaSchedule(sc, model="random", seed=2)):
+        plant = CoupledPlant(sc, delta)
+        h, B = 0.01, 200
+        t = 0.003 + h * np.arange(B)
+        X = rng.normal(size=(B, sc.N + 1, sc.n))
+        U = rng.normal(size=(B, sc.N + 1, sc.p))
+        Xn, dJ = BatchStep(plant)(t, X, U, h)
+        for b in range(B):
+            x, j = plant.step(float(t[b]), X[b], U[b], h)
+            assert Xn[b] == pytest.approx(x, rel=1e-12, abs=1e-14)
+            assert dJ[b] == pytest.approx(j, rel=1e-12)
+
+
+def test_derived_channels_are_one_message_per_drain(sampled):
+    """A drain of many steps gives one message per channel, about every step of it.
+
+    J and the late controls are summed over every step, the extremes taken over all of
+    them; the per-follower arrays are the newest step's.
+    """
+    from lpv_live.derived import Derived
+
+    sc, _t, _n, _p, h, T, res = sampled
+    steps = int(round(T / h))
+    whole = _feed(Derived(sc, h, steps), res, steps)
+    d = Derived(sc, h, steps)
+    out = _feed(d, res, steps, per_call=10)
+    names = [name for name, _m in out]
+    drains = -(-(steps + 1) // 10)
+    assert names.count("/lpv/timing") == drains  # the last drain: the final state alone
+    assert names.count("/lpv/cost") == drains - 1
+    cost = [m for name, m in out if name == "/lpv/cost"]
+    assert [m["step"] for m in cost] == [min(k + 9, steps - 1) for k in range(0, steps, 10)]
+    assert sum(m["steps"] for m in cost) == steps
+    assert cost[-1]["J"] == pytest.approx([m for n, m in whole if n == "/lpv/cost"][-1]["J"],
+                                          rel=1e-12)
+    err = [m for name, m in out if name == "/lpv/tracking_error"]
+    assert err[2]["step"] == 29 and err[2]["steps"] == 10
+    E = np.linalg.norm(res.X[20:30, 1:] - res.X[20:30, :1], axis=2)
+    assert err[2]["error_max"] == pytest.approx(E.max())
+    assert err[2]["error"] == pytest.approx(E[-1].tolist())
+    D = res.X[20:30, 1:, 0] - res.X[20:30, :-1, 0] + 1.0
+    assert (err[2]["distance_min"], err[2]["distance_max"]) == pytest.approx((D.min(), D.max()))
 
 
 def test_derived_holds_a_missing_control_and_skips_a_missing_state(sampled):
@@ -112,12 +169,30 @@ def test_derived_holds_a_missing_control_and_skips_a_missing_state(sampled):
     out = _feed(d, res, steps, drop={("u", 2, 5), ("x", 1, 9)})
     cost = [m for name, m in out if name == "/lpv/cost"]
     assert steps - WINDOW > 9  # both decided within the run
-    assert [m["step"] for m in cost] == [k for k in range(steps) if k != 9]
+    # step 5 waits for its u until the states of WINDOW later steps are in, then it and
+    # the complete steps after it are summed in one go, up to 9, which waits in turn
+    at = next(j for j, m in enumerate(cost) if m["step"] > 4)
+    assert [m["step"] for m in cost[:at]] == [0, 1, 2, 3, 4]
+    assert (cost[at]["step"], cost[at]["steps"]) == (8, 4)
+    assert (cost[at + 1]["step"], cost[at + 1]["steps"]) == (9 + WINDOW, WINDOW)  # 9 skipped
+    assert sum(m["steps"] for m in cost) == steps - 1 and cost[-1]["step"] == steps - 1
     assert cost[-1]["held"] == 1 and cost[-1]["skipped"] == 1 and not cost[-1]["complete"]
-    assert cost[-1]["J"] != res.J
+    assert cost[-1]["J"] != pytest.approx(res.J, rel=1e-12)
     timing = {m["step"]: m for name, m in out if name == "/lpv/timing"}
-    assert timing[5]["missing"] == 1 and timing[5]["late"] == 1  # realtime: late as well
-    assert timing[5]["u_age_steps"][1] >= 1
+    assert timing[8]["steps"] == 4  # steps 5..8
+    assert timing[8]["missing"] == 1 and timing[8]["late"] == 1  # realtime: late as well
+    assert timing[8]["u_age_steps_max"] == 1 and timing[8]["u_age_steps"][1] == 0
+
+
+def test_gaps_count_what_a_reader_lost():
+    """Gaps in a source's steps are lost messages, counted from its first message on."""
+    from lpv_live.derived import Gaps
+
+    g = Gaps(3)
+    g.add(np.array([0, 2]), np.array([5, 0]), np.array([9, 3]), np.array([5, 3]))
+    assert g.lost == 1  # source 2: steps 0..3 in 3 messages
+    g.add(np.array([0]), np.array([12]), np.array([14]), np.array([3]))
+    assert g.lost == 3  # source 0: 10 and 11 never came
 
 
 def test_json_of_a_diverged_run_has_no_nan():
@@ -380,7 +455,9 @@ def test_cost_rises_to_the_run_s_j(watched_run):
     _rc, _o, out, client, _u = watched_run
     run = json.loads((out / "run.json").read_text())
     cost = [json.loads(data) for _t, data in client.received("/lpv/cost")]
-    assert [m["step"] for m in cost] == list(range(run["steps"]))
+    # one message per drain, about every step summed since the previous one
+    assert sum(m["steps"] for m in cost) == run["steps"] == cost[-1]["step"] + 1
+    assert all(a["step"] < b["step"] for a, b in zip(cost, cost[1:]))
     J = [m["J"] for m in cost]
     assert all(b >= a for a, b in zip(J, J[1:]))
     assert J[-1] == pytest.approx(run["J_live"], rel=1e-9)

@@ -13,6 +13,7 @@
     uncertainty: ""
     seed: 0
     reference: true
-    backlog: 1024
+    queue_bytes: 1048576
+    backlog: 65536
     ready_file: ""
     summary_file: ""

@@ -2,29 +2,43 @@
 # SPDX-License-Identifier: Apache-2.0
 """The live view's derived channels, computed from the messages as a run goes (no rclpy).
 
-:class:`Derived` is fed every decoded state, control and rho with its DDS source time
-(the writer's publication, on the system clock) and returns the JSON messages of
+:class:`Derived` is fed the states, controls and rho of a drain as arrays (decoded in one
+block per drain, :mod:`lpv_ros.cdr`), with their DDS source times (the writer's
+publication, on the system clock); each :meth:`Derived.advance` sums the steps that are
+complete, all of them together (:class:`lpv_live.stepcost.BatchStep`), and returns at most
+one message per channel, about the steps summed since the previous one:
 
-- ``/lpv/tracking_error``: once every state of step k is in, ||x_i - x_0|| per follower
-  (lpv_core's error e_i = x_0 - x_i: the scenario's states are relative to the formation,
-  which enters only the relative distances) and the relative distances of Fig. 7,
-  x_{i,1} - x_{i-1,1} + headway, as the plant records them;
+- ``/lpv/tracking_error``: the newest summed step's ||x_i - x_0|| per follower (lpv_core's
+  error e_i = x_0 - x_i: the scenario's states are relative to the formation, which enters
+  only the relative distances) and relative distances of Fig. 7, x_{i,1} - x_{i-1,1} +
+  headway, as the plant records them; ``error_max``, ``distance_min`` and
+  ``distance_max`` over every step the message covers (``steps``), so that no extreme
+  between two messages is lost;
 - ``/lpv/cost``: J(t_{k+1}), the step cost of :meth:`lpv_core.model.CoupledPlant.step`
   from x_k and u_k summed in step order (what ``lpv analyze`` replays from a bag: the
   live J to rounding in lockstep, the zero-order-hold approximation of the realtime
   plant's actuation split), beside the certified bound and the sampled reference's J at
   the same time (steps 0..K-1 of the horizon: the final state's step is not integrated);
-- ``/lpv/timing``: per step, each follower's latency (its control's publication minus the
-  plant's publication of the step, i.e. of rho_k), late controls (realtime: published
-  after the step's deadline, one period after rho_k) and the age of every follower's u
-  held at step k (k minus the newest step <= k whose u came: 0 when on time).
+- ``/lpv/timing``: the newest step's latency per follower (its control's publication
+  minus the plant's publication of the step, i.e. of rho_k) and u age (k minus the
+  newest step <= k whose u came: 0 when on time); over the steps it covers, the largest
+  and the median latency, the late controls (realtime: published after the step's
+  deadline, one period after rho_k, or never) and the missing ones.
+
+The node calls :meth:`Derived.advance` once per drain, so the derived channels run at the
+drain's rate (:data:`lpv_live.live_view_node.DRAIN_SECONDS`), not the control rate:
+decimated in what they send, never in what they sum.
 
 A step is summed when all its controls are in, or, if some never come (a follower down,
 a message the best-effort reader lost), once the states of :data:`WINDOW` later steps
-have arrived (judged by :meth:`Derived.settle`, once every queue is taken): its missing
-inputs are then held from earlier steps (as the replay holds them) and the step counts
-as ``held``.  A step whose states never all arrive cannot be integrated: it counts as
+have arrived (``advance(settle=True)``, once every queue is taken): its missing inputs
+are then held from earlier steps (as the replay holds them) and the step counts as
+``held``.  A step whose states never all arrive cannot be integrated: it counts as
 ``skipped`` and J is from then on only approximate.
+
+The steps not yet summed live in a ring of :data:`RING` slots (step k in slot k mod
+RING): a message of a step RING or more ahead of the next one to sum is refused
+(``overflow``); the node's queues (1000 samples) never bring one.
 """
 
 from __future__ import annotations
@@ -36,11 +50,15 @@ import numpy as np
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import Scenario
 
-__all__ = ["Derived", "WINDOW", "reference_costs", "TRACKING_SCHEMA", "COST_SCHEMA",
-           "TIMING_SCHEMA", "LIVE_VIEW_SCHEMA"]
+from .stepcost import BatchStep, reference_costs
+
+__all__ = ["Derived", "Gaps", "WINDOW", "RING", "reference_costs", "TRACKING_SCHEMA",
+           "COST_SCHEMA", "TIMING_SCHEMA", "LIVE_VIEW_SCHEMA"]
 
 #: Steps after which a step still lacking inputs is summed with held inputs (or skipped).
 WINDOW = 50
+#: Steps held open at most (a power of two).
+RING = 2048
 
 
 def _number_array(text: str) -> dict:
@@ -51,19 +69,22 @@ def _object(title: str, props: dict) -> dict:
     return {"title": title, "type": "object", "properties": props}
 
 
-_STEP = {"step": {"type": "integer", "description": "control step k"},
-         "t": {"type": "number", "description": "sim time t_k [s]"}}
+_STEP = {"step": {"type": "integer", "description": "control step k (the newest covered)"},
+         "t": {"type": "number", "description": "sim time t_k [s]"},
+         "steps": {"type": "integer", "description": "steps this message covers"}}
 #: JSON schema of ``/lpv/tracking_error``.
 TRACKING_SCHEMA = _object("lpv.TrackingError", {
     **_STEP,
-    "error": _number_array("||x_i - x_0|| for followers 1..N"),
-    "error_max": {"type": "number"},
+    "error": _number_array("||x_i - x_0|| for followers 1..N at step k"),
+    "error_max": {"type": "number", "description": "largest error over the steps covered"},
     "distance": _number_array("x_{i,1} - x_{i-1,1} + headway for i = 1..N [m] (Fig. 7)"),
-    "distance_min": {"type": "number"}, "distance_max": {"type": "number"}})
+    "distance_min": {"type": "number", "description": "over the steps covered"},
+    "distance_max": {"type": "number", "description": "over the steps covered"}})
 #: JSON schema of ``/lpv/cost``.
 COST_SCHEMA = _object("lpv.Cost", {
     "step": {"type": "integer", "description": "J is summed over steps 0..step"},
     "t": {"type": "number", "description": "t_{step+1} [s]"},
+    "steps": {"type": "integer", "description": "steps summed since the last message"},
     "J": {"type": "number", "description": "J(t), the plant's step cost summed"},
     "bound": {"type": ["number", "null"], "description": "certified bound (Theorem 2)"},
     "J_reference": {"type": ["number", "null"],
@@ -74,16 +95,18 @@ COST_SCHEMA = _object("lpv.Cost", {
 #: JSON schema of ``/lpv/timing``.
 TIMING_SCHEMA = _object("lpv.Timing", {
     **_STEP,
-    "latency_ms": _number_array("per follower: its u's publication minus rho_k's [ms]"),
-    "latency_ms_max": {"type": ["number", "null"]},
-    "latency_ms_p50": {"type": ["number", "null"]},
-    "late": {"type": "integer", "description": "controls of this step late (realtime)"},
+    "latency_ms": _number_array("per follower at step k: its u's publication minus "
+                                "rho_k's [ms]"),
+    "latency_ms_max": {"type": ["number", "null"], "description": "over the steps covered"},
+    "latency_ms_p50": {"type": ["number", "null"], "description": "over the steps covered"},
+    "late": {"type": "integer", "description": "controls late in the steps covered "
+                                               "(realtime)"},
     "late_controls": {"type": "integer", "description": "late controls so far"},
     "late_fraction": {"type": "number"},
-    "missing": {"type": "integer", "description": "controls of this step never seen"},
+    "missing": {"type": "integer", "description": "controls never seen in the steps covered"},
     "u_age_steps": _number_array("per follower: k minus the newest step <= k whose u "
                                  "came (0: this step's)"),
-    "u_age_steps_max": {"type": "integer"}})
+    "u_age_steps_max": {"type": "integer", "description": "over the steps covered"}})
 #: JSON schema of ``/lpv/live_view`` (the node's own state, about once a second).
 LIVE_VIEW_SCHEMA = _object("lpv.LiveView", {
     "clients": {"type": "integer"},
@@ -92,64 +115,55 @@ LIVE_VIEW_SCHEMA = _object("lpv.LiveView", {
     "dds_lost": {"type": "integer",
                  "description": "per-step messages the view's readers never got"},
     "slow_clients": {"type": "integer",
-                     "description": "clients whose outbox filled (the server dropped "
-                                    "their oldest messages)"},
-    "slow_client_events": {"type": "integer"},
+                     "description": "clients that had messages dropped"},
+    "dropped": {"type": "integer", "description": "messages dropped, every client"},
+    "slow_client_events": {"type": "integer",
+                           "description": "times a client's queue closed, or the SDK's "
+                                          "outbox filled"},
+    "per_client": {"type": "array", "description": "each client seen: id, address, "
+                                                   "connected, queued_bytes, dropped, "
+                                                   "dropped_bytes, closed, sdk_full",
+                   "items": {"type": "object"}},
     "J": {"type": ["number", "null"]}, "steps_summed": {"type": "integer"},
     "topics": {"type": "integer"}})
 
 
-def reference_costs(sc: Scenario, tables: dict, neighbors: dict, pinned: dict, h: float,
-                    T: float, gains: str, delta: DeltaSchedule | None = None) -> np.ndarray:
-    """Return the sampled reference's J(t_k), k = 0..K: J after each step, J[0] = 0.
+def _median(values: np.ndarray) -> float | None:
+    """The median of a 1-D array (None if empty): np.median's value, without its overhead."""
+    if values.size == 0:
+        return None
+    v = np.sort(values)
+    m = v.size // 2
+    return float(v[m]) if v.size % 2 else float((v[m - 1] + v[m]) / 2)
 
-    :func:`lpv_core.simulate.simulate_sampled` gives the reference's x_k and u_k at every
-    step; the same :meth:`~lpv_core.model.CoupledPlant.step` as the plant's sums them.
+
+class Gaps:
+    """Per-step messages a reader never got: the gaps in each source's step numbers.
 
     Parameters
     ----------
-    sc : Scenario
-    tables, neighbors, pinned : dict
-        Follower id -> GainTable, S^c_i and g_i (as ``lpv_bringup.run_report.reference``).
-    h, T : float
-        Period and horizon [s].
-    gains : str
-        The gain mode.
-    delta : DeltaSchedule, optional
-        The run's Delta(t) (default: the scenario's).
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (K + 1,).
+    sources : int
+        Sources (agent ids 0..sources-1, one for rho).
     """
-    from lpv_core.simulate import simulate_sampled
 
-    res = simulate_sampled(sc, tables, neighbors, pinned, period=h, horizon=T, mode=gains,
-                           delta=delta, record_every=1)
-    plant = CoupledPlant(sc, delta)
-    steps = int(round(T / h))
-    J = np.zeros(steps + 1)
-    for k in range(min(steps, len(res.X) - 1)):
-        J[k + 1] = J[k] + plant.step(k * h, res.X[k], res.U[k], h)[1]
-    return J
+    def __init__(self, sources: int) -> None:
+        self.last = np.full(sources, -1, dtype=np.int64)
+        self.lost = 0
 
+    def add(self, source: np.ndarray, first: np.ndarray, last: np.ndarray,
+            count: np.ndarray) -> None:
+        """Take one drain's messages of distinct sources, in each one's publication order.
 
-class _Step:
-    """What has arrived of one step: the states, the controls and their times."""
-
-    __slots__ = ("X", "U", "have_x", "have_u", "u_src", "rho_src", "n_x", "n_u")
-
-    def __init__(self, N: int, n: int, p: int) -> None:
-        self.X = np.zeros((N + 1, n))
-        self.U = np.zeros((N + 1, p))
-        self.have_x = np.zeros(N + 1, dtype=bool)
-        self.have_u = np.zeros(N + 1, dtype=bool)
-        self.have_u[0] = True  # the leader has no control
-        self.u_src = np.full(N + 1, np.nan)
-        self.rho_src: int | None = None
-        self.n_x = 0
-        self.n_u = 1
+        Source ``source[j]`` sent ``count[j]`` messages, of steps ``first[j]`` to
+        ``last[j]``: a step more than one past the previous one means the ones between
+        were lost.  A source's first message starts its count.
+        """
+        if source.size == 0:
+            return
+        prev = self.last[source]
+        base = np.where(prev >= 0, prev, first - 1)
+        self.lost += int(np.clip(last - base - count, 0, None).sum())
+        self.last[source] = np.maximum(prev, last)
 
 
 class Derived:
@@ -179,142 +193,228 @@ class Derived:
         self.sc, self.h, self.steps = sc, float(h), int(steps)
         self.N, self.n, self.p = sc.N, sc.n, sc.p
         self.plant = CoupledPlant(sc, delta)
+        self.stepper = BatchStep(self.plant)
         self.headway = float(sc.simulation.headway)
         self.bound = bound if bound is not None and math.isfinite(bound) else None
         self.reference = reference
         self.realtime = realtime
-        self._open: dict[int, _Step] = {}
-        self._U_held = np.zeros((self.N + 1, self.p))
-        #: per follower, the newest step <= the one summed whose u came (the u held)
-        self._held_step = np.full(self.N + 1, -1, dtype=np.int64)
+        N1 = self.N + 1
+        self._slot_step = np.full(RING, -1, dtype=np.int64)
+        self._X = np.zeros((RING, N1, self.n))
+        self._U = np.zeros((RING, N1, self.p))
+        self._have_x = np.zeros((RING, N1), dtype=bool)
+        self._have_u = np.zeros((RING, N1), dtype=bool)
+        self._u_src = np.zeros((RING, N1), dtype=np.int64)
+        self._rho_src = np.full(RING, -1, dtype=np.int64)
+        self._U_held = np.zeros((N1, self.p))
+        #: per agent, the newest step <= the one summed whose u came (the u held)
+        self._held_step = np.full(N1, -1, dtype=np.int64)
         #: the next step to be summed into J, J so far, and how it was summed
         self.next_step = 0
         self.J = 0.0
         self.held = self.skipped = 0
         self.late_controls = 0
+        self.overflow = 0
         self.newest_state_step = -1
-
-    def _step(self, k: int) -> _Step | None:
-        if k < self.next_step:
-            return None  # summed already: a late duplicate
-        s = self._open.get(k)
-        if s is None:
-            s = self._open[k] = _Step(self.N, self.n, self.p)
-        return s
+        self._newest = -1
 
     # ------------------------------------------------------------------ input
-    def rho(self, k: int, source_ns: int) -> list[tuple[str, dict]]:
-        """rho_k was published at ``source_ns``: the step's publication time."""
-        s = self._step(k)
-        if s is not None and s.rho_src is None:
-            s.rho_src = source_ns
-        return []
+    def feed(self, rho: tuple | None = None, states: tuple | None = None,
+             controls: tuple | None = None) -> None:
+        """One drain's per-step messages: :meth:`rho`, :meth:`states`, :meth:`controls`.
 
-    def state(self, i: int, k: int, x, source_ns: int) -> list[tuple[str, dict]]:
-        """x_i of step k; returns the messages it completes, ``(channel, message)``."""
-        s = self._step(k)
-        out: list[tuple[str, dict]] = []
-        if s is None or not 0 <= i <= self.N or s.have_x[i]:
-            return out
-        s.X[i] = x
-        s.have_x[i] = True
-        s.n_x += 1
-        if s.n_x == self.N + 1:
-            out.append(("/lpv/tracking_error", self._tracking(k, s.X)))
-        if k > self.newest_state_step:
-            self.newest_state_step = k
-        return out + self._advance(False)
-
-    def control(self, i: int, k: int, u, source_ns: int) -> list[tuple[str, dict]]:
-        """u_i of step k, published at ``source_ns``; returns the messages it completes."""
-        s = self._step(k)
-        if s is None or not 1 <= i <= self.N or s.have_u[i]:
-            return []
-        s.U[i] = u
-        s.have_u[i] = True
-        s.u_src[i] = source_ns
-        s.n_u += 1
-        return self._advance(False)
-
-    def settle(self) -> list[tuple[str, dict]]:
-        """Sum the steps that cannot complete any more; call it once every queue is taken.
-
-        A step still lacking inputs when the states of :data:`WINDOW` later steps are in
-        is summed with held inputs (or skipped without its states).  Only here: within
-        one take of every queue, topic after topic, a later step's state can come before
-        an earlier step's other inputs.
+        Their steps are made open once, together.
         """
-        return self._advance(True)
+        parts = [a[0] for a in (rho, states, controls) if a is not None and len(a[0])]
+        if not parts:
+            return
+        steps = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        self._claim(np.asarray(steps, dtype=np.int64))
+        if rho is not None:
+            self.rho(*rho, claimed=True)
+        if states is not None:
+            self.states(*states, claimed=True)
+        if controls is not None:
+            self.controls(*controls, claimed=True)
+
+    def _claim(self, steps: np.ndarray) -> None:
+        """Make the slots of the open ``steps`` theirs (a new step empties its slot)."""
+        steps = steps[steps < self.next_step + RING]
+        if steps.size == 0:
+            return
+        lo, hi = int(steps.min()), int(steps.max())
+        lo = max(lo, self.next_step)
+        hi = min(hi, self.next_step + RING - 1)
+        if hi < lo:
+            return
+        ks = np.arange(lo, hi + 1, dtype=np.int64)  # the range: a drain's steps are one
+        slot = ks & (RING - 1)
+        fresh = self._slot_step[slot] != ks
+        if fresh.any():  # a new step in a slot: empty it
+            fs = slot[fresh]
+            self._slot_step[fs] = ks[fresh]
+            self._have_x[fs] = False
+            self._have_u[fs] = False
+            self._have_u[fs, 0] = True  # the leader has no control
+            self._rho_src[fs] = -1
+        if hi > self._newest:
+            self._newest = hi
+
+    def _open(self, steps: np.ndarray, claimed: bool) -> np.ndarray:
+        """The mask of ``steps`` that are open (claimed now unless ``claimed``)."""
+        if not claimed:
+            self._claim(steps)
+        ok = (steps >= self.next_step) & (steps < self.next_step + RING)
+        if not ok.all():
+            self.overflow += int(np.count_nonzero(steps >= self.next_step + RING))
+        return ok
+
+    def rho(self, steps: np.ndarray, source_ns: np.ndarray, claimed: bool = False) -> None:
+        """rho_k of ``steps`` was published at ``source_ns``: the steps' publication times."""
+        steps = np.asarray(steps, dtype=np.int64)
+        ok = self._open(steps, claimed)
+        slot = steps[ok] & (RING - 1)
+        src = np.asarray(source_ns, dtype=np.int64)[ok]
+        first = self._rho_src[slot] < 0
+        self._rho_src[slot[first]] = src[first]
+
+    def states(self, steps: np.ndarray, ids: np.ndarray, X: np.ndarray,
+               claimed: bool = False) -> None:
+        """x_i of step k for every (k, i, x) of the arrays (shape (m,), (m,), (m, n))."""
+        steps = np.asarray(steps, dtype=np.int64)
+        ids = np.asarray(ids, dtype=np.int64)
+        ok = (ids >= 0) & (ids <= self.N) & self._open(steps, claimed)
+        s = steps[ok]
+        if s.size == 0:
+            return
+        slot, i = s & (RING - 1), ids[ok]
+        self._X[slot, i] = X[ok]
+        self._have_x[slot, i] = True
+        top = int(s.max())
+        if top > self.newest_state_step:
+            self.newest_state_step = top
+
+    def controls(self, steps: np.ndarray, ids: np.ndarray, U: np.ndarray,
+                 source_ns: np.ndarray, claimed: bool = False) -> None:
+        """u_i of step k, published at t, for every (k, i, u, t) of the arrays."""
+        steps = np.asarray(steps, dtype=np.int64)
+        ids = np.asarray(ids, dtype=np.int64)
+        ok = (ids >= 1) & (ids <= self.N) & self._open(steps, claimed)
+        s = steps[ok]
+        if s.size == 0:
+            return
+        slot, i = s & (RING - 1), ids[ok]
+        self._U[slot, i] = U[ok]
+        self._have_u[slot, i] = True
+        self._u_src[slot, i] = np.asarray(source_ns, dtype=np.int64)[ok]
 
     # ------------------------------------------------------------------ output
-    def _tracking(self, k: int, X: np.ndarray) -> dict:
-        err = np.linalg.norm(X[1:] - X[0], axis=1)
-        pos = X[:, 0]
-        dist = pos[1:] - pos[:-1] + self.headway
-        return {"step": k, "t": k * self.h, "error": err.tolist(),
+    def advance(self, settle: bool = False) -> list[tuple[str, dict]]:
+        """Sum every step that is ready, in step order; one message per derived channel.
+
+        ``settle``: also the steps that cannot complete any more (a step still lacking
+        inputs when the states of :data:`WINDOW` later steps are in is summed with held
+        inputs, or skipped without its states).  Only once every queue is taken: within
+        one take of every queue, topic after topic, a later step's state can come before
+        an earlier step's other inputs.
+
+        Returns
+        -------
+        list of (str, dict)
+            ``(channel, message)``: tracking error, cost and timing of the steps summed
+            (those that have any).
+        """
+        lo, hi = self.next_step, self._newest
+        if settle:
+            hi = max(hi, self.newest_state_step - WINDOW)
+        if hi < lo:
+            return []
+        ks = np.arange(lo, hi + 1, dtype=np.int64)
+        sl = ks & (RING - 1)
+        present = self._slot_step[sl] == ks
+        cx = present & self._have_x[sl].all(axis=1)
+        # the final state's step (k = K) has no controls to wait for
+        cu = present & (self._have_u[sl].all(axis=1) | (ks >= self.steps))
+        ready = cx & cu
+        if settle:
+            ready |= (self.newest_state_step - ks) >= WINDOW
+        r = ks.size if ready.all() else int(np.argmin(ready))
+        if r == 0:
+            return []
+        ks, sl, present, cx, cu = ks[:r], sl[:r], present[:r], cx[:r], cu[:r]
+        self.next_step += r
+        have_u = self._have_u[sl] & present[:, None]
+        out = []
+        if cx.any():
+            out.append(("/lpv/tracking_error", self._tracking(ks[cx], self._X[sl[cx]])))
+        timing = self._timing(ks, sl, present, have_u)
+        summed = cx & (ks < self.steps)  # the final state's step is not integrated
+        self.skipped += int(np.count_nonzero(~cx & (ks < self.steps)))
+        if summed.any():
+            self.held += int(np.count_nonzero(summed & ~cu))
+            self._sum(ks[summed], sl[summed], have_u[summed])
+            out.append(("/lpv/cost", self._cost(int(ks[summed][-1]), int(summed.sum()))))
+        out.append(("/lpv/timing", timing))
+        return out
+
+    def _sum(self, ks: np.ndarray, sl: np.ndarray, have_u: np.ndarray) -> None:
+        """Add the step costs of steps ``ks`` (all states in) to J, in step order."""
+        X, U = self._X[sl], self._U[sl]
+        # an input that never came is held from the newest earlier step that had it
+        rows = np.arange(ks.size)[:, None]
+        last = np.maximum.accumulate(np.where(have_u, rows, -1), axis=0)
+        agents = np.arange(self.N + 1)
+        U = np.where((last >= 0)[:, :, None], U[np.maximum(last, 0), agents],
+                     self._U_held[None])
+        self._U_held = U[-1]
+        _, dJ = self.stepper(ks * self.h, X, U, self.h)
+        J = self.J
+        for v in dJ.tolist():  # summed in step order, as the plant sums them
+            J += v
+        self.J = J
+
+    def _tracking(self, ks: np.ndarray, X: np.ndarray) -> dict:
+        err = np.linalg.norm(X[:, 1:] - X[:, :1], axis=2)
+        pos = X[:, :, 0]
+        dist = pos[:, 1:] - pos[:, :-1] + self.headway
+        k = int(ks[-1])
+        return {"step": k, "t": k * self.h, "steps": int(ks.size), "error": err[-1].tolist(),
                 "error_max": float(err.max()) if err.size else 0.0,
-                "distance": dist.tolist(),
+                "distance": dist[-1].tolist(),
                 "distance_min": float(dist.min()) if dist.size else 0.0,
                 "distance_max": float(dist.max()) if dist.size else 0.0}
 
-    def _advance(self, settle: bool) -> list[tuple[str, dict]]:
-        """Sum every step that is ready, in step order; their cost and timing messages."""
-        out: list[tuple[str, dict]] = []
-        while True:
-            k = self.next_step
-            s = self._open.get(k)
-            stale = settle and self.newest_state_step - k >= WINDOW
-            if s is None:
-                if not stale:
-                    return out
-                self.skipped += 1  # nothing of it ever came
-                self.next_step += 1
-                continue
-            complete = s.n_x == self.N + 1 and s.n_u == self.N + 1
-            if not complete and not stale:
-                return out
-            del self._open[k]
-            self.next_step += 1
-            self._held_step[s.have_u] = k
-            out.append(("/lpv/timing", self._timing(k, s)))
-            if k >= self.steps:  # the final state: the horizon is integrated
-                continue
-            if s.n_x < self.N + 1:
-                self.skipped += 1
-                continue
-            exact = s.n_u == self.N + 1
-            if not exact:
-                self.held += 1
-            U = np.where(s.have_u[:, None], s.U, self._U_held)
-            self._U_held = U
-            self.J += self.plant.step(k * self.h, s.X, U, self.h)[1]
-            out.append(("/lpv/cost", self._cost(k)))
-
-    def _cost(self, k: int) -> dict:
+    def _cost(self, k: int, count: int) -> dict:
         ref = self.reference
         J_ref = float(ref[k + 1]) if ref is not None and k + 1 < len(ref) else None
-        return {"step": k, "t": (k + 1) * self.h, "J": self.J, "bound": self.bound,
-                "J_reference": J_ref, "held": self.held, "skipped": self.skipped,
-                "complete": not (self.held or self.skipped)}
+        return {"step": k, "t": (k + 1) * self.h, "steps": count, "J": self.J,
+                "bound": self.bound, "J_reference": J_ref, "held": self.held,
+                "skipped": self.skipped, "complete": not (self.held or self.skipped)}
 
-    def _timing(self, k: int, s: _Step) -> dict:
-        lat = np.full(self.N, np.nan)
+    def _timing(self, ks: np.ndarray, sl: np.ndarray, present: np.ndarray,
+                have_u: np.ndarray) -> dict:
+        N = self.N
+        hu = have_u[:, 1:]
+        rho_src = self._rho_src[sl]
+        valid = hu & (present & (rho_src >= 0))[:, None]
+        lat = np.where(valid, (self._u_src[sl, 1:] - rho_src[:, None]) * 1e-6, np.nan)
+        missing = np.where(ks < self.steps, N - hu.sum(axis=1), 0)  # none due at k = K
         late = 0
-        if s.rho_src is not None:
-            lat = (s.u_src[1:] - s.rho_src) * 1e-6
-            if self.realtime:
-                late = int(np.count_nonzero(lat > 1e3 * self.h))
-        missing = int(self.N + 1 - s.n_u)
-        if self.realtime:
-            late += missing  # not there by the deadline either
+        if self.realtime:  # late: after the deadline, or not there by it either
+            late = int(np.count_nonzero(valid & (lat > 1e3 * self.h)) + missing.sum())
         self.late_controls += late
-        known = lat[np.isfinite(lat)]
-        age = k - self._held_step[1:]
-        return {"step": k, "t": k * self.h,
-                "latency_ms": [None if not math.isfinite(v) else float(v) for v in lat],
+        # u age: k minus the newest step <= k whose u came, per follower
+        newest = np.maximum.accumulate(
+            np.vstack([self._held_step[None], np.where(have_u, ks[:, None], -1)]), axis=0)[1:]
+        self._held_step = newest[-1]
+        age = ks[:, None] - newest[:, 1:]
+        known = lat[valid]
+        k = int(ks[-1])
+        return {"step": k, "t": k * self.h, "steps": int(ks.size),
+                "latency_ms": [None if not math.isfinite(v) else v for v in lat[-1].tolist()],
                 "latency_ms_max": float(known.max()) if known.size else None,
-                "latency_ms_p50": float(np.median(known)) if known.size else None,
+                "latency_ms_p50": _median(known),
                 "late": late, "late_controls": self.late_controls,
-                "late_fraction": self.late_controls / max(1, self.steps * self.N),
-                "missing": missing, "u_age_steps": age.tolist(),
+                "late_fraction": self.late_controls / max(1, self.steps * N),
+                "missing": int(missing.sum()), "u_age_steps": age[-1].tolist(),
                 "u_age_steps_max": int(age.max()) if age.size else 0}

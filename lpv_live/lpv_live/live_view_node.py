@@ -23,14 +23,20 @@ node reads it.
 
 ROS parameters (typed, read-only, read once at start): :data:`PARAMETERS`
 (``--help``).  The main loop takes every queued message every :data:`DRAIN_SECONDS`
-(no wake per message) and hands it to the server, which never blocks: a client that
-cannot keep up loses its oldest messages (:mod:`lpv_live.server`).
+(no wake per message), as the recorder does: per message one take of its CDR bytes and
+one hand-over to the server per subscribed client, nothing decoded or built; the
+per-step messages of the drain are then decoded as one block per type
+(:mod:`lpv_ros.cdr`) and the derived channels advanced once, every step summed in one
+pass (:mod:`lpv_live.derived`): they are sent once per drain.  The server never
+blocks: a client that cannot keep up has its messages dropped, and counted, by the view
+(:mod:`lpv_live.server`).
 """
 
 from __future__ import annotations
 
 import fnmatch
 import gc
+import os
 import signal
 import socket
 import sys
@@ -39,6 +45,7 @@ import time
 from importlib import import_module
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -48,7 +55,14 @@ from rclpy.signals import SignalHandlerOptions
 from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
-from lpv_ros.cdr import CdrError, ControlDecoder, StateDecoder, decode_rho
+from lpv_ros.cdr import (
+    CdrError,
+    ControlBlockDecoder,
+    ControlDecoder,
+    StateBlockDecoder,
+    StateDecoder,
+    decode_rho,
+)
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
@@ -68,17 +82,19 @@ from .derived import (
     TIMING_SCHEMA,
     TRACKING_SCHEMA,
     Derived,
+    Gaps,
     reference_costs,
 )
-from .server import LiveServer
+from .server import FRAME_BYTES, QUEUE_BYTES, LiveServer
 
 __all__ = ["LiveView", "PARAMETERS", "LIVE_QOS", "main"]
 
 #: The view's readers of every topic but ``gain_schedule``: best effort (no cost to a
 #: reliable writer), volatile, 1000 samples (5 s at 200 Hz, 0.5 s at 2 kHz lockstep).
 LIVE_QOS = QosSpec(depth=1000, reliable=False, transient_local=False)
-#: Seconds between two drains of every topic (4 steps at 200 Hz).
-DRAIN_SECONDS = 0.02
+#: Seconds between two drains of every topic (8 steps at 200 Hz): also the period of the
+#: derived channels (25 Hz), which send one message per drain.
+DRAIN_SECONDS = 0.04
 #: Seconds between two looks at the graph for new topics.
 GRAPH_SECONDS = 0.5
 #: Seconds between two ``/lpv/live_view`` messages.
@@ -106,7 +122,10 @@ PARAMETERS = (
     ("uncertainty", "", "the plant's Delta(t) model ('': the scenario's)"),
     ("seed", 0, "seed of the plant's random Delta(t) (with uncertainty)"),
     ("reference", True, "compute the sampled reference's J(t) once the schedule is in"),
-    ("backlog", 1024, "messages kept per client; a full outbox drops its oldest"),
+    ("queue_bytes", QUEUE_BYTES, "bytes a client may have waiting before the view drops "
+                                 "its messages (counted per client)"),
+    ("backlog", 65536, "the server's own outbox per client [messages], a backstop that "
+                       "drops its oldest"),
     ("ready_file", "", "JSON {url, port, host, topics} written once subscribed"),
     ("summary_file", "", "JSON summary written at the end"),
 )
@@ -119,6 +138,14 @@ def _ro(text: str) -> ParameterDescriptor:
 def _message_class(ros_type: str) -> type:
     pkg, kind, name = ros_type.split("/")
     return getattr(import_module(f"{pkg}.{kind}"), name)
+
+
+#: What the drain does with a topic's messages besides forwarding them.
+OTHER, STATE, CONTROL, RHO_KIND, SCHEDULE = range(5)
+_KINDS = {"state": STATE, "control": CONTROL, "rho": RHO_KIND, "gain_schedule": SCHEDULE}
+_NO_ROUTE = ((), ())
+#: The CDR little-endian encapsulation header (00 01) read as a little-endian uint16.
+_CDR_LE = 0x0100
 
 
 class LiveView(Node):
@@ -153,12 +180,16 @@ class LiveView(Node):
         self.typestore = make_typestore()
         self.patterns = [t for t in p["topics"] if t] or ["*"]
         self.inputs = DrainedInputs(self)
-        #: subscribed topic -> (take, msg type, channel, topic kind, decode state)
-        self._subs: dict[str, list] = {}
+        #: subscribed topic -> (take, msg type, channel, its id, what the drain does)
+        self._subs: dict[str, tuple] = {}
+        self._entries: list[tuple] = []
         self._refused: set[str] = set()
         self.forwarded = 0
-        self.dds_lost = 0
-        self._last_step: dict[str, int] = {}
+        self._gaps_rho = Gaps(1)
+        self._gaps_state: Gaps | None = None
+        self._gaps_control: Gaps | None = None
+        self._schedule_msg = None
+        self._reference_started = False
         self.derived: Derived | None = None
         self.scenario = None
         self._decoders: tuple | None = None
@@ -168,7 +199,9 @@ class LiveView(Node):
         self._ready_written = False
         if p["scenario"]:
             self._set_scenario(p["scenario"])
-        self.server = LiveServer(p["host"], p["port"], p["backlog"])
+        if p["queue_bytes"] < 1 or p["backlog"] < 1:
+            raise LPVError("parameters queue_bytes and backlog must be positive")
+        self.server = LiveServer(p["host"], p["port"], p["backlog"], p["queue_bytes"])
         self.url = self.server.url(_shown_host(p["host"]))
         for topic, schema in DERIVED.items():
             self.server.json_channel(topic, schema)
@@ -207,7 +240,9 @@ class LiveView(Node):
         self.delta = DeltaSchedule.for_run(sc, p["uncertainty"] or None, p["seed"])
         self.derived = Derived(sc, h, int(round(T / h)), self.delta,
                                realtime=p["timing"] == "realtime")
-        self._decoders = (StateDecoder(sc.n), ControlDecoder(sc.p))
+        self._decoders = (StateBlockDecoder(sc.n), ControlBlockDecoder(sc.p),
+                          StateDecoder(sc.n), ControlDecoder(sc.p))
+        self._gaps_state, self._gaps_control = Gaps(sc.N + 1), Gaps(sc.N + 1)
         return True
 
     def _schedule(self, data: bytes) -> None:
@@ -232,13 +267,27 @@ class LiveView(Node):
         if self.derived.bound != self.derived.bound:  # NaN: no certified bound
             self.derived.bound = None
         if self.params["reference"]:
-            threading.Thread(target=self._reference, args=(msg,), daemon=True,
-                             name="reference").start()
+            self._schedule_msg = msg  # the reference: once a client wants /lpv/cost
+
+    def _start_reference(self) -> None:
+        """Start computing the reference's J(t), once, when a client subscribes to J."""
+        if self._reference_started or self._schedule_msg is None:
+            return
+        cost = self.server.channels["/lpv/cost"]
+        if cost.id() not in self.server.routes:
+            return
+        self._reference_started = True
+        threading.Thread(target=self._reference, args=(self._schedule_msg,), daemon=True,
+                         name="reference").start()
 
     def _reference(self, msg) -> None:
         """Compute the sampled reference's J(t) from the schedule's own tables (a thread)."""
         from lpv_core.wire import agent_from_wire
 
+        try:  # this thread only: niced, it yields to the drain and to the run
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except (OSError, AttributeError):
+            pass
         sc = self.scenario
         try:
             tables, nb, pn = {}, {}, {}
@@ -289,8 +338,11 @@ class LiveView(Node):
         spec = SCHEDULE_QOS if latched else LIVE_QOS
         channel = self.server.ros_channel(topic, ros_type, definition, latched)
         sub = self.inputs.subscribe(cls, topic, profile(spec), topic)
-        agent = parsed[1] if kind in ("state", "control") else None
-        self._subs[topic] = [sub.handle.take_message, cls, channel, kind, agent]
+        agent = parsed[1] if kind in ("state", "control") else 0
+        entry = (sub.handle.take_message, cls, channel, channel.id(),
+                 _KINDS.get(kind, OTHER) if kind is not None else OTHER, agent)
+        self._subs[topic] = entry
+        self._entries = [*self._entries, entry]
 
     def poll_graph(self) -> None:
         """Subscribe to the topics that appeared in the graph (e.g. ``/diagnostics``)."""
@@ -308,65 +360,156 @@ class LiveView(Node):
 
     # ------------------------------------------------------------------ the loop
     def drain(self) -> int:
-        """Forward every queued message and feed the derived channels; return how many."""
-        n = 0
-        for topic, (take, cls, channel, kind, agent) in list(self._subs.items()):
-            while True:
+        """Forward every queued message and feed the derived channels; return how many.
+
+        Per message: its take (CDR bytes and DDS times) and its hand-over to each open
+        client subscribed to its channel, nothing else; the per-step messages are kept
+        (bytes, source times) and decoded afterwards in one block per type.
+        """
+        server = self.server
+        server.poll()
+        routes = server.routes
+        states: list[bytes] = []
+        controls: list[bytes] = []
+        rhos: list[bytes] = []
+        c_src: list[int] = []
+        r_src: list[int] = []
+        groups: tuple[list, list] = ([], [])  # (agent, messages) of each state/control topic
+        n = forwarded = 0
+        for take, cls, channel, cid, kind, agent in self._entries:
+            got = take(cls, True)
+            if got is None:
+                continue
+            if kind == SCHEDULE:
+                while got is not None:
+                    server.log_latched(channel, got[0], got[1]["received_timestamp"])
+                    self._schedule(got[0])
+                    n += 1
+                    got = take(cls, True)
+                continue
+            opened, closed = routes.get(cid, _NO_ROUTE)
+            ids = [c.id for c in opened]
+            log = channel.base.log
+            keep = (states.append if kind == STATE else controls.append if kind == CONTROL
+                    else rhos.append if kind == RHO_KIND else None)
+            src = c_src.append if kind == CONTROL else r_src.append if kind == RHO_KIND \
+                else None
+            m = size = 0
+            while got is not None:
+                data = got[0]
+                for c in ids:
+                    log(data, got[1]["received_timestamp"], c)
+                if keep is not None:
+                    keep(data)
+                    if src is not None:
+                        src(got[1]["source_timestamp"])
+                size += len(data)
+                m += 1
                 got = take(cls, True)
-                if got is None:
-                    break
-                data, info = got[0], got[1]
-                received = info["received_timestamp"]
-                n += 1
-                if kind == "gain_schedule":
-                    self.server.log_latched(channel, data, received)
-                    self._schedule(data)
-                    continue
-                if channel.has_sinks():  # no client on it: nothing to hand over
-                    channel.log(data, log_time=received)
-                    self.forwarded += 1
-                if kind in ("state", "control", "rho"):
-                    self._derive(topic, kind, agent, data, info["source_timestamp"], received)
-        if n and self.derived is not None:  # every queue taken: judge the missing inputs
-            self._send(self.derived.settle(), time.time_ns())
+            n += m
+            if kind == STATE or kind == CONTROL:
+                groups[kind == CONTROL].append((agent, m))
+            if opened or closed:
+                framed = size + m * FRAME_BYTES
+                for c in opened:
+                    c.handed += framed
+                for c in closed:
+                    c.dropped += m
+                    c.dropped_bytes += framed
+                if opened:
+                    forwarded += m
+        self.forwarded += forwarded
+        fed = {}
+        if rhos:
+            fed["rho"] = self._rho(rhos, r_src)
+        if self._decoders is not None:
+            if states:
+                fed["states"] = self._block(states, groups[0], self._decoders[0],
+                                            self._decoders[2], self._gaps_state)
+            if controls:
+                fed["controls"] = self._block(controls, groups[1], self._decoders[1],
+                                              self._decoders[3], self._gaps_control,
+                                              np.array(c_src, dtype=np.int64))
+        if self.derived is not None:
+            self.derived.feed(**fed)
+            if n:
+                self._send(self.derived.advance(settle=True), time.time_ns())
+        self._start_reference()
         return n
 
-    def _derive(self, topic: str, kind: str, agent, data: bytes, source: int,
-                received: int) -> None:
-        """Decode a per-step message, count what the reader lost, update the derived."""
-        try:
-            if kind == "rho":
-                step = decode_rho(data)[0]
-            elif self._decoders is None:
-                return
-            elif kind == "state":
-                step, i, _s, _ns, x = self._decoders[0].decode(data)
-            else:
-                step, i, x, _s, _ns = self._decoders[1].decode(data)
-        except CdrError:
-            return
-        last = self._last_step.get(topic)
-        if last is not None and step > last + 1:
-            self.dds_lost += step - last - 1
-        if last is None or step > last:
-            self._last_step[topic] = step
-        d = self.derived
-        if d is None:
-            return
-        if kind == "rho":
-            out = d.rho(step, source)
-        elif kind == "state":
-            out = d.state(i, step, x, source)
-        else:
-            out = d.control(i, step, x, source)
-        self._send(out, received)
+    def _rho(self, datas: list[bytes], src: list[int]) -> tuple:
+        """Decode a drain's rho messages: (steps, source times), lost ones counted."""
+        steps, times = [], []
+        for data, t in zip(datas, src):
+            try:
+                steps.append(decode_rho(data)[0])
+            except CdrError:
+                continue
+            times.append(t)
+        steps_a = np.array(steps, dtype=np.int64)
+        if steps:
+            self._gaps_rho.add(np.zeros(1, dtype=np.int64), steps_a[:1], steps_a[-1:],
+                               np.array([len(steps)]))
+        return steps_a, np.array(times, dtype=np.int64)
+
+    @staticmethod
+    def _block(datas: list[bytes], groups: list, block, one, gaps: Gaps,
+               times: np.ndarray | None = None) -> tuple:
+        """Decode one drain's states (or controls) in one block: (steps, ids, vectors[, t]).
+
+        One record array over the joined bytes when every message has the record's size
+        and is the expected layout; else one by one, a wrong one skipped.  ``groups``:
+        (agent, messages) of each topic in take order, for the gaps in its steps.
+        """
+        m = len(datas)
+        field = "x" if isinstance(block, StateBlockDecoder) else "u"
+        keep = None
+        rec = None
+        if (np.fromiter(map(len, datas), dtype=np.int64, count=m) == block.size).all():
+            rec = np.frombuffer(b"".join(datas), dtype=block.dtype)
+            if not ((rec["enc"] == _CDR_LE).all() and (rec["len"] == block.m).all()):
+                rec = None
+        if rec is not None:
+            steps, ids = rec["step"].astype(np.int64), rec["id"].astype(np.int64)
+            vec = rec[field]
+        else:  # one of them is not the expected layout: one by one, skipping it
+            got, keep = [], np.zeros(m, dtype=bool)
+            for j, data in enumerate(datas):
+                try:
+                    got.append(one.decode(data))
+                except CdrError:
+                    continue
+                keep[j] = True
+            at = 4 if field == "x" else 2
+            steps = np.array([g[0] for g in got], dtype=np.int64)
+            ids = np.array([g[1] for g in got], dtype=np.int64)
+            vec = np.array([g[at] for g in got], dtype=float).reshape(len(got), -1)
+            if times is not None:
+                times = times[keep]
+        agents = np.array([g[0] for g in groups], dtype=np.int64)
+        counts = np.array([g[1] for g in groups], dtype=np.int64)
+        if keep is not None:  # the messages of each topic that decoded
+            counts = np.add.reduceat(keep, np.cumsum(counts) - counts).astype(np.int64)
+        ok = counts > 0
+        agents, counts = agents[ok], counts[ok]
+        ends = np.cumsum(counts)
+        if ends.size and agents.max() < gaps.last.size:
+            gaps.add(agents, steps[ends - counts], steps[ends - 1], counts)
+        return (steps, ids, vec) if times is None else (steps, ids, vec, times)
+
+    @property
+    def dds_lost(self) -> int:
+        """Per-step messages the view's readers never got (gaps in their step numbers)."""
+        return self._gaps_rho.lost + sum(g.lost for g in (self._gaps_state,
+                                                         self._gaps_control) if g is not None)
 
     def _send(self, out: list, log_time: int) -> None:
         """Hand derived messages to their channels (encoded only for a subscribed one)."""
+        routes = self.server.routes
         for name, msg in out:
             ch = self.server.channels[name]
-            if ch.has_sinks():
-                ch.log(self.server.json_bytes(msg), log_time=log_time)
+            if ch.id() in routes:
+                self.server.send(ch, self.server.json_bytes(msg), log_time)
 
     def housekeeping(self) -> None:
         """Drain, look at the graph, send the view's own state: the loop's periodic work."""
@@ -376,7 +519,9 @@ class LiveView(Node):
             self.poll_graph()
         if now >= self._status_next:
             self._status_next = now + STATUS_SECONDS
-            self.status_channel.log(self.server.json_bytes(self.state()))
+            if self.status_channel.id() in self.server.routes:
+                self.server.send(self.status_channel, self.server.json_bytes(self.state()),
+                                 time.time_ns())
 
     def state(self) -> dict:
         """Return the view's state: clients, forwarded and lost messages, slow clients, J."""
@@ -455,8 +600,16 @@ def main(args: list[str] | None = None) -> int:
             s = node.close()
             node.get_logger().info(
                 f"live view closed: {s['forwarded']} messages forwarded to "
-                f"{s['clients_seen']} clients, {s['slow_clients']} slow clients (their "
-                f"oldest messages dropped), {s['dds_lost']} per-step messages lost by DDS")
+                f"{s['clients_seen']} clients, {s['slow_clients']} slow clients "
+                f"({s['dropped']} messages dropped), {s['dds_lost']} per-step messages "
+                "lost by DDS")
+            for c in s["per_client"]:
+                if c["dropped"] or c["sdk_full"]:
+                    node.get_logger().info(
+                        f"client {c['id']} ({c['address']}): {c['dropped']} messages "
+                        f"({c['dropped_bytes']} bytes) dropped, its queue closed "
+                        f"{c['closed']} times; full server outbox reported {c['sdk_full']} "
+                        "times")
             node.destroy_node()
         if executor is not None:
             executor.shutdown()

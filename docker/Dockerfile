@@ -8,11 +8,13 @@ FROM ros:jazzy-ros-base
 RUN apt-get update \
     && apt-get install -y --no-install-recommends \
        python3-pip python3-numpy python3-scipy python3-yaml python3-matplotlib \
-       ros-jazzy-rosbag2-storage-mcap \
+       ros-jazzy-rosbag2-storage-mcap ros-jazzy-diagnostic-msgs \
     && rm -rf /var/lib/apt/lists/*
-# not packaged for Ubuntu 24.04: the solver stack and the bag library
+# not packaged for Ubuntu 24.04: the solver stack, the bag libraries and the live view's
+# WebSocket server (the versions of requirements/)
 RUN pip install --no-cache-dir --break-system-packages \
-       cvxpy==1.9.3 clarabel==0.11.1 rosbags==0.11.9
+       cvxpy==1.9.3 clarabel==0.11.1 rosbags==0.11.9 mcap==1.6.0 \
+       mcap-ros2-support==0.6.0 foxglove-sdk==0.30.3 websockets==17.1
 
 WORKDIR /ws
 COPY lpv_msgs src/lpv_msgs
@@ -22,6 +24,7 @@ COPY gain_server src/gain_server
 COPY agent_node src/agent_node
 COPY plant_sim src/plant_sim
 COPY lpv_bringup src/lpv_bringup
+COPY lpv_live src/lpv_live
 RUN . /opt/ros/jazzy/setup.sh && colcon build && rm -rf build log \
     && pip install --no-cache-dir --break-system-packages --no-deps -e src/lpv_core
 

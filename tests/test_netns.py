@@ -5,6 +5,7 @@ reason otherwise) and the ROS workspace.  CI is root and has `ip`: they run ther
 """
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -264,3 +265,14 @@ def test_dockerfile_is_ros_jazzy_and_copies_every_package():
     assert pkgs, "ros_ws/src is empty"
     for pkg in pkgs:
         assert f"COPY {pkg} src/{pkg}" in text, pkg
+    # the image's pip pins are the venv's (requirements/*.txt)
+    pins = {}
+    for req in (ROOT / "requirements").glob("*.txt"):
+        for line in req.read_text().splitlines():
+            name, sep, version = line.split("#")[0].strip().partition("==")
+            if sep:
+                pins[name.lower()] = version
+    in_image = re.findall(r"([A-Za-z0-9_.-]+)==([0-9][A-Za-z0-9_.]*)", text)
+    assert in_image, "no pinned pip package in the Dockerfile"
+    for name, version in in_image:
+        assert pins.get(name.lower()) == version, (name, version, pins.get(name.lower()))

@@ -105,10 +105,16 @@ def test_the_readme_ros2_run_lines_run_the_network(tmp_path):
     out = shlex.split(bag[0], comments=True)[2]
     r = subprocess.run(_argv(f"lpv analyze {out} --out out/analysis --no-figures -q"),
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0 and "INCOMPLETE" not in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr
     ana = json.loads((tmp_path / "out" / "analysis" / "analysis.json").read_text())
-    assert ana["complete"] and ana["steps"] == result["steps"], ana
-    assert ana["proof_checked"] and ana["incomplete_reason"] is None
+    ana = {**next(iter(ana["runs"].values())), **ana}  # the one run's reconstruction too
+    # every step from step 0 is in the bag; the README's plant runs in real time, where a
+    # control that came late (the plant counts it) leaves its step held, nothing else may
+    assert ana["first_step"] == 0 and not ana["missing_steps"], ana
+    assert ana["steps"] == result["steps"] and ana["proof_checked"], ana
+    assert ana["held_steps"] <= result["late_controls"], (ana, result)
+    assert ana["complete"] == (ana["held_steps"] == 0), ana
+    assert ("INCOMPLETE" in r.stdout) == (not ana["complete"]), r.stdout
     assert "recorder in the graph" in plant.stdout + plant.stderr  # the gate waited for it
 
 

@@ -11,6 +11,7 @@ the bag of the same run, the latched gain schedule, and /lpv/cost up to the run'
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -201,6 +202,90 @@ def test_json_of_a_diverged_run_has_no_nan():
 
     data = LiveServer.json_bytes({"J": float("inf"), "e": [1.0, float("nan")]})
     assert json.loads(data) == {"J": None, "e": [1.0, None]}
+
+
+# ---------------------------------------------------------------------------------------
+# the server's queue per client, without ROS
+# ---------------------------------------------------------------------------------------
+def _subscribe_all(ws) -> None:
+    """Read the server's greeting up to its advertisement; subscribe to every channel."""
+    while True:
+        msg = json.loads(ws.recv(timeout=HANG_SECONDS))
+        if msg.get("op") == "advertise":
+            break
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]}))
+
+
+def test_a_slow_client_has_its_messages_dropped_and_counted_alone():
+    """A client that stops reading: its queue closes, its drops are counted, not the other's.
+
+    Both clients subscribe to one channel; one reads everything, the other nothing after
+    subscribing.  Messages go out in rounds the reader keeps up with; once the silent
+    client's socket buffers and its queue (queue_bytes) are full, the view drops its
+    messages and counts them for it alone, by the address it connected from.
+    """
+    pytest.importorskip("websockets", reason="websockets is not installed (requirements)")
+    from websockets.sync.client import connect
+
+    from lpv_live.server import FRAME_BYTES, LiveServer
+
+    server = LiveServer("127.0.0.1", 0, backlog=65536, queue_bytes=1 << 20)
+    try:
+        ch = server.ros_channel("/blob", "std_msgs/msg/String", "string data")
+        url = server.url()
+        stack = contextlib.ExitStack()
+        slow = stack.enter_context(connect(url, subprotocols=SUBPROTOCOLS, max_size=None,
+                                           max_queue=1))
+        fast = stack.enter_context(connect(url, subprotocols=SUBPROTOCOLS, max_size=None))
+        got = []
+
+        def read() -> None:
+            try:
+                for frame in fast:
+                    if isinstance(frame, bytes) and frame[0] == 1:
+                        got.append(len(frame))
+            except Exception:  # noqa: BLE001 - closed at the end
+                pass
+
+        _subscribe_all(slow)
+        _subscribe_all(fast)
+        threading.Thread(target=read, daemon=True).start()
+        assert wait_for(lambda: len(server.subscriptions) == 2, HANG_SECONDS)
+        server.poll(read=True)
+        by_address = {c["address"]: c for c in server.state()["per_client"]}
+        slow_at = "{}:{}".format(*slow.local_address[:2])
+        fast_at = "{}:{}".format(*fast.local_address[:2])
+        assert set(by_address) == {slow_at, fast_at}  # each client's own socket
+        assert all(c["watched"] for c in by_address.values())
+        data = bytes(20000)
+        sent = 0
+
+        def slow_dropped() -> int:
+            return next(c for c in server.state()["per_client"]
+                        if c["address"] == slow_at)["dropped"]
+
+        while slow_dropped() == 0 and sent < 5000:  # 100 MB: never reached
+            for _ in range(20):
+                server.send(ch, data, sent)
+                sent += 1
+            assert wait_for(lambda n=sent: len(got) == n, HANG_SECONDS), "the reader fell behind"
+            server.poll(read=True)
+        for _ in range(50):  # more while its queue is closed: all of them dropped
+            server.send(ch, data, sent)
+            sent += 1
+        assert wait_for(lambda: len(got) == sent, HANG_SECONDS)
+        state = server.state()
+        per = {c["address"]: c for c in state["per_client"]}
+        assert per[slow_at]["dropped"] >= 50 and per[slow_at]["closed"] == 1
+        assert per[slow_at]["dropped_bytes"] == per[slow_at]["dropped"] * (
+            len(data) + FRAME_BYTES)
+        assert per[fast_at]["dropped"] == 0 and per[fast_at]["closed"] == 0
+        assert got == [len(data) + 13] * sent  # every message, whole (opcode, ids, time)
+        assert state["slow_clients"] == 1 and state["dropped"] == per[slow_at]["dropped"]
+        stack.close()
+    finally:
+        server.stop()
 
 
 # ---------------------------------------------------------------------------------------

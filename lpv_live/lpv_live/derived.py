@@ -374,7 +374,8 @@ class Derived:
         self.J = J
 
     def _tracking(self, ks: np.ndarray, X: np.ndarray) -> dict:
-        err = np.linalg.norm(X[:, 1:] - X[:, :1], axis=2)
+        e = X[:, 1:] - X[:, :1]
+        err = np.sqrt((e * e).sum(axis=2))  # ||x_i - x_0||
         pos = X[:, :, 0]
         dist = pos[:, 1:] - pos[:, :-1] + self.headway
         k = int(ks[-1])
@@ -404,8 +405,8 @@ class Derived:
             late = int(np.count_nonzero(valid & (lat > 1e3 * self.h)) + missing.sum())
         self.late_controls += late
         # u age: k minus the newest step <= k whose u came, per follower
-        newest = np.maximum.accumulate(
-            np.vstack([self._held_step[None], np.where(have_u, ks[:, None], -1)]), axis=0)[1:]
+        newest = np.maximum(np.maximum.accumulate(np.where(have_u, ks[:, None], -1), axis=0),
+                            self._held_step)
         self._held_step = newest[-1]
         age = ks[:, None] - newest[:, 1:]
         known = lat[valid]

@@ -42,7 +42,10 @@ import socket
 import sys
 import threading
 import time
+from collections import deque
+from functools import partial
 from importlib import import_module
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -203,8 +206,10 @@ class LiveView(Node):
             raise LPVError("parameters queue_bytes and backlog must be positive")
         self.server = LiveServer(p["host"], p["port"], p["backlog"], p["queue_bytes"])
         self.url = self.server.url(_shown_host(p["host"]))
+        self._derived_channels = {}
         for topic, schema in DERIVED.items():
-            self.server.json_channel(topic, schema)
+            ch = self.server.json_channel(topic, schema)
+            self._derived_channels[topic] = (ch, ch.id())
         self.status_channel = self.server.json_channel("/lpv/live_view", LIVE_VIEW_SCHEMA)
         self.get_logger().info(f"live view: {self.url} (Foxglove: open a connection, "
                                "Foxglove WebSocket)")
@@ -339,7 +344,8 @@ class LiveView(Node):
         channel = self.server.ros_channel(topic, ros_type, definition, latched)
         sub = self.inputs.subscribe(cls, topic, profile(spec), topic)
         agent = parsed[1] if kind in ("state", "control") else 0
-        entry = (sub.handle.take_message, cls, channel, channel.id(),
+        # take(): the next queued message (CDR bytes, DDS times), None once empty
+        entry = (partial(sub.handle.take_message, cls, True), channel, channel.id(),
                  _KINDS.get(kind, OTHER) if kind is not None else OTHER, agent)
         self._subs[topic] = entry
         self._entries = [*self._entries, entry]
@@ -362,9 +368,11 @@ class LiveView(Node):
     def drain(self) -> int:
         """Forward every queued message and feed the derived channels; return how many.
 
-        Per message: its take (CDR bytes and DDS times) and its hand-over to each open
-        client subscribed to its channel, nothing else; the per-step messages are kept
-        (bytes, source times) and decoded afterwards in one block per type.
+        Per message: its take (CDR bytes and DDS times) and, once every queue is taken,
+        its hand-over to each open client subscribed to its channel, nothing else (the
+        hand-overs of a drain come in one burst: the server's writer is woken once, not
+        once per message); the per-step messages are kept (bytes, source times) and
+        decoded afterwards in one block per type.
         """
         server = self.server
         server.poll()
@@ -375,49 +383,46 @@ class LiveView(Node):
         c_src: list[int] = []
         r_src: list[int] = []
         groups: tuple[list, list] = ([], [])  # (agent, messages) of each state/control topic
+        sends = []  # (channel's log, client ids, bytes, receive times)
         n = forwarded = 0
-        for take, cls, channel, cid, kind, agent in self._entries:
-            got = take(cls, True)
-            if got is None:
+        for take, channel, cid, kind, agent in self._entries:
+            got = list(iter(take, None))  # every queued message, taken in C
+            if not got:
                 continue
-            if kind == SCHEDULE:
-                while got is not None:
-                    server.log_latched(channel, got[0], got[1]["received_timestamp"])
-                    self._schedule(got[0])
-                    n += 1
-                    got = take(cls, True)
-                continue
-            opened, closed = routes.get(cid, _NO_ROUTE)
-            ids = [c.id for c in opened]
-            log = channel.base.log
-            keep = (states.append if kind == STATE else controls.append if kind == CONTROL
-                    else rhos.append if kind == RHO_KIND else None)
-            src = c_src.append if kind == CONTROL else r_src.append if kind == RHO_KIND \
-                else None
-            m = size = 0
-            while got is not None:
-                data = got[0]
-                for c in ids:
-                    log(data, got[1]["received_timestamp"], c)
-                if keep is not None:
-                    keep(data)
-                    if src is not None:
-                        src(got[1]["source_timestamp"])
-                size += len(data)
-                m += 1
-                got = take(cls, True)
+            m = len(got)
             n += m
-            if kind == STATE or kind == CONTROL:
-                groups[kind == CONTROL].append((agent, m))
-            if opened or closed:
-                framed = size + m * FRAME_BYTES
+            if kind == SCHEDULE:
+                for data, info in got:
+                    server.log_latched(channel, data, info["received_timestamp"])
+                    self._schedule(data)
+                continue
+            datas = [g[0] for g in got]
+            if kind == STATE:
+                states += datas
+                groups[0].append((agent, m))
+            elif kind == CONTROL:
+                controls += datas
+                c_src += [g[1]["source_timestamp"] for g in got]
+                groups[1].append((agent, m))
+            elif kind == RHO_KIND:
+                rhos += datas
+                r_src += [g[1]["source_timestamp"] for g in got]
+            opened, closed = routes.get(cid, _NO_ROUTE)
+            if not (opened or closed):
+                continue
+            framed = sum(map(len, datas)) + m * FRAME_BYTES
+            for c in closed:
+                c.dropped += m
+                c.dropped_bytes += framed
+            if opened:
                 for c in opened:
                     c.handed += framed
-                for c in closed:
-                    c.dropped += m
-                    c.dropped_bytes += framed
-                if opened:
-                    forwarded += m
+                sends.append((channel.base.log, [c.id for c in opened], datas,
+                              [g[1]["received_timestamp"] for g in got]))
+                forwarded += m
+        for log, ids, datas, times in sends:
+            for c in ids:
+                deque(map(log, datas, times, repeat(c, len(datas))), maxlen=0)
         self.forwarded += forwarded
         fed = {}
         if rhos:
@@ -507,9 +512,9 @@ class LiveView(Node):
         """Hand derived messages to their channels (encoded only for a subscribed one)."""
         routes = self.server.routes
         for name, msg in out:
-            ch = self.server.channels[name]
-            if ch.id() in routes:
-                self.server.send(ch, self.server.json_bytes(msg), log_time)
+            ch, cid = self._derived_channels[name]
+            if cid in routes:
+                self.server.send(ch, self.server.json_bytes(msg), log_time, cid)
 
     def housekeeping(self) -> None:
         """Drain, look at the graph, send the view's own state: the loop's periodic work."""

@@ -317,9 +317,9 @@ class LiveServer:
             ch.base.log(data, log_time, c.id)
             c.handed += len(data) + FRAME_BYTES
 
-    def send(self, ch: Channel, data: bytes, log_time: int) -> None:
-        """Hand one message of ``ch`` to every open client subscribed to it."""
-        opened, closed = self.routes.get(ch.id(), ((), ()))
+    def send(self, ch: Channel, data: bytes, log_time: int, cid: int | None = None) -> None:
+        """Hand one message of ``ch`` (id ``cid``) to every open client subscribed to it."""
+        opened, closed = self.routes.get(ch.id() if cid is None else cid, ((), ()))
         size = len(data) + FRAME_BYTES
         for c in opened:
             ch.base.log(data, log_time, c.id)
@@ -383,24 +383,25 @@ class LiveServer:
             ch.log(data, sink_id=client)
             c.handed_latched += len(data) + FRAME_BYTES
 
-    def poll(self) -> None:
+    def poll(self, read: bool = False) -> None:
         """Read each client's socket, open or close its queue, rebuild the routes.
 
         Called by the main loop before each drain; the sockets are read every
-        :data:`READ_SECONDS`.
+        :data:`READ_SECONDS`, or now with ``read``.
         """
         with self.lock:
             clients = [c for c in self.clients.values() if c.connected and c.id > 0]
             changed, self._changed = self._changed, False
         now = time.monotonic()
-        if now >= self._scan_next and any(c.fd is None and c.address for c in clients):
+        if (read or now >= self._scan_next) and any(c.fd is None and c.address
+                                                    for c in clients):
             self._scan_next = now + SCAN_SECONDS
             for c in clients:
                 peer = _split_address(c.address) if c.fd is None and c.address else None
                 found = find_socket(self.port, peer) if peer is not None else None
                 if found is not None:
                     c.fd, c.link = found
-        if now < self._read_next:
+        if now < self._read_next and not read:
             if changed:
                 self._route()
             return

@@ -78,8 +78,12 @@ class BatchStep:
         if B == 0:
             return Xn, dJ
         delta = self.plant.delta
-        split = np.array([bool(delta.breakpoints(tb, tb + h)) for tb in t.tolist()]) \
-            if delta.u["model"] == "random" else np.zeros(B, dtype=bool)
+        if delta.u["model"] != "random":  # time-invariant Delta: one piece, no jump
+            if B <= CHUNK:
+                return self._rk4(t, X, U, h)
+            split = np.zeros(B, dtype=bool)
+        else:
+            split = np.array([bool(delta.breakpoints(tb, tb + h)) for tb in t.tolist()])
         for b in np.flatnonzero(split):  # Delta(t) jumps inside: the plant splits the step
             Xn[b], dJ[b] = self.plant.step(float(t[b]), X[b], U[b], h)
         rest = np.flatnonzero(~split)

@@ -177,3 +177,59 @@ def test_the_joint_sdp_asks_the_retry_margin(tmp_path):
     assert np.allclose(diff[diff != 0], MARGIN_EXTRA * sc.design.margin)
     assert int(np.count_nonzero(diff)) == sum(s for s in tpl.sizes[:gd.N])  # diagonals only
 
+
+
+def _stalling(monkeypatch, stall_when):
+    """ConicTemplate.solve answering InsufficientProgress (a useless iterate) when asked.
+
+    The min-slack template (``t_index`` set) always solves."""
+    import lpv_core.solver as solver
+
+    real = solver.ConicTemplate.solve
+    calls = []
+
+    def solve(self, A_rho, beta, verbose=False, extra_margin=0.0, overrides=None):
+        calls.append(overrides)
+        status, x, timings, iters = real(self, A_rho, beta, verbose, extra_margin, overrides)
+        if stall_when(overrides) and getattr(self, "t_index", None) is None:
+            return "InsufficientProgress", np.zeros_like(x), timings, iters
+        return status, x, timings, iters
+
+    monkeypatch.setattr(solver.ConicTemplate, "solve", solve)
+    return calls
+
+
+def test_a_stalled_solve_is_retried_and_kept_only_if_it_certifies(monkeypatch):
+    """A stall (some hosts, near the edge) is not the solver's last word: the same SDP with
+    the settings of STALL_RETRIES, and the point kept passes the proof's own test."""
+    from lpv_core.solver import STALL_RETRIES
+
+    sc, gd, data, r, b, W = _point()
+    calls = _stalling(monkeypatch, lambda overrides: overrides is None)
+    sol = solve_point(data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
+                      margin=sc.design.margin, diagnose=False)
+    assert calls[:2] == [None, STALL_RETRIES[0]]  # the zero iterate did not certify
+    worst, _, ari, _ = verify_point(data, sol.x, sc.A(r), b)
+    assert lmi_certified(worst, ari, float(np.linalg.eigvalsh(sol.Y).min()),
+                         sc.design.margin)
+    assert np.isfinite(sol.bound_thm1)  # the objective's point, not a bare feasible one
+
+
+def test_a_solve_that_stalls_every_way_but_is_feasible_keeps_the_min_slack_point(
+        monkeypatch):
+    sc, gd, data, r, b, W = _point()
+    _stalling(monkeypatch, lambda overrides: True)
+    sol = solve_point(data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma,
+                      margin=sc.design.margin, diagnose=False)
+    assert sol.status == "min_slack_verified"
+    worst, _, ari, _ = verify_point(data, sol.x, sc.A(r), b)
+    assert lmi_certified(worst, ari, float(np.linalg.eigvalsh(sol.Y).min()),
+                         sc.design.margin)
+
+
+def test_an_infeasible_point_stays_infeasible_after_the_retries():
+    """beta far beyond what the LMIs allow: no retry invents a certificate."""
+    sc, gd, data, r, b, W = _point()
+    with pytest.raises(InfeasibleError, match="infeasible"):
+        solve_point(data, sc.A(r), 50.0 * b + 50.0, r, W, gd.lambda_hat, gd.sigma,
+                    margin=sc.design.margin, diagnose=False)

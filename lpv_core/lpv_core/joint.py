@@ -50,6 +50,7 @@ from .proof import PI_FRACTION, lmi_certified
 from .schedule import Interpolation
 from .solver import (
     MARGIN_EXTRA,
+    STALL_RETRIES,
     PointSolution,
     _gap_tolerance,
     _svec_index,
@@ -182,8 +183,11 @@ class JointSDP:
         cones += [clarabel.PSDTriangleConeT(self.n)] * self.M
         return cones
 
-    def solve(self, delta: np.ndarray | None) -> JointSolution:
-        """Solve with the handle delta_s (None or all zero: Y_s - Y_{s+1} = 0 exactly)."""
+    def solve(self, delta: np.ndarray | None, overrides: dict | None = None) -> JointSolution:
+        """Solve with the handle delta_s (None or all zero: Y_s - Y_{s+1} = 0 exactly).
+
+        ``overrides``: Clarabel settings to change (:data:`lpv_core.solver.STALL_RETRIES`).
+        """
         import clarabel
 
         t0 = time.perf_counter()
@@ -200,6 +204,8 @@ class JointSDP:
         settings.verbose = False
         settings.tol_gap_abs = settings.tol_gap_rel = _gap_tolerance(
             self.M * len(self.tpl.sizes))
+        for key, value in (overrides or {}).items():  # solver.STALL_RETRIES
+            setattr(settings, key, value)
         n_var = self.M * self.nv
         solver = clarabel.DefaultSolver(sp.csc_matrix((n_var, n_var)), self.q, A, b,
                                         self._cones(equal), settings)
@@ -343,6 +349,37 @@ def first_order_test(d0: Any, lams: list[np.ndarray], p0: float, scales: np.ndar
             "dlnbound_dtau": (dp / p0 if p0 > 0 else 0.0) + dq}
 
 
+def _joint_point_solutions(res: JointSolution, tau: float, delta: np.ndarray, d_pp: Any,
+                           data: LMIData, A_points: list, W: np.ndarray
+                           ) -> tuple[dict, list[PointSolution]]:
+    """A joint solve's candidate record and its points, each certified (all M or fewer)."""
+    sc, M = d_pp.scenario, len(d_pp.points)
+    c = {"tau": tau, "delta": delta.tolist(), "status": res.status, "feasible": False,
+         "solve_seconds": res.solve_seconds, "iterations": res.iterations}
+    sols: list[PointSolution] = []
+    if res.status not in ("Solved", "AlmostSolved"):
+        return c, sols
+    for r, b, x, A in zip(d_pp.points, d_pp.beta, res.xs, A_points):
+        worst, node, ari, gap = verify_point(data, x, A, b)
+        Y = data.layout.Y(x)
+        if not lmi_certified(worst, ari, float(np.linalg.eigvalsh(Y).min()),
+                             sc.design.margin):
+            c["note"] = (f"fails verification at rho = {r:.4g}: max eig Pi_{node} = "
+                         f"{worst:.3e} (the proof needs <= "
+                         f"-{PI_FRACTION * sc.design.margin:g})")
+            break
+        bound1 = d_pp.graphs.lambda_hat / d_pp.graphs.sigma ** 2 * float(
+            np.trace(np.linalg.solve(Y, W)))  # eq. (cost function TH1)
+        sols.append(PointSolution(
+            rho=r, beta=b, status="optimal (joint)" if res.status == "Solved"
+            else "optimal_inaccurate_verified (joint)", x=x, Y=Y, max_eig_pi=worst,
+            max_eig_ari=ari, schur_mismatch=gap, bound_thm1=bound1,
+            timings={"build": 0.0, "compile": 0.0, "solve": res.solve_seconds / M,
+                     "verify": 0.0}, iterations=res.iterations, max_eig_node=node,
+            solve_margin=(1.0 + MARGIN_EXTRA) * sc.design.margin))
+    return c, sols
+
+
 def joint_search(d_pp: Any, steps: JointSteps, workers: int = 2,
                  probe: bool | None = None) -> tuple[Any, dict]:
     """Search the rate handle for the smallest certified Theorem 2 bound (module docstring).
@@ -407,29 +444,14 @@ def joint_search(d_pp: Any, steps: JointSteps, workers: int = 2,
             return cands[tau]
         t = time.perf_counter()
         delta = tau * scales
-        res = sdp.solve(delta if tau > 0 else None)
-        c = {"tau": tau, "delta": delta.tolist(), "status": res.status, "feasible": False,
-             "solve_seconds": res.solve_seconds, "iterations": res.iterations}
-        sols = []
-        if res.status in ("Solved", "AlmostSolved"):
-            for r, b, x, A in zip(d_pp.points, d_pp.beta, res.xs, A_points):
-                worst, node, ari, gap = verify_point(data, x, A, b)
-                Y = data.layout.Y(x)
-                if not lmi_certified(worst, ari, float(np.linalg.eigvalsh(Y).min()),
-                                     sc.design.margin):
-                    c["note"] = (f"fails verification at rho = {r:.4g}: max eig Pi_{node} = "
-                                 f"{worst:.3e} (the proof needs <= "
-                                 f"-{PI_FRACTION * sc.design.margin:g})")
-                    break
-                bound1 = d_pp.graphs.lambda_hat / d_pp.graphs.sigma ** 2 * float(
-                    np.trace(np.linalg.solve(Y, W)))  # eq. (cost function TH1)
-                sols.append(PointSolution(
-                    rho=r, beta=b, status="optimal (joint)" if res.status == "Solved"
-                    else "optimal_inaccurate_verified (joint)", x=x, Y=Y, max_eig_pi=worst,
-                    max_eig_ari=ari, schur_mismatch=gap, bound_thm1=bound1,
-                    timings={"build": 0.0, "compile": 0.0, "solve": res.solve_seconds / M,
-                             "verify": 0.0}, iterations=res.iterations, max_eig_node=node,
-                    solve_margin=(1.0 + MARGIN_EXTRA) * sc.design.margin))
+        for attempt, overrides in enumerate(({}, *STALL_RETRIES)):
+            # a stalled or uncertified solve is tried again with other solver settings (as a
+            # design point's, solver.STALL_RETRIES); the certificate decides what is kept
+            res = sdp.solve(delta if tau > 0 else None, overrides)
+            c, sols = _joint_point_solutions(res, tau, delta, d_pp, data, A_points, W)
+            c["attempts"] = attempt + 1
+            if len(sols) == M or res.status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
+                break
         if len(sols) == M:
             fixed = [tuple(cp) for cp in d_pp.corner_choice.get("fixed_corners",
                                                                  d_pp.corners)]

@@ -53,6 +53,13 @@ _SQRT2 = np.sqrt(2.0)
 #: small problems, ~1e-6 seen near the feasibility edge) then leaves Pi_i <= -margin/2.
 MARGIN_EXTRA = 1.0
 
+#: Clarabel settings tried, in order, when a design point's solve stalls
+#: (InsufficientProgress, MaxIterations, ...): without equilibration, then with shorter
+#: steps. Measured on tests/data/ring6_random.yaml at rho = -1, where the default stalls
+#: after 15 iterations on some hosts: both reach Solved / AlmostSolved.
+STALL_RETRIES: tuple[dict, ...] = ({"equilibrate_enable": False},
+                                   {"max_step_fraction": 0.9})
+
 
 @dataclass
 class PointSolution:
@@ -324,7 +331,7 @@ class ConicTemplate:
         self.q = q
 
     def rhs(self, extra_margin: float = 0.0) -> np.ndarray:
-        """b with every node cone asking -Pi_i - (margin + extra_margin) I >= 0.
+        """The vector b, every node cone asking -Pi_i - (margin + extra_margin) I >= 0.
 
         The margin enters b only (on the diagonal of the first ``nodes`` cones), so a
         larger margin needs no new template.
@@ -354,11 +361,13 @@ class ConicTemplate:
         return sp.vstack([self.Aeq, M, *self.extra]).tocsc()
 
     def solve(self, A_rho: np.ndarray, beta: float, verbose: bool = False,
-              extra_margin: float = 0.0) -> tuple[str, np.ndarray, dict, int]:
+              extra_margin: float = 0.0,
+              overrides: dict | None = None) -> tuple[str, np.ndarray, dict, int]:
         """Solve at a design point: (status, x, timings, iterations).
 
         ``verbose``: the solver's log; ``extra_margin``: ask Pi_i <= -(margin +
-        extra_margin) I (:meth:`rhs`).
+        extra_margin) I (:meth:`rhs`); ``overrides``: Clarabel settings to change
+        (:data:`STALL_RETRIES`).
         """
         import clarabel
 
@@ -372,6 +381,8 @@ class ConicTemplate:
         settings.verbose = bool(verbose)
         tol = _gap_tolerance(len(self.sizes))
         settings.tol_gap_abs = settings.tol_gap_rel = tol
+        for key, value in (overrides or {}).items():
+            setattr(settings, key, value)
         P = sp.csc_matrix((self.nvar, self.nvar))
         solver = clarabel.DefaultSolver(P, self.q, Amat, self.rhs(extra_margin), cones,
                                         settings)
@@ -537,7 +548,15 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
     status, x, timings, iters = _backend_solve(data, A_rho, beta, W, margin, backend,
                                                verbose, 0.0)
     if status not in ("Solved", "AlmostSolved"):
-        raise _infeasible(data, A_rho, beta, rho, margin, status, diagnose)
+        # Near the edge the interior-point method can stall (InsufficientProgress) on a
+        # problem that is feasible: what decides is the certificate, checked in float64
+        # below, not the solver's word. Keep the stalled iterate if it certifies, else
+        # the min-slack problem's point (feasibility only: its bound is that of its Y);
+        # a point that certifies neither way is infeasible as the solver says.
+        stalled = status
+        status, x = _certified_fallback(data, A_rho, beta, W, margin, x, backend)
+        if status is None:
+            raise _infeasible(data, A_rho, beta, rho, margin, stalled, diagnose)
     t1 = time.perf_counter()
     x = x[: data.layout.size]
     worst, node, worst_ari, gap = verify_point(data, x, A_rho, beta)
@@ -577,8 +596,10 @@ def solve_point(data: LMIData, A_rho: np.ndarray, beta: float, rho: float,
         bound = lambda_hat / sigma ** 2 * float(np.trace(np.linalg.solve(Y, W)))
     else:
         bound = float("nan")
-    return PointSolution(rho=rho, beta=beta, status="optimal" if status == "Solved"
-                         else "optimal_inaccurate_verified", x=x, Y=Y, max_eig_pi=worst,
+    kept = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate_verified",
+            "Stalled": "stalled_verified", "MinSlack": "min_slack_verified"}
+    return PointSolution(rho=rho, beta=beta, status=kept.get(status, f"{status}_verified"),
+                         x=x, Y=Y, max_eig_pi=worst,
                          max_eig_ari=worst_ari, schur_mismatch=gap, bound_thm1=bound,
                          timings=timings, iterations=iters, max_eig_node=node,
                          solve_margin=used)
@@ -607,6 +628,42 @@ def _backend_solve(data: LMIData, A_rho: np.ndarray, beta: float, W: np.ndarray 
     else:
         raise ValueError(f"unknown backend {backend!r} (expected 'clarabel' or 'cvxpy')")
     return status, x, timings, iters
+
+
+def _certified_fallback(data: LMIData, A_rho: np.ndarray, beta: float,
+                        W: np.ndarray | None, margin: float, x: np.ndarray,
+                        backend: str) -> tuple[str | None, np.ndarray]:
+    """A certified point after a solve that did not converge: (status, x), or (None, x).
+
+    The stalled iterate ``x`` first, then (Clarabel) the same SDP with the settings of
+    :data:`STALL_RETRIES`, last the point of the min-slack problem Pi_i <= (t - margin) I
+    (feasible, but its gains are not the objective's); each is kept only if
+    :func:`lpv_core.proof.lmi_certified` accepts it (the proof's own test).
+    """
+    tries: list = [("Stalled", x)]
+    if backend == "clarabel":
+        tries += [*STALL_RETRIES, ("MinSlack", None)]
+    for item in tries:
+        if isinstance(item, dict):  # the same SDP with other solver settings
+            tpl, _ = template_cache(data).get(data, W, margin, [A_rho])
+            status, cand, _, _ = tpl.solve(A_rho, beta, overrides=item)
+            if status not in ("Solved", "AlmostSolved"):
+                continue
+            name = status
+        else:
+            name, cand = item
+        if cand is None:
+            t, cand = _min_violation(data, A_rho, beta, margin)
+            if not np.isfinite(t):
+                continue
+        cand = np.asarray(cand, dtype=float)[: data.layout.size]
+        if cand.size != data.layout.size or not np.all(np.isfinite(cand)):
+            continue
+        worst, _, worst_ari, _ = verify_point(data, cand, A_rho, beta)
+        Y = data.layout.Y(cand)
+        if lmi_certified(worst, worst_ari, float(np.linalg.eigvalsh(Y).min()), margin):
+            return name, cand
+    return None, x
 
 
 def _min_violation(data: LMIData, A_rho: np.ndarray, beta: float, margin: float

@@ -94,7 +94,7 @@ def test_derived_cost_is_the_sampled_j(sampled):
     cost = [m for name, m in out if name == "/lpv/cost"]
     assert [m["step"] for m in cost] == list(range(steps))
     assert cost[-1]["J"] == pytest.approx(res.J, rel=1e-12)
-    assert cost[-1]["complete"] and cost[-1]["bound"] == 12.5
+    assert cost[-1]["complete"] and cost[-1]["bound"] == 12.5 and d.lost == 0
     assert all(m["J_reference"] == ref[m["step"] + 1] for m in cost)
     err = [m for name, m in out if name == "/lpv/tracking_error"]
     assert len(err) == steps + 1
@@ -109,14 +109,17 @@ def test_derived_cost_is_the_sampled_j(sampled):
 def test_batch_step_is_the_plant_s_step(sampled):
     """BatchStep integrates many steps at once as CoupledPlant.step, one at a time.
 
-    With a random Delta(t) too: the steps in which it jumps are the plant's own.
+    With a random Delta(t) too (the steps in which it jumps are the plant's own), and with
+    a network whose coupling is a sparse matrix (ring_chain:50).
     """
     from lpv_core.model import CoupledPlant, DeltaSchedule
+    from lpv_core.scenario import load_scenario
     from lpv_live.stepcost import BatchStep
 
-    sc, *_ = sampled
+    small = sampled[0]
     rng = np.random.default_rng(5)
-    for delta in (None, DeltaSchedule(sc, model="random", seed=2)):
+    for sc, delta in ((small, None), (small, DeltaSchedule(small, model="random", seed=2)),
+                      (load_scenario("ring_chain:50"), None)):
         plant = CoupledPlant(sc, delta)
         h, B = 0.01, 200
         t = 0.003 + h * np.arange(B)
@@ -178,6 +181,7 @@ def test_derived_holds_a_missing_control_and_skips_a_missing_state(sampled):
     assert (cost[at + 1]["step"], cost[at + 1]["steps"]) == (9 + WINDOW, WINDOW)  # 9 skipped
     assert sum(m["steps"] for m in cost) == steps - 1 and cost[-1]["step"] == steps - 1
     assert cost[-1]["held"] == 1 and cost[-1]["skipped"] == 1 and not cost[-1]["complete"]
+    assert d.lost == 2  # the two messages dropped
     assert cost[-1]["J"] != pytest.approx(res.J, rel=1e-12)
     timing = {m["step"]: m for name, m in out if name == "/lpv/timing"}
     assert timing[8]["steps"] == 4  # steps 5..8
@@ -185,15 +189,18 @@ def test_derived_holds_a_missing_control_and_skips_a_missing_state(sampled):
     assert timing[8]["u_age_steps_max"] == 1 and timing[8]["u_age_steps"][1] == 0
 
 
-def test_gaps_count_what_a_reader_lost():
-    """Gaps in a source's steps are lost messages, counted from its first message on."""
-    from lpv_live.derived import Gaps
+def test_lost_messages_count_from_the_first_one(sampled):
+    """Steps before the view's first message are skipped (J incomplete) but not lost."""
+    from lpv_live.derived import Derived
 
-    g = Gaps(3)
-    g.add(np.array([0, 2]), np.array([5, 0]), np.array([9, 3]), np.array([5, 3]))
-    assert g.lost == 1  # source 2: steps 0..3 in 3 messages
-    g.add(np.array([0]), np.array([12]), np.array([14]), np.array([3]))
-    assert g.lost == 3  # source 0: 10 and 11 never came
+    sc, _t, _n, _p, h, T, res = sampled
+    steps = int(round(T / h))
+    early = {(kind, i, k) for k in range(5) for kind, i in
+             [("rho", 0)] + [("x", i) for i in range(4)] + [("u", i) for i in range(1, 4)]}
+    d = Derived(sc, h, steps)
+    out = _feed(d, res, steps, drop=early | {("x", 2, 30)})
+    cost = [m for name, m in out if name == "/lpv/cost"]
+    assert cost[-1]["skipped"] == 6 and d.lost == 1
 
 
 def test_json_of_a_diverged_run_has_no_nan():

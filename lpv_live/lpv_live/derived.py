@@ -2,11 +2,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """The live view's derived channels, computed from the messages as a run goes (no rclpy).
 
-:class:`Derived` is fed the states, controls and rho of a drain as arrays (decoded in one
-block per drain, :mod:`lpv_ros.cdr`), with their DDS source times (the writer's
-publication, on the system clock); each :meth:`Derived.advance` sums the steps that are
-complete, all of them together (:class:`lpv_live.stepcost.BatchStep`), and returns at most
-one message per channel, about the steps summed since the previous one:
+:class:`Derived` is fed the states, controls and rho the node took since its last update
+as arrays (decoded in one block per type, :mod:`lpv_ros.cdr`'s layouts), with their DDS
+source times (the writer's publication, on the system clock); each
+:meth:`Derived.advance` sums the steps that are complete, all of them together
+(:class:`lpv_live.stepcost.BatchStep`), and returns at most one message per channel,
+about the steps summed since the previous one:
 
 - ``/lpv/tracking_error``: the newest summed step's ||x_i - x_0|| per follower (lpv_core's
   error e_i = x_0 - x_i: the scenario's states are relative to the formation, which enters
@@ -25,9 +26,11 @@ one message per channel, about the steps summed since the previous one:
   and the median latency, the late controls (realtime: published after the step's
   deadline, one period after rho_k, or never) and the missing ones.
 
-The node calls :meth:`Derived.advance` once per drain, so the derived channels run at the
-drain's rate (:data:`lpv_live.live_view_node.DRAIN_SECONDS`), not the control rate:
-decimated in what they send, never in what they sum.
+The node calls :meth:`Derived.advance` every
+:data:`lpv_live.live_view_node.DERIVED_SECONDS` (10 Hz), not at the control rate: the
+derived channels are decimated in what they send, never in what they sum.  ``lost``
+counts the per-step messages of the summed steps that never came (rho, N+1 states, N
+controls per step but the final one's).
 
 A step is summed when all its controls are in, or, if some never come (a follower down,
 a message the best-effort reader lost), once the states of :data:`WINDOW` later steps
@@ -52,7 +55,7 @@ from lpv_core.scenario import Scenario
 
 from .stepcost import BatchStep, reference_costs
 
-__all__ = ["Derived", "Gaps", "WINDOW", "RING", "reference_costs", "TRACKING_SCHEMA",
+__all__ = ["Derived", "WINDOW", "RING", "reference_costs", "TRACKING_SCHEMA",
            "COST_SCHEMA", "TIMING_SCHEMA", "LIVE_VIEW_SCHEMA"]
 
 #: Steps after which a step still lacking inputs is summed with held inputs (or skipped).
@@ -137,35 +140,6 @@ def _median(values: np.ndarray) -> float | None:
     return float(v[m]) if v.size % 2 else float((v[m - 1] + v[m]) / 2)
 
 
-class Gaps:
-    """Per-step messages a reader never got: the gaps in each source's step numbers.
-
-    Parameters
-    ----------
-    sources : int
-        Sources (agent ids 0..sources-1, one for rho).
-    """
-
-    def __init__(self, sources: int) -> None:
-        self.last = np.full(sources, -1, dtype=np.int64)
-        self.lost = 0
-
-    def add(self, source: np.ndarray, first: np.ndarray, last: np.ndarray,
-            count: np.ndarray) -> None:
-        """Take one drain's messages of distinct sources, in each one's publication order.
-
-        Source ``source[j]`` sent ``count[j]`` messages, of steps ``first[j]`` to
-        ``last[j]``: a step more than one past the previous one means the ones between
-        were lost.  A source's first message starts its count.
-        """
-        if source.size == 0:
-            return
-        prev = self.last[source]
-        base = np.where(prev >= 0, prev, first - 1)
-        self.lost += int(np.clip(last - base - count, 0, None).sum())
-        self.last[source] = np.maximum(prev, last)
-
-
 class Derived:
     """Assemble the steps of a run from its messages and compute the derived channels.
 
@@ -198,6 +172,8 @@ class Derived:
         self.bound = bound if bound is not None and math.isfinite(bound) else None
         self.reference = reference
         self.realtime = realtime
+        #: whether to compute ``/lpv/tracking_error`` (the node: while a client wants it)
+        self.tracking = True
         N1 = self.N + 1
         self._slot_step = np.full(RING, -1, dtype=np.int64)
         self._X = np.zeros((RING, N1, self.n))
@@ -215,8 +191,11 @@ class Derived:
         self.held = self.skipped = 0
         self.late_controls = 0
         self.overflow = 0
+        #: per-step messages (rho, states, controls) of the summed steps that never came
+        self.lost = 0
         self.newest_state_step = -1
         self._newest = -1
+        self._first = np.iinfo(np.int64).max  # the first step of any message
 
     # ------------------------------------------------------------------ input
     def feed(self, rho: tuple | None = None, states: tuple | None = None,
@@ -259,6 +238,8 @@ class Derived:
             self._rho_src[fs] = -1
         if hi > self._newest:
             self._newest = hi
+        if lo < self._first:
+            self._first = lo
 
     def _open(self, steps: np.ndarray, claimed: bool) -> np.ndarray:
         """The mask of ``steps`` that are open (claimed now unless ``claimed``)."""
@@ -344,10 +325,17 @@ class Derived:
         ks, sl, present, cx, cu = ks[:r], sl[:r], present[:r], cx[:r], cu[:r]
         self.next_step += r
         have_u = self._have_u[sl] & present[:, None]
+        # what never came of these steps: rho, N+1 states, N controls (none at k = K)
+        missing = np.where(ks < self.steps, self.N - have_u[:, 1:].sum(axis=1), 0)
+        seen = ks >= self._first  # counted from the first message the view got
+        self.lost += int(np.count_nonzero(seen) * (self.N + 1)
+                         - np.count_nonzero(self._have_x[sl] & (present & seen)[:, None])
+                         + missing[seen].sum()
+                         + np.count_nonzero(seen & (~present | (self._rho_src[sl] < 0))))
         out = []
-        if cx.any():
+        if cx.any() and self.tracking:
             out.append(("/lpv/tracking_error", self._tracking(ks[cx], self._X[sl[cx]])))
-        timing = self._timing(ks, sl, present, have_u)
+        timing = self._timing(ks, sl, present, have_u, missing)
         summed = cx & (ks < self.steps)  # the final state's step is not integrated
         self.skipped += int(np.count_nonzero(~cx & (ks < self.steps)))
         if summed.any():
@@ -367,7 +355,7 @@ class Derived:
         U = np.where((last >= 0)[:, :, None], U[np.maximum(last, 0), agents],
                      self._U_held[None])
         self._U_held = U[-1]
-        _, dJ = self.stepper(ks * self.h, X, U, self.h)
+        _, dJ = self.stepper(ks * self.h, X, U, self.h, states=False)
         J = self.J
         for v in dJ.tolist():  # summed in step order, as the plant sums them
             J += v
@@ -393,13 +381,12 @@ class Derived:
                 "skipped": self.skipped, "complete": not (self.held or self.skipped)}
 
     def _timing(self, ks: np.ndarray, sl: np.ndarray, present: np.ndarray,
-                have_u: np.ndarray) -> dict:
+                have_u: np.ndarray, missing: np.ndarray) -> dict:
         N = self.N
         hu = have_u[:, 1:]
         rho_src = self._rho_src[sl]
         valid = hu & (present & (rho_src >= 0))[:, None]
         lat = np.where(valid, (self._u_src[sl, 1:] - rho_src[:, None]) * 1e-6, np.nan)
-        missing = np.where(ks < self.steps, N - hu.sum(axis=1), 0)  # none due at k = K
         late = 0
         if self.realtime:  # late: after the deadline, or not there by it either
             late = int(np.count_nonzero(valid & (lat > 1e3 * self.h)) + missing.sum())

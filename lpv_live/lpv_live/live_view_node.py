@@ -59,6 +59,7 @@ from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
 from lpv_ros.cdr import (
+    RHO_SIZE,
     CdrError,
     ControlBlockDecoder,
     ControlDecoder,
@@ -85,7 +86,6 @@ from .derived import (
     TIMING_SCHEMA,
     TRACKING_SCHEMA,
     Derived,
-    Gaps,
     reference_costs,
 )
 from .server import FRAME_BYTES, QUEUE_BYTES, LiveServer
@@ -95,11 +95,18 @@ __all__ = ["LiveView", "PARAMETERS", "LIVE_QOS", "main"]
 #: The view's readers of every topic but ``gain_schedule``: best effort (no cost to a
 #: reliable writer), volatile, 1000 samples (5 s at 200 Hz, 0.5 s at 2 kHz lockstep).
 LIVE_QOS = QosSpec(depth=1000, reliable=False, transient_local=False)
-#: Seconds between two drains of every topic (8 steps at 200 Hz): also the period of the
-#: derived channels (25 Hz), which send one message per drain.
-DRAIN_SECONDS = 0.04
+#: Seconds between two drains of every topic (20 steps at 200 Hz): the messages of the
+#: network reach the clients within this.  Each drain costs besides its messages an empty
+#: take per topic and a burst of hand-overs: 0.1 s costs the view 15 % less CPU per step
+#: than 0.05 s (bench/bench_live.py, the main thread's CPU by thread).
+DRAIN_SECONDS = 0.1
+#: Seconds between two updates of the derived channels (10 Hz, 20 steps at 200 Hz): each
+#: sends one message about every step summed since the previous one.
+DERIVED_SECONDS = 0.1
 #: Seconds between two looks at the graph for new topics.
-GRAPH_SECONDS = 0.5
+GRAPH_SECONDS = 2.0
+#: Seconds between two turns of the executor (the node's parameter services).
+SERVICE_SECONDS = 0.5
 #: Seconds between two ``/lpv/live_view`` messages.
 STATUS_SECONDS = 1.0
 #: Topics never forwarded: ROS's own.
@@ -149,6 +156,9 @@ _KINDS = {"state": STATE, "control": CONTROL, "rho": RHO_KIND, "gain_schedule": 
 _NO_ROUTE = ((), ())
 #: The CDR little-endian encapsulation header (00 01) read as a little-endian uint16.
 _CDR_LE = 0x0100
+#: A SchedulingParameter's CDR bytes (the layout of lpv_ros.cdr, little endian).
+_RHO_RECORD = np.dtype([("enc", "<u2"), ("opt", "<u2"), ("sec", "<i4"), ("nsec", "<u4"),
+                        ("rho", "<f8"), ("rho_dot", "<f8"), ("step", "<u8")])
 
 
 class LiveView(Node):
@@ -188,11 +198,10 @@ class LiveView(Node):
         self._entries: list[tuple] = []
         self._refused: set[str] = set()
         self.forwarded = 0
-        self._gaps_rho = Gaps(1)
-        self._gaps_state: Gaps | None = None
-        self._gaps_control: Gaps | None = None
-        self._schedule_msg = None
-        self._reference_started = False
+        #: the per-step messages taken since the last derive: states, controls and their
+        #: source times, rho and its source times
+        self._kept: tuple[list, list, list, list, list] = ([], [], [], [], [])
+        self._derive_next = 0.0
         self.derived: Derived | None = None
         self.scenario = None
         self._decoders: tuple | None = None
@@ -247,7 +256,6 @@ class LiveView(Node):
                                realtime=p["timing"] == "realtime")
         self._decoders = (StateBlockDecoder(sc.n), ControlBlockDecoder(sc.p),
                           StateDecoder(sc.n), ControlDecoder(sc.p))
-        self._gaps_state, self._gaps_control = Gaps(sc.N + 1), Gaps(sc.N + 1)
         return True
 
     def _schedule(self, data: bytes) -> None:
@@ -271,19 +279,9 @@ class LiveView(Node):
         self.derived.bound = float(msg.performance_bound)
         if self.derived.bound != self.derived.bound:  # NaN: no certified bound
             self.derived.bound = None
-        if self.params["reference"]:
-            self._schedule_msg = msg  # the reference: once a client wants /lpv/cost
-
-    def _start_reference(self) -> None:
-        """Start computing the reference's J(t), once, when a client subscribes to J."""
-        if self._reference_started or self._schedule_msg is None:
-            return
-        cost = self.server.channels["/lpv/cost"]
-        if cost.id() not in self.server.routes:
-            return
-        self._reference_started = True
-        threading.Thread(target=self._reference, args=(self._schedule_msg,), daemon=True,
-                         name="reference").start()
+        if self.params["reference"]:  # before the plant starts, in an `lpv run`
+            threading.Thread(target=self._reference, args=(msg,), daemon=True,
+                             name="reference").start()
 
     def _reference(self, msg) -> None:
         """Compute the sampled reference's J(t) from the schedule's own tables (a thread)."""
@@ -343,10 +341,9 @@ class LiveView(Node):
         spec = SCHEDULE_QOS if latched else LIVE_QOS
         channel = self.server.ros_channel(topic, ros_type, definition, latched)
         sub = self.inputs.subscribe(cls, topic, profile(spec), topic)
-        agent = parsed[1] if kind in ("state", "control") else 0
         # take(): the next queued message (CDR bytes, DDS times), None once empty
         entry = (partial(sub.handle.take_message, cls, True), channel, channel.id(),
-                 _KINDS.get(kind, OTHER) if kind is not None else OTHER, agent)
+                 _KINDS.get(kind, OTHER) if kind is not None else OTHER)
         self._subs[topic] = entry
         self._entries = [*self._entries, entry]
 
@@ -365,27 +362,27 @@ class LiveView(Node):
                 "topics": sorted(self._subs)})
 
     # ------------------------------------------------------------------ the loop
-    def drain(self) -> int:
-        """Forward every queued message and feed the derived channels; return how many.
+    def drain(self, derive: bool | None = None) -> int:
+        """Forward every queued message; every :data:`DERIVED_SECONDS`, the derived channels.
 
         Per message: its take (CDR bytes and DDS times) and, once every queue is taken,
         its hand-over to each open client subscribed to its channel, nothing else (the
         hand-overs of a drain come in one burst: the server's writer is woken once, not
-        once per message); the per-step messages are kept (bytes, source times) and
-        decoded afterwards in one block per type.
+        once per message); the per-step messages are kept (bytes, source times) for
+        :meth:`derive`.  ``derive``: now (True), not now (False), when due (None).
+
+        Returns
+        -------
+        int
+            Messages taken.
         """
         server = self.server
         server.poll()
         routes = server.routes
-        states: list[bytes] = []
-        controls: list[bytes] = []
-        rhos: list[bytes] = []
-        c_src: list[int] = []
-        r_src: list[int] = []
-        groups: tuple[list, list] = ([], [])  # (agent, messages) of each state/control topic
+        states, controls, c_src, rhos, r_src = self._kept
         sends = []  # (channel's log, client ids, bytes, receive times)
         n = forwarded = 0
-        for take, channel, cid, kind, agent in self._entries:
+        for take, channel, cid, kind in self._entries:
             got = list(iter(take, None))  # every queued message, taken in C
             if not got:
                 continue
@@ -399,11 +396,9 @@ class LiveView(Node):
             datas = [g[0] for g in got]
             if kind == STATE:
                 states += datas
-                groups[0].append((agent, m))
             elif kind == CONTROL:
                 controls += datas
                 c_src += [g[1]["source_timestamp"] for g in got]
-                groups[1].append((agent, m))
             elif kind == RHO_KIND:
                 rhos += datas
                 r_src += [g[1]["source_timestamp"] for g in got]
@@ -424,51 +419,61 @@ class LiveView(Node):
             for c in ids:
                 deque(map(log, datas, times, repeat(c, len(datas))), maxlen=0)
         self.forwarded += forwarded
+        now = time.monotonic()
+        if derive or (derive is None and now >= self._derive_next):
+            self._derive_next = now + DERIVED_SECONDS
+            self.derive()
+        return n
+
+    def derive(self) -> None:
+        """Decode the per-step messages kept since the last call and advance the derived.
+
+        One block per type (:mod:`lpv_ros.cdr`'s layouts), every step that became
+        complete summed in one pass, one message per derived channel.
+        """
+        states, controls, c_src, rhos, r_src = self._kept
+        self._kept = ([], [], [], [], [])
         fed = {}
         if rhos:
             fed["rho"] = self._rho(rhos, r_src)
         if self._decoders is not None:
             if states:
-                fed["states"] = self._block(states, groups[0], self._decoders[0],
-                                            self._decoders[2], self._gaps_state)
+                fed["states"] = self._block(states, self._decoders[0], self._decoders[2])
             if controls:
-                fed["controls"] = self._block(controls, groups[1], self._decoders[1],
-                                              self._decoders[3], self._gaps_control,
+                fed["controls"] = self._block(controls, self._decoders[1], self._decoders[3],
                                               np.array(c_src, dtype=np.int64))
-        if self.derived is not None:
-            self.derived.feed(**fed)
-            if n:
-                self._send(self.derived.advance(settle=True), time.time_ns())
-        self._start_reference()
-        return n
+        d = self.derived
+        if d is not None and fed:
+            d.feed(**fed)
+            d.tracking = self._derived_channels["/lpv/tracking_error"][1] in self.server.routes
+            self._send(d.advance(settle=True), time.time_ns())
 
-    def _rho(self, datas: list[bytes], src: list[int]) -> tuple:
-        """Decode a drain's rho messages: (steps, source times), lost ones counted."""
-        steps, times = [], []
+    @staticmethod
+    def _rho(datas: list[bytes], src: list[int]) -> tuple:
+        """Decode rho messages: (steps, source times)."""
+        m = len(datas)
+        if (np.fromiter(map(len, datas), dtype=np.int64, count=m) == RHO_SIZE).all():
+            rec = np.frombuffer(b"".join(datas), dtype=_RHO_RECORD)
+            if (rec["enc"] == _CDR_LE).all():
+                return rec["step"].astype(np.int64), np.array(src, dtype=np.int64)
+        steps, times = [], []  # one is not the expected layout: one by one, skipping it
         for data, t in zip(datas, src):
             try:
                 steps.append(decode_rho(data)[0])
             except CdrError:
                 continue
             times.append(t)
-        steps_a = np.array(steps, dtype=np.int64)
-        if steps:
-            self._gaps_rho.add(np.zeros(1, dtype=np.int64), steps_a[:1], steps_a[-1:],
-                               np.array([len(steps)]))
-        return steps_a, np.array(times, dtype=np.int64)
+        return np.array(steps, dtype=np.int64), np.array(times, dtype=np.int64)
 
     @staticmethod
-    def _block(datas: list[bytes], groups: list, block, one, gaps: Gaps,
-               times: np.ndarray | None = None) -> tuple:
-        """Decode one drain's states (or controls) in one block: (steps, ids, vectors[, t]).
+    def _block(datas: list[bytes], block, one, times: np.ndarray | None = None) -> tuple:
+        """Decode states (or controls) in one block: (steps, ids, vectors[, times]).
 
         One record array over the joined bytes when every message has the record's size
-        and is the expected layout; else one by one, a wrong one skipped.  ``groups``:
-        (agent, messages) of each topic in take order, for the gaps in its steps.
+        and is the expected layout; else one by one, a wrong one skipped.
         """
         m = len(datas)
         field = "x" if isinstance(block, StateBlockDecoder) else "u"
-        keep = None
         rec = None
         if (np.fromiter(map(len, datas), dtype=np.int64, count=m) == block.size).all():
             rec = np.frombuffer(b"".join(datas), dtype=block.dtype)
@@ -491,22 +496,12 @@ class LiveView(Node):
             vec = np.array([g[at] for g in got], dtype=float).reshape(len(got), -1)
             if times is not None:
                 times = times[keep]
-        agents = np.array([g[0] for g in groups], dtype=np.int64)
-        counts = np.array([g[1] for g in groups], dtype=np.int64)
-        if keep is not None:  # the messages of each topic that decoded
-            counts = np.add.reduceat(keep, np.cumsum(counts) - counts).astype(np.int64)
-        ok = counts > 0
-        agents, counts = agents[ok], counts[ok]
-        ends = np.cumsum(counts)
-        if ends.size and agents.max() < gaps.last.size:
-            gaps.add(agents, steps[ends - counts], steps[ends - 1], counts)
         return (steps, ids, vec) if times is None else (steps, ids, vec, times)
 
     @property
     def dds_lost(self) -> int:
-        """Per-step messages the view's readers never got (gaps in their step numbers)."""
-        return self._gaps_rho.lost + sum(g.lost for g in (self._gaps_state,
-                                                         self._gaps_control) if g is not None)
+        """Per-step messages of the summed steps the view never got (0 without a scenario)."""
+        return 0 if self.derived is None else self.derived.lost
 
     def _send(self, out: list, log_time: int) -> None:
         """Hand derived messages to their channels (encoded only for a subscribed one)."""
@@ -586,7 +581,7 @@ def main(args: list[str] | None = None) -> int:
         except (LPVError, RuntimeError) as exc:  # RuntimeError: the port is taken
             print(f"live_view: error: {exc}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()  # the parameter services, every 0.2 s
+        executor = SingleThreadedExecutor()  # the parameter services
         executor.add_node(node)
         gc.collect()
         gc.freeze()
@@ -595,9 +590,9 @@ def main(args: list[str] | None = None) -> int:
             time.sleep(DRAIN_SECONDS)
             node.housekeeping()
             if time.monotonic() >= next_cold:
-                next_cold = time.monotonic() + 0.2
+                next_cold = time.monotonic() + SERVICE_SECONDS
                 executor.spin_once(timeout_sec=0.0)
-        node.drain()
+        node.drain(derive=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -51,8 +51,8 @@ class BatchStep:
         self.R = np.asarray(sc.R, dtype=float)
         self.B1T = np.ascontiguousarray(np.asarray(sc.B1, dtype=float).T)
 
-    def __call__(self, t: np.ndarray, X: np.ndarray, U: np.ndarray,
-                 h: float) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: np.ndarray, X: np.ndarray, U: np.ndarray, h: float,
+                 states: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
         """Integrate every step [t_b, t_b + h] from X_b with U_b held.
 
         Parameters
@@ -65,11 +65,15 @@ class BatchStep:
             Inputs, shape (B, N+1, p); row 0 (the leader's) is ignored (u_0 = 0).
         h : float
             Step length [s].
+        states : bool
+            Whether to return the states at t_b + h (the last RK4 stage is needed only
+            for them: the cost is complete without it).
 
         Returns
         -------
         tuple of numpy.ndarray
-            The states at t_b + h, shape (B, N+1, n), and each step's cost, shape (B,).
+            The states at t_b + h, shape (B, N+1, n) (None without ``states``), and each
+            step's cost, shape (B,).
         """
         t = np.asarray(t, dtype=float)
         B = len(t)
@@ -80,7 +84,7 @@ class BatchStep:
         delta = self.plant.delta
         if delta.u["model"] != "random":  # time-invariant Delta: one piece, no jump
             if B <= CHUNK:
-                return self._rk4(t, X, U, h)
+                return self._rk4(t, X, U, h, states)
             split = np.zeros(B, dtype=bool)
         else:
             split = np.array([bool(delta.breakpoints(tb, tb + h)) for tb in t.tolist()])
@@ -97,24 +101,32 @@ class BatchStep:
                 for lo in range(0, idx.size, CHUNK):
                     sel = idx[lo:lo + CHUNK]
                     Xn[sel], dJ[sel] = self._rk4(t[sel], X[sel], U[sel], h)
-        return Xn, dJ
+        return Xn if states else None, dJ
 
-    def _rk4(self, t: np.ndarray, X: np.ndarray, U: np.ndarray,
-             h: float) -> tuple[np.ndarray, np.ndarray]:
+    def _rk4(self, t: np.ndarray, X: np.ndarray, U: np.ndarray, h: float,
+             states: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
         """Classical RK4 of eq. (all agents dymamic) for steps in one piece of Delta(t)."""
         sc, B = self.sc, len(t)
         # rho(t) at the RK4 stage times t, t + h/2, t + h of every step, A(rho) of each
         stage_t = t[:, None] + np.array([0.0, h / 2, h])
         A = sc.A(np.asarray(sc.rho.value(stage_t.ravel()), dtype=float)).reshape(
             B, 3, self.n, self.n)
-        AT = [np.ascontiguousarray(A[:, s].transpose(0, 2, 1)) for s in range(3)]
+        AT = A.transpose(0, 1, 3, 2)
         G = self.plant.coupling_matrix(float(t[0]) + h / 2)  # the steps' piece of Delta(t)
         bu = U @ self.B1T  # B1 u_i per agent (eq. all agents dymamic), u_0 = 0
         bu[:, 0] = 0.0
-        shape = X.shape
+        shape, flat = X.shape, (B, X[0].size)
+        if isinstance(G, np.ndarray):  # dense: z G' for the whole batch
+            GT = G.T
+
+            def couple(Z: np.ndarray) -> np.ndarray:
+                return (Z.reshape(flat) @ GT).reshape(shape)
+        else:  # sparse (CSR): G z' for the whole batch
+            def couple(Z: np.ndarray) -> np.ndarray:
+                return (G @ Z.reshape(flat).T).T.reshape(shape)
 
         def f(s: int, Z: np.ndarray) -> np.ndarray:  # M(t) z + b: (I (x) A) z + G z + b
-            return np.matmul(Z, AT[s]) + (G @ Z.reshape(B, -1).T).T.reshape(shape) + bu
+            return np.matmul(Z, AT[:, s]) + couple(Z) + bu
 
         half = h / 2
         k1 = f(0, X)
@@ -123,8 +135,7 @@ class BatchStep:
         Z3 = X + half * k2
         k3 = f(1, Z3)
         Z4 = X + h * k3
-        k4 = f(2, Z4)
-        Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + f(2, Z4)) if states else None
         # e'Qe at the four stage states (e_i = x_0 - x_i), RK4 weights 1 2 2 1 (eq. cost
         # function); u'Ru exact for the held input
         S = np.stack((X, Z2, Z3, Z4), axis=1)

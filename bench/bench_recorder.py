@@ -30,8 +30,8 @@ Two measurements, both by process CPU time (user + system, every thread), never 
     python bench/bench_recorder.py --write-path          # the write path only
     python bench/bench_recorder.py --tree DIR            # another source tree's recorder
 
-Every process runs the ``lpv_core``, ``lpv_ros`` and ``lpv_bringup`` sources of this
-checkout (first on PYTHONPATH), or of the tree given with ``--tree`` (e.g. an older
+Every process runs the ``lpv_core``, ``lpv_ros``, ``lpv_bag`` and ``lpv_bringup`` sources of
+this checkout (first on PYTHONPATH), or of the tree given with ``--tree`` (e.g. an older
 commit's files, for a before/after).  Prints one JSON line per measurement.
 """
 
@@ -57,7 +57,7 @@ H = 0.005
 def _source_env(tree: Path) -> dict:
     """The environment with the Python packages of source tree ``tree`` first."""
     env = dict(os.environ)
-    paths = [str(tree / pkg) for pkg in ("lpv_bringup", "lpv_core", "lpv_ros")]
+    paths = [str(tree / pkg) for pkg in ("lpv_bringup", "lpv_bag", "lpv_core", "lpv_ros")]
     env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
     return env
 

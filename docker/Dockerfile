@@ -19,6 +19,8 @@ RUN pip install --no-cache-dir --break-system-packages \
 WORKDIR /ws
 COPY lpv_msgs src/lpv_msgs
 COPY lpv_core src/lpv_core
+COPY lpv_bag src/lpv_bag
+COPY lpv_analysis src/lpv_analysis
 COPY lpv_ros src/lpv_ros
 COPY gain_server src/gain_server
 COPY agent_node src/agent_node

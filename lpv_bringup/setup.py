@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""lpv_bringup: the network runner, parameter and launch files."""
+"""lpv_bringup: the network runner, emulation, the recorder node, parameter and launch files."""
 
 from glob import glob
 
@@ -30,9 +30,7 @@ setup(
         # verbs of the `lpv` command (lpv_core.cli.VERB_GROUP): name = module:register
         "lpv.verbs": [
             "run = lpv_bringup.verbs:register_run",
-            "analyze = lpv_bringup.verbs:register_analyze",
             "record = lpv_bringup.verbs:register_record",
-            "repair = lpv_bringup.verbs:register_repair",
         ],
     },
 )

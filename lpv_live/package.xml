@@ -12,8 +12,8 @@
   <exec_depend>lpv_msgs</exec_depend>
   <exec_depend>lpv_core</exec_depend>
   <exec_depend>lpv_ros</exec_depend>
-  <!-- message definitions of the channels' schemas (lpv_bringup.bag_types) -->
-  <exec_depend>lpv_bringup</exec_depend>
+  <!-- message definitions of the channels' schemas (lpv_bag.bag_types) -->
+  <exec_depend>lpv_bag</exec_depend>
   <!-- foxglove-sdk is a PyPI package (requirements/ros-jazzy.txt), not a rosdep key -->
 
   <!-- the linter tests in test/ run ruff (flake8 and pydocstyle rules), not ament_flake8 -->

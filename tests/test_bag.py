@@ -30,9 +30,9 @@ pytest.importorskip("mcap", reason="mcap is not installed (requirements/ros-jazz
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from lpv_bringup.bag_repair import repair_bag, scan_mcap  # noqa: E402
-from lpv_bringup.bag_types import add_msg_types  # noqa: E402
-from lpv_bringup.bag_writer import BagWriter, qos_dict  # noqa: E402
+from lpv_bag.bag_repair import repair_bag, scan_mcap  # noqa: E402
+from lpv_bag.bag_types import add_msg_types  # noqa: E402
+from lpv_bag.bag_writer import BagWriter, qos_dict  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MSG_SRC = ROOT / "lpv_msgs" / "msg"
@@ -186,8 +186,9 @@ def bags(runs, tmp_path_factory):
 def source_env() -> dict:
     """The environment with the repository's packages first on PYTHONPATH."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "lpv_core"), str(ROOT / "lpv_ros"),
-                                         str(ROOT / "lpv_bringup"), env.get("PYTHONPATH", "")])
+    paths = [str(ROOT / pkg) for pkg in ("lpv_core", "lpv_bag", "lpv_analysis", "lpv_ros",
+                                         "lpv_bringup")]
+    env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
     return env
 
 
@@ -537,7 +538,7 @@ def ros():
     """rclpy and lpv_msgs, or skip; a private context on a random localhost domain."""
     rclpy = pytest.importorskip("rclpy", reason="ROS 2 (rclpy) is not installed")
     pytest.importorskip("lpv_msgs.msg", reason="lpv_msgs is not built (tools/setup_ros.sh)")
-    from lpv_bringup.bag_types import msg_dir
+    from lpv_bag.bag_types import msg_dir
 
     if msg_dir("lpv_msgs") is None:
         pytest.skip("lpv_msgs .msg files are not installed (source tools/ros_env.sh)")

@@ -106,8 +106,8 @@ def test_a_moved_bag_is_analysed_verified_and_replayed(moved):
 def test_the_bag_metadata_alone_gives_the_scenario(moved):
     """A schedule without a proof (an older gain server): the metadata's scenario replays,
     and the analysis says the proof was not checked."""
-    from lpv_bringup.bag_reader import read_bag
-    from lpv_bringup.replay import carried_scenario, reconstruct
+    from lpv_analysis.replay import carried_scenario, reconstruct
+    from lpv_bag.bag_reader import read_bag
 
     run = read_bag(moved / "bag")
     bare = dataclasses.replace(run, schedule_wire={**run.schedule_wire, "proof": ""})
@@ -120,8 +120,8 @@ def test_the_bag_metadata_alone_gives_the_scenario(moved):
 @pytest.mark.parametrize("where", ["gain_schedule", "metadata"])
 def test_a_carried_scenario_of_another_hash_is_refused(moved, where):
     """An edited carried scenario (horizon 0.3 -> 0.4) no longer has the schedule's hash."""
-    from lpv_bringup.bag_reader import read_bag
-    from lpv_bringup.replay import reconstruct
+    from lpv_analysis.replay import reconstruct
+    from lpv_bag.bag_reader import read_bag
 
     run = read_bag(moved / "bag")
     proof = json.loads(run.schedule_wire["proof"])

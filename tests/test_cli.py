@@ -301,17 +301,17 @@ def test_stop_is_staged(tmp_path):
 
 def test_repair_verb(monkeypatch, tmp_path, capsys):
     """`lpv repair BAG` is its own verb (and `lpv analyze --repair` stays)."""
-    _bringup("bag_repair")
+    pytest.importorskip("lpv_bag.bag_repair", reason="lpv_bag is not installed (tools/setup.sh)")
     from importlib import metadata
 
     from lpv_core import cli
 
-    eps = [metadata.EntryPoint("repair", "lpv_bringup.verbs:register_repair", cli.VERB_GROUP)]
+    eps = [metadata.EntryPoint("repair", "lpv_bag.verbs:register_repair", cli.VERB_GROUP)]
     monkeypatch.setattr(metadata, "entry_points", lambda **kw: eps)
     assert cli.main(["repair", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no .mcap file to repair" in err[0]
-    assert "repair" in cli.PLUGIN_VERBS
+    assert cli.PLUGIN_VERBS["repair"] == "lpv_bag"
 
 
 def test_run_network_keywords_build_the_options():

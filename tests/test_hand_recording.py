@@ -19,7 +19,7 @@ from lpv_core.families import ring_chain
 from lpv_core.scenario import scenario_from_dict
 
 _ROOT = Path(__file__).resolve().parents[1]
-for _pkg in ("plant_sim", "lpv_bringup", "lpv_ros"):  # the source trees
+for _pkg in ("plant_sim", "lpv_bringup", "lpv_ros", "lpv_analysis", "lpv_bag"):  # sources
     if str(_ROOT / _pkg) not in sys.path:
         sys.path.insert(0, str(_ROOT / _pkg))
 
@@ -123,7 +123,7 @@ def _info(**kw) -> dict:
 
 
 def test_incomplete_says_the_recording_began_late():
-    from lpv_bringup.replay import incomplete_reason
+    from lpv_analysis.replay import incomplete_reason
 
     why = incomplete_reason(_info(missing_steps=[[0, 41]]))
     assert why.startswith("steps 0-41 of 0-99 missing: the recording began after"), why
@@ -131,7 +131,7 @@ def test_incomplete_says_the_recording_began_late():
 
 
 def test_incomplete_names_lost_steps_and_held_inputs():
-    from lpv_bringup.replay import incomplete_reason
+    from lpv_analysis.replay import incomplete_reason
 
     why = incomplete_reason(_info(missing_steps=[0, [17, 19], 60], held_steps=3))
     assert "steps 0 of 0-99 missing: the recording began after" in why, why

@@ -2,9 +2,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """Layers point one way: lpv_core imports no ROS and no bag library, and ``lpv`` grows by plugins.
 
+The bag package (lpv_bag) and the offline analysis (lpv_analysis) stand on lpv_core alone:
+no rclpy, nothing of lpv_ros, lpv_bringup or the nodes; the analysis builds on lpv_bag,
+never the other way round.
+
 Every check that needs a clean interpreter runs in a subprocess: one imports every lpv_core
 module and lists what got imported; another hides the ROS side (rclpy, the bag libraries,
-lpv_bringup, lpv_ros, lpv_msgs) with a ``sys.meta_path`` blocker and runs ``lpv``.
+lpv_bag, lpv_analysis, lpv_bringup, lpv_ros, lpv_msgs) with a ``sys.meta_path`` blocker and
+runs ``lpv``.
 
 Inside lpv_core the modules form no import cycle, counting the imports written inside
 functions (and under ``if TYPE_CHECKING``): the graph is read from the sources with
@@ -28,8 +33,14 @@ from lpv_core import cli
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "lpv_core" / "lpv_core"
 #: What lpv_core must never import (the ROS side and the bag libraries).
-FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bringup", "lpv_ros", "lpv_msgs",
-             "ament_index_python")
+FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bag", "lpv_analysis", "lpv_bringup",
+             "lpv_ros", "lpv_msgs", "ament_index_python")
+#: The ROS side: what the ROS-free packages above lpv_core must never import.
+ROS_SIDE = ("rclpy", "rcl_interfaces", "rosidl_runtime_py", "lpv_msgs", "lpv_ros", "lpv_bringup",
+            "lpv_live", "gain_server", "agent_node", "plant_sim")
+#: Package -> what it must not import (wherever the import is written): the bag package
+#: and the analysis stand on lpv_core, the analysis on the bag package, not the reverse.
+ROS_FREE = {"lpv_bag": (*ROS_SIDE, "lpv_analysis"), "lpv_analysis": ROS_SIDE}
 CORE_VERBS = ("synth", "simulate", "montecarlo", "max-period", "scenarios")
 BLOCKER = textwrap.dedent(f"""
     import importlib.abc, sys
@@ -253,7 +264,7 @@ def test_plugin_verb_without_ros_is_one_line(verb: str) -> None:
     r = _python("-c", BLOCKER, verb, "paper_example")
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert lines[0].startswith(f"lpv: error: `lpv {verb}`") and "lpv_bringup" in lines[0]
+    assert lines[0].startswith(f"lpv: error: `lpv {verb}`") and cli.PLUGIN_VERBS[verb] in lines[0]
     assert "tools/ros_env.sh" in lines[0]
 
 
@@ -266,12 +277,13 @@ def _entry_points(monkeypatch, *eps: metadata.EntryPoint) -> None:
 
 
 def test_missing_plugin_names_what_to_install(monkeypatch, capsys) -> None:
-    """No lpv_bringup installed: its verbs are one line; the core verbs still parse."""
+    """No plugin package installed: its verbs are one line; the core verbs still parse."""
     _entry_points(monkeypatch)
-    assert cli.main(["analyze", "some/bag"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "`lpv analyze` is not installed" in err[0]
-    assert "lpv_bringup" in err[0]
+    for verb, pkg in (("analyze", "lpv_analysis"), ("repair", "lpv_bag"), ("run", "lpv_bringup")):
+        assert cli.main([verb, "some/bag"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"`lpv {verb}` is not installed" in err[0]
+        assert f"package {pkg};" in err[0]
     assert cli.main(["scenarios"]) == 0
 
 
@@ -298,15 +310,79 @@ def test_plugin_registers_a_verb(monkeypatch, capsys) -> None:
 
 
 def test_installed_lpv_bringup_adds_its_verbs() -> None:
-    """With the workspace built, ``lpv --help`` lists run, analyze and record."""
+    """With the workspace built, ``lpv --help`` lists run, analyze, record and repair."""
     eps = {ep.name: ep.value for ep in metadata.entry_points(group=cli.VERB_GROUP)}
     if "analyze" not in eps:
         pytest.skip("lpv_bringup is not installed (tools/setup_ros.sh, tools/ros_env.sh)")
     assert eps["run"] == "lpv_bringup.verbs:register_run"
+    assert eps["record"] == "lpv_bringup.verbs:register_record"
+    assert eps["analyze"] == "lpv_analysis.verbs:register_analyze"  # the verb with its code
+    assert eps["repair"] == "lpv_bag.verbs:register_repair"
     r = _python("-m", "lpv_core.cli", "--help")
     assert r.returncode == 0, r.stderr
-    for verb in (*CORE_VERBS, "run", "analyze", "record"):
+    for verb in (*CORE_VERBS, "run", "analyze", "record", "repair"):
         assert f"    {verb}" in r.stdout, verb
-    for verb in ("run", "analyze", "record"):
+    for verb in ("run", "analyze", "record", "repair"):
         r = _python("-m", "lpv_core.cli", verb, "--help")
         assert r.returncode == 0 and f"usage: lpv {verb}" in r.stdout, r.stderr
+
+
+def imported_roots(package_dir: Path) -> dict[str, tuple[str, int]]:
+    """Top-level module -> (file, line) of its first import anywhere in ``package_dir``.
+
+    Every ``import`` and absolute ``from ... import`` counts, at module level or inside a
+    function; relative imports stay inside the package and are left out.
+    """
+    found: dict[str, tuple[str, int]] = {}
+    for path in sorted(package_dir.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            else:
+                continue
+            for name in names:
+                found.setdefault(name.split(".")[0], (path.name, node.lineno))
+    return found
+
+
+@pytest.mark.parametrize("package", sorted(ROS_FREE))
+def test_bag_and_analysis_import_no_ros(package: str) -> None:
+    """lpv_bag and lpv_analysis name no rclpy, lpv_ros, lpv_bringup or node package.
+
+    Read from the sources (imports inside functions too), then checked in a clean
+    interpreter: importing every module of the package loads none of them.
+    """
+    roots = imported_roots(ROOT / package / package)
+    assert "lpv_core" in roots  # the sources were read
+    bad = {name: where for name, where in roots.items() if name in ROS_FREE[package]}
+    assert not bad, f"{package} imports " + ", ".join(
+        f"{name} ({file}:{line})" for name, (file, line) in sorted(bad.items()))
+    code = textwrap.dedent(f"""
+        import importlib, pkgutil, sys
+        import {package}
+        names = [m.name for m in pkgutil.iter_modules({package}.__path__, "{package}.")]
+        for name in names:
+            importlib.import_module(name)
+        bad = sorted(m for m in sys.modules if m.split(".")[0] in {ROS_FREE[package]!r})
+        print(len(names), {package}.__file__, bad)
+        sys.exit(1 if bad else 0)
+    """)
+    for lib in ("mcap", "rosbags"):  # the bag libraries of lpv_bag
+        pytest.importorskip(lib, reason="the bag libraries are not installed (tools/setup_ros.sh)")
+    env = dict(os.environ)
+    sources = [str(ROOT / p) for p in ("lpv_core", "lpv_bag", "lpv_analysis")]
+    env["PYTHONPATH"] = os.pathsep.join([*sources, env.get("PYTHONPATH", "")])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    count, where, _ = r.stdout.split(maxsplit=2)
+    assert int(count) >= 3 and str(ROOT / package) in where  # the sources, every module
+
+
+def test_no_lpv_core_module_imports_the_packages_above_it() -> None:
+    """lpv_core names neither lpv_bag nor lpv_analysis (nor the ROS side) anywhere."""
+    roots = imported_roots(CORE)
+    bad = sorted(set(roots) & {"lpv_bag", "lpv_analysis", *ROS_SIDE})
+    assert not bad, {name: roots[name] for name in bad}

@@ -516,7 +516,7 @@ def test_channels_and_schemas(watched_run):
 
 def test_agent_state_is_the_bag_s(watched_run):
     """/agent_1/state, decoded by lpv_ros.cdr, is the recorded trajectory at every step."""
-    from lpv_bringup.bag_reader import read_bag
+    from lpv_bag.bag_reader import read_bag
     from lpv_ros.cdr import StateDecoder
 
     _rc, _o, out, client, _u = watched_run

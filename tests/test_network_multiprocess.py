@@ -199,7 +199,7 @@ def test_run_completes_and_matches_reference(live_run):
 def test_messages_crossed_processes(live_run):
     import numpy as np
 
-    from lpv_bringup.bag_reader import read_bag
+    from lpv_bag.bag_reader import read_bag
 
     r, out, obs, held = live_run
     assert held, ("the runner was never held: it ended, or did not start its agents within "

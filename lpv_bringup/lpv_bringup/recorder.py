@@ -83,6 +83,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
+from lpv_bag.bag_types import NETWORK_TYPES, SCENARIO_KEYS, make_typestore
+from lpv_bag.bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
@@ -102,9 +104,6 @@ from lpv_ros.topics import (
     network_topics,
     parse_topic,
 )
-
-from .bag_types import NETWORK_TYPES, SCENARIO_KEYS, make_typestore
-from .bag_writer import CHUNK_SIZE, BagWriter, qos_dict
 
 __all__ = ["BagRecorder", "main"]
 

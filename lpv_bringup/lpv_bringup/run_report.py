@@ -204,7 +204,7 @@ def analyze_bag(bag: Path, out: Path, scenario: str, say: Callable[[str], None])
     """J and the paper's figures from the recorded bag (``lpv analyze``), beside run.json."""
     say("[run] analysing the bag: J from the recording and the paper's figures")
     try:
-        from .analyze import analyze
+        from lpv_analysis.analyze import analyze
 
         ana = analyze([bag], out, scenario=scenario)
         return {"J_bag": ana.get("J"), "figures": ana.get("figures")}

@@ -7,9 +7,10 @@ lpv_core defines the ROS-free verbs (synth, simulate, montecarlo, max-period, sc
 Other packages add verbs through the entry-point group :data:`VERB_GROUP`, as ros2cli and
 colcon grow their commands: an entry point ``name = module:register`` names a callable
 ``register(subparsers) -> handler`` that adds the subparser ``name`` and returns the
-function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run``, ``analyze``,
-``repair`` and ``record`` this way).  lpv_core never imports those packages; a verb whose
-plugin is not installed, or does not load, is one line naming what to install.
+function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run`` and ``record``,
+lpv_analysis ``analyze``, lpv_bag ``repair`` this way).  lpv_core never imports those
+packages; a verb whose plugin is not installed, or does not load, is one line naming what
+to install.
 
 Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
 ``--debug`` shows the traceback instead.
@@ -34,16 +35,27 @@ from .argtypes import OneLineParser, check_key_file, check_out_dir, integer, num
 from .errors import LPVError  # noqa: E402
 from .progress import cli_output, logger  # noqa: E402
 
-__all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "build_parser", "main"]
+__all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "verb_needs", "build_parser", "main"]
 
 #: Entry-point group of the verbs other packages add to ``lpv``.
 VERB_GROUP = "lpv.verbs"
 #: Verbs the project's other packages add, and the package that provides each (named in
 #: the error when it is not installed).
-PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_bringup", "repair": "lpv_bringup",
+PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_analysis", "repair": "lpv_bag",
                 "record": "lpv_bringup"}
 _INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and `source "
                  "tools/ros_env.sh`")
+
+
+def verb_needs(verb: str, exc: ImportError) -> LPVError:
+    """The one-line error of a plugin verb whose handler's module does not import.
+
+    A plugin registers its verb without importing what the verb runs on (rclpy, the bag
+    libraries); its handler turns an :class:`ImportError` of those into this error.
+    """
+    return LPVError(f"`lpv {verb}` needs {exc.name or exc}, which does not import here: build "
+                    "the workspace (bash tools/setup_ros.sh .venv) and `source "
+                    "tools/ros_env.sh`")
 
 
 _log = logger("cli")

@@ -188,7 +188,7 @@ class LiveView(Node):
             raise LPVError(f"parameter port = {p['port']} is not a port 0..65535")
         if p["timing"] not in ("lockstep", "realtime"):
             raise LPVError(f"parameter timing = {p['timing']!r} is not lockstep or realtime")
-        from lpv_bringup.bag_types import make_typestore
+        from lpv_bag.bag_types import make_typestore
 
         self.typestore = make_typestore()
         self.patterns = [t for t in p["topics"] if t] or ["*"]
@@ -325,7 +325,7 @@ class LiveView(Node):
         parsed = parse_topic(self._relative(topic))
         kind = parsed[2] if parsed is not None and not parsed[0] else None
         if kind is not None:
-            from lpv_bringup.bag_types import NETWORK_TYPES
+            from lpv_bag.bag_types import NETWORK_TYPES
 
             ros_type = NETWORK_TYPES[kind]
         if ros_type is None:

@@ -14,6 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lpv_core.jsondata import write_text_atomic
+from lpv_core.topic_names import (  # spelled once, below the bag reader too
+    CLOCK,
+    GAIN_SCHEDULE,
+    RHO,
+    control_topic,
+    parse_topic,
+    state_topic,
+)
 
 __all__ = [
     "QosSpec", "SCHEDULE_QOS", "DATA_QOS", "DATA_WRITER_QOS", "RECORD_QOS", "CLOCK_QOS",
@@ -67,9 +75,6 @@ CLOCK_QOS = QosSpec(depth=100, reliable=True, transient_local=False)
 #: depth 10 as diagnostic_updater's.  Not a topic of the network: no readiness waits for it.
 DIAGNOSTICS_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
 
-GAIN_SCHEDULE = "gain_schedule"
-RHO = "rho"
-CLOCK = "clock"
 DIAGNOSTICS = "/diagnostics"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 
@@ -77,15 +82,6 @@ DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 PLANT_NODE = "plant_sim"
 GAIN_SERVER_NODE = "gain_server"
 RECORDER_NODE = "recorder"
-
-_AGENT_TOPIC = re.compile(r"(?P<ns>.*?)/?agent_(?P<id>\d+)/(?P<kind>state|control)")
-_PLAIN_TOPIC = re.compile(r"(?P<ns>.*?)/?(?P<kind>rho|gain_schedule|clock)")
-
-
-def state_topic(i: int) -> str:
-    """``agent_<i>/state``: x_i of every step, plant -> agent i and its out-neighbours."""
-    return f"agent_{int(i)}/state"
-
 
 def publication_rank(key: int | str) -> int:
     """Position of an input in the plant's publication of a step: rho, then x_0 .. x_N.
@@ -98,11 +94,6 @@ def publication_rank(key: int | str) -> int:
     own.
     """
     return 0 if key == RHO else 1 + int(key)
-
-
-def control_topic(i: int) -> str:
-    """``agent_<i>/control``: u_i of every step, agent i -> plant."""
-    return f"agent_{int(i)}/control"
 
 
 def agent_node_name(i: int) -> str:
@@ -139,25 +130,6 @@ def publisher_nodes(infos) -> list[str]:
     value for a step is refused by the step buffer whoever sends it).
     """
     return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
-
-
-def parse_topic(name: str) -> tuple[str, int | None, str] | None:
-    """Split a (possibly namespaced, absolute) topic name of the network.
-
-    Returns
-    -------
-    tuple or None
-        ``(namespace, agent_id, kind)`` with kind one of 'state', 'control', 'rho',
-        'gain_schedule', 'clock' (``agent_id`` None for the last three); None for a topic
-        that is not one of the network's.
-    """
-    m = _AGENT_TOPIC.fullmatch(name)
-    if m:
-        return m["ns"], int(m["id"]), m["kind"]
-    m = _PLAIN_TOPIC.fullmatch(name)
-    if m:
-        return m["ns"], None, m["kind"]
-    return None
 
 
 def network_topics(num_followers: int) -> list[str]:

@@ -4,7 +4,7 @@
 
 :func:`scan_mcap` reads a file record by record with :class:`mcap.stream_reader.StreamReader`,
 which raises at the cut; :func:`repair_bag` writes what came before into a finalized bag
-with :class:`~lpv_bringup.bag_writer.BagWriter` and a fresh ``metadata.yaml``.
+with :class:`~lpv_bag.bag_writer.BagWriter` and a fresh ``metadata.yaml``.
 """
 
 from __future__ import annotations

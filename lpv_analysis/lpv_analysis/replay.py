@@ -6,7 +6,7 @@
 (:meth:`lpv_core.model.CoupledPlant.step`) from the recorded x_k and u_k, which gives the
 live J of a lockstep run to rounding; :func:`run_summary` condenses one run into the
 figures of ``analysis.json``.  The numbers come from lpv_core; this module only maps the
-bag's content (:class:`~lpv_bringup.bag_reader.BagRun`) onto it.
+bag's content (:class:`~lpv_bag.bag_reader.BagRun`) onto it.
 """
 
 from __future__ import annotations
@@ -16,12 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lpv_bag.bag_reader import BagRun
 from lpv_core.errors import LPVError
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import Scenario, load_scenario
 from lpv_core.simulate import SimResult
-
-from .bag_reader import BagRun
 
 __all__ = ["reconstruct", "run_summary", "carried_scenario", "check_proof",
            "scenario_of", "incomplete_reason"]
@@ -147,7 +146,7 @@ def carried_scenario(run: BagRun) -> tuple[Scenario | None, str]:
     """The scenario the bag carries, hash-checked, and where it came from.
 
     First the one the gain schedule's proof carries (``GainSchedule.proof``), then the one
-    the recorder stored in the bag's metadata (:data:`~lpv_bringup.bag_types.SCENARIO_KEYS`).
+    the recorder stored in the bag's metadata (:data:`~lpv_bag.bag_types.SCENARIO_KEYS`).
 
     Returns
     -------
@@ -161,9 +160,8 @@ def carried_scenario(run: BagRun) -> tuple[Scenario | None, str]:
     LPVError
         A carried scenario that is not valid, or whose hash is not the schedule's (one line).
     """
+    from lpv_bag.bag_types import SCENARIO_KEYS
     from lpv_core.proof import carried_scenario as load_carried
-
-    from .bag_types import SCENARIO_KEYS
 
     wire = run.schedule_wire or {}
     want = wire.get("scenario_hash") or run.custom_data.get(SCENARIO_KEYS["hash"], "")

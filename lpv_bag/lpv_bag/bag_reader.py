@@ -5,11 +5,11 @@
 A run bag is a rosbag2 directory (``metadata.yaml`` and MCAP or sqlite3 storage) holding
 the topics of the live network (:func:`lpv_ros.topics.network_topics`): ``gain_schedule``,
 ``rho``, ``clock``, ``agent_<i>/state`` for i = 0..N and ``agent_<i>/control`` for
-i = 1..N.  Topics are found by name (in any one namespace, :func:`lpv_ros.topics.parse_topic`)
-and type, and messages are decoded with the definitions stored in the bag, so a bag of
-``lpv_bringup``'s recorder and one of ``ros2 bag record`` read the same way; types without
-a stored definition come from :func:`lpv_bringup.bag_types.make_typestore`.  Nothing here
-imports rclpy.
+i = 1..N.  Topics are found by name (in any one namespace,
+:func:`lpv_core.topic_names.parse_topic`) and type, and messages are decoded with the
+definitions stored in the bag, so a bag of ``lpv_bringup``'s recorder and one of ``ros2 bag
+record`` read the same way; types without a stored definition come from
+:func:`lpv_bag.bag_types.make_typestore`.  Nothing here imports rclpy.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from rosbags import rosbag2, typesys
 
 from lpv_core.errors import LPVError
-from lpv_ros.topics import parse_topic
+from lpv_core.topic_names import parse_topic
 
 from .bag_types import NETWORK_TYPES, make_typestore, oneline, types_from_definition
 

@@ -6,14 +6,16 @@ One bag gives ``analysis.json`` and the figures of :func:`lpv_core.plots.paper_f
 with two bags (an interpolated and a switching run of the same scenario) the control
 signals and accelerations of both are drawn together and side by side
 (:func:`lpv_core.plots.comparison_figure`, like the paper's Figs. 8 and 9).  The bags are
-read by :mod:`lpv_bringup.bag_reader` (rosbags), repaired by :mod:`lpv_bringup.bag_repair`
-(mcap) and replayed by :mod:`lpv_bringup.replay` (lpv_core's plant); nothing imports rclpy.
+read by :mod:`lpv_bag.bag_reader` (rosbags), repaired by :mod:`lpv_bag.bag_repair`
+(mcap) and replayed by :mod:`lpv_analysis.replay` (lpv_core's plant); nothing imports rclpy.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from lpv_bag.bag_reader import read_bag
+from lpv_bag.bag_repair import repair_bag
 from lpv_core.argtypes import check_out_dir
 from lpv_core.errors import LPVError
 from lpv_core.model import DeltaSchedule
@@ -23,8 +25,6 @@ from lpv_core.report import write_json
 from lpv_core.scenario import load_scenario
 from lpv_core.simulate import open_loop as simulate_open_loop
 
-from .bag_reader import read_bag
-from .bag_repair import repair_bag
 from .replay import reconstruct, run_summary, scenario_of
 
 __all__ = ["analyze", "COMPARISON_FILE"]
@@ -60,7 +60,7 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
         Output folder (created).
     scenario : str or Path, optional
         Scenario name or YAML file; default: the one the bag carries (its gain schedule's
-        proof, its metadata), hash-checked (:func:`lpv_bringup.replay.scenario_of`).
+        proof, its metadata), hash-checked (:func:`lpv_analysis.replay.scenario_of`).
     namespace : str, optional
         Namespace of the network's topics when a bag holds several.
     uncertainty, seed : optional
@@ -72,7 +72,7 @@ def analyze(bags: list, out_dir: str | Path, scenario: str | Path | None = None,
     open_loop : bool, optional
         Add the "without control" accelerations panel (reference simulation with u = 0).
     repair : bool, optional
-        Repair unfinalized bags first (:func:`lpv_bringup.bag_repair.repair_bag`).
+        Repair unfinalized bags first (:func:`lpv_bag.bag_repair.repair_bag`).
 
     Returns
     -------

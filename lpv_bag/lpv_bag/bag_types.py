@@ -30,7 +30,7 @@ SCENARIO_KEYS = {"name": "lpv.scenario", "hash": "lpv.scenario_hash",
 
 #: The interface package of the network.
 MSG_PACKAGE = "lpv_msgs"
-#: Topic kind (:func:`lpv_ros.topics.parse_topic`) -> ROS type of the network's topics.
+#: Topic kind (:func:`lpv_core.topic_names.parse_topic`) -> ROS type of the network's topics.
 NETWORK_TYPES = {
     "gain_schedule": "lpv_msgs/msg/GainSchedule",
     "rho": "lpv_msgs/msg/SchedulingParameter",

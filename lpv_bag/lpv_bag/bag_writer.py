@@ -4,7 +4,7 @@
 
 :class:`BagWriter` writes CDR bytes as they come (nothing is deserialized) into small,
 uncompressed MCAP chunks, so a writer killed with SIGKILL loses at most its open chunk;
-:mod:`lpv_bringup.bag_repair` rebuilds the rest.  On :meth:`BagWriter.close` the MCAP
+:mod:`lpv_bag.bag_repair` rebuilds the rest.  On :meth:`BagWriter.close` the MCAP
 summary and the rosbag2 metadata (version 9, Jazzy: per topic message counts, the
 offered QoS profiles, the RIHS01 type hashes) are written, as ``ros2 bag record`` does
 with its MCAP storage: rosbags, the ``mcap`` library and ``ros2 bag`` read the result.

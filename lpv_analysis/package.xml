@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>lpv_analysis</name>
+  <version>0.1.0</version>
+  <description>Offline analysis of recorded runs (`lpv analyze`): the run replayed from its bag with lpv_core's plant step, J, distances, the paper's figures. No rclpy.</description>
+  <maintainer email="maintainers@lpv-tracking.invalid">LPV tracking maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>lpv_core</exec_depend>
+  <exec_depend>lpv_bag</exec_depend>
+
+  <!-- the linter tests in test/ run ruff (flake8 and pydocstyle rules), not ament_flake8 -->
+  <test_depend>ruff</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -215,6 +215,8 @@ class _SdkLog(logging.Handler):
     def emit(self, record: logging.LogRecord) -> None:
         """Take one SDK log record (called from the SDK's threads)."""
         self.server.sdk_record(record.getMessage())
+        if record.name == CLIENT_LOGGER and record.levelno >= logging.INFO:
+            logging.getLogger().handle(record)  # not propagated (its DEBUG ones): said here
 
 
 class _Listener(ServerListener):

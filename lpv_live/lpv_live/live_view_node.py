@@ -46,6 +46,7 @@ from collections import deque
 from functools import partial
 from importlib import import_module
 from itertools import repeat
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +155,9 @@ def _message_class(ros_type: str) -> type:
 OTHER, STATE, CONTROL, RHO_KIND, SCHEDULE = range(5)
 _KINDS = {"state": STATE, "control": CONTROL, "rho": RHO_KIND, "gain_schedule": SCHEDULE}
 _NO_ROUTE = ((), ())
+#: A take's CDR bytes and message info, and the info's DDS times.
+_FIRST, _SECOND = itemgetter(0), itemgetter(1)
+_SOURCE, _RECEIVED = itemgetter("source_timestamp"), itemgetter("received_timestamp")
 #: The CDR little-endian encapsulation header (00 01) read as a little-endian uint16.
 _CDR_LE = 0x0100
 #: A SchedulingParameter's CDR bytes (the layout of lpv_ros.cdr, little endian).
@@ -393,15 +397,15 @@ class LiveView(Node):
                     server.log_latched(channel, data, info["received_timestamp"])
                     self._schedule(data)
                 continue
-            datas = [g[0] for g in got]
+            datas = list(map(_FIRST, got))
             if kind == STATE:
                 states += datas
             elif kind == CONTROL:
                 controls += datas
-                c_src += [g[1]["source_timestamp"] for g in got]
+                c_src += map(_SOURCE, map(_SECOND, got))
             elif kind == RHO_KIND:
                 rhos += datas
-                r_src += [g[1]["source_timestamp"] for g in got]
+                r_src += map(_SOURCE, map(_SECOND, got))
             opened, closed = routes.get(cid, _NO_ROUTE)
             if not (opened or closed):
                 continue
@@ -413,7 +417,7 @@ class LiveView(Node):
                 for c in opened:
                     c.handed += framed
                 sends.append((channel.base.log, [c.id for c in opened], datas,
-                              [g[1]["received_timestamp"] for g in got]))
+                              list(map(_RECEIVED, map(_SECOND, got)))))
                 forwarded += m
         for log, ids, datas, times in sends:
             for c in ids:

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
+import lpv_core.acceptance as acceptance
 import lpv_core.proof as proof
 from lpv_core.cli import main
 from lpv_core.errors import InfeasibleError, LPVError
@@ -87,13 +88,13 @@ def test_a_point_short_of_the_proofs_margin_is_solved_again(monkeypatch):
     its residual on either side) is short of it: the retry asks twice the margin."""
     sc, gd, data, r, b, W = _point()
     margin = sc.design.margin
-    monkeypatch.setattr(proof, "PI_FRACTION", 1.0 + 1e-3)
+    monkeypatch.setattr(acceptance, "PI_FRACTION", 1.0 + 1e-3)
     sol = solve_point(data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma, margin=margin,
                       diagnose=False)
     assert sol.solve_margin == (1.0 + MARGIN_EXTRA) * margin
     worst, *_ = verify_point(data, sol.x, sc.A(r), b)
     assert worst == sol.max_eig_pi <= -(1.0 + 1e-3) * margin
-    monkeypatch.setattr(proof, "PI_FRACTION", 10.0)  # beyond what twice the margin gives
+    monkeypatch.setattr(acceptance, "PI_FRACTION", 10.0)  # beyond what twice the margin gives
     with pytest.raises(InfeasibleError, match="misses the proof's margin"):
         solve_point(data, sc.A(r), b, r, W, gd.lambda_hat, gd.sigma, margin=margin,
                     diagnose=False)

@@ -44,9 +44,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize_scalar
 
+from .acceptance import PI_FRACTION, lmi_certified
 from .lmi import LMIData
 from .progress import logger
-from .proof import PI_FRACTION, lmi_certified
 from .schedule import Interpolation
 from .solver import (
     MARGIN_EXTRA,

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from .acceptance import PI_FRACTION, lmi_certified  # re-exported: the one test
 from .errors import LPVError
 from .wire import WIRE_FORMAT, wire_proof  # the GainSchedule.proof text (re-exported)
 
@@ -49,35 +50,6 @@ __all__ = ["schedule_proof", "verify_proof", "verify_schedule", "verify_wire_pro
            "wire_proof", "carried_scenario", "proved_design", "ProofUnavailable",
            "PI_FRACTION", "lmi_certified"]
 
-#: Pi_i must be <= -PI_FRACTION * margin at every design point (see the module).
-PI_FRACTION = 0.5
-
-
-def lmi_certified(max_eig_pi: float, max_eig_ari: float, min_eig_y: float,
-                  margin: float) -> bool:
-    """Whether a point's LMIs of Theorem 1 hold with the margin the proof asks.
-
-    The one acceptance test of a design point: the synthesis (:mod:`lpv_core.solver`,
-    :mod:`lpv_core.joint`) and the proof check (:func:`verify_proof`) both use it, so a
-    point the synthesis keeps is a point the proof accepts.
-
-    Parameters
-    ----------
-    max_eig_pi : float
-        Largest eigenvalue of Pi_i over the nodes (eq. LMI Dircted).
-    max_eig_ari : float
-        Largest eigenvalue of the Riccati forms (the Schur complements of Pi_i).
-    min_eig_y : float
-        Smallest eigenvalue of Y_s.
-    margin : float
-        The scenario's ``design.margin``.
-
-    Returns
-    -------
-    bool
-        ``max_eig_pi <= -PI_FRACTION * margin``, ``max_eig_ari < 0`` and ``min_eig_y > 0``.
-    """
-    return bool(max_eig_pi <= -PI_FRACTION * margin and max_eig_ari < 0 and min_eig_y > 0)
 #: Relative agreement of a table entry with the proof's (float64 rounding of the same
 #: formula evaluated twice).
 TABLE_RTOL = 1e-9

@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .acceptance import PI_FRACTION, lmi_certified
 from .errors import InfeasibleError
 from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
-from .proof import PI_FRACTION, lmi_certified
 
 __all__ = ["PointSolution", "TemplateCache", "template_cache", "solve_point", "verify_point",
            "initial_error_gram", "MARGIN_EXTRA"]

@@ -116,11 +116,14 @@ def test_an_incomplete_newer_step_does_not_hold_back_a_complete_older_one():
     assert [step for _r, step, *_ in buf.due()] == [4]
 
 
-def test_a_second_different_value_is_a_conflict_and_the_same_rho_a_repeat():
+def test_a_second_different_value_is_a_conflict_and_the_own_state_again_a_repeat():
     buf, rec, _reader = chain_buffer()
     put_step(buf, 0)
     assert len(buf.due()) == 1
-    put_step(buf, 0)  # the lockstep plant sent step 0 again, unchanged
+    buf.put_rho(0, 0.5)
+    buf.put_state(7, 0, 7, 0, 107, (0.1 * 7, 0.0))  # not its own state: no answer again
+    assert rec.calls == []
+    put_step(buf, 0)  # the lockstep plant sent step 0 again to follower 8: x_8 too
     buf.put_state(7, 0, 7, 0, 0, (9.0, 9.0))
     buf.put_rho(0, 0.9)
     assert rec.calls == [("repeated", 8, 0), ("conflict", 7, 0), ("conflict", RHO, 0)]
@@ -164,14 +167,33 @@ def test_an_input_older_than_every_answer_and_the_ring_is_stale():
     assert rec.calls == [("stale_step", 7, 1), ("stale_step", RHO, 2)]
 
 
-def test_step_zero_after_a_later_step_starts_a_new_run():
+def test_rho_of_step_zero_after_a_later_step_starts_a_new_run():
+    """rho, the step clock (one writer, taken in order), tells a new run; its states follow."""
     buf, rec, reader = chain_buffer()
     for k in range(5):
         put_step(buf, k)
     buf.due()
-    put_step(buf, 0)
+    buf.put_rho(0, 0.5)  # the hub takes a new run's rho first (AgentInputs.inputs)
+    put_step(buf, 0, skip=(RHO,))
     assert rec.calls == [("new_run", 4)]
     assert [step for _r, step, *_ in buf.due()] == [0] and reader.last_step == 0
+
+
+def test_a_late_copy_of_step_zero_on_a_state_topic_is_not_a_new_run():
+    """The lockstep plant sends step 0 again until every follower answers it: a copy on
+    one state topic may come after step 1 on the others.  It is the step 0 held (the same
+    value: nothing happens) or, once its slot holds a later step, too old to hold."""
+    buf, rec, reader = chain_buffer(ring=4)
+    put_step(buf, 0)
+    put_step(buf, 1)
+    assert [step for _r, step, *_ in buf.due()] == [1]
+    buf.put_state(7, 0, 7, 0, 107, (0.1 * 7, 0.0))  # the same x_7 of step 0, late
+    assert rec.calls == [] and buf.due() == [] and reader.last_step == 1
+    for k in range(2, 5):
+        put_step(buf, k)
+    buf.due()
+    buf.put_state(7, 0, 7, 0, 107, (0.1 * 7, 0.0))  # slot 0 holds step 4 now
+    assert rec.calls == [("stale_step", 7, 0)] and reader.last_step == 4
 
 
 def test_a_lagging_state_is_reported_once_and_its_return_too():

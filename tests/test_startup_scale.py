@@ -161,6 +161,90 @@ def test_a_control_writer_counts_by_its_agent_name_only():
     assert gate.gaps() == []
 
 
+def test_a_topic_with_too_few_matched_readers_is_looked_at_once_per_count():
+    """A state topic must be read by the hub and the recorder: with one matched reader it
+    is not ready whatever the graph shows, so the graph is searched once for that count
+    (what the wait line names), not at every poll (at N = 1000 most topics wait so for
+    seconds, and each look searches the whole graph)."""
+    N = 40
+    _sc, node, states, rho, controls, gate = _gate(N, extra={"recorder"})
+    _join(node, states, rho, controls, N)
+    for ep in [*states, rho]:  # the recorder discovered, not matched: graph and count agree
+        node.readers[ep.topic_name] = [Info("_agents_1_40")]
+    gate.gaps()
+    first = node.looks
+    for _ in range(20):
+        assert all("recorder" in g for g in gate.gaps())
+    assert node.looks == first  # nothing changed: no look
+
+
+class _Pub:
+    """A writer or reader of the plant: its topic and matched count."""
+
+    def __init__(self, topic: str, matched: int = 1) -> None:
+        self.topic_name, self.matched = topic, matched
+
+    def get_publisher_count(self) -> int:
+        return self.matched
+
+
+class _Graph:
+    """The plant's graph queries, counting each look at a topic."""
+
+    def __init__(self) -> None:
+        self.looks = 0
+
+    def get_namespace(self) -> str:
+        return "/"
+
+    def create_publisher(self, _type, topic, _depth):
+        return _Pub(topic)
+
+    def destroy_publisher(self, _pub) -> None:
+        pass
+
+    def count_publishers(self, _topic: str) -> int:
+        self.looks += 1
+        return 1
+
+    def get_publishers_info_by_topic(self, topic: str) -> list:
+        self.looks += 1
+        i = int(topic.split("_")[1].split("/")[0]) if topic.startswith("agent_") else 0
+        return [SimpleNamespace(node_name=f"agent_{i}", node_namespace="/",
+                                endpoint_gid=bytes(16))]
+
+
+@pytest.mark.parametrize("N", [20, 1000])
+def test_a_foreign_writer_check_looks_at_a_bounded_number_of_topics(N):
+    """Each check looks at rho, clock and at most STATE_TOPICS_PER_CHECK state topics (in
+    turn), and at a control topic only when its matched writer count changed: at
+    N = 1000 the plant's 2N + 2 graph searches a second are 66, and none for the controls
+    of a network that does not change."""
+    from plant_sim.readiness import STATE_TOPICS_PER_CHECK, ForeignWatch
+
+    node = _Graph()
+    own = [_Pub("rho"), _Pub("clock"), *(_Pub(f"agent_{i}/state") for i in range(N + 1))]
+    controls = [None, *(_Pub(f"agent_{i}/control") for i in range(1, N + 1))]
+    watch = ForeignWatch(node, own, controls, object)
+    node.looks = 0
+    assert watch.check() == []
+    first = node.looks  # every control decided once
+    assert first == 2 + min(N + 1, STATE_TOPICS_PER_CHECK) + N
+    for _ in range(5):
+        node.looks = 0
+        assert watch.check() == []
+        assert node.looks == 2 + min(N + 1, STATE_TOPICS_PER_CHECK)
+    controls[3].matched = 2  # a second writer on agent_3/control: looked at again
+    node.looks = 0
+    watch.check()
+    assert node.looks == 2 + min(N + 1, STATE_TOPICS_PER_CHECK) + 1
+    # every state topic is looked at within ceil((N + 1) / STATE_TOPICS_PER_CHECK) checks
+    seen = set()
+    for _ in range(-(-(N + 1) // STATE_TOPICS_PER_CHECK)):
+        seen.update(watch._own_turn())
+    assert seen == {p.topic_name for p in own}
+
+
 # ---------------------------------------------------------------- grouped followers
 def _ros():
     msgs = pytest.importorskip("lpv_msgs.msg", reason="build the workspace first")
@@ -210,6 +294,181 @@ def test_grouped_followers_share_the_schedule_and_carry_no_services(ctx):
     finally:
         for n in (*agents, alone, hub):
             n.destroy_node()
+
+
+def _writers_of(node) -> set[str]:
+    """The topics ``node`` writes, as the ROS graph shows them (rosout included)."""
+    return {t for t, _types in node.get_publisher_names_and_types_by_node(
+        node.get_name(), node.get_namespace())}
+
+
+def test_a_grouped_follower_has_no_writer_of_its_own_before_its_schedule(ctx):
+    """No /parameter_events and no /rosout writer on a grouped follower's node (a lone
+    follower keeps both): every writer of a participant is looked through for each
+    acknowledgement it receives."""
+    from agent_node.agent_group import _agent, build_parser
+    from agent_node.agent_hub import AgentHub
+
+    opts = build_parser().parse_args(["--ids", "1-2", "--shared-inputs"])
+    hub = AgentHub("_agents_1_2", context=ctx)
+    agents = [_agent(i, opts, hub, context=ctx) for i in (1, 2)]
+    alone = _agent(3, opts, None, context=ctx)
+    try:
+        for a in agents:
+            assert list(a.publishers) == [] and _writers_of(a) == set()
+            a.get_logger().info("still logged, to the process's log")
+        assert {"/parameter_events", "/rosout"} <= _writers_of(alone)
+    finally:
+        for n in (*agents, alone, hub):
+            n.destroy_node()
+
+
+def test_only_the_hub_and_lone_followers_are_given_to_the_executor(ctx):
+    """A grouped follower has nothing for an executor (its schedule and inputs are its
+    hub's): rclpy's executor gathers every entity of every node it holds at each wait,
+    so a thousand of them cost a thousand nodes' look-ups a wait."""
+    from agent_node.agent_group import _agent, build_parser
+    from agent_node.agent_hub import AgentHub
+    from agent_node.agent_node import executor_nodes
+
+    opts = build_parser().parse_args(["--ids", "1-3", "--shared-inputs"])
+    hub = AgentHub("_agents_1_3", context=ctx)
+    agents = [_agent(i, opts, hub, context=ctx) for i in (1, 2, 3)]
+    alone = _agent(4, opts, None, context=ctx)
+    try:
+        assert executor_nodes([hub, *agents, alone]) == [hub, alone]
+        for a in agents:
+            assert not list(a.subscriptions) and not list(a.timers)
+    finally:
+        for n in (*agents, alone, hub):
+            n.destroy_node()
+
+
+class _Sub:
+    """A subscription stand-in counting its matched-writer look-ups."""
+
+    topic_name = "/gain_schedule"
+
+    def __init__(self, publishers: int = 1) -> None:
+        self.publishers, self.calls = publishers, 0
+
+    def get_publisher_count(self) -> int:
+        self.calls += 1
+        return self.publishers
+
+
+@pytest.mark.parametrize("K", [3, 1000])
+def test_the_hub_looks_at_its_schedule_topic_once_a_check_whatever_its_followers(ctx, K):
+    """The followers of a hub share its gain_schedule reader: one count per graph check
+    (at N = 1000 there were a thousand, each of the same subscription), and the graph's
+    list of writers read once for all when there are two."""
+    from agent_node.agent_hub import AgentHub
+
+    hub = AgentHub("_agents_1_3", context=ctx)
+    try:
+        said = []
+        hub.agents = [SimpleNamespace(multiple_schedule_publishers=said.append)
+                      for _ in range(K)]
+        hub._schedule_sub = sub = _Sub()
+        hub._graph_callback()
+        assert sub.calls == 1 and said == []
+        sub.publishers = 2
+        looks = []
+        hub.get_publishers_info_by_topic = lambda t: looks.append(t) or [
+            SimpleNamespace(node_name=name, node_namespace="/") for name in ("a", "b")]
+        hub._graph_callback()
+        assert sub.calls == 2 and len(looks) == 1 and len(said) == K
+    finally:
+        hub.destroy_node()
+
+
+def test_the_hub_says_what_its_side_has_matched(ctx, tmp_path):
+    """The hub's ready file: its inputs with no matched writer, its followers configured,
+    the fewest readers of a control writer (the plant sees only its own side)."""
+    import json
+
+    from agent_node.agent_hub import AgentHub, hub_ready_file
+
+    path = hub_ready_file(tmp_path, 1, 2)
+    hub = AgentHub("_agents_1_2", ready_file=path, context=ctx)
+    try:
+        hub.agents = [SimpleNamespace(configured=True, _control_pub=SimpleNamespace(
+            get_subscription_count=lambda n=n: n)) for n in (2, 1)]
+        hub._match_callback()
+        assert json.loads(path.read_text()) == {
+            "agents": 2, "configured": 2, "inputs": 0, "inputs_unmatched": 0,
+            "control_readers_min": 1}
+    finally:
+        hub.destroy_node()
+
+
+# ---------------------------------------------------------------- the start gate
+def test_the_plant_starts_once_the_other_ends_have_matched(tmp_path):
+    """The runner's start file: written once the recorder lists every topic of the
+    network as matched and every hub has its inputs matched, its followers configured
+    and each control writer matched by the plant and the recorder."""
+    import json
+
+    from lpv_bringup.readiness import StartGate
+    from lpv_ros.topics import network_topics
+
+    N = 5
+    rec, hub, start = tmp_path / "rec.ready", tmp_path / "_agents_1_5.ready", tmp_path / "go"
+    gate = StartGate(start, N, rec, {hub: N})
+    assert not gate.poll() and not start.exists()
+    topics = network_topics(N)
+    rec.write_text(json.dumps({"matched": [f"/{t}" for t in topics if t != "rho"]}))
+    hub.write_text(json.dumps({"agents": N, "configured": N, "inputs": N + 2,
+                               "inputs_unmatched": 0, "control_readers_min": 1}))
+    lacks = gate.missing()
+    assert len(lacks) == 2 and "1 topics (rho)" in lacks[0] and "at least" in lacks[1]
+    assert not gate.poll()
+    rec.write_text(json.dumps({"matched": [f"/{t}" for t in topics]}))
+    hub.write_text(json.dumps({"agents": N, "configured": N, "inputs": N + 2,
+                               "inputs_unmatched": 0, "control_readers_min": 2}))
+    assert gate.poll() and json.loads(start.read_text())["start"] is True
+    assert StartGate(tmp_path / "go2", N, None, {}).poll()  # no recorder, no hub: at once
+
+
+def test_the_writers_heartbeat_less_often_in_a_large_network():
+    """The heartbeat period grows with N beyond HEARTBEAT_FOLLOWERS (each heartbeat is
+    offered to every reader of the receiving participant), bounded; the profile says so."""
+    import xml.etree.ElementTree as ET
+
+    from lpv_ros import topics
+
+    assert topics.heartbeat_seconds(20) == topics.HEARTBEAT_SECONDS
+    assert topics.heartbeat_seconds(topics.HEARTBEAT_FOLLOWERS) == topics.HEARTBEAT_SECONDS
+    assert topics.heartbeat_seconds(500) == pytest.approx(5 * topics.HEARTBEAT_SECONDS)
+    assert topics.heartbeat_seconds(10**6) == topics.HEARTBEAT_MAX_SECONDS
+    ns = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
+    for n in (20, 1000):
+        el = ET.fromstring(topics.fastdds_profile(followers=n)).find(f".//{ns}heartbeatPeriod")
+        period = float(el.findtext(f"{ns}sec")) + 1e-9 * float(el.findtext(f"{ns}nanosec"))
+        assert period == pytest.approx(topics.heartbeat_seconds(n))
+
+
+def test_a_step_sent_again_to_its_missing_followers_is_counted_per_state(tmp_path):
+    """The bag check expects each state topic's copies the plant sent again (only the
+    inputs of the followers that had not answered), rho and clock in every copy."""
+    import json
+
+    from lpv_bringup.run_files import RunFiles
+    from lpv_bringup.run_report import bag_check
+    from lpv_ros.topics import network_topics
+
+    N = 3
+    files = RunFiles(tmp_path)
+    files.logs.mkdir(parents=True)
+    received = {t: 5 for t in network_topics(N)}
+    received.update({"gain_schedule": 1, "rho": 7, "clock": 7, "agent_2/state": 7,
+                     "agent_3/state": 6})
+    files.recorder_counts.write_text(json.dumps({"received": received}))
+    res = {"published_steps": 5, "republished_steps": 2,
+           "republished_states": {"2": 2, "3": 2}}
+    reports = {i: {"controls_published": 5} for i in range(1, N + 1)}
+    out = bag_check(files, res, reports, N)
+    assert out["bag_missing"] == {"agent_3/state": 1}
 
 
 # ---------------------------------------------------------------- memory in run.json

@@ -20,7 +20,7 @@ import sys
 import rclpy
 from rclpy.parameter import Parameter
 
-from agent_node.agent_hub import AgentHub
+from agent_node.agent_hub import AgentHub, hub_ready_file
 from agent_node.agent_node import AgentNode, run_agents
 from lpv_ros import spin
 from lpv_ros.topics import agent_node_name, hub_node_name
@@ -60,7 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="act on a schedule that carries no proof of its gains (gives up the "
                          "check that they are Theorem 1's)")
     ap.add_argument("--report-dir", default="",
-                    help="write agent_<i>.json reports (counts, integrity events) here")
+                    help="write agent_<i>.json reports (counts, integrity events) here, and "
+                         "with --shared-inputs the hub's _agents_<lo>_<hi>.ready (what it "
+                         "matched, AgentHub.matches)")
     ap.add_argument("--executor", choices=spin.EXECUTORS, default=spin.DEFAULT_EXECUTOR,
                     help="executor of the process (default waitset: per-step inputs in one "
                          "rcl wait set, the rest on a SingleThreadedExecutor beside it)")
@@ -75,9 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
 #: ROS graph message of a participant grows with its endpoints, so creating them costs
 #: quadratically in the followers of a process: 200 default nodes took 13 s alone, 25 s
 #: in a run): the parameter services (12 endpoints; its parameters are read-only and in
-#: its report) and the type description service (2).  Its log lines still go to the
-#: process's log, and to /rosout through the process's own logger (rosout: 1 each).
-LEAN_NODE = {"start_parameter_services": False}
+#: its report), the type description service (2), since its parameters never change its
+#: /parameter_events writer (:meth:`agent_node.agent_node.AgentNode.create_publisher`),
+#: and its /rosout writer: its log lines go to the process's log (the run's
+#: ``logs/agents_<lo>-<hi>.log``), not to /rosout.  Every writer of a participant is
+#: looked through for each acknowledgement it receives (Fast DDS 2.14's
+#: MessageReceiver::proc_Submsg_Acknack, measured at N = 1000 with perf): a thousand
+#: idle rosout writers made every acknowledgement of a control cost a thousand looks.
+LEAN_NODE = {"start_parameter_services": False, "enable_rosout": False}
 LEAN_OVERRIDES = [Parameter("start_type_description_service", value=False)]
 
 
@@ -108,7 +115,9 @@ def main(args: list[str] | None = None) -> int:
     nodes: list = []
     hub = None
     if opts.shared and ids == list(range(ids[0], ids[-1] + 1)):
-        hub = AgentHub(hub_node_name(ids[0], ids[-1]), waitset=opts.executor == "waitset")
+        ready = hub_ready_file(opts.report_dir, ids[0], ids[-1]) if opts.report_dir else None
+        hub = AgentHub(hub_node_name(ids[0], ids[-1]), waitset=opts.executor == "waitset",
+                       ready_file=ready)
         nodes.append(hub)
     for i in ids:
         nodes.append(_agent(i, opts, hub))

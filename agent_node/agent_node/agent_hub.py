@@ -26,6 +26,7 @@ what it needs before step 0 (:func:`lpv_ros.topics.readers_by_agent`).
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 from rclpy.logging import LoggingSeverity
@@ -33,6 +34,7 @@ from rclpy.node import Node
 
 from agent_node.plain_step import PlainStep
 from agent_node.step_buffer import Reader, StepBuffer
+from lpv_core.jsondata import write_json_atomic
 from lpv_core.model import ConsensusBatch
 from lpv_msgs.msg import AgentState, GainSchedule, SchedulingParameter
 from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
@@ -43,14 +45,18 @@ from lpv_ros.topics import (
     GAIN_SCHEDULE,
     RHO,
     SCHEDULE_QOS,
+    hub_node_name,
     publisher_nodes,
     state_topic,
 )
 
-__all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN"]
+__all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN", "MATCH_CHECK_SECONDS",
+           "hub_ready_file"]
 
 #: Seconds between two looks at the ROS graph for extra publishers.
 GRAPH_CHECK_SECONDS = 1.0
+#: Seconds between two counts of the hub's matched endpoints (its ready file).
+MATCH_CHECK_SECONDS = 0.25
 #: Followers reading one :class:`AgentInputs` from which their controls are computed
 #: together: below it the per-follower protocol in Python floats is cheaper than numpy.
 BATCH_MIN = 4
@@ -158,8 +164,30 @@ class AgentInputs:
             if self._plain_due is not None:
                 self.plain_steps += 1
                 return
+        if self.buffer.newest(RHO) > 0:
+            batch = self._new_run_first(batch)
         for key, data in batch:
             self.input(key, data)
+
+    @staticmethod
+    def _new_run_first(batch: list[tuple[object, bytes]]) -> list[tuple[object, bytes]]:
+        """Move rho of step 0 (a new run) before the states taken with it.
+
+        The take order puts rho last (a state is judged stale against the newest rho); a
+        new run is told by rho (:mod:`agent_node.step_buffer`), and the states of the new
+        step 0 in the same wake must come after it, not be taken for late copies.
+        """
+        first = []
+        for key, data in batch:
+            if key == RHO:
+                try:
+                    if decode_rho(data)[0] == 0:
+                        first.append((key, data))
+                except CdrError:
+                    pass
+        if not first:
+            return batch
+        return first + [e for e in batch if e not in first]
 
     def input(self, key, data: bytes) -> int | None:
         """Decode and store one input (CDR bytes); return its step (None: bad bytes)."""
@@ -274,6 +302,11 @@ class AgentInputs:
                                   "value for a step is refused")
 
 
+def hub_ready_file(folder, lo: int, hi: int) -> Path:
+    """``<folder>/_agents_<lo>_<hi>.ready``: what the hub of followers lo..hi matched."""
+    return Path(folder) / f"{hub_node_name(lo, hi)}.ready"
+
+
 class AgentHub(Node):
     """A hidden node that holds the :class:`AgentInputs` of a process's followers.
 
@@ -285,17 +318,28 @@ class AgentHub(Node):
     second, for extra publishers on the schedule topic and the inputs (one timer per
     process, not one per follower).
 
+    With ``ready_file`` it also says, in that file, what its side of the network has
+    matched (:meth:`matches`, written when it changes): a match is made on each side of a
+    topic by its own participant, and the plant sees only its own side.  Before step 0
+    ``lpv run`` waits until every hub's readers have matched their writers and every
+    follower's control writer its readers (lpv_bringup.readiness.StartGate): a sample sent
+    to a reader that has not matched its writer yet is lost to it (a volatile reader never
+    asks for it), and a reliable writer then heartbeats it every period for ever.
+
     Parameters
     ----------
     node_name : str
         ``_agents_<lo>_<hi>`` for a contiguous range of follower ids.
     waitset : bool
         Inputs taken in the wait loop (the ``waitset`` executor), else a callback each.
+    ready_file : str or pathlib.Path, optional
+        Where to write :meth:`matches` (JSON, atomically) whenever it changes.
     **kwargs
         Passed to :class:`rclpy.node.Node`.
     """
 
-    def __init__(self, node_name: str, waitset: bool = True, **kwargs) -> None:
+    def __init__(self, node_name: str, waitset: bool = True, ready_file=None,
+                 **kwargs) -> None:
         # no parameters and no log of its own: 14 fewer DDS endpoints, fewer executor entities
         super().__init__(node_name, start_parameter_services=False, enable_rosout=False,
                          **kwargs)
@@ -304,6 +348,38 @@ class AgentHub(Node):
         self._schedule_sub = None
         self._last_schedule: GainSchedule | None = None  # the newest, for a late follower
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
+        self.ready_file = Path(ready_file) if ready_file else None
+        self._matches: dict | None = None  # as last written
+        if self.ready_file is not None:
+            self._match_timer = self.create_timer(MATCH_CHECK_SECONDS, self._match_callback)
+
+    def matches(self) -> dict:
+        """What this process's side of the network has matched, from DDS counts (no graph).
+
+        ``agents`` and ``configured``: followers adopted and holding their schedule;
+        ``inputs`` and ``inputs_unmatched``: the hub's subscriptions, and those with no
+        matched writer yet; ``control_readers_min``: the fewest readers a configured
+        follower's control writer has matched (-1: no control writer yet).
+        """
+        subs = self.inputs.subscriptions
+        pubs = [p for p in (getattr(a, "_control_pub", None) for a in self.agents)
+                if p is not None]
+        return {"agents": len(self.agents),
+                "configured": sum(1 for a in self.agents if getattr(a, "configured", False)),
+                "inputs": len(subs),
+                "inputs_unmatched": sum(1 for sub in subs if sub.get_publisher_count() < 1),
+                "control_readers_min": min((pub.get_subscription_count() for pub in pubs),
+                                           default=-1)}
+
+    def _match_callback(self) -> None:
+        now = self.matches()
+        if now != self._matches:
+            try:
+                write_json_atomic(self.ready_file, now)
+            except OSError as exc:
+                self.get_logger().error(f"could not write {self.ready_file}: {exc}")
+                return
+            self._matches = now
 
     def schedule_subscription(self):
         """Return the process's ``gain_schedule`` subscription (created on first use).
@@ -332,9 +408,20 @@ class AgentHub(Node):
             agent.schedule_callback(self._last_schedule)
 
     def _graph_callback(self) -> None:
+        """Look once for extra publishers on the process's inputs and its schedule topic.
+
+        The followers share the hub's subscriptions, so one matched count per
+        subscription (and the graph's list of writers only for two or more) serves all
+        of them: a look costs the same for one follower as for a thousand.
+        """
         self.inputs.check_publishers()
-        for agent in self.agents:  # a publisher count each; the list only for two or more
-            agent.check_schedule_publishers()
+        sub = self._schedule_sub
+        if sub is None or sub.get_publisher_count() < 2:
+            return
+        names = publisher_nodes(self.get_publishers_info_by_topic(sub.topic_name))
+        if len(names) > 1:  # a restarted gain server's old writer is the same node
+            for agent in self.agents:
+                agent.multiple_schedule_publishers(names)
 
     def wake_sources(self) -> list:
         """Return the hub's :class:`lpv_ros.spin.WakeSource`, once an agent is attached."""

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import sys
@@ -43,7 +44,8 @@ from lpv_ros.topics import (
     publisher_nodes,
 )
 
-__all__ = ["AgentNode", "default_node_name", "run_agents", "process_diagnostics", "main"]
+__all__ = ["AgentNode", "default_node_name", "run_agents", "executor_nodes",
+           "process_diagnostics", "main"]
 
 #: Seconds between two error lines about bad inputs.
 ERROR_THROTTLE_SECONDS = 2.0
@@ -69,6 +71,16 @@ _PARAMETERS = (
     ("allow_unproven_gains", False, "act on a schedule that carries no proof of its gains "
                                     "(gives up the check that they are Theorem 1's)"),
 )
+
+
+class _SilentWriter:
+    """What a lean follower's node has for its ``/parameter_events`` writer: it sends nothing."""
+
+    def __init__(self, topic: str) -> None:
+        self.topic_name = topic
+
+    def publish(self, _msg) -> None:
+        """Send nothing (no parameter of a lean follower changes after its declaration)."""
 
 
 class AgentNode(Node):
@@ -124,6 +136,9 @@ class AgentNode(Node):
     """
 
     def __init__(self, node_name: str = "agent_node", hub=None, **kwargs) -> None:
+        # before Node.__init__, which creates the /parameter_events writer (create_publisher)
+        self._no_parameter_events = hub is not None and not kwargs.get(
+            "start_parameter_services", True)
         super().__init__(node_name, **kwargs)
         self.hub = hub
         self._log_name = self.get_logger().name
@@ -164,6 +179,19 @@ class AgentNode(Node):
         self.get_logger().info(f"agent {self.agent_id}: waiting for the gain schedule on "
                                f"{self._schedule_sub.topic_name}"
                                f"{' (signed schedules only)' if self._key else ''}")
+
+    def create_publisher(self, msg_type, topic, *args, **kwargs):
+        """:meth:`rclpy.node.Node.create_publisher`; no ``/parameter_events`` writer if lean.
+
+        A grouped follower without parameter services (``agent_group``'s lean nodes) has
+        read-only parameters that never change after they are declared: its
+        ``/parameter_events`` writer would only announce them once, and is one more DDS
+        endpoint per follower for every participant to discover (a thousand in one
+        process at N = 1000).  It gets a writer that sends nothing instead.
+        """
+        if self._no_parameter_events and topic == "/parameter_events":
+            return _SilentWriter(topic)
+        return super().create_publisher(msg_type, topic, *args, **kwargs)
 
     def _declare_parameters(self) -> None:
         values = [self.declare_parameter(name, default, ParameterDescriptor(
@@ -277,9 +305,13 @@ class AgentNode(Node):
             return
         names = publisher_nodes(self.get_publishers_info_by_topic(sub.topic_name))
         if len(names) > 1:  # a restarted gain server's old writer is the same node
-            self.event("multiple_publishers", sub.topic_name,
-                       f"{len(names)} publishers ({', '.join(names)}): a schedule from "
-                       "either is checked as every schedule is")
+            self.multiple_schedule_publishers(names)
+
+    def multiple_schedule_publishers(self, names: list[str]) -> None:
+        """Report (once) the publishers ``names`` (two or more) of ``gain_schedule``."""
+        self.event("multiple_publishers", self._schedule_sub.topic_name,
+                   f"{len(names)} publishers ({', '.join(names)}): a schedule from "
+                   "either is checked as every schedule is")
 
     # ------------------------------------------------------------------ schedule
     def schedule_callback(self, msg: GainSchedule) -> None:
@@ -558,13 +590,24 @@ def process_diagnostics(nodes: list) -> DiagnosticsPublisher | None:
     return DiagnosticsPublisher(agents[0].hub or agents[0], statuses)
 
 
+def executor_nodes(nodes: list) -> list:
+    """The nodes of ``nodes`` that have callbacks for an executor: all but hubbed followers.
+
+    A follower served by a hub has no subscription, timer or service of its own (its
+    schedule and inputs are the hub's, its parameter services are off): only writers.
+    rclpy's executor gathers every entity of every node it holds at each wait, so a
+    thousand such nodes in it cost a thousand nodes' look-ups a wait for nothing.
+    """
+    return [n for n in nodes if getattr(n, "hub", None) is None]
+
+
 def run_agents(nodes: list, stopper: spin.Stopper, kind: str) -> None:
     """Spin the agents (and a hub) with one executor until a signal; write their reports."""
     executor = spin.make_executor(kind)
     agents = [n for n in nodes if isinstance(n, AgentNode)]
     process_diagnostics(nodes)  # its timer lives as long as its node
     try:
-        for node in nodes:
+        for node in executor_nodes(nodes):
             executor.add_node(node)
         if kind == "waitset":
             _wait_loop(executor, stopper, nodes, agents)
@@ -593,6 +636,11 @@ def _wait_loop(executor, stopper: spin.Stopper, nodes: list, agents: list) -> No
             if all(a.configured for a in agents):
                 settled = True
                 loop.defer_service(AGENT_COLD_SECONDS)
+                # the schedule and what it configured (a thousand followers' tables and
+                # endpoints) leave the collector's generations too, as set-up did
+                # (spin.spin_loop): a full collection no longer scans them
+                gc.collect()
+                gc.freeze()
         return False
 
     loop = spin.WaitLoop(executor, lambda: sources)

@@ -15,9 +15,17 @@ one is never answered (it is counted in :attr:`Reader.skipped`): a follower that
 behind answers the newest state, not the backlog.
 
 What is not a plain value goes to a listener (:class:`BufferListener`): a second,
-different value for a step (a conflict), an input too old to hold, a new run (step 0
-after a later one), rho of the last answered step again (the lockstep plant sent the
-step again), and a state lagging rho by more than ``stale_steps`` (and fresh again).
+different value for a step (a conflict), an input too old to hold, a new run (rho of
+step 0 after a later step), a follower's own state of the step it answered last again
+(the lockstep plant sent it again: the follower's control did not reach it), and a state
+lagging rho by more than ``stale_steps`` (and fresh again).
+
+A new run is told by rho alone, the plant's step clock: one writer, whose samples a
+reliable reader takes in the order they were written, so its step 0 after a later step
+is a new run (or a new plant).  A state of step 0 after a later step may be a late copy
+of the run's own step 0 (the lockstep plant sends step 0 again until every follower has
+answered it, and the copies on one topic may still be in flight when another topic
+brings step 1): it is compared with the step 0 held, or dropped as stale.
 """
 
 from __future__ import annotations
@@ -87,7 +95,7 @@ class BufferListener(Protocol):
         """Handle step 0 after ``last_step`` > 0: the buffer starts over."""
 
     def repeated(self, reader: Reader, step: int) -> None:
-        """Handle rho of ``reader``'s last answered step again, with the same value."""
+        """Handle the own state of ``reader``'s last answered step again, the same value."""
 
     def stale_input(self, key, lag: int, seen: int, step: int) -> None:
         """Handle state ``key`` lagging rho (at ``step``) by ``lag`` steps (newest: ``seen``)."""
@@ -129,6 +137,7 @@ class StepBuffer:
         self._later: list = [None] * ring  # a plain step's values, made when first needed
         self._seen = [-1]  # newest step of each column
         self._stale: set[int] = set()
+        self._own_of: dict[int, list[Reader]] = {}  # column -> the readers it is own to
         self._newest = -1  # newest step stored
         self.floor = -1  # every reader answered up to here
         self._top = -1  # some reader answered up to here
@@ -142,6 +151,7 @@ class StepBuffer:
         reader = Reader(agent_id, col[agent_id], [col[j] for j in neighbors],
                         col[0] if pinned else None, rho_range)
         self.readers.append(reader)
+        self._own_of.setdefault(reader.own, []).append(reader)
         self.floor = min(r.last_step for r in self.readers)
         return reader
 
@@ -176,11 +186,11 @@ class StepBuffer:
     def _claim(self, slot: int, step: int, key) -> bool:
         """Make ``slot`` hold ``step``; False for a stale input.
 
-        Called for a step the slot does not hold, and for every step 0 (a new run when a
-        later step was answered).  Stale: every reader answered ``step`` or later, or the
-        slot holds a newer step.
+        Called for a step the slot does not hold, and for every step 0 (a new run when rho
+        of step 0 comes after a later step was answered).  Stale: every reader answered
+        ``step`` or later, or the slot holds a newer step.
         """
-        if step == 0 and self._top > 0:  # the plant started a new run: follow it
+        if step == 0 and self._top > 0 and key == self.rho_key:  # a new run: follow it
             self._listener.new_run(self._top)
             for r in self.readers:
                 r.last_step = -1
@@ -211,6 +221,10 @@ class StepBuffer:
                 self._fill(slot)
             if self._val[slot][c] != x:
                 self._listener.conflict(j, step)
+            else:  # sent again: the follower it is own to answers it again
+                for r in self._own_of.get(c, ()):
+                    if r.last_step == step:
+                        self._listener.repeated(r, step)
             return
         self._val[slot][c] = x
         self._stamp[slot][c] = (sec, nsec)
@@ -237,10 +251,6 @@ class StepBuffer:
             old = self._val[slot][0]
             if old != rho and not (_isnan(old) and _isnan(rho)):
                 self._listener.conflict(self.rho_key, step)
-            else:
-                for r in self.readers:
-                    if r.last_step == step:
-                        self._listener.repeated(r, step)
             return
         self._val[slot][0] = rho
         self._got[slot] = got | 1

@@ -25,11 +25,13 @@ import math
 import os
 from pathlib import Path
 
+from lpv_ros.topics import hub_node_name
+
 from . import netns
 from .errors import RunError
 from .processes import ProcessGroup, find_executable
 
-__all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores",
+__all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores", "hub_ready_files",
            "followers_per_process", "start_agents"]
 
 #: ``--agents-per-process auto``: chosen from the host's cores.
@@ -85,6 +87,21 @@ def followers_per_process(N: int, requested: int | str = AUTO, hosts: int = 0,
     cores = usable_cores() if cores is None else cores
     processes = min(N, max(1, cores - RESERVED_CORES), MAX_AGENT_PROCESSES)
     return max(1, math.ceil(N / max(1, processes)))
+
+
+def hub_ready_files(N: int, hosts: int, per_process: int, shared_inputs: bool,
+                    reports: Path) -> dict[Path, int]:
+    """``{ready file: followers}`` of the hub of every agent group :func:`start_agents` starts.
+
+    A group has a hub (``agent_group --shared-inputs``) unless its followers have their
+    own inputs or one process each; its hub writes ``<reports>/_agents_<lo>_<hi>.ready``
+    (agent_node.agent_hub.hub_ready_file).
+    """
+    if not shared_inputs:
+        return {}
+    return {reports.resolve() / f"{hub_node_name(lo, hi)}.ready": hi - lo + 1
+            for _host, lo, hi in netns.agent_groups(N, hosts, per_process)
+            if not (lo == hi and per_process <= 1)}
 
 
 def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gains: str,

@@ -205,13 +205,15 @@ def agent_groups(N: int, K: int, per_process: int) -> list[tuple[int | None, int
 class Hosts:
     """K namespaced hosts of one run on a bridge; a context manager (destroyed on exit)."""
 
-    def __init__(self, count: int, out: Path | None = None, say=None) -> None:
+    def __init__(self, count: int, out: Path | None = None, say=None,
+                 followers: int = 0) -> None:
         if count < 2:
             raise NetnsError(f"--hosts {count}: at least 2 hosts (host 0 runs the plant and "
                              "the gain server, the others the followers)")
         if count > 64:
             raise NetnsError(f"--hosts {count}: at most 64")
         self.count, self.say = count, say or (lambda _m: None)
+        self.followers = followers  # N of the run: its writers' heartbeat period
         self.pid = os.getpid()
         self.tag = f"lh{self.pid}"
         self.subnet = 1 + self.pid % 250
@@ -274,7 +276,7 @@ class Hosts:
         lease = LEASE_SECONDS
         self.profile.parent.mkdir(parents=True, exist_ok=True)
         self.profile.write_text(fastdds_profile(_PROFILE.format(
-            lease_s=int(lease), lease_ns=int(round((lease % 1) * 1e9)))))
+            lease_s=int(lease), lease_ns=int(round((lease % 1) * 1e9))), self.followers))
         for ns in [self.ns_bridge, *self.ns]:
             _ip("netns", "add", ns)
             self.created.append(ns)

@@ -208,6 +208,7 @@ class BagRecorder(Node):
         self._last_flush = time.monotonic()
         self._last_poll = -1.0
         self._ready_state = None
+        self._matched: set[str] = set()  # topics whose reader has matched a writer
 
     def _subscribe_initial(self) -> None:
         """Subscribe to the named (or the network's) topics and to what the graph knows."""
@@ -401,8 +402,17 @@ class BagRecorder(Node):
                 self._write_ready()
 
     def _write_ready(self) -> None:
-        """(Re)write the ready file: bag, topics subscribed, matched and still pending."""
-        matched = sorted(t for t, sub in self._subs.items() if sub.get_publisher_count() > 0)
+        """(Re)write the ready file: bag, topics subscribed, matched and still pending.
+
+        Matched: a topic whose reader has matched a writer (this reader's own side of the
+        match, a DDS count: no graph search) at some poll; a topic once matched is not
+        counted again (at N = 1000, 2005 counts ten times a second were a tenth of a core).
+        """
+        seen = self._matched
+        for t, sub in self._subs.items():
+            if t not in seen and sub.get_publisher_count() > 0:
+                seen.add(t)
+        matched = sorted(seen)
         state = (sorted(self._subs), matched, sorted(self._pending))
         if state == self._ready_state:
             return

@@ -48,6 +48,11 @@ class RunFiles:
         return self.logs / "plant.ready"
 
     @property
+    def plant_start(self) -> Path:
+        """The plant's start file: written once the other ends of its topics have matched."""
+        return self.logs / "plant.start"
+
+    @property
     def agent_reports(self) -> Path:
         """The agents' end-of-run reports (``agent_<i>.json``)."""
         return self.logs / "agents"
@@ -80,6 +85,6 @@ class RunFiles:
                 raise RunError(f"{self.bag} exists and is not a bag: move it away")
             shutil.rmtree(self.bag)
         for f in (self.recorder_ready, self.recorder_counts, self.plant_result,
-                  self.plant_ready):
+                  self.plant_ready, self.plant_start):
             f.unlink(missing_ok=True)
         return self

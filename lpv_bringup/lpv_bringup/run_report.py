@@ -177,10 +177,16 @@ def _received(files: RunFiles) -> dict | None:
 def bag_check(files: RunFiles, res: dict, reports: dict[int, dict], N: int) -> dict:
     """Compare what the recorder received with what the plant and agents published."""
     expected = {GAIN_SCHEDULE: 1}  # the one latched schedule of the run's gain server
-    # steps sent again by a waiting lockstep plant are in the bag too
-    k = (res.get("published_steps") or 0) + (res.get("republished_steps") or 0)
-    for topic in [RHO, CLOCK, *(state_topic(i) for i in range(N + 1))]:
+    # steps sent again by a waiting lockstep plant are in the bag too: rho and clock, and
+    # the states the followers that had not answered read (republished_states; a plant
+    # without it sent every state again)
+    published = res.get("published_steps") or 0
+    k = published + (res.get("republished_steps") or 0)
+    again = res.get("republished_states")
+    for topic in (RHO, CLOCK):
         expected[topic] = k
+    for i in range(N + 1):
+        expected[state_topic(i)] = k if again is None else published + int(again.get(str(i), 0))
     for i in range(1, N + 1):
         if i in reports:
             expected[control_topic(i)] = reports[i].get("controls_published", 0)

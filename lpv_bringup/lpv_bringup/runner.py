@@ -54,12 +54,12 @@ from .cpu_policy import (
     rt_priority_available,
     set_policy,
 )
-from .deployment import followers_per_process, start_agents, usable_cores
+from .deployment import followers_per_process, hub_ready_files, start_agents, usable_cores
 from .domain import run_domain
 from .errors import RunError
 from .options import RunOptions, build_parser
 from .processes import ProcessGroup, clean_leftovers, find_executable, stop_all
-from .readiness import wait_recorder
+from .readiness import StartGate, wait_recorder
 from .run_files import RunFiles
 from .run_report import (
     EXIT_STATUS,
@@ -213,10 +213,11 @@ def keyword_options(scenario: str, out_dir: str | Path | None = None,
     return RunOptions(scenario, **({"out": out_dir} if out_dir is not None else {}), **kwargs)
 
 
-def _environment(opts: RunOptions, logs: Path) -> tuple[dict, str]:
+def _environment(opts: RunOptions, logs: Path, followers: int = 0) -> tuple[dict, str]:
     """The nodes' environment and where its ROS_DOMAIN_ID came from (:func:`run_domain`).
 
-    Localhost discovery unless set, the Fast DDS profile of the run, and the nodes' own
+    Localhost discovery unless set, the Fast DDS profile of the run (for N =
+    ``followers``: lpv_ros.topics.heartbeat_seconds), and the nodes' own
     files in ``logs`` unless the user chose elsewhere (ROS's logs in ``logs/ros``, not
     ``~/.ros/log``; matplotlib's cache in ``logs/matplotlib``, not ``~/.cache``).
     """
@@ -227,7 +228,7 @@ def _environment(opts: RunOptions, logs: Path) -> tuple[dict, str]:
     env.setdefault("ROS_LOG_DIR", str((logs / "ros").resolve()))
     env.setdefault("MPLCONFIGDIR", str((logs / "matplotlib").resolve()))
     env["PYTHONUNBUFFERED"] = "1"
-    use_fastdds_profile(env, logs / "fastdds.xml")  # a user's own profile wins
+    use_fastdds_profile(env, logs / "fastdds.xml", followers)  # a user's own profile wins
     return env, source
 
 
@@ -270,7 +271,7 @@ class _LiveRun:
             self.say(f"[run] ended {len(left)} node processes a killed run left in "
                      f"{self.files.out} (pids {', '.join(map(str, left))})")
         self.files.fresh(opts.record)
-        self.env, self.domain_from = _environment(opts, self.files.logs)
+        self.env, self.domain_from = _environment(opts, self.files.logs, self.sc.N)
         policy = CpuPolicy.resolve(opts.timing, opts.rt_priority, opts.scheduling, self.say)
         self.group = ProcessGroup(self.files.logs, self.env, exes, policy)
         self.integrity = {"expected_hash": self.sched.scenario_hash,
@@ -278,6 +279,7 @@ class _LiveRun:
                           "key_file": str(Path(opts.key_file).resolve()) if opts.key_file
                           else "", "allow_unproven_gains": not self.proof_checked}
         self.topo = self.fault = self.rec = self.plant = self.supervisor = None
+        self.start_gate: StartGate | None = None
         self.live: live.LiveProcess | None = None
 
     def run(self) -> dict:
@@ -295,11 +297,12 @@ class _LiveRun:
                      "what would give one)")
         if o.hosts:  # before the clock starts, as the namespaces are not the run
             self.topo = self.group.hosts = netns.Hosts(o.hosts, out=self.files.logs,
-                                                       say=self.say).create()
+                                                       say=self.say,
+                                                       followers=self.sc.N).create()
         self.t0, self.wall0 = time.perf_counter(), time.time()
         self.supervisor = Supervisor(self.group, self.files.plant_ready, o.on_agent_exit,
                                      self.say, self.say if o.timing == "realtime" else None,
-                                     check=self.guard.check)
+                                     check=self._check)
         failure: tuple[str, str] | None = None
         stopped = False
         mpl_set = _keep_matplotlib(self.files.logs)
@@ -353,6 +356,12 @@ class _LiveRun:
         return (f"{self.per_process} followers per process ({self.opts.agents_per_process}, "
                 f"{self.cores} usable cores)")
 
+    def _check(self) -> None:
+        """Every poll of the supervisor: a due stop request, then the plant's start file."""
+        self.guard.check()
+        if self.start_gate is not None:
+            self.start_gate.poll()
+
     def _limit(self) -> float:
         """Seconds the whole run may take."""
         o = self.opts
@@ -384,6 +393,10 @@ class _LiveRun:
                 GAIN_SCHEDULE, *(control_topic(i) for i in range(1, self.sc.N + 1))))
         if self.live is not None:
             self.live.wait(min(o.start_timeout, live.START_SECONDS))
+        self.start_gate = StartGate(f.plant_start, self.sc.N,
+                                    f.recorder_ready if self.rec is not None else None,
+                                    hub_ready_files(self.sc.N, o.hosts, self.per_process,
+                                                    o.shared_inputs, f.agent_reports))
         self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
         if self.fault is not None:
             self.fault.start()
@@ -394,6 +407,7 @@ class _LiveRun:
                 "horizon": float(self.T), "timeout": float(o.timeout),
                 "result_file": str(f.plant_result.resolve()),
                 "ready_file": str(f.plant_ready.resolve()),
+                "start_file": str(f.plant_start.resolve()),
                 "exit_on_done": True, "start_timeout": float(o.start_timeout),
                 "executor": o.executor,
                 # the recorder must be subscribed (by name) before step 0: nothing is lost;

@@ -29,6 +29,7 @@ __all__ = [
     "publication_rank",
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
+    "HEARTBEAT_FOLLOWERS", "HEARTBEAT_MAX_SECONDS", "heartbeat_seconds", "writer_profile",
     "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile",
     "EXECUTORS", "DEFAULT_EXECUTOR", "DIAGNOSTICS", "DIAGNOSTICS_QOS", "DIAGNOSTICS_TYPE",
 ]
@@ -160,16 +161,52 @@ HEARTBEAT_SECONDS = 0.1
 #: ones after it until it is repaired).
 NACK_SUPPRESSION_SECONDS = 0.02
 
-#: The writer profile (Fast DDS XML) of every node of a run (FASTRTPS_DEFAULT_PROFILES_FILE).
-_HB_NS = int(HEARTBEAT_SECONDS * 1e9)
-_NS_NS = int(NACK_SUPPRESSION_SECONDS * 1e9)
-WRITER_PROFILE = f"""  <data_writer profile_name="lpv_writers" is_default_profile="true">
+#: Followers up to which a run's writers heartbeat every :data:`HEARTBEAT_SECONDS`;
+#: beyond, the period grows with N (:func:`heartbeat_seconds`).
+HEARTBEAT_FOLLOWERS = 100
+#: The longest heartbeat period of a run's writers [s].
+HEARTBEAT_MAX_SECONDS = 1.0
+
+
+def heartbeat_seconds(followers: int = 0) -> float:
+    """The heartbeat period of a run's writers for N = ``followers`` [s].
+
+    A reliable writer heartbeats every period while a matched reader has not
+    acknowledged a sample, and a reader acknowledges only when heartbeated: about one
+    heartbeat per sample and reader at a step rate above 1 / period.  Fast DDS 2.14 sends
+    a writer's heartbeat to all its readers at once, addressed to no reader in
+    particular when there are two (the hub and the recorder; the plant and the
+    recorder), and the receiving participant offers it to every reader it has (measured
+    at N = 1000 with perf: StatefulReader::acceptMsgFrom under
+    MessageReceiver::proc_Submsg_Heartbeat, half the CPU of every receive thread).  So
+    a step cost N writers' heartbeats times N readers each: O(N^2).  A longer period
+    lets one heartbeat cover the samples of several steps: HEARTBEAT_SECONDS up to
+    :data:`HEARTBEAT_FOLLOWERS` followers, then in proportion to N, at most
+    :data:`HEARTBEAT_MAX_SECONDS` (the most a lost sample waits to be sent again).
+    """
+    scale = max(1.0, followers / HEARTBEAT_FOLLOWERS)
+    return min(HEARTBEAT_MAX_SECONDS, HEARTBEAT_SECONDS * scale)
+
+
+def _duration(tag: str, seconds: float) -> str:
+    sec = int(seconds)
+    nsec = int(round((seconds - sec) * 1e9))
+    return f"<{tag}><sec>{sec}</sec><nanosec>{nsec}</nanosec></{tag}>"
+
+
+def writer_profile(heartbeat: float = HEARTBEAT_SECONDS) -> str:
+    """The writer profile (Fast DDS XML) of every node of a run: heartbeat, NACK suppression."""
+    return f"""  <data_writer profile_name="lpv_writers" is_default_profile="true">
     <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>{_HB_NS}</nanosec></heartbeatPeriod>
-      <nackSupressionDuration><sec>0</sec><nanosec>{_NS_NS}</nanosec></nackSupressionDuration>
+      {_duration("heartbeatPeriod", heartbeat)}
+      {_duration("nackSupressionDuration", NACK_SUPPRESSION_SECONDS)}
     </times>
   </data_writer>
 """
+
+
+#: The writer profile of a run of up to HEARTBEAT_FOLLOWERS followers.
+WRITER_PROFILE = writer_profile()
 #: Participant announcements every 0.5 s (Fast DDS default: 3 s), lease 5 s (default 20 s):
 #: a restarted process is found (and finds the latched schedule) within about a second.
 PARTICIPANT_PROFILE = """  <participant profile_name="lpv_participants" is_default_profile="true">
@@ -185,27 +222,32 @@ PARTICIPANT_PROFILE = """  <participant profile_name="lpv_participants" is_defau
 """
 
 
-def fastdds_profile(participant: str = PARTICIPANT_PROFILE) -> str:
-    """Return a Fast DDS XML profiles file: the run's writer and participant profiles."""
+def fastdds_profile(participant: str = PARTICIPANT_PROFILE, followers: int = 0) -> str:
+    """Return a Fast DDS XML profiles file: the run's writer and participant profiles.
+
+    ``followers``: N of the run, for its writers' heartbeat period (:func:`heartbeat_seconds`).
+    """
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<!-- written by lpv run: writer times and discovery periods of lpv_ros -->\n'
             '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
-            f"{participant}{WRITER_PROFILE}</profiles>\n")
+            f"{participant}{writer_profile(heartbeat_seconds(followers))}</profiles>\n")
 
 
 #: The environment variable through which Fast DDS reads its XML profiles file.
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
-def use_fastdds_profile(env: dict, path) -> bool:
+def use_fastdds_profile(env: dict, path, followers: int = 0) -> bool:
     """Write :func:`fastdds_profile` to ``path`` and point ``env`` at it; True if done.
 
     Nothing is done if ``env`` names a profiles file already: a user's own profile wins
     (as with ``lpv run``, the benchmarks that start node processes use this).
+    ``followers``: N of the run (the writers' heartbeat period).
     """
     if PROFILES_ENV in env:
         return False
     path = Path(path)
-    write_text_atomic(path, fastdds_profile())  # never through a link in the run's folder
+    # never through a link in the run's folder
+    write_text_atomic(path, fastdds_profile(followers=followers))
     env[PROFILES_ENV] = str(path.resolve())
     return True

@@ -14,6 +14,7 @@
     expected_readers: [""]
     start_timeout: 0.0
     result_file: ""
+    start_file: ""
     ready_file: ""
     exit_on_done: false
     executor: waitset

@@ -7,6 +7,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -83,7 +84,8 @@ PARAMETERS = (
                         "or 'random'"),
     ("seed", 0, "seed of the random Delta(t) (used with `uncertainty`)"),
     ("timeout", 5.0, "lockstep: seconds to wait for the controls of a step before ending "
-                     "the run with status 'timeout'"),
+                     "the run with status 'timeout' (step 0: at least what is left of "
+                     "start_timeout)"),
     ("start_when_matched", True, "wait until every topic of the graph is matched before "
                                  "step 0"),
     ("expected_readers", [""], "node names that must read every state topic and rho "
@@ -91,6 +93,8 @@ PARAMETERS = (
     ("start_timeout", 0.0, "seconds to wait for the network before ending with status "
                            "'timeout'; 0: no limit"),
     ("result_file", "", "JSON summary written at the end"),
+    ("start_file", "", "step 0 waits until this file exists as well (lpv run writes it once "
+                       "the other ends of the plant's topics have matched too); '': no file"),
     ("ready_file", "", "file written (atomically) when the network is ready, just before "
                        "step 0"),
     ("exit_on_done", False, "end the process after the run"),
@@ -116,6 +120,12 @@ class PlantSim(Node):
       step k, integrate [t_k, t_k + h] with u held (:meth:`CoupledPlant.step`, the
       integrator of the sampled reference), publish step k+1.  A control missing after
       ``timeout`` seconds ends the run with status ``timeout``, naming the agents.
+      Step 0 is the network's first round trip and may wait longer, for what is left of
+      ``start_timeout`` (if set): a matched endpoint is matched on the plant's side only,
+      and the other side's participant may still be working through the plant's
+      thousands of endpoints (a control sent before its writer matched the plant's
+      reader is lost to it).  Step 0 goes out again every second meanwhile, and each
+      follower answers it again (:meth:`agent_node.agent_node.AgentNode.answer_again`).
     * **realtime**: the plant steps on absolute monotonic deadlines t_wall(0) + k h; a
       control of step k is *late* if it has not arrived by the deadline of step k+1; u
       acts from its arrival (:class:`plant_sim.clocks.Realtime`).
@@ -218,6 +228,17 @@ class PlantSim(Node):
         self.published_steps = 0
         self.republished = 0  # lockstep: steps sent again while waiting for controls
         self._republished_at = 0.0
+        #: state j -> its copies sent again (a step is sent again to its missing followers)
+        self.republished_states: dict[int, int] = {}
+        # the states follower i reads: its own, x_j for j in S^c_i, x_0 if pinned
+        reads = [set() for _ in range(sc.N + 1)]
+        for i in range(1, sc.N + 1):
+            reads[i].add(i)
+        for j, i in sc.comm_edges:
+            reads[i].add(j)
+        for i in sc.pinned:
+            reads[i].add(0)
+        self._reads = [sorted(r) for r in reads]
         self._wall0 = self._wall_end = self._mono0 = math.nan
         self._next_progress = math.inf
 
@@ -274,8 +295,16 @@ class PlantSim(Node):
 
     # ------------------------------------------------------------------ waiting
     def network_gaps(self) -> list[str]:
-        """List what the network still lacks before step 0 (empty when ready)."""
-        return self.gate.gaps()
+        """List what the network still lacks before step 0 (empty when ready).
+
+        Besides the gate's (the plant's side of every topic), the ``start_file`` if set
+        and not there yet: the plant sees only its own ends of the topics matched.
+        """
+        gaps = self.gate.gaps()
+        start = self.params["start_file"]
+        if start and not os.path.exists(start):
+            gaps.append(f"no start file {start} yet")
+        return gaps
 
     def _wait_callback(self) -> None:
         if self.started or self.status is not None:
@@ -345,6 +374,9 @@ class PlantSim(Node):
         self._mono0 = time.monotonic()
         self.clock.start(self._mono0)
         self._next_progress = self._mono0 + PROGRESS_SECONDS
+        #: lockstep: how long step 0 may wait for its controls (the start-up budget left)
+        self._first_timeout = self.timeout if not self.start_timeout else max(
+            self.timeout, self.start_timeout - (self._mono0 - self._wait_since))
         self._publish_step()
         self.loop.settle()
         if not self.clock.realtime:
@@ -365,15 +397,32 @@ class PlantSim(Node):
         self._send_step()
         self.published_steps += 1
 
-    def _send_step(self) -> None:
-        """Publish clock, rho and the states of step k (identical messages when sent again)."""
+    def _states_read_by(self, followers: list[int]) -> list[int]:
+        """The states the ``followers`` read (their own, S^c_i's, x_0 if pinned), sorted."""
+        return sorted({j for i in followers for j in self._reads[i]})
+
+    def _send_step(self, states: list[int] | None = None) -> None:
+        """Publish clock, rho and the states of step k (identical messages when sent again).
+
+        ``states``: only these (a step sent again to the followers that did not answer
+        it: what they read, and their own state, by which each knows to answer again;
+        at N = 1000 sending every state again, with every follower answering it again,
+        was the traffic that held the late ones back).
+        """
         k, rho, rho_dot, X = self.loop.step_message()
         t_ns = round(k * self.h * 1e9)
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         self._send_clock(self._clock_enc.encode(sec, nsec))
         self._send_rho(self._rho_enc.encode(k, sec, nsec, rho, rho_dot))
-        for send, data in zip(self._send_states, self._states.encode(k, sec, nsec, X)):
-            send(data)
+        datas = self._states.encode(k, sec, nsec, X)
+        if states is None:
+            for send, data in zip(self._send_states, datas):
+                send(data)
+            return
+        counts = self.republished_states
+        for j in states:
+            self._send_states[j](datas[j])
+            counts[j] = counts.get(j, 0) + 1
 
     # ------------------------------------------------------------------ read
     def control_callback(self, i: int, data: bytes, received_ns: int | None = None) -> None:
@@ -499,21 +548,22 @@ class PlantSim(Node):
         k = self.loop.k
         waited = time.time_ns() * 1e-9 - self.record.pub_wall[k]
         missing = self.clock.missing()
-        if waited > self._republished_at + REPUBLISH_SECONDS and waited < self.timeout:
+        limit = self._first_timeout if k == 0 else self.timeout
+        if waited > self._republished_at + REPUBLISH_SECONDS and waited < limit:
             # a reader that matched its writer late, or a lost sample: send step k again
             # (identical content: agents that have it ignore it, the others complete it)
             self._republished_at = waited
             self.republished += 1
             self.get_logger().warning(
                 f"step {k}: no control from {_names(missing)} after {waited:.1f} s: "
-                f"publishing step {k} again", throttle_duration_sec=2.0)
-            self._send_step()
-        elif waited > self.timeout:
+                f"publishing step {k} again to them", throttle_duration_sec=2.0)
+            self._send_step(self._states_read_by(missing))
+        elif waited > limit:
             self.record.time_out(k, missing)
             # when the step it waited for first went out (the timeout counts from it)
             self._timeout_step_wall = float(self.record.pub_wall[k])
             self._finish("timeout", f"step {k}: no control from {_names(missing)} after "
-                                    f"{self.timeout:.1f} s")
+                                    f"{limit:.1f} s")
 
     # ------------------------------------------------------------------ the end
     def stop(self, status: str = "interrupted") -> None:
@@ -600,6 +650,8 @@ class PlantSim(Node):
             "events": self.events,
             "published_steps": self.published_steps,
             "republished_steps": self.republished,
+            # the state topics in those steps sent again (only the missing followers' inputs)
+            "republished_states": {str(j): c for j, c in sorted(self.republished_states.items())},
             "wall_seconds": wall,
             "steps_per_second": json_number(k / wall) if wall > 0 else None,
             # simulated seconds per wall second (1 when realtime keeps up)

@@ -26,11 +26,14 @@ from lpv_core.scenario import Scenario
 from lpv_ros.topics import RECORDER_NODE, agent_node_name, readers_by_agent
 
 __all__ = ["NetworkGate", "ForeignWatch", "Foreign", "needed_readers", "write_ready_file",
-           "JOIN_WHEN_PRESENT"]
+           "JOIN_WHEN_PRESENT", "STATE_TOPICS_PER_CHECK"]
 
 #: Node names that, once in the plant's graph (same namespace) before step 0, must read
 #: every state topic and rho like ``expected_readers``: a recorder started first.
 JOIN_WHEN_PRESENT = frozenset({RECORDER_NODE})
+#: State topics a foreign-writer check looks at (in turn: all of them every
+#: ceil((N + 1) / this) checks), besides rho and clock at every check.
+STATE_TOPICS_PER_CHECK = 64
 
 
 def needed_readers(sc: Scenario, extra: set[str]) -> tuple[list[set[str]], set[str]]:
@@ -58,8 +61,8 @@ class NetworkGate:
     plant's own writer or reader: no graph search) is read at every poll, and its
     topic's graph is looked at again only when that count changed since the last look,
     or when that look did not settle it (a reader discovered but not matched yet, or
-    its node's name not known yet).  A poll of a network that is complete and unchanged
-    costs 2N + 2 matched counts.
+    its node's name not known yet) while its matched count is enough for it to be ready.
+    A poll of a network that is complete and unchanged costs 2N + 2 matched counts.
 
     Parameters
     ----------
@@ -82,44 +85,58 @@ class NetworkGate:
         self.extra = set(extra)
         self._join = set(join) - self.extra
         self.readers_needed, self.rho_readers_needed = needed_readers(sc, self.extra)
-        #: endpoint -> (matched count, node names) of its last look that settled it
-        self._seen: dict[object, tuple[int, frozenset[str]]] = {}
+        #: endpoint -> (matched count, node names or None: not settled) of its last look
+        self._seen: dict[object, tuple[int, frozenset[str] | None]] = {}
         #: looks at the graph so far (each one a search of the whole graph)
         self.graph_looks = 0
 
-    def _names(self, endpoint, count: int, infos_of,
-               all_matched: bool = True) -> frozenset[str] | None:
+    def _names(self, endpoint, count: int, infos_of, all_matched: bool = True,
+               enough: bool = True) -> frozenset[str] | None:
         """Node names at the other end of ``endpoint`` (None: not settled yet).
 
         ``count`` is its matched count now; ``infos_of(topic)`` the graph's endpoints of
         the topic's other side.  Settled: the graph shows every matched endpoint (it may
         learn of one after DDS matched it) with its node's name and, with
-        ``all_matched``, every endpoint the graph shows is matched.
+        ``all_matched``, every endpoint the graph shows is matched.  A look that did not
+        settle it is made again at the next call, unless ``enough`` is False (too few
+        matched for the endpoint to be ready: only a new count is looked at).
         """
         seen = self._seen.get(endpoint)
-        if seen is not None and seen[0] == count:
+        if seen is not None and seen[0] == count and (seen[1] is not None or not enough):
             return seen[1]
         self.graph_looks += 1
         ns = self.node.get_namespace()
         infos = [i for i in infos_of(endpoint.topic_name) if i.node_namespace == ns]
         if len(infos) < count or (all_matched and count < len(infos)) or \
                 any(_unknown(i) for i in infos):
-            self._seen.pop(endpoint, None)  # graph and matching disagree yet: look again
+            self._seen[endpoint] = (count, None)  # graph and matching disagree yet
             return None
         names = frozenset(name for i in infos for name in readers_by_agent(i.node_name))
         self._seen[endpoint] = (count, names)
         return names
 
-    def _readers(self, pub) -> frozenset[str]:
+    def _least(self, need: set[str]) -> int:
+        """The fewest matched readers that can hold the node names ``need``.
+
+        Every name of ``extra`` is a node of its own; the agents' names may all be one
+        hub's.  Below it the topic is not ready whatever the graph says: no look.
+        """
+        extra = len(need & self.extra)
+        return extra + (len(need) > extra)
+
+    def _readers(self, pub, need: set[str]) -> frozenset[str]:
         """Agent (and other) node names reading ``pub``'s topic, if all are matched.
 
         A reader counts by its node name (the hidden hub ``_agents_<lo>_<hi>`` for its
         agents), and only once this writer has matched as many subscriptions as the ROS
         graph shows (discovered is not yet matched: a message published then would be
-        lost to it).
+        lost to it).  With fewer matched readers than ``need`` takes (:meth:`_least`)
+        the topic is not ready whatever the graph shows: it is looked at once per count
+        (the names it shows say what is missing), not at every poll.
         """
-        names = self._names(pub, pub.get_subscription_count(),
-                            self.node.get_subscriptions_info_by_topic)
+        count = pub.get_subscription_count()
+        names = self._names(pub, count, self.node.get_subscriptions_info_by_topic,
+                            enough=count >= self._least(need))
         return frozenset() if names is None else names
 
     def _writes(self, i: int) -> bool:
@@ -155,10 +172,11 @@ class NetworkGate:
         self._join_present()
         gaps = []
         for i, (pub, need) in enumerate(zip(self.state_pubs, self.readers_needed)):
-            missing = need - self._readers(pub)
+            missing = need - self._readers(pub, need)
             if missing:
                 gaps.append(f"agent_{i}/state lacks {', '.join(sorted(missing))}")
-        missing = self.rho_readers_needed - self._readers(self.rho_pub)
+        missing = self.rho_readers_needed - self._readers(self.rho_pub,
+                                                          self.rho_readers_needed)
         if missing:
             gaps.append(f"rho lacks {len(missing)} readers ({', '.join(sorted(missing)[:4])}"
                         f"{', ...' if len(missing) > 4 else ''})")
@@ -194,9 +212,16 @@ class ForeignWatch:
     its node name (another network's plant is also ``plant_sim``).  ``agent_<i>/control``
     has agent_i as its writer (its process may restart, and a dead process's writer stays
     in the graph until its lease runs out, under the same name): a writer under another
-    node name or namespace is foreign.  A check costs one publisher count per topic and
-    the writers' list of each control topic and of a plant topic with more writers than
-    its own.
+    node name or namespace is foreign.
+
+    A look at the graph by topic searches every endpoint of the graph (rmw's graph cache),
+    so a check looks at a bounded number of topics, not at all 2N + 2: a control topic's
+    writers are read from the graph only when the plant's reader of it has matched a
+    different number of writers since they were last all decided (a DDS count, no
+    search: a foreign writer that can deliver to the plant is matched); ``rho`` and
+    ``clock`` are looked at in every check (another network's plant writes them); the
+    state topics :data:`STATE_TOPICS_PER_CHECK` at a time, in turn (all of them in
+    every check up to that many followers).  :attr:`graph_looks` counts the looks.
 
     Another network's agent under the same name cannot be told from a restarted agent:
     :meth:`shared` lists the control topics written by more than one participant under
@@ -216,20 +241,25 @@ class ForeignWatch:
         A message type for the one-off writer by which the plant learns its participant.
     """
 
-    def __init__(self, node, own_pubs: list, control_subs: list, probe_type: type) -> None:
+    def __init__(self, node, own_pubs: list, control_subs: list, probe_type: type,
+                 every_check: int = 2) -> None:
         self.node = node
-        self.own_topics = [p.topic_name for p in own_pubs]
-        self.controls = [(s.topic_name, agent_node_name(i))
+        topics = [p.topic_name for p in own_pubs]
+        #: looked at in every check (rho, clock), and the state topics, in turn
+        self.always, self.in_turn = topics[:every_check], topics[every_check:]
+        self._turn = 0  # the first state topic of the next check
+        self.controls = [(s, s.topic_name, agent_node_name(i))
                          for i, s in enumerate(control_subs) if s is not None]
+        #: graph look-ups so far (each searches the whole graph)
+        self.graph_looks = 0
         self.ns = node.get_namespace()
         self.own = self._own_participant(probe_type)
         self.found: list[Foreign] = []
         self._seen: set[tuple[str, str, str]] = set()
         #: control topic -> participants that wrote it under the agent's own name
-        self.writers: dict[str, set[str]] = {t: set() for t, _ in self.controls}
-        #: control topic -> its writer count when its writers were last all decided: the
-        #: list is read again only when the count changes (N graph queries a second
-        #: otherwise, at N = 1000 a plant's whole second)
+        self.writers: dict[str, set[str]] = {t: set() for _, t, _ in self.controls}
+        #: control topic -> its matched writer count when its writers were last all
+        #: decided: the list is read again only when the count changes
         self._decided: dict[str, int] = {}
 
     def _own_participant(self, probe_type: type) -> str | None:
@@ -241,21 +271,33 @@ class ForeignWatch:
             self.node.destroy_publisher(pub)
         return participant(infos[0].endpoint_gid) if infos else None
 
+    def _own_turn(self) -> list[str]:
+        """The plant's topics this check looks at: rho, clock and the next state topics."""
+        states, k = self.in_turn, STATE_TOPICS_PER_CHECK
+        if len(states) <= k:
+            return self.always + states
+        start = self._turn
+        self._turn = (start + k) % len(states)
+        return self.always + [states[(start + j) % len(states)] for j in range(k)]
+
     def check(self) -> list[Foreign]:
         """Look at the graph once; return the foreign writers not reported before."""
         new = []
         node = self.node
         if self.own is not None:
-            for topic in self.own_topics:
+            for topic in self._own_turn():
+                self.graph_looks += 1
                 if node.count_publishers(topic) > 1:
+                    self.graph_looks += 1
                     new += [Foreign(topic, _node(i), participant(i.endpoint_gid))
                             for i in node.get_publishers_info_by_topic(topic)
                             if participant(i.endpoint_gid) != self.own]
-        for topic, agent in self.controls:
-            count = node.count_publishers(topic)
+        for sub, topic, agent in self.controls:
+            count = sub.get_publisher_count()  # matched writers: no graph search
             if count < 1 or self._decided.get(topic) == count:
                 continue
             decided = True
+            self.graph_looks += 1
             for i in node.get_publishers_info_by_topic(topic):
                 if _unknown(i):  # its node's name not discovered yet: not foreign, not known
                     decided = False
@@ -272,7 +314,7 @@ class ForeignWatch:
 
     def shared(self) -> list[str]:
         """Control topics written by more than one participant under the agent's name."""
-        return [t for t, _ in self.controls if len(self.writers[t]) > 1]
+        return [t for _, t, _ in self.controls if len(self.writers[t]) > 1]
 
 
 def _unknown(info) -> bool:

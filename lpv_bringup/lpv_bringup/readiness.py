@@ -171,7 +171,7 @@ class StartGate:
 
 
 def _topic_order(topic: str) -> tuple:
-    """rho and clock first, then by agent id (for the first topics a message names)."""
+    """Sort key: rho and clock first, then by agent id (for the first topics a message names)."""
     parsed = parse_topic(topic)
     if parsed is None or parsed[1] is None:
         return (0, 0, topic not in (RHO, CLOCK), topic)

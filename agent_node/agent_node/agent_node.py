@@ -37,6 +37,7 @@ from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_WRITER_QOS,
     GAIN_SCHEDULE,
+    HEARTBEAT_MAX_SECONDS,
     RHO,
     SCHEDULE_QOS,
     agent_node_name,
@@ -49,8 +50,11 @@ __all__ = ["AgentNode", "default_node_name", "run_agents", "executor_nodes",
 
 #: Seconds between two error lines about bad inputs.
 ERROR_THROTTLE_SECONDS = 2.0
-#: Seconds at most that a stopping agent waits for its last controls to be acknowledged.
-ACK_SECONDS = 0.5
+#: Seconds at most that a stopping agent waits for its last controls to be acknowledged:
+#: a reader acknowledges when heartbeated, and a sample lost on the way is sent again on
+#: the next heartbeat, so two of the longest heartbeat periods of a run
+#: (lpv_ros.topics.heartbeat_seconds) and a margin (it returns as soon as all are in).
+ACK_SECONDS = 0.5 + 2 * HEARTBEAT_MAX_SECONDS
 #: The CPU clocks are read every this many served steps (for ``cpu_seconds_per_step``).
 CPU_SAMPLE_STEPS = 64
 #: ``waitset``: seconds between two services of the executor once every agent of the

@@ -439,7 +439,7 @@ def test_the_writers_heartbeat_less_often_in_a_large_network():
 
     assert topics.heartbeat_seconds(20) == topics.HEARTBEAT_SECONDS
     assert topics.heartbeat_seconds(topics.HEARTBEAT_FOLLOWERS) == topics.HEARTBEAT_SECONDS
-    assert topics.heartbeat_seconds(200) == pytest.approx(2 * topics.HEARTBEAT_SECONDS)
+    assert topics.heartbeat_seconds(500) == pytest.approx(5 * topics.HEARTBEAT_SECONDS)
     assert topics.heartbeat_seconds(10**6) == topics.HEARTBEAT_MAX_SECONDS
     ns = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
     for n in (20, 1000):

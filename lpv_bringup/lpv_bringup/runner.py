@@ -86,8 +86,6 @@ __all__ = ["RunOptions", "RunError", "RunFailed", "run_network", "keyword_option
 _batch = batch_preexec
 #: Grace of the recorder's SIGINT: it drains its queues and finalizes the bag [s].
 RECORDER_GRACE = 15.0
-#: Lockstep: seconds a run may take per step and follower, beyond 50 times the horizon.
-LOCKSTEP_SECONDS_PER_FOLLOWER_STEP = 0.002
 
 
 class Terminated(KeyboardInterrupt):
@@ -365,16 +363,9 @@ class _LiveRun:
             self.start_gate.poll()
 
     def _limit(self) -> float:
-        """Seconds the whole run may take.
-
-        Lockstep: 50 times the horizon, or :data:`LOCKSTEP_SECONDS_PER_FOLLOWER_STEP`
-        per step and follower if that is more (a step's messages grow with N: at
-        N = 1000 with the recorder on, about a step a second was measured).
-        """
+        """Seconds the whole run may take."""
         o = self.opts
-        steps = round(self.T / self.h)
-        per_step = (max(self.T * 50, steps * self.sc.N * LOCKSTEP_SECONDS_PER_FOLLOWER_STEP)
-                    if o.timing == "lockstep" else 3 * self.T)
+        per_step = self.T * 50 if o.timing == "lockstep" else 3 * self.T
         return o.run_timeout or (o.start_timeout + 60.0 + per_step)
 
     def _start(self) -> None:

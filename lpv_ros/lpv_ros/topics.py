@@ -164,11 +164,8 @@ NACK_SUPPRESSION_SECONDS = 0.02
 #: Followers up to which a run's writers heartbeat every :data:`HEARTBEAT_SECONDS`;
 #: beyond, the period grows with N (:func:`heartbeat_seconds`).
 HEARTBEAT_FOLLOWERS = 100
-#: The longest heartbeat period of a run's writers [s]: a lost sample waits up to one to
-#: be sent again (N = 1000, lockstep, one host: 0.1 s: the recorder's and the hub's
-#: receive threads saturated, timeouts from step 0; 1 s: 4.5 steps/s without the
-#: recorder, stalls of a second with it; 0.3 s: 8.9 and about 1 step/s).
-HEARTBEAT_MAX_SECONDS = 0.3
+#: The longest heartbeat period of a run's writers [s].
+HEARTBEAT_MAX_SECONDS = 1.0
 
 
 def heartbeat_seconds(followers: int = 0) -> float:

@@ -11,8 +11,9 @@ integrity and processes, and the figures in the folder.  Keys: docs/run-report.m
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
+
+from lpv_core.jsondata import finite_or_none as _finite
 
 __all__ = ["run_markdown", "PAPER"]
 
@@ -22,21 +23,6 @@ __all__ = ["run_markdown", "PAPER"]
 PAPER = {"paper_example": {"horizon": 12.0, "J": {"interpolated": 39.7982,
                                                    "switching": 40.2858},
                            "bound": 329.1316}}
-
-
-def _finite(v) -> float | None:
-    """A number a sentence may carry: None for a missing, NaN or infinite value.
-
-    A schedule read back holds NaN where schedule.json has null (no bound, no rate limit:
-    :func:`lpv_core.jsondata.nan_if_none`); no sentence of run.md prints either.
-    """
-    if v is None or isinstance(v, bool):
-        return None
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _f(v, fmt: str = ".6g") -> str:

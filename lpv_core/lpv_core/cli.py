@@ -19,7 +19,6 @@ Errors in the user's input are reported as one line ``lpv: error: ...`` with exi
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -33,6 +32,7 @@ hold_blas()  # `python -m lpv_core.cli` too: before anything below loads numpy
 from . import stop_request  # noqa: E402
 from .argtypes import OneLineParser, check_key_file, check_out_dir, integer, number  # noqa: E402
 from .errors import LPVError  # noqa: E402
+from .jsondata import finite_or_none as _finite  # noqa: E402
 from .progress import cli_output, logger  # noqa: E402
 
 __all__ = ["VERB_GROUP", "PLUGIN_VERBS", "add_plugin_verbs", "verb_needs", "build_parser", "main"]
@@ -368,17 +368,6 @@ def cmd_synth(args) -> int:
     if ff:
         print(_corners_line(d.corner_choice["mode"], cert, ff))
     return 0
-
-
-def _finite(v) -> float | None:
-    """``v`` as a float if it is a finite number, else None (a missing bound, NaN, inf)."""
-    if v is None or isinstance(v, bool):
-        return None
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _g(v, fmt: str = ".4g") -> str:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["clean", "json_number", "nan_if_none", "write_json_atomic"]
+__all__ = ["clean", "finite_or_none", "json_number", "nan_if_none", "write_json_atomic"]
 
 
 def json_number(v: Any) -> float | None:
@@ -31,6 +31,21 @@ def json_number(v: Any) -> float | None:
 def nan_if_none(v: Any) -> float:
     """The float of a JSON number, NaN for null (the inverse of :func:`json_number`)."""
     return float("nan") if v is None else float(v)
+
+
+def finite_or_none(v: Any) -> float | None:
+    """``v`` as a float if it is a finite number, else None (missing, NaN, inf, not a number).
+
+    What a printed line or a report sentence may carry: a schedule read back holds NaN
+    where schedule.json has null (no bound, no rate limit, :func:`nan_if_none`).
+    """
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
 
 
 def clean(obj: Any) -> Any:

@@ -65,10 +65,9 @@ class StandIn:
 
     def __init__(self, ids: list[int], reads: list[int], n: int) -> None:
         import rclpy
-        from rclpy.impl.implementation_singleton import rclpy_implementation as impl
 
         from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
-        from lpv_ros import qos, topics
+        from lpv_ros import qos, rclpy_private, topics
         from lpv_ros.cdr import RhoEncoder, StateEncoder
 
         self.node = rclpy.create_node("plant_sim")
@@ -81,8 +80,11 @@ class StandIn:
             for i in ids]
         self.encs = {j: StateEncoder(j, n) for j in reads}
         self.rho_enc = RhoEncoder()
-        self.ws = impl.WaitSet(len(self.subs), 0, 0, 0, 0, 0, self.node.context.handle)
+        self.ws = rclpy_private.wait_set(len(self.subs), self.node.context)
+        self.handles = [rclpy_private.subscription_handle(s) for s in self.subs]
+        self.takes = [rclpy_private.raw_taker(s) for s in self.subs]
         self.msg_type = ControlInput
+        self.wait_ready = rclpy_private.wait_ready
 
     def matched(self, rho_readers: int, state_readers: dict[int, int]) -> bool:
         """Whether every control writer and the expected readers are matched."""
@@ -104,14 +106,10 @@ class StandIn:
 
     def take(self, timeout_s: float) -> int:
         """Wait at most ``timeout_s`` for controls; return how many were taken."""
-        ws = self.ws
-        ws.clear_entities()
-        for s in self.subs:
-            ws.add_subscription(s.handle)
-        ws.wait(int(max(0.0, timeout_s) * 1e9))
+        self.wait_ready(self.ws, self.handles, int(max(0.0, timeout_s) * 1e9))
         got = 0
-        for s in self.subs:
-            while s.handle.take_message(self.msg_type, True) is not None:
+        for take in self.takes:
+            while take(self.msg_type, True) is not None:
                 got += 1
         return got
 

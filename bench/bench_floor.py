@@ -60,10 +60,9 @@ class _Proc:
 
     def __init__(self, name: str, reliable_readers: bool) -> None:
         import rclpy
-        from rclpy.impl.implementation_singleton import rclpy_implementation
         from rclpy.signals import SignalHandlerOptions
 
-        from lpv_ros import qos, topics
+        from lpv_ros import qos, rclpy_private, topics
 
         prio = int(os.environ.get("LPV_FLOOR_FIFO", "0"))
         prio = {"recorder": 0}.get(name, prio) if prio else 0
@@ -75,7 +74,7 @@ class _Proc:
         elif os.environ.get("LPV_FLOOR_BATCH") == "1" and name != "recorder":
             os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # as lpv run
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.rclpy, self.impl, self.topics = rclpy, rclpy_implementation, topics
+        self.rclpy, self.private, self.topics = rclpy, rclpy_private, topics
         self.node = rclpy.create_node(name)
         self.data_qos = qos.profile(topics.DATA_QOS if reliable_readers else
                                     topics.QosSpec(depth=10, reliable=False))
@@ -92,14 +91,16 @@ class _Proc:
                                              profile or self.data_qos, raw=True)
 
     def waitset(self, subs):
-        ws = self.impl.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
-        return ws
+        """An rcl wait set for ``subs`` and the C objects :meth:`wait` adds to it."""
+        return (self.private.wait_set(len(subs), self.node.context),
+                [self.private.subscription_handle(s) for s in subs])
 
-    def wait(self, ws, subs, timeout_ns: int) -> None:
-        ws.clear_entities()
-        for s in subs:
-            ws.add_subscription(s.handle)
-        ws.wait(timeout_ns)
+    def wait(self, ws, timeout_ns: int) -> None:
+        self.private.wait_ready(*ws, timeout_ns)
+
+    def taker(self, sub):
+        """The reader's raw take (``lpv_ros.rclpy_private.raw_taker``)."""
+        return self.private.raw_taker(sub)
 
     def report(self, **kw) -> None:
         print("FLOOR " + json.dumps({"cpu_s": _cpu(), **kw}), flush=True)
@@ -122,15 +123,15 @@ def agent_main(ids: list[int], reliable: bool, lean: str = "") -> None:
     states = [p.sub(AgentState, T.state_topic(j)) for j in keys]
     # as lpv's agents: woken by the last input the plant publishes (rho first, then the
     # states by id: the highest id read), the others taken then (key None: rho)
-    wake, drained = states[-1], [(rho, SchedulingParameter, None)] + [
-        (s, AgentState, j) for s, j in zip(states[:-1], keys[:-1])]
+    wake, drained = states[-1], [(p.taker(rho), SchedulingParameter, None)] + [
+        (p.taker(s), AgentState, j) for s, j in zip(states[:-1], keys[:-1])]
     make = _lean_serve if lean else _floor_serve
     answer = make(p, sc, ids, drained, keys[-1], lean)
     count = [0, None]
-    ws = p.waitset([wake])
+    ws, take_wake = p.waitset([wake]), p.taker(wake)
     while not p.stop:
-        p.wait(ws, [wake], 100_000_000)
-        got = wake.handle.take_message(AgentState, True)
+        p.wait(ws, 100_000_000)
+        got = take_wake(AgentState, True)
         if got is not None:
             if count[1] is None:
                 count[1] = _cpu()
@@ -150,8 +151,8 @@ def _floor_serve(p, sc, ids: list[int], drained: list, wake_key: int, _lean: str
 
     def serve(data: bytes) -> None:
         step = struct.unpack_from("<Q", data, len(data) - 8)[0]  # last in both types
-        for s, t, _key in drained:
-            while s.handle.take_message(t, True) is not None:
+        for take, t, _key in drained:
+            while take(t, True) is not None:
                 pass
         for pub, buf in zip(pubs, bufs):
             struct.pack_into("<Q", buf, step_off, step)
@@ -186,14 +187,14 @@ def _lean_serve(p, sc, ids: list[int], drained: list, wake_key: int, schedule_fi
     values: dict = {}
 
     def serve(data: bytes) -> None:
-        for s, t, key in drained:
-            got = s.handle.take_message(t, True)
+        for take, t, key in drained:
+            got = take(t, True)
             while got is not None:
                 if key is None:
                     values["rho"] = decode_rho(got[0])[1]
                 else:
                     values[key] = dec.decode(got[0])
-                got = s.handle.take_message(t, True)
+                got = take(t, True)
         values[wake_key] = dec.decode(data)
         r = values["rho"]
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
@@ -222,12 +223,13 @@ def recorder_main() -> None:
     subs += [(p.sub(AgentState, T.state_topic(j), prof), AgentState) for j in range(sc.N + 1)]
     subs += [(p.sub(ControlInput, T.control_topic(j), prof), ControlInput)
              for j in range(1, sc.N + 1)]
+    takes = [(p.taker(s), t) for s, t in subs]
     n = 0
     cpu0 = None
     while not p.stop:
         time.sleep(0.01)
-        for s, t in subs:
-            while s.handle.take_message(t, True) is not None:
+        for take, t in takes:
+            while take(t, True) is not None:
                 n += 1
                 if cpu0 is None:
                     cpu0 = _cpu()
@@ -315,7 +317,7 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool,
     pub_wall = np.zeros(steps + 1)
     lat = np.full((steps + 1, N), np.nan)
     on_time = np.zeros((steps + 1, N), bool)
-    ws = p.waitset(ctrl)
+    ws, ctrl_takes = p.waitset(ctrl), [p.taker(c) for c in ctrl]
 
     physics = _LeanPhysics(sc, h) if lean else None
 
@@ -335,9 +337,9 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool,
 
     def drain(deadline_step: int) -> int:
         n = 0
-        for i, c in enumerate(ctrl):
+        for i, take in enumerate(ctrl_takes):
             while True:
-                got = c.handle.take_message(ControlInput, True)
+                got = take(ControlInput, True)
                 if got is None:
                     break
                 data, info = got
@@ -357,7 +359,7 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool,
             publish(k)
             sent = time.monotonic()
             while not p.stop and not np.isfinite(lat[k]).all():
-                p.wait(ws, ctrl, 100_000_000)
+                p.wait(ws, 100_000_000)
                 drain(k + 1)
                 if time.monotonic() - sent > 1.0:  # as lpv's plant: a control lost to a
                     publish(k)  # reader that matched late; the agents answer it again

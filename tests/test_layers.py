@@ -14,15 +14,25 @@ runs ``lpv``.
 Inside lpv_core the modules form no import cycle, counting the imports written inside
 functions (and under ``if TYPE_CHECKING``): the graph is read from the sources with
 :mod:`ast`, not from what an interpreter happens to import.
+
+rclpy's private layer (its C extension ``rclpy.impl``, the ``.handle`` of an endpoint or
+context, a private name of rclpy, its C logging calls) is used in one module,
+:mod:`lpv_ros.rclpy_private`, each use behind a named function with its reason: every
+other Python file of the project (packages, scripts, tests, bench, tools) is read, comments and
+strings left out, and a use is named by file and line.
 """
 
 from __future__ import annotations
 
 import ast
+import io
 import os
+import re
 import subprocess
 import sys
 import textwrap
+import tokenize
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 
@@ -386,3 +396,143 @@ def test_no_lpv_core_module_imports_the_packages_above_it() -> None:
     roots = imported_roots(CORE)
     bad = sorted(set(roots) & {"lpv_bag", "lpv_analysis", *ROS_SIDE})
     assert not bad, {name: roots[name] for name in bad}
+
+
+#: The one module that may use rclpy's private layer.
+RCLPY_PRIVATE = ROOT / "lpv_ros" / "lpv_ros" / "rclpy_private.py"
+#: How code reaches rclpy's private layer: the C extension (``rclpy.impl``, its
+#: ``implementation_singleton``, ``_rclpy``), a private name under rclpy, an endpoint's or
+#: context's ``.handle`` (not a call ``.handle(...)``, as logging's), the C calls of rcl's
+#: endpoints, wait sets and logging.
+PRIVATE_RCLPY = re.compile(
+    r"\brclpy\.impl\b|\bimplementation_singleton\b|\b_rclpy|\brclpy(?:\.\w+)*\._\w"
+    r"|\.handle\b(?!\s*\()|\.(?:publish_raw|take_message|get_ready_entities)\b"
+    r"|\brclpy_logging_\w")
+#: Folders not read: builds, caches, logs, the virtual environment, hidden folders
+#: (``ros_ws/src`` only links the packages, which are read where they are).
+SKIP_DIRS = {"ros_ws", "build", "install", "log", "out", "__pycache__"}
+#: What tokenize gives for text that is not code (comments, strings, f-string text); an
+#: f-string that is one token (Python < 3.12) is read whole, its expressions are code.
+_NOT_CODE = {tokenize.COMMENT, tokenize.STRING, getattr(tokenize, "FSTRING_MIDDLE", -1)}
+_F_STRING = re.compile(r"[A-Za-z]*[fF][A-Za-z]*['\"]")
+
+
+def code_lines(source: str) -> list[str]:
+    """The lines of ``source`` with every comment and string blanked out (same columns)."""
+    lines = source.splitlines()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type not in _NOT_CODE or (tok.type == tokenize.STRING
+                                         and _F_STRING.match(tok.string)):
+            continue
+        (r0, c0), (r1, c1) = tok.start, tok.end
+        for row in range(r0, r1 + 1):
+            line = lines[row - 1]
+            a, b = (c0 if row == r0 else 0), (c1 if row == r1 else len(line))
+            lines[row - 1] = line[:a] + " " * (b - a) + line[b:]
+    return lines
+
+
+def private_rclpy_uses(source: str) -> list[tuple[int, str]]:
+    """``(line, text)`` of every use of rclpy's private layer in ``source``'s code.
+
+    A line of code matching :data:`PRIVATE_RCLPY`, and any import of a private name from
+    rclpy (``from rclpy.x import (..., _name)``, over several lines too).
+    """
+    found = {}
+    text = source.splitlines()
+    for row, line in enumerate(code_lines(source), start=1):
+        if PRIVATE_RCLPY.search(line):
+            found[row] = text[row - 1].strip()
+    for node in ast.walk(ast.parse(source)):
+        if (isinstance(node, ast.ImportFrom) and not node.level and node.module
+                and node.module.split(".")[0] == "rclpy"
+                and any(a.name.startswith("_") for a in node.names)):
+            found.setdefault(node.lineno, text[node.lineno - 1].strip())
+    return sorted(found.items())
+
+
+def _is_python(path: Path) -> bool:
+    """A ``.py`` file, or a script without suffix whose first line runs python."""
+    if path.suffix == ".py":
+        return True
+    if path.suffix or not path.is_file():
+        return False
+    with path.open("rb") as f:
+        first = f.readline(200)
+    return first.startswith(b"#!") and b"python" in first
+
+
+def project_sources() -> Iterator[Path]:
+    """Every Python file of the project (:func:`_is_python`), outside :data:`SKIP_DIRS`.
+
+    Hidden folders are left out too.
+    """
+    for folder, dirs, files in os.walk(ROOT):
+        dirs[:] = sorted(d for d in dirs if d not in SKIP_DIRS and not d.startswith(".")
+                         and not d.endswith(".egg-info"))
+        for name in sorted(files):
+            if _is_python(Path(folder) / name):
+                yield Path(folder) / name
+
+
+def test_private_rclpy_scanner_finds_each_kind_of_use() -> None:
+    """The scanner names each kind of use by its line, and no comment, string or look-alike."""
+    bad = [
+        "from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy",
+        "import rclpy.impl.rclpy_implementation",
+        "x = 1\nsend = pub.handle.publish_raw",
+        "ptr = sub.handle.pointer",
+        "ws.add_subscription(s.handle)",
+        "ws = WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)",
+        "got = take(sub).take_message(cls, True)",
+        "ready = ws.get_ready_entities('subscription')",
+        "from rclpy import _rclpy_pybind11",
+        "from rclpy.logging import (\n    LoggingSeverity, _root_logger,\n)",
+        "logger = rclpy.logging._root_logger",
+        "impl.rclpy_logging_rcutils_log(severity, name, text, f, file, 0)",
+        "print(f'{pub.handle.publish_raw}')",
+    ]
+    for snippet in bad:
+        uses = private_rclpy_uses(snippet)
+        assert [row for row, _ in uses] == [2 if snippet.startswith("x = 1") else 1], snippet
+    good = [
+        "# pub.handle.publish_raw, as a comment says",
+        '"""sub.handle.take_message in a docstring."""',
+        "x = 'from rclpy.impl import nothing'",
+        "logging.getLogger().handle(record)",
+        "if p.handled:\n    pass",
+        "from rclpy.logging import LoggingSeverity",
+        "send = raw_publisher(pub)",
+        "import foxglove\nfoxglove._foxglove.enable_logging(10)",
+        "lines = ax.get_legend_handles_labels()",
+    ]
+    for snippet in good:
+        assert private_rclpy_uses(snippet) == [], snippet
+    assert code_lines('a = """x\ny""" + b  # c\n') == ["a =     ", "     + b     "]
+
+
+def test_rclpy_private_layer_only_in_lpv_ros_rclpy_private() -> None:
+    """Only :mod:`lpv_ros.rclpy_private` uses rclpy's private layer: every other file is read."""
+    files = list(project_sources())
+    where = {p.relative_to(ROOT).parts[0] for p in files}
+    assert {"lpv_ros", "agent_node", "plant_sim", "lpv_live", "lpv_bringup", "tests",
+            "bench", "tools"} <= where and RCLPY_PRIVATE in files  # the project was read
+    assert len(private_rclpy_uses(RCLPY_PRIVATE.read_text())) >= 6  # it finds the real ones
+    bad = [f"{path.relative_to(ROOT)}:{row}: {text}" for path in files if path != RCLPY_PRIVATE
+           for row, text in private_rclpy_uses(path.read_text())]
+    assert not bad, ("rclpy's private layer outside lpv_ros/lpv_ros/rclpy_private.py "
+                     "(add a named function there, with its reason):\n" + "\n".join(bad))
+
+
+def test_rclpy_private_functions_each_give_one_reason() -> None:
+    """Each function of :mod:`lpv_ros.rclpy_private` is in ``__all__`` with a one-line reason."""
+    tree = ast.parse(RCLPY_PRIVATE.read_text())
+    functions = [n for n in tree.body if isinstance(n, ast.FunctionDef)]
+    exported = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                    and any(getattr(t, "id", "") == "__all__" for t in n.targets))
+    assert len(functions) >= 6
+    assert {f.name for f in functions} <= set(exported), "every function is in __all__"
+    for f in functions:
+        doc = ast.get_docstring(f) or ""
+        reasons = [line for line in doc.splitlines() if line.startswith("Reason: ")]
+        assert len(reasons) == 1 and len(reasons[0]) > len("Reason: ") + 20, f.name

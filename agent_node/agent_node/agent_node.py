@@ -14,7 +14,6 @@ import time
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
@@ -34,6 +33,7 @@ from lpv_ros.diagnostics import AgentStats, agent_status, hardware_id, restarts_
 from lpv_ros.diagnostics_publisher import DiagnosticsPublisher
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
+from lpv_ros.rclpy_private import log_line, raw_publisher
 from lpv_ros.topics import (
     DATA_WRITER_QOS,
     GAIN_SCHEDULE,
@@ -282,9 +282,7 @@ class AgentNode(Node):
         millisecond): events come in bursts exactly when a step is late (a stalled
         process sees every input lag), so they are logged the cheap way.
         """
-        name = self._log_name
-        if _rclpy.rclpy_logging_logger_is_enabled_for(name, severity):
-            _rclpy.rclpy_logging_rcutils_log(severity, name, text, "AgentNode", __file__, 0)
+        log_line(severity, self._log_name, text, "AgentNode", __file__)
 
     def event(self, kind: str, topic: str, detail: str, key=None) -> bool:
         """Record and log an integrity event once per ``key``; True if it was new."""
@@ -379,7 +377,7 @@ class AgentNode(Node):
         self._encode = ControlEncoder(self.agent_id, self.p).encode
         # the writer's C handle: Publisher.publish adds a type check and a handle guard
         # (about 1 us a call) that a single-threaded agent does not need
-        self._publish = self._control_pub.handle.publish_raw
+        self._publish = raw_publisher(self._control_pub)
 
     def wake_sources(self) -> list:
         """Return the :class:`lpv_ros.spin.WakeSource` of the inputs it owns, if any."""

@@ -71,6 +71,7 @@ from lpv_ros.cdr import (
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
+from lpv_ros.rclpy_private import raw_taker
 from lpv_ros.topics import (
     CLOCK,
     GAIN_SCHEDULE,
@@ -346,7 +347,7 @@ class LiveView(Node):
         channel = self.server.ros_channel(topic, ros_type, definition, latched)
         sub = self.inputs.subscribe(cls, topic, profile(spec), topic)
         # take(): the next queued message (CDR bytes, DDS times), None once empty
-        entry = (partial(sub.handle.take_message, cls, True), channel, channel.id(),
+        entry = (partial(raw_taker(sub), cls, True), channel, channel.id(),
                  _KINDS.get(kind, OTHER) if kind is not None else OTHER)
         self._subs[topic] = entry
         self._entries = [*self._entries, entry]

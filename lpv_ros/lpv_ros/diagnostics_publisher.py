@@ -19,6 +19,7 @@ from rclpy.node import Node
 
 from lpv_ros.diagnostics import PERIOD_SECONDS, Status, encode_array, message_class
 from lpv_ros.qos import profile
+from lpv_ros.rclpy_private import raw_publisher
 from lpv_ros.topics import DIAGNOSTICS, DIAGNOSTICS_QOS
 
 __all__ = ["DiagnosticsPublisher"]
@@ -70,7 +71,7 @@ class DiagnosticsPublisher:
         self.publisher = node.create_publisher(
             cls, DIAGNOSTICS, profile(DIAGNOSTICS_QOS),
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self._send = self.publisher.handle.publish_raw
+        self._send = raw_publisher(self.publisher)
         self.timer = node.create_timer(period, self.publish)
 
     def publish(self) -> None:

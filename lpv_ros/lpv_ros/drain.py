@@ -26,6 +26,7 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
+from lpv_ros.rclpy_private import raw_taker, subscription_pointer
 from lpv_ros.topics import publication_rank
 
 __all__ = ["DrainedInputs", "StepHandler", "StepInputs", "RETRY_FOR"]
@@ -73,7 +74,7 @@ class DrainedInputs:
         sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
                                             callback_group=self._group,
                                             event_callbacks=NO_EVENTS)
-        self._entries.append((key, sub.handle.pointer, sub.handle.take_message, msg_type))
+        self._entries.append((key, subscription_pointer(sub), raw_taker(sub), msg_type))
         self._subs.append(sub)
         return sub
 
@@ -239,7 +240,7 @@ class StepInputs:
         key = max(delivered, key=self._rank.__getitem__)
         rank = self._rank[key]
         self._wake_rank, self.wake_key, self.wake_sub = rank, key, self._sub_of[key]
-        self._wake_ptr = self.wake_sub.handle.pointer
+        self._wake_ptr = subscription_pointer(self.wake_sub)
         self._candidates = {k for k in self._candidates if self._rank[k] > rank}
         if self._waiting is None:
             self._wake = [self.wake_sub]

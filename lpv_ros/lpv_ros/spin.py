@@ -38,10 +38,10 @@ from rclpy.executors import (
     SingleThreadedExecutor,
     TimeoutException,
 )
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from lpv_core import stop_request
+from lpv_ros import rclpy_private
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
@@ -240,7 +240,7 @@ class WaitLoop:
         cached = self._wake_lists  # held, so no new list can reuse a cached one's id
         if len(lists) != len(cached) or any(a is not b for a, b in zip(lists, cached)):
             self._wake_lists = lists  # a wake set changed: collect the handles again
-            self._handles = [sub.handle for x in lists for sub in x]
+            self._handles = [rclpy_private.subscription_handle(sub) for x in lists for sub in x]
         subs = self._handles
         now = time.monotonic()
         timeout = min(self._next_cold - now, SPIN_TIMEOUT, until - now,
@@ -253,15 +253,9 @@ class WaitLoop:
                 self.executor.spin_once(timeout_sec=timeout)
         else:
             if len(subs) != self._size:
-                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0,
-                                          self.executor.context.handle)
+                self._ws = rclpy_private.wait_set(len(subs), self.executor.context)
                 self._size = len(subs)
-            ws = self._ws
-            ws.clear_entities()
-            for handle in subs:
-                ws.add_subscription(handle)
-            ws.wait(int(timeout * 1e9))
-            ready = set(ws.get_ready_entities("subscription"))
+            ready = rclpy_private.wait_ready(self._ws, subs, int(timeout * 1e9))
             for src in sources:
                 if ready:
                     src.on_wake(ready)

@@ -39,6 +39,7 @@ from lpv_ros.diagnostics_publisher import DiagnosticsPublisher
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
+from lpv_ros.rclpy_private import raw_publisher
 from lpv_ros.topics import (
     CLOCK,
     CLOCK_QOS,
@@ -279,9 +280,9 @@ class PlantSim(Node):
                                     self._control_subs, Clock)
         # Messages are built in place (lpv_ros.cdr) and sent as bytes straight to each
         # writer (the node outlives its writers, so rclpy's guarded wrapper is not needed).
-        self._send_states = [pub.handle.publish_raw for pub in self._state_pubs]
-        self._send_rho = self._rho_pub.handle.publish_raw
-        self._send_clock = self._clock_pub.handle.publish_raw
+        self._send_states = [raw_publisher(pub) for pub in self._state_pubs]
+        self._send_rho = raw_publisher(self._rho_pub)
+        self._send_clock = raw_publisher(self._clock_pub)
         self._states = StateBlockEncoder(range(N + 1), self.n)  # x_0..x_N of a step at once
         self._cdec = ControlDecoder(self.p)
         self._cblock = ControlBlockDecoder(self.p)  # a wake's controls at once

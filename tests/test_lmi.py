@@ -12,9 +12,19 @@ import pytest
 
 from lpv_core.errors import InfeasibleError
 from lpv_core.graphs import analyse_graphs
-from lpv_core.lmi import LMIData, ari_matrix, pi_matrix, schur_complement
+from lpv_core.lmi import (
+    LMIData,
+    affine_all,
+    affine_coefficients,
+    ari_matrix,
+    ari_stack,
+    pi_matrices,
+    pi_matrix,
+    pi_max_eigs,
+    schur_complement,
+)
 from lpv_core.scenario import scenario_from_dict
-from lpv_core.solver import solve_point
+from lpv_core.solver import solve_point, verify_point
 
 RHO_EVAL = 0.4
 BETA = 0.7
@@ -352,3 +362,85 @@ def test_paper_large_beta_infeasible_cvxpy(paper_problem):
     with pytest.raises(InfeasibleError):
         solve_point(data, sc.A(PAPER_RHO), 5.0, PAPER_RHO, W, gd.lambda_hat, gd.sigma,
                     backend="cvxpy", diagnose=False)
+
+
+# ----------------------------------------------------------------------------- batched checks
+
+
+def _same_floats(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit for bit, signs of zeros included."""
+    return a.shape == b.shape and bool(np.array_equal(a, b)) and \
+        bool(np.array_equal(np.signbit(a), np.signbit(b)))
+
+
+@pytest.mark.parametrize("reduced", [False, True], ids=["Pi", "Upsilon"])
+def test_batched_pi_and_ari_are_the_single_follower_ones(random_problem, reduced):
+    """Every follower appears in exactly one group, with Pi_i and the ARI of pi_matrix."""
+    sc, _, data, rng = random_problem
+    A = sc.A(RHO_EVAL)
+    x = _random_x(data, rng)
+    seen = []
+    for g, M in pi_matrices(data, x, A, BETA, reduced):
+        ari = ari_stack(data, g, x, A, BETA, reduced)
+        for r, i in enumerate(g.nodes.tolist()):
+            seen.append(i)
+            assert _same_floats(M[r], pi_matrix(data, i, x, A, BETA, reduced))
+            assert _same_floats(ari[r], ari_matrix(data, i, x, A, BETA, reduced))
+            assert _same_floats(schur_complement(M, sc.n)[r],
+                                schur_complement(M[r], sc.n))
+    assert sorted(seen) == list(range(1, sc.N + 1))
+    eigs = [np.linalg.eigvalsh(pi_matrix(data, i, x, A, BETA, reduced)).max()
+            for i in range(1, sc.N + 1)]
+    np.testing.assert_array_equal(pi_max_eigs(data, x, A, BETA, reduced), eigs)
+
+
+@pytest.mark.parametrize("reduced", [False, True], ids=["Pi", "Upsilon"])
+def test_affine_all_is_affine_coefficients(random_problem, reduced):
+    sc, _, data, _ = random_problem
+    A = sc.A(RHO_EVAL)
+    every = affine_all(data, A, BETA, reduced)
+    assert sorted(every) == list(range(1, sc.N + 1))
+    for i in range(1, sc.N + 1):
+        M0, idx, coeffs = affine_coefficients(data, i, A, BETA, reduced)
+        b0, bidx, bcoeffs = every[i]
+        assert bidx == idx and len(bcoeffs) == len(coeffs)
+        assert _same_floats(b0, M0)
+        assert all(_same_floats(p, q) for p, q in zip(bcoeffs, coeffs))
+
+
+def _verify_reference(data, x, A, beta):
+    """verify_point written node by node (its definition before batching)."""
+    n = data.layout.n
+    worst, node, worst_ari, gap = -np.inf, 0, -np.inf, 0.0
+    for i in range(1, data.gd.N + 1):
+        M = pi_matrix(data, i, x, A, beta)
+        e = float(np.linalg.eigvalsh(M).max())
+        if e > worst:
+            worst, node = e, i
+        if np.all(-np.diag(M)[n:] > 0):
+            ari = ari_matrix(data, i, x, A, beta)
+            worst_ari = max(worst_ari, float(np.linalg.eigvalsh(ari).max()))
+            S = schur_complement(M, n)
+            gap = max(gap, float(np.linalg.norm(S - ari, 2) / max(1.0, np.linalg.norm(ari, 2))))
+        else:
+            worst_ari = np.inf
+    return worst, node, worst_ari, gap
+
+
+def test_verify_point_checks_every_follower(random_problem):
+    """The batched check names the same worst node and values as the node-by-node one.
+
+    A point made to violate one follower's LMI only (its 1/pi_i negative) is refused at
+    that follower, whatever its group.
+    """
+    sc, _, data, rng = random_problem
+    A = sc.A(RHO_EVAL)
+    L = data.layout
+    x = _random_x(data, rng)
+    assert verify_point(data, x, A, BETA) == _verify_reference(data, x, A, BETA)
+    for i in (1, sc.N):
+        bad = x.copy()
+        bad[L.c[i]] = -1.0  # -Lambda_i = +I on Pi_i's diagonal: lambda_max >= 1
+        worst, node, ari, _ = verify_point(data, bad, A, BETA)
+        assert (worst, node, ari) == _verify_reference(data, bad, A, BETA)[:3]
+        assert worst >= 1.0 and ari == np.inf

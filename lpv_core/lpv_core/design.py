@@ -25,7 +25,7 @@ from .corners import envelope_breaks, optimise_corners, rate_envelope, window_pr
 from .errors import InfeasibleError, LPVError
 from .graphs import GraphData, analyse_graphs
 from .joint import JointSteps, joint_search
-from .lmi import LMIData, pi_matrix
+from .lmi import LMIData, pi_max_eigs
 from .pointsearch import DesignSteps, search_points
 from .progress import logger
 from .scenario import Scenario
@@ -571,7 +571,8 @@ def interpolation_check(d: Design, max_evals: int = 40000) -> dict:
 
     The interpolated schedule must satisfy the reduced LMIs (LMI Dircted uncertain) at
     every rho in Gamma (Lemma 1 with eq. designpoints); this checks it independently of
-    the argument, on every design and corner point and a uniform grid.
+    the argument, on every design and corner point and a uniform grid, every follower at
+    every grid point (a group of followers of the same block structure at a time).
     """
     sc = d.scenario
     per = max(15, min(401, max_evals // max(sc.N, 1)))
@@ -581,10 +582,10 @@ def interpolation_check(d: Design, max_evals: int = 40000) -> dict:
         grid.update(np.linspace(lo, hi, 9).tolist())
     worst, where = -np.inf, (None, None)
     for r in sorted(grid):
-        x, A = d.interp.x(r), sc.A(r)
-        for i in range(1, sc.N + 1):
-            e = float(np.linalg.eigvalsh(pi_matrix(d.lmi, i, x, A, 0.0, reduced=True)).max())
-            if e > worst:
-                worst, where = e, (r, i)
+        # Upsilon_i of every follower at once (lpv_core.lmi.pi_max_eigs: NaN counts as +inf)
+        e = pi_max_eigs(d.lmi, d.interp.x(r), sc.A(r), 0.0, reduced=True)
+        k = int(np.argmax(e))  # the first follower attaining the largest eigenvalue
+        if e[k] > worst:
+            worst, where = float(e[k]), (r, k + 1)
     return {"max_eig": worst, "worst": {"rho": where[0], "node": where[1]},
             "points": len(grid)}

@@ -146,13 +146,16 @@ def topology_constants(L: np.ndarray) -> tuple[np.ndarray, float, float, float]:
     if np.any(vartheta <= 0):
         raise GraphError("vartheta = (L0c + G)^-1 1 has a non-positive entry; "
                          "Assumption 1 must be violated")
-    Ti = np.diag(1.0 / vartheta)
-    M = Ti @ L + L.T @ Ti
+    # Theta = diag(vartheta): its products scale rows or columns (the same floats as the
+    # dense products with the diagonal matrix, without an N^3 multiplication each)
+    ti = 1.0 / vartheta
+    TiL = ti[:, None] * L                                # Theta^-1 L
+    M = TiL + TiL.T                                      # Theta^-1 L + L' Theta^-1
     sigma = 0.5 * float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
-    H = L.T @ Ti @ Ti @ L
+    H = ((L.T * ti[None, :]) * ti[None, :]) @ L          # L' Theta^-2 L
     lambda_hat = float(np.linalg.eigvalsh(0.5 * (H + H.T)).max())
-    T = np.diag(vartheta)
-    Zm = T @ L @ L.T @ T
+    TL = vartheta[:, None] * L                           # Theta L
+    Zm = (TL @ L.T) * vartheta[None, :]                  # Theta L L' Theta
     zeta = float(np.linalg.eigvalsh(0.5 * (Zm + Zm.T)).min())
     if sigma <= 0:
         # The paper (citing Zhang 2012) claims Theta^-1 L + L' Theta^-1 > 0 under

@@ -42,10 +42,16 @@ from .graphs import GraphData
 __all__ = [
     "VarLayout",
     "LMIData",
+    "NodeGroup",
     "pi_matrix",
+    "pi_stack",
+    "pi_matrices",
+    "pi_max_eigs",
     "ari_matrix",
+    "ari_stack",
     "schur_complement",
     "affine_coefficients",
+    "affine_all",
     "sym_sqrt",
 ]
 
@@ -134,7 +140,8 @@ class LMIData:
     #: What the solver keeps with these data (its compiled SDPs, see
     #: :func:`lpv_core.solver.template_cache`), so that they go wherever the data go.
     solver_memo: dict = field(default_factory=dict, repr=False, compare=False)
-    #: Static pieces of each Pi_i (:meth:`node`), filled on first use.
+    #: The follower groups of :meth:`groups` and the single followers of :meth:`single`,
+    #: filled on first use.
     _nodes: dict = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
@@ -146,20 +153,29 @@ class LMIData:
         return LMIData(gd=gd, layout=VarLayout.build(gd, B1.shape[0]), B1=B1, B2=B2,
                        Rinv=np.linalg.inv(R), Qbar_half=sym_sqrt(Qbar), Qbar=Qbar)
 
-    def node(self, i: int) -> dict:
-        """Static pieces of Pi_i (cached): Chat_i, Cbar_i and the row counts of their blocks."""
+    def groups(self) -> list[NodeGroup]:
+        """The followers grouped by the block structure of Pi_i (cached), ids ascending."""
+        cache = self._nodes
+        if "groups" not in cache:
+            cache["groups"] = NodeGroup.of(self)
+        return cache["groups"]
+
+    def single(self, i: int) -> NodeGroup:
+        """Follower i alone as a :class:`NodeGroup` (cached): what :func:`pi_matrix` builds."""
         cache = self._nodes
         if i not in cache:
-            gd = self.gd
-            n = self.layout.n
-            S, outs = gd.S_phi[i], gd.out_phi[i]
-            cache[i] = {
-                "Chat": np.vstack([gd.C[(i, j)] for j in S]) if S else np.zeros((0, n)),
-                "qhat": [gd.C[(i, j)].shape[0] for j in S],
-                "Cbar": np.vstack([gd.C[(r, i)] for r in outs]) if outs else np.zeros((0, n)),
-                "qbar": [gd.C[(r, i)].shape[0] for r in outs],
-            }
+            if not 1 <= i <= self.gd.N:
+                raise KeyError(f"follower {i} is not in 1..{self.gd.N}")
+            for g in self.groups():
+                pos = int(np.searchsorted(g.nodes, i))
+                if pos < g.nodes.size and g.nodes[pos] == i:
+                    cache[i] = g.take(np.array([pos]))
+                    break
         return cache[i]
+
+    def b0_sum(self, x: np.ndarray) -> float:
+        """sum_{k: dbar_k = 1} 1/mu_0k, the leader multipliers every Z_i carries, in order."""
+        return sum(x[k] for k in self.layout.b0.values())
 
     @cached_property
     def B2B2(self) -> np.ndarray:
@@ -186,6 +202,175 @@ class LMIData:
         return sizes
 
 
+@dataclass
+class NodeGroup:
+    """Followers whose Pi_i have the same block structure, their data stacked row by row.
+
+    Pi_i (and the Riccati form) of all followers of a group are built at once as one
+    (k, s, s) array (:func:`pi_matrices`), so checking N LMIs costs a few numpy calls per
+    group, not a Python loop over the nodes.  Row r of every array is follower
+    ``nodes[r]``; slot t of an in-neighbour array is the t-th of S^phi_i (ascending), of
+    an out-neighbour array the t-th r with i in S^phi_r.
+    """
+
+    nodes: np.ndarray
+    #: (k, |S^phi_i|) positions in x of 1/nu_ij and of 1/mu_ij.
+    ia: np.ndarray
+    ib: np.ndarray
+    #: Per in-neighbour slot t, C_ij stacked: (k, q_t, n).
+    C_in: list
+    #: (k, |out|) positions of 1/mu_ri, and per slot C_ri stacked: (k, q_t, n).
+    ob: np.ndarray
+    C_out: list
+    #: (k,) position of 1/pi_i.
+    ic: np.ndarray
+    #: d_i = 1: positions of 1/nu_i0 and C_i0 stacked; else None.
+    ia0: np.ndarray | None
+    C_i0: np.ndarray | None
+    #: dbar_i = 1: positions of 1/mu_0i and C_0i stacked; else None.
+    ib0: np.ndarray | None
+    C_0i: np.ndarray | None
+
+    @staticmethod
+    def of(data: LMIData) -> list[NodeGroup]:
+        """The groups of all followers 1..N (by the row counts of their C blocks)."""
+        gd, L = data.gd, data.layout
+        keys: dict[tuple, list[int]] = {}
+        for i in range(1, gd.N + 1):
+            key = (tuple(gd.C[(i, j)].shape[0] for j in gd.S_phi[i]),
+                   tuple(gd.C[(r, i)].shape[0] for r in gd.out_phi[i]),
+                   gd.C[(i, 0)].shape[0] if gd.d[i] else -1,
+                   gd.C[(0, i)].shape[0] if gd.dbar[i] else -1)
+            keys.setdefault(key, []).append(i)
+        out = []
+        for (qin, qout, r0, r0b), ids in sorted(keys.items(), key=lambda kv: kv[1][0]):
+            def idx(rows: list, k: int = len(ids)) -> np.ndarray:
+                return np.array(rows, dtype=np.intp).reshape(k, -1)
+
+            out.append(NodeGroup(
+                nodes=np.array(ids, dtype=np.intp),
+                ia=idx([[L.a[(i, j)] for j in gd.S_phi[i]] for i in ids]),
+                ib=idx([[L.b[(i, j)] for j in gd.S_phi[i]] for i in ids]),
+                C_in=[np.stack([gd.C[(i, gd.S_phi[i][t])] for i in ids])
+                      for t in range(len(qin))],
+                ob=idx([[L.b[(r, i)] for r in gd.out_phi[i]] for i in ids]),
+                C_out=[np.stack([gd.C[(gd.out_phi[i][t], i)] for i in ids])
+                       for t in range(len(qout))],
+                ic=np.array([L.c[i] for i in ids], dtype=np.intp),
+                ia0=np.array([L.a0[i] for i in ids], dtype=np.intp) if r0 >= 0 else None,
+                C_i0=np.stack([gd.C[(i, 0)] for i in ids]) if r0 >= 0 else None,
+                ib0=np.array([L.b0[i] for i in ids], dtype=np.intp) if r0b >= 0 else None,
+                C_0i=np.stack([gd.C[(0, i)] for i in ids]) if r0b >= 0 else None))
+        return out
+
+    def take(self, rows: np.ndarray) -> NodeGroup:
+        """The group of the followers at ``rows`` (positions in :attr:`nodes`)."""
+        def sub(a):
+            return None if a is None else a[rows]
+
+        return NodeGroup(nodes=self.nodes[rows], ia=self.ia[rows], ib=self.ib[rows],
+                         C_in=[C[rows] for C in self.C_in], ob=self.ob[rows],
+                         C_out=[C[rows] for C in self.C_out], ic=self.ic[rows],
+                         ia0=sub(self.ia0), C_i0=sub(self.C_i0), ib0=sub(self.ib0),
+                         C_0i=sub(self.C_0i))
+
+
+def _T(C: np.ndarray) -> np.ndarray:
+    """Each matrix of a stack transposed."""
+    return np.swapaxes(C, -1, -2)
+
+
+def _diag_blocks(values: np.ndarray, rows: list[int]) -> np.ndarray:
+    """diag(v_t I_{rows_t}) for each row of ``values`` (k, T): a (k, sum rows, sum rows) stack."""
+    v = np.repeat(values, rows, axis=1)
+    D = np.zeros(v.shape + (v.shape[1],))
+    r = np.arange(v.shape[1])
+    D[:, r, r] = v
+    return D
+
+
+def _scaled_eye(v: np.ndarray, m: int) -> np.ndarray:
+    """v_r I_m for each entry of ``v``: a (k, m, m) stack."""
+    return v[:, None, None] * np.eye(m)
+
+
+def pi_stack(data: LMIData, g: NodeGroup, x: np.ndarray, A: np.ndarray, beta: float,
+             reduced: bool = False) -> np.ndarray:
+    """Pi_i of every follower of ``g`` (eqs. Pi.d_i=1 to Pi.d_i=0.bar d_i=0), stacked.
+
+    The one transcription of Pi_i (and Upsilon_i when ``reduced``): :func:`pi_matrix`
+    is its single-follower case, so the SDP (through :func:`affine_coefficients`) and
+    every check are built from it.  Block order and signs as in the module docstring.
+
+    Returns
+    -------
+    ndarray, shape (k, s, s)
+        Row r is Pi_i of follower ``g.nodes[r]``.
+    """
+    gd, L = data.gd, data.layout
+    n = L.n
+    k = g.nodes.size
+    Y = L.Y(x)
+    # Z_i, eq. (Z_i.d_i=1) / (Z_i.d_i=0): the d_i term 1/nu_i0 only when d_i = 1
+    mult = np.zeros(k)
+    for t in range(g.ia.shape[1]):                       # sum_{j in S^phi_i} 1/nu_ij + 1/mu_ij
+        mult = mult + (x[g.ia[:, t]] + x[g.ib[:, t]])
+    if g.ia0 is not None:
+        mult = mult + x[g.ia0]
+    mult = mult + data.b0_sum(x)  # sum_{k: dbar_k = 1} 1/mu_0k couples all i
+    Z = (A @ Y + Y @ A.T - data.BRB) + mult[:, None, None] * data.B2B2
+    if not reduced:
+        Z = Z + _scaled_eye(x[g.ic] * beta ** 2, n)
+    cols = [np.broadcast_to(Y @ data.Qbar_half, (k, n, n))]      # Y Qbar^{1/2}
+    diags = [np.broadcast_to(-np.eye(n), (k, n, n))]             # -I
+    if g.C_in:
+        Chat = np.concatenate(g.C_in, axis=1)                    # Chat_i, rows C_ij
+        cols.append(Y @ _T(Chat))                                # Y Chat_i'
+        diags.append(-_diag_blocks(x[g.ia], [C.shape[1] for C in g.C_in]))  # -Phi_i
+    if g.C_out:
+        Cbar = np.concatenate(g.C_out, axis=1)                   # Cbar_i, rows C_ri
+        cols.append(Y @ _T(Cbar))                                # Y Cbar_i'
+        diags.append(-_diag_blocks(x[g.ob], [C.shape[1] for C in g.C_out]))  # -Omega_i
+    if not reduced:
+        cols.append(np.broadcast_to(Y, (k, n, n)))               # Y
+        diags.append(_scaled_eye(-x[g.ic], n))                   # -Lambda_i = -(1/pi_i) I
+    if g.C_i0 is not None:
+        cols.append(Y @ _T(g.C_i0))                              # Y C_i0'
+        diags.append(_scaled_eye(-x[g.ia0], g.C_i0.shape[1]))    # -(1/nu_i0) I
+    if g.C_0i is not None:
+        cols.append(Y @ _T(g.C_0i))                              # Y C_0i'
+        diags.append(_scaled_eye(-(x[g.ib0] / gd.N), g.C_0i.shape[1]))  # -1/(N mu_0i) I
+    size = n + sum(d.shape[1] for d in diags)
+    M = np.zeros((k, size, size))
+    M[:, :n, :n] = Z
+    off = n
+    for col, dg in zip(cols, diags):
+        w = dg.shape[1]
+        M[:, :n, off:off + w] = col
+        M[:, off:off + w, :n] = _T(col)
+        M[:, off:off + w, off:off + w] = dg
+        off += w
+    return M
+
+
+def pi_matrices(data: LMIData, x: np.ndarray, A: np.ndarray, beta: float,
+                reduced: bool = False) -> list[tuple[NodeGroup, np.ndarray]]:
+    """Pi_i (or Upsilon_i) of every follower: ``(group, stack)`` per :class:`NodeGroup`."""
+    return [(g, pi_stack(data, g, x, A, beta, reduced)) for g in data.groups()]
+
+
+def pi_max_eigs(data: LMIData, x: np.ndarray, A: np.ndarray, beta: float,
+                reduced: bool = False) -> np.ndarray:
+    """lambda_max(Pi_i) (or of Upsilon_i) of every follower: shape (N,), follower i at i - 1.
+
+    A NaN eigenvalue counts as +inf (a matrix that cannot be checked is not negative).
+    """
+    out = np.empty(data.gd.N)
+    for g, M in pi_matrices(data, x, A, beta, reduced):
+        out[g.nodes - 1] = np.linalg.eigvalsh(M).max(axis=-1)
+    return np.where(np.isnan(out), np.inf, out)
+
+
 def pi_matrix(data: LMIData, i: int, x: np.ndarray, A: np.ndarray, beta: float,
               reduced: bool = False) -> np.ndarray:
     """Pi_i of eqs. (Pi.d_i=1)-(Pi.d_i=0.bar d_i=0), or Upsilon_i of eq. (LMI coupled with leader).
@@ -208,96 +393,73 @@ def pi_matrix(data: LMIData, i: int, x: np.ndarray, A: np.ndarray, beta: float,
     Returns
     -------
     ndarray
-        The symmetric matrix; Theorem 1 asks Pi_i < 0.
+        The symmetric matrix; Theorem 1 asks Pi_i < 0 (:func:`pi_stack` for follower i).
     """
-    gd, L = data.gd, data.layout
-    n = L.n
-    Y = L.Y(x)
-    nd = data.node(i)
-    # Z_i, eq. (Z_i.d_i=1) / (Z_i.d_i=0): the d_i term 1/nu_i0 only when d_i = 1
-    mult = sum(x[L.a[(i, j)]] + x[L.b[(i, j)]] for j in gd.S_phi[i])
-    if gd.d[i]:
-        mult += x[L.a0[i]]
-    mult += sum(x[k] for k in L.b0.values())  # sum_{k: dbar_k = 1} 1/mu_0k couples all i
-    Z = A @ Y + Y @ A.T - data.BRB + mult * data.B2B2
-    if not reduced:
-        Z = Z + x[L.c[i]] * beta ** 2 * np.eye(n)
-    cols = [Y @ data.Qbar_half]                          # Y Qbar^{1/2}
-    diags = [-np.eye(n)]                                 # -I
-    if gd.S_phi[i]:
-        cols.append(Y @ nd["Chat"].T)                    # Y Chat_i'
-        diags.append(-np.diag(np.repeat(                 # -Phi_i, Phi_i = diag(1/nu_ij I)
-            [x[L.a[(i, j)]] for j in gd.S_phi[i]], nd["qhat"])))
-    if gd.out_phi[i]:
-        cols.append(Y @ nd["Cbar"].T)                    # Y Cbar_i'
-        diags.append(-np.diag(np.repeat(                 # -Omega_i, Omega_i = diag(1/mu_ri I)
-            [x[L.b[(r, i)]] for r in gd.out_phi[i]], nd["qbar"])))
-    if not reduced:
-        cols.append(Y.copy())                            # Y
-        diags.append(-x[L.c[i]] * np.eye(n))             # -Lambda_i = -(1/pi_i) I
-    if gd.d[i]:
-        Ci0 = gd.C[(i, 0)]
-        cols.append(Y @ Ci0.T)                           # Y C_i0'
-        diags.append(-x[L.a0[i]] * np.eye(Ci0.shape[0]))  # -(1/nu_i0) I
-    if gd.dbar[i]:
-        C0i = gd.C[(0, i)]
-        cols.append(Y @ C0i.T)                           # Y C_0i'
-        diags.append(-(x[L.b0[i]] / gd.N) * np.eye(C0i.shape[0]))  # -1/(N mu_0i) I
-    sizes = [n] + [d.shape[0] for d in diags]
-    size = sum(sizes)
-    M = np.zeros((size, size))
-    M[:n, :n] = Z
-    off = n
-    for col, dg in zip(cols, diags):
-        k = dg.shape[0]
-        M[:n, off:off + k] = col
-        M[off:off + k, :n] = col.T
-        M[off:off + k, off:off + k] = dg
-        off += k
-    return M
+    return pi_stack(data, data.single(i), x, A, beta, reduced)[0]
 
 
 def schur_complement(M: np.ndarray, n: int) -> np.ndarray:
-    """Z + U D^{-1} U' for M = [[Z, U], [U', -D]]: Pi_i < 0 iff D > 0 and this is < 0."""
-    Z, U, D = M[:n, :n], M[:n, n:], -M[n:, n:]
-    return Z + U @ np.linalg.solve(D, U.T)
+    """Z + U D^{-1} U' for M = [[Z, U], [U', -D]]: Pi_i < 0 iff D > 0 and this is < 0.
+
+    ``M`` may be a stack (..., s, s): the complement of each matrix.
+    """
+    Z, U, D = M[..., :n, :n], M[..., :n, n:], -M[..., n:, n:]
+    return Z + U @ np.linalg.solve(D, _T(U))
+
+
+def ari_stack(data: LMIData, g: NodeGroup, x: np.ndarray, A: np.ndarray, beta: float,
+              reduced: bool = False) -> np.ndarray:
+    """The Riccati inequality (ARI) of the proof of Theorem 1 of every follower of ``g``.
+
+    An independent transcription of eq. (ARI) (or eq. riccati inequality with variation1
+    when ``reduced``), in the multipliers nu, mu, pi themselves, term by term: the Schur
+    complement of :func:`pi_stack` must equal it for every case (errata 1).
+
+    Returns
+    -------
+    ndarray, shape (k, n, n)
+        Row r is the ARI of follower ``g.nodes[r]``.
+    """
+    gd, L = data.gd, data.layout
+    Y = L.Y(x)
+    n = L.n
+    k = g.nodes.size
+    B2B2 = data.B2 @ data.B2.T
+    nu = [1.0 / x[g.ia[:, t]] for t in range(g.ia.shape[1])]       # nu_ij, j in S^phi_i
+    mu_in = [1.0 / x[g.ib[:, t]] for t in range(g.ib.shape[1])]    # mu_ij
+    mu_out = [1.0 / x[g.ob[:, t]] for t in range(g.ob.shape[1])]   # mu_ri, i in S^phi_r
+    pi_i = 1.0 / x[g.ic]
+    mu0 = {kk: 1.0 / x[idx] for kk, idx in L.b0.items()}            # mu_0k, dbar_k = 1
+    scal = np.zeros(k)
+    for nu_j, mu_j in zip(nu, mu_in):
+        scal = scal + (1.0 / nu_j + 1.0 / mu_j)
+    scal = scal + sum(1.0 / v for v in mu0.values())
+    out = (A @ Y + Y @ A.T - data.B1 @ data.Rinv @ data.B1.T) + scal[:, None, None] * B2B2
+    inner = np.repeat(data.Qbar[None], k, axis=0)
+    for nu_j, C in zip(nu, g.C_in):
+        inner += (nu_j[:, None, None] * _T(C)) @ C                # nu_ij C_ij' C_ij
+    for mu_r, C in zip(mu_out, g.C_out):
+        inner += (mu_r[:, None, None] * _T(C)) @ C                # mu_ri C_ri' C_ri
+    if not reduced:
+        out += _scaled_eye(beta ** 2 / pi_i, n)
+        inner += _scaled_eye(pi_i, n)
+    out += Y @ inner @ Y
+    if g.C_i0 is not None:  # present only if d_i = 1
+        nu0 = 1.0 / x[g.ia0]
+        C = g.C_i0
+        out += (B2B2 / nu0[:, None, None]
+                + (((nu0[:, None, None] * Y) @ _T(C)) @ C) @ Y)
+    if g.C_0i is not None:  # present only if dbar_i = 1
+        mu0_i = 1.0 / x[g.ib0]
+        C = g.C_0i
+        out += ((((gd.N * mu0_i)[:, None, None] * Y) @ _T(C)) @ C) @ Y
+    return out
 
 
 def ari_matrix(data: LMIData, i: int, x: np.ndarray, A: np.ndarray, beta: float,
                reduced: bool = False) -> np.ndarray:
-    """The Riccati inequality (ARI) of the proof of Theorem 1, written out term by term.
-
-    An independent transcription of eq. (ARI) (or eq. riccati inequality with variation1
-    when ``reduced``), in the multipliers nu, mu, pi themselves: the Schur complement of
-    :func:`pi_matrix` must equal it for every case (errata 1).
-    """
-    gd, L = data.gd, data.layout
-    Y = L.Y(x)
-    n = L.n
-    B2B2 = data.B2 @ data.B2.T
-    nu = {j: 1.0 / x[L.a[(i, j)]] for j in gd.S_phi[i]}
-    mu_in = {j: 1.0 / x[L.b[(i, j)]] for j in gd.S_phi[i]}
-    mu_out = {r: 1.0 / x[L.b[(r, i)]] for r in gd.out_phi[i]}
-    pi_i = 1.0 / x[L.c[i]]
-    mu0 = {k: 1.0 / x[idx] for k, idx in L.b0.items()}
-    scal = sum(1.0 / nu[j] + 1.0 / mu_in[j] for j in gd.S_phi[i])
-    scal += sum(1.0 / v for v in mu0.values())
-    out = A @ Y + Y @ A.T - data.B1 @ data.Rinv @ data.B1.T + scal * B2B2
-    inner = data.Qbar.copy()
-    for j in gd.S_phi[i]:
-        inner += nu[j] * gd.C[(i, j)].T @ gd.C[(i, j)]
-    for r in gd.out_phi[i]:
-        inner += mu_out[r] * gd.C[(r, i)].T @ gd.C[(r, i)]
-    if not reduced:
-        out += (beta ** 2 / pi_i) * np.eye(n)
-        inner += pi_i * np.eye(n)
-    out += Y @ inner @ Y
-    if gd.d[i]:  # present only if d_i = 1
-        nu0 = 1.0 / x[L.a0[i]]
-        out += B2B2 / nu0 + nu0 * Y @ gd.C[(i, 0)].T @ gd.C[(i, 0)] @ Y
-    if gd.dbar[i]:  # present only if dbar_i = 1
-        out += gd.N * mu0[i] * Y @ gd.C[(0, i)].T @ gd.C[(0, i)] @ Y
-    return out
+    """The Riccati inequality (ARI) of the proof of Theorem 1 of follower i (:func:`ari_stack`)."""
+    return ari_stack(data, data.single(i), x, A, beta, reduced)[0]
 
 
 def affine_coefficients(data: LMIData, i: int, A: np.ndarray, beta: float,
@@ -318,3 +480,55 @@ def affine_coefficients(data: LMIData, i: int, A: np.ndarray, beta: float,
         coeffs.append(pi_matrix(data, i, x, A, beta, reduced) - M0)
         x[k] = 0.0
     return M0, idx, coeffs
+
+
+def affine_all(data: LMIData, A: np.ndarray, beta: float, reduced: bool = False
+               ) -> dict[int, tuple[np.ndarray, list[int], list[np.ndarray]]]:
+    """:func:`affine_coefficients` of every follower, the same floats, a few stacks at a time.
+
+    Pi_i reads x only at its local variables (:meth:`VarLayout.local`), so one evaluation
+    of a group's stack at an x holding ones at a set P gives, for every follower r whose
+    local variables meet P in its own target variable v_r alone, Pi_r(e_{v_r}) exactly.
+    The followers are split greedily into such classes for each position c of their local
+    lists (Y's entries and the leader multipliers are shared: one class serves all), so
+    the N (1 + |local|) evaluations of :func:`affine_coefficients` become a few per group.
+
+    Returns
+    -------
+    dict
+        Follower i -> ``(M0, idx, coeffs)`` as :func:`affine_coefficients` gives it.
+    """
+    L = data.layout
+    zero = np.zeros(L.size)
+    out = {}
+    for g in data.groups():
+        M0 = pi_stack(data, g, zero, A, beta, reduced)
+        locs = [L.local(data.gd, int(i)) for i in g.nodes]
+        coeffs: list[list] = [[None] * len(loc) for loc in locs]
+        for c in range(max(len(loc) for loc in locs)):
+            classes: list[tuple[list[int], dict, dict]] = []  # (rows, targets, locals count)
+            for r, loc in enumerate(locs):
+                if c >= len(loc):
+                    continue
+                v = loc[c]
+                # a class where no follower reads v unless it targets v, and where r reads
+                # no other target; else a new class
+                fit = next((k for k, (_, tgt, cnt) in enumerate(classes)
+                            if cnt.get(v, 0) == tgt.get(v, 0)
+                            and not any(u != v and u in tgt for u in loc)), None)
+                if fit is None:
+                    classes.append(([], {}, {}))
+                rows, tgt, cnt = classes[-1 if fit is None else fit]
+                rows.append(r)
+                tgt[v] = tgt.get(v, 0) + 1
+                for u in loc:
+                    cnt[u] = cnt.get(u, 0) + 1
+            for rows, tgt, _ in classes:
+                x = np.zeros(L.size)
+                x[list(tgt)] = 1.0
+                S = pi_stack(data, g.take(np.array(rows)), x, A, beta, reduced)
+                for pos, r in enumerate(rows):
+                    coeffs[r][c] = S[pos] - M0[r]
+        for r, i in enumerate(g.nodes.tolist()):
+            out[i] = (M0[r], locs[r], coeffs[r])
+    return out

@@ -13,7 +13,8 @@ so that trace(S) >= sum_i e_i(0)' Y^{-1} e_i(0) and lambda_hat/sigma^2 * trace(S
 bound of eq. (cost function TH1).  With objective ``feasibility`` the last block and the
 objective are dropped.
 
-Two backends share the coefficients of :func:`lmi.affine_coefficients`:
+Two backends share the coefficients of :func:`lmi.affine_coefficients` (computed for
+all nodes at once by :func:`lmi.affine_all`, the same floats):
 
 * ``clarabel`` (default): the conic data (A x + s = b, s in K) is built directly with
   numpy/scipy and handed to Clarabel; no modelling layer, so the overhead above
@@ -42,7 +43,14 @@ import scipy.sparse as sp
 
 from .acceptance import PI_FRACTION, lmi_certified
 from .errors import InfeasibleError
-from .lmi import LMIData, affine_coefficients, ari_matrix, pi_matrix, schur_complement
+from .lmi import (
+    LMIData,
+    affine_all,
+    ari_stack,
+    pi_matrices,
+    pi_max_eigs,
+    schur_complement,
+)
 
 __all__ = ["PointSolution", "TemplateCache", "template_cache", "solve_point", "verify_point",
            "initial_error_gram", "MARGIN_EXTRA"]
@@ -168,8 +176,9 @@ def _problem_terms(data: LMIData, A_rho: np.ndarray, beta: float, margin: float,
                    reduced: bool = False) -> list[tuple[np.ndarray, list[int], list[np.ndarray]]]:
     """Model build: the affine coefficients of every -Pi_i - margin I (a PSD block each)."""
     terms = []
+    affine = affine_all(data, A_rho, beta, reduced)
     for i in range(1, data.gd.N + 1):
-        M0, idx, coeffs = affine_coefficients(data, i, A_rho, beta, reduced)
+        M0, idx, coeffs = affine[i]
         terms.append((-M0 - margin * np.eye(M0.shape[0]), idx, [-F for F in coeffs]))
     return terms
 
@@ -224,9 +233,10 @@ class ConicTemplate:
         dcb = {ab: _ConeBuilder(nvar) for ab in sorted(self.free)}
         bcb = _ConeBuilder(nvar)
         eq: tuple[list, list, list] = ([], [], [])
+        affine = affine_all(data, self.A_ref, 0.0)  # every Pi_i's coefficients, batched
         for k, i in enumerate(range(1, N + 1)):
             loc = self._lift(k, base, shared, eq) if lift else {}
-            self._node_cones(data, i, loc, margin, t_slack, basis, cb, dcb, bcb)
+            self._node_cones(data, i, affine[i], loc, margin, t_slack, basis, cb, dcb, bcb)
         if Lw is None or not lift:
             cb.add_psd(-margin * np.eye(n), list(range(L.nY)), basis)  # Y >= margin I
         q = self._epigraph(cb, Lw, basis, basis_S) if Lw is not None else np.zeros(nvar)
@@ -249,11 +259,15 @@ class ConicTemplate:
             vals += [1.0, -1.0]
         return {g: off + m for m, g in enumerate(shared)}
 
-    def _node_cones(self, data: LMIData, i: int, loc: dict, margin: float, t_slack: bool,
-                    basis: list, cb: _ConeBuilder, dcb: dict, bcb: _ConeBuilder) -> None:
-        """The cone -Pi_i - margin I >= 0 of node i and its A(rho) and beta^2 derivatives."""
+    def _node_cones(self, data: LMIData, i: int, affine: tuple, loc: dict, margin: float,
+                    t_slack: bool, basis: list, cb: _ConeBuilder, dcb: dict,
+                    bcb: _ConeBuilder) -> None:
+        """The cone -Pi_i - margin I >= 0 of node i and its A(rho) and beta^2 derivatives.
+
+        ``affine``: Pi_i's :func:`lpv_core.lmi.affine_coefficients` at A_ref, beta = 0.
+        """
         L, n = self.layout, self.layout.n
-        M0, idx, coeffs = affine_coefficients(data, i, self.A_ref, 0.0)
+        M0, idx, coeffs = affine
         size = M0.shape[0]
         const = -M0 - margin * np.eye(size)
         coeffs = [-F for F in coeffs]
@@ -475,6 +489,11 @@ def _solve_cvxpy(data: LMIData, terms: list, W: np.ndarray | None, margin: float
     return status, xv, timings, int(stats.num_iters or 0)
 
 
+def _top(values: np.ndarray) -> float:
+    """The largest of ``values``, +inf if one is NaN (what cannot be checked fails)."""
+    return float(np.where(np.isnan(values), np.inf, values).max())
+
+
 def verify_point(data: LMIData, x: np.ndarray, A_rho: np.ndarray, beta: float,
                  reduced: bool = False) -> tuple[float, int, float, float]:
     """Independent float64 check of a point: max eig of every Pi_i, of every ARI, Schur gap.
@@ -489,22 +508,32 @@ def verify_point(data: LMIData, x: np.ndarray, A_rho: np.ndarray, beta: float,
         Largest eigenvalue over the Riccati forms (ARI) of all nodes (must be < 0).
     schur_mismatch : float
         max_i ||Schur(Pi_i) - ARI_i||_2 / max(1, ||ARI_i||_2): the two transcriptions agree.
+
+    Every follower's Pi_i and ARI are built and checked, a group of followers of the same
+    block structure at a time (:func:`lpv_core.lmi.pi_matrices`, batched eigenvalues): no
+    node is skipped or sampled.  A node whose Pi_i has a non-positive multiplier on its
+    diagonal has no ARI (the Schur complement needs D > 0): max_eig_ari is then +inf.
     """
     n = data.layout.n
-    worst, node, worst_ari, gap = -np.inf, 0, -np.inf, 0.0
-    for i in range(1, data.gd.N + 1):
-        M = pi_matrix(data, i, x, A_rho, beta, reduced)
-        e = float(np.linalg.eigvalsh(M).max())
-        if e > worst:
-            worst, node = e, i
-        diag = -np.diag(M)[n:]
-        if np.all(diag > 0):
-            ari = ari_matrix(data, i, x, A_rho, beta, reduced)
-            worst_ari = max(worst_ari, float(np.linalg.eigvalsh(ari).max()))
-            sc = schur_complement(M, n)
-            gap = max(gap, float(np.linalg.norm(sc - ari, 2) / max(1.0, np.linalg.norm(ari, 2))))
-        else:
-            worst_ari = np.inf
+    top = np.empty(data.gd.N)  # lambda_max(Pi_i), follower i at i - 1
+    worst_ari, gap, all_ari = -np.inf, 0.0, True
+    for g, M in pi_matrices(data, x, A_rho, beta, reduced):  # every follower, by group
+        top[g.nodes - 1] = np.linalg.eigvalsh(M).max(axis=-1)
+        ok = np.all(-np.diagonal(M, axis1=1, axis2=2)[:, n:] > 0, axis=1)
+        all_ari = all_ari and bool(ok.all())
+        if not ok.any():
+            continue
+        rows = np.nonzero(ok)[0]  # the ARI exists where every multiplier is positive
+        ari = ari_stack(data, g.take(rows), x, A_rho, beta, reduced)
+        worst_ari = max(worst_ari, _top(np.linalg.eigvalsh(ari).max(axis=-1)))
+        sc = schur_complement(M[rows], n)
+        gap = max(gap, _top(np.linalg.norm(sc - ari, 2, axis=(1, 2))
+                            / np.maximum(1.0, np.linalg.norm(ari, 2, axis=(1, 2)))))
+    if not all_ari:
+        worst_ari = np.inf
+    top = np.where(np.isnan(top), np.inf, top)  # an eigenvalue that is not a number fails
+    k = int(np.argmax(top))  # the first follower attaining the largest eigenvalue
+    worst, node = float(top[k]), k + 1
     return worst, node, worst_ari, gap
 
 
@@ -683,10 +712,10 @@ def _infeasible(data: LMIData, A_rho: np.ndarray, beta: float, rho: float, margi
     if diagnose:
         t, x = _min_violation(data, A_rho, beta, margin)
         if np.isfinite(t) and np.all(np.isfinite(x)):
-            eigs = [float(np.linalg.eigvalsh(pi_matrix(data, i, x, A_rho, beta)).max())
-                    for i in range(1, data.gd.N + 1)]
+            eigs = pi_max_eigs(data, x, A_rho, beta)
             node = int(np.argmax(eigs)) + 1
-            msg += f"; node {node}'s LMI Pi_{node} is the most violated (max eig {max(eigs):.3g})"
+            msg += (f"; node {node}'s LMI Pi_{node} is the most violated (max eig "
+                    f"{float(eigs.max()):.3g})")
         if data.gd.N <= 200:
             lo, hi = 0.0, beta
             if _min_violation(data, A_rho, 0.0, margin)[0] < 0:

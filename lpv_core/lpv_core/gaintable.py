@@ -38,10 +38,13 @@ class GainTable:
     def __post_init__(self) -> None:
         # the lookup of table_eval on plain floats and pre-shaped rows (an agent calls K
         # once a step): bisect on a list instead of np.searchsorted, the same arithmetic
-        self._g = [float(g) for g in np.asarray(self.grid, dtype=float)]
-        self._rows = [np.asarray(v, dtype=float).reshape(self.p, self.n) for v in self.values]
-        self._flat = [tuple(float(x) for x in np.asarray(v, dtype=float).ravel())
-                      for v in self.values]
+        # (one numpy call per table, not per grid point: a schedule of N followers builds
+        # 2 N tables each time it is parsed)
+        vals = np.asarray(self.values, dtype=float)
+        rows = vals.reshape(len(vals), self.p * self.n)
+        self._g = np.asarray(self.grid, dtype=float).ravel().tolist()
+        self._rows = list(rows.reshape(len(rows), self.p, self.n))
+        self._flat = [tuple(r) for r in rows.tolist()]
 
     def K(self, rho: float) -> np.ndarray:
         """Linear interpolation of the table at rho (clipped to the grid), shape (p, n).
@@ -190,14 +193,18 @@ class _Check:
     def floats(self, v, where: str) -> np.ndarray:
         if not isinstance(v, list):
             raise self.fail(where, f"expected a list of numbers, got {_kind(v)}")
-        for x in v:
-            if isinstance(x, bool) or not isinstance(x, (int, float)):
-                raise self.fail(where, f"expected a list of numbers, got an entry that is "
-                                       f"{_kind(x)}")
+        if not set(map(type, v)) <= {float, int}:  # else: each entry, named if wrong
+            self._each_number(v, where)
         try:
             return np.array(v, dtype=float)
         except OverflowError:
             raise self.fail(where, "a number too large for float64") from None
+
+    def _each_number(self, v: list, where: str) -> None:
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise self.fail(where, f"expected a list of numbers, got an entry that is "
+                                       f"{_kind(x)}")
 
     def ints(self, v, where: str, lo: int, hi: int) -> list[int]:
         if not isinstance(v, list):

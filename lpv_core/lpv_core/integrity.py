@@ -41,7 +41,7 @@ import numpy as np
 
 from .errors import LPVError
 from .jsondata import nan_if_none
-from .wire import MODES, schedule_to_wire
+from .wire import MODES, schedule_to_wires
 
 __all__ = [
     "HEADER_KEYS", "wire_digest", "file_digest", "sign", "check_signature", "load_key",
@@ -174,7 +174,7 @@ def seal_schedule(raw: dict, key: bytes | None = None) -> dict:
     the digest of the file read back equals the one computed here.
     """
     out = {k: v for k, v in raw.items() if k not in ("digests", "file_digest", "signatures")}
-    digests = {mode: wire_digest(schedule_to_wire(out, mode)) for mode in MODES}
+    digests = {mode: wire_digest(fields) for mode, fields in schedule_to_wires(out).items()}
     out["digests"] = digests
     out["file_digest"] = file_digest(out)
     if key is not None:
@@ -200,8 +200,9 @@ def verify_schedule_file(raw: Mapping[str, Any], source: str, key: bytes | None 
                        f"{str(raw['file_digest'])[:12]}...: the file was changed after "
                        "`lpv synth` wrote it")
     digests = raw["digests"]
+    wires = schedule_to_wires(dict(raw))
     for mode in MODES:
-        want = wire_digest(schedule_to_wire(dict(raw), mode))
+        want = wire_digest(wires[mode])
         if not isinstance(digests, Mapping) or digests.get(mode) != want:
             raise LPVError(f"{source}: the {mode} tables do not match their digest")
     if key is not None:

@@ -267,12 +267,12 @@ def verify_proof(sc: Scenario, raw: dict, source: str) -> dict:
 def _verified_design(sc: Scenario, raw: dict, source: str) -> tuple:
     """The Design the proof describes and its Theorem 2 certificate, both modes checked."""
     from .design import theorem2_certificate
-    from .wire import MODES, schedule_to_wire
+    from .wire import schedule_to_wires
 
     d = _rebuild(sc, raw.get("proof"), source)
     cert = theorem2_certificate(d, check=False)
-    for mode in MODES:
-        _check_wire(d, cert, schedule_to_wire(raw, mode), source)
+    for fields in schedule_to_wires(raw).values():  # both modes
+        _check_wire(d, cert, fields, source)
     return d, cert
 
 

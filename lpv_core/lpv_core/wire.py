@@ -20,8 +20,8 @@ from .errors import LPVError
 from .gaintable import GainTable, schedule_from_dict
 from .jsondata import nan_if_none
 
-__all__ = ["MODES", "WIRE_FORMAT", "schedule_to_wire", "agent_from_wire", "fields_from_message",
-           "wire_proof"]
+__all__ = ["MODES", "WIRE_FORMAT", "schedule_to_wire", "schedule_to_wires", "agent_from_wire",
+           "fields_from_message", "wire_proof"]
 
 #: Format tag of the proof a GainSchedule carries (:func:`wire_proof`).
 WIRE_FORMAT = "lpv-proof/1"
@@ -70,9 +70,39 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
     switching schedule's gains jump, which the theorem does not cover, so in that mode
     both are NaN ("no guarantee").
     """
-    if mode not in MODES:
-        raise LPVError(f"mode {mode!r} is not one of {', '.join(MODES)}")
+    return schedule_to_wires(schedule_raw, (mode,))[mode]
+
+
+def schedule_to_wires(schedule_raw: dict, modes: Sequence[str] = MODES) -> dict[str, dict]:
+    """:func:`schedule_to_wire` of several modes, the mapping parsed and validated once.
+
+    Parameters
+    ----------
+    schedule_raw : dict
+        A schedule mapping (the content of ``schedule.json``).
+    modes : sequence of str
+        The modes wanted (default both).
+
+    Returns
+    -------
+    dict
+        Mode -> the fields of :func:`schedule_to_wire` for that mode.
+
+    Raises
+    ------
+    LPVError
+        As :func:`schedule_to_wire`.
+    """
+    for mode in modes:
+        if mode not in MODES:
+            raise LPVError(f"mode {mode!r} is not one of {', '.join(MODES)}")
     sched = schedule_from_dict(schedule_raw)  # validates every table
+    proof = wire_proof(sched.raw)
+    return {mode: _wire_fields(sched, mode, proof) for mode in modes}
+
+
+def _wire_fields(sched, mode: str, proof: str) -> dict:
+    """The GainSchedule fields of one mode of a parsed schedule (``proof``: its text)."""
     raw = sched.raw
     agents = []
     for i in sorted(sched.agents):
@@ -83,8 +113,8 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
             "neighbors": [int(j) for j in a.neighbors],
             "pinned": bool(a.pinned),
             "vartheta": float(a.vartheta),
-            "rho_grid": [float(r) for r in table.grid],
-            "gains": [float(v) for v in table.values.ravel()],
+            "rho_grid": np.asarray(table.grid, dtype=float).ravel().tolist(),
+            "gains": np.asarray(table.values, dtype=float).ravel().tolist(),
         })
     interpolated = mode == "interpolated"
     table_error = nan_if_none(raw.get("table_rel_error")) if interpolated else 0.0
@@ -106,7 +136,7 @@ def schedule_to_wire(schedule_raw: dict, mode: str) -> dict:
         "agents": agents,
         "digest": str((raw.get("digests") or {}).get(mode, "")),
         "signature": str((raw.get("signatures") or {}).get(mode, "")),
-        "proof": wire_proof(raw),
+        "proof": proof,
     }
 
 

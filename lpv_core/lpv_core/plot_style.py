@@ -14,7 +14,8 @@ from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
-from matplotlib.colors import BoundaryNorm, Colormap, ListedColormap
+from matplotlib.collections import LineCollection
+from matplotlib.colors import BoundaryNorm, Colormap, ListedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
@@ -24,6 +25,7 @@ DPI = 120
 WIDTH = 9.0               # inches
 PANEL_HEIGHT = 2.7        # inches per stacked panel
 LEGEND_MAX_AGENTS = 5     # up to this many followers get legend entries, else a colorbar
+LINES_MAX_FOLLOWERS = 50  # up to this many followers' curves are lines, else one collection
 _CMAP = "viridis"
 _CMAP_RANGE = (0.0, 0.88)  # avoid the pale yellow end of viridis
 LEADER_STYLE = {"color": "black", "lw": 2.6, "zorder": 5}
@@ -92,7 +94,11 @@ def _agent_key(fig: Figure, axes: Sequence[Axes], N: int, leader: bool,
         mid = colors[len(colors) // 2]
         handles.append(Line2D([], [], color=mid, lw=1.6, label=f"followers 1..{N} (colour)"))
         cmap = _follower_cmap(N)
-        norm = BoundaryNorm(np.arange(0.5, N + 1.5), cmap.N)
+        # one band per follower; beyond LINES_MAX_FOLLOWERS the same colours on a plain
+        # linear scale (N bins of one width each: the same bar, without N boundaries for
+        # every tick of every layout pass to go through)
+        norm = (BoundaryNorm(np.arange(0.5, N + 1.5), cmap.N) if N <= LINES_MAX_FOLLOWERS
+                else Normalize(0.5, N + 0.5))
         sm = ScalarMappable(norm=norm, cmap=cmap)
         step = max(1, int(math.ceil(N / 10)))
         ticks = sorted({1, N, *range(step, N + 1, step)})
@@ -115,11 +121,45 @@ def _bottom_legend(fig: Figure, handles: Sequence[Line2D]) -> None:
 
 def _plot_followers(ax: Axes, t: np.ndarray, Y: np.ndarray, steps: bool = False,
                     **kw) -> None:
-    """Curves Y[:, k] for followers k = 1..N (Y has one column per follower)."""
+    """Curves Y[:, k] for followers k = 1..N (Y has one column per follower).
+
+    Up to :data:`LINES_MAX_FOLLOWERS` followers each curve is a line of its own; beyond,
+    all of them are one :class:`~matplotlib.collections.LineCollection` with the same
+    colours, width, style and order (:func:`_follower_collection`): the same picture, one
+    artist instead of N (at N = 1000 the figures of ``lpv simulate`` took 27 s as lines).
+    """
     colors = _follower_colors(Y.shape[1])
+    if Y.shape[1] > LINES_MAX_FOLLOWERS:
+        _follower_collection(ax, t, Y, colors, steps, **kw)
+        return
     ds = "steps-post" if steps else "default"
     for k in range(Y.shape[1]):
         ax.plot(t, Y[:, k], color=colors[k], lw=FOLLOWER_LW, drawstyle=ds, **kw)
+
+
+def _follower_collection(ax: Axes, t: np.ndarray, Y: np.ndarray, colors: list,
+                         steps: bool = False, ls: str = "-", **kw) -> None:
+    """The curves of :func:`_plot_followers` as one collection.
+
+    A "steps-post" curve is drawn as the vertices of its staircase; the axes' data
+    limits come from the finite values only (as a line's do).
+    """
+    t = np.asarray(t, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    if steps and t.size > 1:  # (t_k, y_k), (t_k+1, y_k), (t_k+1, y_k+1), ...
+        t = np.repeat(t, 2)[1:]
+        Y = np.repeat(Y, 2, axis=0)[:-1]
+    segs = np.stack([np.broadcast_to(t[:, None], Y.shape), Y], axis=-1).transpose(1, 0, 2)
+    kw.setdefault("zorder", Line2D.zorder)  # where the lines were: above the grid
+    lc = LineCollection(list(segs), colors=colors, linewidths=FOLLOWER_LW, linestyles=ls,
+                        **kw)
+    ax.add_collection(lc, autolim=False)
+    finite = np.isfinite(Y)
+    if finite.any():
+        ys = Y[finite]
+        ts = np.broadcast_to(t[:, None], Y.shape)[finite]
+        ax.update_datalim([(float(ts.min()), float(ys.min())), (float(ts.max()), float(ys.max()))])
+        ax.autoscale_view()
 
 
 def _finish_axes(ax: Axes, t: np.ndarray, zero_line: bool = False) -> None:

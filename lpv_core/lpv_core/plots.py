@@ -453,9 +453,36 @@ def schedule_figure(rho_grid: Sequence[float] | np.ndarray, K_values: np.ndarray
     return _save(fig, Path(out_path))
 
 
+#: At most this many ||Delta(t)|| curves are drawn; of more distinct ones, evenly chosen.
+MAX_DELTA_CURVES = 12
+
+
+def _delta_curves(D: np.ndarray, limit: int = MAX_DELTA_CURVES) -> tuple[list[int], int]:
+    """The columns of ``D`` (one per spring or edge) drawn, and how many distinct there are.
+
+    Keys whose ||Delta(t)|| is the same at every time share one curve (the first key of
+    each); of more distinct curves than ``limit``, those of the smallest and largest mean
+    and evenly spaced ones between (by mean) are drawn.
+    """
+    firsts: dict[bytes, int] = {}
+    for k, col in enumerate(np.ascontiguousarray(D.T)):
+        firsts.setdefault(col.tobytes(), k)
+    keys = sorted(firsts.values())
+    distinct = len(keys)
+    if distinct > limit:
+        by_mean = sorted(keys, key=lambda k: (float(D[:, k].mean()), k))
+        pick = np.unique(np.linspace(0, distinct - 1, limit).round().astype(int))
+        keys = sorted(by_mean[p] for p in pick)
+    return keys, distinct
+
+
 def rho_delta_figure(sc, out_path: str | Path, delta=None, horizon: float | None = None,
                      design_points: Sequence[float] = ()) -> str:
     """rho(t) in Gamma (top) and Delta(t) of every spring or edge (bottom) over a run.
+
+    Springs (or edges) with the same ||Delta(t)|| share one curve; of more than
+    :data:`MAX_DELTA_CURVES` distinct curves, that many are drawn (:func:`_delta_curves`)
+    in a grey band from the smallest to the largest ||Delta(t)|| of all.
 
     Parameters
     ----------
@@ -496,15 +523,26 @@ def rho_delta_figure(sc, out_path: str | Path, delta=None, horizon: float | None
     cuts = np.unique(np.concatenate([t, delta.breakpoints(0.0, T)]))
     # the norm of each key's Delta: one curve per spring (per: spring) or edge
     D = np.array([np.linalg.norm(delta.at(tt), axis=(1, 2)) for tt in cuts])
-    first = {k: int(np.nonzero(delta.key_index == k)[0][0]) for k in range(delta.n_keys)}
-    colors = _follower_colors(max(len(first), 1))
-    for e, color in zip(first.values(), colors):
-        ax.step(cuts, D[:, e], where="post", color=color, lw=1.2)
+    first = [int(np.nonzero(delta.key_index == k)[0][0]) for k in range(delta.n_keys)]
+    norms = D[:, first]
+    curves, distinct = _delta_curves(norms)
+    colors = _follower_colors(max(len(curves), 1))
+    if distinct > len(curves):  # not every curve drawn: the band of all behind those drawn
+        ax.fill_between(cuts, norms.min(axis=1), norms.max(axis=1), step="post",
+                        color="0.85", lw=0, zorder=1)
+    for k, color in zip(curves, colors):
+        ax.step(cuts, norms[:, k], where="post", color=color, lw=1.2, zorder=2)
     ax.set_ylabel(r"$\|\Delta_{ij}(t)\|$")
     ax.set_xlabel("time t [s]")
     u = delta.u
+    what = f"{len(curves)} curves"
+    if len(curves) < delta.n_keys:
+        what = (f"{delta.n_keys} {u['per']}s, {distinct} distinct curve"
+                + ("s" if distinct > 1 else "")
+                + (f", {len(curves)} drawn in the band of all" if distinct > len(curves)
+                   else ""))
     ax.set_title(f"uncertainty: {u['model']}, class {u['class']}, one Delta per {u['per']}"
-                 f" ({len(first)} curves)", fontsize="small")
+                 f" ({what})", fontsize="small")
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlim(0.0, T)
     ax.grid(True, alpha=0.3)

@@ -15,6 +15,7 @@ set(msg_files
   "msg/ControlInput.msg"
   "msg/AgentGains.msg"
   "msg/GainSchedule.msg"
+  "msg/EndpointMatches.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

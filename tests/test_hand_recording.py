@@ -62,6 +62,11 @@ class _Graph:
     def get_publishers_info_by_topic(self, topic: str) -> list[_Info]:
         return list(self.writers.get(topic, []))
 
+    def create_subscription(self, msg_type, topic: str, callback, qos):
+        """The gate's subscription to ``_matched``: the test hands it the reports."""
+        self.subscribed = (msg_type, topic, callback)
+        return object()
+
 
 def _network(N: int = 5):
     sc = scenario_from_dict(ring_chain(N), f"ring_chain_{N}")
@@ -85,17 +90,60 @@ def _recorder_reads(node: _Graph, states, rho) -> None:
         ep.matched += 1
 
 
+def _report(node: _Graph, name: str, reading=(), followers=(), readers: int = 0) -> None:
+    """A node's report on ``_matched`` (lpv_ros.matches) reaches the plant."""
+    from lpv_msgs.msg import EndpointMatches
+
+    msg_type, topic, callback = node.subscribed
+    assert msg_type is EndpointMatches and topic == "_matched"
+    callback(EndpointMatches(node=name, reading=list(reading), followers=list(followers),
+                             control_readers_min=readers))
+
+
+def _all_topics(N: int) -> list[str]:
+    return ([f"agent_{i}/state" for i in range(N + 1)] + ["rho"]
+            + [f"agent_{i}/control" for i in range(1, N + 1)])
+
+
 def test_without_a_recorder_the_agents_suffice():
-    _node, _s, _r, _c, gate = _network()
+    node, _s, _r, _c, gate = _network()
     assert gate.gaps() == []
+    assert gate.board is None and not hasattr(node, "subscribed")  # no report waited for
 
 
 def test_a_recorder_in_the_graph_is_waited_for_until_it_reads_everything():
     node, states, rho, _c, gate = _network()
     node.nodes.append(("recorder", "/"))  # started first: in the graph, not subscribed yet
     gaps = gate.gaps()
-    assert len(gaps) == len(states) + 1 and all("recorder" in g for g in gaps), gaps
+    assert len(gaps) == len(states) + 1 + 2, gaps
+    assert all("recorder" in g or "from the process of" in g for g in gaps), gaps
+    _recorder_reads(node, states, rho)  # the plant's side of every match
+    assert gate.gaps() == [
+        "no report from recorder yet of what its readers matched",
+        "no report yet from the process of agent_1, agent_2, agent_3, agent_4, ... of what "
+        "its control writers matched"]
+    _report(node, "recorder", _all_topics(5))
+    _report(node, "_agents_1_5", followers=range(1, 6), readers=2)
+    assert gate.gaps() == []
+
+
+def test_the_recorder_s_own_side_and_the_control_writers_are_waited_for():
+    """The plant's writers matched the recorder's readers, but not every one of those
+    readers has matched its writer, nor every control writer the recorder: step 0 waits
+    (what was lost otherwise: the first steps, or controls the plant had)."""
+    node, states, rho, _c, gate = _network()
+    node.nodes.append(("recorder", "/"))
     _recorder_reads(node, states, rho)
+    gate.gaps()
+    _report(node, "recorder", [t for t in _all_topics(5) if t != "agent_2/control"])
+    _report(node, "_agents_1_3", followers=[1, 2, 3], readers=2)
+    _report(node, "agent_4", followers=[4], readers=1)  # a follower alone: plant only yet
+    _report(node, "agent_5", followers=[5], readers=2)
+    assert gate.gaps() == [
+        "recorder's readers of 1 topics have not matched their writers yet (agent_2/control)",
+        "the control writers of agent_4 have matched 1 of 2 readers (the plant, recorder)"]
+    _report(node, "recorder", _all_topics(5))  # the newest report of a node counts
+    _report(node, "agent_4", followers=[4], readers=2)
     assert gate.gaps() == []
 
 
@@ -112,8 +160,10 @@ def test_a_recorder_once_seen_stays_needed():
     node.nodes.append(("recorder", "/"))
     assert gate.gaps()
     node.nodes.pop()
-    assert gate.gaps() and all("recorder" in g for g in gate.gaps())
+    assert gate.gaps() and all("recorder" in g or "from the process of" in g for g in gate.gaps())
     _recorder_reads(node, states, rho)
+    _report(node, "recorder", _all_topics(5))
+    _report(node, "_agents_1_5", followers=range(1, 6), readers=2)
     assert gate.gaps() == []
 
 

@@ -231,7 +231,9 @@ def test_agents_subscribe_to_exactly_their_neighbours(lockstep_run, schedule_pat
                      *(f"{ns}/agent_{j}/state" for j in entry.neighbors)}
         if entry.pinned:
             want_subs.add(f"{ns}/agent_0/state")
-        want_pubs = {f"{ns}/agent_{i}/control", "/rosout", "/parameter_events"}
+        # and its report of what its control writer matched (lpv_ros.matches): no data
+        want_pubs = {f"{ns}/agent_{i}/control", f"{ns}/_matched", "/rosout",
+                     "/parameter_events"}
 
         def graph(agent=agent):
             # the states are read by the agent's own node: one node per follower

@@ -70,8 +70,6 @@ def _argv(line: str) -> list[str]:
 # controls the plant counted in time; seen in about half of the runs on 2026-12-24 with and
 # without the N = 1000 start-up changes. Marked non-strict so that it still runs and
 # reports, until the recorder's join is fixed.
-@pytest.mark.xfail(strict=False, reason="issue 29: the recorder started first may miss "
-                   "steps of the README's hand-run network")
 def test_the_readme_ros2_run_lines_run_the_network(tmp_path):
     lines = _readme_lines()
     assert lines[0].startswith("lpv synth") and "exit_on_done:=true" in lines[-1], lines

@@ -72,6 +72,9 @@ class Graph:
         self.looks += 1
         return list(self.writers.get(topic, []))
 
+    def create_subscription(self, *_args):  # the gate's reports (lpv_ros.matches): none
+        return object()
+
 
 def _gate(N: int, extra: set[str] | None = None):
     sc = scenario_from_dict(ring_chain(N), f"ring_chain_{N}")
@@ -112,7 +115,9 @@ def test_only_the_endpoint_whose_count_changed_is_looked_at_again():
     _sc, node, states, rho, controls, gate = _gate(N, extra={"recorder"})
     _join(node, states, rho, controls, N)
     gaps = gate.gaps()
-    assert len(gaps) == N + 2 and all("recorder" in g for g in gaps)  # every state + rho
+    # every state, rho, and the recorder's own side (its report, the control writers')
+    assert len(gaps) == N + 4, gaps
+    assert all("recorder" in g or "from the process of" in g for g in gaps), gaps
     before = node.looks
     node.readers["agent_7/state"].append(Info("recorder"))
     states[7].matched = 2
@@ -174,7 +179,7 @@ def test_a_topic_with_too_few_matched_readers_is_looked_at_once_per_count():
     gate.gaps()
     first = node.looks
     for _ in range(20):
-        assert all("recorder" in g for g in gate.gaps())
+        assert all("recorder" in g or "from the process of" in g for g in gate.gaps())
     assert node.looks == first  # nothing changed: no look
 
 
@@ -384,20 +389,25 @@ def test_the_hub_looks_at_its_schedule_topic_once_a_check_whatever_its_followers
 
 def test_the_hub_says_what_its_side_has_matched(ctx, tmp_path):
     """The hub's ready file: its inputs with no matched writer, its followers configured,
-    the fewest readers of a control writer (the plant sees only its own side)."""
+    the fewest readers of a control writer (the plant sees only its own side); the same
+    control writers' matches on ``_matched`` for a plant started by hand (once a change)."""
     import json
 
     from agent_node.agent_hub import AgentHub, hub_ready_file
+    from lpv_ros.matches import MatchReport
 
     path = hub_ready_file(tmp_path, 1, 2)
     hub = AgentHub("_agents_1_2", ready_file=path, context=ctx)
     try:
-        hub.agents = [SimpleNamespace(configured=True, _control_pub=SimpleNamespace(
-            get_subscription_count=lambda n=n: n)) for n in (2, 1)]
+        hub.agents = [SimpleNamespace(agent_id=i, configured=True, _control_pub=SimpleNamespace(
+            get_subscription_count=lambda n=n: n)) for i, n in ((1, 2), (2, 1))]
         hub._match_callback()
         assert json.loads(path.read_text()) == {
             "agents": 2, "configured": 2, "inputs": 0, "inputs_unmatched": 0,
             "control_readers_min": 1}
+        assert hub.reporter.last == MatchReport("_agents_1_2", frozenset(), (1, 2), 1)
+        hub._match_callback()
+        assert hub.reporter.published == 1  # unchanged: not published again
     finally:
         hub.destroy_node()
 
@@ -518,3 +528,26 @@ def test_the_supervisor_reads_the_plant_s_memory_at_every_poll(tmp_path, monkeyp
     sup = sv.Supervisor(group, tmp_path / "ready", "restart", lambda s: None)
     sup.run(plant, limit=3600.0)
     assert group.samples == 0 and plant.samples == 5  # one read of the plant a poll
+
+
+def test_a_follower_alone_says_what_its_control_writer_has_matched(ctx):
+    """A follower without a hub reports its control writer's matches on ``_matched`` (a
+    hand-run plant waits for them with a recorder), none before it has a writer."""
+    from rclpy.parameter import Parameter
+
+    from agent_node.agent_node import AgentNode
+    from lpv_ros.matches import MatchReport
+
+    node = AgentNode("agent_3", context=ctx, parameter_overrides=[
+        Parameter("agent_id", Parameter.Type.INTEGER, 3)])
+    try:
+        assert not hasattr(node, "_reporter")  # nothing advertised before it configures
+        node.start_reports()
+        assert node._reporter.last == MatchReport("agent_3")  # no control writer yet
+        node._control_pub = SimpleNamespace(get_subscription_count=lambda: 2)
+        node.report_matches()
+        assert node._reporter.last == MatchReport("agent_3", frozenset(), (3,), 2)
+        node.report_matches()
+        assert node._reporter.published == 2
+    finally:
+        node.destroy_node()

@@ -39,6 +39,7 @@ from lpv_core.model import ConsensusBatch
 from lpv_msgs.msg import AgentState, GainSchedule, SchedulingParameter
 from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
 from lpv_ros.drain import StepInputs
+from lpv_ros.matches import MatchReporter
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
     DATA_QOS,
@@ -350,8 +351,10 @@ class AgentHub(Node):
         self._graph_timer = self.create_timer(GRAPH_CHECK_SECONDS, self._graph_callback)
         self.ready_file = Path(ready_file) if ready_file else None
         self._matches: dict | None = None  # as last written
-        if self.ready_file is not None:
-            self._match_timer = self.create_timer(MATCH_CHECK_SECONDS, self._match_callback)
+        # its control writers' matches on _matched, for a plant started by hand (a
+        # recorder must be matched by every one before step 0: lpv_ros.matches)
+        self.reporter = MatchReporter(self)
+        self._match_timer = self.create_timer(MATCH_CHECK_SECONDS, self._match_callback)
 
     def matches(self) -> dict:
         """What this process's side of the network has matched, from DDS counts (no graph).
@@ -373,7 +376,9 @@ class AgentHub(Node):
 
     def _match_callback(self) -> None:
         now = self.matches()
-        if now != self._matches:
+        held = [a.agent_id for a in self.agents if getattr(a, "_control_pub", None) is not None]
+        self.reporter.report(followers=held, control_readers_min=now["control_readers_min"])
+        if self.ready_file is not None and now != self._matches:
             try:
                 write_json_atomic(self.ready_file, now)
             except OSError as exc:

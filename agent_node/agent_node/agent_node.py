@@ -17,7 +17,7 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
-from agent_node.agent_hub import GRAPH_CHECK_SECONDS, AgentInputs
+from agent_node.agent_hub import GRAPH_CHECK_SECONDS, MATCH_CHECK_SECONDS, AgentInputs
 from agent_node.schedule import AcceptanceParams, AgentTable, ShapeChanged, accept_schedule
 
 # Only the light part of the core: no scipy or solver in an agent process.
@@ -31,6 +31,7 @@ from lpv_ros import spin
 from lpv_ros.cdr import ControlEncoder
 from lpv_ros.diagnostics import AgentStats, agent_status, hardware_id, restarts_known
 from lpv_ros.diagnostics_publisher import DiagnosticsPublisher
+from lpv_ros.matches import MatchReporter
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.rclpy_private import log_line, raw_publisher
@@ -362,6 +363,25 @@ class AgentNode(Node):
             self._said.add(("refused", str(exc)))
             self._fail(str(exc))
 
+    def start_reports(self) -> None:
+        """Report its control writer's matches on ``_matched`` from now on (every change).
+
+        For a plant started by hand, which waits for them with a recorder
+        (:mod:`lpv_ros.matches`); a follower of a hub is reported by the hub
+        (``AgentHub._match_callback``).  Started with the control writer: a follower
+        that never configures advertises nothing.
+        """
+        self._reporter = MatchReporter(self)
+        self._match_timer = self.create_timer(MATCH_CHECK_SECONDS, self.report_matches)
+        self.report_matches()
+
+    def report_matches(self) -> None:
+        """Report on ``_matched`` the readers its control writer has matched (once a change)."""
+        pub = self._control_pub
+        self._reporter.report(followers=[self.agent_id] if pub is not None else [],
+                              control_readers_min=pub.get_subscription_count()
+                              if pub is not None else 0)
+
     def _connect(self) -> None:
         """Subscribe to exactly the states this agent needs and to rho; advertise u_i."""
         if self.hub is not None:
@@ -378,6 +398,8 @@ class AgentNode(Node):
         # the writer's C handle: Publisher.publish adds a type check and a handle guard
         # (about 1 us a call) that a single-threaded agent does not need
         self._publish = raw_publisher(self._control_pub)
+        if self.hub is None:
+            self.start_reports()
 
     def wake_sources(self) -> list:
         """Return the :class:`lpv_ros.spin.WakeSource` of the inputs it owns, if any."""

@@ -90,6 +90,7 @@ from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
 from lpv_ros.drain import DrainedInputs
+from lpv_ros.matches import MatchReporter
 from lpv_ros.node_help import help_requested, parameters_help
 from lpv_ros.qos import profile
 from lpv_ros.topics import (
@@ -175,6 +176,7 @@ class BagRecorder(Node):
         self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
                                 custom_data={"recorder": "lpv_bringup/record"})
         self._take = self._taker()
+        self._reporter = MatchReporter(self)  # its readers' matches, for a hand-run plant
         self._subscribe_initial()
         self.get_logger().info(f"recording {len(self._subs)} topics to {self.path}"
                                + (" (discovering agent topics)" if self.discover else ""))
@@ -398,21 +400,30 @@ class BagRecorder(Node):
             self.flush()
         if now - self._last_poll >= _GRAPH_POLL_SECONDS:
             self._poll_graph()
-            if self.ready_file:
-                self._write_ready()
+            self._report_matched()
 
-    def _write_ready(self) -> None:
-        """(Re)write the ready file: bag, topics subscribed, matched and still pending.
+    def _report_matched(self) -> None:
+        """Say what the readers matched: on ``_matched`` and in the ready file (if set).
 
         Matched: a topic whose reader has matched a writer (this reader's own side of the
         match, a DDS count: no graph search) at some poll; a topic once matched is not
         counted again (at N = 1000, 2005 counts ten times a second were a tenth of a core).
+        A plant started by hand waits for this report before step 0
+        (:mod:`lpv_ros.matches`); ``lpv run`` waits for the ready file.
         """
         seen = self._matched
+        before = len(seen)
         for t, sub in self._subs.items():
             if t not in seen and sub.get_publisher_count() > 0:
                 seen.add(t)
-        matched = sorted(seen)
+        if len(seen) != before or self._reporter.last is None:
+            self._reporter.report(reading=(self._relative(t) for t in seen))
+        if self.ready_file:
+            self._write_ready()
+
+    def _write_ready(self) -> None:
+        """(Re)write the ready file: bag, topics subscribed, matched and still pending."""
+        matched = sorted(self._matched)
         state = (sorted(self._subs), matched, sorted(self._pending))
         if state == self._ready_state:
             return

@@ -32,6 +32,7 @@ __all__ = [
     "HEARTBEAT_FOLLOWERS", "HEARTBEAT_MAX_SECONDS", "heartbeat_seconds", "writer_profile",
     "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile",
     "EXECUTORS", "DEFAULT_EXECUTOR", "DIAGNOSTICS", "DIAGNOSTICS_QOS", "DIAGNOSTICS_TYPE",
+    "MATCHED", "MATCHED_QOS",
 ]
 
 #: Executor names accepted by every node's ``executor`` parameter and ``--executor``
@@ -77,6 +78,13 @@ CLOCK_QOS = QosSpec(depth=100, reliable=True, transient_local=False)
 DIAGNOSTICS_QOS = QosSpec(depth=10, reliable=True, transient_local=False)
 
 DIAGNOSTICS = "/diagnostics"
+
+#: ``_matched`` (hidden): what the recorder's readers and each agent process's control
+#: writers have matched, their own side of each match (:mod:`lpv_ros.matches`), for a
+#: plant started by hand.  Latched as the schedule: a plant that starts later gets the
+#: newest report of every node.  Not a topic of the network: nothing records it.
+MATCHED = "_matched"
+MATCHED_QOS = SCHEDULE_QOS
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 
 #: Node names the runner gives the processes (and the nodes take by default).

@@ -13,6 +13,7 @@
     start_when_matched: true
     expected_readers: [""]
     start_timeout: 0.0
+    discovery_wait: 4.0
     result_file: ""
     start_file: ""
     ready_file: ""

@@ -52,7 +52,7 @@ from lpv_ros.topics import (
 
 from .clocks import TIMINGS
 from .plant_loop import COMPLETE, CONFLICT, Ended, PlantLoop
-from .readiness import ForeignWatch, NetworkGate, write_ready_file
+from .readiness import DISCOVERY_WAIT, ForeignWatch, NetworkGate, write_ready_file
 
 __all__ = ["PlantSim", "TIMINGS", "main"]
 
@@ -93,6 +93,10 @@ PARAMETERS = (
                                "besides the agents (e.g. recorder)"),
     ("start_timeout", 0.0, "seconds to wait for the network before ending with status "
                            "'timeout'; 0: no limit"),
+    ("discovery_wait", DISCOVERY_WAIT, "seconds from the start in which step 0 waits for a "
+                                       "recorder started before the plant to be seen (a "
+                                       "node already up is seen at its next announcement); "
+                                       "not with start_file; 0: no wait"),
     ("result_file", "", "JSON summary written at the end"),
     ("start_file", "", "step 0 waits until this file exists as well (lpv run writes it once "
                        "the other ends of the plant's topics have matched too); '': no file"),
@@ -212,6 +216,9 @@ class PlantSim(Node):
             raise LPVError(f"parameter seed = {v['seed']} must be >= 0")
         if not v["start_timeout"] >= 0:
             raise LPVError(f"parameter start_timeout = {v['start_timeout']} must be >= 0")
+        if not 0 <= v["discovery_wait"] <= 60:
+            raise LPVError(f"parameter discovery_wait = {v['discovery_wait']} must be in "
+                           "[0, 60] s")
         sc = load_scenario(v["scenario"])
         self.sc, self.N, self.n, self.p = sc, sc.N, sc.n, sc.p
         self.h = float(v["period"] or sc.simulation.period)
@@ -274,8 +281,10 @@ class PlantSim(Node):
         self._wake_one = [None] + [[sub] for sub in self._control_subs[1:]]
         self._last_in = N
         extra = {r for r in self.params["expected_readers"] if r}
+        # lpv run (its start file) knows every process it started: no discovery window
+        wait = 0.0 if self.params["start_file"] else self.params["discovery_wait"]
         self.gate = NetworkGate(self, self._state_pubs, self._rho_pub, self._control_subs,
-                                self.sc, extra)
+                                self.sc, extra, discovery_wait=wait)
         self.foreign = ForeignWatch(self, [self._rho_pub, self._clock_pub, *self._state_pubs],
                                     self._control_subs, Clock)
         # Messages are built in place (lpv_ros.cdr) and sent as bytes straight to each

@@ -7,7 +7,13 @@ of ``expected_readers`` (e.g. the recorder) must read every state topic and rho;
 control topic must have agent_i as a writer.  Another reader (a hand-started recorder)
 never stands in for a missing agent.  A node of ``JOIN_WHEN_PRESENT`` (the recorder) that
 is in the graph before step 0 joins ``expected_readers`` by itself: a recorder started
-before a hand-run network records it from step 0 with no parameter.  When the network is
+before a hand-run network records it from step 0 with no parameter.  The plant sees only
+its own side of each match, so for a recorder (:data:`REPORTED_READERS`) step 0 also
+waits for the other sides, from the reports on ``_matched`` (:mod:`lpv_ros.matches`): the
+recorder's readers of every state topic, rho and every control topic have matched their
+writers, and every follower's control writer has matched the plant and the recorder.
+Measured without this (README's hand-run network, recorder first, about half the runs):
+the bag missed steps 0 to 460-880, or the controls of 270-940 steps.  When the network is
 ready, the plant says so in a file (:func:`write_ready_file`), the signal the runner waits
 for.  Before and during the
 run, :class:`ForeignWatch` looks for writers on the run's per-step topics that are not the
@@ -23,14 +29,32 @@ from pathlib import Path
 
 from lpv_core.jsondata import write_json_atomic
 from lpv_core.scenario import Scenario
-from lpv_ros.topics import RECORDER_NODE, agent_node_name, readers_by_agent
+from lpv_ros.topics import (
+    RECORDER_NODE,
+    RHO,
+    agent_node_name,
+    control_topic,
+    readers_by_agent,
+    state_topic,
+)
 
 __all__ = ["NetworkGate", "ForeignWatch", "Foreign", "needed_readers", "write_ready_file",
-           "JOIN_WHEN_PRESENT", "STATE_TOPICS_PER_CHECK"]
+           "JOIN_WHEN_PRESENT", "REPORTED_READERS", "DISCOVERY_WAIT", "STATE_TOPICS_PER_CHECK"]
 
 #: Node names that, once in the plant's graph (same namespace) before step 0, must read
 #: every state topic and rho like ``expected_readers``: a recorder started first.
 JOIN_WHEN_PRESENT = frozenset({RECORDER_NODE})
+#: Seconds a plant started by hand waits from its start before step 0, so that a node of
+#: :data:`JOIN_WHEN_PRESENT` that was up before it is in its graph: a participant learns of
+#: one already there at that one's next announcement (Fast DDS's default period 3 s,
+#: measured up to 3.3 s on a loaded host; lpv_ros's profile 0.5 s).  Measured without
+#: it: the README's plant was ready 1 s after its start and saw the recorder 2 s later.
+#: The plant's parameter ``discovery_wait``; ``lpv run`` knows whom it started (none).
+DISCOVERY_WAIT = 4.0
+#: Readers whose own side of their matches step 0 waits for, from their reports on
+#: ``_matched`` (:class:`lpv_ros.matches.MatchBoard`); each also reads every control, so
+#: every follower's control writer must have matched the plant and each of them.
+REPORTED_READERS = frozenset({RECORDER_NODE})
 #: State topics a foreign-writer check looks at (in turn: all of them every
 #: ceil((N + 1) / this) checks), besides rho and clock at every check.
 STATE_TOPICS_PER_CHECK = 64
@@ -76,11 +100,27 @@ class NetworkGate:
     join : set of str, optional
         Node names that join ``extra`` once the graph shows them (default
         :data:`JOIN_WHEN_PRESENT`): checked at every poll until they have joined.
+    board : lpv_ros.matches.MatchBoard, optional
+        The reports on ``_matched``; default: the gate subscribes (on ``node``) once a
+        node of :data:`REPORTED_READERS` is among the readers it waits for.
+    discovery_wait : float, optional
+        Seconds from the gate's creation during which a node of ``join`` not seen yet may
+        still be up (:data:`DISCOVERY_WAIT`); 0: none.
+    clock : callable, optional
+        Monotonic seconds (``time.monotonic``).
     """
 
     def __init__(self, node, state_pubs: list, rho_pub, control_subs: list, sc: Scenario,
-                 extra: set[str], join: frozenset[str] = JOIN_WHEN_PRESENT) -> None:
+                 extra: set[str], join: frozenset[str] = JOIN_WHEN_PRESENT,
+                 board=None, discovery_wait: float = 0.0, clock=time.monotonic) -> None:
         self.node, self.state_pubs, self.rho_pub = node, state_pubs, rho_pub
+        self.board = board
+        self.clock = clock
+        self.discovered_by = clock() + max(0.0, discovery_wait)
+        #: the topics a reported reader must have matched: x_0..x_N, rho, u_1..u_N
+        self.reported_topics = frozenset(
+            [state_topic(i) for i in range(sc.N + 1)] + [RHO]
+            + [control_topic(i) for i in range(1, sc.N + 1)])
         self.control_subs, self.N, self.sc = control_subs, sc.N, sc
         self.extra = set(extra)
         self._join = set(join) - self.extra
@@ -183,6 +223,49 @@ class NetworkGate:
         silent = [i for i in range(1, self.N + 1) if not self._writes(i)]
         if silent:
             gaps.append(f"no control writer from {_names(silent)}")
+        return gaps + self._reported_gaps() + self._discovery_gaps()
+
+    def _discovery_gaps(self) -> list[str]:
+        """The discovery window, while a node of ``join`` may be up and not seen yet."""
+        left = self.discovered_by - self.clock()
+        if not self._join or left <= 0:
+            return []
+        return [f"{left:.1f} s of the discovery window left (a {', '.join(sorted(self._join))}"
+                " started before the plant is seen within it)"]
+
+    def _reported_gaps(self) -> list[str]:
+        """What the reported readers' own sides lack, from their reports on ``_matched``."""
+        readers = sorted(self.extra & REPORTED_READERS)
+        if not readers:
+            return []
+        if self.board is None:
+            from lpv_ros.matches import MatchBoard  # rclpy: only for a real node
+
+            self.board = MatchBoard(self.node)
+        gaps = []
+        for name in readers:
+            report = self.board.reports.get(name)
+            if report is None:
+                gaps.append(f"no report from {name} yet of what its readers matched")
+                continue
+            lack = sorted(self.reported_topics - report.reading)
+            if lack:
+                more = ", ..." if len(lack) > 4 else ""
+                gaps.append(f"{name}'s readers of {len(lack)} topics have not matched their "
+                            f"writers yet ({', '.join(lack[:4])}{more})")
+        need = 1 + len(readers)  # the plant and each reported reader
+        have = self.board.control_readers()
+        unknown = [i for i in range(1, self.N + 1) if i not in have]
+        low = [i for i in range(1, self.N + 1) if i in have and have[i] < need]
+        if unknown:
+            more = ", ..." if len(unknown) > 4 else ""
+            gaps.append(f"no report yet from the process of {_names(unknown[:4])}{more} of "
+                        "what its control writers matched")
+        if low:
+            more = ", ..." if len(low) > 4 else ""
+            gaps.append(f"the control writers of {_names(low[:4])}{more} have matched "
+                        f"{min(have[i] for i in low)} of {need} readers (the plant, "
+                        f"{', '.join(readers)})")
         return gaps
 
 

@@ -274,6 +274,79 @@ def test_late_joining_agent_gets_the_latched_schedule(net, schedule_path):
 # ----------------------------------------------------------------------------- (d)
 
 
+def _lifecycle(net: Network, client: Node, node_name: str):
+    """``(get_state, change)``: the node's state label, a transition by label (its result),
+    through its lifecycle services as ``ros2 lifecycle get/set`` calls them."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    get = client.create_client(GetState, f"{net.ns}/{node_name}/get_state")
+    set_ = client.create_client(ChangeState, f"{net.ns}/{node_name}/change_state")
+    assert get.wait_for_service(GRAPH_TIMEOUT) and set_.wait_for_service(GRAPH_TIMEOUT)
+    ids = {"configure": Transition.TRANSITION_CONFIGURE,
+           "activate": Transition.TRANSITION_ACTIVATE,
+           "deactivate": Transition.TRANSITION_DEACTIVATE,
+           "cleanup": Transition.TRANSITION_CLEANUP}
+
+    def call(cli, req):
+        future = cli.call_async(req)
+        assert wait_until(future.done, RUN_TIMEOUT), "no answer from the lifecycle service"
+        return future.result()
+
+    def state() -> str:
+        return call(get, GetState.Request()).current_state.label
+
+    def change(label: str) -> bool:
+        return call(set_, ChangeState.Request(transition=Transition(id=ids[label]))).success
+
+    return state, change
+
+
+def test_the_gain_server_is_a_managed_node(net, schedule_path):
+    """``autostart:=false``: unconfigured and silent; *configure* loads and checks the
+    schedule (inactive: still nothing on the wire); *activate* publishes it latched;
+    *deactivate* withdraws it (a reader that joins then gets none); *activate* serves the
+    same schedule again; *cleanup* forgets it."""
+    server = add_server(net, schedule_path, autostart=False)
+    manager = net.add(Node("manager", **net.kw))
+    state, change = _lifecycle(net, manager, "gain_server")
+
+    def joiner() -> list:
+        got: list = []
+        probe = net.add(Node(f"probe_{uuid.uuid4().hex[:6]}", **net.kw))
+        probe.create_subscription(GainSchedule, "gain_schedule", got.append,
+                                  profile(SCHEDULE_QOS))
+        return got
+
+    assert state() == "unconfigured" and server.schedule_msg is None
+    assert server.publisher is None and server.count_publishers("gain_schedule") == 0
+    assert change("configure") and state() == "inactive"
+    assert server.error is None and server.proof_checked and server.schedule_msg is None
+    assert change("activate") and state() == "active"
+    first = joiner()
+    assert wait_until(lambda: len(first) == 1, GRAPH_TIMEOUT)
+    assert first[0].digest == server.schedule_msg.digest
+    assert change("deactivate") and state() == "inactive"
+    assert server.publisher is None
+    late = joiner()
+    assert not wait_until(lambda: bool(late), 0.5)  # withdrawn: a reader joining gets none
+    assert change("activate") and state() == "active"
+    assert wait_until(lambda: len(late) == 1, GRAPH_TIMEOUT)
+    assert late[0].digest == first[0].digest  # the same schedule, the same proof
+    assert change("deactivate") and change("cleanup") and state() == "unconfigured"
+    assert server.schedule_msg is None
+
+
+def test_a_gain_server_that_cannot_configure_stays_unconfigured(net, tmp_path):
+    """A bad schedule file: *configure* fails with the one-line error, nothing published."""
+    server = net.add(GainServer(parameter_overrides=params(
+        schedule_file=str(tmp_path / "missing.json"), autostart=False), **net.kw))
+    manager = net.add(Node("manager", **net.kw))
+    state, change = _lifecycle(net, manager, "gain_server")
+    assert not change("configure") and state() == "unconfigured"
+    assert "schedule file not found" in server.error and server.publisher is None
+
+
 def test_unknown_agent_id_publishes_nothing(net, schedule_path, capfd):
     """agent_id 99 logs one clear error and advertises nothing but the node defaults."""
     add_server(net, schedule_path)
@@ -292,14 +365,15 @@ def test_unknown_agent_id_publishes_nothing(net, schedule_path, capfd):
 
 
 def _assert_nothing_published(net: Network, server: GainServer) -> None:
+    """Configure failed: the server stays unconfigured, with no writer of gain_schedule
+    (a managed node advertises its topic only once active), and a reader gets nothing."""
     received: list[GainSchedule] = []
     probe = net.add(Node("probe", **net.kw))
     sub = probe.create_subscription(GainSchedule, "gain_schedule", received.append,
                                     profile(SCHEDULE_QOS))
-    assert wait_until(lambda: sub.get_publisher_count() >= 1, GRAPH_TIMEOUT)
-    # Matched and latched: a published schedule would now be delivered at once.
-    assert not wait_until(lambda: bool(received), 0.5)
-    assert server.schedule_msg is None
+    assert not wait_until(lambda: bool(received) or sub.get_publisher_count() > 0, 0.5)
+    assert server.publisher is None and server.schedule_msg is None
+    assert server.count_publishers("gain_schedule") == 0
 
 
 def test_gain_server_with_wrong_expected_hash_publishes_nothing(net, paper, schedule_path):

@@ -11,3 +11,4 @@
     key_file: ""
     limits: ""
     allow_unproven_gains: false
+    autostart: true

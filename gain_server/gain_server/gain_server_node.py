@@ -1,6 +1,16 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The gain server node: one GainSchedule, published latched on ``gain_schedule``."""
+"""The gain server node: one GainSchedule, published latched on ``gain_schedule``.
+
+A managed (lifecycle) node, as ros2_control's controllers and nav2's servers are:
+*configure* reads the parameters, loads (or synthesizes) the schedule and checks it
+against its proof; *activate* publishes it, latched; *deactivate* withdraws it (a reader
+that joins while the server is inactive gets none; agents that hold it keep it);
+*cleanup* forgets it.  With ``autostart`` (the default) the node configures and activates
+itself, so ``ros2 run gain_server gain_server`` serves at once; ``-p autostart:=false``
+leaves it unconfigured for a lifecycle manager (``ros2 lifecycle set`` or the
+``change_state`` service).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +19,7 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
@@ -88,10 +98,12 @@ PARAMETERS = (
     ("allow_unproven_gains", False, "publish a schedule whose proof cannot be checked (no "
                                     "proof or no scenario in it): gives up the check that "
                                     "the gains are what Theorem 1 proves"),
+    ("autostart", True, "configure and activate at start (false: stay unconfigured until a "
+                        "lifecycle manager drives the transitions)"),
 )
 
 
-class GainServer(Node):
+class GainServer(LifecycleNode):
     """Load or synthesize a scenario's gain schedule and publish it once, latched.
 
     ROS parameters (read-only after start):
@@ -117,21 +129,25 @@ class GainServer(Node):
         Publish a schedule whose proof cannot be checked (an older file with no proof or
         no scenario), logged as a warning.  A proof that is there and fails is refused
         whatever this says.
+    ``autostart`` (bool, True)
+        Configure and activate in the constructor; false: unconfigured until managed.
 
     The constructor takes the node's name and passes every other keyword argument
     (``context``, ``parameter_overrides``, ...) to :class:`rclpy.node.Node`.
 
     Notes
     -----
-    Any failed check is logged as one error line naming what differs; the node then
-    publishes nothing and :attr:`error` holds the message.
+    Any failed check is logged as one error line naming what differs; *configure* then
+    fails (the node stays unconfigured and publishes nothing) and :attr:`error` holds the
+    message.
     """
 
     def __init__(self, node_name: str = "gain_server", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
 
         (self.schedule_file, self.scenario, self.mode, self.expected_hash,
-         self.executor_kind, self.key_file, self.limits_text, self.allow_unproven) = (
+         self.executor_kind, self.key_file, self.limits_text, self.allow_unproven,
+         self.autostart) = (
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, read_only=True)).value for name, default, text in PARAMETERS)
 
@@ -141,18 +157,57 @@ class GainServer(Node):
         self.proof_checked = False
         #: The published message (None until published).
         self.schedule_msg: GainSchedule | None = None
-        self.publisher = self.create_publisher(GainSchedule, GAIN_SCHEDULE,
-                                               profile(SCHEDULE_QOS))
+        #: The latched writer while active (None otherwise).
+        self.publisher = None
+        self._fields: dict | None = None  # the checked wire fields, once configured
+        if self.autostart:
+            self.trigger_configure()
+            if self.error is None:
+                self.trigger_activate()
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read the parameters, load (or synthesize) the schedule, check its proof."""
+        self.error = None
         try:
-            fields = self._prepare()
+            self._fields = self._prepare()
         except (LPVError, OSError) as exc:
             self.error = " ".join(str(exc).split())
         except Exception as exc:  # noqa: BLE001 - a malformed input must stay one line
             self.error = f"unexpected {type(exc).__name__}: {' '.join(str(exc).split())}"
         if self.error is not None:
             self.get_logger().error(f"not publishing a gain schedule: {self.error}")
-            return
-        self._publish(fields)
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Publish the checked schedule, latched."""
+        self.publisher = self.create_publisher(GainSchedule, GAIN_SCHEDULE,
+                                               profile(SCHEDULE_QOS))
+        self._publish(self._fields)
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Withdraw the schedule: a reader that joins now gets none (holders keep theirs)."""
+        self._withdraw()
+        self.get_logger().info("inactive: the gain schedule is withdrawn")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Forget the schedule (a new *configure* reads the file again)."""
+        self._withdraw()
+        self._fields, self.schedule_msg, self.proof_checked = None, None, False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the writer."""
+        self._withdraw()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _withdraw(self) -> None:
+        if self.publisher is not None:
+            self.destroy_publisher(self.publisher)
+            self.publisher = None
 
     def _prepare(self) -> dict:
         """Load or synthesize the schedule, run every check, return the wire fields."""

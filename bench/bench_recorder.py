@@ -5,7 +5,7 @@
 Two measurements, both by process CPU time (user + system, every thread), never wall:
 
 ``write path``
-    The recorder node (``lpv_bringup.recorder.BagRecorder``, in this process, no DDS
+    The recorder node (``lpv_recorder.recorder.BagRecorder``, in this process, no DDS
     traffic) is fed the message mix of one step of ``paper_example`` (rho, clock, 21
     states, 20 controls: 43 messages, CDR bytes as the plant and agents publish them)
     through its own drain: the steps of each ``DRAIN_SECONDS`` at 200 Hz are handed to
@@ -21,7 +21,7 @@ Two measurements, both by process CPU time (user + system, every thread), never 
     the network's QoS and Fast DDS profile, a random domain) to one reader process: the
     floor's recorder (``bench/bench_floor.py --role recorder``: takes every message raw
     every 10 ms and does nothing with it) or the real recorder (``python -m
-    lpv_bringup.recorder``, as ``lpv run`` starts it).  The reader's process CPU is read
+    lpv_recorder.recorder``, as ``lpv run`` starts it).  The reader's process CPU is read
     from ``/proc`` when the publisher starts and when it ends; printed per message taken
     and per step, with the ratio of the recorder to the floor.  ``--repeat`` alternates
     the two.
@@ -30,9 +30,10 @@ Two measurements, both by process CPU time (user + system, every thread), never 
     python bench/bench_recorder.py --write-path          # the write path only
     python bench/bench_recorder.py --tree DIR            # another source tree's recorder
 
-Every process runs the ``lpv_core``, ``lpv_ros``, ``lpv_bag`` and ``lpv_bringup`` sources of
-this checkout (first on PYTHONPATH), or of the tree given with ``--tree`` (e.g. an older
-commit's files, for a before/after).  Prints one JSON line per measurement.
+Every process runs the ``lpv_core``, ``lpv_ros``, ``lpv_bag`` and ``lpv_recorder`` sources
+of this checkout (first on PYTHONPATH), or of the tree given with ``--tree`` (e.g. an older
+commit's files, for a before/after; a tree from before lpv_recorder runs
+``lpv_bringup.recorder``).  Prints one JSON line per measurement.
 """
 
 from __future__ import annotations
@@ -57,9 +58,16 @@ H = 0.005
 def _source_env(tree: Path) -> dict:
     """The environment with the Python packages of source tree ``tree`` first."""
     env = dict(os.environ)
-    paths = [str(tree / pkg) for pkg in ("lpv_bringup", "lpv_bag", "lpv_core", "lpv_ros")]
+    paths = [str(tree / pkg) for pkg in ("lpv_recorder", "lpv_bringup", "lpv_bag", "lpv_core",
+                                         "lpv_ros")]
     env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
     return env
+
+
+def recorder_module(tree: Path) -> str:
+    """The recorder's module in source tree ``tree`` (lpv_bringup's before lpv_recorder)."""
+    return ("lpv_recorder.recorder" if (tree / "lpv_recorder" / "lpv_recorder").is_dir()
+            else "lpv_bringup.recorder")
 
 
 def _mix(num_followers: int = 20) -> list[tuple[str, str, bytearray, int]]:
@@ -93,12 +101,17 @@ def _stamped(buf: bytearray, offset: int, step: int) -> bytes:
 
 
 # ------------------------------------------------------------------------ write path
-def write_path(steps: int, out: Path) -> dict:
-    """CPU per message of the recorder's write path, in this process (see the module doc)."""
+def write_path(steps: int, out: Path, module: str) -> dict:
+    """CPU per message of the recorder's write path, in this process (see the module doc).
+
+    ``module`` is the recorder's module (:func:`recorder_module`).
+    """
+    import importlib
+
     import rclpy
     from rclpy.parameter import Parameter
 
-    from lpv_bringup import recorder as rec
+    rec = importlib.import_module(module)
 
     mix = _mix()
     per_drain = max(1, round(rec.DRAIN_SECONDS / H))  # steps per drain, as the recorder
@@ -247,7 +260,7 @@ def _one_reader(kind: str, a: argparse.Namespace, env: dict, tmp: Path, run: int
     else:
         bag = tmp / f"bag_{run}"
         counts = tmp / f"counts_{run}.json"
-        cmd = [sys.executable, "-m", "lpv_bringup.recorder", "--ros-args",
+        cmd = [sys.executable, "-m", recorder_module(Path(a.tree)), "--ros-args",
                "-p", f"output:={bag}", "-p", "num_followers:=20",
                "-p", f"ready_file:={tmp / f'ready_{run}.json'}",
                "-p", f"counts_file:={counts}", "-p", "executor:=waitset"]
@@ -327,17 +340,20 @@ def main() -> None:
     ap.add_argument("--write-path", action="store_true", help="only the write path")
     ap.add_argument("--tree", default=str(ROOT),
                     help="the source tree whose recorder (and floor) is measured")
+    ap.add_argument("--module", default="lpv_recorder.recorder",
+                    help="write path: the recorder's module (set by the parent from --tree)")
     a = ap.parse_args()
     if a.role == "publisher":
         publisher_main(a.seconds, H)
         return
     if a.role == "write-path":
         with tempfile.TemporaryDirectory(prefix="bench_recorder_") as tmp:
-            print(json.dumps(write_path(a.steps, Path(tmp))), flush=True)
+            print(json.dumps(write_path(a.steps, Path(tmp), a.module)), flush=True)
         return
     # the write path in a child process: the recorder imported from --source
     subprocess.run([sys.executable, os.path.abspath(__file__), "--role", "write-path",
-                    "--steps", str(a.steps)], env=_source_env(Path(a.tree)), check=True)
+                    "--steps", str(a.steps), "--module", recorder_module(Path(a.tree))],
+                   env=_source_env(Path(a.tree)), check=True)
     if not a.write_path:
         end_to_end(a)
 

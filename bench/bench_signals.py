@@ -41,7 +41,7 @@ def _commands(schedule: Path, tmp: Path) -> dict:
         "agent_group": [exe("agent_node", "agent_group"), "--ids", "1-20", "--shared-inputs"],
         "plant_sim": [exe("plant_sim", "plant_sim"), "--ros-args", "-p",
                       f"result_file:={tmp / 'plant.json'}"],
-        "recorder": [exe("lpv_bringup", "record"), "--ros-args", "-p",
+        "recorder": [exe("lpv_recorder", "record"), "--ros-args", "-p",
                      f"output:={tmp / 'bag'}", "-p", "num_followers:=20"],
         "lpv_run": [exe("lpv_core", "lpv"), "run", "paper_example", "--horizon", "0.2",
                     "--out", str(tmp / "run"), "--no-record", "-q"],

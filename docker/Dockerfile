@@ -22,6 +22,7 @@ COPY lpv_core src/lpv_core
 COPY lpv_bag src/lpv_bag
 COPY lpv_analysis src/lpv_analysis
 COPY lpv_ros src/lpv_ros
+COPY lpv_recorder src/lpv_recorder
 COPY gain_server src/gain_server
 COPY agent_node src/agent_node
 COPY plant_sim src/plant_sim

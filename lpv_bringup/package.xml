@@ -3,16 +3,15 @@
 <package format="3">
   <name>lpv_bringup</name>
   <version>0.1.0</version>
-  <description>Bring-up of the live network: the runner behind `lpv run`, network emulation, the bag recorder node (`lpv record`), parameter files, launch files for full ROS 2 installs.</description>
+  <description>Bring-up of the live network: the runner behind `lpv run` (which starts lpv_recorder's recorder), network emulation, launch files for full ROS 2 installs.</description>
   <maintainer email="maintainers@lpv-tracking.invalid">LPV tracking maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>lpv_core</exec_depend>
   <exec_depend>lpv_ros</exec_depend>
-  <exec_depend>lpv_bag</exec_depend>
+  <exec_depend>lpv_recorder</exec_depend>
   <exec_depend>lpv_analysis</exec_depend>
   <exec_depend>lpv_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>gain_server</exec_depend>
   <exec_depend>agent_node</exec_depend>
   <exec_depend>plant_sim</exec_depend>

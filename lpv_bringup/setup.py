@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""lpv_bringup: the network runner, emulation, the recorder node, parameter and launch files."""
+"""lpv_bringup: the network runner (`lpv run`), emulation, the launch file."""
 
 from glob import glob
 
@@ -15,7 +15,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/record.yaml"]),  # --params-file
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools"],
@@ -24,13 +23,13 @@ setup(
     maintainer_email="maintainers@lpv-tracking.invalid",
     description="Bring-up of the live LPV tracking network",
     license="Apache-2.0",
-    # executables: plain scripts that listen for signals first (lpv_core.stop_request)
+    # executables: plain scripts that listen for signals first (lpv_core.stop_request);
+    # `record` is the recorder's former name (ros2 run lpv_bringup record): lpv_recorder's node
     scripts=["scripts/run", "scripts/record"],
     entry_points={
         # verbs of the `lpv` command (lpv_core.cli.VERB_GROUP): name = module:register
         "lpv.verbs": [
             "run = lpv_bringup.verbs:register_run",
-            "record = lpv_bringup.verbs:register_record",
         ],
     },
 )

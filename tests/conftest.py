@@ -21,8 +21,8 @@ import pytest  # noqa: E402
 # The built packages before their `<pkg>/test` folders are collected: pytest puts the
 # checkout on sys.path, where each top-level folder would shadow its package as an empty
 # namespace (and `plant_sim.plant_loop` would not be found).
-for _name in ("lpv_bag", "lpv_analysis", "lpv_ros", "gain_server", "agent_node", "plant_sim",
-              "lpv_bringup", "lpv_live"):
+for _name in ("lpv_bag", "lpv_analysis", "lpv_ros", "lpv_recorder", "gain_server", "agent_node",
+              "plant_sim", "lpv_bringup", "lpv_live"):
     try:
         importlib.import_module(_name)
     except ImportError:  # the core without ROS, or a package not built

@@ -187,7 +187,7 @@ def source_env() -> dict:
     """The environment with the repository's packages first on PYTHONPATH."""
     env = dict(os.environ)
     paths = [str(ROOT / pkg) for pkg in ("lpv_core", "lpv_bag", "lpv_analysis", "lpv_ros",
-                                         "lpv_bringup")]
+                                         "lpv_recorder", "lpv_bringup")]
     env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
     return env
 
@@ -664,11 +664,11 @@ def ready_path(bag: Path) -> Path:
 
 
 def start_recorder(bag: Path, domain: int, *params: str) -> subprocess.Popen:
-    """The recorder as its own process (`python -m lpv_bringup.recorder`) from the sources."""
+    """The recorder as its own process (`python -m lpv_recorder.recorder`) from the sources."""
     env = source_env()
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "lpv_bringup.recorder", "--ros-args", "-p", f"output:={bag}",
+    cmd = [sys.executable, "-m", "lpv_recorder.recorder", "--ros-args", "-p", f"output:={bag}",
            "-p", f"ready_file:={ready_path(bag)}", *sum((["-p", p] for p in params), [])]
     log = open(bag.parent / f"{bag.name}.log", "w")  # noqa: SIM115 - closed by the caller
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -817,7 +817,7 @@ def test_live_run_bag_reads_everywhere_and_replays_j_live(tmp_path):
 
     try:
         for pkg, exe in (("gain_server", "gain_server"), ("agent_node", "agent_group"),
-                         ("plant_sim", "plant_sim"), ("lpv_bringup", "record")):
+                         ("plant_sim", "plant_sim"), ("lpv_recorder", "record")):
             find_executable(pkg, exe)
     except RunError as exc:
         pytest.skip(str(exc))

@@ -3,13 +3,16 @@
 """Layers point one way: lpv_core imports no ROS and no bag library, and ``lpv`` grows by plugins.
 
 The bag package (lpv_bag) and the offline analysis (lpv_analysis) stand on lpv_core alone:
-no rclpy, nothing of lpv_ros, lpv_bringup or the nodes; the analysis builds on lpv_bag,
-never the other way round.
+no rclpy, nothing of lpv_ros, lpv_recorder, lpv_bringup or the nodes; the analysis builds on
+lpv_bag, never the other way round.  The recorder node (lpv_recorder) stands on rclpy,
+lpv_core, lpv_ros, lpv_bag and lpv_msgs: the launcher (lpv_bringup) starts it as a process
+and may import it, never the other way round, and it needs neither the analysis nor the
+other nodes.
 
 Every check that needs a clean interpreter runs in a subprocess: one imports every lpv_core
 module and lists what got imported; another hides the ROS side (rclpy, the bag libraries,
-lpv_bag, lpv_analysis, lpv_bringup, lpv_ros, lpv_msgs) with a ``sys.meta_path`` blocker and
-runs ``lpv``.
+lpv_bag, lpv_analysis, lpv_recorder, lpv_bringup, lpv_ros, lpv_msgs) with a
+``sys.meta_path`` blocker and runs ``lpv``.
 
 Inside lpv_core the modules form no import cycle, counting the imports written inside
 functions (and under ``if TYPE_CHECKING``): the graph is read from the sources with
@@ -43,14 +46,20 @@ from lpv_core import cli
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "lpv_core" / "lpv_core"
 #: What lpv_core must never import (the ROS side and the bag libraries).
-FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bag", "lpv_analysis", "lpv_bringup",
-             "lpv_ros", "lpv_msgs", "ament_index_python")
+FORBIDDEN = ("rclpy", "rosbags", "mcap", "mcap_ros2", "lpv_bag", "lpv_analysis", "lpv_recorder",
+             "lpv_bringup", "lpv_ros", "lpv_msgs", "ament_index_python")
 #: The ROS side: what the ROS-free packages above lpv_core must never import.
-ROS_SIDE = ("rclpy", "rcl_interfaces", "rosidl_runtime_py", "lpv_msgs", "lpv_ros", "lpv_bringup",
-            "lpv_live", "gain_server", "agent_node", "plant_sim")
+ROS_SIDE = ("rclpy", "rcl_interfaces", "rosidl_runtime_py", "lpv_msgs", "lpv_ros", "lpv_recorder",
+            "lpv_bringup", "lpv_live", "gain_server", "agent_node", "plant_sim")
 #: Package -> what it must not import (wherever the import is written): the bag package
 #: and the analysis stand on lpv_core, the analysis on the bag package, not the reverse.
 ROS_FREE = {"lpv_bag": (*ROS_SIDE, "lpv_analysis"), "lpv_analysis": ROS_SIDE}
+#: The project's own packages (what an import of the project is).
+PROJECT = ("lpv_core", "lpv_bag", "lpv_analysis", "lpv_msgs", "lpv_ros", "lpv_recorder",
+           "gain_server", "agent_node", "plant_sim", "lpv_bringup", "lpv_live")
+#: The project's packages the recorder node stands on (besides rclpy): the launcher above it,
+#: the analysis and the other nodes beside it are none of them.
+RECORDER_ON = ("lpv_core", "lpv_ros", "lpv_bag", "lpv_msgs")
 CORE_VERBS = ("synth", "simulate", "montecarlo", "max-period", "scenarios")
 BLOCKER = textwrap.dedent(f"""
     import importlib.abc, sys
@@ -289,7 +298,8 @@ def _entry_points(monkeypatch, *eps: metadata.EntryPoint) -> None:
 def test_missing_plugin_names_what_to_install(monkeypatch, capsys) -> None:
     """No plugin package installed: its verbs are one line; the core verbs still parse."""
     _entry_points(monkeypatch)
-    for verb, pkg in (("analyze", "lpv_analysis"), ("repair", "lpv_bag"), ("run", "lpv_bringup")):
+    for verb, pkg in (("analyze", "lpv_analysis"), ("repair", "lpv_bag"), ("run", "lpv_bringup"),
+                      ("record", "lpv_recorder")):
         assert cli.main([verb, "some/bag"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"`lpv {verb}` is not installed" in err[0]
@@ -319,13 +329,13 @@ def test_plugin_registers_a_verb(monkeypatch, capsys) -> None:
     assert "`lpv broken`" in err and "does not load" in err and "lpv_no_such_module" in err
 
 
-def test_installed_lpv_bringup_adds_its_verbs() -> None:
+def test_installed_packages_add_their_verbs() -> None:
     """With the workspace built, ``lpv --help`` lists run, analyze, record and repair."""
     eps = {ep.name: ep.value for ep in metadata.entry_points(group=cli.VERB_GROUP)}
     if "analyze" not in eps:
         pytest.skip("lpv_bringup is not installed (tools/setup_ros.sh, tools/ros_env.sh)")
     assert eps["run"] == "lpv_bringup.verbs:register_run"
-    assert eps["record"] == "lpv_bringup.verbs:register_record"
+    assert eps["record"] == "lpv_recorder.verbs:register_record"  # the recorder's package
     assert eps["analyze"] == "lpv_analysis.verbs:register_analyze"  # the verb with its code
     assert eps["repair"] == "lpv_bag.verbs:register_repair"
     r = _python("-m", "lpv_core.cli", "--help")
@@ -337,14 +347,15 @@ def test_installed_lpv_bringup_adds_its_verbs() -> None:
         assert r.returncode == 0 and f"usage: lpv {verb}" in r.stdout, r.stderr
 
 
-def imported_roots(package_dir: Path) -> dict[str, tuple[str, int]]:
+def imported_roots(package_dir: Path, *scripts: Path) -> dict[str, tuple[str, int]]:
     """Top-level module -> (file, line) of its first import anywhere in ``package_dir``.
 
     Every ``import`` and absolute ``from ... import`` counts, at module level or inside a
-    function; relative imports stay inside the package and are left out.
+    function; relative imports stay inside the package and are left out.  ``scripts``
+    (Python files without the ``.py`` suffix) are read too.
     """
     found: dict[str, tuple[str, int]] = {}
-    for path in sorted(package_dir.rglob("*.py")):
+    for path in [*sorted(package_dir.rglob("*.py")), *scripts]:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -389,6 +400,41 @@ def test_bag_and_analysis_import_no_ros(package: str) -> None:
     assert r.returncode == 0, r.stdout + r.stderr
     count, where, _ = r.stdout.split(maxsplit=2)
     assert int(count) >= 3 and str(ROOT / package) in where  # the sources, every module
+
+
+def test_the_recorder_stands_on_lpv_ros_and_lpv_bag() -> None:
+    """lpv_recorder imports, of the project, only :data:`RECORDER_ON`: no lpv_bringup.
+
+    Read from the sources and its script (imports inside functions too), then checked in a
+    clean interpreter: importing every module of lpv_recorder loads no other package of
+    the project.
+    """
+    pkg = ROOT / "lpv_recorder"
+    roots = imported_roots(pkg / "lpv_recorder", *sorted((pkg / "scripts").glob("*")))
+    assert {"rclpy", "lpv_ros", "lpv_bag"} <= set(roots)  # the sources were read
+    others = sorted(set(PROJECT) - set(RECORDER_ON) - {"lpv_recorder"})
+    bad = {name: where for name, where in roots.items() if name in others}
+    assert not bad, "lpv_recorder imports " + ", ".join(
+        f"{name} ({file}:{line})" for name, (file, line) in sorted(bad.items()))
+    pytest.importorskip("rclpy", reason="rclpy is not importable (tools/setup_ros.sh)")
+    code = textwrap.dedent(f"""
+        import importlib, pkgutil, sys
+        import lpv_recorder
+        names = [m.name for m in pkgutil.iter_modules(lpv_recorder.__path__, "lpv_recorder.")]
+        for name in names:
+            importlib.import_module(name)
+        bad = sorted(m for m in sys.modules if m.split(".")[0] in {others!r})
+        print(len(names), lpv_recorder.__file__, bad)
+        sys.exit(1 if bad else 0)
+    """)
+    env = dict(os.environ)
+    sources = [str(ROOT / p) for p in ("lpv_core", "lpv_bag", "lpv_ros", "lpv_recorder")]
+    env["PYTHONPATH"] = os.pathsep.join([*sources, env.get("PYTHONPATH", "")])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    count, where, _ = r.stdout.split(maxsplit=2)
+    assert int(count) >= 2 and str(pkg) in where  # the sources, every module
 
 
 def test_no_lpv_core_module_imports_the_packages_above_it() -> None:

@@ -200,12 +200,12 @@ def test_the_readme_links_and_named_files_exist():
 NODES = [("plant_sim", "plant_sim.yaml", "plant_sim.plant_sim_node", "PARAMETERS"),
          ("gain_server", "gain_server.yaml", "gain_server.gain_server_node", "PARAMETERS"),
          ("agent_node", "agent_node.yaml", "agent_node.agent_node", "_PARAMETERS"),
-         ("lpv_bringup", "record.yaml", "lpv_bringup.recorder", "PARAMETERS")]
+         ("lpv_recorder", "record.yaml", "lpv_recorder.recorder", "PARAMETERS")]
 
 
 def _installed(pkg: str, name: str) -> Path:
     try:
-        prefix = find_executable(pkg, {"lpv_bringup": "record", "agent_node": "agent_node"}
+        prefix = find_executable(pkg, {"lpv_recorder": "record", "agent_node": "agent_node"}
                                  .get(pkg, pkg)).parents[2]
     except Exception as exc:  # noqa: BLE001 - a skip reason
         pytest.skip(f"not built: {exc}")

@@ -153,7 +153,8 @@ def test_a_process_that_holds_blas_runs_numpy_on_one_thread():
 
 
 SCRIPTS = sorted(p for pkg in ("lpv_core", "gain_server", "agent_node", "plant_sim",
-                               "lpv_bringup") for p in (ROOT / pkg / "scripts").glob("*"))
+                               "lpv_recorder", "lpv_bringup")
+                 for p in (ROOT / pkg / "scripts").glob("*"))
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)

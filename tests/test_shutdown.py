@@ -51,7 +51,7 @@ def _commands(schedule: Path, tmp: Path) -> dict:
         "agent_group": [exe("agent_node", "agent_group"), "--ids", "1-5"],
         "plant_sim": [exe("plant_sim", "plant_sim"), "--ros-args", "-p",
                       f"result_file:={tmp / 'plant.json'}"],
-        "recorder": [exe("lpv_bringup", "record"), "--ros-args", "-p",
+        "recorder": [exe("lpv_recorder", "record"), "--ros-args", "-p",
                      f"output:={tmp / 'bag'}", "-p", "num_followers:=20"],
     }
 
@@ -184,7 +184,7 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
     ("plant_sim", "plant_sim", "plant_sim.plant_sim_node:PARAMETERS"),
     ("agent_node", "agent_node", "agent_node.agent_node:_PARAMETERS"),
     ("gain_server", "gain_server", "gain_server.gain_server_node:PARAMETERS"),
-    ("lpv_bringup", "record", "lpv_bringup.recorder:PARAMETERS")])
+    ("lpv_recorder", "record", "lpv_recorder.recorder:PARAMETERS")])
 def test_help_prints_the_parameters_instead_of_starting(pkg, exe, table):
     """Issue: `ros2 run plant_sim plant_sim --help` started the plant.  Every node prints
     every parameter it declares (the same table) and exits 0 without starting."""
@@ -198,3 +198,14 @@ def test_help_prints_the_parameters_instead_of_starting(pkg, exe, table):
     assert r.stdout.startswith(f"usage: ros2 run {pkg} {exe}") and "[INFO]" not in r.stdout
     for pname, _default, _text in params:
         assert f"  {pname} (" in r.stdout, (pname, r.stdout)
+
+
+def test_the_recorders_former_name_runs_the_same_node():
+    """`ros2 run lpv_bringup record` (the name before lpv_recorder) still runs the recorder:
+    its `--help` is lpv_recorder's, word for word."""
+    new = subprocess.run([exe_or_skip("lpv_recorder", "record"), "--help"],
+                         capture_output=True, text=True, timeout=120)
+    old = subprocess.run([exe_or_skip("lpv_bringup", "record"), "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert old.returncode == 0 and new.returncode == 0, old.stderr + new.stderr
+    assert old.stdout == new.stdout and "ros2 run lpv_recorder record" in old.stdout

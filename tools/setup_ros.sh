@@ -40,8 +40,8 @@ source "$script_dir/setup_log.sh"
 setup_log_init "$repo_root"
 # Top-level folders that are colcon packages, in dependency order (only the existing ones
 # are linked into ros_ws/src).
-packages=(lpv_msgs lpv_core lpv_bag lpv_analysis lpv_ros gain_server agent_node plant_sim lpv_bringup
-  lpv_live)
+packages=(lpv_msgs lpv_core lpv_bag lpv_analysis lpv_ros lpv_recorder gain_server agent_node
+  plant_sim lpv_bringup lpv_live)
 
 [[ -d $1 ]] || die "venv '$1' does not exist (create it first: python3 -m venv $1)"
 venv=$(cd -- "$1" && pwd -P)

@@ -10,8 +10,8 @@ source tools/ros_env.sh
 ruff check .
 # tests/ plus the ament-style linter tests in every package's test/ folder
 pkg_tests=()
-for pkg in lpv_core lpv_bag lpv_analysis lpv_ros gain_server agent_node plant_sim lpv_bringup \
-  lpv_live; do
+for pkg in lpv_core lpv_bag lpv_analysis lpv_ros lpv_recorder gain_server agent_node plant_sim \
+  lpv_bringup lpv_live; do
   [ -d "$pkg/test" ] && pkg_tests+=("$pkg/test")
 done
 # bounded: a hung test fails the run in 40 minutes instead of holding CI (faulthandler

@@ -236,7 +236,7 @@ def _executables(record: bool) -> dict:
     """The node executables of a run, by package."""
     exes = {pkg: find_executable(pkg, pkg) for pkg in ("gain_server", "agent_node", "plant_sim")}
     if record:
-        exes["lpv_bringup"] = find_executable("lpv_bringup", "record")
+        exes["lpv_recorder"] = find_executable("lpv_recorder", "record")
     return exes
 
 
@@ -375,7 +375,7 @@ class _LiveRun:
             self.live = live.LiveProcess(self.group, f.logs, self.say)
             self.live.start(o, self.sc.N, self.h, self.T, self.scenario_spec)
         if o.record:  # first, so it is subscribed before anything is published
-            self.rec = self.group.start(RECORDER_NODE, "recorder", "lpv_bringup", {
+            self.rec = self.group.start(RECORDER_NODE, "recorder", "lpv_recorder", {
                 "output": str(f.bag.resolve()), "num_followers": self.sc.N,
                 "ready_file": str(f.recorder_ready.resolve()),
                 "counts_file": str(f.recorder_counts.resolve()), "executor": o.executor})

@@ -7,10 +7,10 @@ lpv_core defines the ROS-free verbs (synth, simulate, montecarlo, max-period, sc
 Other packages add verbs through the entry-point group :data:`VERB_GROUP`, as ros2cli and
 colcon grow their commands: an entry point ``name = module:register`` names a callable
 ``register(subparsers) -> handler`` that adds the subparser ``name`` and returns the
-function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run`` and ``record``,
-lpv_analysis ``analyze``, lpv_bag ``repair`` this way).  lpv_core never imports those
-packages; a verb whose plugin is not installed, or does not load, is one line naming what
-to install.
+function ``handler(args) -> int`` that runs it (lpv_bringup adds ``run``, lpv_recorder
+``record``, lpv_analysis ``analyze``, lpv_bag ``repair`` this way).  lpv_core never
+imports those packages; a verb whose plugin is not installed, or does not load, is one
+line naming what to install.
 
 Errors in the user's input are reported as one line ``lpv: error: ...`` with exit code 2;
 ``--debug`` shows the traceback instead.
@@ -42,7 +42,7 @@ VERB_GROUP = "lpv.verbs"
 #: Verbs the project's other packages add, and the package that provides each (named in
 #: the error when it is not installed).
 PLUGIN_VERBS = {"run": "lpv_bringup", "analyze": "lpv_analysis", "repair": "lpv_bag",
-                "record": "lpv_bringup"}
+                "record": "lpv_recorder"}
 _INSTALL_HINT = ("build the ROS 2 workspace (bash tools/setup_ros.sh .venv) and `source "
                  "tools/ros_env.sh`")
 

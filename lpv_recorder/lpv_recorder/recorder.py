@@ -2,14 +2,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """The bag recorder: the network's topics into a rosbag2 directory (MCAP), without rosbag2.
 
-Run it as ``ros2 run lpv_bringup record --ros-args -p output:=DIR [-p ...]`` or ``lpv
+Run it as ``ros2 run lpv_recorder record --ros-args -p output:=DIR [-p ...]`` or ``lpv
 record DIR`` (``lpv run`` starts it by default).  It subscribes with ``raw=True``, so the
 CDR bytes rclpy receives go to the bag untouched (nothing is deserialized), with the QoS
 of :mod:`lpv_ros.topics` (``SCHEDULE_QOS`` for the latched ``gain_schedule``, so a
 recorder started late still gets it; ``RECORD_QOS`` for the per-step topics), and writes
-them with :class:`~lpv_bringup.bag_writer.BagWriter`: a rosbag2 directory (Jazzy's
+them with :class:`~lpv_bag.bag_writer.BagWriter`: a rosbag2 directory (Jazzy's
 ``metadata.yaml`` version 9 and MCAP files) whose message definitions and type hashes
-come from the installed ``.msg`` files (:func:`lpv_bringup.bag_types.make_typestore`).
+come from the installed ``.msg`` files (:func:`lpv_bag.bag_types.make_typestore`).
 The QoS profiles the publishers offer (``get_publishers_info_by_topic``) are stored per
 topic, so ``gain_schedule`` replays latched.  The node is named ``recorder``
 (:data:`lpv_ros.topics.RECORDER_NODE`): the plant waits for that reader on every topic.
@@ -58,11 +58,11 @@ Cost per message: the recorder wakes every :data:`DRAIN_SECONDS` (no wake per me
 takes every queued message of every topic and appends its channel, DDS receive time
 and CDR bytes to the open chunk (:meth:`BagRecorder.drain`: three list appends); the
 chunk's records and indexes are built once per chunk
-(:class:`~lpv_bringup.bag_writer.McapFile`).
+(:class:`~lpv_bag.bag_writer.McapFile`).
 
 Shutdown: SIGINT or SIGTERM drains and finalizes the bag (MCAP summary and
 ``metadata.yaml``).  A bag cut by SIGKILL has no ``metadata.yaml``; every complete chunk
-is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bringup.bag_repair.repair_bag`).
+is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bag.bag_repair.repair_bag`).
 """
 
 from __future__ import annotations
@@ -174,7 +174,7 @@ class BagRecorder(Node):
         self.messages = 0
         self._init_bookkeeping()
         self.writer = BagWriter(self.path, chunk_size=chunk_size, split_seconds=split,
-                                custom_data={"recorder": "lpv_bringup/record"})
+                                custom_data={"recorder": "lpv_recorder/record"})
         self._take = self._taker()
         self._reporter = MatchReporter(self)  # its readers' matches, for a hand-run plant
         self._subscribe_initial()
@@ -493,7 +493,7 @@ def scenario_metadata(msg) -> dict:
     Returns
     -------
     dict
-        :data:`~lpv_bringup.bag_types.SCENARIO_KEYS` -> string: name and hash always, the
+        :data:`~lpv_bag.bag_types.SCENARIO_KEYS` -> string: name and hash always, the
         effective scenario (canonical JSON) when the proof carries one.
     """
     import json
@@ -523,7 +523,7 @@ def main(args: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM, then drain, finalize the bag and exit 0."""
     argv = sys.argv[1:] if args is None else args
     if help_requested(argv):
-        print(parameters_help("ros2 run lpv_bringup record", PARAMETERS,
+        print(parameters_help("ros2 run lpv_recorder record", PARAMETERS,
                               "Records the network's topics into a rosbag2 bag (MCAP)."))
         return 0
     stop = _Stop()

@@ -7,7 +7,7 @@ the topics of the live network (:func:`lpv_ros.topics.network_topics`): ``gain_s
 ``rho``, ``clock``, ``agent_<i>/state`` for i = 0..N and ``agent_<i>/control`` for
 i = 1..N.  Topics are found by name (in any one namespace,
 :func:`lpv_core.topic_names.parse_topic`) and type, and messages are decoded with the
-definitions stored in the bag, so a bag of ``lpv_bringup``'s recorder and one of ``ros2 bag
+definitions stored in the bag, so a bag of ``lpv_recorder``'s recorder and one of ``ros2 bag
 record`` read the same way; types without a stored definition come from
 :func:`lpv_bag.bag_types.make_typestore`.  Nothing here imports rclpy.
 """

@@ -551,3 +551,35 @@ def test_a_follower_alone_says_what_its_control_writer_has_matched(ctx):
         assert node._reporter.published == 2
     finally:
         node.destroy_node()
+
+
+def test_a_plant_that_joins_late_gets_every_node_s_report(ctx):
+    """Three nodes reported on ``_matched`` before the plant's board subscribed: it gets
+    all three (each writer's latched sample arrives at once; a reader of depth 1, the
+    writers' depth, kept only one and the plant waited for the others for ever)."""
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from lpv_ros.matches import MatchBoard, MatchReporter
+
+    ns = f"/late_{random.SystemRandom().randint(0, 10**6)}"
+    writers = [Node(f"writer_{k}", namespace=ns, context=ctx) for k in range(3)]
+    plant = Node("plant", namespace=ns, context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        for k, w in enumerate(writers):
+            MatchReporter(w).report(followers=[k + 1], control_readers_min=2)
+            executor.add_node(w)
+        board = MatchBoard(plant, reporters=8)
+        executor.add_node(plant)
+        deadline = time.monotonic() + 10.0
+        while len(board.reports) < 3 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert sorted(board.reports) == ["writer_0", "writer_1", "writer_2"], board.reports
+        assert board.control_readers() == {1: 2, 2: 2, 3: 2}
+    finally:
+        executor.shutdown()
+        for n in [*writers, plant]:
+            n.destroy_node()

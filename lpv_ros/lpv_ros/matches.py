@@ -17,7 +17,7 @@ matched (:class:`MatchReporter`), and the plant keeps the newest report of each 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from lpv_msgs.msg import EndpointMatches
 from lpv_ros.qos import profile
@@ -70,16 +70,25 @@ class MatchReporter:
 class MatchBoard:
     """The newest :class:`MatchReport` of every node on ``_matched`` (the plant's side).
 
+    Its reader keeps ``reporters`` samples: the topic has one latched sample per writer,
+    and a reader that joins gets all of them at once; with depth 1 (the writers') each
+    overwrote the last in the reader's queue, so a plant started after the recorder and an
+    agent process kept only one of their reports and waited for the other for ever
+    (measured: 2 of 3 runs of tests/test_network_multiprocess.py at one point).
+
     Parameters
     ----------
     node : rclpy.node.Node
         The node that subscribes (its executor delivers the reports).
+    reporters : int
+        The most nodes that may report (every follower alone, the recorder, a few more).
     """
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, reporters: int = 64) -> None:
         self.reports: dict[str, MatchReport] = {}
+        spec = replace(MATCHED_QOS, depth=max(MATCHED_QOS.depth, int(reporters)))
         self.subscription = node.create_subscription(EndpointMatches, MATCHED, self.take,
-                                                     profile(MATCHED_QOS))
+                                                     profile(spec))
 
     def take(self, msg: EndpointMatches) -> None:
         """Keep ``msg`` as its node's newest report."""

@@ -82,7 +82,8 @@ DIAGNOSTICS = "/diagnostics"
 #: ``_matched`` (hidden): what the recorder's readers and each agent process's control
 #: writers have matched, their own side of each match (:mod:`lpv_ros.matches`), for a
 #: plant started by hand.  Latched as the schedule: a plant that starts later gets the
-#: newest report of every node.  Not a topic of the network: nothing records it.
+#: newest report of every node (its reader keeps one sample per reporting node:
+#: :class:`lpv_ros.matches.MatchBoard`).  Not a topic of the network: nothing records it.
 MATCHED = "_matched"
 MATCHED_QOS = SCHEDULE_QOS
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"

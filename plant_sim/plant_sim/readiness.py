@@ -241,7 +241,7 @@ class NetworkGate:
         if self.board is None:
             from lpv_ros.matches import MatchBoard  # rclpy: only for a real node
 
-            self.board = MatchBoard(self.node)
+            self.board = MatchBoard(self.node, reporters=self.N + 8)  # each follower alone
         gaps = []
         for name in readers:
             report = self.board.reports.get(name)

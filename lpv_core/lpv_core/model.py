@@ -16,7 +16,8 @@ import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch",
+__all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch", "consensus_terms",
+           "consensus_controls",
            "consensus_control", "consensus_error"]
 
 
@@ -223,11 +224,7 @@ class ConsensusBatch:
         stacked = np.stack([np.asarray(t.values, dtype=float).reshape(-1, self.p, self.n)
                             for t in tables], axis=1)  # (grid point, follower, p, n)
         self._T = [np.ascontiguousarray(v) for v in stacked]
-        self._own = np.asarray(own, dtype=np.intp)
-        slots = max(len(nb) for nb in neighbours)
-        terms = [[*nb, *[o] * (slots - len(nb)), o if g is None else g]
-                 for o, nb, g in zip(own, neighbours, leaders)]
-        self._terms = [np.asarray(col, dtype=np.intp) for col in zip(*terms)]
+        self._own, self._terms = consensus_terms(own, neighbours, leaders)
         self.size = len(tables)
 
     def gains(self, rho: float) -> np.ndarray:
@@ -257,15 +254,39 @@ class ConsensusBatch:
         -------
         ndarray, shape (followers, p)
         """
-        K = self.gains(rho)
-        xi = X[self._own]
-        z = np.zeros_like(xi)
-        for rows in self._terms:  # the bracket of eq. (controller), term by term
-            z = z + (X[rows] - xi)
-        acc = np.zeros((self.size, self.p))
-        for k in range(self.n):  # the row products, left to right
-            acc = acc + K[:, :, k] * z[:, None, k]
-        return -acc
+        return consensus_controls(self.gains(rho), X, self._own, self._terms)
+
+
+def consensus_terms(own: Sequence[int], neighbours: Sequence[Sequence[int]],
+                    leaders: Sequence[int | None]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The rows of eq. (controller)'s bracket for several followers, term by term.
+
+    Returns ``(own, terms)``: the row of x_i per follower, and per term (neighbour by
+    neighbour in the controller's order, then the leader's) the row of that term per
+    follower, padded with x_i itself (see :class:`ConsensusBatch`).
+    """
+    slots = max(len(nb) for nb in neighbours)
+    terms = [[*nb, *[o] * (slots - len(nb)), o if g is None else g]
+             for o, nb, g in zip(own, neighbours, leaders)]
+    return (np.asarray(own, dtype=np.intp),
+            [np.asarray(col, dtype=np.intp) for col in zip(*terms)])
+
+
+def consensus_controls(K: np.ndarray, X: np.ndarray, own: np.ndarray,
+                       terms: list[np.ndarray]) -> np.ndarray:
+    """u_i = -K_i {sum_j (x_j - x_i) + g_i (x_0 - x_i)} (eq. controller) for many followers.
+
+    ``K`` of shape (followers, p, n); ``own`` and ``terms`` from :func:`consensus_terms`.
+    The same IEEE operations in the same order as :func:`consensus_control`, elementwise.
+    """
+    xi = X[own]
+    z = np.zeros_like(xi)
+    for rows in terms:  # the bracket of eq. (controller), term by term
+        z = z + (X[rows] - xi)
+    acc = np.zeros(K.shape[:2])
+    for k in range(K.shape[2]):  # the row products, left to right
+        acc = acc + K[:, :, k] * z[:, None, k]
+    return -acc
 
 #: Flattened state sizes (N+1) n up to this keep the coupling as a dense matrix: a dense
 #: mat-vec of this size costs less than scipy.sparse's per-call overhead (measured,

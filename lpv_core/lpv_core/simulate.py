@@ -23,7 +23,14 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .gains import GainTable
-from .model import ConsensusBatch, CoupledPlant, DeltaSchedule, consensus_control
+from .model import (
+    ConsensusBatch,
+    CoupledPlant,
+    DeltaSchedule,
+    consensus_control,
+    consensus_controls,
+    consensus_terms,
+)
 from .scenario import Scenario
 
 __all__ = ["SimResult", "simulate_continuous", "simulate_sampled", "open_loop",
@@ -111,10 +118,13 @@ def controls_from(sc: Scenario, K_of: Callable[[int, float], np.ndarray], X: np.
     return U
 
 
-def _finish(kind, mode, plant, sc, K_of, ts, Xs, J, S_c, g, period=None) -> SimResult:
-    Us = np.array([controls_from(sc, K_of, X, float(sc.rho.value(t)), S_c, g)
-                   for t, X in zip(ts, Xs)]) if K_of is not None else np.zeros(
-        (len(ts), sc.N + 1, sc.p))
+def _finish(kind, mode, plant, sc, K_of, ts, Xs, J, S_c, g, period=None,
+            controls=None) -> SimResult:
+    if controls is None and K_of is not None:
+        def controls(t, X):
+            return controls_from(sc, K_of, X, float(sc.rho.value(t)), S_c, g)
+    Us = np.array([controls(t, X) for t, X in zip(ts, Xs)]) if controls is not None \
+        else np.zeros((len(ts), sc.N + 1, sc.p))
     dXs = np.array([plant.rhs(t, X, U) for t, X, U in zip(ts, Xs, Us)])
     return SimResult(kind, mode, np.asarray(ts), np.asarray(Xs), Us, dXs, float(J), period,
                      sc.simulation.headway)
@@ -152,9 +162,24 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
             memo["rho"], memo["K"] = rho, design.K_base(rho, mode)
         return memo["K"] / gd.vartheta[i]
 
+    # eq. (controller) for every follower at once: K_i(rho) = K(rho) / vartheta_i
+    # (eq. final gain), the bracket term by term as consensus_control sums it
+    ids = range(1, sc.N + 1)
+    own, terms = consensus_terms(list(ids), [list(gd.S_c[i]) for i in ids],
+                                 [0 if gd.g[i] else None for i in ids])
+    inv = np.asarray([gd.vartheta[i] for i in ids], dtype=float)[:, None, None]
+
+    def controls(t, X):
+        rho = float(sc.rho.value(t))
+        if memo.get("rho") != rho:
+            memo["rho"], memo["K"] = rho, design.K_base(rho, mode)
+        U = np.zeros((N1, sc.p))
+        U[1:] = consensus_controls(memo["K"][None] / inv, X, own, terms)
+        return U
+
     def f(t, z):
         X = z[:-1].reshape(N1, n)
-        U = controls_from(sc, K_of, X, float(sc.rho.value(t)), gd.S_c, gd.g)
+        U = controls(t, X)
         dz = np.empty_like(z)
         dz[:-1] = plant.rhs(t, X, U).ravel()
         dz[-1] = plant.running_cost(X, U)
@@ -185,7 +210,8 @@ def simulate_continuous(design, mode: str = "interpolated", delta: DeltaSchedule
     ts, zs = ts[keep], zs[keep]
     J = float(z[-1])
     Xs = zs[:, :-1].reshape(-1, N1, n)
-    return _finish("continuous", mode, plant, sc, K_of, ts, Xs, J, gd.S_c, gd.g)
+    return _finish("continuous", mode, plant, sc, K_of, ts, Xs, J, gd.S_c, gd.g,
+                   controls=controls)
 
 
 def simulate_sampled(sc: Scenario, tables: dict, neighbors: dict, pinned: dict,

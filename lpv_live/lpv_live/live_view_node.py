@@ -37,7 +37,6 @@ from __future__ import annotations
 import fnmatch
 import gc
 import os
-import signal
 import socket
 import sys
 import threading
@@ -56,9 +55,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
+from lpv_ros import spin
 from lpv_ros.cdr import (
     RHO_SIZE,
     CdrError,
@@ -555,16 +554,6 @@ def _shown_host(host: str) -> str:
     return socket.gethostname() if host in ("0.0.0.0", "::", "") else host
 
 
-class _Stop:
-    """SIGINT/SIGTERM: stop the loop."""
-
-    def __init__(self) -> None:
-        self.count = 0
-
-    def __call__(self, signum, frame) -> None:
-        self.count += 1
-
-
 def main(args: list[str] | None = None) -> int:
     """Serve until SIGINT/SIGTERM; exit 0 (2 for a bad parameter)."""
     argv = sys.argv[1:] if args is None else args
@@ -573,10 +562,7 @@ def main(args: list[str] | None = None) -> int:
                               "Serves the network's topics and derived channels to "
                               "Foxglove over a WebSocket (docs/live-view.md)."))
         return 0
-    stop = _Stop()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    if stop_request.requested() is not None:  # came while the executable was starting
-        stop(stop_request.requested(), None)
+    stop = spin.Stopper().install()  # SIGINT/SIGTERM stop the loop (also while starting)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     status = 0
@@ -619,8 +605,7 @@ def main(args: list[str] | None = None) -> int:
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown()
-        for s_, h in previous.items():
-            signal.signal(s_, h)
+        stop.restore()
     return status
 
 

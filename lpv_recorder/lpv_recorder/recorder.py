@@ -68,7 +68,6 @@ is recovered with ``lpv analyze --repair BAG`` (:func:`lpv_bag.bag_repair.repair
 from __future__ import annotations
 
 import gc
-import signal
 import sys
 import time
 from datetime import datetime
@@ -85,7 +84,6 @@ from rclpy.signals import SignalHandlerOptions
 
 from lpv_bag.bag_types import NETWORK_TYPES, SCENARIO_KEYS, make_typestore
 from lpv_bag.bag_writer import CHUNK_SIZE, BagWriter, qos_dict
-from lpv_core import stop_request
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
@@ -509,16 +507,6 @@ def scenario_metadata(msg) -> dict:
     return out
 
 
-class _Stop:
-    """SIGINT/SIGTERM flag: the first asks for a drained stop, the second for an at-once one."""
-
-    def __init__(self) -> None:
-        self.count = 0
-
-    def __call__(self, signum, frame) -> None:
-        self.count += 1
-
-
 def main(args: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM, then drain, finalize the bag and exit 0."""
     argv = sys.argv[1:] if args is None else args
@@ -526,10 +514,9 @@ def main(args: list[str] | None = None) -> int:
         print(parameters_help("ros2 run lpv_recorder record", PARAMETERS,
                               "Records the network's topics into a rosbag2 bag (MCAP)."))
         return 0
-    stop = _Stop()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    if stop_request.requested() is not None:  # came while the executable was starting
-        stop(stop_request.requested(), None)
+    # SIGINT/SIGTERM only counted: the first asks for a drained stop, the second for an
+    # at-once one (a signal that came while the executable was starting counts too)
+    stop = spin.Stopper().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
@@ -555,7 +542,7 @@ def main(args: list[str] | None = None) -> int:
         print(f"record: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = 1
     finally:
-        _finish(node, executor, previous)
+        _finish(node, executor, stop)
     return status
 
 
@@ -573,7 +560,7 @@ def _cold_server(executor):
     return serve_cold
 
 
-def _record(node: BagRecorder, stop: _Stop, serve_cold) -> None:
+def _record(node: BagRecorder, stop: spin.Stopper, serve_cold) -> None:
     """The main loop: drain and housekeep every DRAIN_SECONDS until a signal."""
     while not stop.count and rclpy.ok():
         time.sleep(DRAIN_SECONDS)
@@ -581,7 +568,7 @@ def _record(node: BagRecorder, stop: _Stop, serve_cold) -> None:
         serve_cold()
 
 
-def _drain_until_quiet(node: BagRecorder, stop: _Stop, serve_cold) -> None:
+def _drain_until_quiet(node: BagRecorder, stop: spin.Stopper, serve_cold) -> None:
     """Take what is queued or still in flight until quiet (or the bound, or a 2nd signal)."""
     start = last_change = time.monotonic()
     seen = node.messages
@@ -596,7 +583,7 @@ def _drain_until_quiet(node: BagRecorder, stop: _Stop, serve_cold) -> None:
             break
 
 
-def _finish(node: BagRecorder | None, executor, previous: dict) -> None:
+def _finish(node: BagRecorder | None, executor, stop: spin.Stopper) -> None:
     """Finalize the bag, tear down the executor, node and context, restore the handlers."""
     if node is not None:
         counts = node.close()
@@ -607,8 +594,7 @@ def _finish(node: BagRecorder | None, executor, previous: dict) -> None:
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
-    for s, h in previous.items():
-        signal.signal(s, h)
+    stop.restore()
 
 
 if __name__ == "__main__":

@@ -97,6 +97,9 @@ class Stopper:
     def __init__(self) -> None:
         self.event = threading.Event()
         self.signal: int | None = None
+        #: signals received so far (the recorder: the first drains, the second stops at once)
+        self.count = 0
+        self._previous: dict = {}
 
     def install(self) -> Stopper:
         """Install the handlers for SIGINT and SIGTERM (main thread only).
@@ -105,14 +108,21 @@ class Stopper:
         (:mod:`lpv_core.stop_request`) is taken over: the node stops at its first look.
         """
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
+            self._previous[sig] = signal.signal(sig, self._handler)
         early = stop_request.requested()
         if early is not None:
             self._handler(early, None)
         return self
 
+    def restore(self) -> None:
+        """Put back the handlers :meth:`install` replaced."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
     def _handler(self, signum, _frame) -> None:
         self.signal = signum
+        self.count += 1
         self.event.set()
 
     @property

@@ -488,7 +488,13 @@ def test_run_prints_the_url_and_reports_the_view(watched_run):
     assert run["cpu_seconds_per_step"]["live_view"]["processes"] == 1
     assert run["process_events"] == [] and run["integrity_events"] == []
     summary = run["live_view"]["summary"]
-    assert summary["clients_seen"] == 1 and summary["dds_lost"] == 0
+    # the view reads the per-step topics best effort (LIVE_QOS: it never slows the
+    # network), so a loaded host may lose one to it: counted and said, not prevented
+    # (the counting: test_lost_messages_* above); the log line carries the same count
+    assert summary["clients_seen"] == 1 and summary["steps_summed"] > 0
+    lost = summary["dds_lost"]
+    assert isinstance(lost, int) and 0 <= lost < summary["steps_summed"]
+    assert f"{lost} per-step messages lost by DDS" in (out / "logs" / "live_view.log").read_text()
 
 
 def test_channels_and_schemas(watched_run):

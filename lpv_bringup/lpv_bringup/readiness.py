@@ -130,13 +130,18 @@ class StartGate:
         The recorder's ready file (None: no recorder).
     hubs : dict
         ``{ready file: followers}`` of every hub of the run.
+    control_readers : int
+        Readers of every control besides the plant and the recorder (the live view in
+        lockstep: without it a follower's first control could go out before its writer
+        had matched the view's reader, one per-step message lost to the view).
     """
 
     def __init__(self, start: Path, N: int, recorder: Path | None,
-                 hubs: dict[Path, int]) -> None:
+                 hubs: dict[Path, int], control_readers: int = 0) -> None:
         self.start, self.recorder, self.hubs = Path(start), recorder, dict(hubs)
         self.topics = set(network_topics(N))
-        self.readers = 1 + (recorder is not None)  # of a control: the plant (and recorder)
+        # of a control: the plant, the recorder and the other expected readers
+        self.readers = 1 + (recorder is not None) + int(control_readers)
         self.done = False
 
     def missing(self) -> list[str]:

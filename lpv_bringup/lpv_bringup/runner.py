@@ -396,7 +396,8 @@ class _LiveRun:
         self.start_gate = StartGate(f.plant_start, self.sc.N,
                                     f.recorder_ready if self.rec is not None else None,
                                     hub_ready_files(self.sc.N, o.hosts, self.per_process,
-                                                    o.shared_inputs, f.agent_reports))
+                                                    o.shared_inputs, f.agent_reports),
+                                    control_readers=len(live.expected(self.live, o.timing)))
         self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
         if self.fault is not None:
             self.fault.start()

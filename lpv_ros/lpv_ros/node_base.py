@@ -45,6 +45,7 @@ class Once:
         self.said: set = set()
 
     def __call__(self, key, text: str, level: str = "warning") -> bool:
+        """Log ``text`` at ``level`` unless ``key`` was said before."""
         if key in self.said:
             return False
         self.said.add(key)
@@ -139,17 +140,21 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Record the transition (a subclass starts its work, then calls this)."""
         self._record("activate", True)
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Record the transition (a subclass stops its work, then calls this)."""
         self._record("deactivate", True)
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Record the transition (a subclass releases what it built first)."""
         self._record("cleanup", True)
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Record the transition."""
         self._record("shutdown", True)
         return TransitionCallbackReturn.SUCCESS

@@ -29,7 +29,7 @@ from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_text_atomic
 from lpv_ros.params import Param, ParameterError, declare
 
-__all__ = ["Once", "write_report", "ManagedNode", "AUTOSTART"]
+__all__ = ["Once", "write_report", "ManagedNode", "AUTOSTART", "managed_table", "one_line"]
 
 #: The parameter every managed node has, last in its table.
 AUTOSTART = Param("autostart", True, "configure and activate at start (false: stay "
@@ -69,10 +69,16 @@ def one_line(exc: BaseException) -> str:
     return f"unexpected {type(exc).__name__}: {text}"
 
 
+def managed_table(table: Sequence[Param]) -> tuple[Param, ...]:
+    """``table`` with :data:`AUTOSTART` last (added if it is not there)."""
+    table = tuple(table)
+    return table if any(p.name == "autostart" for p in table) else (*table, AUTOSTART)
+
+
 class ManagedNode(LifecycleNode):
     """A lifecycle node declared from one parameter table.
 
-    A subclass sets :attr:`PARAMETERS` (without ``autostart``: it is added last), does its
+    A subclass sets :attr:`PARAMETERS` (``autostart`` is added last if absent), does its
     work in :meth:`configure` (raise :class:`lpv_core.errors.LPVError` or ``OSError`` with
     one line to refuse) and calls :meth:`autostart` at the end of its constructor.  Its
     ``on_activate`` / ``on_deactivate`` / ``on_cleanup`` call ``super()``.
@@ -98,7 +104,7 @@ class ManagedNode(LifecycleNode):
         self.transitions: list[dict] = []
         self.once = Once(self.get_logger())
         try:
-            self.params: dict | None = declare(self, (*self.PARAMETERS, AUTOSTART))
+            self.params: dict | None = declare(self, managed_table(self.PARAMETERS))
         except ParameterError as exc:
             self.params = None
             self.error = str(exc)

@@ -25,7 +25,7 @@ setup(
     license="Apache-2.0",
     # executables: plain scripts that listen for signals first (lpv_core.stop_request);
     # `record` is the recorder's former name (ros2 run lpv_bringup record): lpv_recorder's node
-    scripts=["scripts/run", "scripts/record"],
+    scripts=["scripts/run", "scripts/record", "scripts/lifecycle_manager"],
     entry_points={
         # verbs of the `lpv` command (lpv_core.cli.VERB_GROUP): name = module:register
         "lpv.verbs": [

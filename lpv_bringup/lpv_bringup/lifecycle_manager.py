@@ -1,0 +1,158 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The run's lifecycle manager: configure and activate the managed nodes, stage by stage.
+
+``lpv run`` starts its managed nodes with ``autostart:=false`` and this process beside
+them, as nav2's lifecycle manager brings up its servers::
+
+    lifecycle_manager --stage gain_server --stage _agents_1_10,_agents_11_20
+                      --stage plant_sim --report logs/lifecycle.json --timeout 120
+
+Every node of a stage is configured, then every one activated (the calls of a stage go
+out together), through the node's ``change_state`` service (``lifecycle_msgs``); the next
+stage starts once the whole stage is active, so the plant, the last stage, activates last.
+Each transition is written to the report as it ends (``{"transitions": [{"node",
+"transition", "result", "seconds"}], "status", "reason"}``, atomically; run.json's
+``lifecycle``); ``status`` is ``active`` when every node is, ``failed`` otherwise, with
+the one-line reason (a refused transition, or a service not there within ``--timeout``).
+The process then exits, 0 if every node is active, 1 if not.  The runner itself stays
+free of rclpy (:mod:`lpv_bringup.runner`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from lpv_core.errors import LPVError
+from lpv_ros.node_base import write_report
+
+__all__ = ["build_parser", "manage", "main", "TRANSITIONS"]
+
+#: The transitions of a stage, in order (lifecycle_msgs/msg/Transition ids by name).
+TRANSITIONS = ("configure", "activate")
+#: Seconds between two looks for a service or an answer.
+POLL_SECONDS = 0.05
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``lifecycle_manager``."""
+    ap = argparse.ArgumentParser(prog="lifecycle_manager", description=(
+        "Configure and activate ROS 2 managed nodes, one stage after the other."))
+    ap.add_argument("--stage", action="append", required=True, metavar="NODE[,NODE...]",
+                    help="nodes brought up together; stages go in the order given")
+    ap.add_argument("--report", default="", help="JSON file of every transition")
+    ap.add_argument("--timeout", type=float, default=60.0,
+                    help="seconds a stage's services and transitions may take (default 60)")
+    return ap
+
+
+class _Report:
+    """The report file, rewritten after every transition."""
+
+    def __init__(self, path: str) -> None:
+        self.path, self.t0 = path, time.monotonic()
+        self.data = {"transitions": [], "status": "starting", "reason": None}
+
+    def add(self, node: str, transition: str, result: str) -> None:
+        self.data["transitions"].append({"node": node, "transition": transition,
+                                         "result": result,
+                                         "seconds": round(time.monotonic() - self.t0, 3)})
+        self.write()
+
+    def end(self, status: str, reason: str | None = None) -> None:
+        self.data["status"], self.data["reason"] = status, reason
+        self.write()
+
+    def write(self) -> None:
+        if self.path:
+            write_report(self.path, self.data)
+
+
+def manage(node, executor, stages: list[list[str]], timeout: float, report: _Report,
+           stopped=lambda: False) -> None:
+    """Bring every stage up in order.
+
+    Raises
+    ------
+    LPVError
+        One line: the node whose service did not appear or whose transition was refused.
+    """
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    def spin() -> None:
+        if stopped():
+            raise LPVError("interrupted")
+        executor.spin_once(timeout_sec=POLL_SECONDS)
+
+    ids = {"configure": Transition.TRANSITION_CONFIGURE,
+           "activate": Transition.TRANSITION_ACTIVATE}
+    for stage in stages:
+        clients = {name: node.create_client(ChangeState, f"/{name}/change_state")
+                   for name in stage}
+        deadline = time.monotonic() + timeout
+        waiting = list(stage)
+        while waiting:
+            waiting = [n for n in waiting if not clients[n].service_is_ready()]
+            if waiting and time.monotonic() > deadline:
+                raise LPVError(f"no lifecycle service of {', '.join(waiting)} within "
+                               f"{timeout:g} s (is the node running, with autostart:=false?)")
+            if waiting:
+                spin()
+        for transition in TRANSITIONS:
+            futures = {}
+            for name in stage:
+                req = ChangeState.Request()
+                req.transition.id = ids[transition]
+                futures[name] = clients[name].call_async(req)
+            while not all(f.done() for f in futures.values()):
+                if time.monotonic() > deadline:
+                    late = [n for n, f in futures.items() if not f.done()]
+                    for n in late:
+                        report.add(n, transition, "no answer")
+                    raise LPVError(f"{', '.join(late)}: no answer to {transition} within "
+                                   f"{timeout:g} s")
+                spin()
+            refused = []
+            for name, fut in futures.items():
+                ok = fut.result() is not None and fut.result().success
+                report.add(name, transition, "ok" if ok else "failed")
+                if not ok:
+                    refused.append(name)
+            if refused:
+                raise LPVError(f"{', '.join(refused)} refused to {transition} (its log says "
+                               "why)")
+        for client in clients.values():
+            node.destroy_client(client)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the manager; 0 when every node of every stage is active, 1 otherwise."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.utilities import remove_ros_args
+
+    from lpv_ros import spin
+
+    argv = sys.argv if args is None else ["lifecycle_manager", *args]
+    opts = build_parser().parse_args(remove_ros_args(argv)[1:])
+    stages = [[n for n in s.split(",") if n] for s in opts.stage]
+    report = _Report(opts.report)
+    stopper = spin.init(argv)
+    node = rclpy.create_node("_lifecycle_manager")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        manage(node, executor, stages, opts.timeout, report, lambda: stopper.stopped)
+        report.end("active")
+        node.get_logger().info(f"active: {', '.join(n for s in stages for n in s)}")
+        return 0
+    except LPVError as exc:
+        report.end("failed", str(exc))
+        node.get_logger().error(f"not every node is active: {exc}")
+        return 130 if stopper.stopped else 1
+    finally:
+        spin.shutdown(executor, [node])
+        stopper.restore()

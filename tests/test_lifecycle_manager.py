@@ -1,0 +1,117 @@
+"""`lpv run`'s lifecycle manager (lpv_bringup.lifecycle_manager): stages in order, the
+transitions through each node's real change_state service, a refusal or a missing node
+named in one line, every transition in the report."""
+
+from __future__ import annotations
+
+import json
+import random
+import uuid
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="rclpy is not importable (tools/setup_ros.sh)")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from lpv_bringup.lifecycle_manager import _Report, build_parser, main, manage  # noqa: E402
+from lpv_core.errors import LPVError  # noqa: E402
+from lpv_ros.node_base import ManagedNode  # noqa: E402
+from lpv_ros.params import Param  # noqa: E402
+
+
+class _Managed(ManagedNode):
+    PARAMETERS = (Param("refuse", False, "refuse to configure"),)
+
+    def __init__(self, name: str, log: list, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.log = log
+        self.autostart()
+
+    def configure(self) -> None:
+        if self.params["refuse"]:
+            raise OSError("cannot read the schedule")
+        self.log.append((self.get_name(), "configure"))
+
+    def on_activate(self, state):
+        self.log.append((self.get_name(), "activate"))
+        return super().on_activate(state)
+
+
+@pytest.fixture
+def net():
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(170, 200))
+    executor = SingleThreadedExecutor(context=ctx)
+    made = []
+
+    def node(name, **params):
+        n = _Managed(name, log, context=ctx, parameter_overrides=[
+            Parameter("autostart", value=False),
+            *(Parameter(k, value=v) for k, v in params.items())])
+        executor.add_node(n)
+        made.append(n)
+        return n
+
+    log: list = []
+    manager = rclpy.create_node(f"m_{uuid.uuid4().hex[:6]}", context=ctx)
+    executor.add_node(manager)
+    yield node, manager, executor, log
+    executor.shutdown()
+    for n in (*made, manager):
+        n.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def _names() -> tuple[str, str, str]:
+    tag = uuid.uuid4().hex[:6]
+    return f"server_{tag}", f"agents_{tag}", f"plant_{tag}"
+
+
+def test_stages_come_up_in_order_the_last_one_last(net, tmp_path) -> None:
+    node, manager, executor, log = net
+    server, agents, plant = _names()
+    nodes = [node(server), node(agents), node(plant)]
+    assert log == [] and all(n.transitions == [] for n in nodes)  # autostart:=false waits
+    report = _Report(str(tmp_path / "lifecycle.json"))
+    manage(manager, executor, [[server], [agents], [plant]], 20.0, report)
+    assert log == [(server, "configure"), (server, "activate"), (agents, "configure"),
+                   (agents, "activate"), (plant, "configure"), (plant, "activate")]
+    written = json.loads((tmp_path / "lifecycle.json").read_text())
+    assert [(t["node"], t["transition"], t["result"]) for t in written["transitions"]] == [
+        (n, t, "ok") for n in (server, agents, plant) for t in ("configure", "activate")]
+    seconds = [t["seconds"] for t in written["transitions"]]
+    assert seconds == sorted(seconds)
+
+
+def test_a_refused_configure_stops_before_the_next_stage(net, tmp_path) -> None:
+    node, manager, executor, log = net
+    server, agents, plant = _names()
+    node(server, refuse=True)
+    node(plant)
+    report = _Report(str(tmp_path / "lifecycle.json"))
+    with pytest.raises(LPVError, match=f"^{server} refused to configure"):
+        manage(manager, executor, [[server], [plant]], 20.0, report)
+    assert log == []  # the plant was never configured
+    assert report.data["transitions"][-1]["result"] == "failed"
+
+
+def test_a_node_not_there_is_named_within_the_timeout(net, tmp_path) -> None:
+    node, manager, executor, _log = net
+    server, agents, _plant = _names()
+    node(server)
+    with pytest.raises(LPVError, match=f"no lifecycle service of {agents} within 1 s"):
+        manage(manager, executor, [[server, agents]], 1.0, _Report(""))
+
+
+def test_the_command_line_and_a_failed_run_exit_code(tmp_path, monkeypatch) -> None:
+    opts = build_parser().parse_args(["--stage", "a,b", "--stage", "c", "--timeout", "3"])
+    assert opts.stage == ["a,b", "c"] and opts.timeout == 3.0
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(random.randint(170, 200)))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    out = tmp_path / "lc.json"
+    assert main(["--stage", f"absent_{uuid.uuid4().hex[:6]}", "--report", str(out),
+                 "--timeout", "0.5"]) == 1
+    written = json.loads(out.read_text())
+    assert written["status"] == "failed" and "no lifecycle service" in written["reason"]

@@ -220,6 +220,9 @@ def _declared(path: Path) -> set[str]:
               and isinstance(node.value, (ast.Tuple, ast.List))):
             names |= {e.elts[0].value for e in node.value.elts
                       if isinstance(e, ast.Tuple) and isinstance(e.elts[0], ast.Constant)}
+            names |= {e.args[0].value for e in node.value.elts  # lpv_ros.params.Param rows
+                      if isinstance(e, ast.Call) and e.args
+                      and isinstance(e.args[0], ast.Constant)}
     return names
 
 

@@ -197,40 +197,65 @@ def test_the_readme_links_and_named_files_exist():
         assert (ROOT / rel).exists(), rel
 
 
-NODES = [("plant_sim", "plant_sim.yaml", "plant_sim.plant_sim_node", "PARAMETERS"),
-         ("gain_server", "gain_server.yaml", "gain_server.gain_server_node", "PARAMETERS"),
-         ("agent_node", "agent_node.yaml", "agent_node.agent_node", "_PARAMETERS"),
-         ("lpv_recorder", "record.yaml", "lpv_recorder.recorder", "PARAMETERS")]
+#: (package, executable, node module): the installed file is
+#: ``share/<package>/config/<executable>.yaml``, the table the module's ``PARAMETERS``.
+NODES = [("plant_sim", "plant_sim", "plant_sim.plant_sim_node"),
+         ("gain_server", "gain_server", "gain_server.gain_server_node"),
+         ("agent_node", "agent_node", "agent_node.agent_node"),
+         ("lpv_recorder", "record", "lpv_recorder.recorder"),
+         ("lpv_live", "live_view", "lpv_live.live_view_node")]
 
 
-def _installed(pkg: str, name: str) -> Path:
-    try:
-        prefix = find_executable(pkg, {"lpv_recorder": "record", "agent_node": "agent_node"}
-                                 .get(pkg, pkg)).parents[2]
-    except Exception as exc:  # noqa: BLE001 - a skip reason
-        pytest.skip(f"not built: {exc}")
-    return prefix / "share" / pkg / "config" / name
-
-
-@pytest.mark.parametrize("pkg, name, module, table", NODES)
-def test_each_params_file_holds_every_parameter_with_its_default(pkg, name, module, table):
-    """The installed file is the node's declared defaults, every one (issue 33: a file of
-    other values made a hand run write plant.json where it was started)."""
+def _table(module: str) -> tuple:
+    """The node module's parameter table (``_PARAMETERS`` in a module not converted yet)."""
     import importlib
 
-    params = getattr(importlib.import_module(module), table)
-    path = _installed(pkg, name)
+    mod = importlib.import_module(module)
+    return tuple(getattr(mod, "PARAMETERS", None) or mod._PARAMETERS)
+
+
+def _defaults(table) -> dict:
+    """``{name: default}`` of Param rows or (name, default, text) tuples (None: unset)."""
+    return {getattr(r, "name", None) or r[0]:
+            r.default if hasattr(r, "default") else r[1] for r in table}
+
+
+def _installed(pkg: str, exe: str) -> Path:
+    try:
+        prefix = find_executable(pkg, exe).parents[2]
+    except Exception as exc:  # noqa: BLE001 - a skip reason
+        pytest.skip(f"not built: {exc}")
+    return prefix / "share" / pkg / "config" / f"{exe}.yaml"
+
+
+@pytest.mark.parametrize("pkg, exe, module", NODES)
+def test_each_params_file_holds_every_parameter_with_its_default(pkg, exe, module):
+    """The installed file is the node's declared defaults, every one (issue 33: a file of
+    other values made a hand run write plant.json where it was started), and it is the text
+    its table gives (``lpv_ros.params.yaml_text``: issue 32, one table for declare, --help
+    and the file)."""
+    import importlib
+
+    from lpv_ros.params import Param, module_yaml
+
+    table = _table(module)
+    path = _installed(pkg, exe)
+    source = ROOT / pkg / "config" / f"{exe}.yaml"
     assert path.is_file(), path
-    assert path.read_bytes() == (ROOT / pkg / "config" / name).read_bytes()
+    assert path.read_bytes() == source.read_bytes()
     values = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    # an unset string array (default None) cannot be written in YAML: it is left out
-    assert sorted(values) == sorted(n for n, d, _t in params if d is not None), (pkg, values)
-    for pname, default, _text in params:
-        if default is None:
-            continue
+    # a tuple table's unset string array (default None) cannot be written in YAML: left out
+    defaults = {n: d for n, d in _defaults(table).items() if d is not None}
+    assert sorted(values) == sorted(defaults), (pkg, values)
+    for pname, default in defaults.items():
         want = list if isinstance(default, list) else type(default)
         assert isinstance(values[pname], want), (pkg, pname, values[pname])
         assert values[pname] == default, (pkg, pname, values[pname], default)
+    if not all(isinstance(r, Param) for r in table):
+        pytest.skip(f"{module}'s table is not lpv_ros.params.Param rows yet")
+    assert source.read_text() == module_yaml(pkg, exe, importlib.import_module(module)), (
+        f"{source} is not its table's text: regenerate it with `python -m lpv_ros.params "
+        f"{pkg} {exe} {module} > {pkg}/config/{exe}.yaml`")
 
 
 def test_the_gain_server_runs_from_its_params_file(tmp_path, gain_server_output):
@@ -241,7 +266,7 @@ def test_the_gain_server_runs_from_its_params_file(tmp_path, gain_server_output)
 
     assert lpv_main(["synth", "paper_example", "--out", str(tmp_path / "out" / "paper"),
                      "-q"]) == 0
-    path = _installed("gain_server", "gain_server.yaml")
+    path = _installed("gain_server", "gain_server")
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(120, 160)),
                PYTHONUNBUFFERED="1")
     out = gain_server_output([str(find_executable("gain_server", "gain_server")),
@@ -256,8 +281,6 @@ def test_the_launch_plan_follows_the_scenario_and_declared_parameters(tmp_path):
     """The launch file's nodes (lpv_bringup.network_plan, launch is not on PyPI): N from
     the schedule or the scenario, the node names lpv run gives its network, and only
     parameters the nodes declare."""
-    import importlib
-
     import yaml as _yaml
 
     from lpv_bringup.network_plan import network_nodes
@@ -267,8 +290,7 @@ def test_the_launch_plan_follows_the_scenario_and_declared_parameters(tmp_path):
     scenario = tmp_path / "ring_chain_7.yaml"
     scenario.write_text(_yaml.safe_dump(ring_chain(7)))
     assert lpv_main(["synth", str(scenario), "--out", str(tmp_path / "s"), "-q"]) == 0
-    tables = {pkg: {n for n, _d, _t in getattr(importlib.import_module(m), t)}
-              for pkg, _f, m, t in NODES}
+    tables = {pkg: set(_defaults(_table(m))) for pkg, _e, m in NODES}
     for plan in (network_nodes(str(scenario)),
                  network_nodes(str(scenario), str(tmp_path / "s" / "schedule.json"))):
         names = [n.name for n in plan]

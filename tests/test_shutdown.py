@@ -196,7 +196,8 @@ def test_help_prints_the_parameters_instead_of_starting(pkg, exe, table):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith(f"usage: ros2 run {pkg} {exe}") and "[INFO]" not in r.stdout
-    for pname, _default, _text in params:
+    for row in params:  # lpv_ros.params.Param rows, or (name, default, text) tuples
+        pname = getattr(row, "name", None) or row[0]
         assert f"  {pname} (" in r.stdout, (pname, r.stdout)
 
 

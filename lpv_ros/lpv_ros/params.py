@@ -29,7 +29,8 @@ import yaml
 
 from lpv_core.errors import LPVError
 
-__all__ = ["Param", "ParameterError", "declare", "help_text", "yaml_text", "check_values"]
+__all__ = ["Param", "ParameterError", "declare", "help_text", "yaml_text", "check_values",
+           "module_yaml"]
 
 _INT_MAX = 2**63 - 1
 #: rclpy's type names as --help names them
@@ -207,3 +208,45 @@ def yaml_text(package: str, executable: str, table: Iterable[Param],
     lines += ["/**:", "  ros__parameters:"]
     lines += [f"    {p.name}: {_yaml_value(p.default)}" for p in table]
     return "\n".join(lines) + "\n"
+
+
+def module_yaml(package: str, executable: str, module) -> str:
+    """The installed ``config/<executable>.yaml`` of a node module.
+
+    :func:`yaml_text` of the module's ``PARAMETERS``, with its ``CONFIG_EXAMPLE`` (the
+    line a user adds after the file, if it has one).
+    """
+    return yaml_text(package, executable, module.PARAMETERS,
+                     getattr(module, "CONFIG_EXAMPLE", ""))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m lpv_ros.params PACKAGE EXECUTABLE MODULE``: print the node's YAML file.
+
+    Regenerates a node's parameter file from its table, e.g. ``python -m lpv_ros.params
+    lpv_recorder record lpv_recorder.recorder > lpv_recorder/config/record.yaml``.
+    """
+    import importlib
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) != 3:
+        print("usage: python -m lpv_ros.params PACKAGE EXECUTABLE MODULE "
+              "(> PACKAGE/config/EXECUTABLE.yaml)", file=sys.stderr)
+        return 2
+    try:
+        module = importlib.import_module(args[2])
+    except ImportError as exc:
+        print(f"lpv_ros.params: cannot import {args[2]}: {exc}", file=sys.stderr)
+        return 1
+    table = getattr(module, "PARAMETERS", ())
+    if not table or not all(isinstance(p, Param) for p in table):
+        print(f"lpv_ros.params: {args[2]}.PARAMETERS is not a table of Param rows",
+              file=sys.stderr)
+        return 1
+    sys.stdout.write(module_yaml(args[0], args[1], module))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

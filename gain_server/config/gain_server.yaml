@@ -1,6 +1,6 @@
 # Parameters of gain_server (every one, with its default; `ros2 run gain_server gain_server --help`).
-# Add what differs after the file, e.g. `-p schedule_file:=out/paper/schedule.json` (the
-# README's line); the proof is checked against `scenario` if set, else the one it carries.
+# ros2 run gain_server gain_server --ros-args --params-file <prefix>/share/gain_server/config/gain_server.yaml
+# Add what differs after the file, e.g. `-p schedule_file:=out/paper/schedule.json`.
 /**:
   ros__parameters:
     schedule_file: ""

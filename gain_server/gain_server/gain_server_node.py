@@ -18,8 +18,7 @@ import array
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 
 from lpv_core.errors import LPVError
 from lpv_core.gains import load_schedule
@@ -30,11 +29,14 @@ from lpv_core.scenario import load_scenario
 from lpv_core.wire import MODES, schedule_to_wire
 from lpv_msgs.msg import AgentGains, GainSchedule
 from lpv_ros import spin
-from lpv_ros.node_help import help_requested, parameters_help
+from lpv_ros.node_base import AUTOSTART, ManagedNode
+from lpv_ros.node_help import help_requested
+from lpv_ros.params import Param, help_text
 from lpv_ros.qos import profile
 from lpv_ros.topics import GAIN_SCHEDULE, SCHEDULE_QOS
 
-__all__ = ["GainServer", "schedule_message", "main"]
+__all__ = ["GainServer", "PARAMETERS", "schedule_message", "main"]
+
 
 def _float_array(values) -> array.array:
     return array.array("d", [float(v) for v in values])
@@ -84,29 +86,31 @@ def schedule_message(fields: dict) -> GainSchedule:
     return msg
 
 
-#: The node's ROS parameters: (name, default, description), declared read-only in order.
+#: The node's ROS parameters (read-only), declared, printed by --help and installed as
+#: config/gain_server.yaml from this one table.
 PARAMETERS = (
-    ("schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`"),
-    ("scenario", "", "scenario name or YAML path (the schedule's hash and proof are "
-                     "checked against it)"),
-    ("mode", "interpolated", "gain tables to publish: 'interpolated' or 'switching'"),
-    ("expected_hash", "", "if set, the scenario hash the schedule must carry"),
-    ("executor", spin.DEFAULT_EXECUTOR, "'waitset' (the default) or 'single'"),
-    ("key_file", "", "if set, the shared key: the schedule file must be signed with it"),
-    ("limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
-                   "(e.g. max_schedule_bytes=600000000)"),
-    ("allow_unproven_gains", False, "publish a schedule whose proof cannot be checked (no "
-                                    "proof or no scenario in it): gives up the check that "
-                                    "the gains are what Theorem 1 proves"),
-    ("autostart", True, "configure and activate at start (false: stay unconfigured until a "
-                        "lifecycle manager drives the transitions)"),
+    Param("schedule_file", "", "schedule.json to publish; empty: synthesize `scenario`"),
+    Param("scenario", "", "scenario name or YAML path (the schedule's hash and proof are "
+                          "checked against it)"),
+    Param("mode", "interpolated", "gain tables to publish", choices=MODES),
+    Param("expected_hash", "", "if set, the scenario hash the schedule must carry"),
+    Param("executor", spin.DEFAULT_EXECUTOR, "the executor", choices=spin.EXECUTORS),
+    Param("key_file", "", "if set, the shared key: the schedule file must be signed with it"),
+    Param("limits", "", "input limits other than the defaults, NAME=VALUE comma-separated "
+                        "(e.g. max_schedule_bytes=600000000)"),
+    Param("allow_unproven_gains", False, "publish a schedule whose proof cannot be checked "
+                                         "(no proof or no scenario in it): gives up the check "
+                                         "that the gains are what Theorem 1 proves"),
+    AUTOSTART,
 )
+#: What a user adds after the installed parameter file (the README's line).
+CONFIG_EXAMPLE = "-p schedule_file:=out/paper/schedule.json"
 
 
-class GainServer(LifecycleNode):
+class GainServer(ManagedNode):
     """Load or synthesize a scenario's gain schedule and publish it once, latched.
 
-    ROS parameters (read-only after start):
+    ROS parameters (:data:`PARAMETERS`, read-only after start):
 
     ``schedule_file`` (str, '')
         ``schedule.json`` written by ``lpv synth``; empty: synthesize ``scenario``.
@@ -139,20 +143,16 @@ class GainServer(LifecycleNode):
     -----
     Any failed check is logged as one error line naming what differs; *configure* then
     fails (the node stays unconfigured and publishes nothing) and :attr:`error` holds the
-    message.
+    message.  A parameter of the wrong type or out of range is that line at start.
     """
+
+    PARAMETERS = PARAMETERS
+    REFUSAL = "not publishing a gain schedule"
 
     def __init__(self, node_name: str = "gain_server", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-
-        (self.schedule_file, self.scenario, self.mode, self.expected_hash,
-         self.executor_kind, self.key_file, self.limits_text, self.allow_unproven,
-         self.autostart) = (
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, read_only=True)).value for name, default, text in PARAMETERS)
-
-        #: The one-line reason nothing was published, or None.
-        self.error: str | None = None
+        #: The executor ``run_node`` spins the node with.
+        self.executor_kind = (self.params or {}).get("executor", spin.DEFAULT_EXECUTOR)
         #: Whether the published gains were checked against their proof.
         self.proof_checked = False
         #: The published message (None until published).
@@ -160,25 +160,17 @@ class GainServer(LifecycleNode):
         #: The latched writer while active (None otherwise).
         self.publisher = None
         self._fields: dict | None = None  # the checked wire fields, once configured
-        if self.autostart:
-            self.trigger_configure()
-            if self.error is None:
-                self.trigger_activate()
+        self.autostart()
 
     # ------------------------------------------------------------------ lifecycle
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def configure(self) -> None:
         """Read the parameters, load (or synthesize) the schedule, check its proof."""
-        self.error = None
-        try:
-            self._fields = self._prepare()
-        except (LPVError, OSError) as exc:
-            self.error = " ".join(str(exc).split())
-        except Exception as exc:  # noqa: BLE001 - a malformed input must stay one line
-            self.error = f"unexpected {type(exc).__name__}: {' '.join(str(exc).split())}"
-        if self.error is not None:
-            self.get_logger().error(f"not publishing a gain schedule: {self.error}")
-            return TransitionCallbackReturn.FAILURE
-        return TransitionCallbackReturn.SUCCESS
+        p = self.params
+        (self.schedule_file, self.scenario, self.mode, self.expected_hash, self.key_file,
+         self.limits_text, self.allow_unproven) = (
+            p["schedule_file"], p["scenario"], p["mode"], p["expected_hash"], p["key_file"],
+            p["limits"], p["allow_unproven_gains"])
+        self._fields = self._prepare()
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Publish the checked schedule, latched."""
@@ -197,12 +189,12 @@ class GainServer(LifecycleNode):
         """Forget the schedule (a new *configure* reads the file again)."""
         self._withdraw()
         self._fields, self.schedule_msg, self.proof_checked = None, None, False
-        return TransitionCallbackReturn.SUCCESS
+        return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Release the writer."""
         self._withdraw()
-        return TransitionCallbackReturn.SUCCESS
+        return super().on_shutdown(state)
 
     def _withdraw(self) -> None:
         if self.publisher is not None:
@@ -211,8 +203,6 @@ class GainServer(LifecycleNode):
 
     def _prepare(self) -> dict:
         """Load or synthesize the schedule, run every check, return the wire fields."""
-        if self.mode not in MODES:
-            raise LPVError(f"parameter mode = {self.mode!r} is not one of {', '.join(MODES)}")
         if not self.schedule_file and not self.scenario:
             raise LPVError("set parameter schedule_file (a schedule.json) or scenario "
                            "(a scenario to synthesize)")
@@ -294,8 +284,8 @@ def main(args: list[str] | None = None) -> int:
     """Run the gain server until SIGINT/SIGTERM; exit status 1 if it could not publish."""
     argv = sys.argv[1:] if args is None else args
     if help_requested(argv):
-        print(parameters_help("ros2 run gain_server gain_server", PARAMETERS,
-                              "Publishes the gain schedule K_i(rho) once, latched."))
+        print(help_text("ros2 run gain_server gain_server", PARAMETERS,
+                        "Publishes the gain schedule K_i(rho) once, latched."))
         return 0
     stopper = spin.init(args)
     node = GainServer()

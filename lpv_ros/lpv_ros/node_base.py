@@ -95,6 +95,8 @@ class ManagedNode(LifecycleNode):
     """
 
     PARAMETERS: Sequence[Param] = ()
+    #: How the line of a refused *configure* begins (None: ``<node> not configured``).
+    REFUSAL: str | None = None
 
     def __init__(self, node_name: str, *, enable_communication_interface: bool = True,
                  **kwargs) -> None:
@@ -139,7 +141,8 @@ class ManagedNode(LifecycleNode):
             self.configure()
         except Exception as exc:  # noqa: BLE001 - a malformed input must stay one line
             self.error = one_line(exc)
-            self.get_logger().error(f"{self.get_name()} not configured: {self.error}")
+            what = self.REFUSAL or f"{self.get_name()} not configured"
+            self.get_logger().error(f"{what}: {self.error}")
             self._record("configure", False)
             return TransitionCallbackReturn.FAILURE
         self._record("configure", True)

@@ -229,6 +229,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import importlib
     import sys
 
+    from lpv_ros import params  # this module by its name (run as __main__, it is a copy)
+
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 3:
         print("usage: python -m lpv_ros.params PACKAGE EXECUTABLE MODULE "
@@ -240,11 +242,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"lpv_ros.params: cannot import {args[2]}: {exc}", file=sys.stderr)
         return 1
     table = getattr(module, "PARAMETERS", ())
-    if not table or not all(isinstance(p, Param) for p in table):
+    if not table or not all(isinstance(p, params.Param) for p in table):
         print(f"lpv_ros.params: {args[2]}.PARAMETERS is not a table of Param rows",
               file=sys.stderr)
         return 1
-    sys.stdout.write(module_yaml(args[0], args[1], module))
+    sys.stdout.write(params.module_yaml(args[0], args[1], module))
     return 0
 
 

@@ -1,8 +1,10 @@
-# Parameters of the recorder (every one, with its default; `ros2 run lpv_bringup record --help`),
-# but `topics` (a string array, unset: the network's topics; add e.g. topics:=[/rho,/clock]).
+# Parameters of record (every one, with its default; `ros2 run lpv_recorder record --help`).
+# ros2 run lpv_recorder record --ros-args --params-file <prefix>/share/lpv_recorder/config/record.yaml
+# Add what differs after the file, e.g. `-p output:=run.bag -p topics:=[/rho,/clock]`.
 /**:
   ros__parameters:
     output: ""
+    topics: [""]
     num_followers: -1
     chunk_size: 262144
     flush_period: 0.2

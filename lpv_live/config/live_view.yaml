@@ -1,5 +1,6 @@
 # Parameters of live_view (every one, with its default; `ros2 run lpv_live live_view --help`).
 # ros2 run lpv_live live_view --ros-args --params-file <prefix>/share/lpv_live/config/live_view.yaml
+# Add what differs after the file, e.g. `-p port:=8765 -p host:=0.0.0.0`.
 /**:
   ros__parameters:
     port: 8765

@@ -46,17 +46,14 @@ from functools import partial
 from importlib import import_module
 from itertools import repeat
 from operator import itemgetter
-from pathlib import Path
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from lpv_core.errors import LPVError
-from lpv_core.jsondata import write_json_atomic
 from lpv_ros import spin
 from lpv_ros.cdr import (
     RHO_SIZE,
@@ -68,7 +65,9 @@ from lpv_ros.cdr import (
     decode_rho,
 )
 from lpv_ros.drain import DrainedInputs
-from lpv_ros.node_help import help_requested, parameters_help
+from lpv_ros.node_base import Once, write_report
+from lpv_ros.node_help import help_requested
+from lpv_ros.params import Param, declare, help_text
 from lpv_ros.qos import profile
 from lpv_ros.rclpy_private import raw_taker
 from lpv_ros.topics import (
@@ -116,34 +115,35 @@ _SKIP = ("/rosout", "/parameter_events")
 DERIVED = {"/lpv/tracking_error": TRACKING_SCHEMA, "/lpv/cost": COST_SCHEMA,
            "/lpv/timing": TIMING_SCHEMA}
 
-#: The node's ROS parameters: (name, default, description).
+#: The node's ROS parameters (read-only): declared, printed by --help and installed as
+#: config/live_view.yaml from this one table.
 PARAMETERS = (
-    ("port", 8765, "WebSocket port; 0: a free one (the log and ready_file say which)"),
-    ("host", "127.0.0.1", "address to bind: 127.0.0.1 this host only, 0.0.0.0 every "
-                          "interface"),
-    ("topics", ["*"], "topics to forward: names or patterns relative to the namespace "
-                      "('*': every topic of the graph)"),
-    ("num_followers", -1, "N: subscribe to the network's topics at once (-1: as they "
-                          "appear in the graph)"),
-    ("scenario", "", "scenario (built-in name or YAML) of the derived channels; '': the "
-                     "gain schedule's"),
-    ("timing", "lockstep", "the plant's timing: late controls are judged in realtime only"),
-    ("period", 0.0, "control period h [s]; 0: the scenario's"),
-    ("horizon", 0.0, "horizon [s]; 0: the scenario's"),
-    ("uncertainty", "", "the plant's Delta(t) model ('': the scenario's)"),
-    ("seed", 0, "seed of the plant's random Delta(t) (with uncertainty)"),
-    ("reference", True, "compute the sampled reference's J(t) once the schedule is in"),
-    ("queue_bytes", QUEUE_BYTES, "bytes a client may have waiting before the view drops "
-                                 "its messages (counted per client)"),
-    ("backlog", 65536, "the server's own outbox per client [messages], a backstop that "
-                       "drops its oldest"),
-    ("ready_file", "", "JSON {url, port, host, topics} written once subscribed"),
-    ("summary_file", "", "JSON summary written at the end"),
+    Param("port", 8765, "WebSocket port; 0: a free one (the log and ready_file say which)",
+          low=0, high=65535),
+    Param("host", "127.0.0.1", "address to bind: 127.0.0.1 this host only, 0.0.0.0 every "
+                               "interface"),
+    Param("topics", ["*"], "topics to forward: names or patterns relative to the namespace "
+                           "('*': every topic of the graph)"),
+    Param("num_followers", -1, "N: subscribe to the network's topics at once (-1: as they "
+                               "appear in the graph)", low=-1),
+    Param("scenario", "", "scenario (built-in name or YAML) of the derived channels; '': the "
+                          "gain schedule's"),
+    Param("timing", "lockstep", "the plant's timing: late controls are judged in realtime "
+                                "only", choices=("lockstep", "realtime")),
+    Param("period", 0.0, "control period h [s]; 0: the scenario's", low=0.0),
+    Param("horizon", 0.0, "horizon [s]; 0: the scenario's", low=0.0),
+    Param("uncertainty", "", "the plant's Delta(t) model ('': the scenario's)"),
+    Param("seed", 0, "seed of the plant's random Delta(t) (with uncertainty)", low=0),
+    Param("reference", True, "compute the sampled reference's J(t) once the schedule is in"),
+    Param("queue_bytes", QUEUE_BYTES, "bytes a client may have waiting before the view drops "
+                                      "its messages (counted per client)", low=1),
+    Param("backlog", 65536, "the server's own outbox per client [messages], a backstop that "
+                            "drops its oldest", low=1),
+    Param("ready_file", "", "JSON {url, port, host, topics} written once subscribed"),
+    Param("summary_file", "", "JSON summary written at the end"),
 )
-
-
-def _ro(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True)
+#: What a user adds after the installed parameter file.
+CONFIG_EXAMPLE = "-p port:=8765 -p host:=0.0.0.0"
 
 
 def _message_class(ros_type: str) -> type:
@@ -185,13 +185,8 @@ class LiveView(Node):
 
     def __init__(self, node_name: str = "live_view", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        p = {name: self.declare_parameter(name, default, _ro(text)).value
-             for name, default, text in PARAMETERS}
-        self.params = p
-        if not 0 <= p["port"] <= 65535:
-            raise LPVError(f"parameter port = {p['port']} is not a port 0..65535")
-        if p["timing"] not in ("lockstep", "realtime"):
-            raise LPVError(f"parameter timing = {p['timing']!r} is not lockstep or realtime")
+        self.params = p = declare(self, PARAMETERS)  # a refused value: one ParameterError
+        self.once = Once(self.get_logger())
         from lpv_bag.bag_types import make_typestore
 
         self.typestore = make_typestore()
@@ -200,7 +195,6 @@ class LiveView(Node):
         #: subscribed topic -> (take, msg type, channel, its id, what the drain does)
         self._subs: dict[str, tuple] = {}
         self._entries: list[tuple] = []
-        self._refused: set[str] = set()
         self.forwarded = 0
         #: the per-step messages taken since the last derive: states, controls and their
         #: source times, rho and its source times
@@ -215,8 +209,6 @@ class LiveView(Node):
         self._ready_written = False
         if p["scenario"]:
             self._set_scenario(p["scenario"])
-        if p["queue_bytes"] < 1 or p["backlog"] < 1:
-            raise LPVError("parameters queue_bytes and backlog must be positive")
         self.server = LiveServer(p["host"], p["port"], p["backlog"], p["queue_bytes"])
         self.url = self.server.url(_shown_host(p["host"]))
         self._derived_channels = {}
@@ -271,7 +263,7 @@ class LiveView(Node):
         try:
             msg = deserialize_message(data, GainSchedule)
         except Exception as exc:  # noqa: BLE001 - a foreign schedule: forwarded, not used
-            self.get_logger().warning(f"gain_schedule does not decode ({exc})")
+            self.once("schedule", f"gain_schedule does not decode ({exc})")
             return
         if self._schedule_seen:
             return
@@ -324,7 +316,7 @@ class LiveView(Node):
 
     def _want(self, topic: str, ros_type: str | None) -> None:
         """Subscribe to ``topic`` (type from the network's, else ``ros_type``)."""
-        if topic in self._subs or topic in self._refused or not self._forwarded(topic):
+        if topic in self._subs or ("refused", topic) in self.once or not self._forwarded(topic):
             return
         parsed = parse_topic(self._relative(topic))
         kind = parsed[2] if parsed is not None and not parsed[0] else None
@@ -338,8 +330,7 @@ class LiveView(Node):
             cls = _message_class(ros_type)
             definition, _ = self.typestore.generate_msgdef(ros_type, ros_version=2)
         except Exception as exc:  # noqa: BLE001 - a type this host cannot read: skipped
-            self._refused.add(topic)
-            self.get_logger().warning(f"{topic}: type {ros_type} not forwarded ({exc})")
+            self.once(("refused", topic), f"{topic}: type {ros_type} not forwarded ({exc})")
             return
         latched = kind == "gain_schedule"
         spec = SCHEDULE_QOS if latched else LIVE_QOS
@@ -361,7 +352,7 @@ class LiveView(Node):
                 self.params["num_followers"] < 0 or len(self._subs) >= len(
                     network_topics(self.params["num_followers"]))):
             self._ready_written = True
-            write_json_atomic(Path(self.params["ready_file"]), {
+            write_report(self.params["ready_file"], {
                 "url": self.url, "port": self.server.port, "host": self.params["host"],
                 "topics": sorted(self._subs)})
 
@@ -540,7 +531,7 @@ class LiveView(Node):
         summary = self.state()
         self.server.stop()
         if self.params["summary_file"]:
-            write_json_atomic(Path(self.params["summary_file"]), summary)
+            write_report(self.params["summary_file"], summary)
         return summary
 
     def destroy_node(self) -> None:
@@ -558,9 +549,9 @@ def main(args: list[str] | None = None) -> int:
     """Serve until SIGINT/SIGTERM; exit 0 (2 for a bad parameter)."""
     argv = sys.argv[1:] if args is None else args
     if help_requested(argv):
-        print(parameters_help("ros2 run lpv_live live_view", PARAMETERS,
-                              "Serves the network's topics and derived channels to "
-                              "Foxglove over a WebSocket (docs/live-view.md)."))
+        print(help_text("ros2 run lpv_live live_view", PARAMETERS,
+                        "Serves the network's topics and derived channels to Foxglove over "
+                        "a WebSocket (docs/live-view.md)."))
         return 0
     stop = spin.Stopper().install()  # SIGINT/SIGTERM stop the loop (also while starting)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

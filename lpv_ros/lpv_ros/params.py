@@ -189,10 +189,14 @@ def _yaml_value(value) -> str:
         return "true" if value else "false"
     if isinstance(value, float):
         return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_yaml_value(v) for v in (value or [""])) + "]"
+    if isinstance(value, (list, tuple)):  # a string array: each item quoted
+        return "[" + ", ".join(json.dumps(str(v)) for v in (value or [""])) + "]"
     if isinstance(value, str):  # plain where YAML reads it back as this string
-        return value if value and yaml.safe_load(value) == value else json.dumps(value)
+        try:
+            plain = bool(value) and yaml.safe_load(value) == value
+        except yaml.YAMLError:  # e.g. '*', an alias to YAML
+            plain = False
+        return value if plain else json.dumps(value)
     return str(value)
 
 

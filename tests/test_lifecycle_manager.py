@@ -115,3 +115,51 @@ def test_the_command_line_and_a_failed_run_exit_code(tmp_path, monkeypatch) -> N
                  "--timeout", "0.5"]) == 1
     written = json.loads(out.read_text())
     assert written["status"] == "failed" and "no lifecycle service" in written["reason"]
+
+
+def test_ros2_lifecycle_verbs_drive_a_node_by_hand(tmp_path) -> None:
+    """`ros2 lifecycle nodes|get|set|list` (lpv_ros.lifecycle_cli through the ros2 shim)
+    bring up a node started with autostart:=false, in another process."""
+    import os
+    import shutil
+    import subprocess
+    import threading
+
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        pytest.skip("no ros2 command (tools/setup_ros.sh installs the shim)")
+    domain = random.randint(170, 200)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    log: list = []
+    name = f"probe_{uuid.uuid4().hex[:6]}"
+    node = _Managed(name, log, context=ctx,
+                    parameter_overrides=[Parameter("autostart", value=False)])
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    spinning = threading.Thread(target=executor.spin, daemon=True)
+    spinning.start()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+    def ros2_lifecycle(*words):
+        return subprocess.run([ros2, "lifecycle", *words], env=env, capture_output=True,
+                              text=True, timeout=120)
+
+    try:
+        assert f"/{name}" in ros2_lifecycle("nodes").stdout.split()
+        assert ros2_lifecycle("get", name).stdout.strip() == "unconfigured [1]"
+        assert "- configure [1]" in ros2_lifecycle("list", f"/{name}").stdout
+        for transition in ("configure", "activate"):
+            done = ros2_lifecycle("set", f"/{name}", transition)
+            assert (done.returncode, done.stdout.strip()) == (0, "Transitioning successful")
+        assert log == [(name, "configure"), (name, "activate")]
+        again = ros2_lifecycle("set", f"/{name}", "configure")  # not from 'active'
+        assert again.returncode == 1 and "Transitioning failed" in again.stderr
+        assert ros2_lifecycle("get", name).stdout.strip() == "active [3]"
+        absent = ros2_lifecycle("get", "/absent_node", "--timeout", "0.5")
+        assert absent.returncode == 1 and "no service /absent_node/get_state" in absent.stderr
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

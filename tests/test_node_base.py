@@ -133,3 +133,28 @@ def test_managed_node_autostarts_or_waits_and_refuses_in_one_line(context) -> No
                                    "result": "failed"}
     typed = _Probe(context=context, parameter_overrides=[Parameter("autostart", value=1)])
     assert typed.params is None and "autostart must be of type bool" in typed.error
+
+
+def test_a_transition_the_state_has_not_is_refused_not_fatal(context) -> None:
+    """rclpy's change_state raises on such an id (and the executor ends the node); a
+    managed node answers success=False and goes on (lpv_ros.rclpy_private)."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = _Probe(context=context)  # active
+    client_node = rclpy.create_node(f"c_{uuid.uuid4().hex[:6]}", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    for n in (node, client_node):
+        executor.add_node(n)
+    client = client_node.create_client(ChangeState, f"/{node.get_name()}/change_state")
+    answers = []
+    for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_DEACTIVATE):
+        req = ChangeState.Request()
+        req.transition.id = transition
+        future = client.call_async(req)
+        executor.spin_until_future_complete(future, timeout_sec=20)
+        answers.append(future.result().success)
+    assert answers == [False, True]  # configure refused in 'active'; the node still serves
+    assert node.transitions[-1]["transition"] == "deactivate"
+    executor.shutdown()

@@ -28,6 +28,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from lpv_core.errors import LPVError
 from lpv_core.jsondata import write_text_atomic
 from lpv_ros.params import Param, ParameterError, declare
+from lpv_ros.rclpy_private import guard_change_state
 
 __all__ = ["Once", "write_report", "ManagedNode", "AUTOSTART", "managed_table", "one_line"]
 
@@ -75,6 +76,7 @@ def managed_table(table: Sequence[Param]) -> tuple[Param, ...]:
     return table if any(p.name == "autostart" for p in table) else (*table, AUTOSTART)
 
 
+@guard_change_state  # a wrong transition request is refused, not fatal (rclpy_private)
 class ManagedNode(LifecycleNode):
     """A lifecycle node declared from one parameter table.
 

@@ -26,7 +26,7 @@ from typing import Any
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 __all__ = ["raw_publisher", "raw_taker", "subscription_pointer", "subscription_handle",
-           "wait_set", "wait_ready", "log_line"]
+           "wait_set", "wait_ready", "log_line", "guard_change_state"]
 
 #: A raw take: ``take(msg_type, True)`` -> ``(cdr_bytes, info)`` or None once empty;
 #: ``info["received_timestamp"]`` is the DDS receive time [ns, system clock].
@@ -92,3 +92,25 @@ def log_line(severity: Any, name: str, text: str, function: str, file: str) -> N
     """
     if _rclpy.rclpy_logging_logger_is_enabled_for(name, severity):
         _rclpy.rclpy_logging_rcutils_log(severity, name, text, function, file, 0)
+
+
+def guard_change_state(cls: type) -> type:
+    """Make ``cls``'s lifecycle service answer an invalid transition id with success=False.
+
+    Reason: rclpy's ``change_state`` service raises on a transition id the current state
+    does not have (one given by label is answered False), and the exception ends the
+    node's executor: a wrong ``ros2 lifecycle set`` would stop the node.
+    """
+    from rclpy.lifecycle.node import LifecycleNodeMixin
+
+    original = LifecycleNodeMixin._LifecycleNodeMixin__on_change_state
+
+    def on_change_state(self, req, resp):
+        try:
+            return original(self, req, resp)
+        except _rclpy.RCLError:
+            resp.success = False
+            return resp
+
+    cls._LifecycleNodeMixin__on_change_state = on_change_state
+    return cls

@@ -19,3 +19,4 @@
     ready_file: ""
     exit_on_done: false
     executor: waitset
+    autostart: true

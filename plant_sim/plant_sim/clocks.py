@@ -37,6 +37,9 @@ class Clock(Protocol):
     def start(self, mono0: float) -> None:
         """Step 0 goes out at monotonic time ``mono0``."""
 
+    def resume(self, mono: float, k: int) -> None:
+        """The run goes on at monotonic time ``mono`` after a pause, step k open."""
+
     def deadline(self, k: int) -> float:
         """Monotonic time step k closes whatever arrived (inf: only when complete)."""
 
@@ -78,6 +81,9 @@ class Lockstep:
 
     def start(self, mono0: float) -> None:
         """Nothing is due at a time in lockstep."""
+
+    def resume(self, mono: float, k: int) -> None:
+        """Nothing is due at a time in lockstep (simulated time stood still meanwhile)."""
 
     def deadline(self, k: int) -> float:
         """Never: a lockstep step waits for its controls (the watchdog bounds the wait)."""
@@ -178,6 +184,15 @@ class Realtime:
     def start(self, mono0: float) -> None:
         """Deadlines count from ``mono0`` (no drift: a late tick is caught up at once)."""
         self.mono0 = mono0
+
+    def resume(self, mono: float, k: int) -> None:
+        """Count the deadlines again so that step k closes at ``mono + h``.
+
+        A pause (the node deactivated) is not a late tick: simulated time stood still,
+        so the open step gets its whole period from the resumption, and nothing is
+        caught up.
+        """
+        self.mono0 = mono - k * self.h
 
     def deadline(self, k: int) -> float:
         """Monotonic time step k closes."""

@@ -204,6 +204,13 @@ class PlantLoop:
             self.rd_min = min(self.rd_min, float(rd.min()) + self.headway)
             self.rd_max = max(self.rd_max, float(rd.max()) + self.headway)
 
+    def progress_line(self) -> str:
+        """Return steps, late controls and latency p99 so far (the result's are exact)."""
+        late, frac, p99 = self.record.progress(self.k)
+        p99 = f"{p99:.2f} ms" if math.isfinite(p99) else "n/a"
+        return (f"progress: step {self.k}/{self.steps}, late {late} "
+                f"({100 * frac:.2f} %), latency p99 {p99}")
+
     # ---------------------------------------------------------------- write
     def step_message(self) -> tuple[int, float, float, np.ndarray]:
         """Return what step k publishes: k, rho(t_k), rho'(t_k) and the states x_0..x_N.

@@ -34,6 +34,15 @@ class GapEvent:
     step: int
     first: int  # the gap's first step
 
+    def words(self, gap_steps: int, on_missing: str) -> str:
+        """The log line of the event (``on_missing``: the plant's ``on_missing_control``)."""
+        if not self.opened:
+            return (f"agent_{self.agent} rejoined at step {self.step} after "
+                    f"{self.step - self.first} steps")
+        what = "holding its last u" if on_missing == "hold" else "applying u = 0"
+        return (f"agent_{self.agent}: no fresh control for {gap_steps} steps (since step "
+                f"{self.first}): {what}")
+
 
 class RunRecord:
     """Per-step records of a run of ``steps`` steps with ``N`` followers, set at start-up.
@@ -84,6 +93,17 @@ class RunRecord:
             self.pub_wall[k] = wall
         if k < self.steps:
             self.open(k)
+
+    def reopen(self, k: int, wall: float) -> None:
+        """Step k, open, counts again from wall time ``wall`` (the run resumed after a pause).
+
+        Its controls taken so far keep their latencies; those that come from now on are
+        measured from ``wall``, so the pause is no one's latency.
+        """
+        if k < self.pub_wall.size:
+            self.pub_wall[k] = wall
+        if k == self._row_k:
+            self._row_wall = wall
 
     def open(self, k: int) -> None:
         """Step k is open: its in-time controls go to a row of Python lists until :meth:`flush`."""
@@ -201,7 +221,7 @@ class RunRecord:
         return out
 
     def summary(self, steps_done: int, realtime: bool) -> dict:
-        """Return the record's part of the plant's result (see ``PlantSim._summary``)."""
+        """Return the record's part of the plant's result (:func:`plant_sim.result.summary`)."""
         self.flush()
         lat = self.latency_ms[np.isfinite(self.latency_ms)]
         p50, p99, pmax = (np.percentile(lat, [50, 99, 100]) if lat.size

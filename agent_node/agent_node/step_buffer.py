@@ -34,6 +34,8 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
+from agent_node.step_due import DueSteps
+
 __all__ = ["RING", "STALE_STEPS", "Reader", "BufferListener", "StepBuffer"]
 
 #: Steps held while their inputs arrive (step k lives in slot k % RING).
@@ -104,8 +106,11 @@ class BufferListener(Protocol):
         """Handle state ``key``, reported stale, fresh again at ``step``."""
 
 
-class StepBuffer:
+class StepBuffer(DueSteps):
     """The ring of recent steps for the readers added (see the module).
+
+    Storing is here; which step is due to whom (:meth:`due`, :meth:`expects`,
+    :meth:`answered`) is its base :class:`agent_node.step_due.DueSteps`.
 
     Parameters
     ----------
@@ -291,16 +296,6 @@ class StepBuffer:
         self._val[slot][1:end] = xs
         self._stamp[slot][1:end] = stamps
 
-    def answered(self, step: int) -> None:
-        """Mark ``step`` answered by every reader (after :meth:`put_step`, instead of :meth:`due`).
-
-        Nothing complete lies between a reader's last answer and a plain step (every
-        complete step was due when it was stored), so no step is skipped.
-        """
-        for r in self.readers:
-            r.last_step = step
-        self.floor = self._top = step
-
     def _check_stale(self, step: int) -> None:
         """Report (once per episode) a state lagging ``stale_steps`` behind rho, and its return."""
         for c in range(1, len(self.keys)):
@@ -311,83 +306,3 @@ class StepBuffer:
             elif lag <= 1 and c in self._stale:
                 self._stale.discard(c)
                 self._listener.fresh_again(self.keys[c], step)
-
-    # ---------------------------------------------------------------- answering
-    def due(self) -> list[tuple[Reader, int, list, tuple | None, str | None]]:
-        """Mark and return the steps to answer now: ``(reader, step, values, stamp, bad)``.
-
-        For each reader the newest step it holds completely, if newer than its last
-        answer; ``values`` is that step's row (rho at 0, x_j tuples by column), ``stamp``
-        its own state's (sec, nsec), ``bad`` None or why the step gets no control.
-        """
-        newest, ring = self._newest, self.ring
-        out: list = []
-        if newest < 0:
-            return out
-        steps, got, bad, val = self._step, self._got, self._bad, self._val
-        floor, top = newest, self._top
-        for r in self.readers:
-            last = s = r.last_step
-            if newest > last:
-                mask, s = r.mask, newest
-                lo = max(last, newest - ring)
-                while s > lo and not (steps[s % ring] == s and got[s % ring] & mask == mask):
-                    s -= 1
-                if s > lo:
-                    if s > last + 1:
-                        r.skipped += self._complete_between(r, last, s)
-                    r.last_step = last = s
-                    slot = s % ring
-                    if self._later[slot] is not None:  # a plain step (a reader added since)
-                        self._fill(slot)
-                    row = val[slot]
-                    rlo, rhi = r.rho_range
-                    why = (self._why_bad(r, slot) if bad[slot] & mask or not rlo <= row[0] <= rhi
-                           else None)
-                    out.append((r, s, row, self._stamp[slot][r.own], why))
-            if last < floor:
-                floor = last
-            if last > top:
-                top = last
-        self.floor, self._top = floor, top
-        return out
-
-    def expects(self, step: int) -> bool:
-        """Whether a reader that has not answered ``step`` lacks an input that is flowing.
-
-        Flowing: it delivered the step before (``step`` - 1) but not ``step`` yet, so its
-        value of ``step`` may still come.  An input that is silent (a reader created
-        late, a stale neighbour) or already past ``step`` (its value was lost) is not
-        waited for.
-        """
-        if self.floor >= step:
-            return False
-        slot = step % self.ring
-        got = self._got[slot] if self._step[slot] == step else 0
-        seen = self._seen
-        for r in self.readers:
-            if r.last_step >= step:
-                continue
-            missing, c = r.mask & ~got, 0
-            while missing:
-                if missing & 1 and seen[c] == step - 1:
-                    return True
-                missing >>= 1
-                c += 1
-        return False
-
-    def _complete_between(self, r: Reader, lo: int, hi: int) -> int:
-        """Count the steps in (lo, hi) that ``r`` holds completely."""
-        ring, mask = self.ring, r.mask
-        return sum(1 for s in range(max(lo + 1, hi - ring + 1), hi)
-                   if self._step[s % ring] == s and self._got[s % ring] & mask == mask)
-
-    def _why_bad(self, r: Reader, slot: int) -> str | None:
-        bad = self._bad[slot] & r.mask
-        if bad:
-            return next(self._why[slot][c] for c in r.columns if bad >> c & 1)
-        rho = self._val[slot][0]
-        lo, hi = r.rho_range
-        if not lo <= rho <= hi:  # also catches NaN
-            return f"rho = {rho!r} is outside the schedule's range [{lo:g}, {hi:g}]"
-        return None

@@ -249,6 +249,7 @@ def test_every_node_of_an_in_process_network_reports(ring, tmp_path, monkeypatch
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from agent_node.agent_group import GroupedFollower
     from agent_node.agent_hub import AgentHub
     from agent_node.agent_node import AgentNode, process_diagnostics
     from gain_server.gain_server_node import GainServer
@@ -270,8 +271,10 @@ def test_every_node_of_an_in_process_network_reports(ring, tmp_path, monkeypatch
         executor.add_node(node)
         return node
 
-    def agent(i, hub=None):
-        return add(AgentNode(f"agent_{i}", hub=hub, parameter_overrides=[
+    def agent(i, hub=None):  # grouped: a follower its hub drives, else a managed node
+        grouped = {"hub": hub} if hub is not None else {}
+        return add((GroupedFollower if grouped else AgentNode)(f"agent_{i}", **grouped,
+                                                               parameter_overrides=[
             Parameter("agent_id", value=i), Parameter("executor", value="single")], **kw))
 
     def spin():

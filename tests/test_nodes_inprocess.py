@@ -48,6 +48,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+from agent_node.agent_group import GroupedFollower  # noqa: E402
 from agent_node.agent_hub import AgentHub  # noqa: E402
 from agent_node.agent_node import AgentNode  # noqa: E402
 from gain_server.gain_server_node import GainServer  # noqa: E402
@@ -233,7 +234,7 @@ def test_agents_subscribe_to_exactly_their_neighbours(lockstep_run, schedule_pat
             want_subs.add(f"{ns}/agent_0/state")
         # and its report of what its control writer matched (lpv_ros.matches): no data
         want_pubs = {f"{ns}/agent_{i}/control", f"{ns}/_matched", "/rosout",
-                     "/parameter_events"}
+                     "/parameter_events", f"{ns}/agent_{i}/transition_event"}  # managed
 
         def graph(agent=agent):
             # the states are read by the agent's own node: one node per follower
@@ -357,7 +358,7 @@ def test_unknown_agent_id_publishes_nothing(net, schedule_path, capfd):
     assert not agent.configured and agent.controls_published == 0
     name, ns = agent.get_name(), agent.get_namespace()
     assert topics(agent.get_publisher_names_and_types_by_node(name, ns)) <= {
-        "/rosout", "/parameter_events"}
+        "/rosout", "/parameter_events", f"{net.ns}/agent_99/transition_event"}
     assert topics(agent.get_subscriber_names_and_types_by_node(name, ns)) <= {
         f"{net.ns}/gain_schedule"}
     logged = capfd.readouterr().err
@@ -558,7 +559,7 @@ def test_hub_agent_joining_late_does_not_take_the_others_wake(net, schedule_path
     hub = net.add(AgentHub(hub_node_name(1, 2), **net.kw))
 
     def join(i: int) -> AgentNode:
-        agent = net.add(AgentNode(f"agent_{i}", hub=hub, parameter_overrides=params(
+        agent = net.add(GroupedFollower(f"agent_{i}", hub=hub, parameter_overrides=params(
             agent_id=i), **net.kw))
         assert wait_until(lambda: agent.configured, GRAPH_TIMEOUT), agent.error
         return agent

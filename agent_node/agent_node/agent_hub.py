@@ -1,21 +1,14 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The per-step inputs of the followers of a process: one subscription per topic.
+"""The hub of an ``agent_group --shared-inputs`` process: its followers' inputs and manager.
 
-An :class:`AgentInputs` subscribes once to every input topic its attached followers need
-(rho and the states x_j), takes each message once (:class:`lpv_ros.drain.StepInputs`:
-one wake a step, by the last input the plant publishes), decodes it once
-(:mod:`lpv_ros.cdr`) into one :class:`agent_node.step_buffer.StepBuffer`, and when the
-inputs at hand are stored lets every follower whose step is due answer it
-(:meth:`agent_node.agent_node.AgentNode.serve`). A follower on its own has one on its
-own node. When every follower of a process answers the same step (the usual case) their
-controls are computed together (:class:`lpv_core.model.ConsensusBatch`, bit for bit the
-per-follower protocol) and each follower publishes its own
-(:meth:`~agent_node.agent_node.AgentNode.publish_control`). When ``agent_group`` hosts
-followers lo..hi, agents j and j+1 both read ``agent_j/state`` and all read ``rho``: one
-:class:`AgentHub` holds the inputs of all of them, so every message of a step is
-delivered (and paid for) once per process, not two to twenty times; the followers keep
-their own nodes, schedules and control publishers.
+When ``agent_group`` hosts followers lo..hi, agents j and j+1 both read ``agent_j/state``
+and all read ``rho``: one :class:`AgentHub` holds the inputs of all of them
+(:class:`agent_node.agent_inputs.AgentInputs`), so every message of a step is delivered
+(and paid for) once per process, not two to twenty times; the followers keep their own
+nodes, schedules and control publishers.  The hub is also the process's managed node
+(:class:`agent_node.manager.FollowerManager`): its lifecycle transitions drive every
+follower.
 
 The hub's node is hidden, ``_agents_<lo>_<hi>`` (:func:`lpv_ros.topics.hub_node_name`):
 ``ros2 node list`` shows one node per follower, and the plant counts the hub as the
@@ -25,282 +18,21 @@ what it needs before step 0 (:func:`lpv_ros.topics.readers_by_agent`).
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
-import numpy as np
-from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
-
-from agent_node.plain_step import PlainStep
-from agent_node.step_buffer import Reader, StepBuffer
+from agent_node.agent_inputs import BATCH_MIN, AgentInputs
+from agent_node.follower import Follower
+from agent_node.follower_control import MATCH_CHECK_SECONDS
+from agent_node.follower_schedule import GRAPH_CHECK_SECONDS
+from agent_node.manager import FollowerManager
 from lpv_core.jsondata import write_json_atomic
-from lpv_core.model import ConsensusBatch
-from lpv_msgs.msg import AgentState, GainSchedule, SchedulingParameter
-from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
-from lpv_ros.drain import StepInputs
+from lpv_msgs.msg import GainSchedule
 from lpv_ros.matches import MatchReporter
 from lpv_ros.qos import profile
-from lpv_ros.topics import (
-    DATA_QOS,
-    GAIN_SCHEDULE,
-    RHO,
-    SCHEDULE_QOS,
-    hub_node_name,
-    publisher_nodes,
-    state_topic,
-)
+from lpv_ros.topics import GAIN_SCHEDULE, SCHEDULE_QOS, hub_node_name, publisher_nodes
 
 __all__ = ["AgentInputs", "AgentHub", "GRAPH_CHECK_SECONDS", "BATCH_MIN", "MATCH_CHECK_SECONDS",
            "hub_ready_file"]
-
-#: Seconds between two looks at the ROS graph for extra publishers.
-GRAPH_CHECK_SECONDS = 1.0
-#: Seconds between two counts of the hub's matched endpoints (its ready file).
-MATCH_CHECK_SECONDS = 0.25
-#: Followers reading one :class:`AgentInputs` from which their controls are computed
-#: together: below it the per-follower protocol in Python floats is cheaper than numpy.
-BATCH_MIN = 4
-
-
-def _topic(key) -> str:
-    return RHO if key == RHO else state_topic(key)
-
-
-class AgentInputs:
-    """The inputs of the followers attached to it, on one node (see the module).
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        Owner of the subscriptions (the agent's own node, or the hub's).
-    waitset : bool
-        Inputs taken in the wait loop (the ``waitset`` executor), else a callback each.
-    """
-
-    def __init__(self, node: Node, waitset: bool = True) -> None:
-        self.node = node
-        self.buffer = StepBuffer(self, rho_key=RHO)
-        self.steps = StepInputs(node, self, waitset)
-        self._subs: dict[object, object] = {}  # input key -> subscription
-        self._decoder: StateDecoder | None = None
-        self._batch: ConsensusBatch | None = None
-        self._block: ControlBlockEncoder | None = None  # the batch's controls, encoded together
-        self._own_rows: np.ndarray | None = None  # the batch's x_i rows, follower by follower
-        self._plain: PlainStep | None = None
-        self._plain_due = None  # the plain step stored at this wake, to answer
-        #: wakes whose inputs were one plain step (answered without the general path)
-        self.plain_steps = 0
-        self._batch_known = False  # False: build them again before the next step
-
-    def attach(self, agent, n: int) -> Reader:
-        """Feed follower ``agent`` (configured: neighbours, pinning, rho range) from now on."""
-        reader = self.buffer.add_reader(agent.agent_id, agent.neighbors, agent.pinned,
-                                        agent.rho_range)
-        reader.owner = agent
-        qos = profile(DATA_QOS)
-        if self._decoder is None:
-            self._decoder = StateDecoder(n)
-        if RHO not in self._subs:
-            self._subs[RHO] = self.steps.subscribe(SchedulingParameter, RHO, qos, RHO)
-        for j in self.buffer.state_keys(reader):
-            if j not in self._subs:
-                self._subs[j] = self.steps.subscribe(AgentState, state_topic(j), qos, j)
-        self._batch_known = False
-        return reader
-
-    def tables_changed(self) -> None:
-        """Compute the batch again: a follower's gain table changed (a new schedule)."""
-        self._batch_known = False
-
-    def _build_batch(self) -> None:
-        """Compute the followers' controls together, if there are enough on one grid.
-
-        Also the plain step's decoder (:class:`agent_node.plain_step.PlainStep`) for the
-        inputs as subscribed now (waitset only: it reads a wake's whole batch), decoding
-        into arrays where the controls are computed together.
-        """
-        self._batch_known, self._batch, self._block, self._plain = True, None, None, None
-        readers = self.buffer.readers
-        tables = [r.owner.table for r in readers]
-        if not readers or any(t is None for t in tables):
-            return
-        if len(readers) >= BATCH_MIN:
-            try:  # the state columns are 1.. (column 0 is rho): rows of row[1:]
-                self._batch = ConsensusBatch(
-                    tables, [r.own - 1 for r in readers],
-                    [[c - 1 for c in r.neighbors] for r in readers],
-                    [None if r.leader is None else r.leader - 1 for r in readers])
-            except ValueError:  # not one grid: each follower on its own
-                self._batch = None
-        if self._batch is not None:
-            self._block = ControlBlockEncoder([r.agent_id for r in readers], self._batch.p)
-            self._own_rows = np.array([r.own - 1 for r in readers], dtype=np.intp)
-        if self.steps.waitset:
-            self._plain = PlainStep(self.buffer, self.steps.inputs.order(), self._decoder.n,
-                                    vector=self._batch is not None)
-
-    @property
-    def subscriptions(self) -> list:
-        """Return the subscriptions of every input."""
-        return list(self._subs.values())
-
-    def wake_sources(self) -> list:
-        """Return the :class:`lpv_ros.spin.WakeSource` of these inputs (waitset), if any."""
-        return [self.steps] if self.steps.waitset and self._subs else []
-
-    def destroy(self) -> None:
-        """Destroy every input subscription."""
-        self.steps.destroy()
-        self._subs.clear()
-
-    # ------------------------------------------------------------ lpv_ros.drain.StepHandler
-    def inputs(self, batch: list[tuple[object, bytes]]) -> None:
-        """Store the inputs of one wake: as one plain step if it is one, else one by one."""
-        if not self._batch_known:
-            self._build_batch()
-        plain = self._plain
-        if plain is not None:
-            self._plain_due = plain.store(batch)
-            if self._plain_due is not None:
-                self.plain_steps += 1
-                return
-        if self.buffer.newest(RHO) > 0:
-            batch = self._new_run_first(batch)
-        for key, data in batch:
-            self.input(key, data)
-
-    @staticmethod
-    def _new_run_first(batch: list[tuple[object, bytes]]) -> list[tuple[object, bytes]]:
-        """Move rho of step 0 (a new run) before the states taken with it.
-
-        The take order puts rho last (a state is judged stale against the newest rho); a
-        new run is told by rho (:mod:`agent_node.step_buffer`), and the states of the new
-        step 0 in the same wake must come after it, not be taken for late copies.
-        """
-        first = []
-        for key, data in batch:
-            if key == RHO:
-                try:
-                    if decode_rho(data)[0] == 0:
-                        first.append((key, data))
-                except CdrError:
-                    pass
-        if not first:
-            return batch
-        return first + [e for e in batch if e not in first]
-
-    def input(self, key, data: bytes) -> int | None:
-        """Decode and store one input (CDR bytes); return its step (None: bad bytes)."""
-        if key == RHO:
-            try:
-                step, rho, _rho_dot, _sec, _nsec = decode_rho(data)
-            except CdrError as exc:
-                return self._bad(key, exc)
-            self.buffer.put_rho(step, rho)
-        else:
-            try:
-                step, ident, sec, nsec, x = self._decoder.decode(data)
-            except CdrError as exc:
-                return self._bad(key, exc)
-            self.buffer.put_state(key, step, ident, sec, nsec, x)
-        return step
-
-    def _bad(self, key, exc: CdrError) -> None:
-        for r in self.buffer.readers_of(key):
-            r.owner.bad_input(_topic(key), exc)
-
-    def drained(self) -> None:
-        """Let every follower answer the step now due to it (together, if they can)."""
-        plain = self._plain_due
-        if plain is not None:
-            self._plain_due = None
-            self._answer_plain(plain)
-            return
-        due = self.buffer.due()
-        if not due:
-            return
-        if not self._batch_known:
-            self._build_batch()
-        batch = self._batch
-        if batch is not None and len(due) == batch.size:
-            step, row = due[0][1], due[0][2]
-            if all(d[1] == step and d[4] is None for d in due):
-                U = batch.controls(row[0], np.array(row[1:], dtype=float))
-                self._publish_together(step, U, [d[3][0] for d in due], [d[3][1] for d in due])
-                return
-        for reader, step, values, stamp, bad in due:
-            reader.owner.serve(step, values, stamp, bad)
-
-    def _answer_plain(self, plain) -> None:
-        """Every follower answers the plain step (all at once with the batch, if any)."""
-        if self._batch is not None:
-            own = self._own_rows
-            self._publish_together(plain.step, self._batch.controls(plain.rho, plain.X),
-                                   plain.sec[own], plain.nsec[own])
-            return
-        xs, stamps = plain.values()
-        row = [plain.rho, *xs]
-        for reader in self.buffer.readers:
-            reader.owner.serve(plain.step, row, stamps[reader.own - 1], None)
-
-    def _publish_together(self, step: int, U: np.ndarray, state_sec, state_nsec) -> None:
-        """Every follower publishes its row of ``U`` (the batch's), encoded together."""
-        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        for reader, data in zip(self.buffer.readers, self._block.encode(
-                step, sec, nsec, U, state_sec, state_nsec)):
-            reader.owner.publish_encoded(data)
-
-    def expects(self, step: int) -> bool:
-        """Whether a follower that has not answered ``step`` needs an input still coming."""
-        return self.buffer.expects(step)
-
-    def newest(self, key) -> int:
-        """Return the newest step of input ``key`` stored (-1: none)."""
-        return self.buffer.newest(key)
-
-    # ------------------------------------------------------------ agent_node.step_buffer listener
-    def conflict(self, key, step: int) -> None:
-        """Count a refused second value at every follower reading ``key``."""
-        for r in self.buffer.readers_of(key):
-            r.owner.conflict(_topic(key), step)
-
-    def stale_step(self, key, step: int) -> None:
-        """Count an input too old to hold at every follower reading ``key``."""
-        for r in self.buffer.readers_of(key):
-            r.owner.stale += 1
-
-    def new_run(self, last_step: int) -> None:
-        """Tell every follower that the plant started a new run."""
-        for r in self.buffer.readers:
-            r.owner.log(LoggingSeverity.INFO, f"step 0 after step {last_step}: a new run")
-
-    def repeated(self, reader: Reader, step: int) -> None:
-        """Answer ``reader``'s last step again: the plant sent that step again."""
-        reader.owner.answer_again(step)
-
-    def stale_input(self, key, lag: int, seen: int, step: int) -> None:
-        """Report a lagging state to every follower reading it."""
-        for r in self.buffer.readers_of(key):
-            r.owner.stale_input(_topic(key), lag, seen, step)
-
-    def fresh_again(self, key, step: int) -> None:
-        """Report a stale state's return to every follower reading it."""
-        for r in self.buffer.readers_of(key):
-            r.owner.log(LoggingSeverity.INFO, f"{_topic(key)} is fresh again at step {step}")
-
-    # ------------------------------------------------------------ graph
-    def check_publishers(self) -> None:
-        """Report more than one publisher on an input topic to every follower reading it."""
-        for key, sub in self._subs.items():
-            if sub.get_publisher_count() < 2:
-                continue
-            names = publisher_nodes(self.node.get_publishers_info_by_topic(sub.topic_name))
-            if len(names) > 1:  # a restarted node's old writer is the same node
-                for r in self.buffer.readers_of(key):
-                    r.owner.event("multiple_publishers", sub.topic_name,
-                                  f"{len(names)} publishers ({', '.join(names)}): a second "
-                                  "value for a step is refused")
 
 
 def hub_ready_file(folder, lo: int, hi: int) -> Path:
@@ -308,16 +40,18 @@ def hub_ready_file(folder, lo: int, hi: int) -> Path:
     return Path(folder) / f"{hub_node_name(lo, hi)}.ready"
 
 
-class AgentHub(Node):
-    """A hidden node that holds the :class:`AgentInputs` of a process's followers.
+class AgentHub(FollowerManager):
+    """A hidden managed node that holds the :class:`AgentInputs` of a process's followers.
 
     It also holds the process's one ``gain_schedule`` subscription
     (:meth:`schedule_subscription`): the latched schedule (its size grows with N) is
-    delivered, stored and deserialized once per process and handed to every follower's
-    ``schedule_callback``, not once per follower (at N = 1000, a thousand readers each
-    holding a copy of a message that lists a thousand agents).  Its timer looks, once a
-    second, for extra publishers on the schedule topic and the inputs (one timer per
-    process, not one per follower).
+    delivered, stored and deserialized once per process and handed to every configured
+    follower's ``schedule_callback``, not once per follower (at N = 1000, a thousand
+    readers each holding a copy of a message that lists a thousand agents).  Its timer
+    looks, once a second, for extra publishers on the schedule topic and the inputs (one
+    timer per process, not one per follower).  Its transitions drive its followers
+    (:class:`agent_node.manager.FollowerManager`); inactive, the inputs are still taken
+    and stored, and at activation the step pending is answered.
 
     With ``ready_file`` it also says, in that file, what its side of the network has
     matched (:meth:`matches`, written when it changes): a match is made on each side of a
@@ -336,15 +70,16 @@ class AgentHub(Node):
     ready_file : str or pathlib.Path, optional
         Where to write :meth:`matches` (JSON, atomically) whenever it changes.
     **kwargs
-        Passed to :class:`rclpy.node.Node`.
+        Passed to :class:`agent_node.manager.FollowerManager` (``context``, ...).
     """
 
     def __init__(self, node_name: str, waitset: bool = True, ready_file=None,
                  **kwargs) -> None:
-        # no parameters and no log of its own: 14 fewer DDS endpoints, fewer executor entities
-        super().__init__(node_name, start_parameter_services=False, enable_rosout=False,
-                         **kwargs)
+        # no parameter services and no log of its own: fewer DDS endpoints and entities
+        super().__init__(node_name, start_now=False, **kwargs)
+        self._waitset = waitset
         self.inputs = AgentInputs(self, waitset)
+        #: the followers holding the hub's schedule subscription (configured), in order
         self.agents: list = []
         self._schedule_sub = None
         self._last_schedule: GainSchedule | None = None  # the newest, for a late follower
@@ -355,6 +90,7 @@ class AgentHub(Node):
         # recorder must be matched by every one before step 0: lpv_ros.matches)
         self.reporter = MatchReporter(self)
         self._match_timer = self.create_timer(MATCH_CHECK_SECONDS, self._match_callback)
+        self.autostart()
 
     def matches(self) -> dict:
         """What this process's side of the network has matched, from DDS counts (no graph).
@@ -386,6 +122,7 @@ class AgentHub(Node):
                 return
             self._matches = now
 
+    # ------------------------------------------------------------ the schedule
     def schedule_subscription(self):
         """Return the process's ``gain_schedule`` subscription (created on first use).
 
@@ -403,7 +140,7 @@ class AgentHub(Node):
             agent.schedule_callback(msg)
 
     def adopt(self, agent) -> None:
-        """Hand ``agent`` every schedule; check its schedule topic for extra publishers.
+        """Hand ``agent`` every schedule (it is configured); check its schedule topic.
 
         A follower adopted after the latched schedule came gets that one at once (the
         subscription's sample went to the followers adopted then).
@@ -411,6 +148,11 @@ class AgentHub(Node):
         self.agents.append(agent)
         if self._last_schedule is not None and agent._schedule_sub is self._schedule_sub:
             agent.schedule_callback(self._last_schedule)
+
+    def disown(self, agent) -> None:
+        """Hand ``agent`` no more schedules (its cleanup)."""
+        if agent in self.agents:
+            self.agents.remove(agent)
 
     def _graph_callback(self) -> None:
         """Look once for extra publishers on the process's inputs and its schedule topic.
@@ -427,6 +169,25 @@ class AgentHub(Node):
         if len(names) > 1:  # a restarted gain server's old writer is the same node
             for agent in self.agents:
                 agent.multiple_schedule_publishers(names)
+
+    # ------------------------------------------------------------ lifecycle
+    def activate_inputs(self) -> None:
+        """Answer steps from the shared inputs (the one pending first), after the followers."""
+        self.inputs.activate()
+
+    def deactivate_inputs(self) -> None:
+        """Answer no step from the shared inputs."""
+        self.inputs.deactivate()
+
+    def release(self) -> None:
+        """Drop the shared inputs and the schedule subscription (the followers released theirs)."""
+        self.inputs.destroy()
+        self.inputs = AgentInputs(self, self._waitset)
+        if self._schedule_sub is not None:
+            self.destroy_subscription(self._schedule_sub)
+        self._schedule_sub = self._last_schedule = None
+        self.agents.clear()
+        Follower.changes += 1
 
     def wake_sources(self) -> list:
         """Return the hub's :class:`lpv_ros.spin.WakeSource`, once an agent is attached."""

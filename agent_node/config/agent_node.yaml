@@ -1,5 +1,6 @@
 # Parameters of agent_node (every one, with its default; `ros2 run agent_node agent_node --help`).
-# agent_id is per follower: add `-p agent_id:=I` after the file.
+# ros2 run agent_node agent_node --ros-args --params-file <prefix>/share/agent_node/config/agent_node.yaml
+# Add what differs after the file, e.g. `-p agent_id:=3`.
 /**:
   ros__parameters:
     agent_id: 0
@@ -10,3 +11,4 @@
     report_file: ""
     executor: waitset
     allow_unproven_gains: false
+    autostart: true

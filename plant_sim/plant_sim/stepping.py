@@ -252,9 +252,12 @@ class StepLoop:
         self.take_controls()
         if not self.running:
             return  # a control beyond the limits ended the run
-        for ev in self.loop.close_step():  # gaps opened (warning) and closed
-            (self.log.warning if ev.opened else self.log.info)(
-                ev.words(self.record.gap_steps, self.loop.on_missing))
+        for ev in self.loop.close_step():  # gaps opened and closed
+            line = ev.words(self.record.gap_steps, self.loop.on_missing)
+            if ev.opened:  # one call site per severity (rclpy's logger requires it)
+                self.log.warning(line)
+            else:
+                self.log.info(line)
         if time.monotonic() > self.deadline() + self.h:
             self.loop.overruns += 1
         self._update()

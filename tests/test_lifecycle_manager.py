@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import random
+import time
 import uuid
 
 import pytest
@@ -15,7 +16,13 @@ rclpy = pytest.importorskip("rclpy", reason="rclpy is not importable (tools/setu
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from lpv_bringup.lifecycle_manager import _Report, build_parser, main, manage  # noqa: E402
+from lpv_bringup.lifecycle_manager import (  # noqa: E402
+    _named_twice,
+    _Report,
+    build_parser,
+    main,
+    manage,
+)
 from lpv_core.errors import LPVError  # noqa: E402
 from lpv_ros.node_base import ManagedNode  # noqa: E402
 from lpv_ros.params import Param  # noqa: E402
@@ -69,23 +76,24 @@ def _names() -> tuple[str, str, str]:
     return f"server_{tag}", f"agents_{tag}", f"plant_{tag}"
 
 
-def test_stages_come_up_in_order_the_last_one_last(net, tmp_path) -> None:
+def test_all_configure_then_stages_activate_in_order_the_last_one_last(net, tmp_path) -> None:
     node, manager, executor, log = net
     server, agents, plant = _names()
     nodes = [node(server), node(agents), node(plant)]
     assert log == [] and all(n.transitions == [] for n in nodes)  # autostart:=false waits
     report = _Report(str(tmp_path / "lifecycle.json"))
     manage(manager, executor, [[server], [agents], [plant]], 20.0, report)
-    assert log == [(server, "configure"), (server, "activate"), (agents, "configure"),
-                   (agents, "activate"), (plant, "configure"), (plant, "activate")]
+    assert sorted(log[:3]) == sorted((n, "configure") for n in (server, agents, plant))
+    assert log[3:] == [(server, "activate"), (agents, "activate"), (plant, "activate")]
     written = json.loads((tmp_path / "lifecycle.json").read_text())
     assert [(t["node"], t["transition"], t["result"]) for t in written["transitions"]] == [
-        (n, t, "ok") for n in (server, agents, plant) for t in ("configure", "activate")]
+        *((n, "configure", "ok") for n in (server, agents, plant)),
+        *((n, "activate", "ok") for n in (server, agents, plant))]
     seconds = [t["seconds"] for t in written["transitions"]]
     assert seconds == sorted(seconds)
 
 
-def test_a_refused_configure_stops_before_the_next_stage(net, tmp_path) -> None:
+def test_a_refused_configure_activates_nothing(net, tmp_path) -> None:
     node, manager, executor, log = net
     server, agents, plant = _names()
     node(server, refuse=True)
@@ -93,8 +101,9 @@ def test_a_refused_configure_stops_before_the_next_stage(net, tmp_path) -> None:
     report = _Report(str(tmp_path / "lifecycle.json"))
     with pytest.raises(LPVError, match=f"^{server} refused to configure"):
         manage(manager, executor, [[server], [plant]], 20.0, report)
-    assert log == []  # the plant was never configured
-    assert report.data["transitions"][-1]["result"] == "failed"
+    assert log == [(plant, "configure")]  # configured, never activated
+    assert {(t["node"], t["result"]) for t in report.data["transitions"]} == {
+        (server, "failed"), (plant, "ok")}
 
 
 def test_a_node_not_there_is_named_within_the_timeout(net, tmp_path) -> None:
@@ -163,3 +172,32 @@ def test_ros2_lifecycle_verbs_drive_a_node_by_hand(tmp_path) -> None:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_a_foreign_node_of_the_same_name_answering_is_not_a_refusal(net) -> None:
+    """Two networks on one domain: both nodes named alike get the request; the first
+    answer may be the foreign one's refusal. It is recorded 'ambiguous', and ours is
+    brought up all the same (the plant names the foreign network: docs/faults.md)."""
+    node, manager, executor, log = net
+    name = _names()[0]
+    foreign = node(name)
+    foreign.trigger_configure()
+    foreign.trigger_activate()  # the other network's node, active already
+    ours = node(name)
+    report = _Report("")
+    deadline = time.monotonic() + 20
+    while len(_named_twice(manager, [name])) == 0 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    manage(manager, executor, [[name]], 20.0, report)
+    assert [t["transition"] for t in ours.transitions] == ["configure", "activate"]
+    assert {t["result"] for t in report.data["transitions"]} <= {"ok", "ambiguous"}
+
+
+def test_a_restarted_process_configures_itself() -> None:
+    """lpv run restarts an agent process without its manager: autostart comes back."""
+    from lpv_bringup.processes import autostarting
+
+    cmd = ["agent_group", "--ids", "1-3", "--ros-args", "-p", "autostart:=false"]
+    assert autostarting(cmd) == [*cmd[:-1], "autostart:=true"]
+    assert autostarting(["agent_node", "-p", "agent_id:=2"]) == ["agent_node", "-p",
+                                                                 "agent_id:=2"]

@@ -136,7 +136,8 @@ def test_lockstep_over_three_hosts_equals_the_sampled_reference(tmp_path):
     assert run["J_live"] == run["J_reference"]  # exactly: same integrator, same inputs
     hosts = run["hosts"]
     assert hosts["count"] == 3 and hosts["discovery_range"] == "SUBNET"
-    assert hosts["placement"] == {"gain_server": 0, "plant_sim": 0, "agents_1-10": 1,
+    assert hosts["placement"] == {"gain_server": 0, "plant_sim": 0, "lifecycle_manager": 0,
+                                  "agents_1-10": 1,
                                   "agents_11-20": 2}
     assert run["gaps_per_agent"] == {}
 
@@ -243,7 +244,7 @@ def test_compose_one_service_per_node_with_the_nodes_parameters(tmp_path):
         ("gain_server", "gain_server"): _declared(ROOT / "gain_server" / "gain_server"
                                                   / "gain_server_node.py"),
         ("agent_node", "agent_node"): _declared(ROOT / "agent_node" / "agent_node"
-                                                / "agent_node.py"),
+                                                / "follower.py"),
         ("plant_sim", "plant_sim"): _declared(ROOT / "plant_sim" / "plant_sim"
                                               / "plant_sim_node.py"),
     }

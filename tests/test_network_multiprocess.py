@@ -100,11 +100,14 @@ class Observer:
 
 
 def agent_processes_started(logs: Path) -> int:
-    """How many agent processes the runner has started (its ``pids.json``)."""
+    """How many agent processes the runner has started (its ``pids.json``), counted once
+    it has started the lifecycle manager too (the agents configure only when managed)."""
     from lpv_bringup.readiness import read_json
 
-    record = read_json(logs / "pids.json") or {}
-    return sum(1 for name in record.get("processes", {}) if name.startswith("agent"))
+    processes = (read_json(logs / "pids.json") or {}).get("processes", {})
+    if "lifecycle_manager" not in processes:
+        return 0
+    return sum(1 for name in processes if name.startswith("agent"))
 
 
 def recorder_matched(logs: Path, topics_needed: set[str]) -> bool:
@@ -189,6 +192,13 @@ def test_run_completes_and_matches_reference(live_run):
     assert run["integrity_events"] == [] and run["schedules_refused"] == 0
     # every process was stopped cleanly by the runner
     assert all(p["returncode"] is not None for p in run["processes"].values())
+    # lpv run drove the managed nodes: all configured, then activated, the plant last
+    life = run["lifecycle"]
+    assert life["status"] == "active" and life["reason"] is None
+    assert [(t["transition"], t["result"]) for t in life["transitions"]] == [
+        ("configure", "ok")] * 3 + [("activate", "ok")] * 3
+    assert [t["node"] for t in life["transitions"][3:]] == ["gain_server", "_agents_1_20",
+                                                           "plant_sim"]
     assert "J_live" in r.stdout and "J_reference" in r.stdout and "bound" in r.stdout
     # lockstep runs plant and agents SCHED_BATCH by default, and the agents say they did
     assert run["scheduling"] == "batch"
@@ -265,7 +275,12 @@ def test_grouped_agents_give_the_same_run(tmp_path, executor):
     assert run["status"] == "done" and run["steps"] == 20 and run["executor"] == executor
     assert run["J_live"] == run["J_reference"]
     assert sorted(run["processes"]) == ["agents_1-10", "agents_11-20", "gain_server",
-                                        "plant_sim"]
+                                        "lifecycle_manager", "plant_sim"]
+    # both agent processes are managed through their hidden nodes, the plant activated last
+    activated = [t["node"] for t in run["lifecycle"]["transitions"]
+                 if t["transition"] == "activate"]
+    assert activated[0] == "gain_server" and activated[-1] == "plant_sim"
+    assert sorted(activated[1:-1]) == ["_agents_11_20", "_agents_1_10"]
 
 
 def test_fifty_followers_in_the_default_deployment(tmp_path):

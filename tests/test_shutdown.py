@@ -182,7 +182,7 @@ def test_a_signal_while_starting_is_not_lost(schedule, tmp_path, node, sig):
 
 @pytest.mark.parametrize("pkg, exe, table", [
     ("plant_sim", "plant_sim", "plant_sim.plant_sim_node:PARAMETERS"),
-    ("agent_node", "agent_node", "agent_node.agent_node:_PARAMETERS"),
+    ("agent_node", "agent_node", "agent_node.agent_node:PARAMETERS"),
     ("gain_server", "gain_server", "gain_server.gain_server_node:PARAMETERS"),
     ("lpv_recorder", "record", "lpv_recorder.recorder:PARAMETERS")])
 def test_help_prints_the_parameters_instead_of_starting(pkg, exe, table):

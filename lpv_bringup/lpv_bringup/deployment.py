@@ -25,14 +25,14 @@ import math
 import os
 from pathlib import Path
 
-from lpv_ros.topics import hub_node_name
+from lpv_ros.topics import agent_node_name, hub_node_name
 
 from . import netns
 from .errors import RunError
 from .processes import ProcessGroup, find_executable
 
 __all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores", "hub_ready_files",
-           "followers_per_process", "start_agents"]
+           "followers_per_process", "start_agents", "managed_agent_nodes"]
 
 #: ``--agents-per-process auto``: chosen from the host's cores.
 AUTO = "auto"
@@ -104,9 +104,20 @@ def hub_ready_files(N: int, hosts: int, per_process: int, shared_inputs: bool,
             if not (lo == hi and per_process <= 1)}
 
 
+def managed_agent_nodes(N: int, hosts: int, per_process: int) -> list[str]:
+    """The managed node of every agent process :func:`start_agents` starts.
+
+    A follower alone in its process is its own managed node ``agent_<i>``; the followers of
+    an ``agent_group`` process are driven by its hidden node ``_agents_<lo>_<hi>``
+    (:func:`lpv_ros.topics.hub_node_name`), which alone has the lifecycle services.
+    """
+    return [agent_node_name(lo) if lo == hi and per_process <= 1 else hub_node_name(lo, hi)
+            for _host, lo, hi in netns.agent_groups(N, hosts, per_process)]
+
+
 def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gains: str,
                  executor: str, integrity: dict, reports: Path,
-                 shared_inputs: bool = False) -> None:
+                 shared_inputs: bool = False, autostart: bool = True) -> None:
     """Start one ``agent_node`` per follower, or ``agent_group`` processes of ``per_process``.
 
     Parameters
@@ -126,6 +137,9 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
         Folder of the agents' end-of-run reports.
     shared_inputs : bool, optional
         Grouped followers share one hub subscription per topic.
+    autostart : bool, optional
+        False: the processes wait unconfigured for the lifecycle manager
+        (:func:`managed_agent_nodes` names their managed nodes).
     """
     unproven = bool(integrity.get("allow_unproven_gains"))
     params = {k: v for k, v in integrity.items() if k != "allow_unproven_gains"}
@@ -136,7 +150,7 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
             group.start(f"agent_{lo}", "agent", "agent_node", {
                 "agent_id": lo, "mode": gains, "executor": executor,
                 "report_file": str((reports / f"agent_{lo}.json").resolve()),
-                **params}, host=host or 0)
+                **params, **({} if autostart else {"autostart": False})}, host=host or 0)
             continue
         cmd = [str(find_executable("agent_node", "agent_group")), "--ids", f"{lo}-{hi}",
                "--mode", gains, "--executor", executor,
@@ -145,5 +159,6 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
                *(["--key-file", integrity["key_file"]] if integrity["key_file"] else []),
                *(["--allow-unproven-gains"] if unproven else []),
                "--report-dir", str(reports.resolve()),
-               *(["--shared-inputs"] if shared_inputs else [])]
+               *(["--shared-inputs"] if shared_inputs else []),
+               *([] if autostart else ["--ros-args", "-p", "autostart:=false"])]
         group.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=cmd)

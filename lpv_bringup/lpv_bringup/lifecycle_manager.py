@@ -8,9 +8,11 @@ them, as nav2's lifecycle manager brings up its servers::
     lifecycle_manager --stage gain_server --stage _agents_1_10,_agents_11_20
                       --stage plant_sim --report logs/lifecycle.json --timeout 120
 
-Every node of a stage is configured, then every one activated (the calls of a stage go
-out together), through the node's ``change_state`` service (``lifecycle_msgs``); the next
-stage starts once the whole stage is active, so the plant, the last stage, activates last.
+Every node of every stage is configured first, all at once (a configure needs no other
+node: an agent subscribes to the schedule, which may come later), then the stages are
+activated in order, the calls of a stage going out together, through each node's
+``change_state`` service (``lifecycle_msgs``): a stage is activated once the one before
+it is active, so the plant, the last stage, activates last.
 Each transition is written to the report as it ends (``{"transitions": [{"node",
 "transition", "result", "seconds"}], "status", "reason"}``, atomically; run.json's
 ``lifecycle``); ``status`` is ``active`` when every node is, ``failed`` otherwise, with
@@ -30,7 +32,7 @@ from lpv_ros.node_base import write_report
 
 __all__ = ["build_parser", "manage", "main", "TRANSITIONS"]
 
-#: The transitions of a stage, in order (lifecycle_msgs/msg/Transition ids by name).
+#: The transitions it drives, in order.
 TRANSITIONS = ("configure", "activate")
 #: Seconds between two looks for a service or an answer.
 POLL_SECONDS = 0.05
@@ -41,10 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="lifecycle_manager", description=(
         "Configure and activate ROS 2 managed nodes, one stage after the other."))
     ap.add_argument("--stage", action="append", required=True, metavar="NODE[,NODE...]",
-                    help="nodes brought up together; stages go in the order given")
+                    help="nodes activated together; stages are activated in the order "
+                         "given, after every node is configured")
     ap.add_argument("--report", default="", help="JSON file of every transition")
     ap.add_argument("--timeout", type=float, default=60.0,
-                    help="seconds a stage's services and transitions may take (default 60)")
+                    help="seconds the services and transitions may take in all (default 60)")
     return ap
 
 
@@ -70,9 +73,23 @@ class _Report:
             write_report(self.path, self.data)
 
 
+def _named_twice(node, names: list[str]) -> set[str]:
+    """The nodes of ``names`` that more than one node of the graph is named.
+
+    Two networks on one domain (a foreign network) have nodes of the same names: a
+    request reaches both, and the first answer may be the other's (a refusal: it is
+    active already).  Such an answer is recorded ``ambiguous`` and not taken as a
+    refusal: the plant names the foreign network and fails the run (docs/faults.md).
+    """
+    seen: dict[str, int] = {}
+    for name, _ns in node.get_node_names_and_namespaces():
+        seen[name] = seen.get(name, 0) + 1
+    return {n for n in names if seen.get(n, 0) > 1}
+
+
 def manage(node, executor, stages: list[list[str]], timeout: float, report: _Report,
            stopped=lambda: False) -> None:
-    """Bring every stage up in order.
+    """Configure every node of every stage together, then activate stage by stage.
 
     Raises
     ------
@@ -82,18 +99,19 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
 
+    deadline = time.monotonic() + timeout
+
     def spin() -> None:
         if stopped():
             raise LPVError("interrupted")
         executor.spin_once(timeout_sec=POLL_SECONDS)
 
-    ids = {"configure": Transition.TRANSITION_CONFIGURE,
-           "activate": Transition.TRANSITION_ACTIVATE}
-    for stage in stages:
-        clients = {name: node.create_client(ChangeState, f"/{name}/change_state")
-                   for name in stage}
-        deadline = time.monotonic() + timeout
-        waiting = list(stage)
+    names = [name for stage in stages for name in stage]
+    clients = {name: node.create_client(ChangeState, f"/{name}/change_state")
+               for name in names}
+
+    def transition(group: list[str], label: str, transition_id: int) -> None:
+        waiting = list(group)
         while waiting:
             waiting = [n for n in waiting if not clients[n].service_is_ready()]
             if waiting and time.monotonic() > deadline:
@@ -101,31 +119,38 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
                                f"{timeout:g} s (is the node running, with autostart:=false?)")
             if waiting:
                 spin()
-        for transition in TRANSITIONS:
-            futures = {}
-            for name in stage:
-                req = ChangeState.Request()
-                req.transition.id = ids[transition]
-                futures[name] = clients[name].call_async(req)
-            while not all(f.done() for f in futures.values()):
-                if time.monotonic() > deadline:
-                    late = [n for n, f in futures.items() if not f.done()]
-                    for n in late:
-                        report.add(n, transition, "no answer")
-                    raise LPVError(f"{', '.join(late)}: no answer to {transition} within "
-                                   f"{timeout:g} s")
-                spin()
-            refused = []
-            for name, fut in futures.items():
-                ok = fut.result() is not None and fut.result().success
-                report.add(name, transition, "ok" if ok else "failed")
-                if not ok:
-                    refused.append(name)
-            if refused:
-                raise LPVError(f"{', '.join(refused)} refused to {transition} (its log says "
-                               "why)")
-        for client in clients.values():
-            node.destroy_client(client)
+        futures = {}
+        for name in group:
+            req = ChangeState.Request()
+            req.transition.id = transition_id
+            futures[name] = clients[name].call_async(req)
+        while not all(f.done() for f in futures.values()):
+            if time.monotonic() > deadline:
+                late = [n for n, f in futures.items() if not f.done()]
+                for n in late:
+                    report.add(n, label, "no answer")
+                raise LPVError(f"{', '.join(late)}: no answer to {label} within "
+                               f"{timeout:g} s")
+            spin()
+        refused = []
+        twice = _named_twice(node, group)
+        for name, fut in futures.items():
+            ok = fut.result() is not None and fut.result().success
+            if not ok and name in twice:  # the answer may be the other node's
+                report.add(name, label, "ambiguous")
+                continue
+            report.add(name, label, "ok" if ok else "failed")
+            if not ok:
+                refused.append(name)
+        if refused:
+            raise LPVError(f"{', '.join(refused)} refused to {label} (its log says why)")
+
+    # configure needs no other node (an agent's schedule may come later): all at once
+    transition(names, "configure", Transition.TRANSITION_CONFIGURE)
+    for stage in stages:
+        transition(stage, "activate", Transition.TRANSITION_ACTIVATE)
+    for client in clients.values():
+        node.destroy_client(client)
 
 
 def main(args: list[str] | None = None) -> int:

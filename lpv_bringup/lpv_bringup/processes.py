@@ -35,7 +35,7 @@ from .cpu_policy import CpuPolicy
 from .errors import RunError
 
 __all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all", "clean_leftovers",
-           "child_preexec", "start_time", "RESCHEDULE_SECONDS"]
+           "child_preexec", "start_time", "RESCHEDULE_SECONDS", "autostarting"]
 
 #: Seconds after a restart at which a restarted process gets the run's real-time policy
 #: (its imports and discovery done; threads it starts later inherit the policy).
@@ -174,6 +174,11 @@ def ros_args(params: dict, node_name: str) -> list[str]:
             v = "[" + ",".join(f"'{x}'" for x in v) + "]"
         out += ["-p", f"{k}:={v}"]
     return out
+
+
+def autostarting(cmd: list) -> list:
+    """``cmd`` with the node configuring and activating itself (a restart: no manager)."""
+    return [c.replace("autostart:=false", "autostart:=true") for c in cmd]
 
 
 @dataclass
@@ -320,7 +325,7 @@ class ProcessGroup:
         p.cpu_seconds = 0.0
         # the node's /diagnostics say how often it was restarted (lpv_ros.diagnostics)
         env = {**(p.env or self.env), RESTARTS_ENV: str(p.restarts + 1)}
-        p.popen = self._popen(p.cmd, env, p.log, "a", p.kind)
+        p.popen = self._popen(autostarting(p.cmd), env, p.log, "a", p.kind)
         p.note_pid()
         p.restarts += 1
         self._write_pids()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from lpv_core.jsondata import write_json_atomic
@@ -68,7 +69,7 @@ def relative_topic(topic: str) -> str:
 
 
 def wait_recorder(rec: Proc, ready: Path, timeout: float,
-                  matched: tuple[str, ...] = ()) -> None:
+                  matched: tuple[str, ...] = (), check: Callable[[], None] | None = None) -> None:
     """Wait until the recorder has subscribed to every topic and matched ``matched``.
 
     The agents' control writers exist before the plant starts, so the runner waits until
@@ -85,6 +86,9 @@ def wait_recorder(rec: Proc, ready: Path, timeout: float,
         Seconds to wait at most.
     matched : tuple of str
         Topics (relative names) the recorder must have matched.
+    check : callable, optional
+        Called every poll; what it raises ends the wait (the runner's stop request, its
+        lifecycle manager's failure).
     """
     ready_by = time.perf_counter() + timeout
     while True:
@@ -92,6 +96,8 @@ def wait_recorder(rec: Proc, ready: Path, timeout: float,
         have = set() if state is None else {relative_topic(t) for t in state.get("matched", [])}
         if state is not None and set(matched) <= have:
             return
+        if check is not None:
+            check()
         if not rec.alive:
             raise RunError(f"the recorder exited with code {rec.popen.returncode} "
                            f"(see {rec.log})")

@@ -53,6 +53,11 @@ class RunFiles:
         return self.logs / "plant.start"
 
     @property
+    def lifecycle(self) -> Path:
+        """The lifecycle manager's record of every transition (run.json's ``lifecycle``)."""
+        return self.logs / "lifecycle.json"
+
+    @property
     def agent_reports(self) -> Path:
         """The agents' end-of-run reports (``agent_<i>.json``)."""
         return self.logs / "agents"
@@ -85,6 +90,6 @@ class RunFiles:
                 raise RunError(f"{self.bag} exists and is not a bag: move it away")
             shutil.rmtree(self.bag)
         for f in (self.recorder_ready, self.recorder_counts, self.plant_result,
-                  self.plant_ready, self.plant_start):
+                  self.plant_ready, self.plant_start, self.lifecycle):
             f.unlink(missing_ok=True)
         return self

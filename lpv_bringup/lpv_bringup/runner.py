@@ -54,12 +54,18 @@ from .cpu_policy import (
     rt_priority_available,
     set_policy,
 )
-from .deployment import followers_per_process, hub_ready_files, start_agents, usable_cores
+from .deployment import (
+    followers_per_process,
+    hub_ready_files,
+    managed_agent_nodes,
+    start_agents,
+    usable_cores,
+)
 from .domain import run_domain
 from .errors import RunError
 from .options import RunOptions, build_parser
 from .processes import ProcessGroup, clean_leftovers, find_executable, stop_all
-from .readiness import StartGate, wait_recorder
+from .readiness import StartGate, read_json, wait_recorder
 from .run_files import RunFiles
 from .run_report import (
     EXIT_STATUS,
@@ -76,6 +82,9 @@ from .run_report import (
 )
 from .schedule import ensure_schedule, load_key, prepare_schedule, write_scenario
 from .supervisor import Supervisor, exit_words
+
+#: The lifecycle manager's process (and log) name.
+MANAGER_NODE = "lifecycle_manager"
 
 __all__ = ["RunOptions", "RunError", "RunFailed", "run_network", "keyword_options",
            "run_from_args",
@@ -279,6 +288,7 @@ class _LiveRun:
                           "key_file": str(Path(opts.key_file).resolve()) if opts.key_file
                           else "", "allow_unproven_gains": not self.proof_checked}
         self.topo = self.fault = self.rec = self.plant = self.supervisor = None
+        self.manager = None  # the lifecycle manager's process while it runs
         self.start_gate: StartGate | None = None
         self.live: live.LiveProcess | None = None
 
@@ -342,7 +352,8 @@ class _LiveRun:
     def _known(self) -> dict:
         """What a run that did not get to its end knows of itself beyond its processes."""
         o = self.opts
-        out = {"timing": o.timing, "gains": o.gains, "period": self.h, "horizon": self.T}
+        out = {"timing": o.timing, "gains": o.gains, "period": self.h, "horizon": self.T,
+               "lifecycle": read_json(self.files.lifecycle)}
         try:
             out.update(self._deployment())
         except (KeyError, TypeError, ValueError):
@@ -359,8 +370,19 @@ class _LiveRun:
     def _check(self) -> None:
         """Every poll of the supervisor: a due stop request, then the plant's start file."""
         self.guard.check()
+        if self.manager is not None and not self.manager.alive:
+            self._managed()
         if self.start_gate is not None:
             self.start_gate.poll()
+
+    def _managed(self) -> None:
+        """The lifecycle manager is done: every node active, or the run fails saying why."""
+        p, self.manager = self.manager, None
+        if p.popen.returncode == 0:
+            return
+        rec = read_json(self.files.lifecycle) or {}
+        raise RunError(f"the managed nodes did not all come up: "
+                       f"{rec.get('reason') or exit_words(p.popen.returncode)} (see {p.log})")
 
     def _limit(self) -> float:
         """Seconds the whole run may take."""
@@ -369,7 +391,7 @@ class _LiveRun:
         return o.run_timeout or (o.start_timeout + 60.0 + per_step)
 
     def _start(self) -> None:
-        """Recorder, gain server, followers, link faults, then the plant."""
+        """Recorder, then gain server, followers and plant (inactive) and their manager."""
         o, f = self.opts, self.files
         if o.live is not None:  # its imports and server while the others start
             self.live = live.LiveProcess(self.group, f.logs, self.say)
@@ -383,14 +405,26 @@ class _LiveRun:
             "schedule_file": str(self.sched_path.resolve()), "scenario": self.scenario_spec,
             "mode": o.gains, "expected_hash": self.sched.scenario_hash,
             "key_file": self.integrity["key_file"], "executor": o.executor,
-            "allow_unproven_gains": not self.proof_checked})
+            "allow_unproven_gains": not self.proof_checked, "autostart": False})
         start_agents(self.group, self.sc.N, o.hosts, self.per_process, o.gains, o.executor,
-                     self.integrity, f.agent_reports, o.shared_inputs)
+                     self.integrity, f.agent_reports, o.shared_inputs, autostart=False)
+        # started now, inactive (it publishes nothing before its activation): its
+        # configure (scenario, plant, endpoints) overlaps the others' start-up
+        self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
+        # every managed node configured at once, then activated stage by stage, the plant
+        # last (lpv_bringup.lifecycle_manager); step 0 still waits for the start gate
+        self.manager = self.group.start(MANAGER_NODE, "lifecycle", "lpv_bringup", {}, cmd=[
+            str(find_executable("lpv_bringup", "lifecycle_manager")),
+            "--stage", "gain_server",
+            "--stage", ",".join(managed_agent_nodes(self.sc.N, o.hosts, self.per_process)),
+            "--stage", PLANT_NODE, "--report", str(f.lifecycle.resolve()),
+            "--timeout", f"{o.start_timeout:g}"])
         if self.topo is not None and o.link:
             self.fault = netns.link_faults(self.topo, o.link, f.out, self.env)
         if self.rec is not None:
             wait_recorder(self.rec, f.recorder_ready, o.start_timeout, (
-                GAIN_SCHEDULE, *(control_topic(i) for i in range(1, self.sc.N + 1))))
+                GAIN_SCHEDULE, *(control_topic(i) for i in range(1, self.sc.N + 1))),
+                check=self._check)
         if self.live is not None:
             self.live.wait(min(o.start_timeout, live.START_SECONDS))
         self.start_gate = StartGate(f.plant_start, self.sc.N,
@@ -398,7 +432,6 @@ class _LiveRun:
                                     hub_ready_files(self.sc.N, o.hosts, self.per_process,
                                                     o.shared_inputs, f.agent_reports),
                                     control_readers=len(live.expected(self.live, o.timing)))
-        self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
         if self.fault is not None:
             self.fault.start()
 
@@ -410,6 +443,7 @@ class _LiveRun:
                 "ready_file": str(f.plant_ready.resolve()),
                 "start_file": str(f.plant_start.resolve()),
                 "exit_on_done": True, "start_timeout": float(o.start_timeout),
+                "autostart": False,
                 "executor": o.executor,
                 # the recorder must be subscribed (by name) before step 0: nothing is lost;
                 # the live view too in lockstep (a whole run can take a second), never
@@ -460,6 +494,7 @@ class _LiveRun:
                # the runner's check, and every agent's own (lpv_core.proof)
                "proof_checked": self.proof_checked and all(
                    r.get("proof_checked", False) for r in reports.values())}
+        run["lifecycle"] = read_json(f.lifecycle)
         if self.live is not None:
             run["live_view"] = self.live.report()
         if self.rec is not None:

@@ -36,6 +36,9 @@ SURVIVABLE_KINDS = ("agent", "gain_server")
 #: Process kinds the run does not depend on: an exit is recorded and left down, whatever
 #: ``--on-agent-exit`` says (the live view, lpv_bringup.live).
 OPTIONAL_KINDS = ("live_view",)
+#: Process kinds that exit once their work is done (the lifecycle manager, once every node
+#: is active): the runner judges their exit code itself.
+FINITE_KINDS = ("lifecycle",)
 #: Seconds between two progress lines of a realtime run.
 PROGRESS_SECONDS = 2.0
 #: Poll interval of the supervision loop, and of CPU sampling [s].
@@ -171,6 +174,9 @@ class Supervisor:
     def _exited(self, p: Proc, now: float) -> None:
         """Restart ``p``, leave it down or end the run, as the policy says."""
         how = exit_words(p.popen.returncode)
+        if p.kind in FINITE_KINDS:
+            p.handled = True
+            return
         if p.kind in OPTIONAL_KINDS:  # the control loop never depended on it
             self.say(f"[run] {p.name} {how}: the run goes on without it")
             p.handled = True

@@ -158,3 +158,10 @@ def test_a_transition_the_state_has_not_is_refused_not_fatal(context) -> None:
     assert answers == [False, True]  # configure refused in 'active'; the node still serves
     assert node.transitions[-1]["transition"] == "deactivate"
     executor.shutdown()
+
+
+def test_once_logs_at_several_severities_through_one_rclpy_logger(context) -> None:
+    """rclpy refuses one call site logging at two severities: Once has one per level."""
+    once = Once(_node(context).get_logger())
+    assert once("a", "a warning") and once("b", "an error", "error")
+    assert once("c", "a note", "info") and once("d", "another warning")

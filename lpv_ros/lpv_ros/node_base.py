@@ -50,7 +50,13 @@ class Once:
         if key in self.said:
             return False
         self.said.add(key)
-        getattr(self._logger, level)(text)
+        # one call site per severity: rclpy refuses a site that logs at two
+        if level == "error":
+            self._logger.error(text)
+        elif level == "info":
+            self._logger.info(text)
+        else:
+            self._logger.warning(text)
         return True
 
     def __contains__(self, key) -> bool:

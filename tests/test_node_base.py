@@ -61,6 +61,11 @@ def test_declare_turns_rclpy_refusals_into_one_line(context) -> None:
         declare(_node(context, seed=1.5), TABLE)
     with pytest.raises(ParameterError, match=r"^parameter period = 2\.0 must be in"):
         declare(_node(context, period=2.0), TABLE)
+    with pytest.raises(ParameterError, match=r"^parameter seed = -3 must be in \[0, inf\]$"):
+        declare(_node(context, seed=-3), TABLE)  # refused by rclpy's range, value named
+    unset = (Param("agent_id", 0, "id (0: unset)", low=1, unset_ok=0),)
+    with pytest.raises(ParameterError, match=r"\(e\.g\. -p agent_id:=1\)$"):
+        declare(_node(context, agent_id="x"), unset)  # the example sets it
     with pytest.raises(ParameterError, match="timing = 'fast' is not one of"):
         declare(_node(context, timing="fast"), TABLE)
 

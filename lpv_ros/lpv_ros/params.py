@@ -155,13 +155,18 @@ def declare(node, table: Sequence[Param]) -> dict:
             raise ParameterError(f"parameter {p.name} must be of type {p.kind}, not "
                                  f"{_RCL_TYPES.get(got, got.lower())} "
                                  f"(e.g. -p {p.name}:={_example(p)})") from None
-        except InvalidParameterValueException:
-            raise ParameterError(f"parameter {p.name} must be {p.allowed()}") from None
+        except InvalidParameterValueException as exc:
+            text = str(exc.args[0]) if exc.args else ""
+            value = text.split("value (", 1)[-1].split(") for parameter", 1)[0]
+            shown = f" = {value}" if "value (" in text else ""
+            raise ParameterError(f"parameter {p.name}{shown} must be {p.allowed()}") from None
     check_values(table, values)
     return values
 
 
 def _example(p: Param) -> str:
+    if p.unset_ok is not None and p.default == p.unset_ok and p.low is not None:
+        return f"{p.low:g}"  # a value that sets it, not the one meaning unset
     if isinstance(p.default, bool):
         return "true"
     if isinstance(p.default, float):

@@ -201,3 +201,25 @@ def test_a_restarted_process_configures_itself() -> None:
     assert autostarting(cmd) == [*cmd[:-1], "autostart:=true"]
     assert autostarting(["agent_node", "-p", "agent_id:=2"]) == ["agent_node", "-p",
                                                                  "agent_id:=2"]
+
+
+def test_the_runs_own_service_name_leaves_a_same_named_foreign_node_alone(net) -> None:
+    """lpv run renames its nodes' change_state (deployment.lifecycle_remap) and its manager
+    calls that name: a node of the same name from another network gets no request."""
+    from lpv_bringup.deployment import lifecycle_remap
+
+    node, manager, executor, log = net
+    name, suffix = _names()[0], f"_{uuid.uuid4().hex[:8]}"
+    foreign = node(name)
+    (old, new), = lifecycle_remap(name, suffix).items()
+    ours = _Managed(name, log, context=manager.context, cli_args=[
+        "--ros-args", "-r", f"{old}:={new}"], parameter_overrides=[
+        Parameter("autostart", value=False)])
+    executor.add_node(ours)
+    try:
+        manage(manager, executor, [[name]], 20.0, _Report(""), suffix=suffix)
+        assert [t["transition"] for t in ours.transitions] == ["configure", "activate"]
+        assert foreign.transitions == []
+    finally:
+        executor.remove_node(ours)
+        ours.destroy_node()

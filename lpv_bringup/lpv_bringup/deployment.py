@@ -32,7 +32,7 @@ from .errors import RunError
 from .processes import ProcessGroup, find_executable
 
 __all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores", "hub_ready_files",
-           "followers_per_process", "start_agents", "managed_agent_nodes"]
+           "followers_per_process", "start_agents", "managed_agent_nodes", "lifecycle_remap"]
 
 #: ``--agents-per-process auto``: chosen from the host's cores.
 AUTO = "auto"
@@ -104,6 +104,19 @@ def hub_ready_files(N: int, hosts: int, per_process: int, shared_inputs: bool,
             if not (lo == hi and per_process <= 1)}
 
 
+def lifecycle_remap(node: str, suffix: str) -> dict[str, str]:
+    """The remapping that gives ``node``'s ``change_state`` service the run's own name.
+
+    Two networks on one domain have nodes of the same names: a request to
+    ``/plant_sim/change_state`` would reach both, and the first answer (maybe the other's)
+    would be taken.  ``lpv run`` renames the service of each of its managed nodes
+    ``change_state<suffix>`` (a suffix of its own) and its manager calls that name.
+    """
+    if not suffix:
+        return {}
+    return {f"/{node}/change_state": f"/{node}/change_state{suffix}"}
+
+
 def managed_agent_nodes(N: int, hosts: int, per_process: int) -> list[str]:
     """The managed node of every agent process :func:`start_agents` starts.
 
@@ -117,7 +130,8 @@ def managed_agent_nodes(N: int, hosts: int, per_process: int) -> list[str]:
 
 def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gains: str,
                  executor: str, integrity: dict, reports: Path,
-                 shared_inputs: bool = False, autostart: bool = True) -> None:
+                 shared_inputs: bool = False, autostart: bool = True,
+                 service_suffix: str = "") -> None:
     """Start one ``agent_node`` per follower, or ``agent_group`` processes of ``per_process``.
 
     Parameters
@@ -140,6 +154,8 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
     autostart : bool, optional
         False: the processes wait unconfigured for the lifecycle manager
         (:func:`managed_agent_nodes` names their managed nodes).
+    service_suffix : str, optional
+        The run's name for their ``change_state`` services (:func:`lifecycle_remap`).
     """
     unproven = bool(integrity.get("allow_unproven_gains"))
     params = {k: v for k, v in integrity.items() if k != "allow_unproven_gains"}
@@ -150,7 +166,8 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
             group.start(f"agent_{lo}", "agent", "agent_node", {
                 "agent_id": lo, "mode": gains, "executor": executor,
                 "report_file": str((reports / f"agent_{lo}.json").resolve()),
-                **params, **({} if autostart else {"autostart": False})}, host=host or 0)
+                **params, **({} if autostart else {"autostart": False})}, host=host or 0,
+                remaps=lifecycle_remap(agent_node_name(lo), service_suffix))
             continue
         cmd = [str(find_executable("agent_node", "agent_group")), "--ids", f"{lo}-{hi}",
                "--mode", gains, "--executor", executor,
@@ -160,5 +177,9 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
                *(["--allow-unproven-gains"] if unproven else []),
                "--report-dir", str(reports.resolve()),
                *(["--shared-inputs"] if shared_inputs else []),
-               *([] if autostart else ["--ros-args", "-p", "autostart:=false"])]
+               *([] if autostart else ["--ros-args", "-p", "autostart:=false"]),
+               *(["--ros-args"] if autostart and service_suffix else []),
+               *(a for old, new in lifecycle_remap(hub_node_name(lo, hi),
+                                                   service_suffix).items()
+                 for a in ("-r", f"{old}:={new}"))]
         group.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=cmd)

@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="nodes activated together; stages are activated in the order "
                          "given, after every node is configured")
     ap.add_argument("--report", default="", help="JSON file of every transition")
+    ap.add_argument("--service-suffix", default="", metavar="SUFFIX",
+                    help="call NODE/change_stateSUFFIX: the run's own name for the service "
+                         "(lpv run remaps it, so a second network on the domain never "
+                         "answers or obeys)")
     ap.add_argument("--timeout", type=float, default=60.0,
                     help="seconds the services and transitions may take in all (default 60)")
     return ap
@@ -88,7 +92,7 @@ def _named_twice(node, names: list[str]) -> set[str]:
 
 
 def manage(node, executor, stages: list[list[str]], timeout: float, report: _Report,
-           stopped=lambda: False) -> None:
+           stopped=lambda: False, suffix: str = "") -> None:
     """Configure every node of every stage together, then activate stage by stage.
 
     Raises
@@ -107,7 +111,7 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
         executor.spin_once(timeout_sec=POLL_SECONDS)
 
     names = [name for stage in stages for name in stage]
-    clients = {name: node.create_client(ChangeState, f"/{name}/change_state")
+    clients = {name: node.create_client(ChangeState, f"/{name}/change_state{suffix}")
                for name in names}
 
     def transition(group: list[str], label: str, transition_id: int) -> None:
@@ -170,7 +174,8 @@ def main(args: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        manage(node, executor, stages, opts.timeout, report, lambda: stopper.stopped)
+        manage(node, executor, stages, opts.timeout, report, lambda: stopper.stopped,
+               opts.service_suffix)
         report.end("active")
         node.get_logger().info(f"active: {', '.join(n for s in stages for n in s)}")
         return 0

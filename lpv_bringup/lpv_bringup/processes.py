@@ -150,7 +150,7 @@ def find_executable(pkg: str, exe: str) -> Path:
                    "(bash tools/setup.sh) and `source tools/ros_env.sh`")
 
 
-def ros_args(params: dict, node_name: str) -> list[str]:
+def ros_args(params: dict, node_name: str, remaps: dict | None = None) -> list[str]:
     """``--ros-args`` naming the node and setting ``params`` (a node's defaults left out).
 
     Parameters
@@ -159,12 +159,16 @@ def ros_args(params: dict, node_name: str) -> list[str]:
         Parameter name -> value (bool, number, string or list of strings).
     node_name : str
         The node's name (``-r __node:=``).
+    remaps : dict, optional
+        Further remapping rules, name -> new name (``-r FROM:=TO``).
 
     Returns
     -------
     list of str
     """
     out = ["--ros-args", "-r", f"__node:={node_name}"]
+    for old, new in (remaps or {}).items():
+        out += ["-r", f"{old}:={new}"]
     for k, v in params.items():
         if v == "" or (isinstance(v, list) and not any(v)):
             continue  # the node's default ('' / []): rcl cannot parse an empty override
@@ -265,9 +269,9 @@ class ProcessGroup:
         self.placement: dict[str, int] = {}
 
     def start(self, name: str, kind: str, pkg: str, params: dict,
-              cmd: list | None = None, host: int = 0) -> Proc:
+              cmd: list | None = None, host: int = 0, remaps: dict | None = None) -> Proc:
         """Start the node ``name`` (``pkg``'s executable with ``params``, or ``cmd``)."""
-        cmd = cmd or [str(self.exes[pkg]), *ros_args(params, name)]
+        cmd = cmd or [str(self.exes[pkg]), *ros_args(params, name, remaps)]
         env = self.env
         if self.hosts is not None:  # on namespaced host `host`: ip netns exec, UDP only
             cmd = [*self.hosts.exec_prefix(host), *cmd]

@@ -31,6 +31,7 @@ import os
 import signal
 import sys
 import time
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -57,6 +58,7 @@ from .cpu_policy import (
 from .deployment import (
     followers_per_process,
     hub_ready_files,
+    lifecycle_remap,
     managed_agent_nodes,
     start_agents,
     usable_cores,
@@ -289,6 +291,8 @@ class _LiveRun:
                           else "", "allow_unproven_gains": not self.proof_checked}
         self.topo = self.fault = self.rec = self.plant = self.supervisor = None
         self.manager = None  # the lifecycle manager's process while it runs
+        # the run's own name for its nodes' change_state services (deployment.lifecycle_remap)
+        self.suffix = f"_{uuid.uuid4().hex[:12]}"
         self.start_gate: StartGate | None = None
         self.live: live.LiveProcess | None = None
 
@@ -405,12 +409,15 @@ class _LiveRun:
             "schedule_file": str(self.sched_path.resolve()), "scenario": self.scenario_spec,
             "mode": o.gains, "expected_hash": self.sched.scenario_hash,
             "key_file": self.integrity["key_file"], "executor": o.executor,
-            "allow_unproven_gains": not self.proof_checked, "autostart": False})
+            "allow_unproven_gains": not self.proof_checked, "autostart": False},
+            remaps=lifecycle_remap("gain_server", self.suffix))
         start_agents(self.group, self.sc.N, o.hosts, self.per_process, o.gains, o.executor,
-                     self.integrity, f.agent_reports, o.shared_inputs, autostart=False)
+                     self.integrity, f.agent_reports, o.shared_inputs, autostart=False,
+                     service_suffix=self.suffix)
         # started now, inactive (it publishes nothing before its activation): its
         # configure (scenario, plant, endpoints) overlaps the others' start-up
-        self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params())
+        self.plant = self.group.start(PLANT_NODE, "plant", "plant_sim", self._plant_params(),
+                                      remaps=lifecycle_remap(PLANT_NODE, self.suffix))
         # every managed node configured at once, then activated stage by stage, the plant
         # last (lpv_bringup.lifecycle_manager); step 0 still waits for the start gate
         self.manager = self.group.start(MANAGER_NODE, "lifecycle", "lpv_bringup", {}, cmd=[
@@ -418,7 +425,7 @@ class _LiveRun:
             "--stage", "gain_server",
             "--stage", ",".join(managed_agent_nodes(self.sc.N, o.hosts, self.per_process)),
             "--stage", PLANT_NODE, "--report", str(f.lifecycle.resolve()),
-            "--timeout", f"{o.start_timeout:g}"])
+            "--timeout", f"{o.start_timeout:g}", "--service-suffix", self.suffix])
         if self.topo is not None and o.link:
             self.fault = netns.link_faults(self.topo, o.link, f.out, self.env)
         if self.rec is not None:

@@ -50,7 +50,7 @@ from agent_node.agent_hub import AgentHub  # noqa: E402
 from agent_node.agent_node import AgentNode  # noqa: E402
 from agent_node.manager import FollowerManager  # noqa: E402
 from lpv_core.gains import load_schedule  # noqa: E402
-from lpv_msgs.msg import AgentState, ControlInput  # noqa: E402
+from lpv_msgs.msg import ControlInput  # noqa: E402
 from lpv_ros.topics import RHO, hub_node_name  # noqa: E402
 from plant_sim.plant_sim_node import PlantSim  # noqa: E402
 
@@ -289,29 +289,23 @@ def test_an_agent_process_deactivated_mid_run_leaves_j_the_reference(net, paper,
         add_agent(net, i)
     opts = build_parser().parse_args(["--ids", "11-20", "--shared-inputs"])
     hub = net.add(AgentHub(hub_node_name(11, N), **net.kw))
-    for i in grouped:
-        net.add(_agent(i, opts, hub, **net.kw))
-    probe = net.add(Node("probe", **net.kw))
-    steps: list[int] = []  # the step of every x_0 the plant published
-    probe.create_subscription(AgentState, "agent_0/state", lambda m: steps.append(m.step),
-                              10 * N)
-    controls: list[int] = []  # the step of every control of the group
-    for i in grouped:
-        probe.create_subscription(ControlInput, f"agent_{i}/control",
-                                  lambda m: controls.append(m.step), 10)
+    followers = [net.add(_agent(i, opts, hub, **net.kw)) for i in grouped]
     result = tmp_path / "plant.json"
     plant = net.add(PlantSim(parameter_overrides=params(
         scenario="paper_example", timing="lockstep", period=PERIOD, horizon=HORIZON,
         timeout=PLANT_TIMEOUT, result_file=str(result)), **net.kw))
     state, change = _lifecycle(net, net.add(Node("lifecycle_client", **net.kw)),
                                hub_node_name(11, N))
-    assert wait_until(lambda: steps and max(steps) >= 5, RUN_TIMEOUT), plant.network_gaps()
+    # the plant's own step and the followers' own counts (a probe's queue can lag behind)
+    assert wait_until(lambda: plant.loop is not None and plant.loop.k >= 5, RUN_TIMEOUT), \
+        plant.network_gaps()
     assert change("deactivate") and state() == "inactive"
     time.sleep(SETTLE)  # what was on the wire at the deactivation arrives
-    held, sent = max(steps), len(controls)
+    held, sent = plant.loop.k, sum(f.controls_published for f in followers)
     time.sleep(PAUSE)
-    assert len(controls) == sent  # inactive: no control, not even for the step sent again
-    assert max(steps) == held < HORIZON / PERIOD  # mid-run: the plant waits for them
+    # inactive: no control, not even for the step sent again
+    assert sum(f.controls_published for f in followers) == sent
+    assert plant.loop.k == held < HORIZON / PERIOD  # mid-run: the plant waits for them
     assert change("activate") and state() == "active"
     assert plant.done_event.wait(RUN_TIMEOUT), plant.network_gaps()
     res = json.loads(result.read_text())

@@ -77,10 +77,12 @@ def manager_of(net: Network):
 
 
 def silent_for(net: Network, plant: PlantSim, seen: list, seconds: float) -> bool:
-    """Whether the plant took, published and sent no step for ``seconds``."""
-    k, published, got = plant.loop.k, plant.stepper.published_steps, len(seen)
-    return not wait_until(lambda: (plant.loop.k, plant.stepper.published_steps, len(seen))
-                          != (k, published, got), seconds)
+    """Whether the plant took, published and sent no step for ``seconds``: its own counts
+    stand still and no state of a later step reaches the probe (whose queue may still
+    deliver earlier ones: it can lag behind under one executor)."""
+    k, published = plant.loop.k, plant.stepper.published_steps
+    return not wait_until(lambda: (plant.loop.k, plant.stepper.published_steps) != (
+        k, published) or max(seen, default=-1) > k, seconds)
 
 
 def test_with_autostart_false_the_plant_waits_unconfigured_and_silent(net):

@@ -29,7 +29,7 @@ from lpv_ros.topics import agent_node_name, hub_node_name
 
 from . import netns
 from .errors import RunError
-from .processes import ProcessGroup, find_executable
+from .processes import ProcessGroup, find_executable, remap_args
 
 __all__ = ["AUTO", "MAX_AGENT_PROCESSES", "RESERVED_CORES", "usable_cores", "hub_ready_files",
            "followers_per_process", "start_agents", "managed_agent_nodes", "lifecycle_remap"]
@@ -104,6 +104,12 @@ def hub_ready_files(N: int, hosts: int, per_process: int, shared_inputs: bool,
             if not (lo == hi and per_process <= 1)}
 
 
+def ros_section(params: list[str], remaps: dict) -> list[str]:
+    """A ``--ros-args`` section of ``params`` and ``remaps`` (nothing if both are empty)."""
+    words = [*params, *remap_args(remaps)]
+    return ["--ros-args", *words] if words else []
+
+
 def lifecycle_remap(node: str, suffix: str) -> dict[str, str]:
     """The remapping that gives ``node``'s ``change_state`` service the run's own name.
 
@@ -124,8 +130,13 @@ def managed_agent_nodes(N: int, hosts: int, per_process: int) -> list[str]:
     an ``agent_group`` process are driven by its hidden node ``_agents_<lo>_<hi>``
     (:func:`lpv_ros.topics.hub_node_name`), which alone has the lifecycle services.
     """
-    return [agent_node_name(lo) if lo == hi and per_process <= 1 else hub_node_name(lo, hi)
+    return [_managed_name(lo, hi, per_process)
             for _host, lo, hi in netns.agent_groups(N, hosts, per_process)]
+
+
+def _managed_name(lo: int, hi: int, per_process: int) -> str:
+    """The managed node of the agent process of followers lo..hi."""
+    return agent_node_name(lo) if lo == hi and per_process <= 1 else hub_node_name(lo, hi)
 
 
 def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gains: str,
@@ -162,12 +173,13 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
     if unproven:
         params["allow_unproven_gains"] = True
     for host, lo, hi in netns.agent_groups(N, hosts, per_process):
+        remaps = lifecycle_remap(_managed_name(lo, hi, per_process), service_suffix)
         if lo == hi and per_process <= 1:  # one process per follower
             group.start(f"agent_{lo}", "agent", "agent_node", {
                 "agent_id": lo, "mode": gains, "executor": executor,
                 "report_file": str((reports / f"agent_{lo}.json").resolve()),
                 **params, **({} if autostart else {"autostart": False})}, host=host or 0,
-                remaps=lifecycle_remap(agent_node_name(lo), service_suffix))
+                remaps=remaps)
             continue
         cmd = [str(find_executable("agent_node", "agent_group")), "--ids", f"{lo}-{hi}",
                "--mode", gains, "--executor", executor,
@@ -177,9 +189,5 @@ def start_agents(group: ProcessGroup, N: int, hosts: int, per_process: int, gain
                *(["--allow-unproven-gains"] if unproven else []),
                "--report-dir", str(reports.resolve()),
                *(["--shared-inputs"] if shared_inputs else []),
-               *([] if autostart else ["--ros-args", "-p", "autostart:=false"]),
-               *(["--ros-args"] if autostart and service_suffix else []),
-               *(a for old, new in lifecycle_remap(hub_node_name(lo, hi),
-                                                   service_suffix).items()
-                 for a in ("-r", f"{old}:={new}"))]
+               *ros_section([] if autostart else ["-p", "autostart:=false"], remaps)]
         group.start(f"agents_{lo}-{hi}", "agent", "agent_node", {}, host=host or 0, cmd=cmd)

@@ -30,10 +30,8 @@ import time
 from lpv_core.errors import LPVError
 from lpv_ros.node_base import write_report
 
-__all__ = ["build_parser", "manage", "main", "TRANSITIONS"]
+__all__ = ["build_parser", "manage", "main"]
 
-#: The transitions it drives, in order.
-TRANSITIONS = ("configure", "activate")
 #: Seconds between two looks for a service or an answer.
 POLL_SECONDS = 0.05
 

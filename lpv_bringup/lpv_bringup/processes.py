@@ -35,7 +35,8 @@ from .cpu_policy import CpuPolicy
 from .errors import RunError
 
 __all__ = ["find_executable", "ros_args", "Proc", "ProcessGroup", "stop_all", "clean_leftovers",
-           "child_preexec", "start_time", "RESCHEDULE_SECONDS", "autostarting"]
+           "child_preexec", "start_time", "RESCHEDULE_SECONDS", "autostarting",
+           "remap_args"]
 
 #: Seconds after a restart at which a restarted process gets the run's real-time policy
 #: (its imports and discovery done; threads it starts later inherit the policy).
@@ -150,6 +151,11 @@ def find_executable(pkg: str, exe: str) -> Path:
                    "(bash tools/setup.sh) and `source tools/ros_env.sh`")
 
 
+def remap_args(remaps: dict) -> list[str]:
+    """``-r FROM:=TO`` for every rule of ``remaps`` (name -> new name)."""
+    return [a for old, new in remaps.items() for a in ("-r", f"{old}:={new}")]
+
+
 def ros_args(params: dict, node_name: str, remaps: dict | None = None) -> list[str]:
     """``--ros-args`` naming the node and setting ``params`` (a node's defaults left out).
 
@@ -166,9 +172,7 @@ def ros_args(params: dict, node_name: str, remaps: dict | None = None) -> list[s
     -------
     list of str
     """
-    out = ["--ros-args", "-r", f"__node:={node_name}"]
-    for old, new in (remaps or {}).items():
-        out += ["-r", f"{old}:={new}"]
+    out = ["--ros-args", "-r", f"__node:={node_name}", *remap_args(remaps or {})]
     for k, v in params.items():
         if v == "" or (isinstance(v, list) and not any(v)):
             continue  # the node's default ('' / []): rcl cannot parse an empty override

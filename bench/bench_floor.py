@@ -76,6 +76,9 @@ class _Proc:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.rclpy, self.private, self.topics = rclpy, rclpy_private, topics
         self.node = rclpy.create_node(name)
+        from lpv_ros.shards import shards_of  # as lpv's nodes: 256 endpoints a participant
+
+        self.shards, self._readers, self._writers = shards_of(self.node), 0, 0
         self.data_qos = qos.profile(topics.DATA_QOS if reliable_readers else
                                     topics.QosSpec(depth=10, reliable=False))
         self.pub_qos = qos.profile(topics.DATA_WRITER_QOS)
@@ -87,8 +90,16 @@ class _Proc:
         self.stop = True
 
     def sub(self, msg_type, topic, profile=None):
-        return self.node.create_subscription(msg_type, topic, lambda _m: None,
-                                             profile or self.data_qos, raw=True)
+        node = self.shards.node_for(self._readers)
+        self._readers += 1
+        return node.create_subscription(msg_type, self.shards.topic_for(node, topic),
+                                        lambda _m: None, profile or self.data_qos, raw=True)
+
+    def pub(self, msg_type, topic, profile):
+        """A writer, in the participant lpv's node would put it in (lpv_ros.shards)."""
+        node = self.shards.node_for(self._writers)
+        self._writers += 1
+        return node.create_publisher(msg_type, self.shards.topic_for(node, topic), profile)
 
     def waitset(self, subs):
         """An rcl wait set for ``subs`` and the C objects :meth:`wait` adds to it."""
@@ -144,8 +155,7 @@ def _floor_serve(p, sc, ids: list[int], drained: list, wake_key: int, _lean: str
     """The floor's answer to a step: take the other inputs, publish prebuilt controls."""
     from lpv_msgs.msg import ControlInput
 
-    pubs = [p.node.create_publisher(ControlInput, p.topics.control_topic(i), p.pub_qos)
-            for i in ids]
+    pubs = [p.pub(ControlInput, p.topics.control_topic(i), p.pub_qos) for i in ids]
     bufs = [_serialized(ControlInput(id=i, u=[0.0] * sc.p)) for i in ids]
     step_off = len(bufs[0]) - 8 - 8  # ...step (uint64), state_stamp (8 bytes) at the end
 
@@ -180,8 +190,7 @@ def _lean_serve(p, sc, ids: list[int], drained: list, wake_key: int, schedule_fi
     agents = []
     for i in ids:
         a = sched.agent(i)
-        agents.append((p.node.create_publisher(ControlInput, p.topics.control_topic(i),
-                                               p.pub_qos),
+        agents.append((p.pub(ControlInput, p.topics.control_topic(i), p.pub_qos),
                        ControlEncoder(i, sc.p), a.tables["interpolated"].K_rows, i,
                        a.neighbors, a.pinned))
     values: dict = {}
@@ -289,8 +298,7 @@ def plant_main(h: float, seconds: float, lockstep: bool, recorder: bool,
     N = sc.N
     p = _Proc("plant_sim", True)
     T = p.topics
-    state_pubs = [p.node.create_publisher(AgentState, T.state_topic(j), p.pub_qos)
-                  for j in range(N + 1)]
+    state_pubs = [p.pub(AgentState, T.state_topic(j), p.pub_qos) for j in range(N + 1)]
     rho_pub = p.node.create_publisher(SchedulingParameter, T.RHO, p.pub_qos)
     clock_pub = p.node.create_publisher(Clock, T.CLOCK, qos.profile(T.CLOCK_QOS))
     ctrl = [p.sub(ControlInput, T.control_topic(i), p.pub_qos) for i in range(1, N + 1)]

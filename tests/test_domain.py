@@ -218,7 +218,8 @@ def test_the_plant_names_a_second_plant_by_its_participant(two_networks, tmp_pat
     assert f"a foreign network on ROS_DOMAIN_ID={domain}: " in plant.reason
     ev, = [e for e in plant.events if e["kind"] == "foreign_publisher"]
     assert ev["topic"].endswith("/rho") and "/plant_sim (participant " in ev["detail"]
-    assert plant.foreign.own not in ev["detail"]  # not the plant's own participant
+    assert plant.foreign.own and not any(  # none of the plant's own participants
+        own in ev["detail"] for own in plant.foreign.own)
 
 
 # ----------------------------------------------------------------------------- two runs

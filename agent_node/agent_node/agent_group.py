@@ -31,6 +31,7 @@ from agent_node.manager import FollowerManager
 from agent_node.process import run_agents
 from lpv_ros import spin
 from lpv_ros.params import ParameterError, declare
+from lpv_ros.shards import shards_of
 from lpv_ros.topics import agent_node_name, hub_node_name
 
 __all__ = ["parse_ids", "build_parser", "GroupedFollower", "build_group", "main",
@@ -178,8 +179,11 @@ def build_group(ids: list[int], opts: argparse.Namespace,
     else:
         manager = FollowerManager(hub_node_name(lo, hi), **node_kw)
     followers: list[Follower] = []
-    for i in ids:
-        followers.append(_agent(i, opts, hub, manager, **node_kw))
+    for pos, i in enumerate(ids):
+        kw = node_kw
+        if hub is not None:  # beyond SHARD_ENDPOINTS, in further participants (u writers)
+            kw = dict(node_kw, context=shards_of(hub).context_for(pos))
+        followers.append(_agent(i, opts, hub, manager, **kw))
         if followers[-1].error is not None:
             break
     return manager, followers

@@ -126,6 +126,7 @@ def _process(p: Proc, res: dict) -> dict:
            "rss_mb_end": round(p.rss_mb, 1)}
     if p.kind == "plant":  # its own figure at its last step, before its end-of-run analysis
         out["rss_mb_last_step"] = res.get("rss_mb_last_step")
+        out["participants"] = res.get("participants")
     out["returncode"] = p.popen.returncode
     out["pid"], out["pids"] = p.popen.pid, list(p.pids or [p.popen.pid])
     return out

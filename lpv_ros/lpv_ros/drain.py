@@ -27,6 +27,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from lpv_ros.rclpy_private import raw_taker, subscription_pointer
+from lpv_ros.shards import shards_of
 from lpv_ros.topics import publication_rank
 
 __all__ = ["DrainedInputs", "StepHandler", "StepInputs", "RETRY_FOR"]
@@ -64,18 +65,27 @@ class DrainedInputs:
 
     def __init__(self, owner: Node) -> None:
         self.node = owner
+        #: the participants of the owner's process that host its readers (lpv_ros.shards)
+        self.shards = shards_of(owner)
         self._group = _NeverRun()
         #: per subscription: key, handle pointer (as a wait set reports it), bound take
         self._entries: list[tuple[object, int, Callable, type]] = []
         self._subs: list = []
+        self._sub_nodes: list[Node] = []  # the node each reader was created on
 
     def subscribe(self, msg_type: type, topic: str, qos, key) -> object:
-        """Subscribe (raw) to ``topic``; messages are returned with ``key`` by drain."""
-        sub = self.node.create_subscription(msg_type, topic, _never, qos, raw=True,
-                                            callback_group=self._group,
-                                            event_callbacks=NO_EVENTS)
+        """Subscribe (raw) to ``topic``; messages are returned with ``key`` by drain.
+
+        The reader goes to the owner's participant or, beyond the first
+        :data:`lpv_ros.shards.SHARD_ENDPOINTS`, to one of :attr:`shards`.
+        """
+        node = self.shards.node_for(len(self._subs))
+        sub = node.create_subscription(msg_type, self.shards.topic_for(node, topic), _never,
+                                       qos, raw=True, callback_group=self._group,
+                                       event_callbacks=NO_EVENTS)
         self._entries.append((key, subscription_pointer(sub), raw_taker(sub), msg_type))
         self._subs.append(sub)
+        self._sub_nodes.append(node)
         return sub
 
     def sort(self, key: Callable[[object], object]) -> None:
@@ -120,10 +130,11 @@ class DrainedInputs:
         return [entry[0] for entry in self._entries]
 
     def destroy(self) -> None:
-        """Destroy the subscriptions (the owner node stays)."""
-        for sub in self._subs:
-            self.node.destroy_subscription(sub)
+        """Destroy the subscriptions (the owner node and its shards stay)."""
+        for node, sub in zip(self._sub_nodes, self._subs):
+            node.destroy_subscription(sub)  # nothing if a shard's node is gone already
         self._subs.clear()
+        self._sub_nodes.clear()
         self._entries.clear()
 
 

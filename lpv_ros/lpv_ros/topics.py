@@ -30,7 +30,7 @@ __all__ = [
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
     "HEARTBEAT_FOLLOWERS", "HEARTBEAT_MAX_SECONDS", "heartbeat_seconds", "writer_profile",
-    "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile",
+    "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile", "socket_buffer_bytes",
     "EXECUTORS", "DEFAULT_EXECUTOR", "DIAGNOSTICS", "DIAGNOSTICS_QOS", "DIAGNOSTICS_TYPE",
     "MATCHED", "MATCHED_QOS",
 ]
@@ -231,11 +231,53 @@ PARTICIPANT_PROFILE = """  <participant profile_name="lpv_participants" is_defau
 """
 
 
+#: Shared-memory buffers per state of a step a participant's segment holds (see
+#: :func:`socket_buffer_bytes`).
+SHM_BUFFERS_PER_STATE = 4
+#: Fast DDS 2.14's mean buffer size of a segment: a segment of S bytes allows at most
+#: S / 1 KiB buffers at once (``SharedMemTransport::init``: default segment 512 KiB over
+#: the default port queue of 512).
+SHM_MEAN_BUFFER_BYTES = 1024
+#: Fast DDS's default segment (512 KiB: at most 512 buffers in flight per participant).
+SHM_DEFAULT_SEGMENT_BYTES = 512 * 1024
+
+
+def socket_buffer_bytes(followers: int = 0) -> int:
+    """The socket buffer size of every participant of a run of N = ``followers`` [bytes].
+
+    0 (Fast DDS's defaults) up to N = 127.  The plant writes a step's N + 1 states at
+    once; every sample takes one buffer of the writing participant's shared-memory
+    segment until each reader's receive thread has processed it, and a segment of S
+    bytes holds at most S / :data:`SHM_MEAN_BUFFER_BYTES` buffers: the default 512 KiB
+    holds 512, so at N = 1000 a step's states did not fit and the writer dropped the
+    samples it could not place, for every reader (a silent discard in Fast DDS 2.14,
+    recovered at the next heartbeat: measured, bench/RESULTS.md).  Fast DDS sizes the
+    builtin shared-memory segment as twice the larger socket buffer
+    (``create_shm_transport``), so the profile sets the socket buffers to half of a
+    segment of :data:`SHM_BUFFERS_PER_STATE` buffers per state of a step, and keeps
+    the builtin transports (``FASTDDS_BUILTIN_TRANSPORTS`` of ``--hosts`` still
+    applies; its UDP sockets get the same buffers, as far as the OS allows).
+    """
+    segment = SHM_BUFFERS_PER_STATE * SHM_MEAN_BUFFER_BYTES * (int(followers) + 1)
+    return segment // 2 if segment > SHM_DEFAULT_SEGMENT_BYTES else 0
+
+
+def _with_socket_buffers(participant: str, size: int) -> str:
+    if size <= 0:
+        return participant
+    tags = (f"      <sendSocketBufferSize>{size}</sendSocketBufferSize>\n"
+            f"      <listenSocketBufferSize>{size}</listenSocketBufferSize>\n")
+    return participant.replace("    <rtps>\n", "    <rtps>\n" + tags, 1)
+
+
 def fastdds_profile(participant: str = PARTICIPANT_PROFILE, followers: int = 0) -> str:
     """Return a Fast DDS XML profiles file: the run's writer and participant profiles.
 
-    ``followers``: N of the run, for its writers' heartbeat period (:func:`heartbeat_seconds`).
+    ``followers``: N of the run, for its writers' heartbeat period (:func:`heartbeat_seconds`)
+    and its participants' socket buffers and shared-memory segment
+    (:func:`socket_buffer_bytes`).
     """
+    participant = _with_socket_buffers(participant, socket_buffer_bytes(followers))
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<!-- written by lpv run: writer times and discovery periods of lpv_ros -->\n'
             '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'

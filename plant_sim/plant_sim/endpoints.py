@@ -28,6 +28,7 @@ from lpv_ros.cdr import (
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.rclpy_private import raw_publisher
+from lpv_ros.shards import shards_of
 from lpv_ros.topics import (
     CLOCK,
     CLOCK_QOS,
@@ -80,9 +81,13 @@ class PlantEndpoints:
         self.rho_pub = node.create_publisher(SchedulingParameter, RHO, wqos,
                                              event_callbacks=_NO_PUB_EVENTS)
         self.clock_pub = node.create_publisher(Clock, CLOCK, profile(CLOCK_QOS))
-        self.state_pubs = [node.create_publisher(AgentState, state_topic(i), wqos,
-                                                 event_callbacks=_NO_PUB_EVENTS)
-                           for i in range(N + 1)]
+        # beyond SHARD_ENDPOINTS the writers go to further participants (lpv_ros.shards:
+        # a participant's shared-memory segment holds 512 samples at once)
+        self._shards = shards = shards_of(node)
+        self._on = [shards.node_for(i) for i in range(N + 1)]  # the node of each writer
+        self.state_pubs = [on.create_publisher(
+            AgentState, shards.topic_for(on, state_topic(i)), wqos,
+            event_callbacks=_NO_PUB_EVENTS) for i, on in enumerate(self._on)]
         self.inputs = DrainedInputs(node) if drained else None
         self.control_subs: list = [None]
         self.wake_one: list = [None]
@@ -151,7 +156,15 @@ class PlantEndpoints:
             except Exception:  # noqa: BLE001 - best effort at shutdown
                 break
 
+    @property
+    def nodes(self) -> list:
+        """Every node hosting the plant's endpoints: its own and its shards' (lpv_ros.shards)."""
+        return list({id(n): n for n in [self._node, *self._on]}.values())
+
     def destroy(self) -> None:
-        """Destroy the drained readers (the node destroys the rest with its entities)."""
+        """Destroy the drained readers and the writers on shard nodes (the node, the rest)."""
         if self.inputs is not None:
             self.inputs.destroy()
+        for on, pub in zip(self._on, self.state_pubs):
+            if on is not self._node:
+                on.destroy_publisher(pub)

@@ -74,10 +74,14 @@ class ForeignWatch:
         The plant's readers of u_1..u_N (index 1..N; index 0 unused).
     probe_type : type
         A message type for the one-off writer by which the plant learns its participant.
+    own_nodes : list, optional
+        Every node of the plant's process that hosts its writers (``node`` and the
+        hidden nodes of its further participants, :mod:`lpv_ros.shards`): each one's
+        participant is the plant's own.
     """
 
     def __init__(self, node, own_pubs: list, control_subs: list, probe_type: type,
-                 every_check: int = 2) -> None:
+                 every_check: int = 2, own_nodes: list | None = None) -> None:
         self.node = node
         topics = [p.topic_name for p in own_pubs]
         #: looked at in every check (rho, clock), and the state topics, in turn
@@ -88,7 +92,9 @@ class ForeignWatch:
         #: graph look-ups so far (each searches the whole graph)
         self.graph_looks = 0
         self.ns = node.get_namespace()
-        self.own = self._own_participant(probe_type)
+        #: the participants of the plant's process (None: not known)
+        self.own = {p for p in (_own_participant(n, probe_type)
+                                for n in (own_nodes or [node])) if p is not None} or None
         self.found: list[Foreign] = []
         self._seen: set[tuple[str, str, str]] = set()
         #: control topic -> participants that wrote it under the agent's own name
@@ -96,15 +102,6 @@ class ForeignWatch:
         #: control topic -> its matched writer count when its writers were last all
         #: decided: the list is read again only when the count changes
         self._decided: dict[str, int] = {}
-
-    def _own_participant(self, probe_type: type) -> str | None:
-        """Find the node's participant, from a writer on a topic of its own (then destroyed)."""
-        pub = self.node.create_publisher(probe_type, f"_lpv_self_{uuid.uuid4().hex}", 1)
-        try:  # the graph holds a local writer as soon as it is created
-            infos = self.node.get_publishers_info_by_topic(pub.topic_name)
-        finally:
-            self.node.destroy_publisher(pub)
-        return participant(infos[0].endpoint_gid) if infos else None
 
     def _own_turn(self) -> list[str]:
         """The plant's topics this check looks at: rho, clock and the next state topics."""
@@ -126,7 +123,7 @@ class ForeignWatch:
                     self.graph_looks += 1
                     new += [Foreign(topic, _node(i), participant(i.endpoint_gid))
                             for i in node.get_publishers_info_by_topic(topic)
-                            if participant(i.endpoint_gid) != self.own]
+                            if participant(i.endpoint_gid) not in self.own]
         for sub, topic, agent in self.controls:
             count = sub.get_publisher_count()  # matched writers: no graph search
             if count < 1 or self._decided.get(topic) == count:
@@ -150,6 +147,16 @@ class ForeignWatch:
     def shared(self) -> list[str]:
         """Control topics written by more than one participant under the agent's name."""
         return [t for _, t, _ in self.controls if len(self.writers[t]) > 1]
+
+
+def _own_participant(node, probe_type: type) -> str | None:
+    """Find ``node``'s participant, from a writer on a topic of its own (then destroyed)."""
+    pub = node.create_publisher(probe_type, f"_lpv_self_{uuid.uuid4().hex}", 1)
+    try:  # the graph holds a local writer as soon as it is created
+        infos = node.get_publishers_info_by_topic(pub.topic_name)
+    finally:
+        node.destroy_publisher(pub)
+    return participant(infos[0].endpoint_gid) if infos else None
 
 
 def unknown_name(info) -> bool:

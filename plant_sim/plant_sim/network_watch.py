@@ -68,7 +68,7 @@ class NetworkWatch:
         self.gate = NetworkGate(node, io.state_pubs, io.rho_pub, io.control_subs, sc, extra,
                                 discovery_wait=wait)
         self.foreign = ForeignWatch(node, [io.rho_pub, io.clock_pub, *io.state_pubs],
-                                    io.control_subs, Clock)
+                                    io.control_subs, Clock, own_nodes=io.nodes)
         self._ready, self._end, self._event = ready, end, event
         self._wait_timer = node.create_timer(WAIT_POLL_SECONDS, self._wait_callback,
                                              autostart=False)

@@ -50,6 +50,8 @@ def summary(plant) -> dict:
         "realtime_factor": json_number(k * loop.h / wall) if wall > 0 else None,
         "final_state": [[json_number(v) for v in row] for row in loop.X],
         "rss_mb_last_step": json_number(run.rss_last_step),
+        # DDS participants of the plant's process (lpv_ros.shards: beyond 256 endpoints)
+        "participants": len(plant.io.nodes),
         # lockstep timeout: wall time (system clock) the step it waited for went out
         "timeout_step_published": json_number(dog.timeout_step_wall if dog else math.nan),
     }

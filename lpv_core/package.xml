@@ -7,6 +7,9 @@
   <maintainer email="maintainers@lpv-tracking.invalid">LPV tracking maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the per-step kernels (lpv_core/_kernels.pyx) are compiled at build: Cython, pinned in
+       requirements/core.txt (pip), and a C compiler -->
+  <build_depend>cython3</build_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

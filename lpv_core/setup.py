@@ -4,7 +4,8 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from Cython.Build import cythonize
+from setuptools import Extension, find_packages, setup
 
 package_name = "lpv_core"
 
@@ -27,4 +28,7 @@ setup(
     license="Apache-2.0",
     # the executable: a plain script that listens for signals first (lpv_core.stop_request)
     scripts=["scripts/lpv"],
+    ext_modules=cythonize([Extension("lpv_core._kernels", ["lpv_core/_kernels.pyx"],
+                                     extra_compile_args=["-O2", "-ffp-contract=off"])],
+                          language_level=3),
 )

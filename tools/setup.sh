@@ -16,7 +16,9 @@ if [ ! -x "$venv/bin/python" ]; then
   quiet "$py" -m venv "$venv"
 fi
 stamp="$venv/.lpv-core-stamp"
-want="$(cat "$root/requirements/core.txt" "$root/lpv_core/setup.py" | sha256sum | cut -d' ' -f1)"
+# the compiled kernels (lpv_core/_kernels.pyx) are built by this install: a change rebuilds
+want="$(cat "$root/requirements/core.txt" "$root/lpv_core/setup.py" "$root/lpv_core/pyproject.toml" \
+  "$root/lpv_core/lpv_core/_kernels.pyx" | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "[setup] installing the pinned core dependencies and lpv_core (editable)"
   quiet "$venv/bin/python" -m pip install -q --disable-pip-version-check \

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._kernels import csr_int32, rk4_held_piece
 from .scenario import Scenario
 
 __all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch", "consensus_terms",
@@ -321,6 +322,13 @@ class CoupledPlant:
         self._dense = (sc.N + 1) * sc.n <= DENSE_COUPLING_MAX
         self._rk4_weights = np.array([1.0, 2.0, 2.0, 1.0])
         self._B1T = np.ascontiguousarray(sc.B1.T)
+        # the compiled step's constants and scratch (step_held)
+        self._B1 = np.ascontiguousarray(sc.B1, dtype=float)
+        self._R = np.ascontiguousarray(sc.R, dtype=float)
+        self._Q = np.ascontiguousarray(sc.Q, dtype=float)
+        self._work: np.ndarray | None = None
+        self._csr_key: int | None = None
+        self._csr_arrays: tuple | None = None
 
     def coupling_matrix(self, t: float):
         """The linear map x -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
@@ -470,6 +478,37 @@ class CoupledPlant:
         on the state alone: the realtime plant knows its pieces only at the tick), O(N + E)
         each.
         """
+        sc = self.sc
+        subs, rho = self._subintervals(t, pieces)
+        size = X.size
+        if self._work is None or self._work.shape[0] < 11 * size:
+            self._work = np.empty(11 * size)
+        work = self._work
+        x = np.ascontiguousarray(X, dtype=float).ravel()
+        Us = [np.ascontiguousarray(U, dtype=float) for U, _ in pieces]
+        As = sc.A(np.asarray(rho, dtype=float).ravel())  # A(rho) at every stage time, at once
+        dJ = 0.0
+        for s, ((a, dt, j), _r) in enumerate(zip(subs, rho)):
+            key = self.delta.key(a + dt / 2)
+            ptr, idx, val = self._csr(key)
+            out = work[9 * size + (s % 2) * size:9 * size + (s % 2 + 1) * size]
+            # the compiled RK4 sub-interval (lpv_core._kernels): the same step as
+            # _step_held_numpy to rounding, the one the plant and the delayed reference run
+            dJ += rk4_held_piece(dt, As[3 * s], As[3 * s + 1], As[3 * s + 2], ptr, idx, val,
+                                 x, Us[j], self._B1, self._R, self._Q, out, work)
+            x = out
+        return x.reshape(X.shape).copy(), dJ
+
+    def _csr(self, key: int) -> tuple:
+        """The coupling of piece ``key`` of Delta(t) as int32 CSR arrays (cached per key)."""
+        if self._csr_key != key or self._csr_arrays is None:
+            _A, G = self._operator(0.0, key)  # the piece's G, as every step takes it
+            self._csr_arrays, self._csr_key = csr_int32(G), key
+        return self._csr_arrays
+
+    def _step_held_numpy(self, t: float, X: np.ndarray,
+                         pieces: Sequence[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
+        """:meth:`step_held` in numpy, stage by stage: the oracle of tests/test_kernels.py."""
         sc = self.sc
         R = sc.R
         B = [self._input_term(U) for U, _ in pieces]

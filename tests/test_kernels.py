@@ -1,0 +1,117 @@
+# Copyright 2026 The lpv-tracking authors
+# SPDX-License-Identifier: Apache-2.0
+"""The compiled per-step kernel (lpv_core._kernels, issue 34): the numpy step to rounding.
+
+``CoupledPlant.step_held`` (the realtime plant's split step and the delayed reference's)
+runs the Cython RK4 sub-interval; ``_step_held_numpy`` keeps the numpy form as the oracle.
+Checked on a small network (dense coupling) and a large one (CSR), with Delta(t) jumping
+inside the step (several sub-intervals), for every kind of rho(t); and that a fresh
+process runs a step without compiling anything (the kernel is a built extension).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpv_core import _kernels
+from lpv_core.families import ring_chain
+from lpv_core.model import CoupledPlant, DeltaSchedule
+from lpv_core.scenario import load_scenario, scenario_from_dict
+
+RHO_KINDS = {
+    "cos": None,  # the family's own
+    "constant": {"type": "constant", "value": 0.4},
+    "ramp": {"type": "ramp", "start": -0.5, "rate": 0.1},
+    "table": {"type": "table", "t": [0.0, 0.01, 0.02, 12.0], "rho": [0.1, -0.6, 0.9, 0.2]},
+}
+
+
+def _plant(N: int, rho=None, **uncertainty) -> CoupledPlant:
+    doc = ring_chain(N)
+    if uncertainty:
+        doc["uncertainty"] = {**doc.get("uncertainty", {}), **uncertainty}
+    if rho is not None:
+        doc["rho"] = rho
+    sc = scenario_from_dict(doc, f"ring_chain_{N}")
+    return CoupledPlant(sc, DeltaSchedule(sc))
+
+
+@pytest.mark.parametrize("N", [5, 300])
+@pytest.mark.parametrize("unc", [{}, {"model": "random", "hold": 0.0013, "seed": 5}])
+@pytest.mark.parametrize("rho", sorted(RHO_KINDS))
+def test_the_compiled_split_step_is_the_numpy_step_to_rounding(N, unc, rho):
+    plant = _plant(N, RHO_KINDS[rho], **unc)
+    rng = np.random.default_rng(N)
+    X = rng.standard_normal((N + 1, plant.sc.n))
+    U0, U1 = (rng.standard_normal((N + 1, plant.sc.p)) for _ in range(2))
+    for k in range(8):  # across Delta's jumps (random model: every 1.3 ms)
+        t = 0.0007 + 0.005 * k
+        pieces = ((U0, 0.0017), (U1, 0.0033))
+        got, dJ = plant.step_held(t, X, pieces)
+        want, dJw = plant._step_held_numpy(t, X, pieces)
+        scale = np.max(np.abs(want))
+        assert np.max(np.abs(got - want)) <= 1e-13 * scale
+        assert dJ == pytest.approx(dJw, rel=1e-12, abs=1e-300)
+        X = want
+
+
+def test_the_kernel_refuses_arrays_of_other_sizes():
+    plant = _plant(5)
+    n, size = plant.sc.n, 6 * plant.sc.n
+    ptr, idx, val = _kernels.csr_int32(plant.coupling_matrix(0.0))
+    A = np.eye(n)
+    x, U = np.zeros(size), np.zeros((6, plant.sc.p))
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.rk4_held_piece(0.001, A, A, A, ptr, idx, val, x, U, plant._B1, plant._R,
+                                plant._Q, np.zeros(size - 1), np.zeros(9 * size))
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.rk4_held_piece(0.001, A, A, A, ptr, idx, val, x, U, plant._B1, plant._R,
+                                plant._Q, np.zeros(size), np.zeros(size))
+
+
+def test_the_kernel_is_a_built_extension_and_a_fresh_process_compiles_nothing():
+    assert _kernels.__file__.endswith(".so"), _kernels.__file__
+    built = Path(_kernels.__file__)
+    def builds() -> dict:  # the extension and any C source or object beside it
+        return {f: f.stat().st_mtime_ns for f in built.parent.iterdir()
+                if f.suffix in (".so", ".c", ".o")}
+
+    before = builds()
+    code = ("import sys, numpy as np\n"
+            "from lpv_core.model import CoupledPlant\n"
+            "from lpv_core.scenario import load_scenario\n"
+            "p = CoupledPlant(load_scenario('paper_example'))\n"
+            "X = np.ones((p.sc.N + 1, p.sc.n)); U = np.zeros((p.sc.N + 1, p.sc.p))\n"
+            "p.step_held(0.0, X, ((U, 0.002), (U, 0.003)))\n"
+            # scipy imports the `cython` shadow module to see if it is there; a compile
+            # needs the compiler's build machinery, a JIT its own package
+            "bad = [m for m in sys.modules if m in ('Cython.Build', 'Cython.Compiler.Main', "
+            "'pyximport', 'numba', 'distutils', 'setuptools')]\n"
+            "print(bad)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
+    assert builds() == before  # nothing built
+
+
+def test_the_paper_examples_split_step_agrees_with_numpy_over_a_horizon():
+    """A realtime-like run of 400 split steps: the trajectories stay together to rounding."""
+    plant = CoupledPlant(load_scenario("paper_example"))
+    sc = plant.sc
+    X = np.asarray(sc.x0, dtype=float) if hasattr(sc, "x0") else np.ones((sc.N + 1, sc.n))
+    Xn, J, Jn = X.copy(), 0.0, 0.0
+    U = np.zeros((sc.N + 1, sc.p))
+    for k in range(400):
+        t = 0.005 * k
+        U_new = -0.5 * (X - X[0])[:, :sc.p]  # some feedback, so the pieces differ
+        X, dJ = plant.step_held(t, X, ((U, 0.0017), (U_new, 0.0033)))
+        Xn, dJn = plant._step_held_numpy(t, Xn, ((U, 0.0017), (U_new, 0.0033)))
+        J, Jn, U = J + dJ, Jn + dJn, U_new
+    assert np.allclose(X, Xn, rtol=1e-10, atol=1e-12)
+    assert J == pytest.approx(Jn, rel=1e-10)

@@ -131,10 +131,17 @@ def rk4_held_piece(double dt, const double[:, ::1] A1, const double[:, ::1] A2,
 
 
 def csr_int32(G):
-    """The CSR arrays (indptr, indices, data) of a coupling ``G`` (dense or scipy.sparse)."""
-    from scipy.sparse import csr_matrix
+    """The CSR arrays (indptr, indices, data) of a coupling ``G`` (dense or scipy.sparse).
 
-    m = G if hasattr(G, "indptr") else csr_matrix(np.asarray(G))
-    return (np.ascontiguousarray(m.indptr, dtype=np.int32),
-            np.ascontiguousarray(m.indices, dtype=np.int32),
-            np.ascontiguousarray(m.data, dtype=float))
+    A dense ``G`` (a small network) is converted with numpy alone: importing scipy.sparse
+    for it cost the realtime plant's first step 160 ms (measured), 30 steps late.
+    """
+    if hasattr(G, "indptr"):
+        return (np.ascontiguousarray(G.indptr, dtype=np.int32),
+                np.ascontiguousarray(G.indices, dtype=np.int32),
+                np.ascontiguousarray(G.data, dtype=float))
+    D = np.asarray(G, dtype=float)
+    rows, cols = np.nonzero(D)  # row-major: each row's columns ascending, as CSR's
+    ptr = np.zeros(D.shape[0] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(rows, minlength=D.shape[0]), out=ptr[1:])
+    return ptr, cols.astype(np.int32), np.ascontiguousarray(D[rows, cols])

@@ -113,7 +113,9 @@ def import_graph(package_dir: Path, package: str) -> Graph:
     module of the package is an edge to that module, else to ``X``.
     """
     files = {}
-    for path in sorted(package_dir.rglob("*.py")):
+    # a compiled module (.pyx, Cython) is a module of the package too: a leaf here (its
+    # imports are C-level or numpy's; it is not Python to parse)
+    for path in sorted([*package_dir.rglob("*.py"), *package_dir.rglob("*.pyx")]):
         parts = path.relative_to(package_dir).with_suffix("").parts
         if parts[-1] == "__init__":
             parts = parts[:-1]
@@ -126,6 +128,8 @@ def import_graph(package_dir: Path, package: str) -> Graph:
         return name or None
 
     for name, path in files.items():
+        if path.suffix == ".pyx":
+            continue
         is_pkg = path.name == "__init__.py"
         here = name.split(".") if is_pkg else name.split(".")[:-1]
         for node in ast.walk(ast.parse(path.read_text(), str(path))):

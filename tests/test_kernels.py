@@ -115,3 +115,35 @@ def test_the_paper_examples_split_step_agrees_with_numpy_over_a_horizon():
         J, Jn, U = J + dJ, Jn + dJn, U_new
     assert np.allclose(X, Xn, rtol=1e-10, atol=1e-12)
     assert J == pytest.approx(Jn, rel=1e-10)
+
+
+def test_a_warmed_plant_imports_nothing_in_its_first_steps_and_steps_the_same():
+    """CoupledPlant.warm (the plant calls it at configure): no import in the first lockstep
+    or realtime step of a sparse network (N = 60; scipy.sparse was imported by step 0 at
+    150+ ms), and the trajectory of a warmed plant is an unwarmed one's bit for bit."""
+    code = ("import sys, numpy as np\n"
+            "from lpv_core.families import ring_chain\n"
+            "from lpv_core.model import CoupledPlant\n"
+            "from lpv_core.scenario import scenario_from_dict\n"
+            "sc = scenario_from_dict(ring_chain(60), 'ring_chain_60')\n"
+            "p = CoupledPlant(sc)\n"
+            "p.warm(0.005)\n"
+            "before = set(sys.modules)\n"
+            "X = np.ones((sc.N + 1, sc.n)); U = np.ones((sc.N + 1, sc.p))\n"
+            "p.step(0.0, X, U, 0.005)\n"
+            "p.step_held(0.0, X, ((U, 0.002), (U, 0.003)))\n"
+            "print(sorted(set(sys.modules) - before))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
+    warm, cold = _plant(60), _plant(60)
+    warm.warm(0.005)
+    X = np.random.default_rng(2).standard_normal((61, warm.sc.n))
+    U = np.ones((61, warm.sc.p))
+    for k in range(3):
+        a, b = warm.step(0.005 * k, X, U, 0.005), cold.step(0.005 * k, X, U, 0.005)
+        assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+        a = warm.step_held(0.005 * k, X, ((U, 0.002), (U, 0.003)))
+        b = cold.step_held(0.005 * k, X, ((U, 0.002), (U, 0.003)))
+        assert np.array_equal(a[0], b[0]) and a[1] == b[1]

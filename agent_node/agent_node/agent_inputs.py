@@ -161,7 +161,21 @@ class AgentInputs(InputEvents):
     def activate(self) -> None:
         """Answer steps from now on, first the newest one complete now (stored while inactive)."""
         self.active = True
+        if not self._batch_known:  # now, not in the first step
+            self._build_batch()
+            self._warm()
         self.drained()
+
+    def _warm(self) -> None:
+        """One batch of controls and its encoding on zeros, discarded: step 0 pays no first
+        call (measured at N = 50 in real time: the first steps' controls came late)."""
+        batch = self._batch
+        if batch is None:
+            return
+        rows = 1 + max(int(batch._own.max()), *(int(t.max()) for t in batch._terms))
+        U = batch.controls(0.0, np.zeros((rows, batch.n)))
+        zeros = np.zeros(batch.size, dtype=np.int64)
+        self._block.encode(0, 0, 0, U, zeros, zeros)
 
     def deactivate(self) -> None:
         """Answer no step and send no control again until :meth:`activate`."""

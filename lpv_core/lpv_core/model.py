@@ -330,6 +330,22 @@ class CoupledPlant:
         self._csr_key: int | None = None
         self._csr_arrays: tuple | None = None
 
+    def warm(self, h: float) -> None:
+        """Pay every first-call cost of a step now, before a run's clock starts.
+
+        One lockstep step and one realtime split step from a zero state at t = 0, results
+        discarded: the coupling operator of Delta's first piece is built (importing
+        scipy.sparse above :data:`DENSE_COUPLING_MAX`), with its CSR form for the compiled
+        step.  Measured: at N = 50 the realtime plant's first step imported scipy.sparse
+        and collected garbage for 150+ ms, every control of the next steps came late and
+        the loop diverged.  The caches hold what any step from t = 0 builds (the same
+        values): a warmed plant's trajectory is bit for bit an unwarmed one's.
+        """
+        X = np.zeros((self.sc.N + 1, self.sc.n))
+        U = np.zeros((self.sc.N + 1, self.sc.p))
+        self.held(0.0, X, h).apply(U)
+        self.step_held(0.0, X, ((U, h / 2), (U, h / 2)))
+
     def coupling_matrix(self, t: float):
         """The linear map x -> B2 sum_j Delta_ij C_ij (x_j - x_i), on row-major flattened X.
 

@@ -63,6 +63,7 @@ class PlantLoop:
         self.on_missing = sim.on_missing_control
         self.headway = float(sim.headway)
         self.plant = CoupledPlant(sc, delta)
+        self.plant.warm(h)  # no first-call cost (an import, a garbage collection) in step 0
         self.clock = make_clock(timing, sc.N, h, sc.p)
         self.record = RunRecord(steps, sc.N, h, int(sim.gap_steps))
         self.k = 0

@@ -204,6 +204,8 @@ class PlantSim(ManagedNode):
         except Exception:
             self._release()
             raise
+        gc.collect()
+        gc.freeze()  # what configure built (the plant, the endpoints) leaves the collector's view
         self.get_logger().info(
             f"scenario {sc.name} (hash {sc.content_hash()[:12]}): N = {sc.N}, "
             f"{self.timing}, h = {h * 1e3:g} ms, {steps} steps ({horizon:g} s), Delta "

@@ -167,8 +167,11 @@ class AgentInputs(InputEvents):
         self.drained()
 
     def _warm(self) -> None:
-        """One batch of controls and its encoding on zeros, discarded: step 0 pays no first
-        call (measured at N = 50 in real time: the first steps' controls came late)."""
+        """Compute and encode one batch of controls on zeros, discarded.
+
+        So step 0 pays no first call (measured at N = 50 in real time: the first steps'
+        controls came late).
+        """
         batch = self._batch
         if batch is None:
             return

@@ -176,14 +176,34 @@ class RecordedTopics:
             self.unseen.discard(channel)
             self.bag_topics[channel] = self._bag_topic(self.topic_of[channel])
 
+    def prepare(self, topics) -> None:
+        """Add the bag topic of each of ``topics`` whose writers the graph shows already.
+
+        Called as the topics' readers match, before the run's first step: the channel
+        and schema records and the graph look-up of a topic's offered QoS then cost
+        nothing at its first message.  Measured: realtime at N = 20, the recorder's
+        first messages of 45 topics (at the run's real-time priority) made steps 0-9
+        late (0.7-0.8 % of the controls of a 5 s run), none without the recorder.  A
+        topic whose writers the graph does not show yet is added at its first message,
+        as before.
+        """
+        for topic in topics:
+            channel = self.channel.get(topic)
+            if channel is None or channel not in self.unseen:
+                continue
+            offered = self._offered(topic)
+            if offered:
+                self.unseen.discard(channel)
+                self.bag_topics[channel] = self._bag_topic(topic, offered)
+
     def _offered(self, topic: str) -> list:
         node = self.node
         return [i for i in node.get_publishers_info_by_topic(topic)
                 if i.node_name != node.get_name() or i.node_namespace != node.get_namespace()]
 
-    def _bag_topic(self, topic: str):
+    def _bag_topic(self, topic: str, offered: list | None = None):
         ros_type = self.types[topic]
-        offered = self._offered(topic)
+        offered = self._offered(topic) if offered is None else offered
         profiles = [bag_qos(i.qos_profile) for i in offered]
         if not profiles:  # the publisher left already: store what we subscribed with
             profiles = [bag_qos(self.subs[topic].qos_profile)]

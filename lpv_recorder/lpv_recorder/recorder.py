@@ -304,9 +304,11 @@ class BagRecorder(Node):
         """
         seen = self._matched
         before = len(seen)
-        for t, sub in self.recorded.subs.items():
-            if t not in seen and sub.get_publisher_count() > 0:
-                seen.add(t)
+        new = [t for t, sub in self.recorded.subs.items()
+               if t not in seen and sub.get_publisher_count() > 0]
+        seen.update(new)
+        if new and not self.writer.closed:
+            self.recorded.prepare(new)  # their bag topics now, not at their first messages
         if len(seen) != before or self._reporter.last is None:
             self._reporter.report(reading=(self.recorded.relative(t) for t in seen))
         if self.ready_file:

@@ -74,6 +74,14 @@ def test_the_kernel_refuses_arrays_of_other_sizes():
                                 plant._Q, np.zeros(size), np.zeros(size))
 
 
+def _fresh_stdout(code: str) -> str:
+    """Run ``code`` in a fresh Python process; return its stdout (it must succeed)."""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
 def test_the_kernel_is_a_built_extension_and_a_fresh_process_compiles_nothing():
     assert _kernels.__file__.endswith(".so"), _kernels.__file__
     built = Path(_kernels.__file__)
@@ -93,10 +101,7 @@ def test_the_kernel_is_a_built_extension_and_a_fresh_process_compiles_nothing():
             "bad = [m for m in sys.modules if m in ('Cython.Build', 'Cython.Compiler.Main', "
             "'pyximport', 'numba', 'distutils', 'setuptools')]\n"
             "print(bad)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]", r.stdout
+    assert _fresh_stdout(code) == "[]"
     assert builds() == before  # nothing built
 
 
@@ -104,7 +109,7 @@ def test_the_paper_examples_split_step_agrees_with_numpy_over_a_horizon():
     """A realtime-like run of 400 split steps: the trajectories stay together to rounding."""
     plant = CoupledPlant(load_scenario("paper_example"))
     sc = plant.sc
-    X = np.asarray(sc.x0, dtype=float) if hasattr(sc, "x0") else np.ones((sc.N + 1, sc.n))
+    X = np.array(sc.x0, dtype=float)
     Xn, J, Jn = X.copy(), 0.0, 0.0
     U = np.zeros((sc.N + 1, sc.p))
     for k in range(400):
@@ -133,10 +138,7 @@ def test_a_warmed_plant_imports_nothing_in_its_first_steps_and_steps_the_same():
             "p.step(0.0, X, U, 0.005)\n"
             "p.step_held(0.0, X, ((U, 0.002), (U, 0.003)))\n"
             "print(sorted(set(sys.modules) - before))\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]", r.stdout
+    assert _fresh_stdout(code) == "[]"
     warm, cold = _plant(60), _plant(60)
     warm.warm(0.005)
     X = np.random.default_rng(2).standard_normal((61, warm.sc.n))

@@ -175,8 +175,7 @@ class AgentInputs(InputEvents):
         batch = self._batch
         if batch is None:
             return
-        rows = 1 + max(int(batch._own.max()), *(int(t.max()) for t in batch._terms))
-        U = batch.controls(0.0, np.zeros((rows, batch.n)))
+        U = batch.controls(0.0, np.zeros((batch.rows, batch.n)))
         zeros = np.zeros(batch.size, dtype=np.int64)
         self._block.encode(0, 0, 0, U, zeros, zeros)
 

@@ -227,6 +227,8 @@ class ConsensusBatch:
         self._T = [np.ascontiguousarray(v) for v in stacked]
         self._own, self._terms = consensus_terms(own, neighbours, leaders)
         self.size = len(tables)
+        #: rows the state matrix of :meth:`controls` needs at least
+        self.rows = 1 + max(int(self._own.max()), *(int(t.max()) for t in self._terms))
 
     def gains(self, rho: float) -> np.ndarray:
         """K_i(rho) of every follower, shape (followers, p, n): GainTable.K_rows's values."""

@@ -1,6 +1,6 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""Readers spread over several DDS participants of one process: a step linear in N.
+"""A node's endpoints spread over several DDS participants of one process: a step linear in N.
 
 Fast DDS 2.14 addresses a DATA or HEARTBEAT submessage to no reader in particular
 (ENTITYID_UNKNOWN) when its writer has matched readers of different entity ids
@@ -9,11 +9,7 @@ recorder's, every control the plant's and the recorder's.  The receiving partici
 offers such a message to every reader it has (``MessageReceiver::findAllReaders``, each
 visit taking the reader's mutex), so a participant with R readers that receives M such
 messages a step does M x R visits: at N = 1000 the recorder 2001 x 2005, the hub
-1001 x 1003 and the plant 1000 x 1000 a step, in its receive thread.  When that thread
-falls behind, the shared-memory descriptors queued for it pin the *writer's* segment
-and the writer drops samples for every reader (``SharedMemTransport::send``: a failed
-buffer allocation is a silent discard), recovered only at the next heartbeat: the
-stalls of N = 1000 with the recorder (bench/RESULTS.md).
+1001 x 1003 and the plant 1000 x 1000 a step, in its receive thread.
 
 The second limit is the writer's: a participant's shared-memory segment holds at most
 512 buffers at once (Fast DDS 2.14: segment size over a 1 KiB mean; rmw_fastrtps's

@@ -161,6 +161,11 @@ class PlantEndpoints:
         """Every node hosting the plant's endpoints: its own and its shards' (lpv_ros.shards)."""
         return list({id(n): n for n in [self._node, *self._on]}.values())
 
+    @property
+    def participants(self) -> int:
+        """The DDS participants of the plant's process (its own and its shards')."""
+        return self._shards.participants
+
     def destroy(self) -> None:
         """Destroy the drained readers and the writers on shard nodes (the node, the rest)."""
         if self.inputs is not None:

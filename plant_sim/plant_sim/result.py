@@ -51,7 +51,7 @@ def summary(plant) -> dict:
         "final_state": [[json_number(v) for v in row] for row in loop.X],
         "rss_mb_last_step": json_number(run.rss_last_step),
         # DDS participants of the plant's process (lpv_ros.shards: beyond 256 endpoints)
-        "participants": len(plant.io.nodes),
+        "participants": plant.io.participants,
         # lockstep timeout: wall time (system clock) the step it waited for went out
         "timeout_step_published": json_number(dog.timeout_step_wall if dog else math.nan),
     }

@@ -15,8 +15,9 @@ pinned) is written as a scenario file and measured side by side, in the same run
   in the scenario file, 2 s by default: the verb has no ``--horizon``);
 - then the largest N of the list whose realtime 200 Hz run holds (<= 0.1 % of controls
   late), for the floor (``--group --rr 10``, recorder on) and the network (default
-  deployment, recorder on): a bisection over the sorted list, assuming that a size which
-  holds means every smaller one does.
+  deployment, recorder on): a bisection over the sorted list, then over the integers
+  between the last size that holds and the first that does not (to ``--resolution``),
+  assuming that a size which holds means every smaller one does.
 
 Every part runs in its own process under the size's time budget (``--timeout``): a part
 that fails or runs out of time is a cell that says so, and the sweep goes on.
@@ -221,14 +222,29 @@ def realtime_holds(who: str, N: int, folder: Path, a: argparse.Namespace) -> dic
 
 
 def largest_holding(who: str, sizes: list[int], folders: dict[int, Path],
-                    a: argparse.Namespace) -> dict:
-    """Bisection over the sorted sizes for the largest whose realtime run holds."""
+                    a: argparse.Namespace, tmp: Path) -> dict:
+    """Bisection for the largest N whose realtime run holds: over the sizes, then between.
+
+    First over the sorted sizes; then, between the largest that holds and the next that
+    does not, over the integers until the gap is at most ``--resolution`` of the size
+    that holds (the list's steps are 2-2.5x apart: too coarse to say whether one side
+    holds at 0.8x the other's).  A size between gets its folder under ``tmp``.
+    """
     lo, hi, trials = -1, len(sizes), []
     while hi - lo > 1:
         mid = (lo + hi) // 2
         trials.append(realtime_holds(who, sizes[mid], folders[sizes[mid]], a))
         lo, hi = (mid, hi) if trials[-1]["held"] else (lo, mid)
-    return {"largest_N": sizes[lo] if lo >= 0 else None, "trials": trials}
+    if hi == len(sizes):  # the largest size holds: nothing above it was asked for
+        return {"largest_N": sizes[lo], "trials": trials}
+    good, bad = (sizes[lo] if lo >= 0 else 0), sizes[hi]
+    while bad - good > max(1, int(a.resolution * good)):
+        N = (good + bad) // 2
+        folder = folders.get(N) or tmp / f"N{N}"
+        folder.mkdir(exist_ok=True)
+        trials.append(realtime_holds(who, N, folder, a))
+        good, bad = (N, bad) if trials[-1]["held"] else (good, N)
+    return {"largest_N": good or None, "trials": trials}
 
 
 def say(N: int, text: str) -> None:
@@ -360,6 +376,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                     help="time budget of one size, and of one realtime run [s] (default 600)")
     ap.add_argument("--realtime", type=float, default=5.0,
                     help="horizon of each realtime 200 Hz run of the bisection [s]")
+    ap.add_argument("--resolution", type=float, default=0.1,
+                    help="the bisection goes on between the sizes until the gap is at most "
+                         "this fraction of the size that holds (default 0.1)")
     ap.add_argument("--no-realtime", action="store_true", help="skip the realtime bisection")
     ap.add_argument("--no-simulate", action="store_true", help="skip lpv simulate")
     ap.add_argument("--json", type=Path, help="also write every figure to this file")
@@ -368,7 +387,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if any(n < 1 or n > 2000 for n in a.sizes):
         ap.error("--sizes: every N must be between 1 and 2000")
-    for name in ("horizon", "timeout", "realtime", "repeat"):
+    for name in ("horizon", "timeout", "realtime", "repeat", "resolution"):
         if getattr(a, name) <= 0:
             ap.error(f"--{name} must be positive")
     if a.sim_horizon < 0:
@@ -400,14 +419,19 @@ def main(argv: list[str] | None = None) -> None:
         show(rows, a)
         result["sizes"] = rows
         if not a.no_realtime:
-            result["realtime"] = {who: largest_holding(who, a.sizes, folders, a)
+            result["realtime"] = {who: largest_holding(who, a.sizes, folders, a, Path(tmp))
                                   for who in ("floor", "network")}
             for who, got in result["realtime"].items():
                 tried = ", ".join(f"{t['N']} {'holds' if t['held'] else 'no'}"
                                   for t in got["trials"])
                 print(f"realtime 200 Hz, {a.realtime:g} s runs, <= {100 * LATE:g} % late: "
                       f"largest N that holds, {who}: {got['largest_N'] or 'none'} "
-                      f"(bisection over {a.sizes}: {tried})", flush=True)
+                      f"(bisection over {a.sizes} and between: {tried})", flush=True)
+            got = result["realtime"]
+            share = _ratio(got["network"]["largest_N"], got["floor"]["largest_N"])
+            result["realtime"]["network_over_floor"] = share
+            print(f"realtime: the network holds at {_fmt(share)}x the floor's largest N "
+                  "(issue 30's target: >= 0.8)", flush=True)
     load1 = os.getloadavg()
     result["host"]["load_after"] = load1
     print(f"# load after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}", flush=True)

@@ -1,9 +1,11 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""The compiled per-step kernel (lpv_core._kernels, issue 34): the numpy step to rounding.
+"""The compiled per-step kernels (lpv_core._kernels, issue 34): the numpy steps to rounding.
 
 ``CoupledPlant.step_held`` (the realtime plant's split step and the delayed reference's)
 runs the Cython RK4 sub-interval; ``_step_held_numpy`` keeps the numpy form as the oracle.
+``CoupledPlant.held`` and ``HeldStep.apply`` (the lockstep plant's step, and ``step``, the
+sampled reference's) run its input-free and input parts; ``_step_numpy`` is their oracle.
 Checked on a small network (dense coupling) and a large one (CSR), with Delta(t) jumping
 inside the step (several sub-intervals), for every kind of rho(t); and that a fresh
 process runs a step without compiling anything (the kernel is a built extension).
@@ -60,6 +62,49 @@ def test_the_compiled_split_step_is_the_numpy_step_to_rounding(N, unc, rho):
         X = want
 
 
+@pytest.mark.parametrize("N", [5, 300])
+@pytest.mark.parametrize("unc", [{}, {"model": "random", "hold": 0.0013, "seed": 5}])
+@pytest.mark.parametrize("rho", sorted(RHO_KINDS))
+def test_the_compiled_held_step_is_the_numpy_step_to_rounding(N, unc, rho):
+    """held + apply (the lockstep plant, prepared then applied) and step (the sampled
+    reference) against the numpy form, over steps across Delta's jumps."""
+    plant = _plant(N, RHO_KINDS[rho], **unc)
+    rng = np.random.default_rng(N + 1)
+    X = rng.standard_normal((N + 1, plant.sc.n))
+    for k in range(8):
+        t, U = 0.0007 + 0.005 * k, rng.standard_normal((N + 1, plant.sc.p))
+        held = plant.held(t, X, 0.005)
+        got, dJ = held.apply(U)
+        want, dJw = plant._step_numpy(t, X, U, 0.005)
+        scale = np.max(np.abs(want))
+        assert np.max(np.abs(got - want)) <= 1e-13 * scale
+        assert dJ == pytest.approx(dJw, rel=1e-12, abs=1e-300)
+        # the reference's step is the same calls: equal bit for bit, not to rounding
+        ref, dJr = plant.step(t, X, U, 0.005)
+        assert np.array_equal(ref, got) and dJr == dJ
+        # a prepared step applied to two inputs: each as if prepared for it alone
+        other = rng.standard_normal(U.shape)
+        assert np.array_equal(held.apply(other)[0], plant.step(t, X, other, 0.005)[0])
+        X = want
+
+
+def test_the_held_steps_input_part_is_linear_and_zero_for_no_input():
+    """RK4 is linear in (x, u): with u = 0 the step is the input-free part alone, and the
+    input's part scales with u (the split of CoupledPlant.held's Notes)."""
+    plant = _plant(40)
+    rng = np.random.default_rng(7)
+    X = rng.standard_normal((41, plant.sc.n))
+    U = rng.standard_normal((41, plant.sc.p))
+    free = plant.held(0.003, X, 0.005)
+    X0, _ = free.apply(np.zeros_like(U))
+    X1, _ = free.apply(U)
+    X2, _ = free.apply(2 * U)
+    np.testing.assert_allclose(X2 - X0, 2 * (X1 - X0), rtol=1e-9, atol=1e-14)
+    assert not np.allclose(X1, X0)  # the input acts
+    Xz, _ = plant.held(0.003, np.zeros_like(X), 0.005).apply(np.zeros_like(U))
+    assert not Xz.any()  # nothing from nothing
+
+
 def test_the_kernel_refuses_arrays_of_other_sizes():
     plant = _plant(5)
     n, size = plant.sc.n, 6 * plant.sc.n
@@ -72,6 +117,19 @@ def test_the_kernel_refuses_arrays_of_other_sizes():
     with pytest.raises(ValueError, match="sizes do not match"):
         _kernels.rk4_held_piece(0.001, A, A, A, ptr, idx, val, x, U, plant._B1, plant._R,
                                 plant._Q, np.zeros(size), np.zeros(size))
+    S = np.zeros((4, size))
+    with pytest.raises(ValueError, match="sizes do not match"):  # stages of another size
+        _kernels.rk4_free_piece(0.001, A, A, A, ptr, idx, val, x, np.zeros((4, size - 1)),
+                                np.zeros(size), np.zeros(4 * size))
+    with pytest.raises(ValueError, match="sizes do not match"):  # too little scratch
+        _kernels.rk4_free_piece(0.001, A, A, A, ptr, idx, val, x, S, np.zeros(size),
+                                np.zeros(3 * size))
+    with pytest.raises(ValueError, match="sizes do not match"):  # b of another size
+        _kernels.rk4_input_piece(0.001, A, A, A, ptr, idx, val, x, np.zeros(size - 1), S,
+                                 plant._Q, np.zeros(size), np.zeros(7 * size))
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.rk4_input_piece(0.001, A, A, A, ptr, idx, val, x, np.zeros(size), S,
+                                 plant._Q, np.zeros(size), np.zeros(6 * size))
 
 
 def _fresh_stdout(code: str) -> str:
@@ -96,6 +154,7 @@ def test_the_kernel_is_a_built_extension_and_a_fresh_process_compiles_nothing():
             "p = CoupledPlant(load_scenario('paper_example'))\n"
             "X = np.ones((p.sc.N + 1, p.sc.n)); U = np.zeros((p.sc.N + 1, p.sc.p))\n"
             "p.step_held(0.0, X, ((U, 0.002), (U, 0.003)))\n"
+            "p.held(0.0, X, 0.005).apply(U)\n"
             # scipy imports the `cython` shadow module to see if it is there; a compile
             # needs the compiler's build machinery, a JIT its own package
             "bad = [m for m in sys.modules if m in ('Cython.Build', 'Cython.Compiler.Main', "

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ._kernels import csr_int32, rk4_held_piece
+from ._kernels import csr_int32, rk4_free_piece, rk4_held_piece, rk4_input_piece
 from .scenario import Scenario
 
 __all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch", "consensus_terms",
@@ -453,21 +453,50 @@ class CoupledPlant:
         state is x_s = v_s + w_s, v_s from X with no input and w_s from a zero state with
         the input.  This runs the v part now (what needs only t and X: the lockstep plant
         does it while the agents compute) and :meth:`HeldStep.apply` the w part and the
-        cost's stage values; both are O(N + E).  Algebraically the classical RK4 of
-        :meth:`step_held`, stage by stage (equal to rounding, tests/test_plant_step.py).
+        cost's stage values; both are O(N + E), compiled (``lpv_core._kernels``:
+        ``rk4_free_piece``, ``rk4_input_piece``).  The sampled reference's :meth:`step` is
+        the same two calls, so a lockstep run equals it bit for bit; :meth:`_step_numpy`
+        keeps the numpy form (equal to rounding, tests/test_kernels.py).  Algebraically the
+        classical RK4 of :meth:`step_held`, stage by stage (tests/test_plant_step.py).
         """
         subs, rho = self._subintervals(t, ((None, h),))
-        ops = []
-        v = X.ravel()
-        stages = []
-        for (a, dt, _j), (r1, r2, r3) in zip(subs, rho):
-            key = self.delta.key(a + dt / 2)
-            A1, G = self._operator(r1, key)
-            op = (A1, self.sc.A(r2), self.sc.A(r3), G, dt)
-            S, v = _rk4_stages(op, v, None)
+        size = X.size
+        work = self._scratch(size)
+        As = self.sc.A(np.asarray(rho, dtype=float).ravel())  # A(rho) at every stage time
+        v = np.ascontiguousarray(X, dtype=float).ravel()
+        ops, stages = [], []
+        for s, (a, dt, _j) in enumerate(subs):
+            op = (As[3 * s], As[3 * s + 1], As[3 * s + 2],
+                  *self._csr(self.delta.key(a + dt / 2)), dt)
+            S, out = np.empty((4, size)), np.empty(size)
+            rk4_free_piece(dt, *op[:6], v, S, out, work)  # compiled (lpv_core._kernels)
             ops.append(op)
             stages.append(S)
+            v = out
         return HeldStep(self, t, X, h, ops, stages, v)
+
+    def _scratch(self, size: int) -> np.ndarray:
+        """The compiled steps' scratch space (11 states), allocated once per size."""
+        if self._work is None or self._work.shape[0] < 11 * size:
+            self._work = np.empty(11 * size)
+        return self._work
+
+    def _step_numpy(self, t: float, X: np.ndarray, U: np.ndarray,
+                    h: float) -> tuple[np.ndarray, float]:
+        """:meth:`step` in numpy (``held`` and ``apply`` in turn): the oracle of the tests."""
+        subs, rho = self._subintervals(t, ((None, h),))
+        v, b = X.ravel(), self._input_term(U)
+        w = np.zeros_like(v)
+        dJ = 0.0
+        for (a, dt, _j), (r1, r2, r3) in zip(subs, rho):
+            A1, G = self._operator(r1, self.delta.key(a + dt / 2))
+            op = (A1, self.sc.A(r2), self.sc.A(r3), G, dt)
+            V, v = _rk4_stages(op, v, None)
+            W, w = _rk4_stages(op, w, b)
+            dJ += dt / 6 * float(self._rk4_weights @ self._stage_cost(V + W))
+        Uf = U[1:]
+        dJ += h * float(((Uf @ self.sc.R) * Uf).sum())
+        return (v + w).reshape(X.shape), dJ
 
     def _subintervals(self, t: float, pieces) -> tuple[list, list]:
         """Return the sub-intervals of ``pieces`` from t and rho at their stage times.
@@ -499,9 +528,7 @@ class CoupledPlant:
         sc = self.sc
         subs, rho = self._subintervals(t, pieces)
         size = X.size
-        if self._work is None or self._work.shape[0] < 11 * size:
-            self._work = np.empty(11 * size)
-        work = self._work
+        work = self._scratch(size)
         x = np.ascontiguousarray(X, dtype=float).ravel()
         Us = [np.ascontiguousarray(U, dtype=float) for U, _ in pieces]
         As = sc.A(np.asarray(rho, dtype=float).ravel())  # A(rho) at every stage time, at once
@@ -604,13 +631,16 @@ class HeldStep:
         Row 0 of U (the leader's) is ignored: u_0 = 0 (eq. leader dymamic).
         """
         plant = self._plant
+        U = np.ascontiguousarray(U, dtype=float)
         b = plant._input_term(U)
-        w = np.zeros_like(self._v)
-        weights = plant._rk4_weights
+        size = self._v.size
+        w, work = np.zeros(size), plant._scratch(size)
         dJ = 0.0
         for op, V in zip(self._ops, self._stages):
-            W, w = _rk4_stages(op, w, b)
-            dJ += op[4] / 6 * float(weights @ plant._stage_cost(V + W))
+            out = np.empty(size)
+            # compiled (lpv_core._kernels): the input's RK4 part and e'Qe at V + W
+            dJ += rk4_input_piece(op[6], *op[:6], w, b, V, plant._Q, out, work)
+            w = out
         Uf = U[1:]
         dJ += self._h * float(((Uf @ plant.sc.R) * Uf).sum())  # u'Ru, exact for the held u
         return (self._v + w).reshape(self.X.shape), dJ

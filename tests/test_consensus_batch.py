@@ -65,3 +65,26 @@ def test_no_term_gives_minus_zero_as_the_protocol():
     U = ConsensusBatch([tab], [0], [[]], [None]).controls(0.3, np.array([[1.0, 1.0]]))
     assert np.signbit(U[0, 0]) and consensus_control([[1.0, 2.0]], (1.0, 1.0), [], False,
                                                      None) == (-0.0,)
+
+
+def test_the_compiled_batch_is_the_numpy_form_and_refuses_rows_outside_the_states():
+    """ConsensusBatch.controls runs lpv_core._kernels.consensus_batch: the numpy form's
+    bits (gains, then consensus_controls), NaN rho included; a row beyond X is refused."""
+    from lpv_core import _kernels
+    from lpv_core.model import consensus_controls
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        tables, own, nbs, leaders, X = _case(rng, bool(rng.integers(0, 2)), 5)
+        batch = ConsensusBatch(tables, own, nbs, leaders)
+        for rho in [*rng.uniform(-1.5, 1.5, size=4), float("nan")]:
+            U = batch.controls(float(rho), X)
+            ref = consensus_controls(batch.gains(float(rho)), X, batch._own, batch._terms)
+            assert np.array_equal(U.view(np.int64), ref.view(np.int64)), rho
+    small = np.zeros((batch.rows - 1, X.shape[1]))
+    if batch.rows > 1:
+        with pytest.raises(ValueError, match="outside the states"):
+            batch.controls(0.1, small)
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.consensus_batch(0.1, batch._grid, batch._T4, X, batch._own, batch._rows,
+                                 np.empty((batch.size + 1, batch.p)))

@@ -254,3 +254,36 @@ def test_the_take_order_must_name_every_input():
     buf, _calls = buffer_of(network(4, 1))
     with pytest.raises(ValueError, match="every input"):
         PlainStep(buf, take_order(buf)[:-1], N_STATE)
+
+
+def test_the_compiled_decode_writes_and_refuses_what_the_numpy_decode_does():
+    """decode_states (lpv_core._kernels) against the record-array decode it replaced: the
+    same X and stamps, bit for bit, for plain steps; None for each broken batch."""
+    graph = network(9, 4)
+    rng = random.Random(8)
+    forms = {}
+    for compiled in (True, False):
+        buf, _ = buffer_of(graph)
+        plain = PlainStep(buf, take_order(buf), N_STATE, vector=True)
+        assert plain.compiled  # this host: little endian
+        plain.compiled = compiled
+        forms[compiled] = plain
+    for step in range(1, 6):
+        batch = messages(forms[True].order, step, rng)
+        got = [forms[c].store(batch) for c in (True, False)]
+        assert all(g is not None for g in got)
+        for field in ("X", "sec", "nsec"):
+            a, b = (getattr(g, field) for g in got)
+            assert a.dtype == b.dtype and np.array_equal(a, b), field
+        assert got[0].values() == got[1].values()
+    rho_only = {"rho outside Gamma", "rho NaN", "a truncated rho"}  # the states are sound
+    checked = 0
+    for why, batch in _broken(forms[True].order, random.Random(2)).items():
+        if [k for k, _ in batch] != forms[True].order:
+            continue  # refused before decoding (a missing, repeated or reordered input)
+        datas = [d for k, d in batch if k != RHO]
+        got = {c: f._vector(3, 0.5, datas) if c else f._vector_numpy(3, 0.5, datas)
+               for c, f in forms.items()}
+        assert (got[True] is None) == (got[False] is None) == (why not in rho_only), why
+        checked += 1
+    assert checked >= 7

@@ -131,6 +131,7 @@ class AgentInputs(InputEvents):
         self._decoder: StateDecoder | None = None
         self._batch: ConsensusBatch | None = None
         self._block: ControlBlockEncoder | None = None  # the batch's controls, encoded together
+        self._publish_each: list = []  # each batch follower's publish_encoded, in its order
         self._own_rows: np.ndarray | None = None  # the batch's x_i rows, follower by follower
         self._plain: PlainStep | None = None
         self._plain_due = None  # the plain step stored at this wake, to answer
@@ -205,6 +206,7 @@ class AgentInputs(InputEvents):
                 self._batch = None
         if self._batch is not None:
             self._block = ControlBlockEncoder([r.agent_id for r in readers], self._batch.p)
+            self._publish_each = [r.owner.publish_encoded for r in readers]  # in ids' order
             self._own_rows = np.array([r.own - 1 for r in readers], dtype=np.intp)
         if self.steps.waitset:
             self._plain = PlainStep(self.buffer, self.steps.inputs.order(), self._decoder.n,
@@ -318,9 +320,9 @@ class AgentInputs(InputEvents):
     def _publish_together(self, step: int, U: np.ndarray, state_sec, state_nsec) -> None:
         """Every follower publishes its row of ``U`` (the batch's), encoded together."""
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        for reader, data in zip(self.buffer.readers, self._block.encode(
+        for publish, data in zip(self._publish_each, self._block.encode(
                 step, sec, nsec, U, state_sec, state_nsec)):
-            reader.owner.publish_encoded(data)
+            publish(data)
 
     def expects(self, step: int) -> bool:
         """Whether a follower that has not answered ``step`` needs an input still coming."""

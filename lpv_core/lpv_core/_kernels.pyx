@@ -8,6 +8,10 @@
 (the realtime plant's step and the delayed reference's, eq. (all agents dymamic) with u
 held): the classical RK4 step of x' = (I (x) A(rho)) x + G x + b, b = B1 u_i (u_0 = 0), and
 the cost of eq. (cost function) over it, in one call with no Python object per operation.
+:func:`rk4_free_piece` and :func:`rk4_input_piece` are the lockstep held step's two parts
+(``CoupledPlant.held``, ``HeldStep.apply``).  :func:`consensus_batch` is eq. (controller)
+for a hub's followers (``ConsensusBatch.controls``) and :func:`decode_states` the hub's
+plain step's decoding (``agent_node.plain_step``).
 Built with ``-O2 -ffp-contract=off`` (no fused multiply-add: the same IEEE operations as
 written).  The elementwise updates are numpy's expressions in numpy's order; the products
 (A x per agent, G x by CSR row, e'Qe) sum in index order, so the result equals the numpy
@@ -16,6 +20,9 @@ step to rounding (tests/test_kernels.py), not bit for bit: every caller of ``ste
 """
 
 import numpy as np
+
+from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_GET_SIZE
+from libc.string cimport memcmp, memcpy
 
 
 cdef void _deriv(const double[:, ::1] A, const int[::1] ptr, const int[::1] idx,
@@ -259,3 +266,143 @@ def csr_int32(G):
     ptr = np.zeros(D.shape[0] + 1, dtype=np.int32)
     np.cumsum(np.bincount(rows, minlength=D.shape[0]), out=ptr[1:])
     return ptr, cols.astype(np.int32), np.ascontiguousarray(D[rows, cols])
+
+
+def consensus_batch(double rho, const double[::1] grid, const double[:, :, :, ::1] T,
+                    const double[:, ::1] X, const Py_ssize_t[::1] own,
+                    const Py_ssize_t[:, ::1] terms, double[:, ::1] U) -> None:
+    """eq. (controller) for several followers: ``ConsensusBatch.controls`` in one call.
+
+    K_i(rho) interpolated on the shared grid as ``GainTable.K_rows`` does it (rho clamped
+    to the grid, the segment found by bisection, ``(1 - w) a + w b`` with Lemma 1's
+    weight w, eq. final gain; at a switching point, two equal grid values, the later
+    entry: eq. switching protocol), then u_i = -K_i(rho) {sum_j (x_j - x_i) + g_i (x_0 -
+    x_i)}: the bracket term by term from +0.0, each row product summed left to right.
+    The same IEEE operations in the same order as :func:`lpv_core.model.consensus_control`
+    and the numpy form, so the result is theirs bit for bit.
+
+    Parameters
+    ----------
+    rho : float
+        The step's scheduling parameter (finite; the caller checks its range).
+    grid : ndarray, shape (G,)
+        The followers' shared gain grid, ascending.
+    T : ndarray, shape (G, followers, p, n)
+        K_i at every grid point.
+    X : ndarray, shape (rows, n)
+        The states ``own`` and ``terms`` index.
+    own : ndarray of intp, shape (followers,)
+        Row of x_i per follower.
+    terms : ndarray of intp, shape (slots, followers)
+        Row of each bracket term per follower (``consensus_terms``: padded with x_i).
+    U : ndarray, shape (followers, p)
+        Receives u_i.
+    """
+    cdef Py_ssize_t G = grid.shape[0], F = own.shape[0], p = T.shape[2], n = T.shape[3]
+    cdef Py_ssize_t S = terms.shape[0], rows = X.shape[0]
+    cdef Py_ssize_t f, q, c, t, lo, hi, mid, k = 0, k1 = 0, i
+    cdef double r, w = 0.0, acc, kv, z[64]
+    cdef bint interp = False
+    if (G < 1 or T.shape[0] != G or T.shape[1] != F or X.shape[1] != n
+            or terms.shape[1] != F or U.shape[0] != F or U.shape[1] != p or n > 64):
+        raise ValueError("consensus_batch: sizes do not match")
+    for f in range(F):
+        if not 0 <= own[f] < rows:
+            raise ValueError("consensus_batch: a row outside the states")
+        for t in range(S):
+            if not 0 <= terms[t, f] < rows:
+                raise ValueError("consensus_batch: a row outside the states")
+    if G >= 2:
+        # min(max(rho, g[0]), g[-1]) as Python's min and max compare
+        r = grid[0] if grid[0] > rho else rho
+        r = grid[G - 1] if grid[G - 1] < r else r
+        lo, hi = 0, G  # bisect_right(grid, r)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if r < grid[mid]:
+                hi = mid
+            else:
+                lo = mid + 1
+        k = min(max(lo - 1, 0), G - 2)
+        if grid[k + 1] == grid[k]:  # a switching point: the later entry
+            k = k + 1
+        else:
+            w = (r - grid[k]) / (grid[k + 1] - grid[k])
+            interp = True
+        k1 = k + 1
+    with nogil:
+        for f in range(F):
+            i = own[f]
+            for c in range(n):  # the bracket of eq. (controller), term by term
+                z[c] = 0.0
+                for t in range(S):
+                    z[c] = z[c] + (X[terms[t, f], c] - X[i, c])
+            for q in range(p):  # the row products, left to right
+                acc = 0.0
+                for c in range(n):
+                    if interp:
+                        kv = (1 - w) * T[k, f, q, c] + w * T[k1, f, q, c]
+                    else:
+                        kv = T[k, f, q, c]
+                    acc = acc + kv * z[c]
+                U[f, q] = -acc
+
+
+def decode_states(list datas, unsigned long long step, const unsigned char[:, ::1] fixed,
+                  const Py_ssize_t[::1] rows, Py_ssize_t n, double[:, ::1] X,
+                  int[::1] sec, unsigned int[::1] nsec) -> bool:
+    """Decode a step's AgentStates (CDR, little endian) into ``X`` if each is as expected.
+
+    The hub's plain step (``agent_node.plain_step``): message j must have the record's
+    size (``lpv_ros.cdr``'s AgentState layout with an n-vector), the little-endian
+    encapsulation, the id ``fixed`` expects for it, n values, the step ``step`` and a
+    finite state; then its x goes to row ``rows[j]`` of ``X`` and its stamp to ``sec``,
+    ``nsec`` at that row.  Returns False (X partly written) at the first that is not.
+
+    Parameters
+    ----------
+    datas : list of bytes
+        The messages in take order.
+    step : int
+        The step every message must carry.
+    fixed : ndarray of uint8, shape (messages, 10)
+        Per message the bytes a plain step fixes: the encapsulation's two (offset 0) and
+        id and vector length (offsets 12-19), as the one-message encoder writes them.
+    rows : ndarray of intp, shape (messages,)
+        The row of ``X`` each message's state goes to.
+    n : int
+        State dimension.
+    X : ndarray, shape (rows, n)
+        Receives the states.
+    sec, nsec : ndarray of int32 and uint32, shape (rows,)
+        Receive the plant's stamps.
+    """
+    cdef Py_ssize_t m = len(datas), size = 20 + 8 * n + 8, j, c, row
+    cdef const char* d
+    cdef object item
+    cdef double v
+    cdef unsigned long long got_step
+    if (fixed.shape[0] != m or fixed.shape[1] != 10 or rows.shape[0] != m
+            or X.shape[1] != n or sec.shape[0] != X.shape[0] or nsec.shape[0] != X.shape[0]):
+        raise ValueError("decode_states: sizes do not match")
+    for j in range(m):
+        item = datas[j]
+        if type(item) is not bytes or PyBytes_GET_SIZE(item) != size:
+            return False
+        row = rows[j]
+        if not 0 <= row < X.shape[0]:
+            raise ValueError("decode_states: a row outside X")
+        d = PyBytes_AS_STRING(item)
+        if memcmp(d, &fixed[j, 0], 2) != 0 or memcmp(d + 12, &fixed[j, 2], 8) != 0:
+            return False
+        memcpy(&got_step, d + size - 8, 8)  # little endian: this host's order (x86-64)
+        if got_step != step:
+            return False
+        for c in range(n):
+            memcpy(&v, d + 20 + 8 * c, 8)
+            if not (v - v == 0.0):  # false for inf and NaN
+                return False
+            X[row, c] = v
+        memcpy(&sec[row], d + 4, 4)
+        memcpy(&nsec[row], d + 8, 4)
+    return True

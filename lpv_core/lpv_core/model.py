@@ -14,7 +14,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ._kernels import csr_int32, rk4_free_piece, rk4_held_piece, rk4_input_piece
+from ._kernels import (
+    consensus_batch,
+    csr_int32,
+    rk4_free_piece,
+    rk4_held_piece,
+    rk4_input_piece,
+)
 from .scenario import Scenario
 
 __all__ = ["DeltaSchedule", "CoupledPlant", "HeldStep", "ConsensusBatch", "consensus_terms",
@@ -227,6 +233,10 @@ class ConsensusBatch:
         self._T = [np.ascontiguousarray(v) for v in stacked]
         self._own, self._terms = consensus_terms(own, neighbours, leaders)
         self.size = len(tables)
+        # the compiled form's arrays (controls): the grid, every K_i, the terms' rows
+        self._grid = np.asarray(self._g, dtype=float)
+        self._T4 = np.ascontiguousarray(stacked)
+        self._rows = np.ascontiguousarray(np.stack(self._terms), dtype=np.intp)
         #: rows the state matrix of :meth:`controls` needs at least
         self.rows = 1 + max(int(self._own.max()), *(int(t.max()) for t in self._terms))
 
@@ -256,8 +266,17 @@ class ConsensusBatch:
         Returns
         -------
         ndarray, shape (followers, p)
+
+        Notes
+        -----
+        Compiled (``lpv_core._kernels.consensus_batch``): the operations of
+        :meth:`gains` and :func:`consensus_controls` in their order, so their result bit
+        for bit (tests/test_consensus_batch.py), in one call.
         """
-        return consensus_controls(self.gains(rho), X, self._own, self._terms)
+        U = np.empty((self.size, self.p))
+        consensus_batch(float(rho), self._grid, self._T4, np.ascontiguousarray(X, dtype=float),
+                        self._own, self._rows, U)
+        return U
 
 
 def consensus_terms(own: Sequence[int], neighbours: Sequence[Sequence[int]],

@@ -302,6 +302,14 @@ class StateBlockDecoder(_BlockDecoder):
         tmpl["enc"], tmpl["id"], tmpl["len"] = _LE_WORD, ids, self.n
         self._tmpl = tmpl.view(np.uint8).reshape(m, size)[:, self._cols].copy()
 
+    def fixed_bytes(self) -> np.ndarray:
+        """Per expected message, the bytes its ids fix: the encapsulation's first two, id, len.
+
+        Shape (messages, 10), uint8: offsets 0-1 and 12-19 of the one-message encoder's
+        bytes (the compiled decoder's check, ``lpv_core._kernels.decode_states``).
+        """
+        return np.ascontiguousarray(self._tmpl[:, :10])
+
     def decode_step(self, datas: Sequence[bytes], step: int) -> np.ndarray | None:
         """:meth:`decode`, and None unless message k is of ``step`` with the k-th id expected."""
         tmpl = self._tmpl

@@ -247,7 +247,7 @@ def _loop_state(loop: PlantLoop) -> tuple:
     def seen(a):  # NaN (nothing arrived) compares equal to itself here
         return np.nan_to_num(np.asarray(a, dtype=float), nan=-1.0).tolist()
 
-    return (loop.k, list(loop._u), got, getattr(clock, "n_got", None), loop.conflicts,
+    return (loop.k, loop.U.tolist(), got, getattr(clock, "n_got", None), loop.conflicts,
             seen(rec._lat_row), list(rec._arr_row), seen(rec.latency_ms), rec.arrived.tolist())
 
 
@@ -261,7 +261,8 @@ def test_a_plain_batch_is_taken_as_its_controls_one_by_one(sc, timing):
             arrivals = [100.0 + k * 0.005 + 0.001 * j for j in range(len(part))]
             verdicts = [single.take(i, k, tuple(u), a)
                         for i, u, a in zip(part, U.tolist(), arrivals)]
-            got = plain.take_plain(part, np.full(len(part), k, dtype=np.uint64), U, arrivals)
+            got = plain.take_plain(part, np.full(len(part), k, dtype=np.uint64), U,
+                                   np.array(arrivals))
             assert got == verdicts[-1] and got in (TAKEN, COMPLETE)
             assert _loop_state(plain) == _loop_state(single)
         if timing == "realtime":
@@ -291,7 +292,7 @@ def test_a_batch_that_is_not_plain_is_not_taken_at_all(sc, timing):
         "beyond max_control": ([1, 3, 4, 5, 6], k0, big),
         "not finite": ([1, 3, 4, 5, 6], k0, nan),
     }.items():
-        assert loop.take_plain(*args, [100.001] * 5) is None, why
+        assert loop.take_plain(*args, np.full(5, 100.001)) is None, why
         assert _loop_state(loop) == before, why
     with pytest.raises(Ended, match="beyond max_control"):  # the single path still judges
         loop.take(4, 0, (10 * loop.max_control,), 100.0)

@@ -406,3 +406,51 @@ def decode_states(list datas, unsigned long long step, const unsigned char[:, ::
         memcpy(&sec[row], d + 4, 4)
         memcpy(&nsec[row], d + 8, 4)
     return True
+
+
+def decode_controls(list datas, list ids, Py_ssize_t p, unsigned long long[::1] steps,
+                    double[:, ::1] U) -> bool:
+    """Decode a wake's ControlInputs (CDR, little endian) if each is well formed and its id's.
+
+    The plant's plain batch (``plant_sim.stepping``): message j must have the record's
+    size (``lpv_ros.cdr``'s ControlInput layout with a p-vector), the little-endian
+    encapsulation, the id ``ids[j]`` (its topic's) and p values; then its step goes to
+    ``steps[j]`` and its u to row j of ``U``.  Returns False at the first that is not.
+    The values are not judged here (``PlantLoop.take_plain`` does).
+
+    Parameters
+    ----------
+    datas : list of bytes
+        The messages as taken.
+    ids : list of int
+        The follower each message's topic belongs to.
+    p : int
+        Input dimension.
+    steps : ndarray of uint64, shape (messages,)
+        Receives each message's step.
+    U : ndarray, shape (messages, p)
+        Receives each message's u.
+    """
+    cdef Py_ssize_t m = len(datas), size = 20 + 8 * p + 16, j, c
+    cdef const char* d
+    cdef object item
+    cdef unsigned int ident, length
+    cdef long long want
+    if len(ids) != m or steps.shape[0] != m or U.shape[0] != m or U.shape[1] != p:
+        raise ValueError("decode_controls: sizes do not match")
+    for j in range(m):
+        item = datas[j]
+        if type(item) is not bytes or PyBytes_GET_SIZE(item) != size:
+            return False
+        d = PyBytes_AS_STRING(item)
+        if d[0] != 0 or d[1] != 1:  # the CDR little-endian encapsulation
+            return False
+        memcpy(&ident, d + 12, 4)  # little endian: this host's order (x86-64)
+        memcpy(&length, d + 16, 4)
+        want = ids[j]
+        if want < 0 or ident != want or length != p:
+            return False
+        for c in range(p):
+            memcpy(&U[j, c], d + 20 + 8 * c, 8)
+        memcpy(&steps[j], d + 20 + 8 * p, 8)
+    return True

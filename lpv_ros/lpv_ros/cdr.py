@@ -34,15 +34,20 @@ objects per message otherwise.
 from __future__ import annotations
 
 import struct
+import sys
 from collections.abc import Sequence
 
 import numpy as np
+
+from lpv_core._kernels import decode_controls
 
 __all__ = ["CdrError", "StateDecoder", "decode_rho", "ControlDecoder", "StateEncoder",
            "RhoEncoder", "ControlEncoder", "ClockEncoder", "StateBlockDecoder",
            "StateBlockEncoder", "ControlBlockDecoder", "ControlBlockEncoder", "state_size",
            "control_size", "RHO_SIZE"]
 
+#: The compiled decoders copy the little-endian wire values as they are: on this host's order.
+_COMPILED = sys.byteorder == "little"
 _LE = b"\x00\x01"
 _BE = b"\x00\x00"
 _HDR = 4
@@ -333,6 +338,25 @@ class ControlBlockDecoder(_BlockDecoder):
     def __init__(self, p: int) -> None:
         super().__init__(_control_record(p), p)
         self.p = p
+
+    def decode_plain(self, datas: list[bytes], ids: list[int]) -> tuple | None:
+        """``(steps, U)`` of a plant's wake, or None unless each message is well formed.
+
+        Message j must be a little-endian ControlInput with a p-vector and id ``ids[j]``
+        (its topic's).  On a little-endian host one compiled call
+        (``lpv_core._kernels.decode_controls``), else :meth:`decode` and the ids compared;
+        the same arrays either way (tests/test_cdr.py).
+        """
+        m = len(datas)
+        if len(ids) != m:
+            return None
+        if _COMPILED:
+            steps, U = np.empty(m, dtype=np.uint64), np.empty((m, self.p))
+            return (steps, U) if decode_controls(datas, ids, self.p, steps, U) else None
+        rec = self.decode(datas)
+        if rec is None or rec["id"].tolist() != ids:
+            return None
+        return rec["step"], rec["u"]
 
 
 class _BlockEncoder:

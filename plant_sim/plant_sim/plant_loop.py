@@ -68,8 +68,7 @@ class PlantLoop:
         self.record = RunRecord(steps, sc.N, h, int(sim.gap_steps))
         self.k = 0
         self.X = np.array(sc.x0, dtype=float)
-        self._zero_u = (0.0,) * sc.p
-        self._u = [self._zero_u] * (sc.N + 1)  # the newest u of every agent (Python floats)
+        self._U = np.zeros((sc.N + 1, sc.p))  # the newest u of every agent (row 0: u_0 = 0)
         self.J = 0.0
         self.conflicts = 0
         self.overruns = 0
@@ -88,7 +87,7 @@ class PlantLoop:
         k = self.k
         verdict = self.clock.admit(i, step, k)
         if verdict != ACCEPT:
-            if verdict == IGNORE or self._u[i] == tuple(u):
+            if verdict == IGNORE or tuple(self._U[i].tolist()) == tuple(u):
                 return IGNORE
             self.conflicts += 1
             return CONFLICT
@@ -100,16 +99,17 @@ class PlantLoop:
                                         f"{'not finite' if not finite else 'beyond'}"
                                         f" max_control = {lim:g} ({list(u)}): "
                                         "refusing to step")
-        self._u[i] = u if type(u) is tuple else tuple(u)
+        self._U[i] = u
         self.record.control(step, i, arrival, step == k)
         return COMPLETE if self.clock.taken(i, step, k) else TAKEN
 
     def take_plain(self, ids: list[int], steps: np.ndarray, U: np.ndarray,
-                   arrivals: Sequence[float]) -> str | None:
+                   arrivals: np.ndarray) -> str | None:
         """Offer a plain batch at once: u_i of the open step for every i of ``ids``, each new.
 
         ``steps`` and ``U`` (rows of p) are the batch's, as decoded together
-        (:class:`lpv_ros.cdr.ControlBlockDecoder`); ``arrivals`` their wall times.  Taken
+        (:meth:`lpv_ros.cdr.ControlBlockDecoder.decode_plain`); ``arrivals`` their wall
+        times (an array of seconds).  Taken
         as :meth:`take` takes each in turn (the same u, record and clock), if every one
         would be accepted and lies within ``simulation.max_control``.  Otherwise nothing
         is taken and None returned: the caller offers them one by one (:meth:`take`
@@ -120,10 +120,8 @@ class PlantLoop:
         if not ((steps == k).all() and self.clock.admit_all(ids, k)
                 and (np.abs(U) <= self.max_control).all()):  # false for NaN too
             return None
-        u_all, control = self._u, self.record.control
-        for i, u, a in zip(ids, U.tolist(), arrivals):
-            u_all[i] = tuple(u)
-            control(k, i, a, True)
+        self._U[ids] = U
+        self.record.controls_in_time(k, ids, arrivals)
         return COMPLETE if self.clock.taken_all(ids, k) else TAKEN
 
     def close_step(self) -> list[GapEvent]:
@@ -138,13 +136,13 @@ class PlantLoop:
         events = self.record.account_ages(k, self.clock.latest_step)
         if self.on_missing == "zero":
             for i in self.record.in_gap():
-                self._u[i] = self._zero_u
+                self._U[i] = 0.0
         return events
 
     @property
     def U(self) -> np.ndarray:
         """The newest u of every agent, shape (N+1, p) (row 0, the leader's, is zero)."""
-        return np.array(self._u, dtype=float)
+        return self._U.copy()
 
     # ---------------------------------------------------------------- update
     def advance(self) -> None:

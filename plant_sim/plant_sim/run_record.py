@@ -78,10 +78,10 @@ class RunRecord:
         self._progress_k = 0
         self._progress_late = 0
         self._progress_latency = RunningQuantiles()
-        # the open step's row in Python lists, written to the arrays once (flush)
+        # the open step's row, written to the arrays once (flush)
         self._row_k = -1
-        self._lat_row: list[float] = []
-        self._arr_row: list[bool] = []
+        self._lat_row = np.full(N, np.nan)
+        self._arr_row = np.zeros(N, dtype=bool)
 
     # ---------------------------------------------------------------- per step
     def published(self, k: int, wall: float) -> None:
@@ -106,12 +106,12 @@ class RunRecord:
             self._row_wall = wall
 
     def open(self, k: int) -> None:
-        """Step k is open: its in-time controls go to a row of Python lists until :meth:`flush`."""
+        """Step k is open: its in-time controls go to a row of its own until :meth:`flush`."""
         self.flush()
         self._row_k = k
         self._row_wall = float(self.pub_wall[k])
-        self._lat_row = [math.nan] * self.N
-        self._arr_row = [False] * self.N
+        self._lat_row.fill(math.nan)
+        self._arr_row.fill(False)
 
     def flush(self) -> None:
         """Write the open step's row into the arrays (idempotent)."""
@@ -130,10 +130,23 @@ class RunRecord:
             self.latency_ms[step, i - 1] = (arrival - self.pub_wall[step]) * 1e3
             self.arrived[step, i - 1] = in_time
 
+    def controls_in_time(self, step: int, ids: list[int], arrivals: np.ndarray) -> None:
+        """u_i of the open ``step`` arrived at wall times ``arrivals``, i in ``ids``.
+
+        :meth:`control` (``in_time``) for each, with the same arithmetic, at once.
+        """
+        if step != self._row_k:
+            for i, a in zip(ids, arrivals.tolist()):
+                self.control(step, i, a, True)
+            return
+        cols = np.asarray(ids) - 1
+        self._lat_row[cols] = (arrivals - self._row_wall) * 1e3
+        self._arr_row[cols] = True
+
     def median_delay(self, k: int) -> float:
         """Median arrival delay [s] of step k's in-time controls (0 when none arrived)."""
         if k == self._row_k:
-            lat = [v for v, a in zip(self._lat_row, self._arr_row) if a]
+            lat = self._lat_row[self._arr_row].tolist()
         else:
             lat = self.latency_ms[k][self.arrived[k]].tolist()
         if not lat:

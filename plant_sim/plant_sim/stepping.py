@@ -16,6 +16,8 @@ import math
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from lpv_core.stats import memory_mb
 from lpv_ros.cdr import CdrError
 
@@ -207,11 +209,11 @@ class StepLoop:
         """
         batch = self._inputs.take(received=True)
         if len(batch) >= PLAIN_MIN and self.running:
-            rec = self._cblock.decode([b[1] for b in batch])
             ids = [b[0] for b in batch]
-            if rec is not None and rec["id"].tolist() == ids:
-                verdict = self.loop.take_plain(ids, rec["step"], rec["u"],
-                                               [b[2] * 1e-9 for b in batch])
+            got = self._cblock.decode_plain([b[1] for b in batch], ids)
+            if got is not None:
+                verdict = self.loop.take_plain(ids, got[0], got[1],
+                                               np.array([b[2] for b in batch]) * 1e-9)
                 if verdict is not None:
                     self.plain_batches += 1
                     if verdict == COMPLETE:

@@ -7,7 +7,9 @@ pinned) is written as a scenario file and measured side by side, in the same run
 
 - the floor (bench/bench_floor.py ``--lockstep --batch --group``: the same processes and
   messages doing no work), and ``lpv run`` in lockstep in the default deployment, without
-  and with the recorder: steps/s and their ratio to the floor's, CPU per step by kind
+  and with the recorder: steps/s and their ratio to the floor's (of the medians, and the
+  median of each repeat's run over the floor run just before it: the host's speed drifts
+  within minutes), CPU per step by kind
   (plant, agents, recorder, total: run.json's ``cpu_seconds_per_step``, start-up
   excluded), start-up to ready (run.json ``startup_seconds``), peak RSS per process;
 - ``lpv synth`` and ``lpv simulate`` wall time (each in a fresh process, ``--out`` a
@@ -36,6 +38,7 @@ import json
 import os
 import platform
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -195,6 +198,12 @@ def measure_size(N: int, folder: Path, a: argparse.Namespace) -> dict:
     for key in ("network", "recorder"):
         row[f"{key}_ratio"] = _ratio(row[key].get("steps_per_s"),
                                      row["floor"].get("steps_per_s"))
+        # the host's speed drifts within minutes: each run against the floor run just
+        # before it (the same repeat), then the median of those ratios
+        pairs = sorted(q for q in (_ratio(n.get("steps_per_s"), f.get("steps_per_s"))
+                                   for f, n in zip(runs["floor"], runs[key])) if q is not None)
+        row[f"{key}_pair_ratio"] = (statistics.median(pairs) if pairs else None)
+        row[f"{key}_pair_ratios"] = pairs
     return row
 
 
@@ -295,14 +304,17 @@ def _peaks(run: dict) -> str:
 
 def show(rows: list[dict], a: argparse.Namespace) -> None:
     """The two tables of the sweep (markdown)."""
-    print("\n| N | floor steps/s | network steps/s | ratio | + recorder steps/s | ratio | "
+    print("\n| N | floor steps/s | network steps/s | ratio (median of pairs) | "
+          "+ recorder steps/s | ratio (median of pairs) | "
           "CPU ms/step floor (plant, agents, total) | network (plant, agents, total) | "
           "+ recorder (plant, agents, recorder, total) | steal |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['N']} | {_steps(r['floor'])} | {_steps(r['network'])} | "
-              f"{_fmt(r['network_ratio'])} | {_steps(r['recorder'])} | "
-              f"{_fmt(r['recorder_ratio'])} | {_cpu(r['floor'])} | {_cpu(r['network'])} | "
+              f"{_fmt(r['network_ratio'])} ({_fmt(r['network_pair_ratio'])}) | "
+              f"{_steps(r['recorder'])} | "
+              f"{_fmt(r['recorder_ratio'])} ({_fmt(r['recorder_pair_ratio'])}) | "
+              f"{_cpu(r['floor'])} | {_cpu(r['network'])} | "
               f"{_cpu(r['recorder'])} | "
               f"{_fmt(None if r['steal'] is None else 100 * r['steal'], '.1f')} % |")
     print("\n| N | agent processes | start-up to ready [s] (network, + recorder) | "

@@ -11,9 +11,12 @@ after the gap, beside the same work in a tight loop (hot):
 - ``numpy op``: one small numpy operation (what any numpy call pays first);
 - ``plant step``: the realtime plant's integration of one 5 ms step in two pieces
   (:meth:`lpv_core.model.CoupledPlant.step_held`, paper example, N = 20);
-- ``hub step``: a hub's plain step for 20 followers: decoding the 21 states at once,
-  eq. (controller) for all (:class:`lpv_core.model.ConsensusBatch`) and encoding the
-  20 controls at once (:mod:`lpv_ros.cdr`).
+- ``hub step``: a hub's plain step for 20 followers as the hub runs it: decoding the 21
+  states in one compiled call (``lpv_core._kernels.decode_states``, as
+  :class:`agent_node.plain_step.PlainStep`), eq. (controller) for all
+  (:class:`lpv_core.model.ConsensusBatch`, compiled) and encoding the 20 controls at once
+  (:mod:`lpv_ros.cdr`); ``hub step, numpy decode``: the same with the record-array
+  decoding it replaced.
 
 No ROS is needed.  Usage::
 
@@ -30,6 +33,7 @@ import time
 import numpy as np
 from host import cpu_model
 
+from lpv_core._kernels import decode_states
 from lpv_core.gaintable import GainTable
 from lpv_core.model import ConsensusBatch, CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
@@ -61,19 +65,28 @@ def work() -> dict:
     enc = ControlBlockEncoder(list(range(1, N + 1)), p)
     msgs = {}
 
-    def hub_step(k: int) -> None:
+    def hub_step_numpy(k: int) -> None:
         rec = dec.decode_step(msgs[k], k)
         Xr = rec["x"]
         np.isfinite(Xr).all()
         U = batch.controls(0.3, Xr)
         enc.encode(k, 1, 2, U, rec["sec"][1:], rec["nsec"][1:])
 
+    fixed, rows = dec.fixed_bytes(), np.arange(N + 1, dtype=np.intp)
+
+    def hub_step(k: int) -> None:
+        Xr = np.empty((N + 1, n))
+        sec, nsec = np.empty(N + 1, dtype=np.int32), np.empty(N + 1, dtype=np.uint32)
+        decode_states(msgs[k], k, fixed, rows, n, Xr, sec, nsec)
+        U = batch.controls(0.3, Xr)
+        enc.encode(k, 1, 2, U, sec[1:], nsec[1:])
+
     def prepare(k: int) -> None:  # the messages of step k, made before the clock starts
         msgs.clear()
         msgs[k] = [bytes(m) for m in states.encode(k, 1, 2, X)]
 
     return {"numpy op": (lambda k: np.add(a, 1), None), "plant step": (plant_step, None),
-            "hub step": (hub_step, prepare)}
+            "hub step": (hub_step, prepare), "hub step, numpy decode": (hub_step_numpy, prepare)}
 
 
 def measure(fn, prepare, gap: float, reps: int) -> float:

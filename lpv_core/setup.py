@@ -30,5 +30,9 @@ setup(
     scripts=["scripts/lpv"],
     ext_modules=cythonize([Extension("lpv_core._kernels", ["lpv_core/_kernels.pyx"],
                                      extra_compile_args=["-O2", "-ffp-contract=off"])],
-                          language_level=3),
+                          language_level=3,
+                          # colcon reads this script's stdout as its package's metadata:
+                          # Cython's "Compiling ... because it changed" there fails the
+                          # build of a fresh tree or after an edit of the .pyx
+                          quiet=True),
 )

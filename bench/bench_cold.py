@@ -37,7 +37,7 @@ from lpv_core._kernels import decode_states
 from lpv_core.gaintable import GainTable
 from lpv_core.model import ConsensusBatch, CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
-from lpv_ros.cdr import ControlBlockEncoder, StateBlockDecoder, StateBlockEncoder
+from lpv_ros.cdr_block import ControlBlockEncoder, StateBlockDecoder, StateBlockEncoder
 
 
 def work() -> dict:

@@ -251,13 +251,13 @@ class _LeanPhysics:
     Each control's u is decoded into the step's U; integrating is lpv_core's step
     (lockstep: u held, :meth:`CoupledPlant.step`; realtime: the previous u until the
     median arrival, the new one after, :meth:`CoupledPlant.step_held`, as lpv's plant);
-    the states go out encoded at once (:class:`lpv_ros.cdr.StateBlockEncoder`).  No
+    the states go out encoded at once (:class:`lpv_ros.cdr_block.StateBlockEncoder`).  No
     checks, no records, no limits: what is left between this and lpv's plant is ours.
     """
 
     def __init__(self, sc, h: float) -> None:
         from lpv_core.model import CoupledPlant, DeltaSchedule
-        from lpv_ros.cdr import StateBlockEncoder
+        from lpv_ros.cdr_block import StateBlockEncoder
 
         self.h = h
         self.plant = CoupledPlant(sc, DeltaSchedule(sc))

@@ -929,7 +929,7 @@ def candidates(impls: dict, sc) -> dict:
     a cold call costs whatever it does).
     """
     from lpv_core.model import DeltaSchedule
-    from lpv_ros.cdr import ControlBlockEncoder, StateBlockDecoder, StateBlockEncoder
+    from lpv_ros.cdr_block import ControlBlockEncoder, StateBlockDecoder, StateBlockEncoder
 
     N, n, p = sc.N, sc.n, sc.p
     rng = np.random.default_rng(0)

@@ -16,16 +16,18 @@ from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter  # noqa: 
 from lpv_ros.cdr import (  # noqa: E402
     CdrError,
     ClockEncoder,
-    ControlBlockDecoder,
-    ControlBlockEncoder,
     ControlDecoder,
     ControlEncoder,
     RhoEncoder,
-    StateBlockDecoder,
-    StateBlockEncoder,
     StateDecoder,
     StateEncoder,
     decode_rho,
+)
+from lpv_ros.cdr_block import (  # noqa: E402
+    ControlBlockDecoder,
+    ControlBlockEncoder,
+    StateBlockDecoder,
+    StateBlockEncoder,
 )
 
 RNG = random.Random(20261215)
@@ -216,7 +218,7 @@ def test_control_block_decodes_what_rclpy_serialized(trial):
 def test_control_decode_plain_checks_ids_and_layout_in_either_form(monkeypatch, compiled):
     """The plant's wake: (steps, U) of well-formed controls of their topics' ids, else None;
     the compiled form (lpv_core._kernels.decode_controls) and the numpy one alike."""
-    from lpv_ros import cdr
+    from lpv_ros import cdr_block as cdr
 
     monkeypatch.setattr(cdr, "_COMPILED", compiled)
     p, ids = 2, [3, 1, 7, 2]

@@ -32,7 +32,8 @@ from agent_node.plain_step import PlainStep
 from agent_node.step_buffer import Reader, StepBuffer
 from lpv_core.model import ConsensusBatch
 from lpv_msgs.msg import AgentState, SchedulingParameter
-from lpv_ros.cdr import CdrError, ControlBlockEncoder, StateDecoder, decode_rho
+from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
+from lpv_ros.cdr_block import ControlBlockEncoder
 from lpv_ros.drain import StepInputs
 from lpv_ros.qos import profile
 from lpv_ros.topics import DATA_QOS, RHO, publisher_nodes, state_topic

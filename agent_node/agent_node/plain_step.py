@@ -6,7 +6,7 @@ Almost every wake of an agent (or of a hub holding the inputs of a process's fol
 takes exactly one message per input, all of the same new step, with right ids, finite
 states and rho inside the schedule's range.  :class:`PlainStep` recognises that case
 from the batch the wait loop took, decodes it in one go (for many states one numpy
-record array, :class:`lpv_ros.cdr.StateBlockDecoder`) and stores it in the
+record array, :class:`lpv_ros.cdr_block.StateBlockDecoder`) and stores it in the
 :class:`agent_node.step_buffer.StepBuffer` with one call (:meth:`StepBuffer.put_step`),
 instead of one decode, one store and one completeness scan per message.  Anything else
 (a backlog, a lost or repeated input, a bad value, a new run, a stale state) is refused
@@ -25,7 +25,8 @@ import numpy as np
 
 from agent_node.step_buffer import StepBuffer
 from lpv_core._kernels import decode_states
-from lpv_ros.cdr import CdrError, StateBlockDecoder, StateDecoder, decode_rho
+from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
+from lpv_ros.cdr_block import StateBlockDecoder
 
 __all__ = ["PlainStep", "Plain"]
 

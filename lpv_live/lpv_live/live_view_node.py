@@ -55,15 +55,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from lpv_core.errors import LPVError
 from lpv_ros import spin
-from lpv_ros.cdr import (
-    RHO_SIZE,
-    CdrError,
-    ControlBlockDecoder,
-    ControlDecoder,
-    StateBlockDecoder,
-    StateDecoder,
-    decode_rho,
-)
+from lpv_ros.cdr import RHO_SIZE, CdrError, ControlDecoder, StateDecoder, decode_rho
+from lpv_ros.cdr_block import ControlBlockDecoder, StateBlockDecoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.node_base import Once, write_report
 from lpv_ros.node_help import help_requested

@@ -18,13 +18,8 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rosgraph_msgs.msg import Clock
 
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
-from lpv_ros.cdr import (
-    ClockEncoder,
-    ControlBlockDecoder,
-    ControlDecoder,
-    RhoEncoder,
-    StateBlockEncoder,
-)
+from lpv_ros.cdr import ClockEncoder, ControlDecoder, RhoEncoder
+from lpv_ros.cdr_block import ControlBlockDecoder, StateBlockEncoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.rclpy_private import raw_publisher

@@ -108,7 +108,7 @@ class PlantLoop:
         """Offer a plain batch at once: u_i of the open step for every i of ``ids``, each new.
 
         ``steps`` and ``U`` (rows of p) are the batch's, as decoded together
-        (:meth:`lpv_ros.cdr.ControlBlockDecoder.decode_plain`); ``arrivals`` their wall
+        (:meth:`lpv_ros.cdr_block.ControlBlockDecoder.decode_plain`); ``arrivals`` their wall
         times (an array of seconds).  Taken
         as :meth:`take` takes each in turn (the same u, record and clock), if every one
         would be accepted and lies within ``simulation.max_control``.  Otherwise nothing

@@ -45,6 +45,10 @@ def summary(plant) -> dict:
         # the plant's loop, step 0 to the end, without the pauses (the node inactive)
         "wall_seconds": wall,
         "paused_seconds": run.paused_seconds,
+        # realtime: step 0's publication to the clock's start (the start handshake)
+        "start_handshake_seconds": json_number(run.start_handshake_seconds
+                                               if run.start_handshake_seconds is not None
+                                               else math.nan),
         "steps_per_second": json_number(k / wall) if wall > 0 else None,
         # simulated seconds per wall second (1 when realtime keeps up)
         "realtime_factor": json_number(k * loop.h / wall) if wall > 0 else None,

@@ -143,6 +143,10 @@ class RunRecord:
         self._lat_row[cols] = (arrivals - self._row_wall) * 1e3
         self._arr_row[cols] = True
 
+    def all_in(self, k: int) -> bool:
+        """Whether every follower's u of step k has arrived in time."""
+        return bool(self._arr_row.all() if k == self._row_k else self.arrived[k].all())
+
     def median_delay(self, k: int) -> float:
         """Median arrival delay [s] of step k's in-time controls (0 when none arrived)."""
         if k == self._row_k:

@@ -25,12 +25,21 @@ from .endpoints import PlantEndpoints
 from .plant_loop import COMPLETE, CONFLICT, Ended, PlantLoop
 from .watchdog import Watchdog
 
-__all__ = ["StepLoop", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS"]
+__all__ = ["StepLoop", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS", "START_GRACE_SECONDS"]
 
 #: Controls of one wake from which they are decoded and taken together (numpy pays off).
 PLAIN_MIN = 4
 #: Seconds between two progress lines while running.
 PROGRESS_SECONDS = 1.0
+#: Realtime: the longest step 0 waits for its controls before the clock starts anyway.
+#: Decision: a realtime run's clock starts when step 0 is answered (its last control in),
+#: a start handshake: every writer, reader and first call of the network has run once.
+#: Measured (ring_chain:40, 200 Hz, 3 alternated pairs): step 0 took up to ~50 ms and, the
+#: deadlines counting from its publication, steps 0-11 were late in 3 of 3 runs; with the
+#: clock started after step 0, in none.
+START_GRACE_SECONDS = 1.0
+#: Realtime: how often step 0 looks for its controls during the handshake [s].
+HANDSHAKE_POLL_SECONDS = 0.0005
 #: Seconds between two lines of a recurring complaint (an ill-formed control).
 REJECT_LOG_SECONDS = 2.0
 _NO_SUBS: list = []  # wake_subscriptions when not running: one list object, never mutated
@@ -101,6 +110,12 @@ class StepLoop:
         self.rss_last_step = math.nan
         #: lockstep, once started: the wait for the open step's controls
         self.watchdog: Watchdog | None = None
+        #: realtime: step 0 waits for its controls (the start handshake) until this
+        #: monotonic time (inf: not in the handshake)
+        self._handshake_until = math.inf
+        self._poll_at = math.inf
+        #: realtime: seconds from step 0's publication to the clock's start (None: none)
+        self.start_handshake_seconds: float | None = None
 
     # ------------------------------------------------------------------ start, pause, end
     def start(self, budget: float | None) -> None:
@@ -111,7 +126,10 @@ class StepLoop:
         self._next_progress = self.mono0 + PROGRESS_SECONDS
         self._publish_step()
         self.loop.settle()
-        if not self.clock.realtime:
+        if self.clock.realtime:  # the start handshake (START_GRACE_SECONDS)
+            self._handshake_until = self.mono0 + START_GRACE_SECONDS
+            self._poll_at = time.monotonic()
+        else:
             first = self.timeout if budget is None else max(self.timeout, budget)
             self.watchdog = Watchdog(self, self.timeout, first)
 
@@ -143,6 +161,9 @@ class StepLoop:
             return  # the controls taken ended the run, or completed the step
         self.record.reopen(k, time.time_ns() * 1e-9)
         self.clock.resume(now, k)
+        if math.isfinite(self._handshake_until):  # paused in the handshake: it goes on
+            self._handshake_until = now + START_GRACE_SECONDS
+            self._poll_at = now
         self._next_progress = now + PROGRESS_SECONDS
         if self.watchdog is not None:
             self.watchdog.resend(k)
@@ -244,12 +265,39 @@ class StepLoop:
             self.finish(end.status, end.reason)
 
     def deadline(self) -> float:
-        """Monotonic time of the next realtime tick (inf when not stepping in realtime)."""
-        return self.clock.deadline(self.loop.k) if self.running else math.inf
+        """Monotonic time of the next realtime tick (inf when not stepping in realtime).
+
+        In the start handshake, the next look for step 0's controls.
+        """
+        if not self.running:
+            return math.inf
+        if self._poll_at < math.inf:
+            return self._poll_at
+        return self.clock.deadline(self.loop.k)
+
+    def _handshake(self) -> bool:
+        """Realtime step 0: take its controls; True while it still waits for some.
+
+        Once every control of step 0 is in (or :data:`START_GRACE_SECONDS` passed: the
+        missing ones are late), the clock starts so that step 0 closes now.
+        """
+        self.take_controls()
+        now = time.monotonic()
+        if self.running and not self.record.all_in(0) and now < self._handshake_until:
+            self._poll_at = now + HANDSHAKE_POLL_SECONDS
+            return True
+        self._poll_at = self._handshake_until = math.inf
+        self.start_handshake_seconds = now - self.mono0 - self.paused_seconds
+        self.clock.start(now - self.h)  # deadline(0) is now
+        self.log.info(f"realtime clock started: step 0 answered in "
+                      f"{1e3 * self.start_handshake_seconds:.1f} ms (the start handshake)")
+        return False
 
     def tick(self) -> None:
         """Realtime: close step k at its deadline with the controls that have arrived."""
         if not self.running:
+            return
+        if self._poll_at < math.inf and self._handshake():
             return
         self.take_controls()
         if not self.running:

@@ -98,7 +98,7 @@ def test_the_clock_starts_when_step_0_is_answered():
     run.start(None)
     assert io.sent == [0] and run.deadline() <= time.monotonic() + 0.01  # it looks soon
     run.tick()  # nothing came yet: step 0 stays open
-    assert loop.k == 0 and io.sent == [0] and run.start_handshake_seconds is None
+    assert loop.k == 0 and io.sent == [0] and run.handshake.seconds is None
     time.sleep(4 * H)  # longer than a period: counted from step 0's publication, late
     _answer(io, loop, 0)
     before = time.monotonic()
@@ -106,7 +106,7 @@ def test_the_clock_starts_when_step_0_is_answered():
         run.tick()
     after = time.monotonic()
     assert io.sent == [0, 1]
-    assert run.start_handshake_seconds >= 4 * H
+    assert run.handshake.seconds >= 4 * H
     assert not loop.record.missed[0].any()  # in time: the step closed at its last control
     assert np.isfinite(loop.record.latency_ms[0]).all()  # latencies from the publication
     assert before + H <= run.deadline() <= after + H  # step 1 closes one period later
@@ -123,6 +123,6 @@ def test_without_an_answer_the_clock_starts_at_the_grace_and_step_0_is_late(monk
     while loop.k == 0 and time.monotonic() < t_end:
         run.tick()
         time.sleep(0.001)
-    assert loop.k == 1 and run.start_handshake_seconds >= 0.02
+    assert loop.k == 1 and run.handshake.seconds >= 0.02
     missed = loop.record.missed[0]
     assert missed[-1] and not missed[:-1].any()  # only the one that never came is late

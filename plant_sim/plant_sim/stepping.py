@@ -25,18 +25,14 @@ from .endpoints import PlantEndpoints
 from .plant_loop import COMPLETE, CONFLICT, Ended, PlantLoop
 from .watchdog import Watchdog
 
-__all__ = ["StepLoop", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS", "START_GRACE_SECONDS"]
+__all__ = ["StepLoop", "StartHandshake", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS",
+           "START_GRACE_SECONDS"]
 
 #: Controls of one wake from which they are decoded and taken together (numpy pays off).
 PLAIN_MIN = 4
 #: Seconds between two progress lines while running.
 PROGRESS_SECONDS = 1.0
 #: Realtime: the longest step 0 waits for its controls before the clock starts anyway.
-#: Decision: a realtime run's clock starts when step 0 is answered (its last control in),
-#: a start handshake: every writer, reader and first call of the network has run once.
-#: Measured (ring_chain:40, 200 Hz, 3 alternated pairs): step 0 took up to ~50 ms and, the
-#: deadlines counting from its publication, steps 0-11 were late in 3 of 3 runs; with the
-#: clock started after step 0, in none.
 START_GRACE_SECONDS = 1.0
 #: Realtime: how often step 0 looks for its controls during the handshake [s].
 HANDSHAKE_POLL_SECONDS = 0.0005
@@ -68,6 +64,50 @@ class _Idle:
 
 #: The node's step loop before *configure* and after *cleanup*.
 IDLE = _Idle()
+
+
+class StartHandshake:
+    """Realtime: the clock starts when step 0 is answered (its last control in).
+
+    Decision: every writer, reader and first call of the network has then run once, and
+    what that first exchange costs is no step's lateness.  Measured (ring_chain:40,
+    200 Hz, 3 alternated pairs): step 0 took up to ~50 ms and, the deadlines counting
+    from its publication, steps 0-11 were late in 3 of 3 runs; with the clock started
+    after step 0, in none.  After :data:`START_GRACE_SECONDS` the clock starts anyway and
+    step 0's missing controls are late.
+    """
+
+    def __init__(self) -> None:
+        self.until = math.inf  # monotonic time the handshake gives up (inf: none)
+        self.poll_at = math.inf  # the next look for step 0's controls (inf: none)
+        #: seconds from step 0's publication to the clock's start (None: no handshake)
+        self.seconds: float | None = None
+
+    def begin(self, mono0: float) -> None:
+        """Step 0 went out at monotonic time ``mono0``: look for its controls from now."""
+        self.until, self.poll_at = mono0 + START_GRACE_SECONDS, time.monotonic()
+
+    def resume(self, now: float) -> None:
+        """Paused in the handshake: it goes on, with its whole grace from ``now``."""
+        if math.isfinite(self.until):
+            self.until, self.poll_at = now + START_GRACE_SECONDS, now
+
+    def waits(self, run: StepLoop) -> bool:
+        """Take step 0's controls; True while it still waits for some, else start the clock.
+
+        The clock starts so that step 0 closes now (``deadline(0)`` is now).
+        """
+        run.take_controls()
+        now = time.monotonic()
+        if run.running and not run.record.all_in(0) and now < self.until:
+            self.poll_at = now + HANDSHAKE_POLL_SECONDS
+            return True
+        self.poll_at = self.until = math.inf
+        self.seconds = now - run.mono0 - run.paused_seconds
+        run.clock.start(now - run.h)
+        run.log.info(f"realtime clock started: step 0 answered in {1e3 * self.seconds:.1f} "
+                     "ms (the start handshake)")
+        return False
 
 
 class StepLoop:
@@ -110,12 +150,7 @@ class StepLoop:
         self.rss_last_step = math.nan
         #: lockstep, once started: the wait for the open step's controls
         self.watchdog: Watchdog | None = None
-        #: realtime: step 0 waits for its controls (the start handshake) until this
-        #: monotonic time (inf: not in the handshake)
-        self._handshake_until = math.inf
-        self._poll_at = math.inf
-        #: realtime: seconds from step 0's publication to the clock's start (None: none)
-        self.start_handshake_seconds: float | None = None
+        self.handshake = StartHandshake()  # realtime: the clock starts at step 0's answer
 
     # ------------------------------------------------------------------ start, pause, end
     def start(self, budget: float | None) -> None:
@@ -126,9 +161,8 @@ class StepLoop:
         self._next_progress = self.mono0 + PROGRESS_SECONDS
         self._publish_step()
         self.loop.settle()
-        if self.clock.realtime:  # the start handshake (START_GRACE_SECONDS)
-            self._handshake_until = self.mono0 + START_GRACE_SECONDS
-            self._poll_at = time.monotonic()
+        if self.clock.realtime:
+            self.handshake.begin(self.mono0)
         else:
             first = self.timeout if budget is None else max(self.timeout, budget)
             self.watchdog = Watchdog(self, self.timeout, first)
@@ -161,9 +195,7 @@ class StepLoop:
             return  # the controls taken ended the run, or completed the step
         self.record.reopen(k, time.time_ns() * 1e-9)
         self.clock.resume(now, k)
-        if math.isfinite(self._handshake_until):  # paused in the handshake: it goes on
-            self._handshake_until = now + START_GRACE_SECONDS
-            self._poll_at = now
+        self.handshake.resume(now)
         self._next_progress = now + PROGRESS_SECONDS
         if self.watchdog is not None:
             self.watchdog.resend(k)
@@ -271,33 +303,15 @@ class StepLoop:
         """
         if not self.running:
             return math.inf
-        if self._poll_at < math.inf:
-            return self._poll_at
+        if self.handshake.poll_at < math.inf:
+            return self.handshake.poll_at
         return self.clock.deadline(self.loop.k)
-
-    def _handshake(self) -> bool:
-        """Realtime step 0: take its controls; True while it still waits for some.
-
-        Once every control of step 0 is in (or :data:`START_GRACE_SECONDS` passed: the
-        missing ones are late), the clock starts so that step 0 closes now.
-        """
-        self.take_controls()
-        now = time.monotonic()
-        if self.running and not self.record.all_in(0) and now < self._handshake_until:
-            self._poll_at = now + HANDSHAKE_POLL_SECONDS
-            return True
-        self._poll_at = self._handshake_until = math.inf
-        self.start_handshake_seconds = now - self.mono0 - self.paused_seconds
-        self.clock.start(now - self.h)  # deadline(0) is now
-        self.log.info(f"realtime clock started: step 0 answered in "
-                      f"{1e3 * self.start_handshake_seconds:.1f} ms (the start handshake)")
-        return False
 
     def tick(self) -> None:
         """Realtime: close step k at its deadline with the controls that have arrived."""
         if not self.running:
             return
-        if self._poll_at < math.inf and self._handshake():
+        if self.handshake.poll_at < math.inf and self.handshake.waits(self):
             return
         self.take_controls()
         if not self.running:

@@ -12,7 +12,7 @@ after the gap, beside the same work in a tight loop (hot):
 - ``plant step``: the realtime plant's integration of one 5 ms step in two pieces
   (:meth:`lpv_core.model.CoupledPlant.step_held`, paper example, N = 20);
 - ``hub step``: a hub's plain step for 20 followers as the hub runs it: decoding the 21
-  states in one compiled call (``lpv_core._kernels.decode_states``, as
+  states in one compiled call (``StateBlockDecoder.decode_rows``, as
   :class:`agent_node.plain_step.PlainStep`), eq. (controller) for all
   (:class:`lpv_core.model.ConsensusBatch`, compiled) and encoding the 20 controls at once
   (:mod:`lpv_ros.cdr`); ``hub step, numpy decode``: the same with the record-array
@@ -33,7 +33,6 @@ import time
 import numpy as np
 from host import cpu_model
 
-from lpv_core._kernels import decode_states
 from lpv_core.gaintable import GainTable
 from lpv_core.model import ConsensusBatch, CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
@@ -72,12 +71,10 @@ def work() -> dict:
         U = batch.controls(0.3, Xr)
         enc.encode(k, 1, 2, U, rec["sec"][1:], rec["nsec"][1:])
 
-    fixed, rows = dec.fixed_bytes(), np.arange(N + 1, dtype=np.intp)
+    rows = np.arange(N + 1, dtype=np.intp)
 
     def hub_step(k: int) -> None:
-        Xr = np.empty((N + 1, n))
-        sec, nsec = np.empty(N + 1, dtype=np.int32), np.empty(N + 1, dtype=np.uint32)
-        decode_states(msgs[k], k, fixed, rows, n, Xr, sec, nsec)
+        Xr, sec, nsec = dec.decode_rows(msgs[k], k, rows)
         U = batch.controls(0.3, Xr)
         enc.encode(k, 1, 2, U, sec[1:], nsec[1:])
 

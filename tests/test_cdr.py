@@ -220,7 +220,7 @@ def test_control_decode_plain_checks_ids_and_layout_in_either_form(monkeypatch, 
     the compiled form (lpv_core._kernels.decode_controls) and the numpy one alike."""
     from lpv_ros import cdr_block as cdr
 
-    monkeypatch.setattr(cdr, "_COMPILED", compiled)
+    monkeypatch.setattr(cdr, "COMPILED", compiled)
     p, ids = 2, [3, 1, 7, 2]
     us = [_floats(p) for _ in ids]
     steps = [5, 5, 2**40 + 1, 0]

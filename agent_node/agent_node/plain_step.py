@@ -18,21 +18,17 @@ which reports it: the plain step changes the cost of a step, never its outcome
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 
 import numpy as np
 
 from agent_node.step_buffer import StepBuffer
-from lpv_core._kernels import decode_states
 from lpv_ros.cdr import CdrError, StateDecoder, decode_rho
-from lpv_ros.cdr_block import StateBlockDecoder
+from lpv_ros.cdr_block import COMPILED, StateBlockDecoder
 
 __all__ = ["PlainStep", "Plain"]
 
 _isfinite = math.isfinite
-#: The compiled decoder copies the little-endian wire values as they are: on this host's order.
-COMPILED_DECODE = sys.byteorder == "little"
 
 
 class Plain:
@@ -92,12 +88,10 @@ class PlainStep:
                               dtype=np.intp)
         self._perm_list = self._perm.tolist()
         self._block = StateBlockDecoder(n) if vector else None
-        self.compiled = vector and COMPILED_DECODE
+        self.compiled = vector and COMPILED
         if self._block is not None:
             self._block.expect(states)
-            self._fixed = self._block.fixed_bytes()
             self._rows = np.argsort(self._perm).astype(np.intp)  # take order -> row of X
-        self._n = n
         self._one = StateDecoder(n)
         ranges = [r.rho_range for r in buffer.readers]
         self._lo = max((lo for lo, _ in ranges), default=-math.inf)
@@ -127,19 +121,14 @@ class PlainStep:
     def _vector(self, step: int, rho: float, datas: list[bytes]) -> Plain | None:
         """Decode the states into one array (many states: a hub), in one compiled call.
 
-        ``lpv_core._kernels.decode_states`` checks what :meth:`_vector_numpy` checks
-        (sizes, header, ids, lengths, the step, finite states) and writes the same arrays.
+        :meth:`lpv_ros.cdr_block.StateBlockDecoder.decode_rows` checks what
+        :meth:`_vector_numpy` checks (sizes, header, ids, lengths, the step, finite
+        states) and writes the same arrays.
         """
         if not self.compiled:
             return self._vector_numpy(step, rho, datas)
-        m = len(self._rows)
-        if len(datas) != m:
-            return None
-        X = np.empty((m, self._n))
-        sec, nsec = np.empty(m, dtype=np.int32), np.empty(m, dtype=np.uint32)
-        if not decode_states(datas, step, self._fixed, self._rows, self._n, X, sec, nsec):
-            return None
-        return Plain(step, rho, None, None, X, sec, nsec)
+        got = self._block.decode_rows(datas, step, self._rows)
+        return None if got is None else Plain(step, rho, None, None, *got)
 
     def _vector_numpy(self, step: int, rho: float, datas: list[bytes]) -> Plain | None:
         """Decode the states as one record array (numpy: the compiled form's oracle)."""

@@ -20,13 +20,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lpv_core._kernels import decode_controls
+from lpv_core._kernels import decode_controls, decode_states
 
 __all__ = ["StateBlockDecoder", "StateBlockEncoder", "ControlBlockDecoder",
-           "ControlBlockEncoder"]
+           "ControlBlockEncoder", "COMPILED"]
 
 #: The compiled decoders copy the little-endian wire values as they are: on this host's order.
-_COMPILED = sys.byteorder == "little"
+COMPILED = sys.byteorder == "little"
 
 
 #: The encapsulation header ``00 01`` (CDR little endian) read as a little-endian uint16.
@@ -99,14 +99,24 @@ class StateBlockDecoder(_BlockDecoder):
         tmpl = np.zeros(m, dtype=self.dtype)
         tmpl["enc"], tmpl["id"], tmpl["len"] = _LE_WORD, ids, self.n
         self._tmpl = tmpl.view(np.uint8).reshape(m, size)[:, self._cols].copy()
+        # what the compiled decoder checks per message: the template's first 10 bytes
+        self._fixed = np.ascontiguousarray(self._tmpl[:, :10])
 
-    def fixed_bytes(self) -> np.ndarray:
-        """Per expected message, the bytes its ids fix: the encapsulation's first two, id, len.
+    def decode_rows(self, datas: list[bytes], step: int,
+                    rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(X, sec, nsec)`` with message k's state and stamp at row ``rows[k]``, or None.
 
-        Shape (messages, 10), uint8: offsets 0-1 and 12-19 of the one-message encoder's
-        bytes (the compiled decoder's check, ``lpv_core._kernels.decode_states``).
+        What :meth:`decode_step` checks, and finite states, in one compiled call
+        (``lpv_core._kernels.decode_states``; a little-endian host, :data:`COMPILED`).
         """
-        return np.ascontiguousarray(self._tmpl[:, :10])
+        m = len(self._fixed)
+        if len(datas) != m:
+            return None
+        X = np.empty((m, self.n))
+        sec, nsec = np.empty(m, dtype=np.int32), np.empty(m, dtype=np.uint32)
+        if not decode_states(datas, step, self._fixed, rows, self.n, X, sec, nsec):
+            return None
+        return X, sec, nsec
 
     def decode_step(self, datas: Sequence[bytes], step: int) -> np.ndarray | None:
         """:meth:`decode`, and None unless message k is of ``step`` with the k-th id expected."""
@@ -143,7 +153,7 @@ class ControlBlockDecoder(_BlockDecoder):
         m = len(datas)
         if len(ids) != m:
             return None
-        if _COMPILED:
+        if COMPILED:
             steps, U = np.empty(m, dtype=np.uint64), np.empty((m, self.p))
             return (steps, U) if decode_controls(datas, ids, self.p, steps, U) else None
         rec = self.decode(datas)

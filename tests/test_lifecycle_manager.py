@@ -223,3 +223,85 @@ def test_the_runs_own_service_name_leaves_a_same_named_foreign_node_alone(net) -
     finally:
         executor.remove_node(ours)
         ours.destroy_node()
+
+
+# ----------------------------------------------------------------------------- lost answers
+
+
+class _Lossy:
+    """A client whose first ``lose`` answers are lost on the way (as Fast DDS drops the
+    answer of a server that has not matched the client's response reader yet)."""
+
+    def __init__(self, client, lose: int = 1) -> None:
+        from rclpy.task import Future
+
+        self.client, self.lose, self.sent, self._future = client, lose, 0, Future
+
+    def call_async(self, request):
+        self.sent += 1
+        answered = self.client.call_async(request)  # the node gets it and answers
+        return self._future() if self.sent <= self.lose else answered
+
+    def __getattr__(self, name):
+        return getattr(self.client, name)
+
+
+def _until(executor, poll, seconds: float = 20.0):
+    end = time.monotonic() + seconds
+    while (result := poll()) is None and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    return result
+
+
+def test_a_state_asked_again_until_an_answer_comes(net) -> None:
+    from lpv_ros.lifecycle_call import LifecycleClient
+
+    node, manager, executor, _log = net
+    name = _names()[0]
+    node(name)
+    client = LifecycleClient(manager, f"/{name}")
+    client.get = lossy = _Lossy(client.get, lose=2)
+    assert _until(executor, lambda: client.ready() or None)
+    assert _until(executor, client.state(resend=0.05).poll).current_state.label == "unconfigured"
+    assert lossy.sent == 3
+
+
+def test_a_transition_whose_answer_is_lost_counts_from_the_node_s_state(net) -> None:
+    """Sent once (a second configure would be refused), done once the node is asked and
+    found in the goal state; a refused one whose answer is lost is not taken as done."""
+    from lpv_ros.lifecycle_call import LifecycleClient
+
+    node, manager, executor, log = net
+    ok, refusing = _names()[:2]
+    node(ok)
+    node(refusing, refuse=True)
+    clients = {n: LifecycleClient(manager, f"/{n}") for n in (ok, refusing)}
+    for c in clients.values():
+        c.change = _Lossy(c.change)
+        assert _until(executor, lambda c=c: c.ready() or None)
+    done = clients[ok].transition(1, resend=0.05)  # configure
+    assert _until(executor, done.poll) is True and done.inferred and done.state == "inactive"
+    assert log == [(ok, "configure")] and clients[ok].change.sent == 1
+    refused = clients[refusing].transition(1, resend=0.05)
+    assert _until(executor, refused.poll, seconds=0.5) is None
+    assert refused.state == "unconfigured" and clients[refusing].change.sent == 1
+
+
+def test_the_manager_goes_on_past_a_lost_answer(net, monkeypatch) -> None:
+    from lifecycle_msgs.srv import ChangeState
+
+    node, manager, executor, log = net
+    server, _agents, plant = _names()
+    for name in (server, plant):
+        node(name)
+    create = manager.create_client
+
+    def lossy_client(srv_type, *args, **kwargs):
+        client = create(srv_type, *args, **kwargs)
+        return _Lossy(client) if srv_type is ChangeState else client
+
+    monkeypatch.setattr(manager, "create_client", lossy_client)
+    report = _Report("")
+    manage(manager, executor, [[server], [plant]], 20.0, report)
+    assert log[2:] == [(server, "activate"), (plant, "activate")]
+    assert [t["result"] for t in report.data["transitions"]] == ["ok"] * 4

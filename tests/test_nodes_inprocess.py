@@ -277,28 +277,30 @@ def test_late_joining_agent_gets_the_latched_schedule(net, schedule_path):
 
 def _lifecycle(net: Network, client: Node, node_name: str):
     """``(get_state, change)``: the node's state label, a transition by label (its result),
-    through its lifecycle services as ``ros2 lifecycle get/set`` calls them."""
+    through its lifecycle services as ``ros2 lifecycle get/set`` calls them (an answer
+    Fast DDS loses is asked again: lpv_ros.lifecycle_call)."""
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
 
-    get = client.create_client(GetState, f"{net.ns}/{node_name}/get_state")
-    set_ = client.create_client(ChangeState, f"{net.ns}/{node_name}/change_state")
-    assert get.wait_for_service(GRAPH_TIMEOUT) and set_.wait_for_service(GRAPH_TIMEOUT)
+    from lpv_ros.lifecycle_call import LifecycleClient
+
+    node = LifecycleClient(client, f"{net.ns}/{node_name}")
+    assert wait_until(node.ready, GRAPH_TIMEOUT)
     ids = {"configure": Transition.TRANSITION_CONFIGURE,
            "activate": Transition.TRANSITION_ACTIVATE,
            "deactivate": Transition.TRANSITION_DEACTIVATE,
            "cleanup": Transition.TRANSITION_CLEANUP}
 
-    def call(cli, req):
-        future = cli.call_async(req)
-        assert wait_until(future.done, RUN_TIMEOUT), "no answer from the lifecycle service"
-        return future.result()
+    def answer(pending):
+        out = []
+        assert wait_until(lambda: out.append(pending.poll()) or out[-1] is not None,
+                          RUN_TIMEOUT), "no answer from the lifecycle service"
+        return out[-1]
 
     def state() -> str:
-        return call(get, GetState.Request()).current_state.label
+        return answer(node.state()).current_state.label
 
     def change(label: str) -> bool:
-        return call(set_, ChangeState.Request(transition=Transition(id=ids[label]))).success
+        return answer(node.transition(ids[label]))
 
     return state, change
 

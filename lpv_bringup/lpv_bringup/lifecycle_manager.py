@@ -99,7 +99,8 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
         One line: the node whose service did not appear or whose transition was refused.
     """
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState
+
+    from lpv_ros.lifecycle_call import LifecycleClient
 
     deadline = time.monotonic() + timeout
 
@@ -109,35 +110,39 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
         executor.spin_once(timeout_sec=POLL_SECONDS)
 
     names = [name for stage in stages for name in stage]
-    clients = {name: node.create_client(ChangeState, f"/{name}/change_state{suffix}")
-               for name in names}
+    clients = {name: LifecycleClient(node, f"/{name}", suffix) for name in names}
 
     def transition(group: list[str], label: str, transition_id: int) -> None:
         waiting = list(group)
         while waiting:
-            waiting = [n for n in waiting if not clients[n].service_is_ready()]
+            waiting = [n for n in waiting if not clients[n].ready()]
             if waiting and time.monotonic() > deadline:
                 raise LPVError(f"no lifecycle service of {', '.join(waiting)} within "
                                f"{timeout:g} s (is the node running, with autostart:=false?)")
             if waiting:
                 spin()
-        futures = {}
-        for name in group:
-            req = ChangeState.Request()
-            req.transition.id = transition_id
-            futures[name] = clients[name].call_async(req)
-        while not all(f.done() for f in futures.values()):
+        # an answer Fast DDS lost counts from the node's state (lpv_ros.lifecycle_call)
+        calls = {name: clients[name].transition(transition_id) for name in group}
+        results: dict[str, bool | None] = {}
+        while len(results) < len(calls):
+            for name, call in calls.items():
+                if name not in results:
+                    result = call.poll()
+                    if result is not None:
+                        results[name] = result
+            if len(results) == len(calls):
+                break
             if time.monotonic() > deadline:
-                late = [n for n, f in futures.items() if not f.done()]
+                late = [n for n in calls if n not in results]
                 for n in late:
                     report.add(n, label, "no answer")
                 raise LPVError(f"{', '.join(late)}: no answer to {label} within "
-                               f"{timeout:g} s")
+                               f"{timeout:g} s (in state "
+                               f"{', '.join(str(calls[n].state) for n in late)})")
             spin()
         refused = []
         twice = _named_twice(node, group)
-        for name, fut in futures.items():
-            ok = fut.result() is not None and fut.result().success
+        for name, ok in results.items():
             if not ok and name in twice:  # the answer may be the other node's
                 report.add(name, label, "ambiguous")
                 continue
@@ -152,7 +157,7 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
     for stage in stages:
         transition(stage, "activate", Transition.TRANSITION_ACTIVATE)
     for client in clients.values():
-        node.destroy_client(client)
+        client.destroy()
 
 
 def main(args: list[str] | None = None) -> int:

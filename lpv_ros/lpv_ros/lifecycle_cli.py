@@ -21,7 +21,7 @@ import argparse
 import sys
 import time
 
-__all__ = ["TRANSITIONS", "build_parser", "main", "lifecycle_nodes", "call"]
+__all__ = ["TRANSITIONS", "build_parser", "main", "lifecycle_nodes", "call", "change"]
 
 #: Transition labels as ``ros2 lifecycle set`` takes them -> lifecycle_msgs Transition id.
 TRANSITIONS = {"configure": 1, "cleanup": 2, "activate": 3, "deactivate": 4,
@@ -72,25 +72,54 @@ def lifecycle_nodes(node, executor, seconds: float = DISCOVERY_SECONDS) -> list[
     return sorted(found)
 
 
-def call(node, executor, srv_type, service: str, request, timeout: float):
-    """Call ``service`` once it is there; its response (CliError after ``timeout``)."""
-    client = node.create_client(srv_type, service)
-    deadline = time.monotonic() + timeout
+def _wait_ready(client, executor, service: str, deadline: float, timeout: float) -> None:
     while not client.service_is_ready():
         if time.monotonic() > deadline:
             raise CliError(f"no service {service} within {timeout:g} s (is the node running "
                            "and a lifecycle node?)")
         executor.spin_once(timeout_sec=0.05)
-    future = client.call_async(request)
-    while not future.done():
+
+
+def call(node, executor, srv_type, service: str, request, timeout: float):
+    """Call ``service`` once it is there; its response (CliError after ``timeout``).
+
+    For requests without effect: sent again while unanswered (a lost answer,
+    :mod:`lpv_ros.lifecycle_call`).
+    """
+    from .lifecycle_call import Resent
+
+    client = node.create_client(srv_type, service)
+    deadline = time.monotonic() + timeout
+    _wait_ready(client, executor, service, deadline, timeout)
+    pending = Resent(client, request)
+    while (answer := pending.poll()) is None:
         if time.monotonic() > deadline:
             raise CliError(f"{service}: no answer within {timeout:g} s")
         executor.spin_once(timeout_sec=0.05)
-    return future.result()
+    return answer
+
+
+def change(node, executor, name: str, transition_id: int, timeout: float) -> bool:
+    """``name``'s transition ``transition_id``: its success (CliError after ``timeout``).
+
+    An answer lost on the way counts from the node's state (:mod:`lpv_ros.lifecycle_call`).
+    """
+    from .lifecycle_call import LifecycleClient
+
+    client = LifecycleClient(node, name)
+    deadline = time.monotonic() + timeout
+    _wait_ready(client.change, executor, f"{name}/change_state", deadline, timeout)
+    pending = client.transition(transition_id)
+    while (result := pending.poll()) is None:
+        if time.monotonic() > deadline:
+            raise CliError(f"{name}/change_state: no answer within {timeout:g} s (the node "
+                           f"is {pending.state or 'not answering get_state either'})")
+        executor.spin_once(timeout_sec=0.05)
+    return result
 
 
 def _run(args, node, executor) -> int:
-    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+    from lifecycle_msgs.srv import GetAvailableTransitions, GetState
 
     if args.verb == "nodes":
         for name in lifecycle_nodes(node, executor):
@@ -113,14 +142,12 @@ def _run(args, node, executor) -> int:
     if args.transition not in TRANSITIONS:
         raise CliError(f"unknown transition {args.transition!r}: one of "
                        f"{', '.join(TRANSITIONS)}")
-    req = ChangeState.Request()
-    req.transition.id = TRANSITIONS[args.transition]
+    transition_id = TRANSITIONS[args.transition]
     if args.transition == "shutdown":  # from whichever primary state the node is in
         state = call(node, executor, GetState, f"{name}/get_state", GetState.Request(),
                      args.timeout).current_state.label
-        req.transition.id = {"inactive": 6, "active": 7}.get(state, 5)
-    if not call(node, executor, ChangeState, f"{name}/change_state", req,
-                args.timeout).success:
+        transition_id = {"inactive": 6, "active": 7}.get(state, 5)
+    if not change(node, executor, name, transition_id, args.timeout):
         raise CliError("Transitioning failed (the node's log says why)")
     print("Transitioning successful")
     return 0

@@ -198,7 +198,8 @@ def test_realtime_delay_on_one_host_makes_its_controls_late(tmp_path):
     assert run["status"] in ("done", "degraded", "diverged") and run["steps"] > 20
     link = run["hosts"]["link"]["2"]
     assert link["delay_ms"] == 5.0 and link["emulator"] in ("netem", "relay")
-    late, k = run["missed_per_agent"], run["steps"]
+    # the steps of the start handshake close when answered, late or not (docs/realtime.md)
+    late, k = run["missed_per_agent"], run["steps"] - run["start_handshake_steps"]
     slow = sum(late[str(i)] for i in range(11, 21)) / (10 * k)
     # 10 ms added round trip > h = 5 ms: (nearly) every control of host 2 is late
     assert slow > 0.9, (slow, late)

@@ -43,6 +43,7 @@ from lpv_core.gains import load_schedule  # noqa: E402
 from lpv_msgs.msg import AgentState  # noqa: E402
 from lpv_ros import spin  # noqa: E402
 from plant_sim.plant_sim_node import PlantSim, run  # noqa: E402
+from plant_sim.stepping import START_STEPS  # noqa: E402
 
 PERIOD = 0.005
 #: Long enough that a deactivation requested after step 5 lands mid-run (200 steps).
@@ -166,9 +167,10 @@ def test_a_lockstep_run_paused_mid_run_gives_the_reference_j(net, paper, schedul
 
 
 def test_a_realtime_pause_is_not_counted_late(net, schedule_path, tmp_path):
-    """Realtime, paused after step 5: no tick while inactive; at *activate* the deadlines
-    count again (the open step closes one period after the activation, nothing is caught
-    up), and the controls that came during the pause are in time."""
+    """Realtime, paused 5 steps after the start handshake: no tick while inactive; at
+    *activate* the deadlines count again (the open step closes one period after the
+    activation, nothing is caught up), and the controls that came during the pause are in
+    time."""
     h = 0.01  # the sampled loop is stable up to 12.5 ms (not at 20 ms)
     seen = network(net, schedule_path)
     result = tmp_path / "plant.json"
@@ -183,7 +185,8 @@ def test_a_realtime_pause_is_not_counted_late(net, schedule_path, tmp_path):
     try:
         state, change = manager_of(net)
         assert change("configure") and change("activate")
-        assert wait_until(lambda: plant.loop.k >= 5, RUN_TIMEOUT), plant.network_gaps()
+        assert wait_until(lambda: plant.loop.k >= START_STEPS + 5, RUN_TIMEOUT), \
+            plant.network_gaps()
         assert change("deactivate") and state() == "inactive"
         k = plant.loop.k
         time.sleep(SETTLE)

@@ -1,16 +1,19 @@
 # Copyright 2026 The lpv-tracking authors
 # SPDX-License-Identifier: Apache-2.0
-"""A realtime run's clock starts when step 0 is answered (the start handshake), no ROS.
+"""A realtime run's clock starts once its first steps are answered (the start handshake).
 
-:class:`plant_sim.stepping.StepLoop` publishes step 0 and looks for its controls; the
-deadlines count from the moment its last control is in (step 0 closes then), or from
-the end of :data:`plant_sim.stepping.START_GRACE_SECONDS` with the missing ones late.
+:class:`plant_sim.stepping.StepLoop` publishes step 0 and looks for its controls; each of
+the first :data:`plant_sim.stepping.START_STEPS` steps closes when its last control is
+in and the next goes out then; the deadlines count from the last of them, or from the
+end of :data:`plant_sim.stepping.START_GRACE_SECONDS` with the missing controls late.
+No ROS.
 Driven here with the real :class:`plant_sim.plant_loop.PlantLoop` and stand-ins for
 the node and its endpoints.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -93,36 +96,52 @@ def _answer(io: _IO, loop: PlantLoop, step: int) -> None:
             step, now // 10**9, now % 10**9, [0.0] * loop.p, 0, 0), now))
 
 
-def test_the_clock_starts_when_step_0_is_answered():
+def _close(run: StepLoop, loop: PlantLoop, k: int) -> None:
+    t_end = time.monotonic() + 5.0
+    while loop.k == k and time.monotonic() < t_end:
+        run.tick()
+
+
+def test_the_first_steps_close_when_answered_then_the_clock_starts(monkeypatch):
+    monkeypatch.setattr(stepping, "START_STEPS", 3)
     run, loop, io, node = _run()
     run.start(None)
     assert io.sent == [0] and run.deadline() <= time.monotonic() + 0.01  # it looks soon
     run.tick()  # nothing came yet: step 0 stays open
     assert loop.k == 0 and io.sent == [0] and run.handshake.seconds is None
-    time.sleep(4 * H)  # longer than a period: counted from step 0's publication, late
-    _answer(io, loop, 0)
-    before = time.monotonic()
-    while loop.k == 0:
+    for k in range(3):
+        time.sleep(4 * H)  # longer than a period: counted from the publication, late
         run.tick()
-    after = time.monotonic()
-    assert io.sent == [0, 1]
-    assert run.handshake.seconds >= 4 * H
-    assert not loop.record.missed[0].any()  # in time: the step closed at its last control
-    assert np.isfinite(loop.record.latency_ms[0]).all()  # latencies from the publication
-    assert before + H <= run.deadline() <= after + H  # step 1 closes one period later
-    assert any("start handshake" in line for line in node.log.lines)
+        assert loop.k == k and io.sent == list(range(k + 1))  # still open, unanswered
+        _answer(io, loop, k)
+        before = time.monotonic()
+        _close(run, loop, k)
+        after = time.monotonic()
+        assert io.sent == list(range(k + 2))  # the next step went out when k closed
+        assert not loop.record.missed[k].any()  # in time: closed at its last control
+        assert np.isfinite(loop.record.latency_ms[k]).all()  # from the publication
+    assert run.handshake.seconds >= 12 * H
+    assert before + H <= run.deadline() <= after + H  # step 3 closes one period later
+    time.sleep(2 * H)
+    _close(run, loop, 3)  # unanswered: it closes at its deadline, late
+    assert loop.record.missed[3].all()
+    assert sum("start handshake" in line for line in node.log.lines) == 1
 
 
-def test_without_an_answer_the_clock_starts_at_the_grace_and_step_0_is_late(monkeypatch):
+def test_without_an_answer_the_clock_starts_at_the_grace_and_step_1_is_late(monkeypatch):
     monkeypatch.setattr(stepping, "START_GRACE_SECONDS", 0.02)
     run, loop, io, _node = _run()
     run.start(None)
     _answer(io, loop, 0)
-    io.inputs.queue = io.inputs.queue[:-1]  # the last follower never answers
+    _close(run, loop, 0)
+    _answer(io, loop, 1)
+    io.inputs.queue = io.inputs.queue[:-1]  # the last follower never answers step 1
     t_end = time.monotonic() + 5.0
-    while loop.k == 0 and time.monotonic() < t_end:
+    while loop.k == 1 and time.monotonic() < t_end:
         run.tick()
         time.sleep(0.001)
-    assert loop.k == 1 and run.handshake.seconds >= 0.02
-    missed = loop.record.missed[0]
+    assert loop.k == 2 and run.handshake.seconds >= 0.02
+    assert run.handshake.poll_at == math.inf  # over: step 2 has a deadline of its own
+    missed = loop.record.missed[1]
     assert missed[-1] and not missed[:-1].any()  # only the one that never came is late
+    assert not loop.record.missed[0].any()

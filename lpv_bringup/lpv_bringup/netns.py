@@ -510,16 +510,28 @@ class FaultPlan(threading.Thread):
                 self.probe.kill()
                 self.probe.wait(timeout=5)
 
-    def describe(self, h: float) -> dict:
-        """The plan and when it acted, in wall seconds after the start and in steps."""
+    def describe(self, h: float, handshake: tuple[float, int] | None = None) -> dict:
+        """The plan and when it acted, in wall seconds after the start and in steps.
+
+        ``handshake``: the plant's start handshake (seconds, steps): its steps went out
+        as fast as they were answered, and the clock counts from its end.
+        """
         def rel(t):
             return None if t is None or self.t_start is None else round(t - self.t_start, 4)
+
+        def step(t):
+            if rel(t) is None:
+                return None
+            if handshake is None:
+                return int(rel(t) / h)
+            seconds, steps = handshake
+            if rel(t) < seconds:
+                return int(steps * rel(t) / seconds)
+            return steps + int((rel(t) - seconds) / h)
         return {"host": self.host, "cut_at": self.cut_at, "cut_for": self.cut_for,
                 "cut_after_s": rel(self.t_cut), "restored_after_s": rel(self.t_restore),
-                "cut_step_approx": (None if rel(self.t_cut) is None
-                                    else int(rel(self.t_cut) / h)),
-                "restore_step_approx": (None if rel(self.t_restore) is None
-                                        else int(rel(self.t_restore) / h)),
+                "cut_step_approx": step(self.t_cut),
+                "restore_step_approx": step(self.t_restore),
                 "schedule_deliveries_after_s": [rel(t) for t in self.deliveries()],
                 # the cut host's view of the gain server's latched writer: matched count
                 # at every change (0 once the lease expired during the cut, 1 again once
@@ -553,7 +565,8 @@ def run_keys(hosts: Hosts, plan: FaultPlan | None, res: dict, h: float, placemen
     out = {"hosts": hosts.describe(placement), "gaps_per_agent": gaps, "link_cut": None}
     if plan is None:
         return out
-    d = plan.describe(h)
+    seconds, steps = res.get("start_handshake_seconds"), res.get("start_handshake_steps")
+    d = plan.describe(h, (seconds, steps) if seconds and steps else None)
     out["link_cut"] = d
     c0, c1 = d["cut_step_approx"], d["restore_step_approx"]
     if c0 is None:

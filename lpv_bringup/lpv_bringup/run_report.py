@@ -94,7 +94,8 @@ def figures(sc, sched, res: dict, *, timing: str, gains: str, h: float, T: float
         **{k: res.get(k) for k in (
             "rel_distance_min", "rel_distance_max", "late_controls", "late_fraction",
             "missed_steps", "missed_per_agent", "overruns", "latency_ms_p50",
-            "latency_ms_p99", "latency_ms_max", "steps_per_second")},
+            "latency_ms_p99", "latency_ms_max", "steps_per_second",
+            "start_handshake_seconds", "start_handshake_steps")},
         "plant_wall_seconds": res.get("wall_seconds"),
     }
 

@@ -48,6 +48,7 @@ def summary(plant) -> dict:
         # realtime: step 0's publication to the clock's start (the start handshake)
         "start_handshake_seconds": json_number(math.nan if run.handshake.seconds is None
                                                else run.handshake.seconds),
+        "start_handshake_steps": run.handshake.steps,
         "steps_per_second": json_number(k / wall) if wall > 0 else None,
         # simulated seconds per wall second (1 when realtime keeps up)
         "realtime_factor": json_number(k * loop.h / wall) if wall > 0 else None,

@@ -32,9 +32,12 @@ __all__ = ["StepLoop", "StartHandshake", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS"
 PLAIN_MIN = 4
 #: Seconds between two progress lines while running.
 PROGRESS_SECONDS = 1.0
-#: Realtime: the longest step 0 waits for its controls before the clock starts anyway.
+#: Realtime: the steps of the start handshake, each closed once answered (StartHandshake).
+START_STEPS = 20
+#: Realtime: the longest a step of the start handshake waits for its controls before the
+#: clock starts anyway.
 START_GRACE_SECONDS = 1.0
-#: Realtime: how often step 0 looks for its controls during the handshake [s].
+#: Realtime: how often a step of the handshake looks for its controls [s].
 HANDSHAKE_POLL_SECONDS = 0.0005
 #: Seconds between two lines of a recurring complaint (an ill-formed control).
 REJECT_LOG_SECONDS = 2.0
@@ -67,21 +70,29 @@ IDLE = _Idle()
 
 
 class StartHandshake:
-    """Realtime: the clock starts when step 0 is answered (its last control in).
+    """Realtime: the first :data:`START_STEPS` steps close once answered, then the clock starts.
 
-    Decision: every writer, reader and first call of the network has then run once, and
-    what that first exchange costs is no step's lateness.  Measured (ring_chain:40,
-    200 Hz, 3 alternated pairs): step 0 took up to ~50 ms and, the deadlines counting
-    from its publication, steps 0-11 were late in 3 of 3 runs; with the clock started
-    after step 0, in none.  After :data:`START_GRACE_SECONDS` the clock starts anyway and
-    step 0's missing controls are late.
+    Decision: every writer, reader and code path of the network has then run a few
+    times, and what those first exchanges cost (first samples, cold caches, the first
+    calls of each path) is no step's lateness.  Measured (ring_chain:40, 200 Hz, 3
+    alternated pairs): step 0 took up to ~50 ms and, the deadlines counting from its
+    publication, steps 0-11 were late in 3 of 3 runs; with the clock started after step
+    0, in none of those, but later at N = 30 step 1 (3 of 3 runs) and steps 1-6 (1 of
+    3) still were: so the handshake covers the first :data:`START_STEPS` steps (0.1 s at
+    200 Hz).  Each is published when the one before is answered and closes when its
+    last control is in; the clock then starts so that the last of them closes then.
+    A step of the handshake unanswered after :data:`START_GRACE_SECONDS` ends it: the
+    clock starts and its missing controls are late.  Latencies count from each step's
+    publication, as always.
     """
 
     def __init__(self) -> None:
-        self.until = math.inf  # monotonic time the handshake gives up (inf: none)
-        self.poll_at = math.inf  # the next look for step 0's controls (inf: none)
+        self.until = math.inf  # monotonic time the open step gives up (inf: none)
+        self.poll_at = math.inf  # the next look for its controls (inf: no handshake)
         #: seconds from step 0's publication to the clock's start (None: no handshake)
         self.seconds: float | None = None
+        #: the steps the handshake closed (the clock counts from the last one's close)
+        self.steps: int | None = None
 
     def begin(self, mono0: float) -> None:
         """Step 0 went out at monotonic time ``mono0``: look for its controls from now."""
@@ -93,20 +104,26 @@ class StartHandshake:
             self.until, self.poll_at = now + START_GRACE_SECONDS, now
 
     def waits(self, run: StepLoop) -> bool:
-        """Take step 0's controls; True while it still waits for some, else start the clock.
+        """Take the open step's controls; True while it still waits for some.
 
-        The clock starts so that step 0 closes now (``deadline(0)`` is now).
+        False: the step closes now (``deadline(k)`` is now).  The handshake goes on with
+        the next step while :data:`START_STEPS` have not closed and this one was
+        answered; else the clock starts.
         """
         run.take_controls()
-        now = time.monotonic()
-        if run.running and not run.record.all_in(0) and now < self.until:
+        now, k = time.monotonic(), run.loop.k
+        answered = run.record.all_in(k)
+        if run.running and not answered and now < self.until:
             self.poll_at = now + HANDSHAKE_POLL_SECONDS
             return True
+        run.clock.start(now - (k + 1) * run.h)
+        if answered and k + 1 < START_STEPS:  # the next step is published now
+            self.until, self.poll_at = now + START_GRACE_SECONDS, now
+            return False
         self.poll_at = self.until = math.inf
-        self.seconds = now - run.mono0 - run.paused_seconds
-        run.clock.start(now - run.h)
-        run.log.info(f"realtime clock started: step 0 answered in {1e3 * self.seconds:.1f} "
-                     "ms (the start handshake)")
+        self.seconds, self.steps = now - run.mono0 - run.paused_seconds, k + 1
+        run.log.info(f"realtime clock started: steps 0-{k} answered in "
+                     f"{1e3 * self.seconds:.1f} ms (the start handshake)")
         return False
 
 
@@ -150,7 +167,7 @@ class StepLoop:
         self.rss_last_step = math.nan
         #: lockstep, once started: the wait for the open step's controls
         self.watchdog: Watchdog | None = None
-        self.handshake = StartHandshake()  # realtime: the clock starts at step 0's answer
+        self.handshake = StartHandshake()  # realtime: the clock starts after the first steps
 
     # ------------------------------------------------------------------ start, pause, end
     def start(self, budget: float | None) -> None:
@@ -299,7 +316,7 @@ class StepLoop:
     def deadline(self) -> float:
         """Monotonic time of the next realtime tick (inf when not stepping in realtime).
 
-        In the start handshake, the next look for step 0's controls.
+        In the start handshake, the next look for the open step's controls.
         """
         if not self.running:
             return math.inf

@@ -281,6 +281,7 @@ def test_a_transition_whose_answer_is_lost_counts_from_the_node_s_state(net) -> 
         assert _until(executor, lambda c=c: c.ready() or None)
     done = clients[ok].transition(1, resend=0.05)  # configure
     assert _until(executor, done.poll) is True and done.inferred and done.state == "inactive"
+    assert not done.pending()  # the state asked is answered: nothing due to go into the void
     assert log == [(ok, "configure")] and clients[ok].change.sent == 1
     refused = clients[refusing].transition(1, resend=0.05)
     assert _until(executor, refused.poll, seconds=0.5) is None
@@ -290,6 +291,9 @@ def test_a_transition_whose_answer_is_lost_counts_from_the_node_s_state(net) -> 
 def test_the_manager_goes_on_past_a_lost_answer(net, monkeypatch) -> None:
     from lifecycle_msgs.srv import ChangeState
 
+    import lpv_ros.lifecycle_call as lifecycle_call
+
+    monkeypatch.setattr(lifecycle_call, "CHANGE_RESEND_SECONDS", 0.2)
     node, manager, executor, log = net
     server, _agents, plant = _names()
     for name in (server, plant):

@@ -34,6 +34,9 @@ __all__ = ["build_parser", "manage", "main"]
 
 #: Seconds between two looks for a service or an answer.
 POLL_SECONDS = 0.05
+#: Seconds the manager waits at most, once done, for answers to what it asked still: an
+#: answer to a client that is gone blocks its node 100 ms (lpv_ros.lifecycle_call).
+LINGER_SECONDS = 5.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,6 +114,7 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
 
     names = [name for stage in stages for name in stage]
     clients = {name: LifecycleClient(node, f"/{name}", suffix) for name in names}
+    made: list = []  # every call, for the answers still due at the end
 
     def transition(group: list[str], label: str, transition_id: int) -> None:
         waiting = list(group)
@@ -123,6 +127,7 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
                 spin()
         # an answer Fast DDS lost counts from the node's state (lpv_ros.lifecycle_call)
         calls = {name: clients[name].transition(transition_id) for name in group}
+        made.extend(calls.values())
         results: dict[str, bool | None] = {}
         while len(results) < len(calls):
             for name, call in calls.items():
@@ -156,6 +161,9 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
     transition(names, "configure", Transition.TRANSITION_CONFIGURE)
     for stage in stages:
         transition(stage, "activate", Transition.TRANSITION_ACTIVATE)
+    linger = time.monotonic() + LINGER_SECONDS
+    while any(call.pending() for call in made) and time.monotonic() < linger:
+        spin()
     for client in clients.values():
         client.destroy()
 

@@ -14,10 +14,18 @@ So a call here is sent again every ``resend`` seconds until it is answered:
 
 - ``get_state`` (and any request without effect) simply again;
 - ``change_state`` is not sent twice (a second *configure* would be refused, or run
-  twice): while it has no answer, the node's state is asked (as above) and the
-  transition counts as done when the node is in the transition's goal state.  A node
-  whose transition failed *and* whose answer was lost stays in its start state: the
-  caller's deadline ends that, naming the state the node is in.
+  twice): while it has no answer after :data:`CHANGE_RESEND_SECONDS`, the node's state
+  is asked (as above) and the transition counts as done when the node is in the
+  transition's goal state.  A node whose transition failed *and* whose answer was lost
+  stays in its start state: the caller's deadline ends that, naming the state the node
+  is in.
+
+A request still unanswered when its client goes costs the node: its answer to a reader
+that is gone blocks it for the same 100 ms (measured: a ``get_state`` asked while a hub
+was configuring, answered in the run after the manager had exited, made 20 steps in a
+row late at 200 Hz).  So the state is asked only after :data:`CHANGE_RESEND_SECONDS`
+(a transition takes that long only at a thousand followers, an answer is lost rarely),
+and a caller waits for what it asked (:meth:`StateChange.pending`) before it goes.
 
 Used by ``ros2 lifecycle`` (:mod:`lpv_ros.lifecycle_cli`), the run's lifecycle
 manager and the tests.
@@ -27,10 +35,13 @@ from __future__ import annotations
 
 import time
 
-__all__ = ["GOAL_STATES", "RESEND_SECONDS", "Resent", "StateChange", "LifecycleClient"]
+__all__ = ["GOAL_STATES", "RESEND_SECONDS", "CHANGE_RESEND_SECONDS", "Resent", "StateChange",
+           "LifecycleClient"]
 
-#: Seconds a call waits for its answer before it is sent again (or the state is asked).
+#: Seconds a request without effect waits for its answer before it is sent again.
 RESEND_SECONDS = 1.0
+#: Seconds a ``change_state`` waits for its answer before the node's state is asked.
+CHANGE_RESEND_SECONDS = 5.0
 
 #: lifecycle_msgs Transition id -> the label of its goal state.
 GOAL_STATES = {1: "inactive", 2: "unconfigured", 3: "active", 4: "inactive",
@@ -46,12 +57,13 @@ class Resent:
         The service's client.
     request
         Its request (the same object each time).
-    resend : float
-        Seconds between two sends.
+    resend : float, optional
+        Seconds between two sends (default :data:`RESEND_SECONDS`).
     """
 
-    def __init__(self, client, request, resend: float = RESEND_SECONDS) -> None:
-        self.client, self.request, self.resend = client, request, resend
+    def __init__(self, client, request, resend: float | None = None) -> None:
+        self.client, self.request = client, request
+        self.resend = RESEND_SECONDS if resend is None else resend
         self.sent = 0
         self._futures: list = []
         self._next = 0.0
@@ -70,6 +82,10 @@ class Resent:
             self._next = now + self.resend
         return None
 
+    def pending(self) -> bool:
+        """True while a request sent has no answer (its node would answer into the void)."""
+        return any(not f.done() for f in self._futures)
+
     def _forget(self) -> None:
         for future in self._futures:
             if not future.done():
@@ -86,18 +102,19 @@ class StateChange:
         The node's ``change_state`` and ``get_state`` clients.
     transition_id : int
         The lifecycle_msgs Transition id.
-    resend : float
-        Seconds without an answer before the state is asked (and between two asks).
+    resend : float, optional
+        Seconds without an answer before the state is asked, and between two asks
+        (default :data:`CHANGE_RESEND_SECONDS`).
     """
 
-    def __init__(self, change, get, transition_id: int,
-                 resend: float = RESEND_SECONDS) -> None:
+    def __init__(self, change, get, transition_id: int, resend: float | None = None) -> None:
         from lifecycle_msgs.srv import ChangeState, GetState
 
         request = ChangeState.Request()
         request.transition.id = transition_id
         self.goal = GOAL_STATES.get(transition_id)
-        self._get, self._get_request, self.resend = get, GetState.Request(), resend
+        self._get, self._get_request = get, GetState.Request()
+        self.resend = CHANGE_RESEND_SECONDS if resend is None else resend
         self._future = change.call_async(request)
         self._since = time.monotonic()
         self._ask: Resent | None = None
@@ -105,6 +122,14 @@ class StateChange:
         self.state: str | None = None
         #: True if the transition counted as done from the node's state (its answer lost).
         self.inferred = False
+
+    def pending(self) -> bool:
+        """True while the state asked has no answer (wait for it before going).
+
+        The transition's own answer is not waited for: once the node has answered the
+        state, an answer to the transition not in yet was lost.
+        """
+        return self._ask is not None and self._ask.pending()
 
     def poll(self) -> bool | None:
         """True or False once the transition's result is known, None until then."""
@@ -114,7 +139,7 @@ class StateChange:
         if self._ask is None:
             if time.monotonic() - self._since < self.resend:
                 return None
-            self._ask = Resent(self._get, self._get_request, self.resend)
+            self._ask = Resent(self._get, self._get_request)
         answer = self._ask.poll()
         if answer is None:
             return None
@@ -152,13 +177,13 @@ class LifecycleClient:
         """True once both services are there."""
         return self.change.service_is_ready() and self.get.service_is_ready()
 
-    def state(self, resend: float = RESEND_SECONDS) -> Resent:
+    def state(self, resend: float | None = None) -> Resent:
         """A ``get_state`` call (its answer's ``current_state.label`` is the state)."""
         from lifecycle_msgs.srv import GetState
 
         return Resent(self.get, GetState.Request(), resend)
 
-    def transition(self, transition_id: int, resend: float = RESEND_SECONDS) -> StateChange:
+    def transition(self, transition_id: int, resend: float | None = None) -> StateChange:
         """A ``change_state`` call of ``transition_id``."""
         return StateChange(self.change, self.get, transition_id, resend)
 

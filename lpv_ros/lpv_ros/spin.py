@@ -57,6 +57,9 @@ SPIN_TIMEOUT = 0.1
 #: every callback ready then (one wait), at most :data:`COLD_MAX`.
 COLD_SECONDS = 0.2
 COLD_MAX = 256
+#: :class:`WaitLoop`: a turn runs ready callbacks of the executor until this long [s]
+#: has passed (one at least), the rest at the next turn's start.
+SLICE_SECONDS = 0.0005
 #: :func:`spin_loop` looks at the context every this many turns (a wait loop turns once
 #: a step; a shutdown context is seen within a fraction of a second at 200 Hz).
 CONTEXT_TURNS = 32
@@ -203,12 +206,17 @@ class WaitLoop:
     """One rcl wait set over the sources' wake subscriptions, the executor on the side.
 
     Each turn waits for data on any wake subscription (or a source's timeout, the
-    caller's deadline, or the next service of the executor) and calls every source's
-    ``on_wake``; every ``cold_seconds`` it runs the callbacks of the executor that are
-    ready (:meth:`service`, no blocking) and polls every source (what a wake
-    missed is taken then).  Without any wake subscription it blocks in the executor
-    (an agent before its schedule) or, given a deadline, sleeps to it (the realtime
-    plant between ticks).
+    caller's deadline, or an overdue service of the executor) and calls every source's
+    ``on_wake``.  Every ``cold_seconds`` the executor is serviced at the start of a
+    turn, so right after the work of the one before (a hub's answer, the realtime
+    plant's tick: the slack of the step), for :data:`SLICE_SECONDS` a turn (one callback
+    at least): the node's periodic work (graph checks, /diagnostics, match reports:
+    0.5-2.5 ms each at N = 50, measured) is spread over steps instead of one block of
+    up to 6 ms that made a step late once a second.  Once none is ready, every source
+    is polled (what a wake missed is taken then).  A loop that no wake turns wakes for
+    the service once it is ``cold_seconds`` overdue.  Without any wake subscription it
+    blocks in the executor (an agent before its schedule) or, given a deadline, sleeps
+    to it (the realtime plant between ticks).
     """
 
     def __init__(self, executor: Executor, sources: Callable[[], Sequence[WakeSource]],
@@ -243,8 +251,32 @@ class WaitLoop:
             n += 1
         return n
 
+    def _serve_slice(self) -> None:
+        """Run ready callbacks of the executor for at most :data:`SLICE_SECONDS`.
+
+        One at least; none left: poll the sources, and the next service is due later.
+        """
+        end = time.monotonic() + SLICE_SECONDS
+        for _ in range(COLD_MAX):
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(
+                    timeout_sec=0.0)
+            except (TimeoutException, ShutdownException, ExternalShutdownException,
+                    ConditionReachedException):
+                break
+            handler()
+            if handler.exception() is not None:  # as Executor.spin_once does
+                raise handler.exception()
+            if time.monotonic() >= end:
+                return  # the rest at the next turn's start
+        self._next_cold = time.monotonic() + self.cold_seconds
+        for src in self.sources():
+            src.on_wake(None)
+
     def turn(self, until: float = math.inf) -> None:
         """Wait once (at most to monotonic time ``until``) and handle what woke the loop."""
+        if time.monotonic() >= self._next_cold:
+            self._serve_slice()
         sources = self.sources()
         lists = [src.wake_subscriptions() for src in sources]
         cached = self._wake_lists  # held, so no new list can reuse a cached one's id
@@ -253,7 +285,7 @@ class WaitLoop:
             self._handles = [rclpy_private.subscription_handle(sub) for x in lists for sub in x]
         subs = self._handles
         now = time.monotonic()
-        timeout = min(self._next_cold - now, SPIN_TIMEOUT, until - now,
+        timeout = min(self._next_cold + self.cold_seconds - now, SPIN_TIMEOUT, until - now,
                       *(src.wake_timeout() for src in sources))
         timeout = max(0.0, timeout)
         if not subs:
@@ -271,11 +303,6 @@ class WaitLoop:
                     src.on_wake(ready)
                 elif src.wake_timeout() <= 0.0:
                     src.on_wake(None)
-        if time.monotonic() >= self._next_cold:
-            self._next_cold = time.monotonic() + self.cold_seconds
-            self.service()
-            for src in self.sources():
-                src.on_wake(None)
 
 
 def spin_waitset(executor: Executor, stopper: Stopper,

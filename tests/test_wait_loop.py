@@ -8,8 +8,6 @@ due ``cold_seconds`` later.  A stand-in executor, no ROS graph.
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 pytest.importorskip("rclpy", reason="rclpy is not importable (tools/setup_ros.sh)")
@@ -19,13 +17,33 @@ from rclpy.executors import TimeoutException  # noqa: E402
 from lpv_ros import spin  # noqa: E402
 
 
+class _Clock:
+    """The loop's time: it moves only when a callback works or the loop sleeps."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+@pytest.fixture
+def clock(monkeypatch) -> _Clock:
+    fake = _Clock()
+    monkeypatch.setattr(spin, "time", fake)
+    return fake
+
+
 class _Handler:
-    def __init__(self, log: list, name: str, seconds: float) -> None:
-        self.log, self.name, self.seconds = log, name, seconds
+    def __init__(self, clock: _Clock, log: list, name: str, seconds: float) -> None:
+        self.clock, self.log, self.name, self.seconds = clock, log, name, seconds
 
     def __call__(self) -> None:
         self.log.append(self.name)
-        time.sleep(self.seconds)
+        self.clock.now += self.seconds
 
     def exception(self):
         return None
@@ -59,43 +77,44 @@ class _Source:
         self.polls += 1
 
 
-def test_due_callbacks_run_a_slice_a_turn_then_the_sources_are_polled():
+def test_due_callbacks_run_a_slice_a_turn_then_the_sources_are_polled(clock):
     ran: list[str] = []
     executor, source = _Executor(), _Source()
     loop = spin.WaitLoop(executor, lambda: [source], cold_seconds=60.0)
     heavy = 2 * spin.SLICE_SECONDS  # each alone is over a slice
-    executor.ready = [_Handler(ran, name, heavy) for name in ("graph", "diagnostics")]
-    executor.ready.append(_Handler(ran, "match", 0.0))
-    loop.turn(until=time.monotonic())
+    executor.ready = [_Handler(clock, ran, name, heavy) for name in ("graph", "diagnostics")]
+    executor.ready.append(_Handler(clock, ran, "match", 0.0))
+    loop.turn(until=clock.now)
     assert ran == ["graph"] and source.polls == 0  # one slice, the rest still due
-    loop.turn(until=time.monotonic())
+    loop.turn(until=clock.now)
     assert ran == ["graph", "diagnostics"]
-    loop.turn(until=time.monotonic())
+    loop.turn(until=clock.now)
     assert ran == ["graph", "diagnostics", "match"]  # none left: the sources polled
     assert source.polls == 1
-    executor.ready = [_Handler(ran, "later", 0.0)]
-    loop.turn(until=time.monotonic())
+    executor.ready = [_Handler(clock, ran, "later", 0.0)]
+    loop.turn(until=clock.now)
     assert ran[-1] == "match"  # not due again for cold_seconds
 
 
-def test_light_callbacks_share_one_slice():
+def test_light_callbacks_share_one_slice(clock):
     ran: list[str] = []
     executor, source = _Executor(), _Source()
     loop = spin.WaitLoop(executor, lambda: [source], cold_seconds=60.0)
-    executor.ready = [_Handler(ran, str(i), 0.0) for i in range(5)]
-    loop.turn(until=time.monotonic())
+    light = spin.SLICE_SECONDS / 10
+    executor.ready = [_Handler(clock, ran, str(i), light) for i in range(5)]
+    loop.turn(until=clock.now)
     assert ran == [str(i) for i in range(5)] and source.polls == 1
 
 
-def test_the_service_waits_for_the_next_turn_not_in_the_middle_of_one():
+def test_the_service_waits_for_the_next_turn_not_in_the_middle_of_one(clock):
     """Due during a wait: the wait is not cut short for it (the next turn starts it)."""
     ran: list[str] = []
     executor, source = _Executor(), _Source()
     loop = spin.WaitLoop(executor, lambda: [source], cold_seconds=0.05)
-    loop.turn(until=time.monotonic())  # nothing ready: next service in 50 ms
-    executor.ready = [_Handler(ran, "timer", 0.0)]
-    start = time.monotonic()
+    loop.turn(until=clock.now)  # nothing ready: next service in 50 ms
+    executor.ready = [_Handler(clock, ran, "timer", 0.0)]
+    start = clock.now
     loop.turn(until=start + 0.08)  # due at 50 ms: the wait goes on to its end
-    assert time.monotonic() - start >= 0.08 and ran == []
-    loop.turn(until=time.monotonic())
+    assert clock.now - start >= 0.08 and ran == []
+    loop.turn(until=clock.now)
     assert ran == ["timer"]

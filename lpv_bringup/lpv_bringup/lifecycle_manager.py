@@ -128,13 +128,11 @@ def manage(node, executor, stages: list[list[str]], timeout: float, report: _Rep
         # an answer Fast DDS lost counts from the node's state (lpv_ros.lifecycle_call)
         calls = {name: clients[name].transition(transition_id) for name in group}
         made.extend(calls.values())
-        results: dict[str, bool | None] = {}
-        while len(results) < len(calls):
+        results: dict[str, bool] = {}
+        while True:
             for name, call in calls.items():
-                if name not in results:
-                    result = call.poll()
-                    if result is not None:
-                        results[name] = result
+                if name not in results and (result := call.poll()) is not None:
+                    results[name] = result
             if len(results) == len(calls):
                 break
             if time.monotonic() > deadline:

@@ -237,6 +237,13 @@ class WaitLoop:
 
     def service(self) -> int:
         """Run every callback of the executor that is ready now (no blocking); count them."""
+        return self._run_ready(math.inf)[0]
+
+    def _run_ready(self, end: float) -> tuple[int, bool]:
+        """Run ready callbacks (one at least) until none is left or monotonic time ``end``.
+
+        Return how many ran and whether ``end`` stopped them (some may be left).
+        """
         n = 0
         while n < COLD_MAX:
             try:
@@ -249,26 +256,17 @@ class WaitLoop:
             if handler.exception() is not None:  # as Executor.spin_once does
                 raise handler.exception()
             n += 1
-        return n
+            if time.monotonic() >= end:
+                return n, True
+        return n, False
 
     def _serve_slice(self) -> None:
         """Run ready callbacks of the executor for at most :data:`SLICE_SECONDS`.
 
         One at least; none left: poll the sources, and the next service is due later.
         """
-        end = time.monotonic() + SLICE_SECONDS
-        for _ in range(COLD_MAX):
-            try:
-                handler, _entity, _node = self.executor.wait_for_ready_callbacks(
-                    timeout_sec=0.0)
-            except (TimeoutException, ShutdownException, ExternalShutdownException,
-                    ConditionReachedException):
-                break
-            handler()
-            if handler.exception() is not None:  # as Executor.spin_once does
-                raise handler.exception()
-            if time.monotonic() >= end:
-                return  # the rest at the next turn's start
+        if self._run_ready(time.monotonic() + SLICE_SECONDS)[1]:
+            return  # the rest at the next turn's start
         self._next_cold = time.monotonic() + self.cold_seconds
         for src in self.sources():
             src.on_wake(None)

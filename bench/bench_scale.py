@@ -19,7 +19,8 @@ pinned) is written as a scenario file and measured side by side, in the same run
   late), for the floor (``--group --rr 10``, recorder on) and the network (default
   deployment, recorder on): a bisection over the sorted list, then over the integers
   between the last size that holds and the first that does not (to ``--resolution``),
-  assuming that a size which holds means every smaller one does.
+  assuming that a size which holds means every smaller one does; the two bisections
+  advance in turn, each network run beside a floor run.
 
 Every part runs in its own process under the size's time budget (``--timeout``): a part
 that fails or runs out of time is a cell that says so, and the sweep goes on.
@@ -230,30 +231,56 @@ def realtime_holds(who: str, N: int, folder: Path, a: argparse.Namespace) -> dic
     return trial
 
 
-def largest_holding(who: str, sizes: list[int], folders: dict[int, Path],
-                    a: argparse.Namespace, tmp: Path) -> dict:
-    """Bisection for the largest N whose realtime run holds: over the sizes, then between.
+def bisection(sizes: list[int], resolution: float):
+    """The sizes to try, one at a time: send whether each held; returns the largest that held.
 
     First over the sorted sizes; then, between the largest that holds and the next that
-    does not, over the integers until the gap is at most ``--resolution`` of the size
-    that holds (the list's steps are 2-2.5x apart: too coarse to say whether one side
-    holds at 0.8x the other's).  A size between gets its folder under ``tmp``.
+    does not, over the integers until the gap is at most ``resolution`` of the size that
+    holds (the list's steps are 2-2.5x apart: too coarse to say whether one side holds at
+    0.8x the other's).  A generator, so two bisections can run side by side.
     """
-    lo, hi, trials = -1, len(sizes), []
+    lo, hi = -1, len(sizes)
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        trials.append(realtime_holds(who, sizes[mid], folders[sizes[mid]], a))
-        lo, hi = (mid, hi) if trials[-1]["held"] else (lo, mid)
+        held = yield sizes[mid]
+        lo, hi = (mid, hi) if held else (lo, mid)
     if hi == len(sizes):  # the largest size holds: nothing above it was asked for
-        return {"largest_N": sizes[lo], "trials": trials}
+        return sizes[lo]
     good, bad = (sizes[lo] if lo >= 0 else 0), sizes[hi]
-    while bad - good > max(1, int(a.resolution * good)):
+    while bad - good > max(1, int(resolution * good)):
         N = (good + bad) // 2
-        folder = folders.get(N) or tmp / f"N{N}"
-        folder.mkdir(exist_ok=True)
-        trials.append(realtime_holds(who, N, folder, a))
-        good, bad = (N, bad) if trials[-1]["held"] else (good, N)
-    return {"largest_N": good or None, "trials": trials}
+        held = yield N
+        good, bad = (N, bad) if held else (good, N)
+    return good or None
+
+
+def largest_holding(sizes: list[int], folders: dict[int, Path], a: argparse.Namespace,
+                    tmp: Path) -> dict:
+    """The floor's and the network's bisections for the largest N whose realtime run holds.
+
+    The two advance in turn, a floor run then a network run, so each of the network's
+    trials sits beside one of the floor's (the host's speed drifts within minutes: one
+    bisection after the other compared two phases of the host).  A size between the
+    list's gets its folder under ``tmp``.
+    """
+    out: dict = {}
+    live = {who: bisection(sizes, a.resolution) for who in ("floor", "network")}
+    asked = {who: next(gen) for who, gen in live.items()}
+    for who in live:
+        out[who] = {"largest_N": None, "trials": []}
+    while live:
+        for who in list(live):
+            N = asked[who]
+            folder = folders.get(N) or tmp / f"N{N}"
+            folder.mkdir(exist_ok=True)
+            trial = realtime_holds(who, N, folder, a)
+            out[who]["trials"].append(trial)
+            try:
+                asked[who] = live[who].send(trial["held"])
+            except StopIteration as done:
+                out[who]["largest_N"] = done.value
+                del live[who]
+    return out
 
 
 def say(N: int, text: str) -> None:
@@ -431,8 +458,7 @@ def main(argv: list[str] | None = None) -> None:
         show(rows, a)
         result["sizes"] = rows
         if not a.no_realtime:
-            result["realtime"] = {who: largest_holding(who, a.sizes, folders, a, Path(tmp))
-                                  for who in ("floor", "network")}
+            result["realtime"] = largest_holding(a.sizes, folders, a, Path(tmp))
             for who, got in result["realtime"].items():
                 tried = ", ".join(f"{t['N']} {'holds' if t['held'] else 'no'}"
                                   for t in got["trials"])

@@ -83,7 +83,12 @@ def _bag(path: Path) -> dict:
     return w.close()
 
 
-def test_every_record_is_what_the_mcap_library_writes(tmp_path):
+@pytest.mark.parametrize("compiled", [True, False])
+def test_every_record_is_what_the_mcap_library_writes(tmp_path, monkeypatch, compiled):
+    """Either form of a chunk's message records (compiled or numpy): the library's bytes."""
+    from lpv_bag import mcap_file
+
+    monkeypatch.setattr(mcap_file, "COMPILED", compiled)
     counts = _bag(tmp_path / "b")
     files = sorted((tmp_path / "b").glob("*.mcap"))
     assert len(files) >= 3 and sum(counts.values()) == 1500
@@ -113,3 +118,27 @@ def test_every_record_is_what_the_mcap_library_writes(tmp_path):
         assert footer.summary_crc == zlib.crc32(prefix, zlib.crc32(summary))
     assert messages == 1500
     assert seen == set(TYPES), set(TYPES) - seen
+
+
+@pytest.mark.parametrize("trial", range(6))
+def test_the_compiled_chunk_records_are_the_numpy_ones(trial):
+    """lpv_core._kernels.chunk_records writes _records' bytes and offsets, empty cases too."""
+    import numpy as np
+
+    from lpv_bag import mcap_file
+
+    rng = random.Random(trial)
+    n = (0, 1, 7, 300, 2, 50)[trial]
+    prefix = bytes(rng.randrange(256) for _ in range(rng.choice([0, 1, 90])))
+    channels = np.array([rng.randrange(2**16) for _ in range(n)], np.uint16)
+    times = np.array([rng.randrange(2**64) for _ in range(n)], np.uint64)
+    data = [bytes(rng.randrange(256) for _ in range(rng.randrange(0, 60))) for _ in range(n)]
+    want, at = mcap_file._records(prefix, channels, times, data)
+    got, got_at = mcap_file._records_compiled(prefix, channels, times, data)
+    assert got == want
+    assert got_at.tolist() == at.tolist()
+    if n:
+        with pytest.raises(TypeError, match="bytes"):
+            mcap_file._records_compiled(prefix, channels, times, [*data[:-1], bytearray(3)])
+        with pytest.raises(ValueError, match="sizes do not match"):
+            mcap_file._records_compiled(prefix, channels[:-1], times, data)

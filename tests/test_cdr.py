@@ -163,8 +163,13 @@ def test_state_block_refuses_what_it_cannot_read_at_once():
     assert StateBlockDecoder(3).decode([data]) is None
 
 
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("trial", range(10))
-def test_control_block_encodes_what_the_encoder_and_rclpy_write(trial):
+def test_control_block_encodes_what_the_encoder_and_rclpy_write(monkeypatch, trial, compiled):
+    """Either form (lpv_core._kernels.encode_controls or the record array): the same bytes."""
+    from lpv_ros import cdr_block
+
+    monkeypatch.setattr(cdr_block, "COMPILED", compiled)
     p, m = RNG.randint(1, 4), RNG.randint(1, 25)
     ids = [RNG.randint(0, 2**32 - 1) for _ in range(m)]
     U = np.array([_floats(p) for _ in range(m)])
@@ -172,6 +177,7 @@ def test_control_block_encodes_what_the_encoder_and_rclpy_write(trial):
     snsec = np.array([_stamp()[1] for _ in range(m)], dtype=np.int64)
     step, (sec, nsec) = RNG.randint(0, 2**64 - 1), _stamp()
     block = ControlBlockEncoder(ids, p)
+    assert block.compiled is compiled
     for _ in range(2):  # the record array is reused: a second step writes over the first
         out = block.encode(step, sec, nsec, U, ssec, snsec)
         assert len(out) == m
@@ -184,14 +190,26 @@ def test_control_block_encodes_what_the_encoder_and_rclpy_write(trial):
         step, U = step // 2, -U
 
 
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("trial", range(10))
-def test_state_block_encodes_what_the_encoder_writes_and_decodes_back(trial):
+def test_state_block_encodes_what_the_encoder_writes_and_decodes_back(monkeypatch, trial,
+                                                                        compiled):
+    """Either form (lpv_core._kernels.encode_states or the record array): the same bytes."""
+    from lpv_ros import cdr_block
+
+    monkeypatch.setattr(cdr_block, "COMPILED", compiled)
     n, m = RNG.randint(1, 6), RNG.randint(1, 25)
     ids = list(range(m))
     X = np.array([_floats(n) for _ in range(m)])
     step, (sec, nsec) = RNG.randint(0, 2**64 - 1), _stamp()
-    out = StateBlockEncoder(ids, n).encode(step, sec, nsec, X)
+    enc = StateBlockEncoder(ids, n)
+    assert enc.compiled is compiled
+    out = enc.encode(step, sec, nsec, X)
     assert out == [StateEncoder(i, n).encode(step, sec, nsec, X[i]) for i in ids]
+    # the states of a plant are rows of a bigger array: a strided view is encoded alike
+    wide = np.concatenate([X, -X], axis=1)[:, :n]
+    assert enc.encode(step + 1, sec, nsec, wide) == [
+        StateEncoder(i, n).encode(step + 1, sec, nsec, X[i]) for i in ids]
     rec = StateBlockDecoder(n).decode(out)
     np.testing.assert_array_equal(rec["x"], X)
     assert rec["id"].tolist() == ids and set(rec["step"].tolist()) == {step}

@@ -132,6 +132,21 @@ def test_the_kernel_refuses_arrays_of_other_sizes():
                                  plant._Q, np.zeros(size), np.zeros(6 * size))
 
 
+def test_the_encoders_refuse_arrays_of_other_sizes():
+    head = np.zeros((3, 20 + 8 * 2 + 8), dtype=np.uint8)
+    with pytest.raises(ValueError, match="sizes do not match"):  # another n
+        _kernels.encode_states(head, 1, 0, 0, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="sizes do not match"):  # another count
+        _kernels.encode_states(head, 1, 0, 0, np.zeros((2, 2)))
+    head = np.zeros((3, 20 + 8 * 1 + 16), dtype=np.uint8)
+    ssec, snsec = np.zeros(3, dtype=np.int32), np.zeros(3, dtype=np.uint32)
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.encode_controls(head, 1, 0, 0, np.zeros((3, 2)), ssec, snsec)
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.encode_controls(head, 1, 0, 0, np.zeros((3, 1)), ssec[:2], snsec)
+    assert len(_kernels.encode_controls(head, 1, 0, 0, np.zeros((3, 1)), ssec, snsec)) == 3
+
+
 def _fresh_stdout(code: str) -> str:
     """Run ``code`` in a fresh Python process; return its stdout (it must succeed)."""
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -24,6 +24,7 @@ channels, statistics, chunk and metadata indexes with its offsets and checksum.
 from __future__ import annotations
 
 import struct
+import sys
 import zlib
 from pathlib import Path
 
@@ -43,6 +44,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from lpv_core._kernels import chunk_records
+
 __all__ = ["McapFile", "MCAP_MAGIC", "MESSAGE_HEAD_BYTES", "records_bytes"]
 
 #: MCAP magic, at the start and the end of a file.
@@ -52,6 +55,39 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"),
                           ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")])
 MESSAGE_HEAD_BYTES = _MESSAGE_HEAD.itemsize
+#: The compiled chunk writes its numbers in this host's order: little endian only.
+COMPILED = sys.byteorder == "little"
+
+
+def _records(prefix: bytes, channels: np.ndarray, log_times: np.ndarray,
+             data: list) -> tuple[bytes, np.ndarray]:
+    """A chunk's records (``prefix``, then a Message record per message) and their offsets.
+
+    numpy, a fixed number of calls for all the messages: the compiled form's oracle
+    (``lpv_core._kernels.chunk_records``, the same bytes: tests/test_bag_mcap.py).
+    """
+    n = len(data)
+    lengths = np.fromiter(map(len, data), np.int64, n)
+    head = np.empty(n, _MESSAGE_HEAD)
+    head["opcode"] = Opcode.MESSAGE
+    head["length"] = lengths + (MESSAGE_HEAD_BYTES - 9)
+    head["channel"] = channels
+    head["sequence"] = 0
+    head["log_time"] = log_times
+    head["publish_time"] = log_times
+    parts: list = [prefix] * (2 * n + 1)
+    parts[1::2] = head.view(f"V{MESSAGE_HEAD_BYTES}").tolist()  # each message's 31 bytes
+    parts[2::2] = data
+    offsets = np.full(n, len(prefix), np.int64)  # of each record in the chunk's records
+    offsets[1:] += np.cumsum(lengths[:-1] + MESSAGE_HEAD_BYTES)
+    return b"".join(parts), offsets
+
+
+def _records_compiled(prefix: bytes, channels: np.ndarray, log_times: np.ndarray,
+                      data: list) -> tuple[bytes, np.ndarray]:
+    """:func:`_records` in one compiled pass (``lpv_core._kernels.chunk_records``)."""
+    offsets = np.empty(len(data), np.int64)
+    return chunk_records(prefix, channels, log_times, data, offsets), offsets
 
 
 def records_bytes(*records: McapRecord) -> bytes:
@@ -88,6 +124,7 @@ class McapFile:
         self._chunk_indexes: list[bytes] = []  # ChunkIndex records
         self._metadata_indexes: list[MetadataIndex] = []
         self._prefix: list[bytes] = []  # schema and channel records for the next chunk
+        self.compiled = COMPILED  # the chunk's message records by the compiled kernel
         #: messages per channel id, in this file
         self.channel_counts: dict[int, int] = {}
         self.message_count = 0
@@ -134,23 +171,12 @@ class McapFile:
         data : list of bytes
             The messages' bytes.
         """
-        n = len(data)
-        lengths = np.fromiter(map(len, data), np.int64, n)
-        head = np.empty(n, _MESSAGE_HEAD)
-        head["opcode"] = Opcode.MESSAGE
-        head["length"] = lengths + (MESSAGE_HEAD_BYTES - 9)
-        head["channel"] = channels
-        head["sequence"] = 0
-        head["log_time"] = log_times
-        head["publish_time"] = log_times
         prefix = b"".join(self._prefix)
         self._prefix.clear()
-        parts: list = [prefix] * (2 * n + 1)
-        parts[1::2] = head.view(f"V{MESSAGE_HEAD_BYTES}").tolist()  # each message's 31 bytes
-        parts[2::2] = data
-        records = b"".join(parts)
-        offsets = np.full(n, len(prefix), np.int64)  # of each record in the chunk's records
-        offsets[1:] += np.cumsum(lengths[:-1] + MESSAGE_HEAD_BYTES)
+        records, offsets = (_records_compiled if self.compiled else _records)(
+            prefix, np.ascontiguousarray(channels, np.uint16),
+            np.ascontiguousarray(log_times, np.uint64), data)
+        n = len(data)
         start, end = int(log_times.min()), int(log_times.max())
         chunk_start = self._offset
         # the chunk record (mcap.records.Chunk's layout, compression ''), its records after

@@ -11,7 +11,9 @@ the cost of eq. (cost function) over it, in one call with no Python object per o
 :func:`rk4_free_piece` and :func:`rk4_input_piece` are the lockstep held step's two parts
 (``CoupledPlant.held``, ``HeldStep.apply``).  :func:`consensus_batch` is eq. (controller)
 for a hub's followers (``ConsensusBatch.controls``) and :func:`decode_states` the hub's
-plain step's decoding (``agent_node.plain_step``).
+plain step's decoding (``agent_node.plain_step``); :func:`encode_states` and
+:func:`encode_controls` write a step's messages (``lpv_ros.cdr_block``'s block encoders),
+:func:`chunk_records` a recorder's MCAP chunk (``lpv_bag.mcap_file.McapFile.add_chunk``).
 Built with ``-O2 -ffp-contract=off`` (no fused multiply-add: the same IEEE operations as
 written).  The elementwise updates are numpy's expressions in numpy's order; the products
 (A x per agent, G x by CSR row, e'Qe) sum in index order, so the result equals the numpy
@@ -21,7 +23,7 @@ step to rounding (tests/test_kernels.py), not bit for bit: every caller of ``ste
 
 import numpy as np
 
-from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_GET_SIZE
+from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_FromStringAndSize, PyBytes_GET_SIZE
 from libc.string cimport memcmp, memcpy
 
 
@@ -454,3 +456,143 @@ def decode_controls(list datas, list ids, Py_ssize_t p, unsigned long long[::1] 
             memcpy(&U[j, c], d + 20 + 8 * c, 8)
         memcpy(&steps[j], d + 20 + 8 * p, 8)
     return True
+
+
+def encode_states(const unsigned char[:, ::1] head, unsigned long long step, int sec,
+                  unsigned int nsec, const double[:, ::1] X) -> list:
+    """The AgentStates of one step (CDR, little endian), one ``bytes`` per row of ``X``.
+
+    The plant's states of a step (``lpv_ros.cdr_block.StateBlockEncoder``): message k is
+    ``head[k]`` (the record with its header, id and vector length written, the rest zero)
+    with the stamp (sec, nsec), x = ``X[k]`` and the step: the bytes
+    ``lpv_ros.cdr.StateEncoder`` writes.
+
+    Parameters
+    ----------
+    head : ndarray of uint8, shape (messages, 20 + 8 n + 8)
+        The messages' fixed bytes.
+    step : int
+        The step.
+    sec, nsec : int
+        The stamp of every message.
+    X : ndarray, shape (messages, n)
+        The states.
+    """
+    cdef Py_ssize_t m = head.shape[0], size = head.shape[1], n = X.shape[1], k
+    cdef char* d
+    cdef object b
+    if X.shape[0] != m or size != 20 + 8 * n + 8:
+        raise ValueError("encode_states: sizes do not match")
+    cdef list out = [None] * m
+    for k in range(m):
+        b = PyBytes_FromStringAndSize(NULL, size)
+        d = PyBytes_AS_STRING(b)
+        memcpy(d, &head[k, 0], size)  # little endian: this host's order (x86-64)
+        memcpy(d + 4, &sec, 4)
+        memcpy(d + 8, &nsec, 4)
+        if n:
+            memcpy(d + 20, &X[k, 0], 8 * n)
+        memcpy(d + 20 + 8 * n, &step, 8)
+        out[k] = b
+    return out
+
+
+def encode_controls(const unsigned char[:, ::1] head, unsigned long long step, int sec,
+                    unsigned int nsec, const double[:, ::1] U, const int[::1] state_sec,
+                    const unsigned int[::1] state_nsec) -> list:
+    """The ControlInputs of one step (CDR, little endian), one ``bytes`` per row of ``U``.
+
+    A hub's controls of a step (``lpv_ros.cdr_block.ControlBlockEncoder``): message k is
+    ``head[k]`` (header, id and vector length written) with the stamp (sec, nsec),
+    u = ``U[k]``, the step and its follower's state stamp (``state_sec[k]``,
+    ``state_nsec[k]``): the bytes ``lpv_ros.cdr.ControlEncoder`` writes.
+
+    Parameters
+    ----------
+    head : ndarray of uint8, shape (messages, 20 + 8 p + 16)
+        The messages' fixed bytes.
+    step : int
+        The step.
+    sec, nsec : int
+        The stamp of every message (when the controls were made).
+    U : ndarray, shape (messages, p)
+        The controls.
+    state_sec, state_nsec : ndarray of int32 and uint32, shape (messages,)
+        Each follower's own state stamp.
+    """
+    cdef Py_ssize_t m = head.shape[0], size = head.shape[1], p = U.shape[1], k
+    cdef char* d
+    cdef object b
+    if (U.shape[0] != m or size != 20 + 8 * p + 16 or state_sec.shape[0] != m
+            or state_nsec.shape[0] != m):
+        raise ValueError("encode_controls: sizes do not match")
+    cdef list out = [None] * m
+    for k in range(m):
+        b = PyBytes_FromStringAndSize(NULL, size)
+        d = PyBytes_AS_STRING(b)
+        memcpy(d, &head[k, 0], size)  # little endian: this host's order (x86-64)
+        memcpy(d + 4, &sec, 4)
+        memcpy(d + 8, &nsec, 4)
+        if p:
+            memcpy(d + 20, &U[k, 0], 8 * p)
+        memcpy(d + 20 + 8 * p, &step, 8)
+        memcpy(d + 28 + 8 * p, &state_sec[k], 4)
+        memcpy(d + 32 + 8 * p, &state_nsec[k], 4)
+        out[k] = b
+    return out
+
+
+def chunk_records(bytes prefix, const unsigned short[::1] channels,
+                  const unsigned long long[::1] log_times, list data,
+                  long long[::1] offsets) -> bytes:
+    """The records of an MCAP chunk: ``prefix``, then one Message record per message.
+
+    The recorder's chunk (``lpv_bag.mcap_file.McapFile.add_chunk``): message k is the
+    Message record (opcode 0x05, record length, channel id, sequence 0, log time, publish
+    time = log time, little endian) followed by ``data[k]``; its offset in the records
+    goes to ``offsets[k]``.
+
+    Parameters
+    ----------
+    prefix : bytes
+        Records that open the chunk (the Schema and Channel records of new topics).
+    channels : ndarray of uint16, shape (messages,)
+        Channel id of each message.
+    log_times : ndarray of uint64, shape (messages,)
+        Log time of each message [ns].
+    data : list of bytes
+        The messages' bytes.
+    offsets : ndarray of int64, shape (messages,)
+        Receives each record's offset.
+    """
+    cdef Py_ssize_t m = len(data), k, total = len(prefix), size, at
+    cdef unsigned long long length
+    cdef unsigned int sequence = 0
+    cdef unsigned char opcode = 0x05
+    cdef object item
+    cdef char* d
+    if channels.shape[0] != m or log_times.shape[0] != m or offsets.shape[0] != m:
+        raise ValueError("chunk_records: sizes do not match")
+    for k in range(m):
+        item = data[k]
+        if type(item) is not bytes:
+            raise TypeError("chunk_records: every message must be bytes")
+        total += 31 + PyBytes_GET_SIZE(item)
+    out = PyBytes_FromStringAndSize(NULL, total)
+    d = PyBytes_AS_STRING(out)
+    memcpy(d, PyBytes_AS_STRING(prefix), len(prefix))
+    at = len(prefix)
+    for k in range(m):  # little endian: this host's order (x86-64)
+        item = data[k]
+        size = PyBytes_GET_SIZE(item)
+        offsets[k] = at
+        length = 22 + size
+        d[at] = opcode
+        memcpy(d + at + 1, &length, 8)
+        memcpy(d + at + 9, &channels[k], 2)
+        memcpy(d + at + 11, &sequence, 4)
+        memcpy(d + at + 15, &log_times[k], 8)
+        memcpy(d + at + 23, &log_times[k], 8)
+        memcpy(d + at + 31, PyBytes_AS_STRING(item), size)
+        at += 31 + size
+    return out

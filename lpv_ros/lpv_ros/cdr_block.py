@@ -20,12 +20,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lpv_core._kernels import decode_controls, decode_states
+from lpv_core._kernels import decode_controls, decode_states, encode_controls, encode_states
 
 __all__ = ["StateBlockDecoder", "StateBlockEncoder", "ControlBlockDecoder",
            "ControlBlockEncoder", "COMPILED"]
 
-#: The compiled decoders copy the little-endian wire values as they are: on this host's order.
+#: The compiled codecs copy the little-endian wire values as they are: on this host's order.
 COMPILED = sys.byteorder == "little"
 
 
@@ -166,7 +166,10 @@ class _BlockEncoder:
     """The messages of agents ``ids`` of one step written into one preallocated record array.
 
     The header, ids and vector lengths are written once; :meth:`_messages` returns each
-    agent's message as the bytes the one-message encoder writes.
+    agent's message as the bytes the one-message encoder writes.  On a little-endian host
+    (:data:`COMPILED`) one compiled call writes the messages from those fixed bytes
+    (``_head``) instead (``lpv_core._kernels.encode_states``, ``encode_controls``): the
+    same bytes (tests/test_cdr.py).
     """
 
     def __init__(self, dtype: np.dtype, ids: Sequence[int], m: int) -> None:
@@ -174,6 +177,8 @@ class _BlockEncoder:
         self._rec = np.zeros(len(ids), dtype=dtype)
         self._rec["enc"], self._rec["id"], self._rec["len"] = _LE_WORD, ids, m
         self._cuts = [(k * self.size, (k + 1) * self.size) for k in range(len(ids))]
+        self._head = self._rec.view(np.uint8).reshape(len(ids), self.size).copy()
+        self.compiled = COMPILED
 
     def _messages(self) -> list[bytes]:
         raw = self._rec.tobytes()
@@ -192,6 +197,9 @@ class StateBlockEncoder(_BlockEncoder):
 
     def encode(self, step: int, sec: int, nsec: int, X: np.ndarray) -> list[bytes]:
         """Return the messages of step ``step`` stamped (sec, nsec): x of ids[k] = ``X[k]``."""
+        if self.compiled:
+            return encode_states(self._head, step, sec, nsec,
+                                 np.ascontiguousarray(X, dtype=float))
         rec = self._rec
         rec["sec"], rec["nsec"], rec["step"], rec["x"] = sec, nsec, step, X
         return self._messages()
@@ -213,6 +221,11 @@ class ControlBlockEncoder(_BlockEncoder):
         ``state_sec``, ``state_nsec``: each follower's own state stamp, in the order of
         ids (arrays or sequences).
         """
+        if self.compiled:
+            return encode_controls(self._head, step, sec, nsec,
+                                   np.ascontiguousarray(U, dtype=float),
+                                   np.ascontiguousarray(state_sec, dtype=np.int32),
+                                   np.ascontiguousarray(state_nsec, dtype=np.uint32))
         rec = self._rec
         rec["sec"], rec["nsec"], rec["step"] = sec, nsec, step
         rec["u"], rec["ssec"], rec["snsec"] = U, state_sec, state_nsec

@@ -12,7 +12,12 @@ pair and the verdict on the targets of the real-time issue:
   total and per process kind (plant, agents, recorder);
 - lockstep: >= 0.8x the floor's steps/s, one process per follower and grouped, with
   J_live = J_reference exactly;
-- 1 kHz, default deployment: reported, no target.
+- realtime 1 kHz, default deployment, recorder on, beside the grouped floor at 1 kHz
+  (``bench_floor.py --group --h 0.001 --rr 10``): late <= the floor's + 0.1 percentage
+  point, |J / J_reference_delayed - 1| <= 0.5 %, and done wherever the floor holds
+  (<= 0.05 % late); ``--repeat`` pairs;
+- realtime 200 Hz with one core kept busy (``--busy``, ``--repeat`` runs): an honest
+  status (done only within the limits).
 
 Usage (after ``source tools/ros_env.sh``)::
 
@@ -41,6 +46,8 @@ from lpv_bringup.runner import RunError, run_network
 RATIO_CPU = 1.25  # network CPU per step <= this times the floor's
 RATIO_LOCKSTEP = 0.8  # lockstep steps/s >= this times the floor's
 LATE = 0.001
+KHZ_MARGIN = 0.001  # at 1 kHz: late fraction <= the floor's + this
+KHZ_FLOOR_HOLDS = 0.0005  # where the 1 kHz floor is this late at most, the network is done
 J_REL = 0.005
 P99_MARGIN_MS = 1.0
 
@@ -116,6 +123,26 @@ def lockstep_pair(seconds: float, grouped: bool) -> dict:
                       "J_live = J_reference": exact}}
 
 
+def khz_pair(seconds: float, rr: int) -> dict:
+    """The grouped floor at 1 kHz, then the default deployment at 1 kHz (recorder on)."""
+    args = (["--group", "--rr", str(rr)] if rr else ["--group"]) + ["--h", "0.001"]
+    with Steal() as steal:
+        fl = floor(args, seconds)
+        net = network("realtime", seconds, period=0.001)
+    jd = net.get("J_reference_delayed")
+    j_rel = abs(net["J_live"] / jd - 1) if net.get("J_live") and jd else None
+    late_f, late_n = fl.get("late_fraction"), net.get("late_fraction")
+    floor_holds = late_f is not None and late_f <= KHZ_FLOOR_HOLDS
+    meets = {
+        "late <= floor's + 0.1 point": (late_f is not None and late_n is not None
+                                        and late_n <= late_f + KHZ_MARGIN),
+        "J within 0.5 % of delayed ref.": j_rel is not None and j_rel <= J_REL,
+        "done where the floor holds": not floor_holds or net["status"] == "done",
+    }
+    return {"kind": "realtime 1 kHz", "floor": fl, "network": net, "floor_holds": floor_holds,
+            "J_rel_delayed": j_rel, "meets": meets, "steal": steal.fraction}
+
+
 @contextlib.contextmanager
 def busy_core():
     """One process spinning beside the run (a core taken by something else)."""
@@ -152,6 +179,13 @@ def show(row: dict) -> None:
               f"{_fmt(net.get('J_reference_delayed'), '.4f')}, CPU "
               f"{ {k: round(v, 3) for k, v in net.get('cpu_ms_per_step', {}).items()} } | "
               f"ratios {', '.join(f'{k} {_fmt(v)}' for k, v in r.items())} |", flush=True)
+    elif row["kind"] == "realtime 1 kHz":
+        print(f"| realtime 1 kHz | floor: {_fmt(100 * (fl.get('late_fraction') or 0), '.3f')} "
+              f"% late, p99 {_fmt(fl.get('p99'))} ms | {net['status']}: "
+              f"{_fmt(100 * (net.get('late_fraction') or 0), '.3f')} % late, p99 "
+              f"{_fmt(net.get('p99'))} ms, J {_fmt(net.get('J_live'), '.4f')} vs delayed ref. "
+              f"{_fmt(net.get('J_reference_delayed'), '.4f')}, {_fmt(net.get('cores'))} cores "
+              f"| floor {'holds' if row['floor_holds'] else 'does not hold'} |", flush=True)
     else:
         print(f"| lockstep {'grouped' if row['grouped'] else '1/proc'} | floor "
               f"{_fmt(fl.get('steps_per_s'), '.0f')} steps/s | {net['status']}: "
@@ -168,6 +202,17 @@ def show(row: dict) -> None:
     steal = row.get("steal")
     print(f"|   | targets | {'all met' if not failed else 'missed: ' + '; '.join(failed)} | "
           f"host steal {_fmt(None if steal is None else 100 * steal, '.1f')} % |", flush=True)
+
+
+def summary(rows: list[dict]) -> str:
+    """One line per target: in how many of its rows it was met."""
+    met: dict[str, list[bool]] = {}
+    for row in rows:
+        kind = row["kind"] + (f" {'grouped' if row['grouped'] else '1/proc'}"
+                              if row["kind"] == "lockstep" else "")
+        for name, ok in row["meets"].items():
+            met.setdefault(f"{kind}: {name}", []).append(bool(ok))
+    return "\n".join(f"# {name}: {sum(oks)} of {len(oks)}" for name, oks in met.items())
 
 
 def main() -> None:
@@ -197,7 +242,7 @@ def main() -> None:
             for grouped in (False, True):
                 rows.append(lockstep_pair(a.lockstep, grouped))
                 show(rows[-1])
-    if a.busy:
+    for _ in range(a.repeat if a.busy else 0):
         rows.append(overload(a.realtime))
         net = rows[-1]["network"]
         print(f"| realtime, one core busy | {net['status']}: "
@@ -205,11 +250,10 @@ def main() -> None:
               f"{_fmt(net.get('p99'))} ms, J {_fmt(net.get('J_live'), '.4f')} vs delayed ref. "
               f"{_fmt(net.get('J_reference_delayed'), '.4f')} | {rows[-1]['meets']} |",
               flush=True)
-    khz = network("realtime", min(a.realtime, 10.0), period=0.001)
-    rows.append({"kind": "realtime 1 kHz", "network": khz})
-    print(f"| realtime 1 kHz | {khz['status']} | late "
-          f"{_fmt(100 * (khz.get('late_fraction') or 0), '.2f')} %, p99 {_fmt(khz.get('p99'))} "
-          f"ms, {_fmt(khz.get('cores'))} cores | (no target) |", flush=True)
+    for _ in range(a.repeat):
+        rows.append(khz_pair(min(a.realtime, 10.0), a.rr))
+        show(rows[-1])
+    print(summary(rows), flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -8,8 +8,8 @@ pair and the verdict on the targets of the real-time issue:
 
 - realtime 200 Hz, default deployment (``lpv run``'s ``--agents-per-process auto``),
   recorder on: status done, late <= 0.1 %, |J / J_reference_delayed - 1| <= 0.5 %,
-  p99 <= the grouped floor's p99 + 1 ms, CPU per step <= 1.25x the grouped floor's in
-  total and per process kind (plant, agents, recorder);
+  p99 <= the grouped floor's p99 + 1 ms, CPU per step <= 1.25x the grouped floor's per
+  process kind (plant, agents, recorder) and <= 1.15x in total;
 - lockstep: >= 0.8x the floor's steps/s, one process per follower and grouped, with
   J_live = J_reference exactly;
 - realtime 1 kHz, default deployment, recorder on, beside the grouped floor at 1 kHz
@@ -43,7 +43,8 @@ from host import Steal, cpu_model
 
 from lpv_bringup.runner import RunError, run_network
 
-RATIO_CPU = 1.25  # network CPU per step <= this times the floor's
+RATIO_CPU = 1.25  # network CPU per step <= this times the floor's, per process kind
+RATIO_CPU_TOTAL = 1.15  # ... and in total (issue 34)
 RATIO_LOCKSTEP = 0.8  # lockstep steps/s >= this times the floor's
 LATE = 0.001
 KHZ_MARGIN = 0.001  # at 1 kHz: late fraction <= the floor's + this
@@ -97,7 +98,8 @@ def realtime_pair(seconds: float, rr: int, lean: bool = False) -> dict:
         "J within 0.5 % of delayed ref.": j_rel is not None and j_rel <= J_REL,
         "p99 <= floor p99 + 1 ms": (net.get("p99") is not None and fl.get("p99") is not None
                                     and net["p99"] <= fl["p99"] + P99_MARGIN_MS),
-        **{f"CPU {k} <= 1.25x floor": v is not None and v <= RATIO_CPU
+        **{f"CPU {k} <= {RATIO_CPU_TOTAL if k == 'total' else RATIO_CPU:g}x floor":
+           v is not None and v <= (RATIO_CPU_TOTAL if k == "total" else RATIO_CPU)
            for k, v in ratios.items()},
     }
     row = {"kind": "realtime", "floor": fl, "network": net, "cpu_ratio": ratios,

@@ -132,6 +132,28 @@ def test_the_kernel_refuses_arrays_of_other_sizes():
                                  plant._Q, np.zeros(size), np.zeros(6 * size))
 
 
+@pytest.mark.parametrize("K", [1, 2, 3, 5])
+def test_the_compiled_A_of_rho_is_the_scenarios_bit_for_bit(K):
+    """poly_matrices: A(rho) = sum_k rho^k A_k as Scenario.A(r) computes it, for each r."""
+    sc = load_scenario("paper_example")
+    rng = np.random.default_rng(K)
+    sc.A_coeffs = [rng.normal(size=(sc.n, sc.n)) for _ in range(K)]
+    rho = np.concatenate([rng.uniform(-3, 3, 40), [0.0, -0.0, 1.0, -1.0, 1e-300, 7.5]])
+    out = np.empty((rho.size, sc.n, sc.n))
+    _kernels.poly_matrices(rho, np.asarray(sc.A_coeffs), out)
+    for r, A in zip(rho.tolist(), out):
+        assert np.array_equal(A, sc.A(r)), r
+    plant = CoupledPlant(sc)  # the plant's stage matrices are the same call
+    stages = [[0.1, 0.2, 0.3], [-0.4, 0.5, 2.0]]
+    got = plant._A_at(stages)
+    assert got.shape == (6, sc.n, sc.n)
+    assert all(np.array_equal(a, sc.A(r)) for a, r in zip(got, sum(stages, [])))
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.poly_matrices(rho, np.asarray(sc.A_coeffs), out[:-1])
+    with pytest.raises(ValueError, match="sizes do not match"):
+        _kernels.poly_matrices(rho, np.zeros((0, sc.n, sc.n)), out)
+
+
 def test_the_encoders_refuse_arrays_of_other_sizes():
     head = np.zeros((3, 20 + 8 * 2 + 8), dtype=np.uint8)
     with pytest.raises(ValueError, match="sizes do not match"):  # another n

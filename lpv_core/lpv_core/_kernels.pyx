@@ -13,7 +13,8 @@ the cost of eq. (cost function) over it, in one call with no Python object per o
 for a hub's followers (``ConsensusBatch.controls``) and :func:`decode_states` the hub's
 plain step's decoding (``agent_node.plain_step``); :func:`encode_states` and
 :func:`encode_controls` write a step's messages (``lpv_ros.cdr_block``'s block encoders),
-:func:`chunk_records` a recorder's MCAP chunk (``lpv_bag.mcap_file.McapFile.add_chunk``).
+:func:`chunk_records` a recorder's MCAP chunk (``lpv_bag.mcap_file.McapFile.add_chunk``),
+:func:`poly_matrices` A(rho) at a step's stage times.
 Built with ``-O2 -ffp-contract=off`` (no fused multiply-add: the same IEEE operations as
 written).  The elementwise updates are numpy's expressions in numpy's order; the products
 (A x per agent, G x by CSR row, e'Qe) sum in index order, so the result equals the numpy
@@ -596,3 +597,36 @@ def chunk_records(bytes prefix, const unsigned short[::1] channels,
         memcpy(d + at + 31, PyBytes_AS_STRING(item), size)
         at += 31 + size
     return out
+
+
+def poly_matrices(const double[::1] rho, const double[:, :, ::1] coeffs,
+                  double[:, :, ::1] out) -> None:
+    """A(rho_r) = sum_k rho_r^k A_k for every r (eq. all agents dymamic), into ``out[r]``.
+
+    The operations of ``Scenario.A`` for one rho, in its order (A_0, then + rho^k A_k for
+    k = 1, 2, ...): each ``out[r]`` is ``Scenario.A(rho[r])`` bit for bit
+    (tests/test_kernels.py).  The plant's steps take A at every stage time of a step.
+
+    Parameters
+    ----------
+    rho : ndarray, shape (m,)
+        The values of rho.
+    coeffs : ndarray, shape (K, n, n)
+        A_0 .. A_{K-1}.
+    out : ndarray, shape (m, n, n)
+        Receives the matrices.
+    """
+    cdef Py_ssize_t m = rho.shape[0], K = coeffs.shape[0], n = coeffs.shape[1], r, k, i, j
+    cdef double pk
+    if (coeffs.shape[2] != n or out.shape[0] != m or out.shape[1] != n or out.shape[2] != n
+            or K < 1):
+        raise ValueError("poly_matrices: sizes do not match")
+    for r in range(m):
+        for i in range(n):
+            for j in range(n):
+                out[r, i, j] = coeffs[0, i, j]
+        for k in range(1, K):
+            pk = rho[r] ** <double>k  # as Python's float ** int: C pow
+            for i in range(n):
+                for j in range(n):
+                    out[r, i, j] = out[r, i, j] + pk * coeffs[k, i, j]

@@ -17,6 +17,7 @@ import numpy as np
 from ._kernels import (
     consensus_batch,
     csr_int32,
+    poly_matrices,
     rk4_free_piece,
     rk4_held_piece,
     rk4_input_piece,
@@ -348,6 +349,7 @@ class CoupledPlant:
         self._R = np.ascontiguousarray(sc.R, dtype=float)
         self._Q = np.ascontiguousarray(sc.Q, dtype=float)
         self._work: np.ndarray | None = None
+        self._A_coeffs = np.ascontiguousarray(np.asarray(sc.A_coeffs, dtype=float))
         self._csr_key: int | None = None
         self._csr_arrays: tuple | None = None
 
@@ -481,7 +483,7 @@ class CoupledPlant:
         subs, rho = self._subintervals(t, ((None, h),))
         size = X.size
         work = self._scratch(size)
-        As = self.sc.A(np.asarray(rho, dtype=float).ravel())  # A(rho) at every stage time
+        As = self._A_at(rho)  # A(rho) at every stage time
         v = np.ascontiguousarray(X, dtype=float).ravel()
         ops, stages = [], []
         for s, (a, dt, _j) in enumerate(subs):
@@ -493,6 +495,19 @@ class CoupledPlant:
             stages.append(S)
             v = out
         return HeldStep(self, t, X, h, ops, stages, v)
+
+    def _A_at(self, rho: list) -> np.ndarray:
+        """A(rho) (eq. all agents dymamic) at every rho of ``rho`` (a list of stage triples).
+
+        Compiled (``lpv_core._kernels.poly_matrices``): each matrix is ``Scenario.A(r)``
+        bit for bit, one call for the step's stage times (numpy's einsum for the stack took
+        about 40 us after an idle gap, the kernel a few).
+        """
+        r = np.asarray(rho, dtype=float).ravel()
+        n = self._A_coeffs.shape[1]
+        out = np.empty((r.size, n, n))
+        poly_matrices(r, self._A_coeffs, out)
+        return out
 
     def _scratch(self, size: int) -> np.ndarray:
         """The compiled steps' scratch space (11 states), allocated once per size."""
@@ -544,13 +559,12 @@ class CoupledPlant:
         on the state alone: the realtime plant knows its pieces only at the tick), O(N + E)
         each.
         """
-        sc = self.sc
         subs, rho = self._subintervals(t, pieces)
         size = X.size
         work = self._scratch(size)
         x = np.ascontiguousarray(X, dtype=float).ravel()
         Us = [np.ascontiguousarray(U, dtype=float) for U, _ in pieces]
-        As = sc.A(np.asarray(rho, dtype=float).ravel())  # A(rho) at every stage time, at once
+        As = self._A_at(rho)  # A(rho) at every stage time, at once
         dJ = 0.0
         for s, ((a, dt, j), _r) in enumerate(zip(subs, rho)):
             key = self.delta.key(a + dt / 2)

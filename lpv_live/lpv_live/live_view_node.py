@@ -69,6 +69,7 @@ from lpv_ros.topics import (
     RHO,
     SCHEDULE_QOS,
     QosSpec,
+    hand_run_profile,
     network_topics,
     parse_topic,
 )
@@ -547,6 +548,7 @@ def main(args: list[str] | None = None) -> int:
                         "a WebSocket (docs/live-view.md)."))
         return 0
     stop = spin.Stopper().install()  # SIGINT/SIGTERM stop the loop (also while starting)
+    hand_run_profile()  # the run's Fast DDS profile, unless one is named
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     status = 0

@@ -98,6 +98,7 @@ from lpv_ros.topics import (
     GAIN_SCHEDULE,
     RECORDER_NODE,
     RHO,
+    hand_run_profile,
     network_topics,
 )
 
@@ -359,6 +360,7 @@ def main(args: list[str] | None = None) -> int:
     # SIGINT/SIGTERM only counted: the first asks for a drained stop, the second for an
     # at-once one (a signal that came while the executable was starting counts too)
     stop = spin.Stopper().install()
+    hand_run_profile()  # the run's Fast DDS profile, unless one is named
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None

@@ -41,7 +41,7 @@ from rclpy.executors import (
 from rclpy.signals import SignalHandlerOptions
 
 from lpv_core import stop_request
-from lpv_ros import rclpy_private
+from lpv_ros import rclpy_private, topics
 from lpv_ros.topics import DEFAULT_EXECUTOR, EXECUTORS
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "Stopper", "spin_until",
@@ -135,7 +135,12 @@ class Stopper:
 
 
 def init(args: list[str] | None = None) -> Stopper:
-    """rclpy.init without rclpy's signal handlers, and our flag-setting ones installed."""
+    """rclpy.init without rclpy's signal handlers, and our flag-setting ones installed.
+
+    A node's process: the run's Fast DDS profile first, if none is named
+    (:func:`lpv_ros.topics.hand_run_profile`: a node started by hand gets it too).
+    """
+    topics.hand_run_profile()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     return Stopper().install()
 

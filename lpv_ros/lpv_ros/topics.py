@@ -9,7 +9,10 @@ namespace.  :mod:`lpv_ros.qos` turns a :class:`QosSpec` into an rclpy profile.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import re
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +33,8 @@ __all__ = [
     "PLANT_NODE", "GAIN_SERVER_NODE", "RECORDER_NODE", "agent_node_name", "network_topics",
     "hub_node_name", "readers_by_agent", "HEARTBEAT_SECONDS", "NACK_SUPPRESSION_SECONDS",
     "HEARTBEAT_FOLLOWERS", "HEARTBEAT_MAX_SECONDS", "heartbeat_seconds", "writer_profile",
-    "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile", "socket_buffer_bytes",
+    "fastdds_profile", "PROFILES_ENV", "use_fastdds_profile", "hand_run_profile",
+    "socket_buffer_bytes",
     "EXECUTORS", "DEFAULT_EXECUTOR", "DIAGNOSTICS", "DIAGNOSTICS_QOS", "DIAGNOSTICS_TYPE",
     "MATCHED", "MATCHED_QOS",
 ]
@@ -302,3 +306,33 @@ def use_fastdds_profile(env: dict, path, followers: int = 0) -> bool:
     write_text_atomic(path, fastdds_profile(followers=followers))
     env[PROFILES_ENV] = str(path.resolve())
     return True
+
+
+def hand_run_profile(env: dict | None = None) -> Path | None:
+    """Give a node started by hand (``ros2 run``) the profile ``lpv run`` gives its nodes.
+
+    Without it a hand-run network ran on Fast DDS's defaults: a reliable writer
+    heartbeats every 3 s, and a sample the shared-memory transport dropped (a reader's
+    port full for a moment) came back only then, by which time the writer's 100-sample
+    history had overwritten it: the README's hand-run recorder lost steps 316-392 of
+    2400 on a loaded host (2026-12-25).  Called by every node's ``main`` before
+    ``rclpy.init``; nothing is done if ``env`` (default ``os.environ``) names a profiles
+    file already (``lpv run``'s, or the user's own).  The file is :func:`fastdds_profile`
+    for up to :data:`HEARTBEAT_FOLLOWERS` followers, in the temporary folder, named by
+    its content, written atomically (nodes starting at once write the same bytes).
+
+    Returns
+    -------
+    pathlib.Path or None
+        The profile now named in ``env``, or None when one was named already.
+    """
+    env = os.environ if env is None else env
+    if PROFILES_ENV in env:
+        return None
+    text = fastdds_profile()
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"lpv_fastdds_{os.getuid()}_{digest}.xml"
+    if not path.is_file() or path.read_text() != text:
+        write_text_atomic(path, text)
+    env[PROFILES_ENV] = str(path)
+    return path

@@ -459,6 +459,21 @@ def decode_controls(list datas, list ids, Py_ssize_t p, unsigned long long[::1] 
     return True
 
 
+cdef inline object _stamped(const unsigned char* head, Py_ssize_t size, int sec,
+                            unsigned int nsec, const double* v, Py_ssize_t m,
+                            unsigned long long step):
+    """A message from its fixed bytes: the stamp at 4, the m-vector at 20, the step after."""
+    b = PyBytes_FromStringAndSize(NULL, size)
+    cdef char* d = PyBytes_AS_STRING(b)
+    memcpy(d, head, size)  # little endian: this host's order (x86-64)
+    memcpy(d + 4, &sec, 4)
+    memcpy(d + 8, &nsec, 4)
+    if m:
+        memcpy(d + 20, v, 8 * m)
+    memcpy(d + 20 + 8 * m, &step, 8)
+    return b
+
+
 def encode_states(const unsigned char[:, ::1] head, unsigned long long step, int sec,
                   unsigned int nsec, const double[:, ::1] X) -> list:
     """The AgentStates of one step (CDR, little endian), one ``bytes`` per row of ``X``.
@@ -480,21 +495,11 @@ def encode_states(const unsigned char[:, ::1] head, unsigned long long step, int
         The states.
     """
     cdef Py_ssize_t m = head.shape[0], size = head.shape[1], n = X.shape[1], k
-    cdef char* d
-    cdef object b
     if X.shape[0] != m or size != 20 + 8 * n + 8:
         raise ValueError("encode_states: sizes do not match")
     cdef list out = [None] * m
     for k in range(m):
-        b = PyBytes_FromStringAndSize(NULL, size)
-        d = PyBytes_AS_STRING(b)
-        memcpy(d, &head[k, 0], size)  # little endian: this host's order (x86-64)
-        memcpy(d + 4, &sec, 4)
-        memcpy(d + 8, &nsec, 4)
-        if n:
-            memcpy(d + 20, &X[k, 0], 8 * n)
-        memcpy(d + 20 + 8 * n, &step, 8)
-        out[k] = b
+        out[k] = _stamped(&head[k, 0], size, sec, nsec, &X[k, 0] if n else NULL, n, step)
     return out
 
 
@@ -523,20 +528,13 @@ def encode_controls(const unsigned char[:, ::1] head, unsigned long long step, i
     """
     cdef Py_ssize_t m = head.shape[0], size = head.shape[1], p = U.shape[1], k
     cdef char* d
-    cdef object b
     if (U.shape[0] != m or size != 20 + 8 * p + 16 or state_sec.shape[0] != m
             or state_nsec.shape[0] != m):
         raise ValueError("encode_controls: sizes do not match")
     cdef list out = [None] * m
     for k in range(m):
-        b = PyBytes_FromStringAndSize(NULL, size)
-        d = PyBytes_AS_STRING(b)
-        memcpy(d, &head[k, 0], size)  # little endian: this host's order (x86-64)
-        memcpy(d + 4, &sec, 4)
-        memcpy(d + 8, &nsec, 4)
-        if p:
-            memcpy(d + 20, &U[k, 0], 8 * p)
-        memcpy(d + 20 + 8 * p, &step, 8)
+        b = _stamped(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step)
+        d = PyBytes_AS_STRING(b)  # then the follower's own state stamp
         memcpy(d + 28 + 8 * p, &state_sec[k], 4)
         memcpy(d + 32 + 8 * p, &state_nsec[k], 4)
         out[k] = b

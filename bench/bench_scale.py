@@ -263,11 +263,9 @@ def largest_holding(sizes: list[int], folders: dict[int, Path], a: argparse.Name
     bisection after the other compared two phases of the host).  A size between the
     list's gets its folder under ``tmp``.
     """
-    out: dict = {}
     live = {who: bisection(sizes, a.resolution) for who in ("floor", "network")}
     asked = {who: next(gen) for who, gen in live.items()}
-    for who in live:
-        out[who] = {"largest_N": None, "trials": []}
+    out: dict = {who: {"largest_N": None, "trials": []} for who in live}
     while live:
         for who in list(live):
             N = asked[who]

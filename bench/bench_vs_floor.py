@@ -76,13 +76,24 @@ def _ratio(a, b) -> float | None:
     return a / b if a is not None and b else None
 
 
+def _j_rel(net: dict) -> float | None:
+    """|J_live / J_reference_delayed - 1| of a realtime run (None without both)."""
+    jd = net.get("J_reference_delayed")
+    return abs(net["J_live"] / jd - 1) if net.get("J_live") and jd else None
+
+
+def _floor_args(rr: int) -> list[str]:
+    """The grouped realtime floor, SCHED_RR at ``rr`` as lpv run's default (0: normal)."""
+    return ["--group", "--rr", str(rr)] if rr else ["--group"]
+
+
 def realtime_pair(seconds: float, rr: int, lean: bool = False) -> dict:
     """The grouped floor, then the default deployment, realtime 200 Hz with the recorder.
 
     ``lean``: between them also the floor whose plant does its physics
     (``bench_floor.py --lean-plant``): what the plant's work alone costs.
     """
-    args = ["--group", "--rr", str(rr)] if rr else ["--group"]
+    args = _floor_args(rr)
     with Steal() as steal:
         fl = floor(args, seconds)
         lean_fl = floor(args + ["--lean-plant"], seconds) if lean else None
@@ -90,8 +101,7 @@ def realtime_pair(seconds: float, rr: int, lean: bool = False) -> dict:
     cpu_f, cpu_n = fl.get("cpu_ms_per_step", {}), net.get("cpu_ms_per_step", {})
     ratios = {k: _ratio(cpu_n.get(k), cpu_f.get(k)) for k in ("plant", "agent", "recorder")}
     ratios["total"] = _ratio(sum(cpu_n.values()), sum(cpu_f.values()))
-    jd = net.get("J_reference_delayed")
-    j_rel = abs(net["J_live"] / jd - 1) if net.get("J_live") and jd else None
+    j_rel = _j_rel(net)
     meets = {
         "status done": net["status"] == "done",
         "late <= 0.1 %": net.get("late_fraction") is not None and net["late_fraction"] <= LATE,
@@ -127,12 +137,10 @@ def lockstep_pair(seconds: float, grouped: bool) -> dict:
 
 def khz_pair(seconds: float, rr: int) -> dict:
     """The grouped floor at 1 kHz, then the default deployment at 1 kHz (recorder on)."""
-    args = (["--group", "--rr", str(rr)] if rr else ["--group"]) + ["--h", "0.001"]
     with Steal() as steal:
-        fl = floor(args, seconds)
+        fl = floor(_floor_args(rr) + ["--h", "0.001"], seconds)
         net = network("realtime", seconds, period=0.001)
-    jd = net.get("J_reference_delayed")
-    j_rel = abs(net["J_live"] / jd - 1) if net.get("J_live") and jd else None
+    j_rel = _j_rel(net)
     late_f, late_n = fl.get("late_fraction"), net.get("late_fraction")
     floor_holds = late_f is not None and late_f <= KHZ_FLOOR_HOLDS
     meets = {

@@ -329,10 +329,7 @@ def hand_run_profile(env: dict | None = None) -> Path | None:
     env = os.environ if env is None else env
     if PROFILES_ENV in env:
         return None
-    text = fastdds_profile()
-    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    digest = hashlib.sha256(fastdds_profile().encode()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / f"lpv_fastdds_{os.getuid()}_{digest}.xml"
-    if not path.is_file() or path.read_text() != text:
-        write_text_atomic(path, text)
-    env[PROFILES_ENV] = str(path)
-    return path
+    use_fastdds_profile(env, path)
+    return Path(env[PROFILES_ENV])

@@ -232,32 +232,6 @@ def test_control_block_decodes_what_rclpy_serialized(trial):
     assert ControlBlockDecoder(p).decode(datas + [state]) is None  # not a control
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_control_decode_plain_checks_ids_and_layout_in_either_form(monkeypatch, compiled):
-    """The plant's wake: (steps, U) of well-formed controls of their topics' ids, else None;
-    the compiled form (lpv_core._kernels.decode_controls) and the numpy one alike."""
-    from lpv_ros import cdr_block as cdr
-
-    monkeypatch.setattr(cdr, "COMPILED", compiled)
-    p, ids = 2, [3, 1, 7, 2]
-    us = [_floats(p) for _ in ids]
-    steps = [5, 5, 2**40 + 1, 0]
-    good = [ControlEncoder(i, p).encode(k, 9, 8, u, 7, 6) for i, u, k in zip(ids, us, steps)]
-    got = ControlBlockDecoder(p).decode_plain(good, ids)
-    assert got is not None
-    assert got[0].dtype == np.uint64 and got[0].tolist() == steps
-    np.testing.assert_array_equal(got[1], np.array(us))
-    dec = ControlBlockDecoder(p)
-    assert dec.decode_plain(good, [3, 1, 7, 4]) is None  # another topic's id
-    assert dec.decode_plain(good[:-1], ids) is None  # one missing
-    assert dec.decode_plain(good + [good[0][:-1]], ids + [3]) is None  # truncated
-    big = bytearray(good[1])
-    big[:2] = b"\x00\x00"
-    assert dec.decode_plain([good[0], bytes(big), *good[2:]], ids) is None  # big endian
-    other = ControlEncoder(3, p + 1).encode(5, 9, 8, [*us[0], 1.0], 7, 6)
-    assert dec.decode_plain([other, *good[1:]], ids) is None  # another vector length
-
-
 def test_state_block_decode_step_checks_header_ids_lengths_and_step_at_once():
     ids, n, step = [20, 19, 7, 0], 2, 2**40 + 3
     block = StateBlockDecoder(n)

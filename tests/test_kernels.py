@@ -63,6 +63,52 @@ def test_the_compiled_split_step_is_the_numpy_step_to_rounding(N, unc, rho):
 
 
 @pytest.mark.parametrize("N", [5, 300])
+@pytest.mark.parametrize("rho", sorted(RHO_KINDS))
+def test_the_one_call_step_is_the_sub_interval_path_bit_for_bit(N, rho):
+    """rk4_held_step (Delta without jumps, rho closed form) runs the operations of the
+    Python sub-interval path: the same state and cost, bit for bit, for any pieces."""
+    one, general = _plant(N, RHO_KINDS[rho]), _plant(N, RHO_KINDS[rho])
+    general._one_call = None
+    assert (one._one_call is None) == (rho == "table")  # a table: the general path
+    assert _plant(N, RHO_KINDS[rho], model="random", hold=0.0013)._one_call is None
+    rng = np.random.default_rng(N + 1)
+    X = Y = rng.standard_normal((N + 1, one.sc.n))
+    for k in range(12):
+        U0, U1 = (rng.standard_normal((N + 1, one.sc.p)) for _ in range(2))
+        d = float(rng.uniform(0.0, 0.005))
+        pieces = [((U1, 0.005),), ((U0, d), (U1, 0.005 - d)), ((U0, 0.0), (U1, 0.005))][k % 3]
+        X, dJ = one.step_held(0.3 + 0.005 * k, X, pieces)
+        Y, dJy = general.step_held(0.3 + 0.005 * k, Y, pieces)
+        assert np.array_equal(X, Y) and dJ == dJy, k
+    if one._one_call is None:
+        return
+    with pytest.raises(ValueError, match="sizes do not match"):  # a U of other agents
+        _kernels.rk4_held_step(0.0, ((U0[:-1], 0.005),), *one._one_call, one._A_coeffs,
+                               *one._csr(0), X, one._B1, one._R, one._Q, np.empty_like(X),
+                               one._scratch(X.size), one._As3)
+
+
+def test_the_tracking_error_and_distance_kernels_are_numpys_reductions():
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((7, 2))
+    assert _kernels.tracking_error(X) == np.abs(X[1:] - X[0]).max()
+    assert _kernels.adjacent_range(X, 0) == (np.diff(X[:, 0]).min(), np.diff(X[:, 0]).max())
+    for bad in (np.nan, np.inf, -np.inf):
+        Y = X.copy()
+        Y[3, 1] = bad
+        want = np.abs(Y[1:] - Y[0]).max()
+        got = _kernels.tracking_error(Y)
+        assert got == want or (np.isnan(got) and np.isnan(want)), bad
+    Y = X.copy()
+    Y[4, 0] = np.nan
+    assert all(np.isnan(v) for v in _kernels.adjacent_range(Y, 0))  # as numpy's min, max
+    Y[4, 0], Y[0, 1] = 0.0, np.nan  # x_0 NaN: every difference NaN, the check fails
+    assert np.isnan(_kernels.tracking_error(Y))
+    with pytest.raises(ValueError):
+        _kernels.adjacent_range(X[:1], 0)
+
+
+@pytest.mark.parametrize("N", [5, 300])
 @pytest.mark.parametrize("unc", [{}, {"model": "random", "hold": 0.0013, "seed": 5}])
 @pytest.mark.parametrize("rho", sorted(RHO_KINDS))
 def test_the_compiled_held_step_is_the_numpy_step_to_rounding(N, unc, rho):

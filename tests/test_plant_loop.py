@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).parents[1] / "plant_sim"))  # the source t
 
 from lpv_core.model import CoupledPlant, DeltaSchedule  # noqa: E402
 from lpv_core.scenario import load_scenario  # noqa: E402
+from lpv_ros.cdr import ControlEncoder  # noqa: E402
 from plant_sim.clocks import DUPLICATE, IGNORE, Lockstep, Realtime  # noqa: E402
 from plant_sim.plant_loop import COMPLETE, CONFLICT, TAKEN, Ended, PlantLoop  # noqa: E402
 from plant_sim.run_record import RunRecord  # noqa: E402
@@ -52,9 +53,10 @@ def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
     assert loop.take(1, 0, u, 100.002) == IGNORE  # an equal re-send
     assert loop.take(1, 0, (0.25,), 100.002) == CONFLICT
     assert loop.conflicts == 1
-    assert loop.clock.missing() == [sc.N]
+    assert loop.clock.missing(0) == [sc.N]
     assert loop.take(sc.N, 0, u, 100.003) == COMPLETE
-    assert loop.clock.missing() == list(range(1, sc.N + 1))  # counted afresh for step 1
+    assert loop.clock.missing(1) == list(range(1, sc.N + 1))  # counted afresh for step 1
+    assert loop.clock.n_got == 0
     _advance(loop)
     assert loop.record.latency_ms[0, 0] == pytest.approx(1.0)
     assert loop.record.latency_ms[0, sc.N - 1] == pytest.approx(3.0)
@@ -64,15 +66,16 @@ def test_lockstep_takes_the_open_step_once_and_completes_with_the_last(sc):
 def test_lockstep_awaits_the_last_to_answer_then_the_highest_missing(sc):
     # the plant's wait set holds the awaited follower's control only (one wake a step)
     clock = Lockstep(sc.N, 0.005)
-    assert clock.awaited(7) == 7  # the last to answer the previous step, while missing
+    assert clock.awaited(7, 0) == 7  # the last to answer the previous step, while missing
     for i in (7, sc.N, sc.N - 1):
         assert not clock.taken(i, 0, 0)
-    assert clock.awaited(7) == sc.N - 2  # in: the highest id still missing
+    assert clock.awaited(7, 0) == sc.N - 2  # in: the highest id still missing
     for i in [j for j in range(1, sc.N - 2) if j != 7]:
         assert not clock.taken(i, 0, 0)
-    assert clock.awaited(0) == sc.N - 2 and clock.missing() == [sc.N - 2]
-    assert clock.taken(sc.N - 2, 0, 0)  # complete: every follower is missing again
-    assert clock.awaited(sc.N - 2) == sc.N - 2 and clock.awaited(99) == sc.N
+    assert clock.awaited(0, 0) == sc.N - 2 and clock.missing(0) == [sc.N - 2]
+    assert clock.taken(sc.N - 2, 0, 0)  # complete: every follower is missing from step 1
+    assert clock.awaited(0, 0) == sc.N  # (nothing missing from step 0)
+    assert clock.awaited(sc.N - 2, 1) == sc.N - 2 and clock.awaited(99, 1) == sc.N
 
 
 @pytest.mark.parametrize("prepared", [False, True])
@@ -216,7 +219,7 @@ def test_record_windows_and_progress_count_what_was_recorded():
         rec.control(k, 1, k + 0.002, True)
         if k % 3:
             rec.control(k, 2, k + 0.004, True)
-        rec.close(k)
+        rec.close(k, np.array([-1, k, k if k % 3 else k - 1]))
     late, frac, p99 = rec.progress(300)
     assert late == 100 and frac == pytest.approx(100 / 600)
     assert 3.9 < p99 < 4.1
@@ -242,13 +245,20 @@ def test_a_late_control_counts_late_and_still_acts(sc):
 
 def _loop_state(loop: PlantLoop) -> tuple:
     clock = loop.clock
-    got = list(clock.got) if hasattr(clock, "got") else clock.latest_step.tolist()
     rec = loop.record
     def seen(a):  # NaN (nothing arrived) compares equal to itself here
         return np.nan_to_num(np.asarray(a, dtype=float), nan=-1.0).tolist()
 
-    return (loop.k, loop.U.tolist(), got, getattr(clock, "n_got", None), loop.conflicts,
-            seen(rec._lat_row), list(rec._arr_row), seen(rec.latency_ms), rec.arrived.tolist())
+    return (loop.k, loop.U.tolist(), clock.latest_step.tolist(), getattr(clock, "n_got", None),
+            loop.conflicts, seen(rec._lat_row), list(rec._arr_row), seen(rec.latency_ms),
+            rec.arrived.tolist())
+
+
+def _wire(ids, k, U, arrivals, p=1) -> list[tuple[int, bytes, int]]:
+    """The batch a wake takes off DDS: (i, the ControlInput's CDR, receive time [ns])."""
+    return [(i, ControlEncoder(i, p).encode(step, 0, 0, u, 0, 0), round(a * 1e9))
+            for i, step, u, a in zip(ids, np.broadcast_to(k, len(ids)).tolist(),
+                                     np.asarray(U).tolist(), arrivals)]
 
 
 @pytest.mark.parametrize("timing", ["lockstep", "realtime"])
@@ -256,18 +266,18 @@ def test_a_plain_batch_is_taken_as_its_controls_one_by_one(sc, timing):
     rng = np.random.default_rng(7)
     plain, single = _loop(sc, timing), _loop(sc, timing)
     for k in range(3):
-        for part in (list(range(1, 8)), list(range(8, sc.N + 1))):  # two wakes a step
+        for part in (list(range(1, 8)), [12], list(range(8, 12)) + list(range(13, sc.N + 1))):
             U = rng.uniform(-2, 2, size=(len(part), sc.p))
-            arrivals = [100.0 + k * 0.005 + 0.001 * j for j in range(len(part))]
-            verdicts = [single.take(i, k, tuple(u), a)
-                        for i, u, a in zip(part, U.tolist(), arrivals)]
-            got = plain.take_plain(part, np.full(len(part), k, dtype=np.uint64), U,
-                                   np.array(arrivals))
+            batch = _wire(part, k, U, [100.0 + k * 0.005 + 0.001 * j for j in range(len(part))])
+            # the one-by-one path takes the arrival as the node does: received_ns * 1e-9
+            verdicts = [single.take(i, k, tuple(u), ns * 1e-9)
+                        for (i, _d, ns), u in zip(batch, U.tolist())]
+            got = plain.take_batch(batch)
             assert got == verdicts[-1] and got in (TAKEN, COMPLETE)
             assert _loop_state(plain) == _loop_state(single)
         if timing == "realtime":
-            plain.close_step()
-            single.close_step()
+            assert plain.close_step() == single.close_step()
+            assert plain.record.median_delay(k) == single.record.median_delay(k)
         _advance(plain)
         _advance(single)
         assert (plain.X == single.X).all() and plain.J == single.J  # bit for bit
@@ -278,21 +288,34 @@ def test_a_batch_that_is_not_plain_is_not_taken_at_all(sc, timing):
     loop = _loop(sc, timing)
     ids = list(range(1, 6))
     U = np.full((5, sc.p), 0.5)
-    k0 = np.zeros(5, dtype=np.uint64)
+    at = [100.001] * 5
     assert loop.take(2, 0, (0.5,), 100.0) == TAKEN  # u_2 of step 0 is in already
     before = _loop_state(loop)
     big = U.copy()
     big[3, 0] = 10 * loop.max_control
     nan = U.copy()
     nan[0, 0] = math.nan
-    for why, args in {
-        "a control already taken": (ids, k0, U),
-        "one follower twice": ([1, 1, 3, 4, 5], k0, U),
-        "a step not open": ([1, 3, 4, 5, 6], np.array([0, 0, 1, 0, 0], dtype=np.uint64), U),
-        "beyond max_control": ([1, 3, 4, 5, 6], k0, big),
-        "not finite": ([1, 3, 4, 5, 6], k0, nan),
+    good = _wire([1, 3, 4, 5, 6], 0, U, at)
+    swapped = [(3, good[0][1], good[0][2]), *good[1:]]  # u_1's message on topic 3
+    truncated = [*good[:4], (6, good[4][1][:-1], good[4][2])]
+    big_endian = bytearray(good[2][1])
+    big_endian[:2] = b"\x00\x00"
+    wider = (6, ControlEncoder(6, sc.p + 1).encode(0, 0, 0, [0.5] * (sc.p + 1), 0, 0), 1)
+    for why, batch in {
+        "a control already taken": _wire(ids, 0, U, at),
+        "one follower twice": _wire([1, 1, 3, 4, 5], 0, U, at),
+        "a step not open": _wire([1, 3, 4, 5, 6], np.array([0, 0, 1, 0, 0]), U, at),
+        "beyond max_control": _wire([1, 3, 4, 5, 6], 0, big, at),
+        "not finite": _wire([1, 3, 4, 5, 6], 0, nan, at),
+        "another topic's id": swapped,
+        "truncated": truncated,
+        "big endian": [*good[:2], (4, bytes(big_endian), 1), *good[3:]],
+        "another vector length": [*good[:4], wider],
+        "no follower 0": [(0, good[0][1], 1), *good[1:]],
+        "beyond N": [*good[:4], (sc.N + 1, good[4][1], 1)],
+        "not a tuple": [*good[:4], list(good[4])],
     }.items():
-        assert loop.take_plain(*args, np.full(5, 100.001)) is None, why
+        assert loop.take_batch(batch) is None, why
         assert _loop_state(loop) == before, why
     with pytest.raises(Ended, match="beyond max_control"):  # the single path still judges
         loop.take(4, 0, (10 * loop.max_control,), 100.0)

@@ -28,7 +28,6 @@ for pkg in ("plant_sim", "lpv_ros"):
 from lpv_core.model import DeltaSchedule  # noqa: E402
 from lpv_core.scenario import load_scenario  # noqa: E402
 from lpv_ros.cdr import ControlDecoder, ControlEncoder  # noqa: E402
-from lpv_ros.cdr_block import ControlBlockDecoder  # noqa: E402
 from plant_sim import stepping  # noqa: E402
 from plant_sim.plant_loop import PlantLoop  # noqa: E402
 from plant_sim.stepping import StepLoop  # noqa: E402
@@ -70,7 +69,7 @@ class _IO:
         self.loop, self.sent = loop, []
         self.inputs = _Inputs()
         self.wake_one = [None] * (loop.N + 1)
-        self.cdec, self.cblock = ControlDecoder(loop.p), ControlBlockDecoder(loop.p)
+        self.cdec = ControlDecoder(loop.p)
 
     def subscribe_controls(self, _callback) -> None:
         """The stand-in's readers are its queue."""

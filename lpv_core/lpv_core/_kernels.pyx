@@ -14,7 +14,9 @@ for a hub's followers (``ConsensusBatch.controls``) and :func:`decode_states` th
 plain step's decoding (``agent_node.plain_step``); :func:`encode_states` and
 :func:`encode_controls` write a step's messages (``lpv_ros.cdr_block``'s block encoders),
 :func:`chunk_records` a recorder's MCAP chunk (``lpv_bag.mcap_file.McapFile.add_chunk``),
-:func:`poly_matrices` A(rho) at a step's stage times.
+:func:`poly_matrices` A(rho) at a step's stage times; :func:`take_controls`,
+:func:`close_row`, :func:`tracking_error` and :func:`adjacent_range` the plant loop's
+bookkeeping of a step (``plant_sim.plant_loop``, ``plant_sim.run_record``).
 Built with ``-O2 -ffp-contract=off`` (no fused multiply-add: the same IEEE operations as
 written).  The elementwise updates are numpy's expressions in numpy's order; the products
 (A x per agent, G x by CSR row, e'Qe) sum in index order, so the result equals the numpy
@@ -25,6 +27,8 @@ step to rounding (tests/test_kernels.py), not bit for bit: every caller of ``ste
 import numpy as np
 
 from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_FromStringAndSize, PyBytes_GET_SIZE
+from libc.math cimport NAN, cos
+from libc.stdlib cimport qsort
 from libc.string cimport memcmp, memcpy
 
 
@@ -135,38 +139,146 @@ def rk4_held_piece(double dt, const double[:, ::1] A1, const double[:, ::1] A2,
         stage states (as the numpy step weighs them) and the exact u'Ru part.
     """
     cdef Py_ssize_t n = A1.shape[0], size = x.shape[0], N1 = size // n, p = U.shape[1]
-    cdef Py_ssize_t i, r, q, s
-    cdef double acc, uRu = 0.0, wc
     if out.shape[0] != size or work.shape[0] < 9 * size or U.shape[0] != N1:
         raise ValueError("rk4_held_piece: sizes do not match")
-    cdef double* k1 = &work[0]
-    cdef double* k2 = &work[size]
-    cdef double* k3 = &work[2 * size]
-    cdef double* k4 = &work[3 * size]
-    cdef double* z2 = &work[4 * size]
-    cdef double* z3 = &work[5 * size]
-    cdef double* z4 = &work[6 * size]
-    cdef double* b = &work[7 * size]
-    cdef const double* z = &x[0]
+    cdef double dJ
     with nogil:
-        for r in range(n):  # b_0 = 0: the leader is not controlled
-            b[r] = 0.0
-        for i in range(1, N1):  # b_i = B1 u_i
-            for r in range(n):
-                acc = 0.0
-                for q in range(p):
-                    acc = acc + U[i, q] * B1[r, q]
-                b[i * n + r] = acc
-        for i in range(1, N1):  # sum_i u_i' R u_i
+        dJ = _held_piece(dt, A1, A2, A3, ptr, idx, val, &x[0], U, B1, R, Q, &out[0], &work[0],
+                         N1, n, p)
+    return dJ
+
+
+cdef double _held_piece(double dt, const double[:, ::1] A1, const double[:, ::1] A2,
+                        const double[:, ::1] A3, const int[::1] ptr, const int[::1] idx,
+                        const double[::1] val, const double* z, const double[:, ::1] U,
+                        const double[:, ::1] B1, const double[:, ::1] R,
+                        const double[:, ::1] Q, double* out, double* work, Py_ssize_t N1,
+                        Py_ssize_t n, Py_ssize_t p) noexcept nogil:
+    # rk4_held_piece's work: b = B1 u_i, u'Ru, the RK4 step into out and its e'Qe weights
+    cdef Py_ssize_t i, r, q, s, size = N1 * n
+    cdef double acc, uRu = 0.0, wc
+    cdef double* k1 = work
+    cdef double* k2 = work + size
+    cdef double* k3 = work + 2 * size
+    cdef double* k4 = work + 3 * size
+    cdef double* z2 = work + 4 * size
+    cdef double* z3 = work + 5 * size
+    cdef double* z4 = work + 6 * size
+    cdef double* b = work + 7 * size
+    for r in range(n):  # b_0 = 0: the leader is not controlled
+        b[r] = 0.0
+    for i in range(1, N1):  # b_i = B1 u_i
+        for r in range(n):
+            acc = 0.0
             for q in range(p):
-                acc = 0.0
-                for s in range(p):
-                    acc = acc + U[i, q] * R[q, s] * U[i, s]
-                uRu = uRu + acc
-        _rk4(dt, A1, A2, A3, ptr, idx, val, z, b, k1, k2, k3, k4, z2, z3, z4, &out[0], N1, n)
-        wc = (_cost(z, Q, N1, n) + 2.0 * _cost(z2, Q, N1, n) + 2.0 * _cost(z3, Q, N1, n)
-              + _cost(z4, Q, N1, n))
+                acc = acc + U[i, q] * B1[r, q]
+            b[i * n + r] = acc
+    for i in range(1, N1):  # sum_i u_i' R u_i
+        for q in range(p):
+            acc = 0.0
+            for s in range(p):
+                acc = acc + U[i, q] * R[q, s] * U[i, s]
+            uRu = uRu + acc
+    _rk4(dt, A1, A2, A3, ptr, idx, val, z, b, k1, k2, k3, k4, z2, z3, z4, out, N1, n)
+    wc = (_cost(z, Q, N1, n) + 2.0 * _cost(z2, Q, N1, n) + 2.0 * _cost(z3, Q, N1, n)
+          + _cost(z4, Q, N1, n))
     return dt / 6 * wc + uRu * dt
+
+
+cdef inline double _rho_at(int kind, const double[::1] c, double t) noexcept nogil:
+    # RhoSignal.values' closed forms, in their order: 0 cos, 1 constant, 2 ramp
+    if kind == 0:
+        return c[0] + c[1] * cos(c[2] * t + c[3])
+    if kind == 1:
+        return c[0] + 0.0 * t
+    return c[0] + c[1] * t
+
+
+cdef void _poly(double x, const double[:, :, ::1] coeffs, double[:, ::1] out) noexcept nogil:
+    # poly_matrices for one rho: A_0, then + rho^k A_k
+    cdef Py_ssize_t K = coeffs.shape[0], n = coeffs.shape[1], k, i, j
+    cdef double pk
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = coeffs[0, i, j]
+    for k in range(1, K):
+        pk = x ** <double>k
+        for i in range(n):
+            for j in range(n):
+                out[i, j] = out[i, j] + pk * coeffs[k, i, j]
+
+
+def rk4_held_step(double t, object pieces, int kind, const double[::1] rho_c,
+                  const double[:, :, ::1] coeffs, const int[::1] ptr, const int[::1] idx,
+                  const double[::1] val, const double[:, ::1] X, const double[:, ::1] B1,
+                  const double[:, ::1] R, const double[:, ::1] Q, double[:, ::1] Xout,
+                  double[::1] work, double[:, :, ::1] As) -> float:
+    """``CoupledPlant.step_held`` in one call where Delta(t) never jumps and rho(t) is closed form.
+
+    Each piece (U held for ``dur``) is one sub-interval, as ``CoupledPlant._subintervals``
+    cuts it with no jump ([lo, lo + dur], its length ``(lo + dur) - lo``); rho at its three
+    stage times is ``RhoSignal.values``' (``kind`` 0 cos: ``c0 + c1 cos(c2 t + c3)``, 1
+    constant: ``c0 + 0.0 t``, 2 ramp: ``c0 + c1 t``; C's cos is ``math.cos``), A(rho) is
+    :func:`poly_matrices`' and each sub-interval :func:`rk4_held_piece`'s: the general
+    path's operations, so its result bit for bit (tests/test_kernels.py), with no Python
+    object per operation (the realtime plant's step after an idle gap).
+
+    Parameters
+    ----------
+    t : float
+        Start of the step [s].
+    pieces : sequence of (ndarray (N+1, p), float)
+        (U held, seconds) in turn.
+    kind : int
+        rho(t)'s form (0 cos, 1 constant, 2 ramp) with ``rho_c`` its constants (4).
+    coeffs : ndarray, shape (K, n, n)
+        A_0 .. A_{K-1} of A(rho).
+    ptr, idx, val : ndarray
+        The coupling G (the one piece of Delta) in CSR form (int32 indices).
+    X : ndarray, shape (N+1, n)
+        The state at t.
+    B1, R, Q : ndarray
+        The input matrix, and the weights of eq. (cost function).
+    Xout : ndarray, shape (N+1, n)
+        Receives the state at the end.
+    work : ndarray, at least 11 (N+1) n
+        Scratch space.
+    As : ndarray, shape (3, n, n)
+        Scratch for A at the stage times.
+
+    Returns
+    -------
+    float
+        The cost of eq. (cost function) over the step.
+    """
+    cdef Py_ssize_t N1 = X.shape[0], n = X.shape[1], size = N1 * n, m = len(pieces), j, s
+    cdef double lo = t, dur, dt, a, dJ = 0.0
+    cdef const double[:, ::1] U
+    cdef const double* z = &X[0, 0]
+    cdef double* out
+    if (Xout.shape[0] != N1 or Xout.shape[1] != n or work.shape[0] < 11 * size
+            or As.shape[0] < 3 or As.shape[1] != n or As.shape[2] != n or rho_c.shape[0] < 4
+            or coeffs.shape[1] != n or coeffs.shape[2] != n or coeffs.shape[0] < 1
+            or B1.shape[0] != n or not 0 <= kind <= 2 or m < 1):
+        raise ValueError("rk4_held_step: sizes do not match")
+    for j in range(m):
+        U = pieces[j][0]
+        dur = pieces[j][1]
+        if U.shape[0] != N1 or U.shape[1] != B1.shape[1]:
+            raise ValueError("rk4_held_step: sizes do not match")
+        with nogil:
+            a = lo
+            dt = (lo + dur) - a  # the sub-interval [lo, lo + dur] as cut
+            for s in range(3):  # the stage times a, a + dt / 2, a + dt
+                _poly(_rho_at(kind, rho_c, a if s == 0 else (a + dt / 2 if s == 1 else a + dt)),
+                      coeffs, As[s])
+            out = &work[9 * size + (j % 2) * size]
+            dJ = dJ + _held_piece(dt, As[0], As[1], As[2], ptr, idx, val, z, U, B1, R, Q, out,
+                                  &work[0], N1, n, U.shape[1])
+            z = out
+            lo = lo + dur
+    memcpy(&Xout[0, 0], z, size * sizeof(double))
+    return dJ
 
 
 def rk4_free_piece(double dt, const double[:, ::1] A1, const double[:, ::1] A2,
@@ -411,54 +523,6 @@ def decode_states(list datas, unsigned long long step, const unsigned char[:, ::
     return True
 
 
-def decode_controls(list datas, list ids, Py_ssize_t p, unsigned long long[::1] steps,
-                    double[:, ::1] U) -> bool:
-    """Decode a wake's ControlInputs (CDR, little endian) if each is well formed and its id's.
-
-    The plant's plain batch (``plant_sim.stepping``): message j must have the record's
-    size (``lpv_ros.cdr``'s ControlInput layout with a p-vector), the little-endian
-    encapsulation, the id ``ids[j]`` (its topic's) and p values; then its step goes to
-    ``steps[j]`` and its u to row j of ``U``.  Returns False at the first that is not.
-    The values are not judged here (``PlantLoop.take_plain`` does).
-
-    Parameters
-    ----------
-    datas : list of bytes
-        The messages as taken.
-    ids : list of int
-        The follower each message's topic belongs to.
-    p : int
-        Input dimension.
-    steps : ndarray of uint64, shape (messages,)
-        Receives each message's step.
-    U : ndarray, shape (messages, p)
-        Receives each message's u.
-    """
-    cdef Py_ssize_t m = len(datas), size = 20 + 8 * p + 16, j, c
-    cdef const char* d
-    cdef object item
-    cdef unsigned int ident, length
-    cdef long long want
-    if len(ids) != m or steps.shape[0] != m or U.shape[0] != m or U.shape[1] != p:
-        raise ValueError("decode_controls: sizes do not match")
-    for j in range(m):
-        item = datas[j]
-        if type(item) is not bytes or PyBytes_GET_SIZE(item) != size:
-            return False
-        d = PyBytes_AS_STRING(item)
-        if d[0] != 0 or d[1] != 1:  # the CDR little-endian encapsulation
-            return False
-        memcpy(&ident, d + 12, 4)  # little endian: this host's order (x86-64)
-        memcpy(&length, d + 16, 4)
-        want = ids[j]
-        if want < 0 or ident != want or length != p:
-            return False
-        for c in range(p):
-            memcpy(&U[j, c], d + 20 + 8 * c, 8)
-        memcpy(&steps[j], d + 20 + 8 * p, 8)
-    return True
-
-
 cdef inline object _stamped(const unsigned char* head, Py_ssize_t size, int sec,
                             unsigned int nsec, const double* v, Py_ssize_t m,
                             unsigned long long step):
@@ -597,7 +661,7 @@ def chunk_records(bytes prefix, const unsigned short[::1] channels,
     return out
 
 
-def poly_matrices(const double[::1] rho, const double[:, :, ::1] coeffs,
+def poly_matrices(object rho, const double[:, :, ::1] coeffs,
                   double[:, :, ::1] out) -> None:
     """A(rho_r) = sum_k rho_r^k A_k for every r (eq. all agents dymamic), into ``out[r]``.
 
@@ -607,24 +671,242 @@ def poly_matrices(const double[::1] rho, const double[:, :, ::1] coeffs,
 
     Parameters
     ----------
-    rho : ndarray, shape (m,)
-        The values of rho.
+    rho : list of float or ndarray, shape (m,)
+        The values of rho (the plant passes a list: no array to make per step).
     coeffs : ndarray, shape (K, n, n)
         A_0 .. A_{K-1}.
     out : ndarray, shape (m, n, n)
         Receives the matrices.
     """
-    cdef Py_ssize_t m = rho.shape[0], K = coeffs.shape[0], n = coeffs.shape[1], r, k, i, j
-    cdef double pk
+    cdef list vals = rho if type(rho) is list else np.asarray(rho, dtype=float).tolist()
+    cdef Py_ssize_t m = len(vals), K = coeffs.shape[0], n = coeffs.shape[1], r, k, i, j
+    cdef double pk, x
     if (coeffs.shape[2] != n or out.shape[0] != m or out.shape[1] != n or out.shape[2] != n
             or K < 1):
         raise ValueError("poly_matrices: sizes do not match")
     for r in range(m):
+        x = vals[r]
         for i in range(n):
             for j in range(n):
                 out[r, i, j] = coeffs[0, i, j]
         for k in range(1, K):
-            pk = rho[r] ** <double>k  # as Python's float ** int: C pow
+            pk = x ** <double>k  # as Python's float ** int: C pow
             for i in range(n):
                 for j in range(n):
                     out[r, i, j] = out[r, i, j] + pk * coeffs[k, i, j]
+
+
+def take_controls(list batch, long long k, long long[::1] latest, double max_control,
+                  Py_ssize_t p, double[:, ::1] U, double[::1] lat_row,
+                  unsigned char[::1] arr_row, double row_wall, long long[::1] old) -> Py_ssize_t:
+    """Take a wake's controls of the open step k at once, or none (``PlantLoop.take_batch``).
+
+    ``batch`` holds ``(i, cdr_bytes, received_ns)`` as taken (``lpv_ros.drain``).  Every
+    message must be a little-endian ControlInput with a p-vector and the id ``i`` of its
+    topic (the CDR layout of ``lpv_ros.cdr``), of step k, from a follower 1..N whose newest
+    control is older than k (each once), with every value within ``max_control`` (false
+    for NaN).  Then, for each: ``latest[i] = k``, ``U[i] = u``, ``lat_row[i - 1] =
+    (received_ns * 1e-9 - row_wall) * 1e3`` (numpy's arithmetic of
+    ``RunRecord.controls_in_time``) and ``arr_row[i - 1] = 1``; returns the count.  If one
+    is not, nothing is written (``latest`` restored) and -1 returned: the caller takes
+    them one by one, which judges and reports each.
+
+    Parameters
+    ----------
+    batch : list of tuple
+        The messages: (follower, bytes, receive time [ns]).
+    k : int
+        The open step.
+    latest : ndarray of int64, shape (N + 1,)
+        The newest step taken of each u_i (the clock's).
+    max_control : float
+        ``simulation.max_control``.
+    p : int
+        Input dimension.
+    U : ndarray, shape (N + 1, p)
+        The newest u of every agent.
+    lat_row, arr_row : ndarray, shape (N,)
+        The open step's latencies [ms] and arrivals (uint8 view of the bool row).
+    row_wall : float
+        Wall time [s] the open step went out.
+    old : ndarray of int64, shape (>= messages,)
+        Scratch: ``latest`` before this call.
+    """
+    cdef Py_ssize_t m = len(batch), size = 20 + 8 * p + 16, j, c, N1 = latest.shape[0]
+    cdef Py_ssize_t i
+    cdef const char* d
+    cdef object item, data
+    cdef unsigned int ident, length
+    cdef unsigned long long step
+    cdef double v
+    cdef bint ok = True
+    if old.shape[0] < m or U.shape[0] != N1 or U.shape[1] != p or lat_row.shape[0] != N1 - 1 \
+            or arr_row.shape[0] != N1 - 1:
+        raise ValueError("take_controls: sizes do not match")
+    for j in range(m):  # judge each, marking its follower as taken (restored on a refusal)
+        item = batch[j]
+        if type(item) is not tuple or len(<tuple>item) != 3:
+            ok = False
+            break
+        i = item[0]
+        data = item[1]
+        if i < 1 or i >= N1 or type(data) is not bytes or PyBytes_GET_SIZE(data) != size:
+            ok = False
+            break
+        d = PyBytes_AS_STRING(data)
+        memcpy(&ident, d + 12, 4)  # little endian: this host's order (x86-64)
+        memcpy(&length, d + 16, 4)
+        memcpy(&step, d + 20 + 8 * p, 8)
+        if d[0] != 0 or d[1] != 1 or ident != i or length != p or step != <unsigned long long>k \
+                or latest[i] >= k:
+            ok = False
+            break
+        for c in range(p):
+            memcpy(&v, d + 20 + 8 * c, 8)
+            if not (-max_control <= v <= max_control):
+                ok = False
+                break
+        if not ok:
+            break
+        old[j] = latest[i]
+        latest[i] = k
+    if not ok:
+        while j > 0:
+            j -= 1
+            latest[<Py_ssize_t>batch[j][0]] = old[j]
+        return -1
+    for j in range(m):
+        item = batch[j]
+        i = item[0]
+        d = PyBytes_AS_STRING(item[1])
+        for c in range(p):
+            memcpy(&U[i, c], d + 20 + 8 * c, 8)
+        lat_row[i - 1] = (<double>(<long long>item[2]) * 1e-9 - row_wall) * 1e3
+        arr_row[i - 1] = 1
+    return m
+
+
+cdef int _cmp_double(const void* a, const void* b) noexcept nogil:
+    cdef double x = (<const double*>a)[0], y = (<const double*>b)[0]
+    return (x > y) - (x < y)
+
+
+def close_row(long long k, double[::1] lat_row, unsigned char[::1] arr_row,
+              double[:, ::1] latency, unsigned char[:, ::1] arrived,
+              unsigned char[:, ::1] missed, const long long[::1] latest, int[:, ::1] age,
+              const unsigned char[::1] in_gap, long long gap_steps,
+              double[::1] work) -> tuple:
+    """Realtime: close step k's row; its median delay and the followers whose gap changes.
+
+    ``RunRecord.close`` and the arithmetic of ``RunRecord.account_ages`` and
+    ``median_delay`` in one call: the open row goes to row k of ``latency`` and
+    ``arrived``, what has not arrived is missed, the age of each u_i at step k is
+    ``k - latest[i]`` (-1, none yet: k + 1), and a follower whose age reaches
+    ``gap_steps`` while not in a gap (or is fresh again while in one) is listed.  The open
+    row is left empty for the next step (NaN, 0), as :func:`flush_row` leaves it.
+
+    Parameters
+    ----------
+    k : int
+        The step closing (a row of the record's arrays).
+    lat_row, arr_row : ndarray, shape (N,)
+        The open row: latencies [ms], arrivals (uint8 view of the bool row).
+    latency, arrived, missed, age : ndarray, shape (steps, N)
+        The record's arrays (bool ones as uint8 views); row k is written.
+    latest : ndarray of int64, shape (N + 1,)
+        The newest step of each u_i taken (-1: none).
+    in_gap : ndarray of uint8, shape (N + 1,)
+        Whether follower i is in a gap now.
+    gap_steps : int
+        ``simulation.gap_steps``.
+    work : ndarray, shape (>= N,)
+        Scratch for the sort.
+
+    Returns
+    -------
+    median_ms : float
+        The median latency [ms] of the in-time controls (the mean of the middle two for an
+        even count; 0.0 when none arrived).
+    changed : list of int
+        Followers (1..N) whose gap opens or closes at step k (the caller keeps the gaps).
+    """
+    cdef Py_ssize_t N = lat_row.shape[0], i, got = 0, mid
+    cdef long long a
+    cdef double median = 0.0
+    cdef list changed = []
+    if (arr_row.shape[0] != N or latency.shape[1] != N or arrived.shape[1] != N
+            or missed.shape[1] != N or age.shape[1] != N or latest.shape[0] != N + 1
+            or in_gap.shape[0] != N + 1 or work.shape[0] < N or not 0 <= k < latency.shape[0]
+            or arrived.shape[0] <= k or missed.shape[0] <= k or age.shape[0] <= k):
+        raise ValueError("close_row: sizes do not match")
+    for i in range(N):
+        latency[k, i] = lat_row[i]
+        arrived[k, i] = arr_row[i]
+        missed[k, i] = not arr_row[i]
+        if arr_row[i]:
+            work[got] = lat_row[i]
+            got += 1
+        lat_row[i] = NAN
+        arr_row[i] = 0
+        a = k - latest[i + 1]
+        age[k, i] = <int>a
+        if (a >= gap_steps) != (in_gap[i + 1] != 0):
+            changed.append(i + 1)
+    if got:
+        qsort(&work[0], got, sizeof(double), _cmp_double)
+        mid = got // 2
+        median = work[mid] if got % 2 else 0.5 * (work[mid - 1] + work[mid])
+    return median, changed
+
+
+def flush_row(long long k, double[::1] lat_row, unsigned char[::1] arr_row,
+              double[:, ::1] latency, unsigned char[:, ::1] arrived) -> None:
+    """Write the open row (latencies [ms], arrivals as uint8) to row k, and empty it (NaN, 0).
+
+    ``RunRecord.flush``: the record's arrays get the step's row once, and the row is ready
+    for the next step without a fill.
+    """
+    cdef Py_ssize_t N = lat_row.shape[0], i
+    if (arr_row.shape[0] != N or latency.shape[1] != N or arrived.shape[1] != N
+            or not 0 <= k < latency.shape[0] or arrived.shape[0] <= k):
+        raise ValueError("flush_row: sizes do not match")
+    for i in range(N):
+        latency[k, i] = lat_row[i]
+        arrived[k, i] = arr_row[i]
+        lat_row[i] = NAN
+        arr_row[i] = 0
+
+
+def tracking_error(const double[:, ::1] X) -> float:
+    """max_i |x_i - x_0| over every entry (NaN if one is NaN): ``np.abs(X[1:] - X[0]).max()``."""
+    cdef Py_ssize_t N1 = X.shape[0], n = X.shape[1], i, c
+    cdef double worst = -1.0, e
+    for i in range(1, N1):
+        for c in range(n):
+            e = X[i, c] - X[0, c]
+            if e < 0:
+                e = -e
+            if e != e:
+                return e
+            if e > worst:
+                worst = e
+    return worst
+
+
+def adjacent_range(const double[:, ::1] X, Py_ssize_t col) -> tuple:
+    """(min, max) of X[i, col] - X[i - 1, col], i = 1.. (NaN propagated as numpy's min, max)."""
+    cdef Py_ssize_t N1 = X.shape[0], i
+    cdef double lo = 0.0, hi = 0.0, d
+    if N1 < 2 or not 0 <= col < X.shape[1]:
+        raise ValueError("adjacent_range: needs two rows and the column")
+    for i in range(1, N1):
+        d = X[i, col] - X[i - 1, col]
+        if i == 1 or d != d:
+            lo = hi = d
+            if d != d:
+                return d, d
+        elif d < lo:
+            lo = d
+        elif d > hi:
+            hi = d
+    return lo, hi

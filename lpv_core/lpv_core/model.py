@@ -20,6 +20,7 @@ from ._kernels import (
     poly_matrices,
     rk4_free_piece,
     rk4_held_piece,
+    rk4_held_step,
     rk4_input_piece,
 )
 from .scenario import Scenario
@@ -317,6 +318,25 @@ def consensus_controls(K: np.ndarray, X: np.ndarray, own: np.ndarray,
 DENSE_COUPLING_MAX = 96
 
 
+def _one_call_form(sc: Scenario, delta: DeltaSchedule) -> tuple[int, np.ndarray] | None:
+    """rho(t)'s form for ``rk4_held_step`` (kind, 4 constants), or None for the general step.
+
+    One call needs a Delta(t) without jumps (every model but 'random') and a rho(t) in
+    closed form (cos, constant, ramp: :meth:`lpv_core.scenario.RhoSignal.values`' order of
+    operations); a table, or a random Delta, goes through the sub-intervals in Python.
+    """
+    p, kind = sc.rho.params, sc.rho.kind
+    if delta.u["model"] == "random" or kind not in ("cos", "constant", "ramp"):
+        return None
+    if kind == "cos":
+        c = (p["offset"], p["amplitude"], p["omega"], p["phase"])
+    elif kind == "constant":
+        c = (p["value"], 0.0, 0.0, 0.0)
+    else:
+        c = (p["start"], p["rate"], 0.0, 0.0)
+    return ("cos", "constant", "ramp").index(kind), np.array(c, dtype=float)
+
+
 class CoupledPlant:
     """x_i' = A(rho(t)) x_i + B1 u_i + B2 sum_{j in N^phi_i} Delta_ij(t) C_ij (x_j - x_i).
 
@@ -349,9 +369,12 @@ class CoupledPlant:
         self._R = np.ascontiguousarray(sc.R, dtype=float)
         self._Q = np.ascontiguousarray(sc.Q, dtype=float)
         self._work: np.ndarray | None = None
+        self._A_buf: dict[int, np.ndarray] = {}  # step_held's A(rho) stacks, per count
         self._A_coeffs = np.ascontiguousarray(np.asarray(sc.A_coeffs, dtype=float))
         self._csr_key: int | None = None
         self._csr_arrays: tuple | None = None
+        self._one_call = _one_call_form(sc, self.delta)
+        self._As3 = np.empty((3, sc.n, sc.n))  # rk4_held_step's A(rho) at the stage times
 
     def warm(self, h: float) -> None:
         """Pay every first-call cost of a step now, before a run's clock starts.
@@ -496,16 +519,21 @@ class CoupledPlant:
             v = out
         return HeldStep(self, t, X, h, ops, stages, v)
 
-    def _A_at(self, rho: list) -> np.ndarray:
+    def _A_at(self, rho: list, reuse: bool = False) -> np.ndarray:
         """A(rho) (eq. all agents dymamic) at every rho of ``rho`` (a list of stage triples).
 
         Compiled (``lpv_core._kernels.poly_matrices``): each matrix is ``Scenario.A(r)``
         bit for bit, one call for the step's stage times (numpy's einsum for the stack took
-        about 40 us after an idle gap, the kernel a few).
+        about 40 us after an idle gap, the kernel a few).  ``reuse``: into the plant's one
+        buffer of that count (valid until the next such call; ``step_held`` keeps none).
         """
-        r = np.asarray(rho, dtype=float).ravel()
-        n = self._A_coeffs.shape[1]
-        out = np.empty((r.size, n, n))
+        r = [x for tr in rho for x in tr]
+        out = self._A_buf.get(len(r)) if reuse else None
+        if out is None:
+            n = self._A_coeffs.shape[1]
+            out = np.empty((len(r), n, n))
+            if reuse:
+                self._A_buf[len(r)] = out
         poly_matrices(r, self._A_coeffs, out)
         return out
 
@@ -544,8 +572,9 @@ class CoupledPlant:
             cuts = [lo, *self.delta.breakpoints(lo, lo + dur), lo + dur]
             subs.extend((a, b - a, j) for a, b in zip(cuts[:-1], cuts[1:]))
             lo += dur
-        stage_t = [(a, a + dt / 2, a + dt) for a, dt, _j in subs]
-        return subs, self.sc.rho.value(np.array(stage_t)).tolist()
+        stage_t = [x for a, dt, _j in subs for x in (a, a + dt / 2, a + dt)]
+        r = self.sc.rho.values(stage_t)  # floats, no numpy call (Scenario's RhoSignal)
+        return subs, [r[i:i + 3] for i in range(0, len(r), 3)]
 
     def step_held(self, t: float, X: np.ndarray,
                   pieces: Sequence[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
@@ -559,12 +588,21 @@ class CoupledPlant:
         on the state alone: the realtime plant knows its pieces only at the tick), O(N + E)
         each.
         """
+        one = self._one_call
+        if one is not None and X.dtype == np.float64 and X.ndim == 2 and X.flags.c_contiguous:
+            # Delta never jumps, rho(t) closed form: the whole step in one compiled call,
+            # the operations of the path below (bit for bit, tests/test_kernels.py)
+            out = np.empty_like(X)
+            dJ = rk4_held_step(t, pieces, one[0], one[1], self._A_coeffs, *self._csr(0), X,
+                               self._B1, self._R, self._Q, out, self._scratch(X.size),
+                               self._As3)
+            return out, dJ
         subs, rho = self._subintervals(t, pieces)
         size = X.size
         work = self._scratch(size)
         x = np.ascontiguousarray(X, dtype=float).ravel()
         Us = [np.ascontiguousarray(U, dtype=float) for U, _ in pieces]
-        As = self._A_at(rho)  # A(rho) at every stage time, at once
+        As = self._A_at(rho, reuse=True)  # A(rho) at every stage time, at once
         dJ = 0.0
         for s, ((a, dt, j), _r) in enumerate(zip(subs, rho)):
             key = self.delta.key(a + dt / 2)

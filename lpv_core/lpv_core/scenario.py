@@ -79,8 +79,10 @@ class RhoSignal:
     params: dict
 
     def value(self, t: float | np.ndarray) -> float | np.ndarray:
-        """rho(t)."""
+        """rho(t); a float for a float t (:meth:`values`: no numpy call, as each step needs)."""
         p = self.params
+        if isinstance(t, (float, int)) and self.kind != "table":
+            return self.values((t,))[0]
         if self.kind == "cos":
             return p["offset"] + p["amplitude"] * np.cos(p["omega"] * np.asarray(t) + p["phase"])
         if self.kind == "constant":
@@ -89,9 +91,32 @@ class RhoSignal:
             return p["start"] + p["rate"] * np.asarray(t, dtype=float)
         return np.interp(t, p["t"], p["rho"])
 
-    def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
-        """D rho / dt (right derivative for a table)."""
+    def values(self, ts) -> list[float]:
+        """rho at each time of ``ts`` (a sequence of floats), as a list of floats.
+
+        The operations of :meth:`value` in its order on Python floats (``math.cos`` for
+        numpy's cos, which may differ in the last bit): the plant's step and its
+        references call this for the same times (:meth:`lpv_core.model.CoupledPlant.
+        step_held`, the published rho(t_k)), so they agree exactly; a table goes
+        through ``np.interp``.
+        """
         p = self.params
+        if self.kind == "cos":
+            a, w, ph, off = p["amplitude"], p["omega"], p["phase"], p["offset"]
+            return [off + a * math.cos(w * t + ph) for t in ts]
+        if self.kind == "constant":
+            return [p["value"] + 0.0 * t for t in ts]
+        if self.kind == "ramp":
+            return [p["start"] + p["rate"] * t for t in ts]
+        return np.interp(np.asarray(ts, dtype=float), p["t"], p["rho"]).tolist()
+
+    def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
+        """D rho / dt (right derivative for a table); a float for a float t (no numpy call)."""
+        p = self.params
+        if isinstance(t, (float, int)) and self.kind != "table":
+            if self.kind == "cos":
+                return -p["amplitude"] * p["omega"] * math.sin(p["omega"] * t + p["phase"])
+            return 0.0 * t if self.kind == "constant" else p["rate"] + 0.0 * t
         if self.kind == "cos":
             return -p["amplitude"] * p["omega"] * np.sin(p["omega"] * np.asarray(t) + p["phase"])
         if self.kind == "constant":

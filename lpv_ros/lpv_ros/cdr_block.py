@@ -7,10 +7,9 @@ The layouts are :mod:`lpv_ros.cdr`'s.  The block codecs (:class:`StateBlockDecod
 read or write the messages of one step at once, one numpy record array over their
 concatenated bytes: the agents' plain step (:mod:`agent_node.plain_step`), where a hub
 takes the states of a step and answers its followers' controls, the plant's states of a
-step and the controls of one of its wakes; one ``struct`` call and a dozen Python objects
-per message otherwise.  The plant's wake is decoded by a compiled kernel
-(``lpv_core._kernels.decode_controls``) on a little-endian host, as the hub's states
-(:class:`agent_node.plain_step.PlainStep`).
+step, a live view's wake; one ``struct`` call and a dozen Python objects per message
+otherwise.  The plant takes a wake's controls in one compiled call of its own
+(``lpv_core._kernels.take_controls``: decoded, judged and recorded).
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lpv_core._kernels import decode_controls, decode_states, encode_controls, encode_states
+from lpv_core._kernels import decode_states, encode_controls, encode_states
 
 __all__ = ["StateBlockDecoder", "StateBlockEncoder", "ControlBlockDecoder",
            "ControlBlockEncoder", "COMPILED"]
@@ -141,25 +140,6 @@ class ControlBlockDecoder(_BlockDecoder):
     def __init__(self, p: int) -> None:
         super().__init__(_control_record(p), p)
         self.p = p
-
-    def decode_plain(self, datas: list[bytes], ids: list[int]) -> tuple | None:
-        """``(steps, U)`` of a plant's wake, or None unless each message is well formed.
-
-        Message j must be a little-endian ControlInput with a p-vector and id ``ids[j]``
-        (its topic's).  On a little-endian host one compiled call
-        (``lpv_core._kernels.decode_controls``), else :meth:`decode` and the ids compared;
-        the same arrays either way (tests/test_cdr.py).
-        """
-        m = len(datas)
-        if len(ids) != m:
-            return None
-        if COMPILED:
-            steps, U = np.empty(m, dtype=np.uint64), np.empty((m, self.p))
-            return (steps, U) if decode_controls(datas, ids, self.p, steps, U) else None
-        rec = self.decode(datas)
-        if rec is None or rec["id"].tolist() != ids:
-            return None
-        return rec["step"], rec["u"]
 
 
 class _BlockEncoder:

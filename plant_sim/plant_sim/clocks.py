@@ -49,11 +49,12 @@ class Clock(Protocol):
     def taken(self, i: int, step: int, k: int) -> bool:
         """u_i of ``step`` was accepted; return True when step k is complete."""
 
-    def admit_all(self, ids: list[int], k: int) -> bool:
-        """Whether :meth:`admit` would accept each u_i, i in ``ids``, of the open step k."""
+    latest_step: np.ndarray
+    """The newest step of u_i taken, i = 0..N (-1: none), int64: what :meth:`admit` reads
+    and a plain batch (``lpv_core._kernels.take_controls``) reads and writes."""
 
-    def taken_all(self, ids: list[int], k: int) -> bool:
-        """:meth:`taken` for each u_i, i in ``ids``, of step k; True when step k is complete."""
+    def counted(self, m: int) -> bool:
+        """``m`` more controls of the open step were taken at once; True when it is complete."""
 
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,
                   record: RunRecord, k: int) -> tuple[np.ndarray, float]:
@@ -75,8 +76,8 @@ class Lockstep:
 
     def __init__(self, N: int, h: float) -> None:
         self.N, self.h = N, h
-        self.got = [False] * (N + 1)  # Python bools: read and set 20 times a step
-        self.n_got = 0
+        self.latest_step = np.full(N + 1, -1, dtype=np.int64)  # as Realtime's
+        self.n_got = 0  # controls of the open step taken
         self._held: HeldStep | None = None  # the open step, prepared (prepare)
 
     def start(self, mono0: float) -> None:
@@ -93,52 +94,39 @@ class Lockstep:
         """Admit the open step's control only, once."""
         if step != k:
             return IGNORE  # stale, or not yet published
-        return DUPLICATE if self.got[i] else ACCEPT
+        return DUPLICATE if self.latest_step[i] == k else ACCEPT
 
     def taken(self, i: int, step: int, k: int) -> bool:
         """Count u_i; complete when all N are in (the count starts again)."""
-        self.got[i] = True
-        return self._counted(1)
+        self.latest_step[i] = step
+        return self.counted(1)
 
-    def admit_all(self, ids: list[int], k: int) -> bool:
-        """Whether every follower of ``ids`` (each once) is still missing from step k."""
-        got = self.got
-        return len(set(ids)) == len(ids) and not any(got[i] for i in ids)
-
-    def taken_all(self, ids: list[int], k: int) -> bool:
-        """Count every u_i of ``ids``; complete when all N are in (the count starts again)."""
-        got = self.got
-        for i in ids:
-            got[i] = True
-        return self._counted(len(ids))
-
-    def _counted(self, taken: int) -> bool:
-        """Add ``taken`` controls to the step's count; True (and start again) when complete."""
-        self.n_got += taken
+    def counted(self, m: int) -> bool:
+        """Add ``m`` controls to the step's count; True (and start again) when complete."""
+        self.n_got += m
         if self.n_got < self.N:
             return False
-        self.got = [False] * (self.N + 1)
         self.n_got = 0
         return True
 
-    def missing(self) -> list[int]:
-        """Followers whose u of the open step has not arrived."""
-        return [i for i in range(1, self.N + 1) if not self.got[i]]
+    def missing(self, k: int) -> list[int]:
+        """Followers whose u of the open step k has not arrived."""
+        return (np.flatnonzero(self.latest_step[1:] < k) + 1).tolist()
 
-    def awaited(self, hint: int) -> int:
+    def awaited(self, hint: int, k: int) -> int:
         """Return the follower whose u the plant waits for: ``hint`` while it is missing.
 
         ``hint`` is the follower that completed the previous step (the slowest then, so
-        likely the last again); once its u is in, the highest id still missing.  The
-        plant's wait set holds that one subscription: it wakes about once a step, not
-        once per arriving control, and takes every queued control when it wakes.
+        likely the last again); once its u is in, the highest id still missing from the
+        open step k.  The plant's wait set holds that one subscription: it wakes about
+        once a step, not once per arriving control, and takes every queued control when
+        it wakes.
         """
-        if 1 <= hint <= self.N and not self.got[hint]:
+        latest = self.latest_step
+        if 1 <= hint <= self.N and latest[hint] < k:
             return hint
-        for i in range(self.N, 0, -1):
-            if not self.got[i]:
-                return i
-        return self.N
+        missing = np.flatnonzero(latest[1:] < k)
+        return int(missing[-1]) + 1 if missing.size else self.N
 
     def prepare(self, plant: CoupledPlant, t: float, X: np.ndarray) -> None:
         """Build the step from (t, X) as a map of its controls while they are computed.
@@ -210,13 +198,8 @@ class Realtime:
         self.latest_step[i] = step
         return False
 
-    def admit_all(self, ids: list[int], k: int) -> bool:
-        """Whether every u_i of ``ids`` (each once) of the open step k is newer than the last."""
-        return len(set(ids)) == len(ids) and bool((self.latest_step[ids] < k).all())
-
-    def taken_all(self, ids: list[int], k: int) -> bool:
-        """Remember step k as the newest of every u_i of ``ids``; never complete."""
-        self.latest_step[ids] = k
+    def counted(self, m: int) -> bool:
+        """Never complete: a realtime step closes at its deadline."""
         return False
 
     def integrate(self, plant: CoupledPlant, t: float, X: np.ndarray, U: np.ndarray,

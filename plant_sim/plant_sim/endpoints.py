@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 
 from lpv_msgs.msg import AgentState, ControlInput, SchedulingParameter
 from lpv_ros.cdr import ClockEncoder, ControlDecoder, RhoEncoder
-from lpv_ros.cdr_block import ControlBlockDecoder, StateBlockEncoder
+from lpv_ros.cdr_block import StateBlockEncoder
 from lpv_ros.drain import DrainedInputs
 from lpv_ros.qos import profile
 from lpv_ros.rclpy_private import raw_publisher
@@ -91,7 +91,6 @@ class PlantEndpoints:
         self._send_clock = raw_publisher(self.clock_pub)
         self._states = StateBlockEncoder(range(N + 1), loop.n)  # x_0..x_N of a step at once
         self.cdec = ControlDecoder(loop.p)
-        self.cblock = ControlBlockDecoder(loop.p)  # a wake's controls at once
         self._rho_enc = RhoEncoder()
         self._clock_enc = ClockEncoder()
         self._step_message, self._h = loop.step_message, loop.h

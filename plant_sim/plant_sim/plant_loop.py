@@ -11,10 +11,12 @@ state, the clock of the timing mode (:mod:`plant_sim.clocks`) and the run record
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import numpy as np
 
+from lpv_core._kernels import adjacent_range, take_controls, tracking_error
 from lpv_core.model import CoupledPlant, DeltaSchedule
 from lpv_core.scenario import Scenario
 from lpv_core.settings import late_over_limit
@@ -26,6 +28,9 @@ __all__ = ["PlantLoop", "Ended", "IGNORE", "CONFLICT", "TAKEN", "COMPLETE"]
 
 #: What :meth:`PlantLoop.take` says of a control besides the clock's IGNORE.
 CONFLICT, TAKEN, COMPLETE = "conflict", "taken", "complete"
+#: The compiled batch reads little-endian CDR as this host's doubles (x86-64, aarch64);
+#: elsewhere every control goes one by one (:meth:`PlantLoop.take`).
+_BATCH = sys.byteorder == "little"
 
 
 class Ended(Exception):
@@ -69,6 +74,7 @@ class PlantLoop:
         self.k = 0
         self.X = np.array(sc.x0, dtype=float)
         self._U = np.zeros((sc.N + 1, sc.p))  # the newest u of every agent (row 0: u_0 = 0)
+        self._old = np.empty(sc.N + 1, dtype=np.int64)  # take_controls' scratch
         self.J = 0.0
         self.conflicts = 0
         self.overruns = 0
@@ -103,26 +109,24 @@ class PlantLoop:
         self.record.control(step, i, arrival, step == k)
         return COMPLETE if self.clock.taken(i, step, k) else TAKEN
 
-    def take_plain(self, ids: list[int], steps: np.ndarray, U: np.ndarray,
-                   arrivals: np.ndarray) -> str | None:
-        """Offer a plain batch at once: u_i of the open step for every i of ``ids``, each new.
+    def take_batch(self, batch: list[tuple[int, bytes, int]]) -> str | None:
+        """Offer a wake's controls at once: ``(i, cdr_bytes, received_ns)`` as taken off DDS.
 
-        ``steps`` and ``U`` (rows of p) are the batch's, as decoded together
-        (:meth:`lpv_ros.cdr_block.ControlBlockDecoder.decode_plain`); ``arrivals`` their wall
-        times (an array of seconds).  Taken
-        as :meth:`take` takes each in turn (the same u, record and clock), if every one
-        would be accepted and lies within ``simulation.max_control``.  Otherwise nothing
-        is taken and None returned: the caller offers them one by one (:meth:`take`
-        judges, counts and raises).  Returns TAKEN or COMPLETE as :meth:`take` returns
-        for the batch's last control.
+        One compiled call (``lpv_core._kernels.take_controls``) takes them all as
+        :meth:`take` takes each in turn (the same u, record and clock) if every one is a
+        well-formed ControlInput of follower i's topic, of the open step, new, and within
+        ``simulation.max_control``.  Otherwise nothing is taken and None returned: the
+        caller offers them one by one (:meth:`take` judges, counts and raises).  Returns
+        TAKEN or COMPLETE as :meth:`take` returns for the batch's last control.
         """
-        k = self.k
-        if not ((steps == k).all() and self.clock.admit_all(ids, k)
-                and (np.abs(U) <= self.max_control).all()):  # false for NaN too
+        k, rec = self.k, self.record
+        if not (_BATCH and batch) or rec.open_step != k:
             return None
-        self._U[ids] = U
-        self.record.controls_in_time(k, ids, arrivals)
-        return COMPLETE if self.clock.taken_all(ids, k) else TAKEN
+        m = take_controls(batch, k, self.clock.latest_step, self.max_control, self.p,
+                          self._U, *rec.open_row(), self._old)
+        if m < 0:
+            return None
+        return COMPLETE if self.clock.counted(m) else TAKEN
 
     def close_step(self) -> list[GapEvent]:
         """Realtime, at the deadline: what has not arrived is late; ages and gaps.
@@ -132,8 +136,7 @@ class PlantLoop:
         u = 0 (``zero``) while the gap lasts.
         """
         k = self.k
-        self.record.close(k)
-        events = self.record.account_ages(k, self.clock.latest_step)
+        events = self.record.close(k, self.clock.latest_step)
         if self.on_missing == "zero":
             for i in self.record.in_gap():
                 self._U[i] = 0.0
@@ -154,10 +157,12 @@ class PlantLoop:
         """
         k = self.k
         self.record.flush()
-        X, dJ = self.clock.integrate(self.plant, k * self.h, self.X, self.U, self.record, k)
+        # the loop's own U: each clock reads it within the call and keeps a copy at most
+        X, dJ = self.clock.integrate(self.plant, k * self.h, self.X, self._U, self.record, k)
         # one reduction checks both: a finite max_i |x_i - x_0| <= the limit means every
-        # x_i is finite (x_0 = +-inf or NaN makes every difference NaN or infinite)
-        err = float(np.abs(X[1:] - X[0]).max()) if self.N else 0.0
+        # x_i is finite (x_0 = +-inf or NaN makes every difference NaN or infinite);
+        # compiled (np.abs(X[1:] - X[0]).max() in one call)
+        err = tracking_error(X) if self.N else 0.0
         if not (err <= self.max_error and math.isfinite(err + dJ)) or not self.N:
             self._check_state(k, X, dJ, err)
         self.X, self.J, self.k = X, self.J + dJ, k + 1
@@ -197,11 +202,10 @@ class PlantLoop:
 
     def record_distances(self) -> None:
         """Range of the relative distances x_{i,1} - x_{i-1,1} + headway (Fig. 7)."""
-        pos = self.X[:, 0]
-        rd = pos[1:] - pos[:-1]
-        if rd.size:
-            self.rd_min = min(self.rd_min, float(rd.min()) + self.headway)
-            self.rd_max = max(self.rd_max, float(rd.max()) + self.headway)
+        if self.N:  # compiled: the min and max of pos[1:] - pos[:-1] in one call
+            lo, hi = adjacent_range(self.X, 0)
+            self.rd_min = min(self.rd_min, lo + self.headway)
+            self.rd_max = max(self.rd_max, hi + self.headway)
 
     def progress_line(self) -> str:
         """Return steps, late controls and latency p99 so far (the result's are exact)."""

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lpv_core._kernels import close_row, flush_row
 from lpv_core.jsondata import json_number
 from lpv_core.stats import RunningQuantiles
 
@@ -80,8 +81,14 @@ class RunRecord:
         self._progress_latency = RunningQuantiles()
         # the open step's row, written to the arrays once (flush)
         self._row_k = -1
+        self._row_wall = math.nan
         self._lat_row = np.full(N, np.nan)
         self._arr_row = np.zeros(N, dtype=bool)
+        # the compiled close (lpv_core._kernels.close_row) writes the bool arrays as bytes
+        self._arr_u8, self._in_gap_u8 = self._arr_row.view(np.uint8), self._in_gap.view(np.uint8)
+        self._arrived_u8, self._missed_u8 = self.arrived.view(np.uint8), self.missed.view(np.uint8)
+        self._sort = np.empty(N)
+        self._median: tuple[int, float] = (-1, 0.0)  # (step, median delay [s]) of the last close
 
     # ---------------------------------------------------------------- per step
     def published(self, k: int, wall: float) -> None:
@@ -92,7 +99,7 @@ class RunRecord:
         if k < self.pub_wall.size:
             self.pub_wall[k] = wall
         if k < self.steps:
-            self.open(k)
+            self.open(k, wall)
 
     def reopen(self, k: int, wall: float) -> None:
         """Step k, open, counts again from wall time ``wall`` (the run resumed after a pause).
@@ -105,20 +112,30 @@ class RunRecord:
         if k == self._row_k:
             self._row_wall = wall
 
-    def open(self, k: int) -> None:
-        """Step k is open: its in-time controls go to a row of its own until :meth:`flush`."""
+    def open(self, k: int, wall: float | None = None) -> None:
+        """Step k is open: its in-time controls go to a row of its own until :meth:`flush`.
+
+        ``wall``: the wall time it went out (else ``pub_wall[k]``).  The row is empty:
+        :meth:`flush` and :meth:`close` leave it so.
+        """
         self.flush()
         self._row_k = k
-        self._row_wall = float(self.pub_wall[k])
-        self._lat_row.fill(math.nan)
-        self._arr_row.fill(False)
+        self._row_wall = float(self.pub_wall[k]) if wall is None else wall
+
+    @property
+    def open_step(self) -> int:
+        """The step whose row is open (-1: none)."""
+        return self._row_k
+
+    def open_row(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The open row as a plain batch writes it: latencies [ms], arrivals (uint8), wall [s]."""
+        return self._lat_row, self._arr_u8, self._row_wall
 
     def flush(self) -> None:
         """Write the open step's row into the arrays (idempotent)."""
         k = self._row_k
-        if k >= 0:
-            self.latency_ms[k] = self._lat_row
-            self.arrived[k] = self._arr_row
+        if k >= 0:  # compiled: the row to the arrays, emptied for the next step
+            flush_row(k, self._lat_row, self._arr_u8, self.latency_ms, self._arrived_u8)
             self._row_k = -1
 
     def control(self, step: int, i: int, arrival: float, in_time: bool) -> None:
@@ -130,25 +147,14 @@ class RunRecord:
             self.latency_ms[step, i - 1] = (arrival - self.pub_wall[step]) * 1e3
             self.arrived[step, i - 1] = in_time
 
-    def controls_in_time(self, step: int, ids: list[int], arrivals: np.ndarray) -> None:
-        """u_i of the open ``step`` arrived at wall times ``arrivals``, i in ``ids``.
-
-        :meth:`control` (``in_time``) for each, with the same arithmetic, at once.
-        """
-        if step != self._row_k:
-            for i, a in zip(ids, arrivals.tolist()):
-                self.control(step, i, a, True)
-            return
-        cols = np.asarray(ids) - 1
-        self._lat_row[cols] = (arrivals - self._row_wall) * 1e3
-        self._arr_row[cols] = True
-
     def all_in(self, k: int) -> bool:
         """Whether every follower's u of step k has arrived in time."""
         return bool(self._arr_row.all() if k == self._row_k else self.arrived[k].all())
 
     def median_delay(self, k: int) -> float:
         """Median arrival delay [s] of step k's in-time controls (0 when none arrived)."""
+        if k == self._median[0]:  # closed just now: :meth:`close` took it
+            return self._median[1]
         if k == self._row_k:
             lat = self._lat_row[self._arr_row].tolist()
         else:
@@ -160,28 +166,36 @@ class RunRecord:
         mid = lat[m] if len(lat) % 2 else 0.5 * (lat[m - 1] + lat[m])
         return mid * 1e-3
 
-    def close(self, k: int) -> None:
-        """Realtime: step k is over; what has not arrived is late."""
-        self.flush()
-        np.logical_not(self.arrived[k], out=self.missed[k])
+    def close(self, k: int, latest_step: np.ndarray) -> list[GapEvent]:
+        """Realtime: step k is over; what has not arrived is late; ages and gaps.
+
+        ``latest_step[i]`` is the newest step of u_i received (-1: none), i = 0..N.  Step
+        k's row goes to the arrays, its misses are what has not arrived, the age in steps
+        of each follower's u at step k is recorded (:attr:`u_age`) and the median delay
+        kept (:meth:`median_delay`), in one compiled call (``lpv_core._kernels.close_row``).
+        A follower without a fresh u for ``gap_steps`` steps opens a gap; a fresh u closes
+        it.  Returns the gaps opened and closed at this step, for the node to log.
+        """
+        if k != self._row_k:  # not open (a test): its row is in the arrays already
+            self.flush()
+            self._lat_row[:] = self.latency_ms[k]
+            self._arr_row[:] = self.arrived[k]
+        self._row_k = -1  # close_row writes the row to the arrays and empties it
+        median, changed = close_row(k, self._lat_row, self._arr_u8, self.latency_ms,
+                                    self._arrived_u8, self._missed_u8, latest_step,
+                                    self.u_age, self._in_gap_u8, self.gap_steps, self._sort)
+        self._median = (k, median * 1e-3)
+        return self._gap_events(k, changed) if changed or self._open else []
 
     def time_out(self, k: int, missing: list[int]) -> None:
         """Lockstep: the controls of ``missing`` never came for step k."""
         self.flush()
         self.missed[k, [i - 1 for i in missing]] = True
 
-    def account_ages(self, k: int, latest_step: np.ndarray) -> list[GapEvent]:
-        """Realtime: record how old each follower's u is at step k; open and close gaps.
-
-        ``latest_step[i]`` is the newest step of u_i received (-1: none), i = 0..N.  A
-        follower without a fresh u for ``gap_steps`` steps opens a gap; a fresh u closes it.
-        Returns the gaps opened and closed at this step, for the node to log.
-        """
-        age = self.u_age[k]
-        np.subtract(k, latest_step[1:], out=age, casting="unsafe")  # -1 (none yet): k + 1
-        changed = np.flatnonzero((age >= self.gap_steps) != self._in_gap[1:])
+    def _gap_events(self, k: int, changed: list[int]) -> list[GapEvent]:
+        """Open or close the gaps of the followers ``changed`` at step k; the open ones go on."""
         events = []
-        for i in (changed + 1).tolist():
+        for i in changed:
             if not self._in_gap[i]:
                 first = max(k - self.gap_steps + 1, 0)
                 gap = self._gap_open[i] = [first, k]

@@ -16,8 +16,6 @@ import math
 import time
 from collections.abc import Callable
 
-import numpy as np
-
 from lpv_core.stats import memory_mb
 from lpv_ros.cdr import CdrError
 
@@ -25,11 +23,8 @@ from .endpoints import PlantEndpoints
 from .plant_loop import COMPLETE, CONFLICT, Ended, PlantLoop
 from .watchdog import Watchdog
 
-__all__ = ["StepLoop", "StartHandshake", "IDLE", "PLAIN_MIN", "PROGRESS_SECONDS",
-           "START_GRACE_SECONDS"]
+__all__ = ["StepLoop", "StartHandshake", "IDLE", "PROGRESS_SECONDS", "START_GRACE_SECONDS"]
 
-#: Controls of one wake from which they are decoded and taken together (numpy pays off).
-PLAIN_MIN = 4
 #: Seconds between two progress lines while running.
 PROGRESS_SECONDS = 1.0
 #: Realtime: the steps of the start handshake, each closed once answered (StartHandshake).
@@ -155,7 +150,7 @@ class StepLoop:
         self.io, self.finish, self._conflict = io, finish, conflict
         io.subscribe_controls(self.control_callback)
         self._inputs, self._wake_one = io.inputs, io.wake_one
-        self._cdec, self._cblock, self._send = io.cdec, io.cblock, io.send_step
+        self._cdec, self._send = io.cdec, io.send_step
         self.running = False
         self.rejected = self.plain_batches = self.published_steps = 0
         self._last_in = loop.N
@@ -272,24 +267,20 @@ class StepLoop:
     def take_controls(self) -> None:
         """Take every queued control: a plain batch at once, else one by one.
 
-        Plain: at least :data:`PLAIN_MIN` controls, all well formed with the ids of their
-        topics, all of the open step, each new and within the limits
-        (:meth:`PlantLoop.take_plain`); anything else goes through
-        :meth:`control_callback` one by one, which judges and reports it.
+        Plain: all well formed with the ids of their topics, all of the open step, each
+        new and within the limits (:meth:`PlantLoop.take_batch`, one compiled call);
+        anything else goes through :meth:`control_callback` one by one, which judges and
+        reports it.
         """
         batch = self._inputs.take(received=True)
-        if len(batch) >= PLAIN_MIN and self.running:
-            ids = [b[0] for b in batch]
-            got = self._cblock.decode_plain([b[1] for b in batch], ids)
-            if got is not None:
-                verdict = self.loop.take_plain(ids, got[0], got[1],
-                                               np.array([b[2] for b in batch]) * 1e-9)
-                if verdict is not None:
-                    self.plain_batches += 1
-                    if verdict == COMPLETE:
-                        self._last_in = ids[-1]
-                        self._update()
-                    return
+        if batch and self.running:
+            verdict = self.loop.take_batch(batch)
+            if verdict is not None:
+                self.plain_batches += 1
+                if verdict == COMPLETE:
+                    self._last_in = batch[-1][0]
+                    self._update()
+                return
         for i, data, received_ns in batch:
             self.control_callback(i, data, received_ns)
 
@@ -351,7 +342,7 @@ class StepLoop:
         """Return the awaited follower's control reader (lockstep, drained), once running."""
         if not self.running or self.clock.realtime or self._inputs is None:
             return _NO_SUBS
-        return self._wake_one[self.clock.awaited(self._last_in)]
+        return self._wake_one[self.clock.awaited(self._last_in, self.loop.k)]
 
     def wake_timeout(self) -> float:
         """Return inf: the plant needs no call without data (its watchdog is a timer)."""

@@ -78,7 +78,7 @@ class Watchdog:
     def resend(self, k: int, waited: float = 0.0) -> None:
         """Send step k again to the followers whose controls are missing (if any)."""
         self._again = (k, waited)
-        missing = self.loop.clock.missing()
+        missing = self.loop.clock.missing(k)
         if missing:
             self.republished += 1
             self._send(self.states_read_by(missing))
@@ -95,7 +95,7 @@ class Watchdog:
         loop, record = self.loop, self.loop.record
         k = loop.k
         waited = time.time_ns() * 1e-9 - record.pub_wall[k]
-        missing = loop.clock.missing()
+        missing = loop.clock.missing(k)
         limit = self.first_timeout if k == 0 else self.timeout
         again = self._again[1] if self._again[0] == k else 0.0
         if waited > again + REPUBLISH_SECONDS and waited < limit:

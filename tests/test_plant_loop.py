@@ -314,6 +314,8 @@ def test_a_batch_that_is_not_plain_is_not_taken_at_all(sc, timing):
         "no follower 0": [(0, good[0][1], 1), *good[1:]],
         "beyond N": [*good[:4], (sc.N + 1, good[4][1], 1)],
         "not a tuple": [*good[:4], list(good[4])],
+        "more controls than followers": good + _wire(range(7, sc.N + 1), 0, np.zeros(
+            (sc.N - 6, sc.p)), [100.001] * (sc.N - 6)) + good[:1],
     }.items():
         assert loop.take_batch(batch) is None, why
         assert _loop_state(loop) == before, why

@@ -729,7 +729,7 @@ def take_controls(list batch, long long k, long long[::1] latest, double max_con
         The open step's latencies [ms] and arrivals (uint8 view of the bool row).
     row_wall : float
         Wall time [s] the open step went out.
-    old : ndarray of int64, shape (>= messages,)
+    old : ndarray of int64, shape (N + 1,)
         Scratch: ``latest`` before this call.
     """
     cdef Py_ssize_t m = len(batch), size = 20 + 8 * p + 16, j, c, N1 = latest.shape[0]
@@ -740,9 +740,11 @@ def take_controls(list batch, long long k, long long[::1] latest, double max_con
     cdef unsigned long long step
     cdef double v
     cdef bint ok = True
-    if old.shape[0] < m or U.shape[0] != N1 or U.shape[1] != p or lat_row.shape[0] != N1 - 1 \
+    if old.shape[0] < N1 or U.shape[0] != N1 or U.shape[1] != p or lat_row.shape[0] != N1 - 1 \
             or arr_row.shape[0] != N1 - 1:
         raise ValueError("take_controls: sizes do not match")
+    if m >= N1:  # more than one control of some follower (a late one and its successor)
+        return -1
     for j in range(m):  # judge each, marking its follower as taken (restored on a refusal)
         item = batch[j]
         if type(item) is not tuple or len(<tuple>item) != 3:

@@ -11,14 +11,18 @@ after the gap, beside the same work in a tight loop (hot):
 - ``numpy op``: one small numpy operation (what any numpy call pays first);
 - ``plant step``: the realtime plant's integration of one 5 ms step in two pieces
   (:meth:`lpv_core.model.CoupledPlant.step_held`, paper example, N = 20);
+- ``plant tick``: everything the realtime plant does at a tick but DDS, as its node does
+  it (:class:`plant_sim.plant_loop.PlantLoop`: a wake's 20 controls taken, the step
+  closed and integrated, the next step's messages encoded, the loop settled);
 - ``hub step``: a hub's plain step for 20 followers as the hub runs it: decoding the 21
   states in one compiled call (``StateBlockDecoder.decode_rows``, as
-  :class:`agent_node.plain_step.PlainStep`), eq. (controller) for all
-  (:class:`lpv_core.model.ConsensusBatch`, compiled) and encoding the 20 controls at once
-  (:mod:`lpv_ros.cdr`); ``hub step, numpy decode``: the same with the record-array
-  decoding it replaced.
+  :class:`agent_node.plain_step.PlainStep`), then eq. (controller) for all and the 20
+  controls encoded in one more (``ControlBlockEncoder.serve``); ``hub step, two calls``:
+  the controls (:class:`lpv_core.model.ConsensusBatch`) and the encoding one after the
+  other, as before; ``hub step, numpy decode``: with the record-array decoding too.
 
-No ROS is needed.  Usage::
+No node runs (the packages come from the workspace: after ``source
+tools/ros_env.sh``).  Usage::
 
     python bench/bench_cold.py
     python bench/bench_cold.py --reps 400 --gaps 0 1 5
@@ -36,7 +40,11 @@ from host import cpu_model
 from lpv_core.gaintable import GainTable
 from lpv_core.model import ConsensusBatch, CoupledPlant, DeltaSchedule
 from lpv_core.scenario import load_scenario
+from lpv_ros.cdr import ClockEncoder, ControlEncoder, RhoEncoder
 from lpv_ros.cdr_block import ControlBlockEncoder, StateBlockDecoder, StateBlockEncoder
+from plant_sim.plant_loop import PlantLoop
+
+TICK_STEPS = 6000  # the plant tick's steps with their controls made beforehand
 
 
 def work() -> dict:
@@ -73,17 +81,52 @@ def work() -> dict:
 
     rows = np.arange(N + 1, dtype=np.intp)
 
-    def hub_step(k: int) -> None:
+    def hub_step_two(k: int) -> None:
         Xr, sec, nsec = dec.decode_rows(msgs[k], k, rows)
         U = batch.controls(0.3, Xr)
         enc.encode(k, 1, 2, U, sec[1:], nsec[1:])
+
+    def hub_step(k: int) -> None:
+        Xr, sec, nsec = dec.decode_rows(msgs[k], k, rows)
+        enc.serve(batch, 0.3, Xr, k, 1, 2, sec, nsec)
 
     def prepare(k: int) -> None:  # the messages of step k, made before the clock starts
         msgs.clear()
         msgs[k] = [bytes(m) for m in states.encode(k, 1, 2, X)]
 
     return {"numpy op": (lambda k: np.add(a, 1), None), "plant step": (plant_step, None),
-            "hub step": (hub_step, prepare), "hub step, numpy decode": (hub_step_numpy, prepare)}
+            "plant tick": (plant_tick(sc), None), "hub step": (hub_step, prepare),
+            "hub step, two calls": (hub_step_two, prepare),
+            "hub step, numpy decode": (hub_step_numpy, prepare)}
+
+
+def plant_tick(sc):
+    """The realtime plant's tick without DDS, as :class:`plant_sim.stepping.StepLoop` runs it."""
+    h, N, p = 0.005, sc.N, sc.p
+    loop = PlantLoop(sc, DeltaSchedule(sc), "realtime", h, 2 * TICK_STEPS)
+    loop.clock.start(time.monotonic())
+    loop.record.published(0, time.time())
+    encs = [ControlEncoder(i, p) for i in range(1, N + 1)]
+    u = [0.001] * p
+    wakes = [[(e.ident, e.encode(k, 0, 0, u, 0, 0), time.time_ns()) for e in encs]
+             for k in range(TICK_STEPS)]
+    states, rho_enc, clock_enc = StateBlockEncoder(range(N + 1), sc.n), RhoEncoder(), \
+        ClockEncoder()
+
+    def tick(_k: int) -> None:
+        loop.take_batch(wakes[loop.k])
+        loop.close_step()
+        loop.advance()
+        loop.record.published(loop.k, time.time_ns() * 1e-9)
+        k, rho, rho_dot, X = loop.step_message()
+        t_ns = round(k * h * 1e9)
+        sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+        clock_enc.encode(sec, nsec)
+        rho_enc.encode(k, sec, nsec, rho, rho_dot)
+        states.encode(k, sec, nsec, X)
+        loop.settle()
+
+    return tick
 
 
 def measure(fn, prepare, gap: float, reps: int) -> float:

@@ -88,3 +88,29 @@ def test_the_compiled_batch_is_the_numpy_form_and_refuses_rows_outside_the_state
     with pytest.raises(ValueError, match="sizes do not match"):
         _kernels.consensus_batch(0.1, batch._grid, batch._T4, X, batch._own, batch._rows,
                                  np.empty((batch.size + 1, batch.p)))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_hubs_serve_is_its_controls_encoded_with_each_followers_stamp(compiled):
+    """ControlBlockEncoder.serve (lpv_core._kernels.serve_controls): the bytes of
+    ConsensusBatch.controls then ControlBlockEncoder.encode with the stamps of each
+    follower's own state row, in one call; the two calls where it is not compiled."""
+    from lpv_ros.cdr_block import ControlBlockEncoder
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        tables, own, nbs, leaders, X = _case(rng, bool(rng.integers(0, 2)), 5)
+        batch = ConsensusBatch(tables, own, nbs, leaders)
+        ids = [int(i) for i in rng.permutation(100)[:batch.size] + 1]
+        enc = ControlBlockEncoder(ids, batch.p)
+        enc.compiled = compiled
+        sec = rng.integers(0, 2**31 - 1, size=len(X)).astype(np.int32)  # by row of X
+        nsec = rng.integers(0, 10**9, size=len(X)).astype(np.uint32)
+        rho, step = float(rng.uniform(-1.5, 1.5)), int(rng.integers(0, 2**40))
+        got = enc.serve(batch, rho, X, step, 7, 8, sec, nsec)
+        want = ControlBlockEncoder(ids, batch.p).encode(
+            step, 7, 8, batch.controls(rho, X), sec[np.array(own)], nsec[np.array(own)])
+        assert got == want
+    if compiled:
+        with pytest.raises(ValueError, match="sizes do not match"):  # stamps of other rows
+            enc.serve(batch, rho, X, step, 7, 8, sec[:-1], nsec[:-1])

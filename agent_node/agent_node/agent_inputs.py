@@ -133,7 +133,6 @@ class AgentInputs(InputEvents):
         self._batch: ConsensusBatch | None = None
         self._block: ControlBlockEncoder | None = None  # the batch's controls, encoded together
         self._publish_each: list = []  # each batch follower's publish_encoded, in its order
-        self._own_rows: np.ndarray | None = None  # the batch's x_i rows, follower by follower
         self._plain: PlainStep | None = None
         self._plain_due = None  # the plain step stored at this wake, to answer
         #: wakes whose inputs were one plain step (answered without the general path)
@@ -180,6 +179,9 @@ class AgentInputs(InputEvents):
         U = batch.controls(0.0, np.zeros((batch.rows, batch.n)))
         zeros = np.zeros(batch.size, dtype=np.int64)
         self._block.encode(0, 0, 0, U, zeros, zeros)
+        self._block.serve(batch, 0.0, np.zeros((batch.rows, batch.n)), 0, 0, 0,
+                          np.zeros(batch.rows, dtype=np.int32),
+                          np.zeros(batch.rows, dtype=np.uint32))
 
     def deactivate(self) -> None:
         """Answer no step and send no control again until :meth:`activate`."""
@@ -208,7 +210,6 @@ class AgentInputs(InputEvents):
         if self._batch is not None:
             self._block = ControlBlockEncoder([r.agent_id for r in readers], self._batch.p)
             self._publish_each = [r.owner.publish_encoded for r in readers]  # in ids' order
-            self._own_rows = np.array([r.own - 1 for r in readers], dtype=np.intp)
         if self.steps.waitset:
             self._plain = PlainStep(self.buffer, self.steps.inputs.order(), self._decoder.n,
                                     vector=self._batch is not None)
@@ -308,10 +309,12 @@ class AgentInputs(InputEvents):
 
     def _answer_plain(self, plain) -> None:
         """Every follower answers the plain step (all at once with the batch, if any)."""
-        if self._batch is not None:
-            own = self._own_rows
-            self._publish_together(plain.step, self._batch.controls(plain.rho, plain.X),
-                                   plain.sec[own], plain.nsec[own])
+        if self._batch is not None:  # controls and messages in one compiled call
+            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+            for publish, data in zip(self._publish_each, self._block.serve(
+                    self._batch, plain.rho, plain.X, plain.step, sec, nsec, plain.sec,
+                    plain.nsec)):
+                publish(data)
             return
         xs, stamps = plain.values()
         row = [plain.rho, *xs]

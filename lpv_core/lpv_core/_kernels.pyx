@@ -413,6 +413,13 @@ def consensus_batch(double rho, const double[::1] grid, const double[:, :, :, ::
     U : ndarray, shape (followers, p)
         Receives u_i.
     """
+    _consensus(rho, grid, T, X, own, terms, U)
+
+
+cdef void _consensus(double rho, const double[::1] grid, const double[:, :, :, ::1] T,
+                     const double[:, ::1] X, const Py_ssize_t[::1] own,
+                     const Py_ssize_t[:, ::1] terms, double[:, ::1] U) except *:
+    # consensus_batch's work: the sizes checked, K_i(rho) interpolated, u_i into U
     cdef Py_ssize_t G = grid.shape[0], F = own.shape[0], p = T.shape[2], n = T.shape[3]
     cdef Py_ssize_t S = terms.shape[0], rows = X.shape[0]
     cdef Py_ssize_t f, q, c, t, lo, hi, mid, k = 0, k1 = 0, i
@@ -601,6 +608,50 @@ def encode_controls(const unsigned char[:, ::1] head, unsigned long long step, i
         d = PyBytes_AS_STRING(b)  # then the follower's own state stamp
         memcpy(d + 28 + 8 * p, &state_sec[k], 4)
         memcpy(d + 32 + 8 * p, &state_nsec[k], 4)
+        out[k] = b
+    return out
+
+
+def serve_controls(double rho, const double[::1] grid, const double[:, :, :, ::1] T,
+                   const Py_ssize_t[::1] own, const Py_ssize_t[:, ::1] terms,
+                   const double[:, ::1] X, const unsigned char[:, ::1] head,
+                   unsigned long long step, int sec, unsigned int nsec,
+                   const int[::1] state_sec, const unsigned int[::1] state_nsec,
+                   double[:, ::1] U) -> list:
+    """A hub's answer to a plain step in one call: :func:`consensus_batch`, then
+    :func:`encode_controls` with each follower's own state stamp.
+
+    u_i as ``consensus_batch`` computes it into ``U`` (scratch: read it, do not keep it),
+    then message k as ``encode_controls`` writes it, with the stamp of state row
+    ``own[k]`` (``state_sec``, ``state_nsec`` by row of ``X``, as ``decode_states`` fills
+    them): the bytes of the two calls with the stamps picked out between them.
+
+    Parameters
+    ----------
+    rho, grid, T, own, terms, X
+        As :func:`consensus_batch` (``ConsensusBatch.operands``: grid, T, own, terms).
+    head : ndarray of uint8, shape (followers, 20 + 8 p + 16)
+        The controls' fixed bytes (``ControlBlockEncoder``), in the order of ``own``.
+    step, sec, nsec : int
+        The step and the stamp of every message.
+    state_sec, state_nsec : ndarray of int32 and uint32, shape (rows,)
+        The plant's stamps of the states, by row of ``X``.
+    U : ndarray, shape (followers, p)
+        Scratch for the controls.
+    """
+    cdef Py_ssize_t F = own.shape[0], size = head.shape[1], p = U.shape[1], k, r
+    cdef char* d
+    if (head.shape[0] != F or size != 20 + 8 * p + 16 or state_sec.shape[0] != X.shape[0]
+            or state_nsec.shape[0] != X.shape[0]):
+        raise ValueError("serve_controls: sizes do not match")
+    _consensus(rho, grid, T, X, own, terms, U)  # checks the rows of own against X
+    cdef list out = [None] * F
+    for k in range(F):
+        r = own[k]
+        b = _stamped(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step)
+        d = PyBytes_AS_STRING(b)
+        memcpy(d + 28 + 8 * p, &state_sec[r], 4)
+        memcpy(d + 32 + 8 * p, &state_nsec[r], 4)
         out[k] = b
     return out
 

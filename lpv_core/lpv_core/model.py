@@ -242,6 +242,15 @@ class ConsensusBatch:
         #: rows the state matrix of :meth:`controls` needs at least
         self.rows = 1 + max(int(self._own.max()), *(int(t.max()) for t in self._terms))
 
+    @property
+    def operands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled form's arrays: the grid, every K_i, the row of each x_i, the terms'.
+
+        In ``lpv_core._kernels.consensus_batch``'s order (``serve_controls`` takes them
+        too: a hub's controls and their messages in one call).
+        """
+        return self._grid, self._T4, self._own, self._rows
+
     def gains(self, rho: float) -> np.ndarray:
         """K_i(rho) of every follower, shape (followers, p, n): GainTable.K_rows's values."""
         g, T = self._g, self._T

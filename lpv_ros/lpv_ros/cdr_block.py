@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lpv_core._kernels import decode_states, encode_controls, encode_states
+from lpv_core._kernels import decode_states, encode_controls, encode_states, serve_controls
 
 __all__ = ["StateBlockDecoder", "StateBlockEncoder", "ControlBlockDecoder",
            "ControlBlockEncoder", "COMPILED"]
@@ -194,6 +194,25 @@ class ControlBlockEncoder(_BlockEncoder):
     def __init__(self, ids: Sequence[int], p: int) -> None:
         super().__init__(_control_record(p), ids, p)
         self.p = p
+        self._U = np.empty((len(ids), p))  # serve's controls (scratch)
+
+    def serve(self, batch, rho: float, X: np.ndarray, step: int, sec: int, nsec: int,
+              state_sec: np.ndarray, state_nsec: np.ndarray) -> list[bytes]:
+        """The messages of a hub's plain step: ``batch``'s controls, each with its state's stamp.
+
+        ``batch`` is the followers' :class:`lpv_core.model.ConsensusBatch` (ids in this
+        encoder's order), ``X`` the step's states and ``state_sec``, ``state_nsec`` their
+        stamps by row (as ``StateBlockDecoder.decode_rows`` returns them).  The bytes of
+        ``encode(step, sec, nsec, batch.controls(rho, X), state_sec[own], state_nsec[own])``
+        with ``own`` each follower's row; on a little-endian host in one compiled call
+        (``lpv_core._kernels.serve_controls``: tests/test_consensus_batch.py).
+        """
+        if self.compiled:
+            return serve_controls(float(rho), *batch.operands, X, self._head, step, sec, nsec,
+                                  state_sec, state_nsec, self._U)
+        own = batch.operands[2]
+        return self.encode(step, sec, nsec, batch.controls(rho, X), state_sec[own],
+                           state_nsec[own])
 
     def encode(self, step: int, sec: int, nsec: int, U, state_sec, state_nsec) -> list[bytes]:
         """Return the messages of step ``step`` made at (sec, nsec): u_i = ``U[k]``.

@@ -265,9 +265,12 @@ def test_two_runs_on_one_domain_say_so(tmp_path):
     seen = {k: (r["status"], r["reason"]) for k, r in runs.items()}
     met = [k for k, r in runs.items() if r["status"] == "failed" and foreign in r["reason"]]
     assert met, seen
-    for k, r in runs.items():  # the other: done, or late on a loaded host (its own reason)
+    for k, r in runs.items():  # the other: done, or late on a loaded host (its own reason),
+        # or degraded by what the other's messages did to its agents before it saw the
+        # other's plant (B's agents read A's states on the shared topics: a stale input)
         assert r["status"] == "done" or foreign in r["reason"] or (
-            r["status"] == "degraded" and "late" in r["reason"]), seen
+            r["status"] == "degraded" and ("late" in r["reason"]
+                                           or "integrity events" in r["reason"])), seen
         assert codes[k] == (0 if r["status"] == "done" else 1), (k, codes[k], seen)
     for k in met:  # the other plant, by its participant (same node name, or not named yet)
         ev = [e for e in runs[k]["integrity_events"] if e["kind"] == "foreign_publisher"]

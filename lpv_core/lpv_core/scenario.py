@@ -92,7 +92,7 @@ class RhoSignal:
         return np.interp(t, p["t"], p["rho"])
 
     def values(self, ts) -> list[float]:
-        """rho at each time of ``ts`` (a sequence of floats), as a list of floats.
+        """Return rho(t) at each time of ``ts`` (a sequence of floats), as a list of floats.
 
         The operations of :meth:`value` in its order on Python floats (``math.cos`` for
         numpy's cos, which may differ in the last bit): the plant's step and its

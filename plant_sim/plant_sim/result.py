@@ -33,7 +33,7 @@ def summary(plant) -> dict:
         "overruns": loop.overruns,
         "on_missing_control": loop.on_missing,
         "controls_rejected": run.rejected,
-        # wakes whose controls were taken as one plain batch (PlantLoop.take_plain)
+        # wakes whose controls were taken as one plain batch (PlantLoop.take_batch)
         "plain_batches": run.plain_batches,
         "conflicts": loop.conflicts,
         "events": plant.events,

@@ -239,7 +239,8 @@ def test_two_runs_on_one_domain_say_so(tmp_path):
     the other's plant ends 'failed' (exit 1) with a reason naming the foreign network; a
     run that did not end 'done' names it too (B may start with A's agents, which have its
     agents' names, and time out once they leave); on a loaded host the other may end
-    degraded, late by its own reason."""
+    degraded, late by its own reason or by an integrity event the other's messages caused
+    (its agents read the other's states on the shared topics)."""
     from lpv_bringup.readiness import plant_ready
     from lpv_bringup.run_files import RunFiles
 

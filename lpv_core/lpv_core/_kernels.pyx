@@ -202,7 +202,7 @@ cdef void _poly(double x, const double[:, :, ::1] coeffs, double[:, ::1] out) no
         for j in range(n):
             out[i, j] = coeffs[0, i, j]
     for k in range(1, K):
-        pk = x ** <double>k
+        pk = x ** <double>k  # as Python's float ** int: C pow
         for i in range(n):
             for j in range(n):
                 out[i, j] = out[i, j] + pk * coeffs[k, i, j]
@@ -545,6 +545,17 @@ cdef inline object _stamped(const unsigned char* head, Py_ssize_t size, int sec,
     return b
 
 
+cdef inline object _control(const unsigned char* head, Py_ssize_t size, int sec,
+                            unsigned int nsec, const double* u, Py_ssize_t p,
+                            unsigned long long step, int state_sec, unsigned int state_nsec):
+    """A ControlInput from its fixed bytes: :func:`_stamped`, then its state's stamp."""
+    b = _stamped(head, size, sec, nsec, u, p, step)
+    cdef char* d = PyBytes_AS_STRING(b)
+    memcpy(d + 28 + 8 * p, &state_sec, 4)
+    memcpy(d + 32 + 8 * p, &state_nsec, 4)
+    return b
+
+
 def encode_states(const unsigned char[:, ::1] head, unsigned long long step, int sec,
                   unsigned int nsec, const double[:, ::1] X) -> list:
     """The AgentStates of one step (CDR, little endian), one ``bytes`` per row of ``X``.
@@ -598,17 +609,13 @@ def encode_controls(const unsigned char[:, ::1] head, unsigned long long step, i
         Each follower's own state stamp.
     """
     cdef Py_ssize_t m = head.shape[0], size = head.shape[1], p = U.shape[1], k
-    cdef char* d
     if (U.shape[0] != m or size != 20 + 8 * p + 16 or state_sec.shape[0] != m
             or state_nsec.shape[0] != m):
         raise ValueError("encode_controls: sizes do not match")
     cdef list out = [None] * m
     for k in range(m):
-        b = _stamped(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step)
-        d = PyBytes_AS_STRING(b)  # then the follower's own state stamp
-        memcpy(d + 28 + 8 * p, &state_sec[k], 4)
-        memcpy(d + 32 + 8 * p, &state_nsec[k], 4)
-        out[k] = b
+        out[k] = _control(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step,
+                          state_sec[k], state_nsec[k])
     return out
 
 
@@ -640,7 +647,6 @@ def serve_controls(double rho, const double[::1] grid, const double[:, :, :, ::1
         Scratch for the controls.
     """
     cdef Py_ssize_t F = own.shape[0], size = head.shape[1], p = U.shape[1], k, r
-    cdef char* d
     if (head.shape[0] != F or size != 20 + 8 * p + 16 or state_sec.shape[0] != X.shape[0]
             or state_nsec.shape[0] != X.shape[0]):
         raise ValueError("serve_controls: sizes do not match")
@@ -648,11 +654,8 @@ def serve_controls(double rho, const double[::1] grid, const double[:, :, :, ::1
     cdef list out = [None] * F
     for k in range(F):
         r = own[k]
-        b = _stamped(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step)
-        d = PyBytes_AS_STRING(b)
-        memcpy(d + 28 + 8 * p, &state_sec[r], 4)
-        memcpy(d + 32 + 8 * p, &state_nsec[r], 4)
-        out[k] = b
+        out[k] = _control(&head[k, 0], size, sec, nsec, &U[k, 0] if p else NULL, p, step,
+                          state_sec[r], state_nsec[r])
     return out
 
 
@@ -730,21 +733,12 @@ def poly_matrices(object rho, const double[:, :, ::1] coeffs,
         Receives the matrices.
     """
     cdef list vals = rho if type(rho) is list else np.asarray(rho, dtype=float).tolist()
-    cdef Py_ssize_t m = len(vals), K = coeffs.shape[0], n = coeffs.shape[1], r, k, i, j
-    cdef double pk, x
+    cdef Py_ssize_t m = len(vals), K = coeffs.shape[0], n = coeffs.shape[1], r
     if (coeffs.shape[2] != n or out.shape[0] != m or out.shape[1] != n or out.shape[2] != n
             or K < 1):
         raise ValueError("poly_matrices: sizes do not match")
     for r in range(m):
-        x = vals[r]
-        for i in range(n):
-            for j in range(n):
-                out[r, i, j] = coeffs[0, i, j]
-        for k in range(1, K):
-            pk = x ** <double>k  # as Python's float ** int: C pow
-            for i in range(n):
-                for j in range(n):
-                    out[r, i, j] = out[r, i, j] + pk * coeffs[k, i, j]
+        _poly(vals[r], coeffs, out[r])
 
 
 def take_controls(list batch, long long k, long long[::1] latest, double max_control,
@@ -757,8 +751,8 @@ def take_controls(list batch, long long k, long long[::1] latest, double max_con
     topic (the CDR layout of ``lpv_ros.cdr``), of step k, from a follower 1..N whose newest
     control is older than k (each once), with every value within ``max_control`` (false
     for NaN).  Then, for each: ``latest[i] = k``, ``U[i] = u``, ``lat_row[i - 1] =
-    (received_ns * 1e-9 - row_wall) * 1e3`` (numpy's arithmetic of
-    ``RunRecord.controls_in_time``) and ``arr_row[i - 1] = 1``; returns the count.  If one
+    (received_ns * 1e-9 - row_wall) * 1e3`` (the arithmetic of ``RunRecord.control``, the
+    one-by-one path) and ``arr_row[i - 1] = 1``; returns the count.  If one
     is not, nothing is written (``latest`` restored) and -1 returned: the caller takes
     them one by one, which judges and reports each.
 
@@ -851,8 +845,8 @@ def close_row(long long k, double[::1] lat_row, unsigned char[::1] arr_row,
               double[::1] work) -> tuple:
     """Realtime: close step k's row; its median delay and the followers whose gap changes.
 
-    ``RunRecord.close`` and the arithmetic of ``RunRecord.account_ages`` and
-    ``median_delay`` in one call: the open row goes to row k of ``latency`` and
+    ``RunRecord.close`` in one call, with the arithmetic of ``RunRecord.median_delay``:
+    the open row goes to row k of ``latency`` and
     ``arrived``, what has not arrived is missed, the age of each u_i at step k is
     ``k - latest[i]`` (-1, none yet: k + 1), and a follower whose age reaches
     ``gap_steps`` while not in a gap (or is fresh again while in one) is listed.  The open
@@ -954,12 +948,10 @@ def adjacent_range(const double[:, ::1] X, Py_ssize_t col) -> tuple:
         raise ValueError("adjacent_range: needs two rows and the column")
     for i in range(1, N1):
         d = X[i, col] - X[i - 1, col]
-        if i == 1 or d != d:
-            lo = hi = d
-            if d != d:
-                return d, d
-        elif d < lo:
+        if d != d:
+            return d, d
+        if i == 1 or d < lo:
             lo = d
-        elif d > hi:
+        if i == 1 or d > hi:
             hi = d
     return lo, hi

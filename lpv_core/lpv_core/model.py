@@ -331,19 +331,13 @@ def _one_call_form(sc: Scenario, delta: DeltaSchedule) -> tuple[int, np.ndarray]
     """rho(t)'s form for ``rk4_held_step`` (kind, 4 constants), or None for the general step.
 
     One call needs a Delta(t) without jumps (every model but 'random') and a rho(t) in
-    closed form (cos, constant, ramp: :meth:`lpv_core.scenario.RhoSignal.values`' order of
-    operations); a table, or a random Delta, goes through the sub-intervals in Python.
+    closed form (:meth:`lpv_core.scenario.RhoSignal.closed_form`); a table, or a random
+    Delta, goes through the sub-intervals in Python.
     """
-    p, kind = sc.rho.params, sc.rho.kind
-    if delta.u["model"] == "random" or kind not in ("cos", "constant", "ramp"):
+    form = sc.rho.closed_form()
+    if delta.u["model"] == "random" or form is None:
         return None
-    if kind == "cos":
-        c = (p["offset"], p["amplitude"], p["omega"], p["phase"])
-    elif kind == "constant":
-        c = (p["value"], 0.0, 0.0, 0.0)
-    else:
-        c = (p["start"], p["rate"], 0.0, 0.0)
-    return ("cos", "constant", "ramp").index(kind), np.array(c, dtype=float)
+    return form[0], np.array(form[1], dtype=float)
 
 
 class CoupledPlant:
@@ -378,7 +372,6 @@ class CoupledPlant:
         self._R = np.ascontiguousarray(sc.R, dtype=float)
         self._Q = np.ascontiguousarray(sc.Q, dtype=float)
         self._work: np.ndarray | None = None
-        self._A_buf: dict[int, np.ndarray] = {}  # step_held's A(rho) stacks, per count
         self._A_coeffs = np.ascontiguousarray(np.asarray(sc.A_coeffs, dtype=float))
         self._csr_key: int | None = None
         self._csr_arrays: tuple | None = None
@@ -528,21 +521,16 @@ class CoupledPlant:
             v = out
         return HeldStep(self, t, X, h, ops, stages, v)
 
-    def _A_at(self, rho: list, reuse: bool = False) -> np.ndarray:
+    def _A_at(self, rho: list) -> np.ndarray:
         """A(rho) (eq. all agents dymamic) at every rho of ``rho`` (a list of stage triples).
 
         Compiled (``lpv_core._kernels.poly_matrices``): each matrix is ``Scenario.A(r)``
         bit for bit, one call for the step's stage times (numpy's einsum for the stack took
-        about 40 us after an idle gap, the kernel a few).  ``reuse``: into the plant's one
-        buffer of that count (valid until the next such call; ``step_held`` keeps none).
+        about 40 us after an idle gap, the kernel a few).
         """
         r = [x for tr in rho for x in tr]
-        out = self._A_buf.get(len(r)) if reuse else None
-        if out is None:
-            n = self._A_coeffs.shape[1]
-            out = np.empty((len(r), n, n))
-            if reuse:
-                self._A_buf[len(r)] = out
+        n = self._A_coeffs.shape[1]
+        out = np.empty((len(r), n, n))
         poly_matrices(r, self._A_coeffs, out)
         return out
 
@@ -611,7 +599,7 @@ class CoupledPlant:
         work = self._scratch(size)
         x = np.ascontiguousarray(X, dtype=float).ravel()
         Us = [np.ascontiguousarray(U, dtype=float) for U, _ in pieces]
-        As = self._A_at(rho, reuse=True)  # A(rho) at every stage time, at once
+        As = self._A_at(rho)  # A(rho) at every stage time, at once
         dJ = 0.0
         for s, ((a, dt, j), _r) in enumerate(zip(subs, rho)):
             key = self.delta.key(a + dt / 2)

@@ -110,6 +110,21 @@ class RhoSignal:
             return [p["start"] + p["rate"] * t for t in ts]
         return np.interp(np.asarray(ts, dtype=float), p["t"], p["rho"]).tolist()
 
+    def closed_form(self) -> tuple[int, tuple[float, float, float, float]] | None:
+        """The form :meth:`values` computes, for a compiled step; None for a table.
+
+        ``(kind, (c0, c1, c2, c3))``: kind 0 cos, ``c0 + c1 cos(c2 t + c3)``; 1 constant,
+        ``c0 + 0.0 t``; 2 ramp, ``c0 + c1 t`` (``lpv_core._kernels.rk4_held_step``).
+        """
+        p = self.params
+        if self.kind == "cos":
+            return 0, (p["offset"], p["amplitude"], p["omega"], p["phase"])
+        if self.kind == "constant":
+            return 1, (p["value"], 0.0, 0.0, 0.0)
+        if self.kind == "ramp":
+            return 2, (p["start"], p["rate"], 0.0, 0.0)
+        return None
+
     def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
         """D rho / dt (right derivative for a table); a float for a float t (no numpy call)."""
         p = self.params

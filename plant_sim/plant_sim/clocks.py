@@ -122,11 +122,10 @@ class Lockstep:
         once a step, not once per arriving control, and takes every queued control when
         it wakes.
         """
-        latest = self.latest_step
-        if 1 <= hint <= self.N and latest[hint] < k:
+        if 1 <= hint <= self.N and self.latest_step[hint] < k:
             return hint
-        missing = np.flatnonzero(latest[1:] < k)
-        return int(missing[-1]) + 1 if missing.size else self.N
+        missing = self.missing(k)
+        return missing[-1] if missing else self.N
 
     def prepare(self, plant: CoupledPlant, t: float, X: np.ndarray) -> None:
         """Build the step from (t, X) as a map of its controls while they are computed.
